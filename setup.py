@@ -1,0 +1,40 @@
+"""ament_python package definition for mce_irl_ros (see package.xml)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "mce_irl_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["tests", "tests.*", "bench", "bench.*"]),
+    package_data={"mce_irl_ros.tasks": ["assets/*.xml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="mce_irl_ros maintainers",
+    maintainer_email="mce-irl-ros@example.com",
+    description="Maximum Causal Entropy inverse reinforcement learning on ROS 2 Jazzy",
+    license="Apache-2.0",
+    python_requires=">=3.11",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "simulator = mce_irl_ros.nodes.simulator:main",
+            "demonstrator = mce_irl_ros.nodes.demonstrator:main",
+            "recorder = mce_irl_ros.nodes.recorder:main",
+            "learner = mce_irl_ros.nodes.learner:main",
+            "executor = mce_irl_ros.nodes.executor:main",
+            "replay = mce_irl_ros.nodes.replay:main",
+            "bag_info = mce_irl_ros.bag:info_main",
+            "bag_repair = mce_irl_ros.bag:repair_main",
+            "mce_demo = mce_irl_ros.demo:main",
+        ],
+    },
+)
