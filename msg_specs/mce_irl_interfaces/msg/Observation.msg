@@ -1,0 +1,5 @@
+# Observation of the environment state at a given step.
+std_msgs/Header header
+uint64 episode_id
+uint32 step
+float64[] observation
