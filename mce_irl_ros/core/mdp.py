@@ -1,0 +1,249 @@
+"""Tabular MDPs with dense or sparse stochastic dynamics.
+
+The transition model T(s' | s, a) is stored either as a dense ``(S, A, S)`` array
+or as a scipy.sparse matrix of shape ``(S * A, S)`` whose row ``s * A + a`` is the
+distribution over successors of ``(s, a)``.  Internally both are kept as a
+``(S * A, S)`` operator ``P`` (dense ndarray or CSR) plus its transpose, so that
+the two operations every algorithm needs are single matrix-vector products:
+
+* ``expect_next(V)``  -> ``E_{s'~T(.|s,a)}[V(s')]`` of shape ``(S, A)`` (backward pass)
+* ``push_forward(x)`` -> ``sum_{s,a} x(s,a) T(s'|s,a)`` of shape ``(S,)`` (forward pass)
+
+No ``(S, A, S)`` tensor is ever created from sparse input.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import numpy as np
+import scipy.sparse as sp
+
+ArrayLike = Union[np.ndarray, sp.spmatrix, sp.sparray]
+
+__all__ = ["TabularMDP", "MDPValidationError"]
+
+
+class MDPValidationError(ValueError):
+    """Raised when an MDP's transitions, initial distribution or reward are malformed."""
+
+
+def _is_sparse(x) -> bool:
+    return sp.issparse(x)
+
+
+@dataclass(frozen=True)
+class _Shape:
+    n_states: int
+    n_actions: int
+
+
+class TabularMDP:
+    """A finite MDP ``(S, A, T, D, horizon, discount)``.
+
+    Parameters
+    ----------
+    transitions:
+        Dense ``(S, A, S)`` array, or a scipy.sparse matrix of shape ``(S*A, S)``
+        with row ``s*A + a`` holding ``T(. | s, a)``.
+    initial:
+        Initial state distribution ``D(s)``, shape ``(S,)``.
+    horizon:
+        Number of decisions ``H`` per episode (``int >= 1``) or ``None`` for an
+        infinite horizon (then ``discount < 1`` is required).
+    discount:
+        ``gamma`` in ``[0, 1]``.
+    n_actions:
+        Required only when ``transitions`` is sparse (its shape does not carry A).
+    validate:
+        Check stochasticity; ``atol`` is the tolerance for rows summing to one.
+    """
+
+    def __init__(
+        self,
+        transitions: ArrayLike,
+        initial: np.ndarray,
+        horizon: Optional[int] = None,
+        discount: float = 1.0,
+        *,
+        n_actions: Optional[int] = None,
+        validate: bool = True,
+        atol: float = 1e-8,
+        dtype=np.float64,
+    ):
+        self.dtype = np.dtype(dtype)
+        if _is_sparse(transitions):
+            P = sp.csr_matrix(transitions, dtype=self.dtype)
+            if P.ndim != 2:
+                raise MDPValidationError(f"sparse transitions must be 2-D (S*A, S), got ndim={P.ndim}")
+            n_rows, S = P.shape
+            if n_actions is None:
+                if n_rows % S != 0:
+                    raise MDPValidationError(
+                        f"sparse transitions have shape {P.shape}: rows ({n_rows}) must be S*A "
+                        f"with S = n_columns = {S}; pass n_actions explicitly if S*A != rows")
+                n_actions = n_rows // S
+            if n_rows != S * n_actions:
+                raise MDPValidationError(
+                    f"sparse transitions have {n_rows} rows but S*A = {S}*{n_actions} = {S * n_actions}")
+            P.sum_duplicates()
+            P.sort_indices()
+            self._dense = None
+        else:
+            T = np.asarray(transitions, dtype=self.dtype)
+            if T.ndim != 3 or T.shape[0] != T.shape[2]:
+                raise MDPValidationError(
+                    f"dense transitions must have shape (S, A, S), got {T.shape}")
+            S, A = T.shape[0], T.shape[1]
+            if n_actions is not None and n_actions != A:
+                raise MDPValidationError(f"n_actions={n_actions} disagrees with transitions shape {T.shape}")
+            n_actions = A
+            self._dense = T
+            P = T.reshape(S * A, S)
+        if S == 0 or n_actions == 0:
+            raise MDPValidationError(f"MDP must have at least one state and action, got S={S}, A={n_actions}")
+        self.n_states = int(S)
+        self.n_actions = int(n_actions)
+        self._P = P
+        self._PT = P.T.tocsr() if _is_sparse(P) else np.ascontiguousarray(P.T)
+
+        init = np.asarray(initial, dtype=self.dtype).reshape(-1)
+        if init.shape != (S,):
+            raise MDPValidationError(f"initial distribution has shape {np.shape(initial)}, expected ({S},)")
+        self.initial = init
+
+        if horizon is not None:
+            if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+                raise MDPValidationError(f"horizon must be a positive int or None, got {horizon!r}")
+            horizon = int(horizon)
+        self.horizon = horizon
+        discount = float(discount)
+        if not (0.0 <= discount <= 1.0) or not np.isfinite(discount):
+            raise MDPValidationError(f"discount must be in [0, 1], got {discount}")
+        if horizon is None and discount >= 1.0:
+            raise MDPValidationError(
+                f"an infinite-horizon MDP needs discount < 1 for the soft values to exist, got {discount}")
+        self.discount = discount
+        if validate:
+            self.validate(atol=atol)
+
+    # ------------------------------------------------------------------ checks
+    def validate(self, atol: float = 1e-8) -> None:
+        """Raise MDPValidationError naming the first offending (s, a) row or state."""
+        S, A = self.n_states, self.n_actions
+        P = self._P
+        data = P.data if _is_sparse(P) else P
+        if not np.all(np.isfinite(data)):
+            bad = self._first_bad_row(lambda rows: ~np.isfinite(rows).all(axis=1))
+            raise MDPValidationError(f"transitions contain non-finite values at (s={bad // A}, a={bad % A})")
+        if (data < 0).any():
+            bad = self._first_bad_row(lambda rows: (rows < 0).any(axis=1))
+            raise MDPValidationError(
+                f"transitions contain negative probabilities at (s={bad // A}, a={bad % A})")
+        sums = np.asarray(P.sum(axis=1)).reshape(-1)
+        off = np.abs(sums - 1.0) > atol
+        if off.any():
+            i = int(np.argmax(off))
+            raise MDPValidationError(
+                f"transition row T(.|s={i // A}, a={i % A}) sums to {sums[i]:.12g}, not 1 "
+                f"({int(off.sum())} of {S * A} rows are off by more than {atol})")
+        if not np.all(np.isfinite(self.initial)) or (self.initial < 0).any():
+            raise MDPValidationError("initial distribution has negative or non-finite entries")
+        if abs(self.initial.sum() - 1.0) > atol:
+            raise MDPValidationError(f"initial distribution sums to {self.initial.sum():.12g}, not 1")
+
+    def _first_bad_row(self, pred) -> int:
+        P = self._P
+        if _is_sparse(P):
+            # Map offending data entries back to their rows.
+            row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+            vals = P.data[:, None]
+            bad = np.nonzero(pred(vals))[0]
+            return int(row_of[bad[0]])
+        return int(np.nonzero(pred(P))[0][0])
+
+    # --------------------------------------------------------------- operators
+    @property
+    def is_sparse(self) -> bool:
+        return _is_sparse(self._P)
+
+    @property
+    def transition_matrix(self):
+        """The ``(S*A, S)`` operator (dense ndarray or CSR)."""
+        return self._P
+
+    @property
+    def nnz(self) -> int:
+        return int(self._P.nnz) if self.is_sparse else int(np.count_nonzero(self._P))
+
+    def dense_transitions(self) -> np.ndarray:
+        """``(S, A, S)`` array; refuses above 5e7 entries (use the sparse operator)."""
+        S, A = self.n_states, self.n_actions
+        if self._dense is not None:
+            return self._dense
+        if S * A * S > 5e7:
+            raise MemoryError(f"dense (S, A, S) tensor would have {S * A * S:.3g} entries")
+        return np.asarray(self._P.todense()).reshape(S, A, S)
+
+    def expect_next(self, values: np.ndarray) -> np.ndarray:
+        """``E[V(s') | s, a]`` for ``V`` of shape ``(S,)`` -> ``(S, A)``."""
+        return (self._P @ values).reshape(self.n_states, self.n_actions)
+
+    def push_forward(self, sa_mass: np.ndarray) -> np.ndarray:
+        """``sum_{s,a} x(s,a) T(s'|s,a)`` for ``x`` of shape ``(S, A)`` -> ``(S,)``."""
+        return self._PT @ sa_mass.reshape(-1)
+
+    def successors(self, s: int, a: int):
+        """(next_states, probabilities) of ``(s, a)``."""
+        row = s * self.n_actions + a
+        P = self._P
+        if self.is_sparse:
+            lo, hi = P.indptr[row], P.indptr[row + 1]
+            return P.indices[lo:hi].copy(), P.data[lo:hi].copy()
+        nz = np.nonzero(P[row])[0]
+        return nz, P[row, nz]
+
+    def is_deterministic(self, atol: float = 1e-12) -> bool:
+        P = self._P
+        if self.is_sparse:
+            return bool(np.all(np.abs(P.max(axis=1).toarray().reshape(-1) - 1.0) <= atol))
+        return bool(np.all(np.abs(P.max(axis=1) - 1.0) <= atol))
+
+    # ----------------------------------------------------------------- rewards
+    def expected_reward(self, reward: np.ndarray) -> np.ndarray:
+        """Broadcast a reward r(s), r(s,a) or r(s,a,s') to ``E_{s'}[r]`` of shape (S, A).
+
+        A ``(S, A, S)`` reward may also be given as a sparse ``(S*A, S)`` matrix
+        aligned with the transitions.
+        """
+        S, A = self.n_states, self.n_actions
+        if _is_sparse(reward):
+            if reward.shape != (S * A, S):
+                raise MDPValidationError(f"sparse reward must have shape ({S * A}, {S}), got {reward.shape}")
+            return np.asarray(self._P.multiply(reward).sum(axis=1)).reshape(S, A).astype(self.dtype)
+        r = np.asarray(reward, dtype=self.dtype)
+        if not np.all(np.isfinite(r)):
+            raise MDPValidationError("reward contains NaN or inf")
+        if r.shape == (S,):
+            return np.broadcast_to(r[:, None], (S, A))
+        if r.shape == (S, A):
+            return r
+        if r.shape == (S, A, S):
+            if self.is_sparse:
+                return np.asarray(self._P.multiply(r.reshape(S * A, S)).sum(axis=1)).reshape(S, A)
+            return np.einsum("ijk,ijk->ij", self._dense, r)
+        raise MDPValidationError(
+            f"reward has shape {r.shape}; expected ({S},), ({S}, {A}) or ({S}, {A}, {S})")
+
+    # --------------------------------------------------------------- utilities
+    def with_(self, **changes) -> "TabularMDP":
+        """A copy with ``horizon``, ``discount`` or ``initial`` replaced (shares T)."""
+        kw = dict(transitions=self._P if self.is_sparse else self._dense, initial=self.initial,
+                  horizon=self.horizon, discount=self.discount, n_actions=self.n_actions)
+        kw.update(changes)
+        return TabularMDP(validate=False, **kw)
+
+    def __repr__(self) -> str:
+        kind = f"sparse nnz={self.nnz}" if self.is_sparse else "dense"
+        return (f"TabularMDP(S={self.n_states}, A={self.n_actions}, horizon={self.horizon}, "
+                f"discount={self.discount}, {kind})")

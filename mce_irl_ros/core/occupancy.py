@@ -1,0 +1,112 @@
+"""Occupancy measures (state and state-action visitation) of a policy.
+
+Finite horizon H, time-indexed policy pi_t (H, S, A):
+
+    d_0 = D,   d_{t+1}(s') = sum_{s,a} d_t(s) pi_t(a|s) T(s'|s,a)
+
+``per_time`` is the (H+1, S) array of state distributions d_0 .. d_H (rows sum
+to one); ``discounted`` is sum_{t<H} gamma^t d_t (the rho of eq. 16 summed over
+t) and ``discounted_sa`` is sum_{t<H} gamma^t d_t(s) pi_t(a|s).  Feature
+expectations E[sum_t gamma^t phi(S_t, A_t)] are ``discounted_sa`` contracted
+with phi.
+
+Infinite horizon (gamma < 1), stationary pi: the discounted stationary
+occupancy D = sum_t gamma^t d_t solves (I - gamma P_pi^T) D = d_0; its total
+mass is 1 / (1 - gamma).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .mdp import TabularMDP
+
+__all__ = ["Occupancy", "occupancy_measures", "policy_transition_matrix"]
+
+
+@dataclass
+class Occupancy:
+    discounted: np.ndarray          # (S,)
+    discounted_sa: np.ndarray       # (S, A)
+    per_time: Optional[np.ndarray] = None     # (H+1, S) finite horizon only
+    per_time_sa: Optional[np.ndarray] = None  # (H, S, A) when requested
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.discounted.sum())
+
+
+def policy_transition_matrix(mdp: TabularMDP, policy: np.ndarray):
+    """P_pi(s'|s) = sum_a pi(a|s) T(s'|s,a) for a stationary policy, (S, S)."""
+    S, A = mdp.n_states, mdp.n_actions
+    P = mdp.transition_matrix
+    w = policy.reshape(-1)
+    if sp.issparse(P):
+        agg = sp.csr_matrix((np.ones(S * A), (np.repeat(np.arange(S), A), np.arange(S * A))),
+                            shape=(S, S * A))
+        return (agg @ sp.diags(w) @ P).tocsr()
+    return np.einsum("sa,sak->sk", policy, P.reshape(S, A, S))
+
+
+def occupancy_measures(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    initial: Optional[np.ndarray] = None,
+    *,
+    per_time_sa: bool = False,
+    tol: float = 1e-12,
+) -> Occupancy:
+    """Visitation frequencies of ``policy`` on ``mdp``.
+
+    ``policy`` is (H, S, A) for a finite horizon (a stationary (S, A) policy is
+    broadcast over time) and (S, A) for an infinite horizon.  ``initial``
+    overrides the MDP's initial distribution.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    d0 = mdp.initial if initial is None else np.asarray(initial, dtype=mdp.dtype)
+    gamma = mdp.discount
+    policy = np.asarray(policy)
+    if mdp.horizon is not None:
+        H = mdp.horizon
+        if policy.shape == (S, A):
+            policy = np.broadcast_to(policy, (H, S, A))
+        if policy.shape != (H, S, A):
+            raise ValueError(f"policy has shape {policy.shape}, expected ({H}, {S}, {A}) or ({S}, {A})")
+        per_time = np.empty((H + 1, S), dtype=mdp.dtype)
+        per_time[0] = d0
+        disc_sa = np.zeros((S, A), dtype=mdp.dtype)
+        pts = np.empty((H, S, A), dtype=mdp.dtype) if per_time_sa else None
+        sa = np.empty((S, A), dtype=mdp.dtype)
+        g = 1.0
+        for t in range(H):
+            np.multiply(policy[t], per_time[t][:, None], out=sa)
+            if pts is not None:
+                pts[t] = sa
+            if g == 1.0:
+                disc_sa += sa
+            else:
+                disc_sa += g * sa
+            per_time[t + 1] = mdp.push_forward(sa)
+            g *= gamma
+        return Occupancy(discounted=disc_sa.sum(axis=1), discounted_sa=disc_sa,
+                         per_time=per_time, per_time_sa=pts)
+
+    if policy.shape != (S, A):
+        raise ValueError(f"an infinite-horizon policy must be stationary with shape ({S}, {A}), got {policy.shape}")
+    P_pi = policy_transition_matrix(mdp, policy)
+    if sp.issparse(P_pi):
+        M = (sp.identity(S, format="csc") - gamma * P_pi.T.tocsc()).tocsc()
+        if S <= 20_000:
+            D = spla.spsolve(M, d0)
+        else:
+            D, info = spla.bicgstab(M, d0, x0=d0 / (1 - gamma), rtol=tol)
+            if info != 0:
+                raise RuntimeError(f"stationary occupancy solve did not converge (bicgstab info={info})")
+    else:
+        D = np.linalg.solve(np.eye(S) - gamma * P_pi.T, d0)
+    D = np.maximum(np.asarray(D).reshape(-1), 0.0)
+    return Occupancy(discounted=D, discounted_sa=D[:, None] * policy)
