@@ -23,7 +23,6 @@ setup(
     description="Maximum Causal Entropy inverse reinforcement learning on ROS 2 Jazzy",
     license="Apache-2.0",
     python_requires=">=3.11",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "simulator = mce_irl_ros.nodes.simulator:main",
