@@ -230,6 +230,18 @@ def optimise_linear(objective: LinearIRLObjective, *, method="newton", theta0=No
                               options=dict(maxiter=max_iter, gtol=gap_tol * 1e-3, ftol=0.0, maxcor=20))
         theta = np.array(res.x if not state["done"] else best["x"], copy=True)
         msg = "feature gap below tolerance" if state["done"] else str(res.message)
+        if method == "newton" and not state["done"] and state["it"] < max_iter:
+            # Near the optimum the trust-region model can stall on round-off in
+            # f (the likelihood is flat along unidentifiable directions);
+            # L-BFGS only needs gradients, so finish with it from here.
+            msg = f"Newton stopped ({res.message}); continued with L-BFGS"
+            res = so.minimize(objective.value_and_grad, theta, jac=True, method="L-BFGS-B",
+                              callback=cb_wrap,
+                              options=dict(maxiter=max_iter - state["it"], gtol=gap_tol * 1e-3,
+                                           ftol=0.0, maxcor=20))
+            theta = np.array(res.x if not state["done"] else best["x"], copy=True)
+            if state["done"]:
+                msg += ": feature gap below tolerance"
         if not state["done"] and (len(hist["feature_gap"]) == 0 or hist["feature_gap"][-1] > gap_tol):
             # record the final point if the optimiser stopped for its own reason
             gap = _record(hist, objective, theta, t0, verbose, state["it"] + 1)
