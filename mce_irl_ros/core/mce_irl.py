@@ -114,6 +114,10 @@ class LinearIRLObjective:
 
     def value_and_grad(self, theta):
         """(-L(theta) + l2/2 |theta|^2, gradient = mu_pi - mu_E + l2 theta)."""
+        if not np.all(np.isfinite(theta)):
+            # A trust-region or line-search trial point overflowed: report an
+            # infinitely bad objective so the optimiser backs off.
+            return np.inf, np.zeros_like(theta)
         ll, mu, _, _ = self._solve(theta)
         f = -ll + 0.5 * self.l2 * float(theta @ theta)
         g = mu - self.mu_E + self.l2 * theta
@@ -125,6 +129,8 @@ class LinearIRLObjective:
     # ------------------------------------------------------- Hessian-vector
     def hessp(self, theta, v):
         """d mu_pi / d theta . v  (+ l2 v): forward-mode through soft VI and occupancy."""
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(v))):
+            return np.zeros_like(v)
         _, _, res, occ = self._solve(theta)
         mdp, phi = self.mdp, self.phi
         S, A = mdp.n_states, mdp.n_actions
@@ -183,7 +189,8 @@ def _record(hist, objective, theta, t0, verbose, it):
     if verbose:
         log.info("iter %3d  log-lik %.10g  feature gap %.3e  passes %d  %.2fs",
                  it, ll, gap, objective.passes, time.perf_counter() - t0)
-    return gap
+    # Stationarity of the (regularised) objective; equals the feature gap when l2 == 0.
+    return float(np.max(np.abs(g)))
 
 
 def optimise_linear(objective: LinearIRLObjective, *, method="newton", theta0=None, lr=0.1,
@@ -299,7 +306,11 @@ def mce_irl(
         ``"adam"``.
     reward_net: a ``torch.nn.Module`` mapping ``features`` to rewards (S,) or
         (S, A); trained with Adam on the likelihood gradient of eq. 48.
-    gap_tol: stop when the sup-norm feature gap |mu_E - mu_pi| <= gap_tol.
+    gap_tol: stop when the sup-norm feature gap |mu_E - mu_pi| <= gap_tol
+        (with ``l2 > 0``: when the regularised gradient |mu_pi - mu_E + l2 theta|
+        is, since the MAP estimate does not match features exactly).
+    l2: Gaussian prior / ridge penalty ``l2/2 |theta|^2`` (MAP estimate).  Useful
+        with few sampled trajectories, where the MLE overfits rare states.
     """
     t0 = time.perf_counter()
     expert = expert_visitation(mdp, demonstrations)
