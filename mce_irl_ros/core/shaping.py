@@ -55,6 +55,42 @@ class RewardTerms:
     next_state: Optional[np.ndarray] = None
     triple: Optional[Union[np.ndarray, sp.spmatrix]] = None
 
+    # Linear-space operations (a positively rescaled or negated reward, a sum).
+    def __mul__(self, c) -> "RewardTerms":
+        c = float(c)
+        return RewardTerms(self.n_states, self.n_actions,
+                           None if self.sa is None else c * np.asarray(self.sa),
+                           None if self.next_state is None else c * np.asarray(self.next_state),
+                           None if self.triple is None else c * self.triple)
+
+    __rmul__ = __mul__
+
+    def __neg__(self) -> "RewardTerms":
+        return self * -1.0
+
+    def __add__(self, other) -> "RewardTerms":
+        if not isinstance(other, RewardTerms):
+            return NotImplemented
+        if (other.n_states, other.n_actions) != (self.n_states, self.n_actions):
+            raise ValueError("cannot add rewards of different (S, A)")
+
+        def plus(x, y):
+            if x is None:
+                return y
+            if y is None:
+                return x
+            if sp.issparse(x) or sp.issparse(y):
+                S, A = self.n_states, self.n_actions
+                x = x if sp.issparse(x) else np.asarray(x).reshape(S * A, S)
+                y = y if sp.issparse(y) else np.asarray(y).reshape(S * A, S)
+                out = x + y
+                return sp.csr_matrix(out) if sp.issparse(out) else np.asarray(out)
+            return np.asarray(x) + np.asarray(y)
+
+        return RewardTerms(self.n_states, self.n_actions, plus(self.sa, other.sa),
+                           plus(self.next_state, other.next_state), plus(self.triple_matrix(),
+                                                                         other.triple_matrix()))
+
     def triple_matrix(self):
         """The triple term as an ``(S*A, S)`` dense array or CSR matrix (or ``None``)."""
         if self.triple is None:
