@@ -1,15 +1,22 @@
 """ROS-free core of mce_irl_ros: tabular MDPs, soft value iteration, occupancy
-measures, MCE / ME IRL and reward metrics.  Imports numpy, scipy and (lazily)
-torch only — never rclpy.
+measures, MCE / ME IRL, reward shaping checks and reward metrics.  Imports
+numpy, scipy and (lazily, for non-linear rewards) torch only — never rclpy.
 """
 from .mdp import MDPValidationError, TabularMDP
 from .soft_vi import SoftVIResult, soft_value_iteration
 from .occupancy import Occupancy, occupancy_measures
 from .demonstrations import expert_visitation, feature_expectations
 from .mce_irl import IRLResult, mce_irl
+from .me_irl import me_irl, me_partition
+from .shaping import is_decomposable, linked_components, potential_shaping
+from .metrics import epic_distance, normalised_return, optimal_policy_return, policy_return
+from .trajectories import Trajectories, empirical_occupancy, sample_trajectories
 
 __all__ = [
     "TabularMDP", "MDPValidationError", "soft_value_iteration", "SoftVIResult",
     "occupancy_measures", "Occupancy", "expert_visitation", "feature_expectations",
-    "mce_irl", "IRLResult",
+    "mce_irl", "me_irl", "me_partition", "IRLResult",
+    "is_decomposable", "linked_components", "potential_shaping",
+    "epic_distance", "normalised_return", "optimal_policy_return", "policy_return",
+    "Trajectories", "sample_trajectories", "empirical_occupancy",
 ]
