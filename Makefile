@@ -65,10 +65,12 @@ test: venv
 	$(ROS_ENV) $(VPY) -m pytest -q tests $(PYTEST_ARGS)
 
 demo: venv
+	@test -f mce_irl_ros/demo.py || { echo "make demo: mce_irl_ros/demo.py does not exist yet" >&2; exit 1; }
 	@mkdir -p $(ROS_LOG_DIR)
 	$(ROS_ENV) $(VENV)/bin/mce_demo
 
 bench: venv
+	@test -f bench/run_all.py || { echo "make bench: bench/run_all.py does not exist yet" >&2; exit 1; }
 	@mkdir -p $(ROS_LOG_DIR)
 	$(ROS_ENV) $(VPY) bench/run_all.py
 
