@@ -73,7 +73,8 @@ class TabularMDP:
     ):
         self.dtype = np.dtype(dtype)
         if _is_sparse(transitions):
-            P = sp.csr_matrix(transitions, dtype=self.dtype)
+            P = sp.csr_matrix(transitions, dtype=self.dtype, copy=True)  # never reorder the caller's arrays
+            P.eliminate_zeros()
             if P.ndim != 2:
                 raise MDPValidationError(f"sparse transitions must be 2-D (S*A, S), got ndim={P.ndim}")
             n_rows, S = P.shape
@@ -220,7 +221,11 @@ class TabularMDP:
         if _is_sparse(reward):
             if reward.shape != (S * A, S):
                 raise MDPValidationError(f"sparse reward must have shape ({S * A}, {S}), got {reward.shape}")
-            return np.asarray(self._P.multiply(reward).sum(axis=1)).reshape(S, A).astype(self.dtype)
+            R = sp.csr_matrix(reward)
+            if not np.all(np.isfinite(R.data)):
+                raise MDPValidationError("reward contains NaN or inf")
+            P = self._P if self.is_sparse else sp.csr_matrix(self._P)
+            return np.asarray(P.multiply(R).sum(axis=1)).reshape(S, A).astype(self.dtype)
         r = np.asarray(reward, dtype=self.dtype)
         if not np.all(np.isfinite(r)):
             raise MDPValidationError("reward contains NaN or inf")
@@ -241,7 +246,12 @@ class TabularMDP:
         kw = dict(transitions=self._P if self.is_sparse else self._dense, initial=self.initial,
                   horizon=self.horizon, discount=self.discount, n_actions=self.n_actions)
         kw.update(changes)
-        return TabularMDP(validate=False, **kw)
+        mdp = TabularMDP(validate=False, **kw)
+        if "initial" in changes:
+            init = mdp.initial
+            if not np.all(np.isfinite(init)) or (init < 0).any() or abs(init.sum() - 1.0) > 1e-8:
+                raise MDPValidationError("initial distribution must be non-negative and sum to 1")
+        return mdp
 
     def __repr__(self) -> str:
         kind = f"sparse nnz={self.nnz}" if self.is_sparse else "dense"
