@@ -211,7 +211,7 @@ def test_decomposability_dense_sparse_and_explicit_zeros():
     P = sp.csr_matrix((np.array([1.0, 0.0, 1.0]), np.array([1, 0, 0]), np.array([0, 2, 3])),
                       shape=(2, 2))
     cyc = TabularMDP(P, np.array([1.0, 0.0]), discount=0.9, n_actions=1)
-    assert cyc.nnz == 3
+    assert cyc.nnz == 2          # the explicit zero is dropped on construction
     assert not is_decomposable(cyc)
     # atol: tiny probabilities can be ignored
     T = np.zeros((2, 1, 2))
