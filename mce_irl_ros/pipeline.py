@@ -1,0 +1,542 @@
+"""From recorded transitions to a learned tabular reward, and its evaluation (no rclpy).
+
+The learner and executor nodes are thin shells around this module:
+
+1. :func:`build_demonstrations` turns arrays of transitions ``(state, action,
+   next_state, episode_id, step)`` -- from bags or a live topic -- into fixed-horizon
+   trajectories on the position grid (:class:`~mce_irl_ros.core.trajectories.Trajectories`).
+   The state is ``[x, y, ...]`` (only the position is discretised); the action is a
+   discrete index ``[a]`` or a continuous command ``[vx, vy]`` in ``[-1, 1]^2``, mapped to
+   the nearest of the 9 "king moves" of :data:`~mce_irl_ros.tasks.point_mass.ACTION_DIRECTIONS`.
+2. :func:`make_problem` discretises the task: the grid and ``T(s'|s,a)`` estimated by
+   simulating the MJCF model (:func:`~mce_irl_ros.tasks.grid.estimate_transitions`).
+3. :func:`learn_reward` runs MCE IRL (``algorithm="mce"``, :func:`~mce_irl_ros.core.mce_irl`)
+   or, for comparison, ME IRL (``"me"``, :func:`~mce_irl_ros.core.me_irl.me_irl`) with
+   one-hot state (default) or state-action features and returns a :class:`RewardModel`:
+   the reward on the grid plus everything needed to use it elsewhere (grid spec, action
+   count, discount, horizon, task name, algorithm, id, metadata).
+4. Evaluation helpers: :func:`evaluate_model` (EPIC distance to the true grid reward, and
+   the return under the true reward of the soft-optimal policy for the learned reward, on
+   the estimated MDP, normalised between a uniformly random policy and the expert) and
+   :func:`rollout_policy` (run a grid policy on the real physics, e.g. to make synthetic
+   demonstrations).
+
+The true reward is only ever used by the evaluation helpers, never for learning.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Callable, Dict, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .core.mce_irl import IRLResult, mce_irl
+from .core.mdp import TabularMDP
+from .core.occupancy import occupancy_measures
+from .core.me_irl import me_irl
+from .core.metrics import epic_distance, normalised_return, policy_return
+from .core.soft_vi import soft_value_iteration
+from .core.trajectories import Trajectories
+from .tasks.grid import (GridDiscretiser, TransitionEstimate, estimate_transitions,
+                         true_reward_on_grid)
+from .tasks.point_mass import ACTION_DIRECTIONS, PointMassRiskyTask, default_task
+
+__all__ = [
+    "ALGORITHMS", "FEATURES", "RewardModel", "Demonstrations", "Problem", "LearnResult",
+    "Evaluation", "check_algorithm", "action_indices", "build_demonstrations", "make_problem",
+    "problem_for_model", "state_features", "learn_reward", "soft_policy", "evaluate_model",
+    "rollout_policy", "new_reward_model_id",
+]
+
+#: ``algorithm`` parameter -> RewardModel.algorithm (the name in the message).
+ALGORITHMS: Dict[str, str] = {"mce": "mce_irl", "me": "me_irl"}
+#: Feature maps for the linear reward (one-hot): r(s) or r(s, a).
+FEATURES = ("state", "state_action")
+
+
+def check_algorithm(name: str) -> str:
+    """Canonical algorithm name for the ``algorithm`` parameter; ValueError if unknown."""
+    key = str(name).strip().lower()
+    if key in ALGORITHMS:
+        return key
+    for short, long in ALGORITHMS.items():
+        if key == long:
+            return short
+    raise ValueError(f"unknown IRL algorithm {name!r}: supported are {sorted(ALGORITHMS)} "
+                     "('mce' = maximum causal entropy IRL, 'me' = maximum entropy IRL, eq. 56)")
+
+
+# ----------------------------------------------------------------------------- reward model
+@dataclass
+class RewardModel:
+    """A learned tabular reward on a uniform position grid.
+
+    ``reward`` is ``(S,)`` (``r(s)``) or ``(S, A)`` (``r(s, a)``) with ``S = prod(grid_bins)``
+    in the flat cell order of :class:`~mce_irl_ros.tasks.grid.GridDiscretiser`
+    (``s = iy * nx + ix``). ``horizon`` 0 means infinite horizon. ``metadata`` is any
+    JSON-serialisable dict (hyperparameters, training statistics).
+    """
+
+    reward: np.ndarray
+    grid_low: np.ndarray
+    grid_high: np.ndarray
+    grid_bins: Tuple[int, ...]
+    num_actions: int
+    discount: float
+    horizon: int
+    task: str
+    algorithm: str
+    reward_model_id: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.reward = np.array(self.reward, dtype=np.float64)
+        self.grid_low = np.array(self.grid_low, dtype=np.float64).reshape(-1)
+        self.grid_high = np.array(self.grid_high, dtype=np.float64).reshape(-1)
+        bins = np.asarray(self.grid_bins).reshape(-1)
+        if bins.size == 0 or not np.all(np.isfinite(bins.astype(float))) or np.any(bins < 1) \
+                or np.any(bins != np.round(bins)):
+            raise ValueError(f"grid_bins must be positive integers, got {self.grid_bins!r}")
+        self.grid_bins = tuple(int(b) for b in bins)
+        if not (self.grid_low.shape == self.grid_high.shape == (len(self.grid_bins),)):
+            raise ValueError(f"grid_low {self.grid_low.shape}, grid_high {self.grid_high.shape} and "
+                             f"grid_bins ({len(self.grid_bins)},) must have the same length")
+        if not (np.all(np.isfinite(self.grid_low)) and np.all(np.isfinite(self.grid_high))
+                and np.all(self.grid_high > self.grid_low)):
+            raise ValueError(f"need finite grid_low < grid_high, got {self.grid_low} / {self.grid_high}")
+        if isinstance(self.num_actions, bool) or int(self.num_actions) != self.num_actions \
+                or self.num_actions < 1:
+            raise ValueError(f"num_actions must be a positive int, got {self.num_actions!r}")
+        self.num_actions = int(self.num_actions)
+        S, A = self.n_states, self.num_actions
+        if self.reward.shape not in ((S,), (S, A)):
+            raise ValueError(f"reward has shape {self.reward.shape}; expected ({S},) or ({S}, {A}) "
+                             f"for grid_bins {list(self.grid_bins)} and {A} actions")
+        if not np.all(np.isfinite(self.reward)):
+            raise ValueError("reward contains NaN or inf")
+        self.discount = float(self.discount)
+        if not 0.0 <= self.discount <= 1.0:
+            raise ValueError(f"discount must be in [0, 1], got {self.discount}")
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 0:
+            raise ValueError(f"horizon must be a non-negative int (0 = infinite), got {self.horizon!r}")
+        self.horizon = int(self.horizon)
+        if self.horizon == 0 and self.discount >= 1.0:
+            raise ValueError("an infinite-horizon (horizon=0) model needs discount < 1")
+        self.task, self.algorithm = str(self.task), str(self.algorithm)
+        self.reward_model_id = str(self.reward_model_id)
+        self.metadata = dict(self.metadata or {})
+        if not self.reward_model_id:
+            self.reward_model_id = new_reward_model_id(self)
+
+    @property
+    def n_states(self) -> int:
+        return int(np.prod(self.grid_bins))
+
+    @property
+    def state_only(self) -> bool:
+        return self.reward.ndim == 1
+
+    def reward_sa(self) -> np.ndarray:
+        """``(S, A)`` reward (a state reward broadcast over actions)."""
+        if self.state_only:
+            return np.broadcast_to(self.reward[:, None], (self.n_states, self.num_actions))
+        return self.reward
+
+    def discretiser(self) -> GridDiscretiser:
+        if len(self.grid_bins) != 2:
+            raise ValueError(f"the point-mass grid is 2-D; this model has a {len(self.grid_bins)}-D grid")
+        return GridDiscretiser(self.grid_low, self.grid_high, self.grid_bins)
+
+    def cells(self, states) -> np.ndarray:
+        """Cell indices of states ``(..., d >= 2)`` (the position is ``state[..., :2]``)."""
+        p = np.asarray(states, dtype=np.float64)
+        return self.discretiser().index(p[..., :2])
+
+    def reward_at(self, states, actions=None) -> np.ndarray:
+        """Learned reward at states ``(N, d)`` (and action indices ``(N,)`` for r(s, a))."""
+        s = self.cells(np.atleast_2d(states))
+        if self.state_only:
+            return self.reward[s]
+        if actions is None:
+            raise ValueError("this reward depends on the action: pass action indices")
+        a = np.asarray(actions, dtype=np.int64).reshape(-1)
+        if a.shape != s.shape or a.min(initial=0) < 0 or a.max(initial=0) >= self.num_actions:
+            raise ValueError(f"need {s.size} action indices in [0, {self.num_actions})")
+        return self.reward[s, a]
+
+    def grid_spec(self) -> dict:
+        return {"low": self.grid_low.tolist(), "high": self.grid_high.tolist(),
+                "bins": list(self.grid_bins)}
+
+    def same_layout(self, other: "RewardModel") -> bool:
+        return (self.grid_bins == other.grid_bins and self.num_actions == other.num_actions
+                and np.array_equal(self.grid_low, other.grid_low)
+                and np.array_equal(self.grid_high, other.grid_high))
+
+
+def new_reward_model_id(model: RewardModel) -> str:
+    """``<algorithm>-<UTC time>-<8 hex of a hash of the reward and grid>``."""
+    h = hashlib.sha256()
+    for arr in (model.reward, model.grid_low, model.grid_high, np.asarray(model.grid_bins)):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return f"{model.algorithm or 'reward'}-{stamp}-{h.hexdigest()[:8]}"
+
+
+# ----------------------------------------------------------------------------- demonstrations
+# Nearest king move of a continuous command: round each axis to {-1, 0, 1}.
+_DIRECTION_INDEX = {(int(dx), int(dy)): i for i, (dx, dy) in enumerate(ACTION_DIRECTIONS)}
+
+
+def action_indices(actions, n_actions: int = len(ACTION_DIRECTIONS)) -> np.ndarray:
+    """Discrete action index per transition, ``-1`` where the action is malformed.
+
+    ``actions`` is ``(N,)`` indices, ``(N, 1)`` indices as floats (the ``action=[float(a)]``
+    convention), ``(N, 2)`` continuous commands in ``[-1, 1]^2`` (clipped, then each axis
+    rounded to ``{-1, 0, 1}``: the nearest king move), or a ragged sequence of those rows.
+    """
+    if isinstance(actions, np.ndarray) and actions.dtype != object:
+        arr = actions.astype(np.float64)
+        if arr.ndim == 1:
+            arr = arr[:, None]
+        if arr.ndim != 2:
+            raise ValueError(f"actions must be (N,), (N, 1) or (N, 2), got shape {actions.shape}")
+        return _indices_fixed(arr, n_actions)
+    out = np.full(len(actions), -1, dtype=np.int64)
+    for i, a in enumerate(actions):
+        try:
+            row = np.asarray(a, dtype=np.float64).reshape(1, -1)
+        except (TypeError, ValueError):
+            continue
+        out[i] = _indices_fixed(row, n_actions)[0]
+    return out
+
+
+def _indices_fixed(arr: np.ndarray, n_actions: int) -> np.ndarray:
+    n, k = arr.shape
+    out = np.full(n, -1, dtype=np.int64)
+    finite = np.all(np.isfinite(arr), axis=1)
+    if k == 1:
+        v = arr[:, 0]
+        ok = finite & (v == np.round(np.where(finite, v, 0))) & (v >= 0) & (v < n_actions)
+        out[ok] = v[ok].astype(np.int64)
+    elif k == 2 and n_actions == len(ACTION_DIRECTIONS):
+        r = np.round(np.clip(np.where(finite[:, None], arr, 0.0), -1.0, 1.0)).astype(np.int64)
+        idx = np.array([_DIRECTION_INDEX[(int(x), int(y))] for x, y in r], dtype=np.int64)
+        out[finite] = idx[finite]
+    return out
+
+
+@dataclass
+class Demonstrations:
+    """Fixed-horizon expert trajectories on the grid and what was dropped to get them."""
+
+    trajectories: Trajectories         # states (n, H+1), actions (n, H)
+    episode_ids: np.ndarray            # (n,) the episode key of each trajectory
+    horizon: int
+    n_transitions: int                 # transitions given
+    n_malformed: int                   # transitions with bad state / action values
+    dropped_episodes: Dict[str, int]   # reason -> count
+    n_cut_to_horizon: int = 0          # episodes with steps >= H (those steps are ignored)
+
+    @property
+    def n(self) -> int:
+        return self.trajectories.n
+
+    def summary(self) -> str:
+        drop = ", ".join(f"{k}: {v}" for k, v in self.dropped_episodes.items() if v) or "none"
+        return (f"{self.n} episodes of {self.horizon} steps from {self.n_transitions} transitions "
+                f"({self.n_malformed} malformed; episodes dropped: {drop})")
+
+
+def build_demonstrations(states, actions, next_states, episode_ids, steps,
+                         discretiser: GridDiscretiser, horizon: int,
+                         n_actions: int = len(ACTION_DIRECTIONS)) -> Demonstrations:
+    """Group transitions by episode and discretise them into ``(n, H+1)`` / ``(n, H)`` trajectories.
+
+    An episode is used when it has every step ``0 .. H-1`` with well-formed values; steps
+    beyond ``H`` are ignored (counted in ``n_cut_to_horizon``), a repeated step keeps its
+    first occurrence. State ``t`` is the cell of ``state[t]``, the final state the cell of
+    ``next_state[H-1]``. ``episode_ids`` may be any integers (e.g. a key that combines the
+    bag, the topic and the episode id). Raises ValueError if no episode is usable.
+    """
+    horizon = int(horizon)
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    S = np.asarray(states, dtype=np.float64)
+    NS = np.asarray(next_states, dtype=np.float64)
+    ep = np.asarray(episode_ids).reshape(-1)
+    st = np.asarray(steps).reshape(-1)
+    N = ep.shape[0]
+    if N == 0:
+        raise ValueError("no transitions to learn from")
+    if S.ndim != 2 or NS.shape != S.shape or S.shape[0] != N or st.shape[0] != N or S.shape[1] < 2:
+        raise ValueError(f"states {S.shape} and next_states {NS.shape} must be (N, d>=2) with "
+                         f"N = {N} episode ids and steps ({st.shape[0]})")
+    a = action_indices(actions, n_actions)
+    if a.shape[0] != N:
+        raise ValueError(f"got {a.shape[0]} actions for {N} transitions")
+    good = (a >= 0) & np.all(np.isfinite(S[:, :2]), axis=1) & np.all(np.isfinite(NS[:, :2]), axis=1)
+    cells = np.where(good, discretiser.index(np.where(good[:, None], S[:, :2], 0.0)), -1)
+    next_cells = np.where(good, discretiser.index(np.where(good[:, None], NS[:, :2], 0.0)), -1)
+
+    dropped = {"incomplete": 0, "malformed": 0}
+    n_cut = 0
+    order = np.lexsort((np.arange(N), st, ep))          # by episode, then step, then arrival
+    bounds = np.flatnonzero(np.diff(ep[order])) + 1
+    traj_s, traj_a, ids = [], [], []
+    for idx in np.split(order, bounds):
+        steps_e = st[idx]
+        first = np.concatenate([[True], np.diff(steps_e) != 0])     # drop repeated steps
+        idx, steps_e = idx[first], steps_e[first]
+        n_cut += int(steps_e[-1] >= horizon)
+        keep = steps_e < horizon
+        idx, steps_e = idx[keep], steps_e[keep]
+        if steps_e.size != horizon or steps_e[0] != 0:
+            dropped["incomplete"] += 1
+            continue
+        if not np.all(good[idx]):
+            dropped["malformed"] += 1
+            continue
+        traj_s.append(np.concatenate([cells[idx], next_cells[idx[-1:]]]))
+        traj_a.append(a[idx])
+        ids.append(ep[idx[0]])
+    if not traj_s:
+        lengths = np.unique(np.bincount(np.unique(ep, return_inverse=True)[1]))
+        raise ValueError(f"no complete episode of {horizon} steps among {N} transitions in "
+                         f"{len(np.unique(ep))} episodes (episode lengths seen: {lengths.tolist()[:10]}; "
+                         f"dropped: {dropped}); set the horizon to the recorded episode length")
+    return Demonstrations(Trajectories(np.stack(traj_s), np.stack(traj_a)), np.asarray(ids), horizon,
+                          N, int((~good).sum()), dropped, n_cut)
+
+
+# ----------------------------------------------------------------------------- the tabular problem
+@dataclass
+class Problem:
+    """The task discretised: grid, estimated tabular MDP and its side information."""
+
+    task: PointMassRiskyTask
+    discretiser: GridDiscretiser
+    mdp: TabularMDP
+    estimate: TransitionEstimate
+    samples_per_pair: int
+    seed: Optional[int]
+
+    @property
+    def valid_states(self) -> np.ndarray:
+        """(S,) cells the mass can be in (not inside walls)."""
+        return ~self.estimate.blocked_cells
+
+
+def make_problem(task: Optional[PointMassRiskyTask] = None, *, bins: Sequence[int] = (12, 12),
+                 low: Optional[Sequence[float]] = None, high: Optional[Sequence[float]] = None,
+                 samples_per_pair: int = 32, seed: Optional[int] = 0,
+                 horizon: Optional[int] = None, discount: float = 1.0) -> Problem:
+    """Grid ``bins`` over ``[low, high]`` (default: the task's arena) and ``T`` estimated by
+    simulating ``samples_per_pair`` control steps per cell and action."""
+    task = default_task() if task is None else task
+    low = task.arena.low if low is None else low
+    high = task.arena.high if high is None else high
+    disc = GridDiscretiser(low, high, tuple(int(b) for b in np.broadcast_to(np.asarray(bins), (2,))))
+    mdp, info = estimate_transitions(task, disc, samples_per_pair=int(samples_per_pair), seed=seed,
+                                     horizon=horizon, discount=discount, return_info=True)
+    return Problem(task, disc, mdp, info, int(samples_per_pair), seed)
+
+
+def problem_for_model(model: RewardModel, task: Optional[PointMassRiskyTask] = None, *,
+                      samples_per_pair: int = 32, seed: Optional[int] = 0) -> Problem:
+    """The problem a reward model lives on (its grid, horizon and discount) for ``task``."""
+    task = default_task() if task is None else task
+    if model.task and model.task != task.name:
+        raise ValueError(f"reward model is for task {model.task!r}, not {task.name!r}")
+    if model.num_actions != task.n_actions:
+        raise ValueError(f"reward model has {model.num_actions} actions; task {task.name!r} has "
+                         f"{task.n_actions}")
+    if len(model.grid_bins) != 2:
+        raise ValueError(f"reward model grid must be 2-D (x, y), got bins {list(model.grid_bins)}")
+    return make_problem(task, bins=model.grid_bins, low=model.grid_low, high=model.grid_high,
+                        samples_per_pair=samples_per_pair, seed=seed,
+                        horizon=model.horizon or None, discount=model.discount)
+
+
+def state_features(n_states: int, n_actions: int, kind: str = "state") -> np.ndarray:
+    """One-hot features: ``(S, S)`` for r(s) (``"state"``) or ``(S, A, S*A)`` for r(s, a)."""
+    if kind == "state":
+        return np.eye(n_states)
+    if kind == "state_action":
+        return np.eye(n_states * n_actions).reshape(n_states, n_actions, n_states * n_actions)
+    raise ValueError(f"features must be one of {FEATURES}, got {kind!r}")
+
+
+@dataclass
+class LearnResult:
+    model: RewardModel
+    irl: IRLResult
+    seconds: float
+
+
+def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "mce",
+                 features: str = "state", method: Optional[str] = None,
+                 max_iter: Optional[int] = None, gap_tol: float = 1e-3, l2: float = 1e-2,
+                 initial: str = "empirical",
+                 callback: Optional[Callable[[int, np.ndarray, dict], None]] = None,
+                 metadata: Optional[dict] = None) -> LearnResult:
+    """Learn a reward from ``demos`` on ``problem`` and wrap it as a :class:`RewardModel`.
+
+    ``algorithm``: ``"mce"`` (default method Newton) or ``"me"`` (L-BFGS; the naive
+    eq. 56 model on stochastic dynamics). ``initial``: ``"empirical"`` uses the start-cell
+    distribution of the demonstrations (what the expert statistics are conditioned on),
+    ``"task"`` the task's. ``callback(iteration, theta, history)`` is called after every
+    outer iteration (history has ``feature_gap``, ``log_likelihood``, ...). ``l2`` is the
+    ridge penalty of the MAP estimate (see :func:`~mce_irl_ros.core.mce_irl`): with one-hot
+    features and tens of demonstrations the unpenalised MLE sends the reward of rarely
+    visited cells to large magnitudes (EPIC on the expert's cells 0.66 vs 0.12 with
+    ``l2=1e-2``, 50 demonstrations, equal returns) and needs ~10x more iterations.
+    """
+    algo = check_algorithm(algorithm)
+    mdp = problem.mdp
+    if mdp.horizon != demos.horizon:
+        mdp = mdp.with_(horizon=demos.horizon)
+    if initial == "empirical":
+        d0 = np.bincount(demos.trajectories.states[:, 0], minlength=mdp.n_states).astype(float)
+        mdp = mdp.with_(initial=d0 / d0.sum())
+    elif initial != "task":
+        raise ValueError(f"initial must be 'empirical' or 'task', got {initial!r}")
+    phi = state_features(mdp.n_states, mdp.n_actions, features)
+    t0 = time.perf_counter()
+    if algo == "mce":
+        res = mce_irl(mdp, phi, demos.trajectories, method=method or "newton", max_iter=max_iter,
+                      gap_tol=gap_tol, l2=l2, callback=callback)
+    else:
+        res = me_irl(mdp, phi, demos.trajectories, method=method or "lbfgs", max_iter=max_iter,
+                     gap_tol=gap_tol, l2=l2, callback=callback)
+    seconds = time.perf_counter() - t0
+    reward = res.reward
+    meta = {
+        "features": features, "method": method or ("newton" if algo == "mce" else "lbfgs"),
+        "gap_tol": gap_tol, "l2": l2, "max_iter": max_iter, "initial": initial,
+        "converged": bool(res.converged), "iterations": int(res.iterations), "message": res.message,
+        "feature_gap": float(res.feature_gap), "learn_seconds": round(seconds, 4),
+        "n_demonstrations": demos.n, "n_transitions": demos.n_transitions,
+        "n_malformed": demos.n_malformed, "dropped_episodes": dict(demos.dropped_episodes),
+        "samples_per_pair": problem.samples_per_pair, "transition_seed": problem.seed,
+        "task_episode_length": problem.task.episode_length,
+    }
+    meta.update(metadata or {})
+    model = RewardModel(
+        reward=reward, grid_low=problem.discretiser.low, grid_high=problem.discretiser.high,
+        grid_bins=problem.discretiser.bins, num_actions=mdp.n_actions, discount=mdp.discount,
+        horizon=mdp.horizon or 0, task=problem.task.name, algorithm=ALGORITHMS[algo],
+        metadata=json.loads(json.dumps(meta, default=_json_default)))
+    return LearnResult(model, res, seconds)
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+# ----------------------------------------------------------------------------- evaluation / planning
+def _check_model_on(model: RewardModel, problem: Problem) -> None:
+    d = problem.discretiser
+    if (tuple(model.grid_bins) != tuple(d.bins) or not np.allclose(model.grid_low, d.low)
+            or not np.allclose(model.grid_high, d.high) or model.num_actions != problem.mdp.n_actions):
+        raise ValueError(f"reward model grid {model.grid_spec()} with {model.num_actions} actions does "
+                         f"not match the problem's {d.spec()} with {problem.mdp.n_actions} actions")
+
+
+def soft_policy(model: RewardModel, mdp: TabularMDP) -> np.ndarray:
+    """Soft-optimal (MCE) policy for the model's reward on ``mdp``: ``(H, S, A)`` or ``(S, A)``."""
+    if model.horizon and mdp.horizon != model.horizon:
+        mdp = mdp.with_(horizon=model.horizon)
+    return soft_value_iteration(mdp, model.reward).policy
+
+
+@dataclass
+class Evaluation:
+    """Learned reward vs. the truth on the estimated MDP (see :func:`evaluate_model`)."""
+
+    epic_expert: float          # EPIC distance to the true grid reward, expert-visited cells
+    epic_uniform: float         # EPIC distance, uniform over every cell the mass can occupy
+    learned_return: float       # true return of the soft-optimal policy for the learned reward
+    expert_return: float        # true return of the expert policy
+    random_return: float        # true return of the uniform policy
+    normalised_return: float    # (learned - random) / (expert - random)
+
+    def as_dict(self) -> dict:
+        return {k: float(v) for k, v in self.__dict__.items()}
+
+
+def evaluate_model(model: RewardModel, problem: Problem, expert_policy: Optional[np.ndarray] = None,
+                   *, true_reward: Optional[np.ndarray] = None) -> Evaluation:
+    """Compare a learned model with the true reward (evaluation only).
+
+    ``expert_policy`` (``(H, S, A)`` or ``(S, A)``) defaults to the soft-optimal policy for
+    the true reward. Returns are exact expectations on the estimated MDP (from the task's
+    start distribution). EPIC (with the model's discount) is given for two coverage
+    distributions over states: the expert's state occupancy (where demonstrations say
+    something about the reward) and uniform over the cells the mass can occupy (cells the
+    expert never visits, e.g. the pit it avoids, have unidentifiable rewards and push this
+    one towards 0.7, the value for unrelated rewards).
+    """
+    _check_model_on(model, problem)
+    mdp = problem.mdp
+    if model.horizon and mdp.horizon != model.horizon:
+        mdp = mdp.with_(horizon=model.horizon)
+    r_true = (true_reward_on_grid(problem.task, problem.discretiser) if true_reward is None
+              else np.asarray(true_reward, dtype=np.float64))
+    if expert_policy is None:
+        expert_policy = soft_value_iteration(mdp, r_true).policy
+    expert_pi = np.asarray(expert_policy, dtype=np.float64)
+    if mdp.horizon and expert_pi.ndim == 2:
+        expert_pi = np.broadcast_to(expert_pi, (mdp.horizon,) + expert_pi.shape)
+    visits = occupancy_measures(mdp, expert_pi).discounted
+    valid = problem.valid_states.astype(np.float64)
+    epic = [epic_distance(model.reward, r_true, mdp, coverage_states=w / w.sum(),
+                          discount=model.discount) for w in (visits, valid)]
+    learned = policy_return(mdp, soft_policy(model, mdp), r_true)
+    expert = policy_return(mdp, expert_pi, r_true)
+    uniform = np.full((mdp.n_states, mdp.n_actions), 1.0 / mdp.n_actions)
+    rand = policy_return(mdp, uniform, r_true)
+    return Evaluation(float(epic[0]), float(epic[1]), float(learned), float(expert), float(rand),
+                      float(normalised_return(learned, rand, expert)))
+
+
+def rollout_policy(task: PointMassRiskyTask, discretiser: GridDiscretiser, policy: np.ndarray,
+                   n_episodes: int, seed: int = 0, *, first_episode_id: int = 0) -> dict:
+    """Run a grid policy ``(H, S, A)`` or ``(S, A)`` on the real physics for ``n_episodes``.
+
+    At each step the action is drawn from ``policy[t, cell(position)]``. Returns transition
+    arrays ``state`` (N, 4), ``action`` (N, 1) (the index as a float, the ``action=[a]``
+    convention), ``next_state`` (N, 4), ``episode_id`` (N,), ``step`` (N,), the true
+    ``reward`` (N,) (evaluation only) and ``returns`` (n_episodes,).
+    """
+    pi = np.asarray(policy, dtype=np.float64)
+    H = task.episode_length
+    rng = np.random.default_rng(seed)
+    out = {k: [] for k in ("state", "action", "next_state", "episode_id", "step", "reward")}
+    returns = np.zeros(n_episodes)
+    for e in range(n_episodes):
+        obs = task.reset(int(rng.integers(2 ** 63)))
+        for t in range(H):
+            p = pi[min(t, pi.shape[0] - 1)] if pi.ndim == 3 else pi
+            s = int(discretiser.index(obs[:2]))
+            a = int(rng.choice(p.shape[1], p=p[s] / p[s].sum()))
+            nxt, r, _ = task.step(a)
+            for k, v in (("state", obs), ("action", [float(a)]), ("next_state", nxt),
+                         ("episode_id", first_episode_id + e), ("step", t), ("reward", r)):
+                out[k].append(v)
+            returns[e] += r
+            obs = nxt
+    arrays = {k: np.asarray(v) for k, v in out.items()}
+    arrays["episode_id"] = arrays["episode_id"].astype(np.int64)
+    arrays["step"] = arrays["step"].astype(np.int64)
+    arrays["returns"] = returns
+    return arrays
