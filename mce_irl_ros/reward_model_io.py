@@ -1,0 +1,236 @@
+"""Save and load :class:`~mce_irl_ros.pipeline.RewardModel` files (safetensors + JSON, no pickle).
+
+File layout (a plain `safetensors <https://github.com/huggingface/safetensors>`_ file):
+
+* tensors ``reward`` (float64, ``(S,)`` or ``(S, A)``), ``grid_low`` / ``grid_high``
+  (float64, ``(d,)``) and ``grid_bins`` (int64, ``(d,)``);
+* string metadata ``format = "mce_irl_ros/reward_model"``, ``format_version``, and
+  ``model``: a JSON object with ``reward_model_id``, ``algorithm``, ``task``,
+  ``num_actions``, ``discount``, ``horizon`` and ``metadata`` (free-form JSON).
+
+Loading never unpickles or evaluates anything. Files are read whole after a size check
+(``max_bytes``); the safetensors header is parsed here with explicit limits before the
+tensors are handed to ``safetensors.numpy.load``, and every problem -- a pickle or
+``torch.save`` file, a truncated file, a foreign safetensors file, wrong dtypes or shapes --
+raises :class:`RewardModelFileError` naming the file and what is wrong.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import tempfile
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+
+from .pipeline import RewardModel
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "MAX_FILE_BYTES", "RewardModelFileError",
+           "save_reward_model", "load_reward_model", "reward_model_to_bytes",
+           "reward_model_from_bytes"]
+
+FORMAT = "mce_irl_ros/reward_model"
+FORMAT_VERSION = 1
+#: Default cap on the file size (a 12x12 grid reward is ~1.5 KiB; 1e6 cells x 9 actions ~72 MiB).
+MAX_FILE_BYTES = 128 * 1024 * 1024
+MAX_HEADER_BYTES = 1024 * 1024
+MAX_METADATA_BYTES = 256 * 1024
+
+_TENSORS = {"reward": ("F64", "F32"), "grid_low": ("F64",), "grid_high": ("F64",),
+            "grid_bins": ("I64", "U32", "I32")}
+
+
+class RewardModelFileError(ValueError):
+    """A reward model file is missing, too large, truncated, not ours, or inconsistent."""
+
+
+PathLike = Union[str, os.PathLike]
+
+
+# ----------------------------------------------------------------------------- save
+def reward_model_to_bytes(model: RewardModel) -> bytes:
+    """The safetensors bytes of ``model``."""
+    from safetensors.numpy import save
+
+    info = {
+        "reward_model_id": model.reward_model_id, "algorithm": model.algorithm,
+        "task": model.task, "num_actions": model.num_actions, "discount": model.discount,
+        "horizon": model.horizon, "metadata": model.metadata,
+    }
+    try:
+        text = json.dumps(info, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"reward model metadata is not plain JSON: {exc}") from exc
+    if len(text.encode()) > MAX_METADATA_BYTES:
+        raise ValueError(f"reward model metadata is {len(text)} bytes of JSON, over "
+                         f"{MAX_METADATA_BYTES}")
+    tensors = {
+        "reward": np.ascontiguousarray(model.reward, dtype=np.float64),
+        "grid_low": np.ascontiguousarray(model.grid_low, dtype=np.float64),
+        "grid_high": np.ascontiguousarray(model.grid_high, dtype=np.float64),
+        "grid_bins": np.asarray(model.grid_bins, dtype=np.int64),
+    }
+    return save(tensors, metadata={"format": FORMAT, "format_version": str(FORMAT_VERSION),
+                                   "model": text})
+
+
+def save_reward_model(model: RewardModel, path: PathLike) -> Path:
+    """Write ``model`` to ``path`` atomically (temporary file + rename); returns the path."""
+    path = Path(path)
+    data = reward_model_to_bytes(model)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+# ----------------------------------------------------------------------------- load
+def load_reward_model(path: PathLike, *, max_bytes: int = MAX_FILE_BYTES) -> RewardModel:
+    """Read a reward model file written by :func:`save_reward_model`."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise RewardModelFileError(f"reward model file not found: {str(path)!r}") from None
+    except OSError as exc:
+        raise RewardModelFileError(f"cannot access reward model file {str(path)!r}: {exc}") from None
+    if not path.is_file():
+        raise RewardModelFileError(f"{str(path)!r} is not a regular file")
+    if st.st_size > max_bytes:
+        raise RewardModelFileError(f"{str(path)!r} is {st.st_size} bytes, over the limit of "
+                                   f"{max_bytes} bytes for a reward model file")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise RewardModelFileError(f"cannot read reward model file {str(path)!r}: {exc}") from None
+    if len(data) > max_bytes:
+        raise RewardModelFileError(f"{str(path)!r} grew beyond {max_bytes} bytes while reading")
+    return reward_model_from_bytes(data, source=str(path))
+
+
+def _sniff_foreign(data: bytes) -> str:
+    """What a non-safetensors file looks like (``""`` if it may be safetensors)."""
+    if len(data) >= 9 and data[8:9] == b"{":
+        # safetensors: u64 header length, then a JSON object. The length's low byte may be
+        # 0x80 followed by 2..5, which would otherwise look like a pickle protocol marker.
+        return ""
+    if data[:1] == b"\x80" and len(data) > 1 and 2 <= data[1] <= 5:
+        return ("a Python pickle (refusing to load it: unpickling can run arbitrary code); "
+                "reward models are safetensors files written by save_reward_model")
+    if data[:4] == b"PK\x03\x04":
+        return "a zip archive (e.g. torch.save output, which contains pickles); refusing to load it"
+    if data[:6] == b"\x93NUMPY":
+        return "a NumPy .npy file, not a reward model"
+    return ""
+
+
+def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardModel:
+    """Parse and validate reward model bytes; ``source`` names them in errors."""
+    def fail(msg: str):
+        raise RewardModelFileError(f"{source}: {msg}")
+
+    foreign = _sniff_foreign(data)
+    if foreign:
+        fail(f"is {foreign}")
+    if len(data) < 8:
+        fail(f"is only {len(data)} bytes: truncated or not a safetensors reward model file")
+    (n,) = struct.unpack("<Q", data[:8])
+    if n > MAX_HEADER_BYTES:
+        fail(f"is not a safetensors reward model (header length {n} is over {MAX_HEADER_BYTES})")
+    if 8 + n > len(data):
+        fail(f"truncated: the safetensors header says {n} bytes but the file has "
+             f"{len(data) - 8} after the length prefix")
+    if n < 2 or data[8:9] != b"{":
+        fail("is not a safetensors file (its header is not a JSON object); "
+             "reward models are written by save_reward_model")
+    try:
+        header = json.loads(data[8:8 + n].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        fail(f"safetensors header is not valid JSON: {exc}")
+    if not isinstance(header, dict):
+        fail("safetensors header is not a JSON object")
+    meta = header.get("__metadata__")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        fail(f"is a safetensors file but not an mce_irl_ros reward model (metadata format "
+             f"{(meta or {}).get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT!r})")
+    if meta.get("format_version") != str(FORMAT_VERSION):
+        fail(f"reward model format version {meta.get('format_version')!r} is not supported "
+             f"(this code reads version {FORMAT_VERSION})")
+
+    # Tensors: names, dtypes, ranks, and that the data section is complete.
+    names = sorted(k for k in header if k != "__metadata__")
+    if names != sorted(_TENSORS):
+        fail(f"has tensors {names}, expected {sorted(_TENSORS)}")
+    end = 0
+    for name, allowed in _TENSORS.items():
+        t = header[name]
+        if not isinstance(t, dict) or t.get("dtype") not in allowed:
+            fail(f"tensor {name!r} has dtype {t.get('dtype') if isinstance(t, dict) else t!r}, "
+                 f"expected one of {list(allowed)}")
+        shape, offs = t.get("shape"), t.get("data_offsets")
+        if (not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0 for d in shape)
+                or not isinstance(offs, list) or len(offs) != 2
+                or not all(isinstance(o, int) for o in offs)):
+            fail(f"tensor {name!r} has a malformed shape {shape!r} or data_offsets {offs!r}")
+        end = max(end, offs[1])
+    have = len(data) - 8 - n
+    if have < end:
+        fail(f"truncated: the header declares {end} bytes of tensor data but only {have} are present")
+    from safetensors import SafetensorError
+    from safetensors.numpy import load
+    try:
+        tensors = load(data)
+    except SafetensorError as exc:
+        fail(f"invalid safetensors data: {exc}")
+
+    text = meta.get("model")
+    if not isinstance(text, str) or len(text) > MAX_METADATA_BYTES:
+        fail(f"model metadata must be a JSON string of at most {MAX_METADATA_BYTES} bytes")
+    try:
+        info = json.loads(text)
+    except json.JSONDecodeError as exc:
+        fail(f"model metadata is not valid JSON: {exc}")
+    keys = {"reward_model_id": str, "algorithm": str, "task": str, "num_actions": int,
+            "discount": (int, float), "horizon": int, "metadata": dict}
+    if not isinstance(info, dict):
+        fail("model metadata is not a JSON object")
+    for k, typ in keys.items():
+        if k not in info:
+            fail(f"model metadata lacks {k!r}")
+        v = info[k]
+        if not isinstance(v, typ) or isinstance(v, bool):
+            fail(f"model metadata {k!r} = {v!r} has the wrong type (expected {typ})")
+    if not math.isfinite(float(info["discount"])):
+        fail(f"discount {info['discount']!r} is not finite")
+    for name in ("grid_low", "grid_high", "grid_bins"):
+        if tensors[name].ndim != 1:
+            fail(f"tensor {name!r} must be 1-D, got shape {list(tensors[name].shape)}")
+    if tensors["reward"].ndim not in (1, 2):
+        fail(f"tensor 'reward' must be (S,) or (S, A), got shape {list(tensors['reward'].shape)}")
+    bins = tensors["grid_bins"]
+    if bins.size and (bins.min() < 1 or float(np.prod(bins.astype(np.float64))) > 1e9):
+        fail(f"grid_bins {bins.tolist()} must be positive with at most 1e9 cells")
+    try:
+        return RewardModel(
+            reward=tensors["reward"].astype(np.float64), grid_low=tensors["grid_low"],
+            grid_high=tensors["grid_high"], grid_bins=tuple(int(b) for b in bins),
+            num_actions=info["num_actions"], discount=float(info["discount"]),
+            horizon=info["horizon"], task=info["task"], algorithm=info["algorithm"],
+            reward_model_id=info["reward_model_id"], metadata=info["metadata"])
+    except ValueError as exc:
+        fail(f"inconsistent reward model: {exc}")
