@@ -1,0 +1,907 @@
+"""Tests for mce_irl_ros.bag: rosbag2-layout MCAP bags (write, read, info, repair)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import warnings
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+from mce_irl_ros import bag  # noqa: E402
+from mce_irl_ros.bag import (  # noqa: E402
+    BagCorruptError,
+    BagError,
+    BagExistsError,
+    BagFileMissingError,
+    BagFormatError,
+    BagMetadataError,
+    BagNotFoundError,
+    BagReader,
+    BagTruncatedError,
+    BagWarning,
+    BagWriter,
+    MessageTooLargeError,
+    UnknownMessageTypeError,
+)
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+try:
+    from mce_irl_interfaces.msg import EpisodeEvent, Transition
+
+    HAVE_IFACES = True
+except ImportError:  # pragma: no cover - the package is built into the venv
+    HAVE_IFACES = False
+
+needs_ifaces = pytest.mark.skipif(
+    not HAVE_IFACES,
+    reason="mce_irl_interfaces is not importable "
+           "(build msg_specs/mce_irl_interfaces into the venv)",
+)
+
+T0 = 1_700_000_000_000_000_000
+REPO = Path(__file__).resolve().parents[1]
+
+
+def js(i: int) -> JointState:
+    m = JointState()
+    m.header.stamp.sec = i
+    m.header.frame_id = "base"
+    m.name = [f"j{i}", "k"]
+    m.position = [float(i), -1.5]
+    m.velocity = [0.25 * i]
+    return m
+
+
+def write_js_bag(path: Path, n: int, **kw) -> Path:
+    with BagWriter(path, **kw) as w:
+        w.add_topic("/joint_states", JointState)
+        for i in range(n):
+            w.write("/joint_states", js(i), T0 + i * 1000)
+    return path
+
+
+def mcap_file(bagdir: Path, idx: int = 0) -> Path:
+    return bagdir / f"{bagdir.name}_{idx}.mcap"
+
+
+def chunk_indexes(path: Path):
+    """Chunk layout from the independent `mcap` library (sorted by offset)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    return sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+
+
+def load_meta(bagdir: Path) -> dict:
+    return yaml.safe_load((bagdir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def positions(reader: BagReader, topic: str = "/joint_states") -> list[int]:
+    return [int(m.msg.position[0]) for m in reader.messages([topic])]
+
+
+# --------------------------------------------------------------------------- round trip
+
+
+def test_round_trip_equal_and_log_time_order(tmp_path):
+    p = tmp_path / "rt"
+    n = 300
+    with BagWriter(p) as w:
+        w.add_topic("/joint_states", JointState)
+        w.add_topic("/chatter", "std_msgs/msg/String")
+        # written out of log-time order on purpose: the reader sorts
+        order = list(range(n))[::2] + list(range(n))[1::2]
+        for i in order:
+            w.write("/joint_states", js(i), T0 + i * 1000)
+        for i in range(10):
+            w.write("/chatter", String(data=f"s{i}"), T0 + i * 30_000 + 1)
+    with BagReader(p) as r:
+        got = list(r.messages())
+        assert r.complete
+        assert r.message_count == n + 10
+    times = [m.log_time_ns for m in got]
+    assert times == sorted(times)
+    jsm = [m for m in got if m.topic == "/joint_states"]
+    assert [m.msg for m in jsm] == [js(i) for i in range(n)]
+    assert all(m.msgtype == "sensor_msgs/msg/JointState" for m in jsm)
+    assert [m.msg.data for m in got if m.topic == "/chatter"] == [f"s{i}" for i in range(10)]
+
+
+def test_raw_bytes_topic_and_time_filters(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    p = tmp_path / "raw"
+    payloads = [serialize_message(String(data="x" * i)) for i in range(50)]
+    with BagWriter(p) as w:
+        w.add_topic("/a", String)
+        w.add_topic("/b", String)
+        for i, d in enumerate(payloads):
+            w.write("/a" if i % 2 == 0 else "/b", d, T0 + i)
+    with BagReader(p) as r:
+        raw = list(r)
+        assert [x.data for x in raw] == payloads
+        assert all(isinstance(x.data, bytes) for x in raw)
+        topic, msgtype, t, data = raw[0]
+        assert (topic, msgtype, t) == ("/a", "std_msgs/msg/String", T0)
+        assert [x.log_time_ns - T0 for x in r.raw_messages(["/b"])] == list(range(1, 50, 2))
+        assert [x.log_time_ns - T0 for x in r.raw_messages(start_ns=T0 + 10, end_ns=T0 + 13)] \
+            == [10, 11, 12]
+        assert [x.log_time_ns for x in r.raw_messages("/a")][:2] == [T0, T0 + 2]
+
+
+def test_zstd_and_lz4_chunks_round_trip(tmp_path):
+    for comp in ("zstd", "lz4"):
+        p = write_js_bag(tmp_path / comp, 400, compression=comp, chunk_size=8 * 1024)
+        with BagReader(p) as r:
+            assert positions(r) == list(range(400))
+
+
+# --------------------------------------------------------------------------- metadata / schema
+
+
+def test_metadata_fields_and_counts(tmp_path):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    p = tmp_path / "meta"
+    qos = QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    w = BagWriter(p, custom_data={"task": "grid"})
+    w.add_topic("/joint_states", JointState, qos=qos)
+    w.add_topic("/chatter", String)
+    # metadata exists from the start, marked incomplete
+    m0 = load_meta(p)
+    assert m0["message_count"] == 0
+    assert m0["custom_data"][bag.STATUS_KEY] == "incomplete"
+    assert m0["relative_file_paths"] == ["meta_0.mcap"]
+    for i in range(25):
+        w.write("/joint_states", js(i), T0 + i * 10)
+    for i in range(5):
+        w.write("/chatter", String(data="hi"), T0 + 1000 + i)
+    w.close()
+
+    m = load_meta(p)
+    assert m["version"] == 9
+    assert m["storage_identifier"] == "mcap"
+    assert m["relative_file_paths"] == ["meta_0.mcap"]
+    assert m["message_count"] == 30
+    assert m["starting_time"]["nanoseconds_since_epoch"] == T0
+    assert m["duration"]["nanoseconds"] == 1004
+    assert m["compression_format"] == "" and m["compression_mode"] == ""
+    assert m["ros_distro"] == "jazzy"
+    assert m["custom_data"] == {bag.STATUS_KEY: "complete", bag.WRITER_KEY: "mce_irl_ros.bag",
+                                "task": "grid"}
+    topics = {t["topic_metadata"]["name"]: t for t in m["topics_with_message_count"]}
+    assert topics["/joint_states"]["message_count"] == 25
+    assert topics["/chatter"]["message_count"] == 5
+    tm = topics["/joint_states"]["topic_metadata"]
+    assert tm["type"] == "sensor_msgs/msg/JointState"
+    assert tm["serialization_format"] == "cdr"
+    assert tm["type_description_hash"].startswith("RIHS01_")
+    assert tm["type_description_hash"] == bag.type_description_hash(JointState)
+    (q,) = tm["offered_qos_profiles"]
+    assert q["reliability"] == "best_effort" and q["durability"] == "transient_local"
+    assert q["history"] == "keep_last" and q["depth"] == 7
+    assert set(q) == {"history", "depth", "reliability", "durability", "deadline", "lifespan",
+                      "liveliness", "liveliness_lease_duration",
+                      "avoid_ros_namespace_conventions"}
+    (f,) = m["files"]
+    assert f == {"path": "meta_0.mcap", "starting_time": {"nanoseconds_since_epoch": T0},
+                 "duration": {"nanoseconds": 1004}, "message_count": 30}
+
+
+def test_periodic_metadata_while_recording(tmp_path):
+    p = tmp_path / "periodic"
+    w = BagWriter(p, flush_interval_s=0.01)
+    w.add_topic("/joint_states", JointState)
+    for i in range(20):
+        w.write("/joint_states", js(i), T0 + i)
+        time.sleep(0.002)
+    m = load_meta(p)
+    assert m["custom_data"][bag.STATUS_KEY] == "incomplete"
+    assert 0 < m["message_count"] <= 20
+    # explicit flush: everything written so far is on disk and counted
+    w.flush()
+    assert load_meta(p)["message_count"] == 20
+    w.close()
+    assert load_meta(p)["custom_data"][bag.STATUS_KEY] == "complete"
+
+
+def test_mcap_schema_channel_profile(tmp_path):
+    from mcap.reader import make_reader
+
+    p = write_js_bag(tmp_path / "schema", 3)
+    with open(mcap_file(p), "rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    assert header.profile == "ros2"
+    (schema,) = summary.schemas.values()
+    assert schema.name == "sensor_msgs/msg/JointState"
+    assert schema.encoding == "ros2msg"
+    text = schema.data.decode()
+    sep = "=" * 80
+    assert f"\n{sep}\nMSG: std_msgs/Header\n" in text
+    assert f"\n{sep}\nMSG: builtin_interfaces/Time\n" in text
+    assert text.startswith((Path(sys.prefix) / "share/sensor_msgs/msg/JointState.msg")
+                           .read_text().rstrip("\n"))
+    (ch,) = summary.channels.values()
+    assert ch.message_encoding == "cdr" and ch.topic == "/joint_states"
+    qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+    assert qos[0]["reliability"] == "reliable"
+    assert ch.metadata["topic_type_hash"] == bag.type_description_hash(JointState)
+    assert summary.statistics.message_count == 3
+
+
+def test_message_definition_errors():
+    with pytest.raises(bag.MessageDefinitionError, match="no_such_pkg/msg/Foo.msg"):
+        bag.message_definition("no_such_pkg/msg/Foo")
+    with pytest.raises(ValueError):
+        bag.normalize_type("not a type")
+    assert bag.normalize_type("std_msgs/String") == "std_msgs/msg/String"
+    assert bag.normalize_type(JointState) == "sensor_msgs/msg/JointState"
+
+
+# --------------------------------------------------------------------------- exact CDR length
+
+_floats = st.lists(st.floats(allow_nan=False, width=64), max_size=5)
+_names = st.lists(st.text(alphabet="abcxyz_", max_size=9), max_size=4)
+
+
+@settings(max_examples=150, deadline=None)
+@given(names=_names, pos=_floats, vel=_floats, eff=_floats,
+       frame=st.text(alphabet="abc/", max_size=11), sec=st.integers(0, 2**31 - 1))
+def test_trimmed_cdr_matches_rosbags_for_joint_state(names, pos, vel, eff, frame, sec):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    m = JointState(name=names, position=pos, velocity=vel, effort=eff)
+    m.header.frame_id = frame
+    m.header.stamp.sec = sec
+    raw = serialize_message(m)
+    trimmed = bag._cdr_trimmer(JointState)(raw)
+    assert raw.startswith(trimmed) and len(raw) - len(trimmed) <= 16
+    assert deserialize_message(trimmed, JointState) == m
+    dec = ts.deserialize_cdr(trimmed, "sensor_msgs/msg/JointState")  # strict about the length
+    assert list(dec.name) == names and list(dec.effort) == eff and dec.header.frame_id == frame
+    ref = ts.serialize_cdr(dec, "sensor_msgs/msg/JointState")
+    assert len(ref) - 3 <= len(trimmed) <= len(ref)
+
+
+def test_trimmed_cdr_other_shapes():
+    from geometry_msgs.msg import Pose, PoseArray
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import Bool, Empty, Float64MultiArray, MultiArrayDimension
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    fma = Float64MultiArray(data=[1.0, 2.0])
+    fma.layout.dim = [MultiArrayDimension(label="x", size=2, stride=2)]
+    samples = [Imu(), Bool(data=True), Empty(), fma,
+               PoseArray(poses=[Pose(), Pose()]), String(data="abc")]
+    if HAVE_IFACES:
+        samples += [Transition(state=[], action=[1.0], next_state=[], done=True),
+                    EpisodeEvent(event=1, episode_id=3)]
+    for m in samples:
+        cls = type(m)
+        trim = bag._cdr_trimmer(cls)
+        assert trim is not None, cls
+        data = trim(serialize_message(m))
+        assert deserialize_message(data, cls) == m
+        typ = bag.normalize_type(cls)
+        if typ.startswith("mce_irl_interfaces/"):
+            ts.register(get_types_from_msg(bag.message_definition(cls), typ))
+        ts.deserialize_cdr(data, typ)  # raises on a length mismatch
+
+
+# --------------------------------------------------------------------------- independent readers
+
+
+def test_rosbags_anyreader_decodes_from_embedded_schema(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    p = write_js_bag(tmp_path / "rosbags", 120, chunk_size=4096)
+    with AnyReader([p]) as r:
+        assert {c.topic: c.msgtype for c in r.connections} == \
+            {"/joint_states": "sensor_msgs/msg/JointState"}
+        got = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages()]
+        assert r.message_count == 120
+    assert [float(m.position[0]) for m in got] == [float(i) for i in range(120)]
+    assert got[5].name == ["j5", "k"] and got[5].header.stamp.sec == 5
+
+
+def test_mcap_ros2_decoder_reads_it(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    p = write_js_bag(tmp_path / "mcapros2", 50)
+    with open(mcap_file(p), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        got = [(ch.topic, m.log_time, d) for _, ch, m, d in reader.iter_decoded_messages()]
+    assert [t for _, t, _ in got] == [T0 + i * 1000 for i in range(50)]
+    assert [list(d.position) for _, _, d in got] == [[float(i), -1.5] for i in range(50)]
+    assert got[3][2].header.frame_id == "base"
+
+
+@needs_ifaces
+def test_custom_interfaces_round_trip_and_independent_readers(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    p = tmp_path / "custom"
+    with BagWriter(p) as w:
+        for ep in range(3):
+            w.write("/episode_events", EpisodeEvent(event=EpisodeEvent.START, episode_id=ep),
+                    T0 + ep * 100)
+            for s in range(4):
+                tr = Transition(episode_id=ep, step=s, state=[float(s)], action=[1.0],
+                                next_state=[float(s + 1)], reward=0.5, done=(s == 3))
+                w.write("/transitions", tr, T0 + ep * 100 + s + 1)
+            end = EpisodeEvent.END if ep < 2 else EpisodeEvent.TRUNCATED
+            w.write("/episode_events", EpisodeEvent(event=end, episode_id=ep, steps=4),
+                    T0 + ep * 100 + 50)
+    with BagReader(p) as r:
+        trs = [m.msg for m in r.messages("/transitions")]
+    assert len(trs) == 12 and trs[7] == Transition(episode_id=1, step=3, state=[3.0],
+                                                   action=[1.0], next_state=[4.0], reward=0.5,
+                                                   done=True)
+    bi = bag.info(p)
+    assert bi.episodes == 3 and bi.complete
+    topics = {t.name: t for t in bi.topics}
+    assert topics["/transitions"].type == "mce_irl_interfaces/msg/Transition"
+    assert topics["/transitions"].type_description_hash.startswith("RIHS01_")
+
+    # rosbags: custom types decoded only from the embedded schemas (and hashes checked)
+    with AnyReader([p]) as ar:
+        conns = [c for c in ar.connections if c.topic == "/transitions"]
+        dec = [ar.deserialize(raw, c.msgtype) for c, _, raw in ar.messages(connections=conns)]
+    assert [int(d.step) for d in dec] == [0, 1, 2, 3] * 3
+    assert bool(dec[3].done) and list(dec[3].next_state) == [4.0]
+
+    with open(mcap_file(p), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        ev = [d.event for _, ch, _, d in reader.iter_decoded_messages(topics=["/episode_events"])]
+    assert ev == [0, 1, 0, 1, 0, 2]
+
+
+# --------------------------------------------------------------------------- crash safety
+
+_KILL_SCRIPT = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, {repo!r})
+    from mce_irl_ros.bag import BagWriter
+    from sensor_msgs.msg import JointState
+    w = BagWriter({path!r}, chunk_size=16 * 1024, flush_interval_s=0.02)
+    w.add_topic("/joint_states", JointState)
+    i = 0
+    while True:
+        m = JointState()
+        m.name = ["j%d" % i]
+        m.position = [float(i)]
+        w.write("/joint_states", m, {t0} + i * 1000)
+        i += 1
+        if i % 200 == 0:
+            time.sleep(0.001)
+""")
+
+
+def _record_and_kill(path: Path, min_messages: int = 3000) -> int:
+    script = _KILL_SCRIPT.format(repo=str(REPO), path=str(path), t0=T0)
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    try:
+        while True:
+            if proc.poll() is not None:
+                raise AssertionError(f"writer exited early: {proc.stderr.read().decode()}")
+            try:
+                if load_meta(path)["message_count"] >= min_messages:
+                    break
+            except (OSError, TypeError, KeyError, yaml.YAMLError):
+                pass
+            if time.monotonic() > deadline:
+                raise AssertionError("writer made no progress")
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    return load_meta(path)["message_count"]
+
+
+def test_sigkill_mid_write_info_and_repair(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    p = tmp_path / "killed"
+    meta_count = _record_and_kill(p)
+    meta = load_meta(p)
+    assert meta["custom_data"][bag.STATUS_KEY] == "incomplete"
+
+    bi = bag.info(p)
+    assert not bi.complete and bi.status == "incomplete"
+    (fi,) = bi.files
+    assert not fi.complete and fi.truncated_at is not None
+    assert fi.message_count >= meta_count
+    assert fi.last_good_chunk_offset is not None
+
+    # non-strict reader: warns, yields the contiguous salvaged prefix
+    with pytest.warns(BagWarning, match="truncated"):
+        r = BagReader(p)
+    with r:
+        got = positions(r)
+    assert got == list(range(len(got))) and len(got) >= meta_count
+    with pytest.raises(BagTruncatedError) as ei:
+        BagReader(p, strict=True)
+    assert ei.value.file.endswith("killed_0.mcap")
+    assert ei.value.last_good_chunk_offset == fi.last_good_chunk_offset
+
+    rep = bag.repair(p)
+    (fr,) = rep.files
+    assert fr.action == "rewritten" and fr.backup and Path(fr.backup).exists()
+    assert fr.messages_salvaged == len(got) == rep.message_count
+    assert "salvaged" in rep.summary()
+
+    bi2 = bag.info(p, verify=True)
+    assert bi2.complete and bi2.message_count == len(got)
+    assert load_meta(p)["message_count"] == len(got)
+    with BagReader(p, strict=True) as r2:
+        assert positions(r2) == got
+    with AnyReader([p]) as ar:
+        assert ar.message_count == len(got)
+        assert sum(1 for _ in ar.messages()) == len(got)
+    # a second repair has nothing to do
+    assert not bag.repair(p).changed
+
+
+def test_append_after_kill_creates_next_file(tmp_path):
+    p = tmp_path / "restart"
+    _record_and_kill(p, min_messages=500)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        with BagReader(p) as r:
+            salvaged = positions(r)
+    n0 = len(salvaged)
+    with BagWriter(p, mode="a") as w:
+        assert w.current_file.name == "restart_1.mcap"
+        for i in range(n0, n0 + 100):
+            w.write("/joint_states", js(i), T0 + i * 1000)
+    m = load_meta(p)
+    assert m["relative_file_paths"] == ["restart_0.mcap", "restart_1.mcap"]
+    assert m["message_count"] == n0 + 100
+    assert [f["message_count"] for f in m["files"]] == [n0, 100]
+    assert m["topics_with_message_count"][0]["message_count"] == n0 + 100
+    with pytest.warns(BagWarning):
+        r = BagReader(p)  # the killed first file is still truncated
+    with r:
+        assert positions(r) == list(range(n0 + 100))
+
+
+def test_append_with_repair_existing_gives_clean_bag(tmp_path):
+    p = tmp_path / "restart2"
+    _record_and_kill(p, min_messages=500)
+    with BagWriter(p, mode="a", repair_existing=True) as w:
+        n0 = w.message_count
+        assert n0 >= 500 and w.current_file.name == "restart2_1.mcap"
+        for i in range(n0, n0 + 10):
+            w.write("/joint_states", js(i), T0 + i * 1000)
+    assert (p / "restart2_0.mcap.broken").is_file()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BagWarning)
+        with BagReader(p, strict=True, verify=True) as r:
+            assert r.complete
+            assert positions(r) == list(range(n0 + 10))
+    assert bag.info(p).complete
+
+
+def _chunked_bag(tmp_path: Path, n: int = 600, **kw) -> tuple[Path, list]:
+    p = write_js_bag(tmp_path / "src", n, chunk_size=2048, **kw)
+    idx = chunk_indexes(mcap_file(p))
+    assert len(idx) >= 8
+    return p, idx
+
+
+def _msgs_in_chunks(idx, k: int) -> int:
+    """Messages in chunks 0..k-1 (log times are T0 + i*1000, one per message)."""
+    if k == 0:
+        return 0
+    return (idx[k - 1].message_end_time - T0) // 1000 + 1
+
+
+def test_truncated_bytes_info_reader_repair(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    src, idx = _chunked_bag(tmp_path)
+    k = len(idx) // 2
+    cut = idx[k].chunk_start_offset + idx[k].chunk_length // 2
+    p = tmp_path / "trunc"
+    shutil.copytree(src, p, copy_function=shutil.copy)
+    os.rename(p / "src_0.mcap", p / "trunc_0.mcap")
+    meta = (src / "metadata.yaml").read_text().replace("src_0.mcap", "trunc_0.mcap")
+    (p / "metadata.yaml").write_text(meta)
+    with open(mcap_file(p), "r+b") as fh:
+        fh.truncate(cut)
+
+    bi = bag.info(p)
+    assert not bi.complete
+    (fi,) = bi.files
+    assert fi.truncated_at == idx[k].chunk_start_offset
+    assert fi.last_good_chunk_offset == idx[k - 1].chunk_start_offset
+    intact = _msgs_in_chunks(idx, k)
+    assert fi.message_count >= intact
+    assert any("metadata.yaml says 600" in x for x in bi.problems)
+
+    with pytest.raises(BagTruncatedError) as ei:
+        BagReader(p, strict=True)
+    msg = str(ei.value)
+    assert "trunc_0.mcap" in msg and f"byte offset {idx[k - 1].chunk_start_offset}" in msg
+
+    out = tmp_path / "fixed"
+    rep = bag.repair(p, out)
+    assert rep.files[0].messages_salvaged == fi.message_count
+    assert rep.files[0].partial_chunk_messages == fi.message_count - intact
+    assert rep.metadata_message_count_before == 600
+    assert (p / "trunc_0.mcap").stat().st_size == cut  # input untouched
+    with BagReader(out, strict=True) as r:
+        assert positions(r) == list(range(fi.message_count))
+    assert bag.info(out, verify=True).complete
+    with AnyReader([out]) as ar:
+        assert ar.message_count == fi.message_count
+
+
+@settings(max_examples=30, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(frac=st.floats(min_value=0.0, max_value=1.0))
+def test_any_truncation_point_salvages_complete_chunks(tmp_path_factory, frac):
+    base = tmp_path_factory.getbasetemp() / "hyp_src"
+    if not base.exists():
+        write_js_bag(base, 300, chunk_size=2048)
+    src_file = mcap_file(base)
+    idx = chunk_indexes(src_file)
+    size = src_file.stat().st_size
+    cut = int(frac * size)
+    work = tmp_path_factory.mktemp("hyp")
+    f = work / "t.mcap"
+    f.write_bytes(src_file.read_bytes()[:cut])
+    intact = sum(1 for c in idx if c.chunk_start_offset + c.chunk_length <= cut)
+    expect_min = _msgs_in_chunks(idx, intact)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        try:
+            r = BagReader(f)
+        except BagFormatError:
+            assert cut < 8 or cut < 8  # only a file shorter than the magic can be refused
+            return
+        with r:
+            got = positions(r, "/joint_states") if r.message_count else []
+    assert got == list(range(len(got)))
+    assert len(got) >= expect_min
+    if cut == size:
+        assert len(got) == 300
+    out = work / "fixed.mcap"
+    bag.repair(f, out)
+    with BagReader(out, strict=True) as r2:
+        assert r2.message_count == len(got)
+
+
+def test_zero_filled_tail_is_truncation(tmp_path):
+    src, idx = _chunked_bag(tmp_path)
+    f = tmp_path / "zeros.mcap"
+    data = mcap_file(src).read_bytes()
+    end = idx[4].chunk_start_offset
+    f.write_bytes(data[:end] + bytes(5000))
+    bi = bag.info(f)
+    (fi,) = bi.files
+    assert fi.truncated_at == end and fi.message_count == _msgs_in_chunks(idx, 4)
+    assert "zero-filled" in " ".join(fi.problems)
+
+
+def test_partial_zstd_chunk_salvage(tmp_path):
+    src = write_js_bag(tmp_path / "z", 200, compression="zstd", chunk_size=64 * 1024)
+    idx = chunk_indexes(mcap_file(src))
+    f = tmp_path / "z.mcap"
+    data = mcap_file(src).read_bytes()
+    last = idx[-1]
+    f.write_bytes(data[:last.chunk_start_offset + last.chunk_length * 3 // 4])
+    with pytest.warns(BagWarning, match="truncated"):
+        r = BagReader(f)
+    with r:
+        got = positions(r)
+    assert got == list(range(len(got)))
+    assert len(got) >= _msgs_in_chunks(idx, len(idx) - 1)
+
+
+# --------------------------------------------------------------------------- corruption
+
+
+def test_flipped_bytes_in_chunk_clear_error(tmp_path):
+    src, idx = _chunked_bag(tmp_path)
+    k = 3
+    f = mcap_file(src)
+    buf = bytearray(f.read_bytes())
+    mid = idx[k].chunk_start_offset + idx[k].chunk_length // 2
+    for j in range(mid, mid + 4):
+        buf[j] ^= 0xFF
+    f.write_bytes(bytes(buf))
+
+    with BagReader(src) as r:
+        with pytest.raises(BagCorruptError) as ei:
+            for _ in r:
+                pass
+    err = ei.value
+    assert err.file == str(f) and err.offset == idx[k].chunk_start_offset
+    assert "src_0.mcap" in str(err) and f"byte offset {idx[k].chunk_start_offset}" in str(err)
+    assert "CRC" in str(err)
+
+    bi = bag.info(src, verify=True)
+    assert bi.status == "corrupt" and not bi.complete
+    with pytest.raises(BagCorruptError):
+        BagReader(src, verify=True)
+
+    lost = _msgs_in_chunks(idx, k + 1) - _msgs_in_chunks(idx, k)
+    out = tmp_path / "fixed"
+    rep = bag.repair(src, out)
+    (fr,) = rep.files
+    assert fr.chunks_corrupt == 1 and fr.messages_lost_known == lost
+    assert fr.messages_salvaged == 600 - lost
+    with BagReader(out, strict=True) as r:
+        got = positions(r)
+    assert len(got) == 600 - lost
+    assert got == sorted(set(range(600)) - set(range(_msgs_in_chunks(idx, k),
+                                                      _msgs_in_chunks(idx, k + 1))))
+
+
+def test_damaged_chunk_length_recovered_through_summary(tmp_path):
+    src, idx = _chunked_bag(tmp_path)
+    k = 2
+    f = mcap_file(src)
+    buf = bytearray(f.read_bytes())
+    off = idx[k].chunk_start_offset
+    buf[off + 8] ^= 0x7F  # top byte of the record length: points far past EOF
+    f.write_bytes(bytes(buf))
+    with pytest.raises(BagCorruptError) as ei:
+        BagReader(src)
+    assert f"byte offset {off}" in str(ei.value) and "src_0.mcap" in str(ei.value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        with BagReader(src, skip_corrupt=True) as r:
+            got = positions(r)
+    lo, hi = _msgs_in_chunks(idx, k), _msgs_in_chunks(idx, k + 1)
+    assert got == [i for i in range(600) if not lo <= i < hi]
+
+
+# --------------------------------------------------------------------------- append / split
+
+
+def test_append_mode_creates_next_file_and_reads_all(tmp_path):
+    p = write_js_bag(tmp_path / "app", 100)
+    with BagWriter(p, mode="a") as w:
+        assert w.current_file == p / "app_1.mcap"
+        w.add_topic("/chatter", String)
+        for i in range(100, 150):
+            w.write("/joint_states", js(i), T0 + i * 1000)
+        w.write("/chatter", String(data="second"), T0 + 5)
+    assert (p / "app_1.mcap").is_file()
+    m = load_meta(p)
+    assert m["relative_file_paths"] == ["app_0.mcap", "app_1.mcap"]
+    assert [f["message_count"] for f in m["files"]] == [100, 51]
+    assert m["message_count"] == 151
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in m["topics_with_message_count"]}
+    assert counts == {"/joint_states": 150, "/chatter": 1}
+    with BagReader(p, strict=True) as r:
+        allm = list(r.messages())
+        assert positions(r) == list(range(150))
+    # log-time order across files: the /chatter message sorts near the start
+    assert allm[1].topic == "/chatter"
+    assert bag.info(p).complete
+
+
+def test_new_file_split(tmp_path):
+    p = tmp_path / "split"
+    with BagWriter(p) as w:
+        w.add_topic("/joint_states", JointState)
+        for i in range(30):
+            w.write("/joint_states", js(i), T0 + i)
+            if i in (9, 19):
+                assert w.new_file().name == f"split_{(i + 1) // 10}.mcap"
+    m = load_meta(p)
+    assert m["relative_file_paths"] == [f"split_{i}.mcap" for i in range(3)]
+    assert [f["message_count"] for f in m["files"]] == [10, 10, 10]
+    with BagReader(p) as r:
+        assert positions(r) == list(range(30))
+
+
+def test_max_file_size_auto_split(tmp_path):
+    p = tmp_path / "auto"
+    with BagWriter(p, chunk_size=1024, flush_interval_s=None, max_file_size=8 * 1024) as w:
+        w.add_topic("/joint_states", JointState)
+        for i in range(400):
+            w.write("/joint_states", js(i), T0 + i)
+            if i % 50 == 49:
+                w.flush()
+    m = load_meta(p)
+    assert len(m["relative_file_paths"]) > 1
+    with BagReader(p, strict=True) as r:
+        assert positions(r) == list(range(400))
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def test_missing_bag_and_bad_paths(tmp_path):
+    with pytest.raises(BagNotFoundError, match="nope"):
+        BagReader(tmp_path / "nope")
+    with pytest.raises(BagNotFoundError):
+        bag.info(tmp_path / "nope")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(BagMetadataError, match="no .mcap files"):
+        BagReader(empty)
+    notmcap = tmp_path / "x.mcap"
+    notmcap.write_bytes(b"hello world, not an mcap")
+    with pytest.raises(BagFormatError, match="x.mcap.*bad magic"):
+        BagReader(notmcap)
+
+
+def test_writer_refuses_existing_bag(tmp_path):
+    p = write_js_bag(tmp_path / "exists", 2)
+    with pytest.raises(BagExistsError, match="mode='a'"):
+        BagWriter(p)
+
+
+def test_invalid_or_missing_metadata_falls_back_to_scan(tmp_path):
+    p = write_js_bag(tmp_path / "nometa", 40)
+    (p / "metadata.yaml").write_text("rosbag2_bagfile_information: [this is: not valid")
+    with pytest.warns(BagWarning, match="not valid YAML.*falling back"):
+        r = BagReader(p)
+    with r:
+        assert positions(r) == list(range(40))
+    (p / "metadata.yaml").unlink()
+    with pytest.warns(BagWarning, match="metadata.yaml: missing"):
+        r = BagReader(p)
+    with r:
+        assert r.topics["/joint_states"].type == "sensor_msgs/msg/JointState"
+        assert r.topics["/joint_states"].qos[0]["history"] == "keep_last"
+    bi = bag.info(p)
+    assert not bi.complete and bi.message_count == 40
+    rep = bag.repair(p)
+    assert rep.metadata_rewritten and bag.info(p).complete
+    assert load_meta(p)["topics_with_message_count"][0]["topic_metadata"][
+        "offered_qos_profiles"][0]["reliability"] == "reliable"
+
+
+def test_metadata_never_unsafe_loaded(tmp_path):
+    p = write_js_bag(tmp_path / "evil", 5)
+    (p / "metadata.yaml").write_text("rosbag2_bagfile_information: !!python/object/apply:os.system"
+                                     " ['echo pwned']\n")
+    with pytest.warns(BagWarning, match="not valid YAML"):
+        r = BagReader(p)
+    r.close()
+
+
+def test_metadata_missing_field_and_missing_file(tmp_path):
+    p = write_js_bag(tmp_path / "mf", 5)
+    doc = yaml.safe_load((p / "metadata.yaml").read_text())
+    bad = dict(doc["rosbag2_bagfile_information"])
+    del bad["storage_identifier"]
+    (p / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": bad}))
+    with pytest.warns(BagWarning, match="missing field 'storage_identifier'"):
+        BagReader(p).close()
+    doc["rosbag2_bagfile_information"]["relative_file_paths"].append("mf_7.mcap")
+    (p / "metadata.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(BagFileMissingError, match="mf_7.mcap"):
+        BagReader(p)
+
+
+def test_unknown_message_type(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    p = tmp_path / "unknown"
+    with BagWriter(p) as w:
+        w.add_topic("/weird", "no_such_pkg/msg/Thing", msgdef="string data\n")
+        w.write("/weird", serialize_message(String(data="abc")), T0)
+    with BagReader(p) as r:
+        (raw,) = list(r.raw_messages())
+        assert raw.msgtype == "no_such_pkg/msg/Thing"
+        with pytest.raises(UnknownMessageTypeError, match="no_such_pkg/msg/Thing.*/weird|/weird.*"
+                                                          "no_such_pkg/msg/Thing"):
+            next(r.messages())
+    with pytest.raises(BagError, match="not added"):
+        with BagWriter(tmp_path / "u2") as w:
+            w.write("/x", b"\x00\x01\x00\x00", T0)
+
+
+def test_message_size_limits(tmp_path):
+    p = tmp_path / "big"
+    with BagWriter(p) as w:
+        w.write("/chatter", String(data="x" * 5000), T0)
+        with pytest.raises(MessageTooLargeError):
+            w.max_message_size = 100
+            w.write("/chatter", String(data="y" * 5000), T0 + 1)
+    with BagReader(p, max_message_size=1000) as r:
+        with pytest.raises(MessageTooLargeError, match="big_0.mcap.*5.*bytes"):
+            list(r.raw_messages())
+    with BagReader(p) as r:
+        assert len(list(r.messages())[0].msg.data) == 5000
+
+
+def test_wrong_message_type_and_closed_writer(tmp_path):
+    w = BagWriter(tmp_path / "wt")
+    w.add_topic("/joint_states", JointState)
+    with pytest.raises(TypeError):
+        w.write("/joint_states", String(data="no"), T0)
+    with pytest.raises(BagError, match="already recorded"):
+        w.add_topic("/joint_states", String)
+    w.close()
+    w.close()  # idempotent
+    with pytest.raises(BagError, match="closed"):
+        w.write("/joint_states", js(0), T0)
+
+
+# --------------------------------------------------------------------------- lone mcap / CLI
+
+
+def test_lone_mcap_file(tmp_path):
+    p = write_js_bag(tmp_path / "lone", 20)
+    with BagReader(mcap_file(p)) as r:
+        assert r.complete and positions(r) == list(range(20))
+    bi = bag.info(mcap_file(p))
+    assert bi.complete and bi.message_count == 20
+
+
+def test_info_main_and_repair_main(tmp_path, capsys):
+    p = write_js_bag(tmp_path / "cli", 10)
+    assert bag.info_main([str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "complete" in out and "/joint_states" in out and "sensor_msgs/msg/JointState" in out
+    assert bag.info_main([str(p), "--json"]) == 0
+    assert '"message_count": 10' in capsys.readouterr().out
+    assert bag.info_main([str(tmp_path / "nothing")]) == 1
+    assert "bag not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"garbage!" * 10)
+    assert bag.info_main([str(bad)]) == 1
+    assert "bad magic" in capsys.readouterr().err
+
+    with open(mcap_file(p), "r+b") as fh:
+        fh.truncate(mcap_file(p).stat().st_size - 100)
+    assert bag.info_main([str(p), "--strict"]) == 2
+    assert "INCOMPLETE" in capsys.readouterr().out
+    assert bag.repair_main([str(p), "--dry-run"]) == 0
+    assert "rewritten" in capsys.readouterr().out
+    assert bag.repair_main([str(p)]) == 0
+    assert "10 messages salvaged" in capsys.readouterr().out
+    assert bag.info_main([str(p), "--strict", "--verify"]) == 0
+    assert bag.repair_main([str(tmp_path / "nothing")]) == 1
+
+
+def test_console_entry_runs_as_module(tmp_path):
+    p = write_js_bag(tmp_path / "mod", 3)
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    res = subprocess.run([sys.executable, "-m", "mce_irl_ros.bag", "info", str(p)], cwd=REPO,
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "Messages:   3" in res.stdout
