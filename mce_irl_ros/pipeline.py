@@ -49,7 +49,7 @@ __all__ = [
     "ALGORITHMS", "FEATURES", "RewardModel", "Demonstrations", "Problem", "LearnResult",
     "Evaluation", "check_algorithm", "action_indices", "build_demonstrations", "make_problem",
     "problem_for_model", "state_features", "learn_reward", "soft_policy", "evaluate_model",
-    "rollout_policy", "new_reward_model_id",
+    "rollout_policy", "new_reward_model_id", "GridPolicy",
 ]
 
 #: ``algorithm`` parameter -> RewardModel.algorithm (the name in the message).
@@ -453,10 +453,41 @@ def _check_model_on(model: RewardModel, problem: Problem) -> None:
 
 
 def soft_policy(model: RewardModel, mdp: TabularMDP) -> np.ndarray:
-    """Soft-optimal (MCE) policy for the model's reward on ``mdp``: ``(H, S, A)`` or ``(S, A)``."""
-    if model.horizon and mdp.horizon != model.horizon:
-        mdp = mdp.with_(horizon=model.horizon)
+    """Soft-optimal (MCE) policy for the model's reward on ``mdp`` (with the model's horizon
+    and discount): ``(H, S, A)``, or ``(S, A)`` for an infinite-horizon model."""
+    horizon = model.horizon or None
+    if mdp.horizon != horizon or mdp.discount != model.discount:
+        mdp = mdp.with_(horizon=horizon, discount=model.discount)
     return soft_value_iteration(mdp, model.reward).policy
+
+
+class GridPolicy:
+    """The soft-optimal policy for a reward model, acting on continuous observations.
+
+    ``policy`` is ``(H, S, A)`` (finite horizon; step ``t >= H`` uses the last slice) or
+    ``(S, A)``. ``deterministic=True`` takes the most likely action instead of sampling;
+    ``seed`` is a seed or a ``numpy.random.Generator`` (used as is).
+    """
+
+    def __init__(self, model: RewardModel, problem: Problem, *, deterministic: bool = False,
+                 seed=None):
+        _check_model_on(model, problem)
+        self.model = model
+        self.discretiser = problem.discretiser
+        self.policy = soft_policy(model, problem.mdp)
+        self.deterministic = bool(deterministic)
+        self.rng = np.random.default_rng(seed)
+
+    def probabilities(self, observation, step: int) -> np.ndarray:
+        s = int(self.discretiser.index(np.asarray(observation, dtype=np.float64)[:2]))
+        pi = self.policy
+        return pi[min(max(int(step), 0), pi.shape[0] - 1), s] if pi.ndim == 3 else pi[s]
+
+    def action(self, observation, step: int) -> int:
+        p = self.probabilities(observation, step)
+        if self.deterministic:
+            return int(np.argmax(p))
+        return int(self.rng.choice(p.shape[0], p=p / p.sum()))
 
 
 @dataclass
