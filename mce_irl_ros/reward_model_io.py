@@ -20,7 +20,7 @@ import json
 import math
 import os
 import struct
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Union
 
@@ -82,7 +82,9 @@ def save_reward_model(model: RewardModel, path: PathLike) -> Path:
     path = Path(path)
     data = reward_model_to_bytes(model)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # O_EXCL on a random name (like mkstemp) but mode 0o666 & ~umask, not mkstemp's 0o600.
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
