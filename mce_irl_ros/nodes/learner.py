@@ -1,0 +1,397 @@
+"""learner: learns a reward by MCE IRL from bags and/or the live ``transition`` topic.
+
+Graph (docs/ros_interfaces.md)::
+
+    transition (Transition)  -->  learner  -->  learned_reward (RewardEstimate, one per transition)
+                                           -->  reward_model   (RewardModel, TRANSIENT_LOCAL, depth 1)
+
+At start-up a background thread discretises the task (``T(s'|s,a)`` estimated by
+simulating the MJCF model), reads the Transitions recorded in ``bags`` and learns; with
+``live:=true`` transitions heard on ``transition`` are collected too and the reward is
+re-learned every ``relearn_every_episodes`` complete episodes. After each learn the model is
+published on ``reward_model`` and saved to ``output`` (safetensors). Every well-formed
+Transition heard gets a RewardEstimate on ``learned_reward`` (reward of the current model at
+the transition's state / action cell, header stamp copied; ``NaN`` with an empty
+``reward_model_id`` before the first model exists). Malformed transitions are counted, logged
+(rate-limited) and dropped. The learner never subscribes to ``evaluation/true_reward`` and
+never reads ``Transition.reward``.
+
+ROS work stays on the executor thread (see nodes/_common.py); the worker thread only
+computes, logs and writes the model file, and hands results over through a queue that a
+timer drains.
+
+Example::
+
+    learner --ros-args -p bags:="['bags/expert']" -p exit_after_learning:=true
+    learner --ros-args --params-file config/learner.yaml -p live:=true
+"""
+from __future__ import annotations
+
+import math
+import os
+import queue
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .. import pipeline as pl
+from ..conversions import (ConversionError, reward_estimate_msg, reward_model_msg,
+                           transition_from_msg)
+from ..reward_model_io import save_reward_model
+from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+from ._common import QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase, run
+
+TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
+DEFAULT_OUTPUT_NAME = "reward_model.safetensors"
+#: Action bins per axis of the 9 discrete "king moves" ({-1, 0, 1} x {-1, 0, 1}).
+ACTION_BINS_PER_AXIS = 3
+
+
+def reward_model_to_msg(model: pl.RewardModel, stamp_ns: Optional[int] = None):
+    """mce_irl_interfaces/RewardModel for a :class:`~mce_irl_ros.pipeline.RewardModel`."""
+    return reward_model_msg(
+        model.reward, reward_model_id=model.reward_model_id, algorithm=model.algorithm,
+        task=model.task, num_states=model.n_states, num_actions=model.num_actions,
+        grid_low=model.grid_low, grid_high=model.grid_high, grid_bins=model.grid_bins,
+        num_action_bins=ACTION_BINS_PER_AXIS, discount=model.discount, horizon=model.horizon,
+        metadata=model.metadata, stamp_ns=stamp_ns)
+
+
+class _Transitions:
+    """Columns of well-formed transitions; episodes are keyed by (source, topic, episode_id)."""
+
+    def __init__(self):
+        self.keys: Dict[Tuple[str, str, int], int] = {}
+        self.cols: Dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key", "step")}
+
+    def add(self, source: str, topic: str, td, action_index: int) -> int:
+        key = self.keys.setdefault((source, topic, td.episode_id), len(self.keys))
+        for k, v in (("state", td.state), ("action", action_index), ("next_state", td.next_state),
+                     ("key", key), ("step", td.step)):
+            self.cols[k].append(v)
+        return key
+
+    def __len__(self) -> int:
+        return len(self.cols["step"])
+
+    def arrays(self) -> dict:
+        n = len(self)
+        return {
+            "state": np.asarray(self.cols["state"], dtype=np.float64).reshape(n, -1),
+            "action": np.asarray(self.cols["action"], dtype=np.int64),
+            "next_state": np.asarray(self.cols["next_state"], dtype=np.float64).reshape(n, -1),
+            "episode_id": np.asarray(self.cols["key"], dtype=np.int64),
+            "step": np.asarray(self.cols["step"], dtype=np.int64),
+        }
+
+
+def _concat(a: dict, b: dict) -> dict:
+    if not a or not len(a["step"]):
+        return b
+    if not b or not len(b["step"]):
+        return a
+    off = int(a["episode_id"].max()) + 1
+    out = {k: np.concatenate([a[k], b[k]]) for k in a}
+    out["episode_id"] = np.concatenate([a["episode_id"], b["episode_id"] + off])
+    return out
+
+
+class Learner(NodeBase):
+    def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
+        super().__init__("learner", context=context, cli_args=cli_args,
+                         parameter_overrides=parameter_overrides)
+        P = self.param
+        self.bags: List[str] = [str(b) for b in P(
+            "bags", [], "Bag directories (rosbag2 layout, MCAP) whose Transitions are learned from "
+            "at start-up; may be empty when live is true.")]
+        self.live: bool = P("live", False, "Also learn from Transitions heard on the live "
+                            "'transition' topic (re-learning every relearn_every_episodes).")
+        algorithm = P("algorithm", "mce", "IRL algorithm: 'mce' (maximum causal entropy IRL) or "
+                      "'me' (maximum entropy IRL, eq. 56, for comparison).")
+        try:
+            self.algorithm = pl.check_algorithm(algorithm)
+        except ValueError as exc:
+            raise ConfigError(f"parameter 'algorithm': {exc}") from None
+        self.relearn_every: int = P(
+            "relearn_every_episodes", 10, "Live mode: learn (again) after every this many new "
+            "complete live episodes.", minimum=1)
+        self.output: str = P("output", "", "Path of the reward model file written after each learn "
+                             f"(default: <first bag>/{DEFAULT_OUTPUT_NAME}; live-only runs without "
+                             "it save nothing).")
+        bins = P("grid_bins", [12, 12], "Position grid cells per axis (x, y) over the arena.")
+        if len(bins) != 2 or any(isinstance(b, bool) or not isinstance(b, int) or b < 1 for b in bins):
+            raise ConfigError(f"parameter 'grid_bins' must be two positive integers, got {bins!r}")
+        self.bins = tuple(int(b) for b in bins)
+        self.samples_per_pair: int = P(
+            "samples_per_pair", 32, "Simulated control steps per (cell, action) to estimate "
+            "T(s'|s,a) from the MJCF model.", minimum=1)
+        self.transition_seed: int = P("transition_seed", 0, "Seed of the T(s'|s,a) estimate.",
+                                      minimum=0)
+        horizon = P("horizon", 0, "Demonstration horizon H in steps (0 = the task's episode "
+                    "length); episodes need steps 0..H-1.", minimum=0)
+        self.features: str = P("features", "state", "Reward features (one-hot): 'state' for r(s) "
+                               "or 'state_action' for r(s, a).", choices=pl.FEATURES)
+        self.method: str = P("method", "", "Optimiser ('' = newton for mce, lbfgs for me).",
+                             choices=("", "newton", "lbfgs", "gradient", "adam"))
+        self.max_iter: int = P("max_iter", 100, "Maximum IRL iterations per learn.", minimum=1)
+        self.gap_tol: float = P("gap_tol", 1e-3, "Stop when the sup-norm feature-expectation gap "
+                                "(regularised gradient when l2 > 0) is below this.", minimum=0.0,
+                                exclusive_minimum=True)
+        self.l2: float = P("l2", 1e-2, "Ridge penalty on the reward weights (MAP estimate).",
+                           minimum=0.0)
+        self.exit_after_learning: bool = P(
+            "exit_after_learning", False, "Exit (code 0) once the first model is learned, "
+            "published and saved (scripted runs).")
+        self.bag_topic: str = P("bag_topic", "", "Transition topic to read from the bags ('' = "
+                                f"every {TRANSITION_TYPE} topic).")
+        model_path = P("model_path", "", "MJCF model of the task ('' = packaged); must be the "
+                       "simulator's.")
+        if not self.bags and not self.live:
+            raise ConfigError("nothing to learn from: give bags:=[...] and/or live:=true")
+        for b in self.bags:
+            if not os.path.exists(b):
+                raise ConfigError(f"parameter 'bags': {b!r} does not exist")
+        if not self.output and self.bags:
+            self.output = str(Path(self.bags[0]) / DEFAULT_OUTPUT_NAME)
+
+        try:
+            self.task = PointMassRiskyTask(model_path or None)
+        except ModelFileError as exc:
+            raise ConfigError(str(exc)) from None
+        self.horizon = int(horizon) or self.task.episode_length
+        self.log = self.get_logger()
+
+        # --- state shared with the worker (guarded by the GIL + the queue hand-over)
+        self.model: Optional[pl.RewardModel] = None
+        self._disc = None
+        self._live = _Transitions()
+        self._live_steps: Dict[int, set] = {}
+        self._complete_live = 0
+        self._complete_at_last_learn = 0
+        self._jobs: "queue.Queue[Optional[dict]]" = queue.Queue()
+        self._results: "queue.Queue[tuple]" = queue.Queue()
+        self._busy = True              # the start-up job is queued below
+        self._learns = 0
+        self._transitions_heard = 0
+        self._estimates = 0
+        self._learn_seconds: List[float] = []
+        self.drops = DropCounter(self, "transition")
+
+        self.model_pub = self.create_publisher(_msg("RewardModel"), "reward_model", QOS_LATCHED)
+        self.estimate_pub = self.create_publisher(_msg("RewardEstimate"), "learned_reward", QOS_DATA)
+        self.create_subscription(_msg("Transition"), "transition", self.on_transition, QOS_DATA)
+        self.create_timer(0.05, self.on_timer)
+
+        self._worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
+        self._worker.start()
+        self._jobs.put({"kind": "start"})
+        self.log.info(
+            f"learner: algorithm {self.algorithm}, bags {self.bags or '[]'}, live {self.live}, "
+            f"grid {list(self.bins)}, H {self.horizon}, output {self.output or '(none)'}")
+
+    # ------------------------------------------------------------------ ROS thread
+    def on_transition(self, msg) -> None:
+        self._transitions_heard += 1
+        try:
+            td = transition_from_msg(msg)
+        except ConversionError as exc:
+            self.drops.drop(exc.reason, str(exc))
+            return
+        a = int(pl.action_indices([td.action])[0])
+        if a < 0:  # a valid continuous command always maps; an index was range-checked
+            self.drops.drop("out_of_range", f"transition.action {td.action.tolist()} unusable")
+            return
+        model = self.model
+        if model is None:
+            reward, model_id = math.nan, ""
+        else:
+            s = int(self._disc.index(td.state[:2]))
+            reward = float(model.reward[s] if model.state_only else model.reward[s, a])
+            model_id = model.reward_model_id
+        self.estimate_pub.publish(reward_estimate_msg(td.episode_id, td.step, reward, model_id,
+                                                      stamp_ns=td.stamp_ns))
+        self._estimates += 1
+        if self.live:
+            key = self._live.add("live", "transition", td, a)
+            steps = self._live_steps.setdefault(key, set())
+            if td.step < self.horizon and td.step not in steps:
+                steps.add(td.step)
+                if len(steps) == self.horizon:
+                    self._complete_live += 1
+            self._maybe_relearn()
+
+    def _maybe_relearn(self) -> None:
+        if self._busy or self._complete_live - self._complete_at_last_learn < self.relearn_every:
+            return
+        self._complete_at_last_learn = self._complete_live
+        self._busy = True
+        self._jobs.put({"kind": "learn", "live": self._live.arrays(),
+                        "reason": f"{self._complete_live} complete live episodes"})
+
+    def on_timer(self) -> None:
+        while True:
+            try:
+                kind, payload = self._results.get_nowait()
+            except queue.Empty:
+                break
+            if kind == "model":
+                self._publish_model(payload)
+            elif kind == "idle":
+                self._busy = False
+                self._maybe_relearn()
+            elif kind == "fatal":
+                self.log.error(payload)
+                self.request_exit(1, payload)
+
+    def _publish_model(self, result: pl.LearnResult) -> None:
+        m = result.model
+        self._disc = m.discretiser()
+        self.model = m
+        self._learns += 1
+        self._learn_seconds.append(result.seconds)
+        self.model_pub.publish(reward_model_to_msg(m, stamp_ns=self.now_ns()))
+        self.log.info(f"published reward model {m.reward_model_id} on "
+                      f"{self.model_pub.topic_name}")
+        if self.exit_after_learning:
+            self.request_exit(0, f"learned {m.reward_model_id}")
+
+    # ------------------------------------------------------------------ worker thread
+    def _work(self) -> None:
+        problem = None
+        bag_arrays: dict = {}
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                if problem is None:
+                    problem = self._make_problem()
+                if job["kind"] == "start":
+                    if self.bags:
+                        bag_arrays = self._read_bags()
+                        self._learn(problem, bag_arrays, f"{len(self.bags)} bag(s)")
+                    else:
+                        self.log.info(f"waiting for {self.relearn_every} complete live "
+                                      f"episodes of {self.horizon} steps on 'transition'")
+                else:
+                    self._learn(problem, _concat(bag_arrays, job["live"]), job["reason"])
+            except (ValueError, OSError) as exc:
+                msg = f"learning failed: {exc}"
+                if job["kind"] == "start" and not self.live:
+                    self._results.put(("fatal", msg))
+                else:
+                    self.log.error(msg)
+            except Exception as exc:  # a bug: log the traceback and stop the node (exit 1)
+                self.log.error(traceback.format_exc())
+                self._results.put(("fatal", f"learner worker crashed: {type(exc).__name__}: {exc}"))
+            self._results.put(("idle", None))
+
+    def _make_problem(self) -> pl.Problem:
+        S = self.bins[0] * self.bins[1]
+        self.log.info(f"estimating T(s'|s,a) by simulating the MJCF model: {S} cells x "
+                      f"{self.task.n_actions} actions x {self.samples_per_pair} samples")
+        t0 = time.perf_counter()
+        problem = pl.make_problem(self.task, bins=self.bins, samples_per_pair=self.samples_per_pair,
+                                  seed=self.transition_seed, horizon=self.horizon)
+        self.log.info(f"T estimated in {time.perf_counter() - t0:.2f} s ({problem.mdp}, "
+                      f"{int(problem.estimate.blocked_cells.sum())} blocked cells)")
+        return problem
+
+    def _read_bags(self) -> dict:
+        from ..bag import BagError, BagReader
+
+        store = _Transitions()
+        malformed = 0
+        for path in self.bags:
+            t0 = time.perf_counter()
+            n0 = len(store)
+            try:
+                with BagReader(path) as reader:
+                    topics = sorted(name for name, t in reader.topics.items()
+                                    if t.type == TRANSITION_TYPE
+                                    and (not self.bag_topic or name == self.bag_topic))
+                    if not topics:
+                        raise ValueError(
+                            f"bag {path!r} has no {TRANSITION_TYPE} topic"
+                            + (f" named {self.bag_topic!r}" if self.bag_topic else "")
+                            + f" (topics: {sorted(reader.topics)})")
+                    for m in reader.messages(topics):
+                        try:
+                            td = transition_from_msg(m.msg)
+                        except ConversionError:
+                            malformed += 1
+                            continue
+                        a = int(pl.action_indices([td.action])[0])
+                        if a < 0:
+                            malformed += 1
+                            continue
+                        store.add(path, m.topic, td, a)
+            except BagError as exc:
+                raise ValueError(f"cannot read bag {path!r}: {exc}") from None
+            self.log.info(f"read {len(store) - n0} transitions on {topics} from {path} in "
+                          f"{time.perf_counter() - t0:.2f} s")
+        if malformed:
+            self.log.warning(f"{malformed} malformed transitions in the bags were skipped")
+        return store.arrays()
+
+    def _learn(self, problem: pl.Problem, arrays: dict, source: str) -> None:
+        demos = pl.build_demonstrations(arrays["state"], arrays["action"], arrays["next_state"],
+                                        arrays["episode_id"], arrays["step"], problem.discretiser,
+                                        self.horizon, n_actions=problem.mdp.n_actions)
+        self.log.info(f"learning ({self.algorithm}) from {source}: {demos.summary()}")
+        t_last = [0.0]
+
+        def progress(it, theta, hist):
+            now = time.perf_counter()
+            if now - t_last[0] >= 0.5 or it == 1:
+                t_last[0] = now
+                self.log.info(f"{self.algorithm} iteration {it}: feature gap "
+                              f"{hist['feature_gap'][-1]:.3e}, log-likelihood "
+                              f"{hist['log_likelihood'][-1]:.6g}")
+
+        result = pl.learn_reward(problem, demos, algorithm=self.algorithm, features=self.features,
+                                 method=self.method or None, max_iter=self.max_iter,
+                                 gap_tol=self.gap_tol, l2=self.l2, callback=progress,
+                                 metadata={"source": source, "bags": self.bags})
+        m, irl = result.model, result.irl
+        self.log.info(f"learned {m.reward_model_id} in {result.seconds:.2f} s: {irl.iterations} "
+                      f"iterations, converged {irl.converged}, feature gap {irl.feature_gap:.3e} "
+                      f"({irl.message})")
+        if self.output:
+            path = save_reward_model(m, self.output)
+            self.log.info(f"saved reward model to {path}")
+        self._results.put(("model", result))
+
+    # ------------------------------------------------------------------ shutdown
+    def summary(self) -> dict:
+        return {
+            "node": self.get_name(), "algorithm": self.algorithm, "learns": self._learns,
+            "reward_model_id": self.model.reward_model_id if self.model else "",
+            "transitions_heard": self._transitions_heard, "estimates_published": self._estimates,
+            "dropped": self.drops.as_dict(), "live_transitions": len(self._live),
+            "complete_live_episodes": self._complete_live,
+            "learn_seconds": [round(s, 3) for s in self._learn_seconds],
+            "output": self.output,
+        }
+
+    def on_shutdown(self, reason: str) -> None:
+        self._jobs.put(None)
+        super().on_shutdown(reason)
+
+
+def _msg(name: str):
+    import mce_irl_interfaces.msg as m
+
+    return getattr(m, name)
+
+
+def main(args=None) -> int:
+    return run(lambda ctx, argv: Learner(context=ctx), args, prog="learner")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
