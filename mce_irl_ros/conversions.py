@@ -1,0 +1,678 @@
+"""ROS message <-> numpy conversions: the only module that does them.
+
+Every ``*_msg`` function builds a message from python / numpy values; every ``*_from_msg``
+function validates a received message and returns plain numpy data.  Validation failures
+raise :class:`ConversionError` (a ``ValueError``) whose message names the field and what was
+wrong, and whose ``reason`` is one of :data:`REASONS` (so nodes can count drops by reason)::
+
+    observation: wrong length 3, expected 4
+    action[0]: nan is not finite
+    transition.state: too large (100000 elements, at most 4096)
+    action[1]: 3.5 is out of range [-1, 1]
+
+Float arrays are handed to the messages as ``array.array('d')`` (what the generated
+classes store; no per-element checks) and read back with ``np.frombuffer`` (no copy; the
+``*_from_msg`` functions return copies so the message can be reused).
+
+Only ``numpy``, ``array`` and the message packages are imported here; the message packages
+are imported lazily so that this module can be imported (and its validators used) without
+a ROS environment.
+"""
+from __future__ import annotations
+
+import array
+import json
+import math
+from typing import Any, NamedTuple, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+__all__ = [
+    "ConversionError", "REASONS", "MAX_ARRAY_LEN", "MAX_ABS_VALUE",
+    "OBSERVATION_DIM", "STATE_DIM", "CONTINUOUS_ACTION_DIM", "NUM_DISCRETE_ACTIONS",
+    "EVENT_START", "EVENT_END", "EVENT_TRUNCATED", "EVENT_NAMES",
+    "as_vector", "to_float_array", "ns_to_time", "time_to_ns", "set_stamp",
+    "ObservationData", "ActionData", "TransitionData", "EpisodeEventData",
+    "RewardEstimateData", "RewardModelData", "JointStateData",
+    "observation_msg", "observation_from_msg",
+    "action_msg", "action_from_msg", "action_values",
+    "transition_msg", "transition_from_msg",
+    "episode_event_msg", "episode_event_from_msg",
+    "reward_estimate_msg", "reward_estimate_from_msg",
+    "joint_state_msg", "joint_state_from_msg",
+    "reward_model_msg", "reward_model_from_msg",
+    "validate_message", "VALIDATED_TYPES",
+]
+
+#: Reasons a ConversionError can give (used as counter keys by the nodes).
+REASONS = ("wrong_length", "non_finite", "too_large", "out_of_range", "not_integer",
+           "wrong_type", "inconsistent")
+
+#: Longest float array accepted from the wire unless a caller says otherwise.
+MAX_ARRAY_LEN = 4096
+#: Largest magnitude accepted in observations / states (the arena is [-1, 1]^2 and speeds
+#: are a few m/s; anything this big is garbage, not physics).
+MAX_ABS_VALUE = 1.0e6
+
+OBSERVATION_DIM = 4          # [x, y, vx, vy]
+STATE_DIM = 4                # Transition.state / next_state are observations
+CONTINUOUS_ACTION_DIM = 2    # [vx_cmd, vy_cmd] in [-1, 1]^2
+NUM_DISCRETE_ACTIONS = 9     # tasks.point_mass.ACTION_NAMES (sent as [float(index)])
+
+EVENT_START, EVENT_END, EVENT_TRUNCATED = 0, 1, 2
+EVENT_NAMES = {EVENT_START: "START", EVENT_END: "END", EVENT_TRUNCATED: "TRUNCATED"}
+
+_U32 = 2 ** 32 - 1
+_U64 = 2 ** 64 - 1
+
+
+class ConversionError(ValueError):
+    """A message (or a value for one) is malformed.
+
+    ``field`` names the offending field (``"transition.state"``, ``"action[1]"``),
+    ``reason`` is one of :data:`REASONS`, ``str(exc)`` is ``"<field>: <what was wrong>"``.
+    """
+
+    def __init__(self, field: str, reason: str, detail: str):
+        super().__init__(f"{field}: {detail}")
+        self.field = field
+        self.reason = reason
+        self.detail = detail
+
+
+# --------------------------------------------------------------------------- arrays
+
+
+def _buffer_view(values: Any) -> np.ndarray:
+    """A float64 numpy view of an array.array('d') / ndarray / sequence (copy if needed)."""
+    if isinstance(values, array.array):
+        if values.typecode == "d":
+            return np.frombuffer(values, dtype=np.float64) if len(values) else np.empty(0)
+        return np.asarray(values, dtype=np.float64)
+    if isinstance(values, np.ndarray):
+        return values
+    try:
+        return np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(str(exc)) from None
+
+
+def as_vector(values: Any, field: str, *, length: Optional[int] = None,
+              lengths: Optional[Sequence[int]] = None, max_len: int = MAX_ARRAY_LEN,
+              max_abs: Optional[float] = MAX_ABS_VALUE, low: Optional[float] = None,
+              high: Optional[float] = None, allow_nan: bool = False,
+              copy: bool = True) -> np.ndarray:
+    """Validate ``values`` as a 1-D float vector and return it as float64 ndarray.
+
+    Checks, in order: a 1-D numeric array (``wrong_type``), at most ``max_len`` elements
+    (``too_large``), length ``length`` / one of ``lengths`` (``wrong_length``), every
+    element finite (``non_finite``; NaN tolerated with ``allow_nan``), ``|x| <= max_abs``
+    (``too_large``) and ``low <= x <= high`` (``out_of_range``).
+    """
+    try:
+        v = _buffer_view(values)
+    except TypeError as exc:
+        raise ConversionError(field, "wrong_type", f"not a float array ({exc})") from None
+    if v.dtype.kind not in "fiub":
+        raise ConversionError(field, "wrong_type", f"not a float array (dtype {v.dtype})")
+    if v.ndim != 1:
+        raise ConversionError(field, "wrong_type", f"expected a 1-D array, got shape {v.shape}")
+    n = v.shape[0]
+    if max_len is not None and n > max_len:
+        raise ConversionError(field, "too_large", f"too large ({n} elements, at most {max_len})")
+    if length is not None and n != length:
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {length}")
+    if lengths is not None and n not in lengths:
+        exp = " or ".join(str(k) for k in lengths)
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {exp}")
+    if v.dtype != np.float64:
+        v = v.astype(np.float64)
+        copy = False
+    if n:
+        finite = np.isfinite(v)
+        if not finite.all():
+            bad = ~finite
+            if allow_nan:
+                bad &= ~np.isnan(v)
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ConversionError(f"{field}[{i}]", "non_finite",
+                                      f"{float(v[i])!r} is not finite")
+            vv = np.where(finite, v, 0.0)
+        else:
+            vv = v
+        if max_abs is not None:
+            big = np.abs(vv) > max_abs
+            if big.any():
+                i = int(np.argmax(big))
+                raise ConversionError(f"{field}[{i}]", "too_large",
+                                      f"{float(v[i])!r} is too large (|x| > {max_abs:g})")
+        if low is not None or high is not None:
+            lo = -np.inf if low is None else low
+            hi = np.inf if high is None else high
+            out = (vv < lo) | (vv > hi)
+            if out.any():
+                i = int(np.argmax(out))
+                raise ConversionError(f"{field}[{i}]", "out_of_range",
+                                      f"{float(v[i])!r} is out of range [{lo:g}, {hi:g}]")
+    return v.copy() if copy else v
+
+
+def to_float_array(values: Any) -> array.array:
+    """``array.array('d')`` of ``values`` (the storage type of float64[] message fields)."""
+    if isinstance(values, array.array) and values.typecode == "d":
+        return values
+    v = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    return array.array("d", v.tobytes())
+
+
+def _u32_array(values: Any, field: str = "uint32[]") -> array.array:
+    v = np.ascontiguousarray(values).reshape(-1)
+    if v.size and (v.dtype.kind not in "iu" and not np.all(v == np.round(v))):
+        raise ConversionError(field, "not_integer", f"non-integer values {v.tolist()}")
+    if v.size and (v.min() < 0 or v.max() > _U32):
+        raise ConversionError(field, "out_of_range", f"values {v.tolist()} not in uint32")
+    return array.array("I", v.astype(np.uint32).tobytes())
+
+
+def _check_uint(value: Any, field: str, maximum: int) -> int:
+    if isinstance(value, (bool, np.bool_)):
+        raise ConversionError(field, "wrong_type", f"expected an integer, got {value!r}")
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value) or not float(value).is_integer():
+            raise ConversionError(field, "not_integer", f"expected an integer, got {value!r}")
+    try:
+        iv = int(value)
+    except (TypeError, ValueError):
+        raise ConversionError(field, "wrong_type", f"expected an integer, got {value!r}") from None
+    if not 0 <= iv <= maximum:
+        raise ConversionError(field, "out_of_range", f"{iv} is out of range [0, {maximum}]")
+    return iv
+
+
+# --------------------------------------------------------------------------- time
+
+
+def ns_to_time(ns: int, out: Any = None) -> Any:
+    """builtin_interfaces/Time from integer nanoseconds (``out`` is filled if given)."""
+    if out is None:
+        from builtin_interfaces.msg import Time
+
+        out = Time()
+    ns = int(ns)
+    out.sec = ns // 1_000_000_000
+    out.nanosec = ns % 1_000_000_000
+    return out
+
+
+def time_to_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def set_stamp(msg: Any, stamp_ns: Optional[int], frame_id: Optional[str] = None) -> None:
+    """Fill ``msg.header`` (stamp from ns, optional frame_id)."""
+    if stamp_ns is not None:
+        ns_to_time(stamp_ns, msg.header.stamp)
+    if frame_id:
+        msg.header.frame_id = frame_id
+
+
+# --------------------------------------------------------------------------- data records
+
+
+class ObservationData(NamedTuple):
+    episode_id: int
+    step: int
+    observation: np.ndarray
+    stamp_ns: int
+
+
+class ActionData(NamedTuple):
+    """``action`` is an ``int`` (discrete index) or a ``(2,)`` float array (continuous)."""
+
+    episode_id: int
+    step: int
+    action: Union[int, np.ndarray]
+    values: np.ndarray
+    stamp_ns: int
+
+    @property
+    def discrete(self) -> bool:
+        return not isinstance(self.action, np.ndarray)
+
+
+class TransitionData(NamedTuple):
+    episode_id: int
+    step: int
+    state: np.ndarray
+    action: np.ndarray
+    next_state: np.ndarray
+    reward: float
+    done: bool
+    truncated: bool
+    stamp_ns: int
+
+
+class EpisodeEventData(NamedTuple):
+    event: int
+    episode_id: int
+    steps: int
+    episode_return: float
+    seed: int
+    stamp_ns: int
+
+    @property
+    def name(self) -> str:
+        return EVENT_NAMES.get(self.event, str(self.event))
+
+
+class RewardEstimateData(NamedTuple):
+    episode_id: int
+    step: int
+    reward: float
+    reward_model_id: str
+    stamp_ns: int
+
+
+class JointStateData(NamedTuple):
+    name: Tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    stamp_ns: int
+
+
+class RewardModelData(NamedTuple):
+    """A decoded RewardModel; ``reward`` is reshaped to ``shape``."""
+
+    reward: np.ndarray
+    reward_model_id: str
+    algorithm: str
+    task: str
+    num_states: int
+    num_actions: int
+    grid_low: np.ndarray
+    grid_high: np.ndarray
+    grid_bins: Tuple[int, ...]
+    num_action_bins: int
+    discount: float
+    horizon: int
+    metadata: dict
+    stamp_ns: int
+
+
+# --------------------------------------------------------------------------- Observation
+
+
+def observation_msg(observation: Any, episode_id: int, step: int, *,
+                    stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None,
+                    validate: bool = True, dim: Optional[int] = OBSERVATION_DIM) -> Any:
+    """mce_irl_interfaces/Observation; ``msg`` is reused when given."""
+    if msg is None:
+        from mce_irl_interfaces.msg import Observation
+
+        msg = Observation()
+    if validate:
+        observation = as_vector(observation, "observation", length=dim, copy=False)
+        episode_id = _check_uint(episode_id, "observation.episode_id", _U64)
+        step = _check_uint(step, "observation.step", _U32)
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.episode_id = int(episode_id)
+    msg.step = int(step)
+    msg.observation = to_float_array(observation)
+    return msg
+
+
+def observation_from_msg(msg: Any, *, dim: Optional[int] = OBSERVATION_DIM,
+                         max_abs: Optional[float] = MAX_ABS_VALUE) -> ObservationData:
+    obs = as_vector(msg.observation, "observation", length=dim, max_abs=max_abs)
+    return ObservationData(int(msg.episode_id), int(msg.step), obs, time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- Action
+
+
+def action_values(action: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS) -> np.ndarray:
+    """The float vector of an action: ``[float(a)]`` for an index, else a ``(2,)`` vector."""
+    if isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)):
+        a = int(action)
+        if not 0 <= a < n_actions:
+            raise ConversionError("action", "out_of_range",
+                                  f"discrete action {a} is out of range [0, {n_actions})")
+        return np.array([float(a)])
+    return as_vector(action, "action", length=CONTINUOUS_ACTION_DIM, low=-1.0, high=1.0)
+
+
+def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: Optional[int] = None,
+               frame_id: str = "", msg: Any = None,
+               n_actions: int = NUM_DISCRETE_ACTIONS) -> Any:
+    """mce_irl_interfaces/Action for a discrete index (sent as ``[float(a)]``) or a
+    continuous ``[vx_cmd, vy_cmd]`` in ``[-1, 1]^2``."""
+    if msg is None:
+        from mce_irl_interfaces.msg import Action
+
+        msg = Action()
+    values = action_values(action, n_actions=n_actions)
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.episode_id = _check_uint(episode_id, "action.episode_id", _U64)
+    msg.step = _check_uint(step, "action.step", _U32)
+    msg.action = to_float_array(values)
+    return msg
+
+
+def _decode_action(values: np.ndarray, n_actions: int, allow_continuous: bool,
+                   field: str = "action") -> Union[int, np.ndarray]:
+    n = values.shape[0]
+    lengths = (1, CONTINUOUS_ACTION_DIM) if allow_continuous else (1,)
+    if n not in lengths:
+        exp = " or ".join(str(k) for k in lengths)
+        raise ConversionError(field, "wrong_length",
+                              f"wrong length {n}, expected {exp} (1 = discrete index, "
+                              f"{CONTINUOUS_ACTION_DIM} = continuous command)")
+    if n == 1:
+        a = float(values[0])
+        if not a.is_integer():
+            raise ConversionError(f"{field}[0]", "not_integer",
+                                  f"discrete action {a!r} is not an integer index")
+        if not 0 <= a < n_actions:
+            raise ConversionError(f"{field}[0]", "out_of_range",
+                                  f"discrete action {a:g} is out of range [0, {n_actions})")
+        return int(a)
+    return values
+
+
+def action_from_msg(msg: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
+                    allow_continuous: bool = True) -> ActionData:
+    """Validate an Action: length 1 (an integral index in ``[0, n_actions)``) or length 2
+    (finite, in ``[-1, 1]``)."""
+    values = as_vector(msg.action, "action", max_len=16, max_abs=None)
+    if values.shape[0] == CONTINUOUS_ACTION_DIM and allow_continuous:
+        as_vector(values, "action", low=-1.0, high=1.0, max_abs=None, copy=False)
+    action = _decode_action(values, n_actions, allow_continuous)
+    return ActionData(int(msg.episode_id), int(msg.step), action, values,
+                      time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- Transition
+
+
+def transition_msg(episode_id: int, step: int, state: Any, action: Any, next_state: Any, *,
+                   reward: float = math.nan, done: bool = False, truncated: bool = False,
+                   stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None,
+                   validate: bool = True, state_dim: Optional[int] = STATE_DIM) -> Any:
+    """mce_irl_interfaces/Transition. ``action`` may be an index or a float vector."""
+    if msg is None:
+        from mce_irl_interfaces.msg import Transition
+
+        msg = Transition()
+    if isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)):
+        action = action_values(action)
+    if validate:
+        state = as_vector(state, "transition.state", length=state_dim, copy=False)
+        next_state = as_vector(next_state, "transition.next_state", length=state_dim,
+                               copy=False)
+        action = as_vector(action, "transition.action", max_len=16, max_abs=None, copy=False)
+        if not (math.isnan(reward) or math.isfinite(reward)):
+            raise ConversionError("transition.reward", "non_finite", f"{reward!r} is not finite")
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.episode_id = int(episode_id)
+    msg.step = int(step)
+    msg.state = to_float_array(state)
+    msg.action = to_float_array(action)
+    msg.next_state = to_float_array(next_state)
+    msg.reward = float(reward)
+    msg.done = bool(done)
+    msg.truncated = bool(truncated)
+    return msg
+
+
+def transition_from_msg(msg: Any, *, state_dim: Optional[int] = STATE_DIM,
+                        n_actions: int = NUM_DISCRETE_ACTIONS, allow_continuous: bool = True,
+                        max_abs: Optional[float] = MAX_ABS_VALUE) -> TransitionData:
+    """Validate a Transition (state / next_state length and finiteness, a valid action,
+    reward finite or NaN)."""
+    state = as_vector(msg.state, "transition.state", length=state_dim, max_abs=max_abs)
+    next_state = as_vector(msg.next_state, "transition.next_state", length=state_dim,
+                           max_abs=max_abs)
+    action = as_vector(msg.action, "transition.action", max_len=16, max_abs=None)
+    if action.shape[0] == CONTINUOUS_ACTION_DIM and allow_continuous:
+        as_vector(action, "transition.action", low=-1.0, high=1.0, max_abs=None, copy=False)
+    _decode_action(action, n_actions, allow_continuous, "transition.action")
+    reward = float(msg.reward)
+    if math.isinf(reward):
+        raise ConversionError("transition.reward", "non_finite", f"{reward!r} is not finite")
+    return TransitionData(int(msg.episode_id), int(msg.step), state, action, next_state, reward,
+                          bool(msg.done), bool(msg.truncated), time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- EpisodeEvent
+
+
+def episode_event_msg(event: int, episode_id: int, steps: int, *,
+                      episode_return: float = math.nan, seed: int = 0,
+                      stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None) -> Any:
+    if msg is None:
+        from mce_irl_interfaces.msg import EpisodeEvent
+
+        msg = EpisodeEvent()
+    if int(event) not in EVENT_NAMES:
+        raise ConversionError("episode_event.event", "out_of_range",
+                              f"{event!r} is not START(0), END(1) or TRUNCATED(2)")
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.event = int(event)
+    msg.episode_id = _check_uint(episode_id, "episode_event.episode_id", _U64)
+    msg.steps = _check_uint(steps, "episode_event.steps", _U32)
+    msg.episode_return = float(episode_return)
+    msg.seed = _check_uint(seed, "episode_event.seed", _U64)
+    return msg
+
+
+def episode_event_from_msg(msg: Any) -> EpisodeEventData:
+    event = int(msg.event)
+    if event not in EVENT_NAMES:
+        raise ConversionError("episode_event.event", "out_of_range",
+                              f"{event} is not START(0), END(1) or TRUNCATED(2)")
+    ret = float(msg.episode_return)
+    if math.isinf(ret):
+        raise ConversionError("episode_event.episode_return", "non_finite",
+                              f"{ret!r} is not finite")
+    return EpisodeEventData(event, int(msg.episode_id), int(msg.steps), ret, int(msg.seed),
+                            time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- RewardEstimate
+
+
+def reward_estimate_msg(episode_id: int, step: int, reward: float, reward_model_id: str, *,
+                        stamp_ns: Optional[int] = None, frame_id: str = "",
+                        msg: Any = None) -> Any:
+    if msg is None:
+        from mce_irl_interfaces.msg import RewardEstimate
+
+        msg = RewardEstimate()
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.episode_id = int(episode_id)
+    msg.step = int(step)
+    msg.reward = float(reward)
+    msg.reward_model_id = str(reward_model_id)
+    return msg
+
+
+def reward_estimate_from_msg(msg: Any) -> RewardEstimateData:
+    r = float(msg.reward)
+    if not math.isfinite(r):
+        raise ConversionError("reward_estimate.reward", "non_finite", f"{r!r} is not finite")
+    return RewardEstimateData(int(msg.episode_id), int(msg.step), r, str(msg.reward_model_id),
+                              time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- JointState
+
+
+def joint_state_msg(name: Any, position: Any = (), velocity: Any = (), effort: Any = (), *,
+                    stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None) -> Any:
+    """sensor_msgs/JointState. Also accepts a ``tasks.point_mass.JointStateData`` as ``name``
+    (``joint_state_msg(task.joint_state(), stamp_ns=...)``)."""
+    if msg is None:
+        from sensor_msgs.msg import JointState
+
+        msg = JointState()
+    if hasattr(name, "_fields") and hasattr(name, "position"):
+        name, position, velocity, effort = name.name, name.position, name.velocity, name.effort
+    names = [str(n) for n in name]
+    k = len(names)
+    for fld, vals in (("position", position), ("velocity", velocity), ("effort", effort)):
+        n = len(vals)
+        if n not in (0, k):
+            raise ConversionError(f"joint_state.{fld}", "wrong_length",
+                                  f"wrong length {n}, expected {k} (one per joint) or 0")
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.name = names
+    msg.position = to_float_array(position)
+    msg.velocity = to_float_array(velocity)
+    msg.effort = to_float_array(effort)
+    return msg
+
+
+def joint_state_from_msg(msg: Any) -> JointStateData:
+    names = tuple(str(n) for n in msg.name)
+    k = len(names)
+    out = []
+    for fld in ("position", "velocity", "effort"):
+        v = as_vector(getattr(msg, fld), f"joint_state.{fld}", max_abs=None)
+        if v.shape[0] not in (0, k):
+            raise ConversionError(f"joint_state.{fld}", "wrong_length",
+                                  f"wrong length {v.shape[0]}, expected {k} (one per joint) or 0")
+        out.append(v)
+    return JointStateData(names, out[0], out[1], out[2], time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- RewardModel
+
+
+def reward_model_msg(reward: Any, *, reward_model_id: str, algorithm: str = "", task: str = "",
+                     num_states: Optional[int] = None, num_actions: Optional[int] = None,
+                     grid_low: Sequence[float] = (), grid_high: Sequence[float] = (),
+                     grid_bins: Sequence[int] = (), num_action_bins: int = 0,
+                     discount: float = 1.0, horizon: int = 0,
+                     metadata: Union[None, str, dict] = None, stamp_ns: Optional[int] = None,
+                     frame_id: str = "", msg: Any = None) -> Any:
+    """mce_irl_interfaces/RewardModel from a reward array of shape (S,), (S, A) or (S, A, S).
+
+    ``num_states`` / ``num_actions`` default to the array's shape (``num_actions`` 0 for a
+    state-only reward). ``metadata`` may be a dict (dumped as JSON) or a JSON string.
+    """
+    if msg is None:
+        from mce_irl_interfaces.msg import RewardModel
+
+        msg = RewardModel()
+    r = np.asarray(reward, dtype=np.float64)
+    if r.ndim not in (1, 2, 3) or r.size == 0:
+        raise ConversionError("reward_model.reward", "wrong_type",
+                              f"expected a non-empty (S,), (S, A) or (S, A, S) array, "
+                              f"got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        i = int(np.argmax(~np.isfinite(r.reshape(-1))))
+        raise ConversionError(f"reward_model.reward[{i}]", "non_finite",
+                              f"{float(r.reshape(-1)[i])!r} is not finite")
+    S = int(r.shape[0]) if num_states is None else int(num_states)
+    A = (int(r.shape[1]) if r.ndim >= 2 else 0) if num_actions is None else int(num_actions)
+    _check_reward_shape(r.shape, S, A)
+    if isinstance(metadata, dict):
+        metadata = json.dumps(metadata, sort_keys=True, default=_json_default)
+    set_stamp(msg, stamp_ns, frame_id)
+    msg.reward_model_id = str(reward_model_id)
+    msg.algorithm = str(algorithm)
+    msg.task = str(task)
+    msg.num_states = _check_uint(S, "reward_model.num_states", _U32)
+    msg.num_actions = _check_uint(A, "reward_model.num_actions", _U32)
+    msg.reward = to_float_array(r)
+    msg.shape = _u32_array(r.shape, "reward_model.shape")
+    msg.grid_low = to_float_array(as_vector(grid_low, "reward_model.grid_low"))
+    msg.grid_high = to_float_array(as_vector(grid_high, "reward_model.grid_high"))
+    msg.grid_bins = _u32_array(np.asarray(grid_bins), "reward_model.grid_bins")
+    msg.num_action_bins = _check_uint(num_action_bins, "reward_model.num_action_bins", _U32)
+    msg.discount = float(discount)
+    msg.horizon = _check_uint(horizon, "reward_model.horizon", _U32)
+    msg.metadata_json = metadata or ""
+    return msg
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def _check_reward_shape(shape: Tuple[int, ...], S: int, A: int) -> None:
+    expected = {1: (S,), 2: (S, A), 3: (S, A, S)}.get(len(shape))
+    if expected is None or tuple(shape) != expected:
+        raise ConversionError("reward_model.shape", "inconsistent",
+                              f"shape {list(shape)} does not match num_states={S}, "
+                              f"num_actions={A} (expected [S], [S, A] or [S, A, S])")
+
+
+def reward_model_from_msg(msg: Any, *, max_elements: int = 64 * 1024 * 1024) -> RewardModelData:
+    """Validate and decode a RewardModel (reward reshaped to ``shape``)."""
+    shape = tuple(int(x) for x in msg.shape)
+    S, A = int(msg.num_states), int(msg.num_actions)
+    if not shape:
+        raise ConversionError("reward_model.shape", "wrong_length", "empty shape")
+    r = as_vector(msg.reward, "reward_model.reward", max_len=max_elements, max_abs=None)
+    if int(np.prod(shape)) != r.shape[0]:
+        raise ConversionError("reward_model.reward", "wrong_length",
+                              f"wrong length {r.shape[0]}, expected {int(np.prod(shape))} "
+                              f"(product of shape {list(shape)})")
+    _check_reward_shape(shape, S, A)
+    low = as_vector(msg.grid_low, "reward_model.grid_low", max_len=64)
+    high = as_vector(msg.grid_high, "reward_model.grid_high", max_len=64)
+    bins = tuple(int(b) for b in msg.grid_bins)
+    if not (len(low) == len(high) == len(bins)):
+        raise ConversionError("reward_model.grid_bins", "inconsistent",
+                              f"grid_low/grid_high/grid_bins lengths {len(low)}/{len(high)}/"
+                              f"{len(bins)} differ")
+    if bins and int(np.prod(bins)) != S:
+        raise ConversionError("reward_model.grid_bins", "inconsistent",
+                              f"grid of {list(bins)} = {int(np.prod(bins))} cells but "
+                              f"num_states={S}")
+    if np.any(high <= low):
+        raise ConversionError("reward_model.grid_high", "out_of_range",
+                              "every grid_high must be > grid_low")
+    meta: dict = {}
+    if msg.metadata_json:
+        try:
+            meta = json.loads(msg.metadata_json)
+        except ValueError as exc:
+            raise ConversionError("reward_model.metadata_json", "wrong_type",
+                                  f"not valid JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise ConversionError("reward_model.metadata_json", "wrong_type",
+                                  "must be a JSON object")
+    return RewardModelData(r.reshape(shape), str(msg.reward_model_id), str(msg.algorithm),
+                           str(msg.task), S, A, low, high, bins, int(msg.num_action_bins),
+                           float(msg.discount), int(msg.horizon), meta,
+                           time_to_ns(msg.header.stamp))
+
+
+# --------------------------------------------------------------------------- generic
+
+
+#: Message types :func:`validate_message` checks (others pass unchecked).
+VALIDATED_TYPES = {
+    "mce_irl_interfaces/msg/Observation": observation_from_msg,
+    "mce_irl_interfaces/msg/Action": action_from_msg,
+    "mce_irl_interfaces/msg/Transition": transition_from_msg,
+    "mce_irl_interfaces/msg/EpisodeEvent": episode_event_from_msg,
+    "mce_irl_interfaces/msg/RewardModel": reward_model_from_msg,
+    "sensor_msgs/msg/JointState": joint_state_from_msg,
+}
+
+
+def validate_message(msgtype: str, msg: Any) -> Any:
+    """Decode ``msg`` of type ``pkg/msg/Type`` with its ``*_from_msg`` validator (raises
+    ConversionError); returns the decoded record, or ``None`` for unvalidated types."""
+    fn = VALIDATED_TYPES.get(msgtype)
+    return fn(msg) if fn is not None else None
