@@ -1,0 +1,413 @@
+"""Helpers shared by the node shells: QoS from the topic contract, parameter declaration,
+drop counters and the run loop (context, executor, clean SIGINT/SIGTERM shutdown).
+
+The run loop (:func:`run`)
+--------------------------
+* ``rclpy.init`` on a private Context with rclpy's own signal handlers off; Python
+  handlers for SIGINT and SIGTERM set a flag.  (rclpy.experimental.EventsExecutor's
+  ``spin()`` blocks in C++ so Python handlers never run, it ignored SIGTERM, and its
+  ``spin()`` also never fired timers here; so we never call ``spin()``.)
+* The executor is spun from the main thread in slices:
+  ``spin_until_future_complete(node.exit_future, timeout_sec=0.1)``; between slices the
+  signal flag and ``node.exit_future`` are checked, so shutdown takes at most ~0.1 s.
+  Everything ROS happens on that one thread: the EventsExecutor deadlocked when another
+  thread used a client (``call_async``) or called ``rclpy.shutdown``.
+* Shutdown: ``node.on_shutdown(reason)`` (close bags, log the summary line), then the node
+  is destroyed and the context shut down.  Exit codes: 0 normal/signal, 1 a callback
+  raised, 2 a start-up error (bad parameter, bad model path: one line on stderr).
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import re
+import signal
+import sys
+import time
+import traceback
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+__all__ = [
+    "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
+    "qos_for_topic", "import_message_type", "ConfigError", "NodeBase", "DropCounter", "run",
+    "make_executor", "SUMMARY_PREFIX", "parse_summary",
+]
+
+# --------------------------------------------------------------------------- contract
+
+#: docs/ros_interfaces.md: RELIABLE, KEEP_LAST 1000 for data topics unless noted.
+QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: reward_model: TRANSIENT_LOCAL, depth 1 (latched).
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Recorder subscriptions: RELIABLE + KEEP_ALL (history is not a request/offered policy, so
+#: this matches the KEEP_LAST 1000 publishers and never overwrites unread samples).
+QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+#: Topic (relative name) -> message type, from docs/ros_interfaces.md.
+TOPIC_TYPES: Dict[str, str] = {
+    "joint_states": "sensor_msgs/msg/JointState",
+    "observation": "mce_irl_interfaces/msg/Observation",
+    "action": "mce_irl_interfaces/msg/Action",
+    "transition": "mce_irl_interfaces/msg/Transition",
+    "episode_event": "mce_irl_interfaces/msg/EpisodeEvent",
+    "evaluation/true_reward": "mce_irl_interfaces/msg/RewardEstimate",
+    "learned_reward": "mce_irl_interfaces/msg/RewardEstimate",
+    "reward_model": "mce_irl_interfaces/msg/RewardModel",
+}
+LATCHED_TOPICS = frozenset({"reward_model"})
+#: What the recorder records by default: the simulator's data topics + the action.
+DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
+               "evaluation/true_reward")
+
+
+def qos_for_topic(name: str) -> QoSProfile:
+    """Contract QoS for a relative or absolute topic name (matched on its last segments)."""
+    base = name.lstrip("/")
+    for t in LATCHED_TOPICS:
+        if base == t or base.endswith("/" + t):
+            return QOS_LATCHED
+    return QOS_DATA
+
+
+_TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$")
+
+
+def import_message_type(msgtype: str) -> type:
+    """Import the class of ``pkg/msg/Type`` (validated name, only ``<pkg>.msg`` modules)."""
+    m = _TYPE_RE.match(str(msgtype).strip())
+    if not m:
+        raise ConfigError(f"invalid message type {msgtype!r} (expected pkg/msg/Type)")
+    try:
+        cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(2))
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"message type {msgtype!r} is not installed ({exc})") from None
+    if not hasattr(cls, "get_fields_and_field_types"):
+        raise ConfigError(f"{msgtype!r} is not a ROS message type")
+    return cls
+
+
+# --------------------------------------------------------------------------- errors/params
+
+
+class ConfigError(Exception):
+    """A start-up error (bad parameter value, missing file): one line, exit code 2."""
+
+
+def _type_name(default: Any) -> str:
+    if isinstance(default, bool):
+        return "a bool (true/false)"
+    if isinstance(default, int):
+        return "an integer"
+    if isinstance(default, float):
+        return "a number"
+    if isinstance(default, str):
+        return "a string"
+    if isinstance(default, (list, tuple)) and default:
+        return f"a list of {_type_name(default[0]).split(' ', 1)[1]}s"
+    return "a list"
+
+
+class NodeBase(Node):
+    """rclpy Node with parameter helpers, an exit future and a summary line."""
+
+    def __init__(self, node_name: str, **kwargs: Any):
+        super().__init__(node_name, **kwargs)
+        self.exit_future = Future()
+        self.exit_code = 0
+        self.exit_reason = ""
+        self.started_at = time.monotonic()
+        self.executor_kind = self.param(
+            "executor", "events", "Executor that spins this node: 'events' "
+            "(rclpy.experimental.EventsExecutor, faster) or 'single' (SingleThreadedExecutor).",
+            choices=("events", "single"))
+
+    # ---- parameters
+    def param(self, name: str, default: Any, description: str, *,
+              choices: Optional[Sequence[Any]] = None, minimum: Optional[float] = None,
+              maximum: Optional[float] = None, exclusive_minimum: bool = False,
+              read_only: bool = True, dynamic_typing: bool = False,
+              constraints: str = "") -> Any:
+        """Declare a parameter (with description) and return its validated value.
+
+        Integer parameters accept integer values only; float parameters also accept integers
+        (``-p rate:=2``).  Range / choice violations raise :class:`ConfigError`.
+        """
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.exceptions import (InvalidParameterTypeException,
+                                      InvalidParameterValueException)
+
+        parts = [constraints] if constraints else []
+        if choices is not None:
+            parts.append("one of " + ", ".join(repr(c) for c in choices))
+        if minimum is not None:
+            parts.append(f"{'>' if exclusive_minimum else '>='} {minimum:g}")
+        if maximum is not None:
+            parts.append(f"<= {maximum:g}")
+        # float params get dynamic typing so that integer overrides (rate:=2) are accepted
+        dyn = dynamic_typing or isinstance(default, float) or (
+            isinstance(default, (list, tuple)) and len(default) == 0)
+        desc = ParameterDescriptor(description=description, read_only=read_only,
+                                   additional_constraints="; ".join(parts),
+                                   dynamic_typing=dyn)
+        value_default = list(default) if isinstance(default, tuple) else default
+        try:
+            p = self.declare_parameter(name, value_default, desc)
+        except InvalidParameterTypeException:
+            given = self._parameter_overrides.get(name)
+            got = f"{given.value!r} ({given.type_.name.lower()})" if given is not None else "?"
+            want = _type_name(default)
+            raise ConfigError(f"parameter {name!r} must be {want}, got {got}") from None
+        except InvalidParameterValueException as exc:
+            raise ConfigError(f"parameter {name!r}: {exc}") from None
+        value = p.value
+        if dynamic_typing:
+            return value
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"parameter {name!r} must be a bool (true/false), got {value!r}")
+        elif isinstance(default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"parameter {name!r} must be a number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigError(f"parameter {name!r} must be finite, got {value!r}")
+        elif isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"parameter {name!r} must be an integer, got {value!r}")
+        elif isinstance(default, str):
+            if not isinstance(value, str):
+                raise ConfigError(f"parameter {name!r} must be a string, got {value!r}")
+        elif isinstance(default, (list, tuple)):
+            if value is None or (isinstance(value, (bytes, bytearray)) and not value):
+                value = []
+            value = list(value)
+        if choices is not None and value not in choices:
+            raise ConfigError(f"parameter {name!r} must be one of "
+                              f"{', '.join(repr(c) for c in choices)}; got {value!r}")
+        if minimum is not None and isinstance(value, (int, float)):
+            if value < minimum or (exclusive_minimum and value == minimum):
+                raise ConfigError(f"parameter {name!r} must be "
+                                  f"{'>' if exclusive_minimum else '>='} {minimum:g}, "
+                                  f"got {value!r}")
+        if maximum is not None and isinstance(value, (int, float)) and value > maximum:
+            raise ConfigError(f"parameter {name!r} must be <= {maximum:g}, got {value!r}")
+        return value
+
+    # ---- lifecycle
+    def request_exit(self, code: int = 0, reason: str = "") -> None:
+        """Ask the run loop to stop after the current callback."""
+        if not self.exit_future.done():
+            self.exit_code = code
+            self.exit_reason = reason
+            self.exit_future.set_result(code)
+
+    @property
+    def exit_requested(self) -> bool:
+        return self.exit_future.done()
+
+    def on_shutdown(self, reason: str) -> None:
+        """Called once by :func:`run` before the node is destroyed (override; the context is
+        still valid). The default logs the summary line."""
+        self.log_summary()
+
+    def summary(self) -> Dict[str, Any]:
+        return {"node": self.get_name()}
+
+    def log_summary(self) -> None:
+        self.get_logger().info(SUMMARY_PREFIX + json.dumps(self.summary(), sort_keys=True,
+                                                             default=str))
+
+    def now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+
+SUMMARY_PREFIX = "summary "
+
+
+def parse_summary(text: str, node: Optional[str] = None) -> Optional[dict]:
+    """The last ``summary {...}`` JSON object logged in ``text`` (optionally for ``node``)."""
+    found = None
+    for line in text.splitlines():
+        i = line.find(": " + SUMMARY_PREFIX + "{")
+        if i < 0:
+            continue
+        try:
+            d = json.loads(line[i + 2 + len(SUMMARY_PREFIX):])
+        except ValueError:
+            continue
+        if node is None or d.get("node") == node:
+            found = d
+    return found
+
+
+class DropCounter:
+    """Counts dropped (malformed) messages by reason and logs one clear throttled line."""
+
+    def __init__(self, node: Node, what: str, *, throttle_s: float = 1.0):
+        self._logger = node.get_logger()
+        self.what = what
+        self.counts: Dict[str, int] = {}
+        self.total = 0
+        self._throttle = throttle_s
+        self._last_log = -math.inf
+        self._suppressed = 0
+
+    def drop(self, reason: str, detail: str) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        self.total += 1
+        now = time.monotonic()
+        if now - self._last_log >= self._throttle:
+            extra = f" (+{self._suppressed} more since last report)" if self._suppressed else ""
+            self._logger.warning(
+                f"dropped {self.what}: {detail}{extra}; totals {self.total} "
+                f"{json.dumps(self.counts, sort_keys=True)}")
+            self._last_log = now
+            self._suppressed = 0
+        else:
+            self._suppressed += 1
+
+    def as_dict(self) -> Dict[str, int]:
+        return dict(sorted(self.counts.items()))
+
+
+# --------------------------------------------------------------------------- run loop
+
+
+def make_executor(kind: str, context: Context):
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # pragma: no cover - older rclpy
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+class _Signals:
+    def __init__(self) -> None:
+        self.signum: Optional[int] = None
+        self._previous: Dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    def install(self) -> None:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._previous[s] = signal.signal(s, self._handler)
+
+    def restore(self) -> None:
+        for s, h in self._previous.items():
+            try:
+                signal.signal(s, h)
+            except (TypeError, ValueError):
+                pass
+        self._previous.clear()
+
+
+def _config_exceptions() -> tuple:
+    from rclpy.exceptions import (InvalidParameterTypeException,
+                                  InvalidParameterValueException, ParameterException)
+
+    return (ConfigError, InvalidParameterTypeException, InvalidParameterValueException,
+            ParameterException)
+
+
+def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequence[str]] = None,
+        *, prog: str) -> int:
+    """Create the node with ``factory(context, argv)`` and spin it until it asks to exit or a
+    SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring)."""
+    argv = list(sys.argv if args is None else args)
+    if args is not None and (not argv or argv[0].startswith("-")):
+        argv = [prog] + argv
+    sigs = _Signals()
+    sigs.install()
+    ctx = Context()
+    try:
+        rclpy.init(args=argv, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rclpy raises RCLError for malformed --ros-args
+        print(f"{prog}: error: invalid ROS arguments: {str(exc).splitlines()[0]}",
+              file=sys.stderr)
+        sigs.restore()
+        return 2
+    node: Optional[NodeBase] = None
+    executor = None
+    reason = "exit requested"
+    code = 0
+    try:
+        try:
+            node = factory(ctx, argv)
+        except _config_exceptions() as exc:
+            msg = " ".join(str(exc).split())
+            print(f"{prog}: error: {msg}", file=sys.stderr)
+            return 2
+        if sigs.signum is not None:
+            reason = f"signal {signal.Signals(sigs.signum).name} during start-up"
+            return 0
+        executor = make_executor(node.executor_kind, ctx)
+        executor.add_node(node)
+        while sigs.signum is None and not node.exit_requested:
+            try:
+                executor.spin_until_future_complete(node.exit_future, timeout_sec=0.1)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                reason = "context shut down"
+                break
+        if sigs.signum is not None:
+            reason = f"signal {signal.Signals(sigs.signum).name}"
+        elif node.exit_requested:
+            reason = node.exit_reason or "done"
+        code = node.exit_code
+        return code
+    except Exception:  # a callback raised: log it, exit 1
+        tb = traceback.format_exc()
+        if node is not None:
+            node.get_logger().error(f"unhandled exception, shutting down:\n{tb}")
+        else:
+            print(f"{prog}: error:\n{tb}", file=sys.stderr)
+        reason = "unhandled exception"
+        code = 1
+        return 1
+    finally:
+        sigs.restore()  # a second Ctrl-C kills the process the default way
+        if node is not None:
+            try:
+                node.get_logger().info(f"shutting down ({reason})")
+                node.on_shutdown(reason)
+            except Exception:
+                print(f"{prog}: error during shutdown:\n{traceback.format_exc()}",
+                      file=sys.stderr)
+            try:
+                if executor is not None:
+                    executor.remove_node(node)
+            except Exception:
+                pass
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        try:
+            if executor is not None:
+                executor.shutdown()
+        except Exception:
+            pass
+        rclpy.try_shutdown(context=ctx)
+
+
+def ros_cli_args(argv: Iterable[str]) -> List[str]:
+    """The non-ROS arguments of ``argv`` (``--ros-args ... [--]`` removed), without argv[0]."""
+    from rclpy.utilities import remove_ros_args
+
+    return list(remove_ros_args(list(argv)))[1:]
