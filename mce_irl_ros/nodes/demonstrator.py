@@ -1,0 +1,150 @@
+"""demonstrator: the expert that generates the demonstrations.
+
+At start-up it builds the discretised model of the task (``tasks.estimate_transitions``:
+T(s'|s,a) on the position grid, simulated with the MJCF physics) and runs soft value
+iteration with the TRUE reward (``core.soft_value_iteration``, finite horizon =
+``episode_length``, so the policy is time-indexed). On each ``observation`` it publishes the
+``action`` for (cell(observation), step): sampled from the soft-optimal policy
+pi_t(a|s), or its argmax with ``greedy``. ``policy: random`` publishes uniform random actions
+instead (the normalisation baseline).
+
+Malformed observations (wrong length, NaN/inf) are counted, logged (throttled) and dropped.
+
+    demonstrator --ros-args -p seed:=1 -p greedy:=false --params-file config/demonstrator.yaml
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from .. import conversions as conv
+from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run
+
+
+class Demonstrator(NodeBase):
+    def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
+        super().__init__("demonstrator", context=context, cli_args=cli_args,
+                         parameter_overrides=parameter_overrides)
+        p = self.param
+        self.policy_kind = p("policy", "expert", "'expert': the soft-optimal policy of the true "
+                             "reward; 'random': uniform random actions (baseline).",
+                             choices=("expert", "random"))
+        self.greedy = p("greedy", False, "Expert: take argmax_a pi_t(a|s) instead of sampling.")
+        self.seed = p("seed", 0, "Seed of the action sampler (-1 = OS entropy).", minimum=-1)
+        model_path = p("model_path", "", "MJCF model of the task ('' = packaged); must be the "
+                       "simulator's.")
+        self.episode_length = p("episode_length", 50, "Planning horizon H = the simulator's "
+                                "episode_length (steps >= H use the last policy).", minimum=1)
+        self.grid_bins = p("grid_bins", [12, 12], "Position grid bins [nx, ny].")
+        self.grid_low = p("grid_low", [-1.0, -1.0], "Grid lower corner [x, y].")
+        self.grid_high = p("grid_high", [1.0, 1.0], "Grid upper corner [x, y].")
+        self.samples_per_pair = p("samples_per_pair", 32, "Simulated samples per (cell, action) "
+                                  "for the transition estimate.", minimum=1)
+        self.model_seed = p("model_seed", 0, "Seed of the transition estimate.", minimum=0)
+        self.reward_scale = p("reward_scale", 1.0, "Inverse temperature: plan with "
+                              "reward_scale * r (larger = closer to optimal).", minimum=0.0,
+                              exclusive_minimum=True)
+
+        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+
+        try:
+            self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
+        except ModelFileError as exc:
+            raise ConfigError(str(exc)) from None
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot build the task: {exc}") from None
+        self.n_actions = self.task.n_actions
+        self.rng = np.random.default_rng(None if self.seed < 0 else self.seed)
+        self.disc = None
+        if self.policy_kind == "expert":
+            self._build_expert()
+
+        from mce_irl_interfaces.msg import Action, Observation
+
+        self.pub_action = self.create_publisher(Action, "action", QOS_DATA)
+        self.sub_obs = self.create_subscription(Observation, "observation", self._on_observation,
+                                                QOS_DATA)
+        self._m_action = Action()
+        self.drops = DropCounter(self, "observation")
+        self.observations = 0
+        self.actions_published = 0
+        self.action_counts = np.zeros(self.n_actions, dtype=np.int64)
+        self.get_logger().info(f"ready: policy={self.policy_kind}"
+                               + ("" if self.policy_kind == "random" else
+                                  f" ({'greedy' if self.greedy else 'sampled'})"))
+
+    def _build_expert(self) -> None:
+        from ..core import soft_value_iteration
+        from ..tasks.grid import GridDiscretiser, estimate_transitions, true_reward_on_grid
+
+        for name, v in (("grid_bins", self.grid_bins), ("grid_low", self.grid_low),
+                        ("grid_high", self.grid_high)):
+            if len(v) != 2:
+                raise ConfigError(f"parameter {name!r} must have 2 entries, got {v!r}")
+        try:
+            self.disc = GridDiscretiser(self.grid_low, self.grid_high, self.grid_bins)
+        except ValueError as exc:
+            raise ConfigError(f"bad grid parameters: {exc}") from None
+        t0 = time.perf_counter()
+        mdp = estimate_transitions(self.task, self.disc, samples_per_pair=self.samples_per_pair,
+                                   seed=self.model_seed, horizon=self.episode_length)
+        t1 = time.perf_counter()
+        reward = self.reward_scale * true_reward_on_grid(self.task, self.disc)
+        res = soft_value_iteration(mdp, reward, store_q=False)
+        t2 = time.perf_counter()
+        pol = np.asarray(res.policy, dtype=np.float64)  # (H, S, A)
+        self.H = pol.shape[0]
+        self.cdf = np.cumsum(pol, axis=2)
+        self.cdf[..., -1] = 1.0  # guard against round-off: the last bin always catches u < 1
+        self.argmax = np.argmax(pol, axis=2)
+        start_value = float(np.dot(mdp.initial, res.V[0]))
+        self.get_logger().info(
+            f"expert: {self.disc.n_states} cells x {self.n_actions} actions, H={self.H}; "
+            f"T estimated in {t1 - t0:.2f} s, soft VI in {t2 - t1:.3f} s; "
+            f"soft value of the start distribution {start_value:.3f}")
+
+    def act(self, observation: np.ndarray, step: int) -> int:
+        """The action index for an observation at ``step``."""
+        if self.disc is None:
+            return int(self.rng.integers(self.n_actions))
+        s = int(self.disc.index(observation[:2]))
+        t = step if step < self.H else self.H - 1
+        if self.greedy:
+            return int(self.argmax[t, s])
+        row = self.cdf[t, s]
+        return int(np.searchsorted(row, self.rng.random(), side="right"))
+
+    def _on_observation(self, msg: Any) -> None:
+        self.observations += 1
+        try:
+            o = conv.observation_from_msg(msg)
+        except conv.ConversionError as exc:
+            self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
+            return
+        a = self.act(o.observation, o.step)
+        conv.action_msg(a, o.episode_id, o.step, stamp_ns=self.now_ns(),
+                        frame_id=msg.header.frame_id, msg=self._m_action,
+                        n_actions=self.n_actions)
+        self.pub_action.publish(self._m_action)
+        self.actions_published += 1
+        self.action_counts[a] += 1
+
+    def summary(self) -> dict:
+        from ..tasks.point_mass import ACTION_NAMES
+
+        return {"node": "demonstrator", "policy": self.policy_kind, "greedy": self.greedy,
+                "observations": self.observations, "actions_published": self.actions_published,
+                "observations_dropped": self.drops.total, "dropped": self.drops.as_dict(),
+                "action_histogram": {ACTION_NAMES[i]: int(c)
+                                     for i, c in enumerate(self.action_counts) if c}}
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Console entry: ``demonstrator [--ros-args -p name:=value --params-file FILE]``."""
+    return run(lambda ctx, argv: Demonstrator(context=ctx), args, prog="demonstrator")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,442 @@
+"""simulator: MuJoCo physics of the built-in point-mass task on the ROS graph.
+
+Publishes ``joint_states``, ``observation``, ``transition``, ``episode_event`` and
+``evaluation/true_reward``; subscribes ``action``; serves ``simulator/reset``
+(see docs/ros_interfaces.md).
+
+Lockstep (default): publish ``observation`` (step t), wait for an ``action`` with the same
+episode_id and step, step the physics, publish ``transition``, ``evaluation/true_reward``,
+the next ``observation`` (then ``joint_states``). After ``episode_length`` steps: EpisodeEvent
+END, then reset and EpisodeEvent START (until ``num_episodes`` have ENDed). Nothing is paced:
+it runs as fast as the action round trip allows. Stepping starts only once the consumers
+exist (``wait_for_subscribers`` / ``wait_for_recorder``, checked on matched endpoint counts).
+
+Realtime: a timer steps at ``control_rate * real_time_factor`` Hz with the latest valid
+action of the current episode (``stay`` if none, or if it is older than ``action_timeout_s``).
+
+Malformed actions (wrong length, NaN/inf, out of range, wrong episode or step) are counted by
+reason, logged in one throttled line and dropped. The summary line at exit
+(``summary {...}``) carries the counts.
+
+    simulator --ros-args -p num_episodes:=10 -p seed:=3 --params-file config/simulator.yaml
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .. import conversions as conv
+from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run
+
+_U32_MAX = 2 ** 32 - 1
+_OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",
+                  "evaluation/true_reward")
+
+
+class Simulator(NodeBase):
+    def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
+        super().__init__("simulator", context=context, cli_args=cli_args,
+                         parameter_overrides=parameter_overrides)
+        p = self.param
+        model_path = p("model_path", "", "MJCF model file of the point-mass task; '' = the "
+                       "packaged mce_irl_ros/tasks/assets/point_mass.xml.")
+        self.episode_length = p("episode_length", 50, "Control steps per episode (fixed "
+                                "length; the last transition has truncated=true).",
+                                minimum=1, maximum=_U32_MAX)
+        self.seed = p("seed", 0, "Seed of the first episode; episode k is reset with seed + k. "
+                      "-1 = draw seeds from OS entropy.", minimum=-1)
+        self.num_episodes = p("num_episodes", 0, "Episodes to run to their END (0 = forever).",
+                              minimum=0)
+        self.mode = p("mode", "lockstep", "'lockstep': step when the action for the current "
+                      "(episode, step) arrives, as fast as possible; 'realtime': step on a timer "
+                      "with the latest action.", choices=("lockstep", "realtime"))
+        self.control_rate = p("control_rate", 0.0, "Realtime mode: control steps per simulated "
+                              "second; 0 = 1 / control_dt of the model (10 Hz).", minimum=0.0)
+        self.real_time_factor = p("real_time_factor", 1.0, "Realtime mode: wall-clock speed-up "
+                                  "(the timer runs at control_rate * real_time_factor Hz).",
+                                  minimum=0.0, exclusive_minimum=True)
+        self.exit_when_done = p("exit_when_done", True, "Exit after num_episodes episodes "
+                                "(else stay up, idle, and keep serving simulator/reset).")
+        self.action_timeout_s = p("action_timeout_s", 1.0, "Lockstep: if no valid action "
+                                  "arrives within this time, warn and re-publish the current "
+                                  "observation. Realtime: the latest action expires after this "
+                                  "time (then 'stay'). 0 = never.", minimum=0.0)
+        self.wait_spec = p("wait_for_subscribers", 1, "Lockstep start condition. An int N: wait "
+                           "until >= N publishers are matched on 'action' and >= N subscribers "
+                           "on 'observation'. A list of topics ('action', 'observation', "
+                           "'transition', ... optionally 'name:N'): wait until each has >= N "
+                           "(default 1) matched peers (publishers for 'action', subscribers for "
+                           "the outputs). Realtime mode waits only for listed topics.",
+                           dynamic_typing=True)
+        self.wait_for_recorder = p("wait_for_recorder", False, "Also wait until >= 1 subscriber "
+                                   "is matched on 'transition' (a recorder) before stepping.")
+        self.evaluation = p("evaluation", False, "Evaluation run: fill Transition.reward with the "
+                            "true reward (else NaN). evaluation/true_reward and "
+                            "EpisodeEvent.episode_return are always published.")
+        self.ack_timeout_s = p("ack_timeout_s", 0.0, "If > 0: at each episode end (and before "
+                               "exiting) wait up to this long until every matched subscriber "
+                               "has acknowledged the messages (bounds a slow recorder's backlog "
+                               "to one episode). Fast DDS acknowledges on its periodic "
+                               "heartbeat, ~2.5 s here, so each wait costs about that; "
+                               "0 = never wait.", minimum=0.0)
+        self.frame_id = p("frame_id", "world", "header.frame_id of the published messages.")
+
+        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+
+        try:
+            self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
+        except ModelFileError as exc:
+            raise ConfigError(str(exc)) from None
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot build the task: {exc}") from None
+        if self.control_rate == 0.0:
+            self.control_rate = 1.0 / self.task.control_dt
+        self._wait_targets = self._parse_wait_spec(self.wait_spec)
+
+        # ---- graph
+        from mce_irl_interfaces.msg import (Action, EpisodeEvent, Observation, RewardEstimate,
+                                            Transition)
+        from mce_irl_interfaces.srv import Reset
+        from sensor_msgs.msg import JointState
+
+        self.pub_joint = self.create_publisher(JointState, "joint_states", QOS_DATA)
+        self.pub_obs = self.create_publisher(Observation, "observation", QOS_DATA)
+        self.pub_transition = self.create_publisher(Transition, "transition", QOS_DATA)
+        self.pub_event = self.create_publisher(EpisodeEvent, "episode_event", QOS_DATA)
+        self.pub_true_reward = self.create_publisher(RewardEstimate, "evaluation/true_reward",
+                                                     QOS_DATA)
+        self.sub_action = self.create_subscription(Action, "action", self._on_action, QOS_DATA)
+        self.srv_reset = self.create_service(Reset, "simulator/reset", self._on_reset)
+        self._outputs = {"joint_states": self.pub_joint, "observation": self.pub_obs,
+                         "transition": self.pub_transition, "episode_event": self.pub_event,
+                         "evaluation/true_reward": self.pub_true_reward}
+        # reused message objects (serialised at publish; saves constructor time)
+        self._m_obs, self._m_tr = Observation(), Transition()
+        self._m_rw, self._m_js, self._m_ev = RewardEstimate(), JointState(), EpisodeEvent()
+
+        # ---- episode state
+        self.started = False
+        self.finished = False
+        self.episode_id = -1
+        self.t = 0
+        self.obs = self.task.observation
+        self.episode_return = 0.0
+        self.episode_seed = 0
+        self.in_episode = False
+        self._seed_rng = np.random.default_rng()  # only for seed = -1
+        self._episode_index = 0
+        self.episodes_ended = 0
+        self.episodes_truncated = 0
+        self.steps = 0
+        self.transitions_published = 0
+        self.observations_published = 0
+        self.actions_received = 0
+        self.actions_used = 0
+        self.idle_steps = 0
+        self.action_timeouts = 0
+        self.ack_timeouts = 0
+        self.drops = DropCounter(self, "action")
+        self._last_obs_time = time.monotonic()
+        self._run_t0: Optional[float] = None
+        self._run_t1: Optional[float] = None
+        self._latest_action: Optional[Tuple[Any, np.ndarray, float]] = None
+        self._last_wait_log = time.monotonic()
+
+        if self.mode == "realtime":
+            period = 1.0 / (self.control_rate * self.real_time_factor)
+            self._step_timer = self.create_timer(period, self._on_realtime_tick)
+        elif self.action_timeout_s > 0:
+            self._timeout_timer = self.create_timer(min(0.1, self.action_timeout_s / 2),
+                                                    self._on_timeout_check)
+        self._wait_timer = self.create_timer(0.01, self._check_start)
+        self.get_logger().info(
+            f"{self.task!r} from {self.task.model_path}; mode={self.mode}, "
+            f"episode_length={self.episode_length}, num_episodes={self.num_episodes or 'inf'}, "
+            f"seed={self.seed}" + (f", rate={self.control_rate * self.real_time_factor:g} Hz"
+                                   if self.mode == "realtime" else ""))
+
+    # ------------------------------------------------------------------ start condition
+    def _parse_wait_spec(self, spec: Any) -> List[Tuple[str, int]]:
+        targets: List[Tuple[str, int]] = []
+        if isinstance(spec, bool) or spec is None:
+            raise ConfigError("parameter 'wait_for_subscribers' must be an int or a list of "
+                              f"topics, got {spec!r}")
+        if isinstance(spec, int):
+            if spec < 0:
+                raise ConfigError(f"parameter 'wait_for_subscribers' must be >= 0, got {spec}")
+            if spec and self.mode == "lockstep":
+                targets += [("action", spec), ("observation", spec)]
+        elif isinstance(spec, str):
+            spec = [s for s in spec.replace(",", " ").split() if s]
+            return self._parse_wait_spec(spec) if spec else self._parse_wait_spec(0)
+        else:
+            for item in spec:
+                if not isinstance(item, str):
+                    raise ConfigError("parameter 'wait_for_subscribers' list entries must be "
+                                      f"topic names, got {item!r}")
+                name, _, n = item.partition(":")
+                name = name.strip().lstrip("/")
+                if name not in _OUTPUT_TOPICS and name != "action":
+                    raise ConfigError(f"parameter 'wait_for_subscribers': unknown topic {name!r} "
+                                      f"(one of action, {', '.join(_OUTPUT_TOPICS)})")
+                try:
+                    k = int(n) if n else 1
+                except ValueError:
+                    raise ConfigError(f"parameter 'wait_for_subscribers': bad count in "
+                                      f"{item!r}") from None
+                targets.append((name, k))
+        if self.wait_for_recorder and not any(t == "transition" for t, _ in targets):
+            targets.append(("transition", 1))
+        return targets
+
+    def _matched(self, topic: str) -> int:
+        if topic == "action":
+            return self.sub_action.get_publisher_count()
+        return self._outputs[topic].get_subscription_count()
+
+    def _missing(self) -> List[str]:
+        out = []
+        for topic, n in self._wait_targets:
+            have = self._matched(topic)
+            if have < n:
+                kind = "publisher(s)" if topic == "action" else "subscriber(s)"
+                out.append(f"{topic}: {have}/{n} {kind}")
+        return out
+
+    def _check_start(self) -> None:
+        if self.started:
+            self._wait_timer.cancel()
+            return
+        missing = self._missing()
+        if missing:
+            now = time.monotonic()
+            if now - self._last_wait_log >= 3.0:
+                self.get_logger().info("waiting for " + ", ".join(missing))
+                self._last_wait_log = now
+            return
+        self._wait_timer.cancel()
+        self._begin()
+
+    def _begin(self) -> None:
+        self.started = True
+        if self._wait_targets:
+            self.get_logger().info("consumers matched (" + ", ".join(
+                f"{t}: {self._matched(t)}" for t, _ in self._wait_targets) + "); starting")
+        self._run_t0 = time.monotonic()
+        self._start_episode()
+
+    # ------------------------------------------------------------------ episodes
+    def _next_seed(self) -> int:
+        if self.seed >= 0:
+            return self.seed + self._episode_index
+        return int(self._seed_rng.integers(0, 2 ** 63))
+
+    def _start_episode(self, seed: Optional[int] = None) -> None:
+        self.episode_seed = self._next_seed() if seed is None else int(seed)
+        self._episode_index += 1
+        self.episode_id += 1
+        self.obs = self.task.reset(self.episode_seed)
+        self.t = 0
+        self.episode_return = 0.0
+        self.in_episode = True
+        self._latest_action = None
+        stamp = self.now_ns()
+        self._publish_event(conv.EVENT_START, 0, math.nan, stamp)
+        self._publish_observation(stamp)
+        self._publish_joint_state(stamp)
+
+    def _end_episode(self, event: int, stamp: int) -> None:
+        self.in_episode = False
+        self._publish_event(event, self.t, self.episode_return, stamp)
+        if event == conv.EVENT_END:
+            self.episodes_ended += 1
+        else:
+            self.episodes_truncated += 1
+
+    def _episode_done(self, stamp: int) -> None:
+        self._end_episode(conv.EVENT_END, stamp)
+        last = bool(self.num_episodes) and self.episodes_ended >= self.num_episodes
+        if last:
+            self._run_t1 = time.monotonic()
+        self._wait_acked(final=last)
+        if last:
+            self.finished = True
+            self.get_logger().info(f"done: {self.episodes_ended} episodes, {self.steps} steps"
+                                   + (f" ({self._rate():.0f} steps/s)" if self._rate() else ""))
+            if self.exit_when_done:
+                self.request_exit(0, "all episodes done")
+            return
+        self._start_episode()
+
+    def _wait_acked(self, final: bool = False) -> None:
+        if self.ack_timeout_s <= 0:
+            return
+        from rclpy.duration import Duration
+
+        timeout = Duration(seconds=self.ack_timeout_s)
+        for name, pub in self._outputs.items():
+            if pub.get_subscription_count() and not pub.wait_for_all_acked(timeout):
+                self.ack_timeouts += 1
+                self.get_logger().warning(
+                    f"'{name}': subscribers did not acknowledge within "
+                    f"{timeout.nanoseconds / 1e9:g} s (a subscriber died or is stuck?)",
+                    throttle_duration_sec=5.0)
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_observation(self, stamp: int) -> None:
+        conv.observation_msg(self.obs, self.episode_id, self.t, stamp_ns=stamp,
+                             frame_id=self.frame_id, msg=self._m_obs, validate=False)
+        self.pub_obs.publish(self._m_obs)
+        self.observations_published += 1
+        self._last_obs_time = time.monotonic()
+
+    def _publish_joint_state(self, stamp: int) -> None:
+        if self.pub_joint.get_subscription_count() == 0:
+            return
+        conv.joint_state_msg(self.task.joint_state(), stamp_ns=stamp, frame_id=self.frame_id,
+                             msg=self._m_js)
+        self.pub_joint.publish(self._m_js)
+
+    def _publish_event(self, event: int, steps: int, ret: float, stamp: int) -> None:
+        conv.episode_event_msg(event, self.episode_id, steps, episode_return=ret,
+                               seed=self.episode_seed, stamp_ns=stamp, frame_id=self.frame_id,
+                               msg=self._m_ev)
+        self.pub_event.publish(self._m_ev)
+
+    # ------------------------------------------------------------------ stepping
+    def _step(self, action: Any, values: np.ndarray) -> None:
+        state = self.obs
+        t = self.t
+        next_obs, reward, _info = self.task.step(action)
+        stamp = self.now_ns()
+        self.obs = next_obs
+        self.t = t + 1
+        self.steps += 1
+        self.episode_return += reward
+        last = self.t >= self.episode_length
+        conv.transition_msg(self.episode_id, t, state, values, next_obs,
+                            reward=reward if self.evaluation else math.nan, done=False,
+                            truncated=last, stamp_ns=stamp, frame_id=self.frame_id,
+                            msg=self._m_tr, validate=False)
+        self.pub_transition.publish(self._m_tr)
+        self.transitions_published += 1
+        conv.reward_estimate_msg(self.episode_id, t, reward, "ground_truth", stamp_ns=stamp,
+                                 frame_id=self.frame_id, msg=self._m_rw)
+        self.pub_true_reward.publish(self._m_rw)
+        if last:
+            self._publish_joint_state(stamp)
+            self._episode_done(stamp)
+        else:
+            self._publish_observation(stamp)
+            self._publish_joint_state(stamp)
+
+    def _on_action(self, msg: Any) -> None:
+        self.actions_received += 1
+        try:
+            a = conv.action_from_msg(msg, n_actions=self.task.n_actions)
+        except conv.ConversionError as exc:
+            self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
+            return
+        if not self.in_episode:
+            self.drops.drop("not_running", f"action for episode {a.episode_id} step {a.step} "
+                            "while no episode is running")
+            return
+        if a.episode_id != self.episode_id:
+            self.drops.drop("stale_episode", f"action for episode {a.episode_id} step {a.step}, "
+                            f"current episode {self.episode_id} step {self.t}")
+            return
+        if self.mode == "lockstep":
+            if a.step != self.t:
+                self.drops.drop("stale_step", f"action for step {a.step} of episode "
+                                f"{a.episode_id}, waiting for step {self.t}")
+                return
+            self.actions_used += 1
+            self._step(a.action, a.values)
+        else:
+            if a.step > self.t:
+                self.drops.drop("stale_step", f"action for future step {a.step} of episode "
+                                f"{a.episode_id}, current step {self.t}")
+                return
+            self._latest_action = (a.action, a.values, time.monotonic())
+
+    def _on_realtime_tick(self) -> None:
+        if not self.started or not self.in_episode:
+            return
+        la = self._latest_action
+        if la is not None and (self.action_timeout_s <= 0
+                               or time.monotonic() - la[2] <= self.action_timeout_s):
+            action, values = la[0], la[1]
+            self.actions_used += 1
+        else:
+            action, values = 0, np.array([0.0])
+            self.idle_steps += 1
+        self._step(action, values)
+
+    def _on_timeout_check(self) -> None:
+        if not (self.started and self.in_episode):
+            return
+        if time.monotonic() - self._last_obs_time > self.action_timeout_s:
+            self.action_timeouts += 1
+            self.get_logger().warning(
+                f"no valid action for episode {self.episode_id} step {self.t} within "
+                f"{self.action_timeout_s:g} s ({self.sub_action.get_publisher_count()} action "
+                "publisher(s)); re-publishing the observation", throttle_duration_sec=5.0)
+            self._publish_observation(self.now_ns())
+
+    # ------------------------------------------------------------------ reset service
+    def _on_reset(self, request: Any, response: Any) -> Any:
+        stamp = self.now_ns()
+        if self.in_episode:
+            self._end_episode(conv.EVENT_TRUNCATED, stamp)
+        if not self.started:
+            self.started = True
+            self._run_t0 = time.monotonic()
+        self.finished = False
+        self._start_episode(int(request.seed) if request.use_seed else None)
+        response.success = True
+        response.episode_id = self.episode_id
+        response.observation = conv.to_float_array(self.obs)
+        response.message = f"episode {self.episode_id} started with seed {self.episode_seed}"
+        return response
+
+    # ------------------------------------------------------------------ summary / shutdown
+    def _rate(self) -> float:
+        if self._run_t0 is None or not self.steps:
+            return 0.0
+        t1 = self._run_t1 if self._run_t1 is not None else time.monotonic()
+        return self.steps / max(t1 - self._run_t0, 1e-9)
+
+    def summary(self) -> dict:
+        return {
+            "node": "simulator", "mode": self.mode, "episodes_ended": self.episodes_ended,
+            "episodes_truncated": self.episodes_truncated, "steps": self.steps,
+            "transitions_published": self.transitions_published,
+            "observations_published": self.observations_published,
+            "actions_received": self.actions_received, "actions_used": self.actions_used,
+            "idle_steps": self.idle_steps,
+            "actions_dropped": self.drops.total, "dropped": self.drops.as_dict(),
+            "action_timeouts": self.action_timeouts, "ack_timeouts": self.ack_timeouts,
+            "steps_per_s": round(self._rate(), 1),
+        }
+
+    def on_shutdown(self, reason: str) -> None:
+        if self.in_episode and self.started and not self.finished:
+            try:  # tell listeners the running episode was cut
+                self._end_episode(conv.EVENT_TRUNCATED, self.now_ns())
+            except Exception:  # the context may be gone already
+                pass
+        if self._run_t1 is None:
+            self._run_t1 = time.monotonic()
+        self.log_summary()
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Console entry: ``simulator [--ros-args -p name:=value --params-file FILE]``."""
+    return run(lambda ctx, argv: Simulator(context=ctx), args, prog="simulator")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
