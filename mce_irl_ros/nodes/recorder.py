@@ -1,0 +1,300 @@
+"""recorder: writes what it hears into an MCAP bag in rosbag2 layout (mce_irl_ros.bag).
+
+Subscribes with ``raw=True`` (serialised CDR bytes, written as they are) and RELIABLE +
+KEEP_ALL QoS, so unread samples are never overwritten on the reader side. Messages of the
+data types ``Transition``, ``Action`` and ``Observation`` are deserialised and validated
+(:mod:`mce_irl_ros.conversions`: expected lengths, finite values, valid action) and malformed
+ones are counted, logged (throttled) and dropped, never recorded. ``EpisodeEvent`` and
+``RewardEstimate`` are decoded too (episode bookkeeping for ``stop_after_episodes``).
+
+Closes the bag cleanly on SIGINT/SIGTERM (metadata.yaml final); after a SIGKILL the bag is
+marked incomplete and ``bag_repair`` rebuilds it. The summary line at exit
+(``summary {...}``) has the per-topic recorded / dropped counts.
+
+    recorder --ros-args -p output:=bags/run1 -p stop_after_episodes:=10
+"""
+from __future__ import annotations
+
+import os
+import time
+from datetime import datetime
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from .. import conversions as conv
+from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_LATCHED, QOS_RECORD, TOPIC_TYPES,
+                      ConfigError, DropCounter, NodeBase, import_message_type, qos_for_topic,
+                      run)
+from rclpy.qos import HistoryPolicy, QoSProfile
+
+#: Types whose messages are validated (malformed ones dropped).
+VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",
+                  "mce_irl_interfaces/msg/Observation")
+#: Types decoded for episode bookkeeping (malformed ones dropped too).
+DECODE_TYPES = ("mce_irl_interfaces/msg/EpisodeEvent", "mce_irl_interfaces/msg/RewardEstimate")
+
+
+def default_output(base: str = "bags") -> str:
+    stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
+    path = os.path.join(base, f"rec_{stamp}")
+    k = 1
+    while os.path.exists(path):
+        path = os.path.join(base, f"rec_{stamp}_{k}")
+        k += 1
+    return path
+
+
+class Recorder(NodeBase):
+    def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
+        super().__init__("recorder", context=context, cli_args=cli_args,
+                         parameter_overrides=parameter_overrides)
+        p = self.param
+        output = p("output", "", "Bag directory to create (must not exist or be empty); '' = "
+                   "bags/rec_<YYYYmmdd_HHMMSS>.")
+        topics = p("topics", list(DATA_TOPICS), "Topics to record: names from the contract "
+                   "(relative, resolved in the node namespace) or 'name:pkg/msg/Type' for "
+                   "others.")
+        self.validate = p("validate", True, "Deserialise and validate Transition / Action / "
+                          "Observation messages; malformed ones are dropped, not recorded.")
+        self.state_dim = p("state_dim", conv.STATE_DIM, "Expected length of observations and "
+                           "transition states.", minimum=1)
+        self.n_actions = p("num_actions", conv.NUM_DISCRETE_ACTIONS, "Number of discrete "
+                           "actions (valid indices 0..num_actions-1).", minimum=1)
+        self.stop_after_episodes = p("stop_after_episodes", 0, "Exit after this many "
+                                     "EpisodeEvent END messages, once the last episode's "
+                                     "messages are in (0 = record until stopped).", minimum=0)
+        self.drain_timeout_s = p("drain_timeout_s", 2.0, "With stop_after_episodes: longest wait "
+                                 "after the last END for that episode's remaining messages.",
+                                 minimum=0.0)
+        self.stop_grace_s = p("stop_grace_s", 0.05, "With stop_after_episodes: keep recording "
+                              "this long after the last episode is complete (stragglers on "
+                              "topics without episode ids, e.g. joint_states).", minimum=0.0)
+        history = p("qos_history", "keep_all", "Subscription history: 'keep_all' (never "
+                    "overwrite unread samples) or 'keep_last' with qos_depth.",
+                    choices=("keep_all", "keep_last"))
+        self.qos_depth = p("qos_depth", 10000, "Subscription depth for keep_last.", minimum=1)
+        self.flush_interval_s = p("flush_interval_s", 1.0, "Close the current chunk and rewrite "
+                                  "metadata.yaml at least this often (bounds what a SIGKILL "
+                                  "loses).", minimum=0.0, exclusive_minimum=True)
+        self.append = p("append", False, "Continue an existing bag in a new .mcap file instead "
+                        "of refusing to overwrite it.")
+
+        self.output = output or default_output()
+        self.topics = self._parse_topics(topics)
+        if not self.topics:
+            raise ConfigError("parameter 'topics' is empty: nothing to record")
+
+        from ..bag import BagError, BagWriter
+
+        try:
+            self.writer = BagWriter(self.output, mode="a" if self.append else "w",
+                                    flush_interval_s=self.flush_interval_s,
+                                    custom_data={"mce_irl_ros.recorder": "recorder node"})
+        except BagError as exc:
+            raise ConfigError(f"cannot create bag {self.output!r}: {exc}") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot create bag {self.output!r}: {exc}") from None
+
+        from rclpy.serialization import deserialize_message
+
+        self._deser = deserialize_message
+        self.recorded: Dict[str, int] = {}
+        self.drops: Dict[str, DropCounter] = {}
+        self.subs = []
+        for rel, abs_name, msgtype, cls in self.topics:
+            try:
+                self.writer.add_topic(abs_name, msgtype, qos_for_topic(rel))
+            except Exception as exc:
+                self.writer.close()
+                raise ConfigError(f"cannot record {abs_name} ({msgtype}): {exc}") from None
+            self.recorded[abs_name] = 0
+            self.drops[abs_name] = DropCounter(self, f"message on {abs_name}")
+            qos = self._sub_qos(rel, history)
+            self.subs.append(self.create_subscription(
+                cls, rel, self._make_callback(abs_name, msgtype, cls), qos, raw=True))
+
+        # episode bookkeeping (stop_after_episodes)
+        self.episodes_ended = 0
+        self._per_episode: Dict[int, Dict[str, int]] = {}
+        self._stop_target: Optional[Tuple[int, int]] = None
+        self._stop_deadline = 0.0
+        self._stopping = False
+        self._closed = False
+        self._first_time: Optional[float] = None
+        self._last_time: Optional[float] = None
+        self._flush_timer = self.create_timer(self.flush_interval_s, self._on_flush)
+        self._stop_timer = None
+        self.get_logger().info(f"recording {len(self.topics)} topics into {self.output}: "
+                               + ", ".join(a for _, a, _, _ in self.topics))
+
+    # ------------------------------------------------------------------ setup
+    def _parse_topics(self, topics: Sequence[Any]) -> List[Tuple[str, str, str, type]]:
+        out = []
+        seen = set()
+        for item in topics:
+            if not isinstance(item, str) or not item.strip():
+                raise ConfigError(f"parameter 'topics': bad entry {item!r}")
+            name, _, msgtype = item.strip().partition(":")
+            rel = name.strip()
+            key = rel.lstrip("/")
+            if not msgtype:
+                msgtype = TOPIC_TYPES.get(key, "")
+                if not msgtype:
+                    for t, mt in TOPIC_TYPES.items():
+                        if key.endswith("/" + t):
+                            msgtype = mt
+                            break
+                if not msgtype:
+                    raise ConfigError(f"parameter 'topics': {rel!r} is not a contract topic; "
+                                      "give its type as 'name:pkg/msg/Type'")
+            cls = import_message_type(msgtype)
+            msgtype = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+            try:
+                abs_name = self.resolve_topic_name(rel)
+            except Exception as exc:
+                raise ConfigError(f"parameter 'topics': invalid topic name {rel!r}: {exc}") \
+                    from None
+            if abs_name in seen:
+                continue
+            seen.add(abs_name)
+            out.append((rel, abs_name, msgtype, cls))
+        return out
+
+    def _sub_qos(self, rel: str, history: str) -> QoSProfile:
+        base = qos_for_topic(rel)
+        if base is QOS_LATCHED or rel.lstrip("/") in LATCHED_TOPICS:
+            return QOS_LATCHED
+        if history == "keep_all":
+            return QOS_RECORD
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.qos_depth,
+                          reliability=QOS_RECORD.reliability, durability=QOS_RECORD.durability)
+
+    def _make_callback(self, topic: str, msgtype: str, cls: type) -> Callable[[bytes], None]:
+        write = self.writer.write
+        clock = self.get_clock()
+        recorded = self.recorded
+        drops = self.drops[topic]
+        validator = None
+        if self.validate and msgtype in VALIDATE_TYPES:
+            validator = {
+                "mce_irl_interfaces/msg/Transition": lambda m: conv.transition_from_msg(
+                    m, state_dim=self.state_dim, n_actions=self.n_actions),
+                "mce_irl_interfaces/msg/Action": lambda m: conv.action_from_msg(
+                    m, n_actions=self.n_actions),
+                "mce_irl_interfaces/msg/Observation": lambda m: conv.observation_from_msg(
+                    m, dim=self.state_dim),
+            }[msgtype]
+        elif msgtype == "mce_irl_interfaces/msg/EpisodeEvent":
+            validator = conv.episode_event_from_msg
+        elif msgtype == "mce_irl_interfaces/msg/RewardEstimate":
+            validator = lambda m: m  # noqa: E731  (decoded for episode bookkeeping only)
+        deser = self._deser
+        is_event = msgtype == "mce_irl_interfaces/msg/EpisodeEvent"
+
+        if validator is None:
+            def callback(data: bytes) -> None:
+                if self._closed:
+                    return
+                write(topic, data, clock.now().nanoseconds)
+                recorded[topic] += 1
+            return callback
+
+        def callback(data: bytes) -> None:  # noqa: F811
+            if self._closed:
+                return
+            try:
+                msg = deser(data, cls)
+            except Exception as exc:  # not decodable as this type
+                drops.drop("undecodable", f"cannot deserialise as {msgtype}: {exc}")
+                return
+            try:
+                rec = validator(msg)
+            except conv.ConversionError as exc:
+                drops.drop(exc.reason, f"{exc} (episode {getattr(msg, 'episode_id', '?')}, "
+                           f"step {getattr(msg, 'step', '?')})")
+                return
+            write(topic, data, clock.now().nanoseconds)
+            recorded[topic] += 1
+            ep = getattr(msg, "episode_id", None)
+            if ep is not None and self.stop_after_episodes:
+                d = self._per_episode.setdefault(int(ep), {})
+                d[topic] = d.get(topic, 0) + 1
+                if is_event:
+                    self._on_episode_event(rec)
+                elif self._stop_target is not None:
+                    self._check_stop()
+            elif is_event and rec.event == conv.EVENT_END:
+                self.episodes_ended += 1
+        return callback
+
+    # ------------------------------------------------------------------ stopping
+    def _on_episode_event(self, ev: conv.EpisodeEventData) -> None:
+        if ev.event != conv.EVENT_END:
+            return
+        self.episodes_ended += 1
+        # keep the bookkeeping small
+        for old in [e for e in self._per_episode if e < ev.episode_id - 4]:
+            del self._per_episode[old]
+        if self._stop_target is None and self.episodes_ended >= self.stop_after_episodes:
+            self._stop_target = (ev.episode_id, ev.steps)
+            self._stop_deadline = time.monotonic() + self.drain_timeout_s
+            self._stop_timer = self.create_timer(0.02, self._check_stop)
+            self._check_stop()
+
+    def _check_stop(self) -> None:
+        if self._stopping or self._stop_target is None:
+            return
+        ep, steps = self._stop_target
+        counts = self._per_episode.get(ep, {})
+        complete = all(n >= steps for t, n in counts.items()
+                       if not t.endswith("/episode_event"))
+        if not complete and time.monotonic() < self._stop_deadline:
+            return
+        if not complete:
+            self.get_logger().warning(
+                f"episode {ep}: still incomplete after drain_timeout_s={self.drain_timeout_s:g} "
+                f"(counts {counts}, expected {steps} per topic); stopping anyway")
+        self._stopping = True
+        if self._stop_timer is not None:
+            self._stop_timer.cancel()
+        if self.stop_grace_s > 0:
+            self._stop_timer = self.create_timer(self.stop_grace_s, self._finish_stop)
+        else:
+            self._finish_stop()
+
+    def _finish_stop(self) -> None:
+        if self._stop_timer is not None:
+            self._stop_timer.cancel()
+        self.request_exit(0, f"{self.episodes_ended} episodes recorded")
+
+    # ------------------------------------------------------------------ flush / close
+    def _on_flush(self) -> None:
+        if not self._closed:
+            self.writer.flush()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.writer.close()
+
+    def summary(self) -> dict:
+        dropped = {t: d.as_dict() for t, d in self.drops.items() if d.total}
+        return {"node": "recorder", "output": str(self.output),
+                "recorded": dict(self.recorded), "recorded_total": sum(self.recorded.values()),
+                "dropped": dropped, "dropped_total": sum(d.total for d in self.drops.values()),
+                "episodes_ended": self.episodes_ended,
+                "bag_messages": self.writer.message_count}
+
+    def on_shutdown(self, reason: str) -> None:
+        try:
+            self.close()
+        finally:
+            self.log_summary()
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Console entry: ``recorder [--ros-args -p output:=DIR -p topics:="[...]" ...]``."""
+    return run(lambda ctx, argv: Recorder(context=ctx), args, prog="recorder")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
