@@ -1,0 +1,214 @@
+"""Helpers for the simulator / demonstrator / recorder / replay tests.
+
+* ``ros_domain`` fixture: a fresh ROS_DOMAIN_ID per test (from the pid and a counter),
+  LOCALHOST discovery, logs under tmp_path; applied to this process and to every node process.
+* :class:`Procs`: node processes started from the venv console scripts, output to a file
+  (no pipe to fill up), always killed at the end of the test.
+* :func:`ros_client`: an rclpy node of this process on its own context, spun by hand.
+* :func:`spin_until`: spin until a predicate holds (waits on counts, never fixed sleeps).
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, Iterable, List, Optional, Sequence
+
+import pytest
+
+from mce_irl_ros.nodes._common import parse_summary
+
+_counter = itertools.count()
+
+
+def _domain_id() -> int:
+    return 20 + (os.getpid() * 7 + 13 * next(_counter)) % 200
+
+
+@pytest.fixture
+def ros_domain(tmp_path, monkeypatch) -> Dict[str, str]:
+    """Environment (dict) of an isolated ROS graph; also set in this process."""
+    dom = _domain_id()
+    env = dict(os.environ)
+    env.update({
+        "ROS_DOMAIN_ID": str(dom),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_LOG_DIR": str(tmp_path / "ros_log"),
+        "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix,
+        "PYTHONUNBUFFERED": "1",
+        "RCUTILS_COLORIZED_OUTPUT": "0",
+    })
+    env.setdefault("HOME", str(tmp_path))
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR",
+              "AMENT_PREFIX_PATH"):
+        monkeypatch.setenv(k, env[k])
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    return env
+
+
+def console_script(name: str) -> List[str]:
+    exe = Path(sys.executable).parent / name
+    if exe.exists():
+        return [str(exe)]
+    return [sys.executable, "-m", f"mce_irl_ros.nodes.{name}"]
+
+
+def ros_args(params: Dict[str, object]) -> List[str]:
+    out: List[str] = []
+    for k, v in params.items():
+        if isinstance(v, bool):
+            v = "true" if v else "false"
+        elif isinstance(v, (list, tuple)):
+            v = "[" + ",".join(f"'{x}'" if isinstance(x, str) else str(x) for x in v) + "]"
+        out += ["-p", f"{k}:={v}"]
+    return ["--ros-args"] + out if out else []
+
+
+class Proc:
+    def __init__(self, name: str, cmd: Sequence[str], env: Dict[str, str], log: Path):
+        self.name = name
+        self.cmd = list(cmd)
+        self.log = log
+        self._fh = open(log, "w")
+        self.popen = subprocess.Popen(self.cmd, env=env, stdout=self._fh,
+                                      stderr=subprocess.STDOUT, start_new_session=True)
+
+    @property
+    def output(self) -> str:
+        self._fh.flush()
+        return self.log.read_text(errors="replace")
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def wait(self, timeout: float) -> int:
+        return self.popen.wait(timeout)
+
+    def send(self, sig: int) -> None:
+        if self.alive():
+            self.popen.send_signal(sig)
+
+    def wait_output(self, pattern: str, timeout: float) -> Optional[re.Match]:
+        deadline = time.monotonic() + timeout
+        rx = re.compile(pattern)
+        while time.monotonic() < deadline:
+            m = rx.search(self.output)
+            if m:
+                return m
+            if not self.alive():
+                return rx.search(self.output)
+            time.sleep(0.02)
+        return None
+
+    def summary(self) -> Optional[dict]:
+        return parse_summary(self.output)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> Optional[int]:
+        if self.alive():
+            self.send(sig)
+            try:
+                return self.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait(5)
+                return None
+        return self.popen.returncode
+
+    def close(self) -> None:
+        if self.alive():
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except OSError:
+                self.popen.kill()
+            self.popen.wait(5)
+        self._fh.close()
+
+    def __repr__(self) -> str:
+        return f"<{self.name} rc={self.popen.poll()}>"
+
+
+class Procs:
+    """Node processes of one test; ``close()`` (in a finally / fixture) kills them all."""
+
+    def __init__(self, env: Dict[str, str], logdir: Path):
+        self.env = env
+        self.logdir = logdir
+        self.procs: List[Proc] = []
+
+    def start(self, node: str, params: Optional[Dict[str, object]] = None,
+              args: Sequence[str] = (), name: Optional[str] = None,
+              env: Optional[Dict[str, str]] = None) -> Proc:
+        name = name or node
+        cmd = console_script(node) + list(args) + ros_args(params or {})
+        p = Proc(name, cmd, env or self.env, self.logdir / f"{name}.log")
+        self.procs.append(p)
+        return p
+
+    def outputs(self) -> str:
+        return "\n".join(f"----- {p.name} {p.cmd} rc={p.popen.poll()}\n{p.output}"
+                         for p in self.procs)
+
+    def close(self) -> None:
+        for p in self.procs:
+            p.close()
+
+
+@pytest.fixture
+def procs(ros_domain, tmp_path):
+    ps = Procs(ros_domain, tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.close()
+
+
+@contextlib.contextmanager
+def ros_client(name: str = "test_client"):
+    """An rclpy node on its own context (ROS_DOMAIN_ID of the test) and its executor."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node(name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+        ex.shutdown()
+        rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(ex, predicate: Callable[[], bool], timeout: float,
+               procs: Iterable[Proc] = ()) -> bool:
+    """Spin ``ex`` until ``predicate()``; False on timeout or when a process in ``procs`` has
+    exited (after draining what is left)."""
+    deadline = time.monotonic() + timeout
+    procs = list(procs)
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        ex.spin_once(timeout_sec=0.02)
+        if any(not p.alive() for p in procs):
+            for _ in range(20):
+                ex.spin_once(timeout_sec=0.02)
+            return predicate()
+    return predicate()
+
+
+def wait_exit(proc: Proc, timeout: float) -> int:
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{proc.name} did not exit within {timeout} s:\n{proc.output}")

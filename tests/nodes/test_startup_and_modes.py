@@ -1,0 +1,89 @@
+"""Clear start-up errors (exit 2, one line), clean SIGINT/SIGTERM shutdown, realtime mode."""
+from __future__ import annotations
+
+import signal
+
+import pytest
+
+from mce_irl_ros import bag
+from mce_irl_ros.nodes._common import QOS_DATA
+
+from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+
+
+def _error_lines(text):
+    return [ln for ln in text.splitlines() if "error" in ln.lower()]
+
+
+def test_startup_errors_exit_2_with_one_line(procs, tmp_path):
+    existing = tmp_path / "existing_bag"
+    existing.mkdir()
+    (existing / "something").write_text("x")
+    cases = {
+        "bad_model": ("simulator", {"model_path": str(tmp_path / "nope.xml")},
+                      ["MJCF model file not found", "nope.xml"]),
+        "not_mjcf": ("simulator", {"model_path": str(existing / "something")},
+                     ["not an MJCF file"]),
+        "episode_length": ("simulator", {"episode_length": 0}, ["'episode_length'", ">= 1"]),
+        "mode": ("simulator", {"mode": "fast"}, ["'mode'", "lockstep"]),
+        "type": ("simulator", {"num_episodes": 2.5}, ["'num_episodes'"]),
+        "demo_policy": ("demonstrator", {"policy": "clever"}, ["'policy'", "expert"]),
+        "demo_model": ("demonstrator", {"model_path": "/no/such.xml"}, ["not found"]),
+        "recorder_exists": ("recorder", {"output": str(existing)}, ["already exists"]),
+        "recorder_topic": ("recorder", {"output": str(tmp_path / "b"), "topics": ["mystery"]},
+                           ["'mystery'", "pkg/msg/Type"]),
+        "replay_missing": ("replay", {"bag": str(tmp_path / "missing")}, ["bag not found"]),
+        "replay_none": ("replay", {}, ["no bag given"]),
+    }
+    started = {k: (procs.start(node, params, name=k), words)
+               for k, (node, params, words) in cases.items()}  # all at once: start-up is slow
+    for k, (p, words) in started.items():
+        rc = wait_exit(p, 30)
+        out = p.output
+        assert rc == 2, f"{k}: rc={rc}\n{out}"
+        lines = _error_lines(out)
+        assert len(lines) == 1, f"{k}: expected one error line:\n{out}"
+        assert lines[0].startswith(f"{p.cmd[0].rsplit('/', 1)[-1]}: error: ") or \
+            ": error: " in lines[0], lines
+        for w in words:
+            assert w in lines[0], f"{k}: {w!r} not in {lines[0]!r}"
+        assert "Traceback" not in out, out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_shutdown_closes_bag(procs, tmp_path, sig):
+    out = tmp_path / "bag"
+    rec = procs.start("recorder", {"output": str(out)})
+    sim = procs.start("simulator", {"wait_for_subscribers": 1})  # waits forever for an action pub
+    assert rec.wait_output(r"recording 6 topics", 30), procs.outputs()
+    assert sim.wait_output(r"mode=lockstep", 30), procs.outputs()
+    rec.send(sig)
+    sim.send(sig)
+    assert wait_exit(rec, 5) == 0, procs.outputs()
+    assert wait_exit(sim, 5) == 0, procs.outputs()
+    assert rec.summary() is not None and sim.summary()["steps"] == 0, procs.outputs()
+    bi = bag.info(out)
+    assert bi.complete and bi.message_count == 0, bi
+
+
+def test_realtime_mode_steps_on_its_own(procs):
+    from mce_irl_interfaces.msg import EpisodeEvent, Transition
+
+    H = 10
+    sim = procs.start("simulator", {"mode": "realtime", "control_rate": 50.0,
+                                    "real_time_factor": 2.0, "episode_length": H,
+                                    "num_episodes": 2, "wait_for_subscribers": ["transition",
+                                                                                 "episode_event"]})
+    with ros_client() as (node, ex):
+        trs, evs = [], []
+        node.create_subscription(Transition, "transition", trs.append, QOS_DATA)
+        node.create_subscription(EpisodeEvent, "episode_event", evs.append, QOS_DATA)
+        assert spin_until(ex, lambda: len(trs) >= 2 * H and len(evs) >= 4, 30, [sim]), \
+            procs.outputs()
+    assert wait_exit(sim, 10) == 0, procs.outputs()
+    s = sim.summary()
+    assert s["idle_steps"] == 2 * H and s["steps"] == 2 * H, s  # nobody sent actions: 'stay'
+    assert all(list(m.action) == [0.0] for m in trs)
+    assert [(e.event, e.episode_id) for e in evs] == [(0, 0), (1, 0), (0, 1), (1, 1)]
+    # 100 Hz: 20 steps take ~0.2 s of wall time
+    assert 40 <= s["steps_per_s"] <= 150, s
