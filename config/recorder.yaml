@@ -1,0 +1,18 @@
+# recorder node parameters (mce_irl_ros/nodes/recorder.py;
+# `recorder --ros-args --params-file config/recorder.yaml -p output:=bags/run1`). Defaults shown.
+recorder:
+  ros__parameters:
+    output: ""                  # bag directory to create; "" = bags/rec_<YYYYmmdd_HHMMSS>
+    topics: [joint_states, observation, action, transition, episode_event, evaluation/true_reward]
+                                # contract topics, or 'name:pkg/msg/Type' for others
+    validate: true              # drop malformed Transition / Action / Observation (never recorded)
+    state_dim: 4                # expected observation / state length
+    num_actions: 9              # valid discrete action indices 0..8
+    stop_after_episodes: 0      # exit after N EpisodeEvent END (once that episode is complete); 0 = never
+    drain_timeout_s: 2.0        # longest wait for the last episode's remaining messages
+    stop_grace_s: 0.05          # keep recording this long after that (joint_states stragglers)
+    qos_history: keep_all       # keep_all | keep_last (with qos_depth); RELIABLE either way
+    qos_depth: 10000
+    flush_interval_s: 1.0       # chunk close + metadata.yaml rewrite period (bounds SIGKILL loss)
+    append: false               # continue an existing bag in a new .mcap file
+    executor: events            # events | single

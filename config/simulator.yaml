@@ -1,0 +1,22 @@
+# simulator node parameters (mce_irl_ros/nodes/simulator.py;
+# `simulator --ros-args --params-file config/simulator.yaml [-p name:=value ...]`). Defaults shown.
+simulator:
+  ros__parameters:
+    model_path: ""              # MJCF of the point-mass task; "" = packaged tasks/assets/point_mass.xml
+    episode_length: 50          # control steps per episode (fixed; last transition truncated=true)
+    seed: 0                     # episode k is reset with seed + k; -1 = OS entropy
+    num_episodes: 0             # episodes to run to their END; 0 = forever
+    mode: lockstep              # lockstep (step on the action for the current step) | realtime (timer)
+    control_rate: 0.0           # realtime: steps per simulated second; 0 = 1 / control_dt (10 Hz)
+    real_time_factor: 1.0       # realtime: the timer runs at control_rate * real_time_factor Hz
+    exit_when_done: true        # exit after num_episodes (else idle and keep serving simulator/reset)
+    action_timeout_s: 1.0       # lockstep: re-publish the observation if no valid action comes in time;
+                                # realtime: the latest action expires (then 'stay'); 0 = never
+    wait_for_subscribers: 1     # lockstep start condition: N action publishers + N observation subscribers,
+                                # or a list of topics ['action', 'transition:1', ...] (matched peers)
+    wait_for_recorder: false    # also wait for >= 1 subscriber on 'transition' (set true with a recorder)
+    evaluation: false           # fill Transition.reward with the true reward (else NaN)
+    ack_timeout_s: 0.0          # > 0: wait at each episode end for subscribers' DDS acknowledgements
+                                # (Fast DDS acks on its heartbeat, ~2.5 s here: costs that per episode)
+    frame_id: world             # header.frame_id
+    executor: events            # events (rclpy.experimental.EventsExecutor) | single
