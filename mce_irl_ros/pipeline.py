@@ -188,8 +188,11 @@ def new_reward_model_id(model: RewardModel) -> str:
 
 
 # ----------------------------------------------------------------------------- demonstrations
-# Nearest king move of a continuous command: round each axis to {-1, 0, 1}.
-_DIRECTION_INDEX = {(int(dx), int(dy)): i for i, (dx, dy) in enumerate(ACTION_DIRECTIONS)}
+# Nearest king move of a continuous command: round each axis to {-1, 0, 1};
+# _DIRECTION_INDEX[dx + 1, dy + 1] is the action index of direction (dx, dy).
+_DIRECTION_INDEX = np.empty((3, 3), dtype=np.int64)
+_DIRECTION_INDEX[ACTION_DIRECTIONS[:, 0].astype(int) + 1,
+                 ACTION_DIRECTIONS[:, 1].astype(int) + 1] = np.arange(len(ACTION_DIRECTIONS))
 
 
 def action_indices(actions, n_actions: int = len(ACTION_DIRECTIONS)) -> np.ndarray:
@@ -226,7 +229,7 @@ def _indices_fixed(arr: np.ndarray, n_actions: int) -> np.ndarray:
         out[ok] = v[ok].astype(np.int64)
     elif k == 2 and n_actions == len(ACTION_DIRECTIONS):
         r = np.round(np.clip(np.where(finite[:, None], arr, 0.0), -1.0, 1.0)).astype(np.int64)
-        idx = np.array([_DIRECTION_INDEX[(int(x), int(y))] for x, y in r], dtype=np.int64)
+        idx = _DIRECTION_INDEX[r[:, 0] + 1, r[:, 1] + 1]
         out[finite] = idx[finite]
     return out
 
