@@ -188,10 +188,9 @@ class Executor(NodeBase):
             return
         self.returns.append(ev.episode_return)
         self.episode_models.append(self._acted[ev.episode_id])
-        mean = float(np.nanmean(self.returns)) if not all(map(math.isnan, self.returns)) else math.nan
         self.log.info(f"episode {ev.episode_id} ({len(self.returns)}"
                       f"/{self.num_episodes or 'inf'}): true return {ev.episode_return:.3f}, "
-                      f"mean so far {mean:.3f}")
+                      f"mean so far {self.result()['mean_return']:.3f}")
         if self.num_episodes and len(self.returns) >= self.num_episodes:
             self._finish()
 

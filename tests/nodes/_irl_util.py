@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import random
 import time
 from pathlib import Path
 
@@ -21,8 +20,7 @@ def ros_env(tmp_path, monkeypatch):
     """Environment of an isolated local ROS graph, also applied to this test process."""
     from mce_irl_ros.launcher import ros_env as make_env
 
-    env = make_env(domain_id=random.randint(120, 230), log_dir=str(tmp_path / "ros_log"),
-                   extra={"HOME": str(tmp_path)})
+    env = make_env(log_dir=str(tmp_path / "ros_log"), extra={"HOME": str(tmp_path)})
     for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR", "AMENT_PREFIX_PATH"):
         monkeypatch.setenv(k, env[k])
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
