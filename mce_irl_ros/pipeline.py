@@ -334,6 +334,12 @@ class Problem:
         """(S,) cells the mass can be in (not inside walls)."""
         return ~self.estimate.blocked_cells
 
+    def fits(self, model: "RewardModel") -> bool:
+        """Whether ``model`` lives on this problem's grid and action set."""
+        d = self.discretiser
+        return (tuple(model.grid_bins) == tuple(d.bins) and np.allclose(model.grid_low, d.low)
+                and np.allclose(model.grid_high, d.high) and model.num_actions == self.mdp.n_actions)
+
 
 def make_problem(task: Optional[PointMassRiskyTask] = None, *, bins: Sequence[int] = (12, 12),
                  low: Optional[Sequence[float]] = None, high: Optional[Sequence[float]] = None,
@@ -448,11 +454,10 @@ def _json_default(x):
 
 # ----------------------------------------------------------------------------- evaluation / planning
 def _check_model_on(model: RewardModel, problem: Problem) -> None:
-    d = problem.discretiser
-    if (tuple(model.grid_bins) != tuple(d.bins) or not np.allclose(model.grid_low, d.low)
-            or not np.allclose(model.grid_high, d.high) or model.num_actions != problem.mdp.n_actions):
+    if not problem.fits(model):
         raise ValueError(f"reward model grid {model.grid_spec()} with {model.num_actions} actions does "
-                         f"not match the problem's {d.spec()} with {problem.mdp.n_actions} actions")
+                         f"not match the problem's {problem.discretiser.spec()} with "
+                         f"{problem.mdp.n_actions} actions")
 
 
 def soft_policy(model: RewardModel, mdp: TabularMDP) -> np.ndarray:

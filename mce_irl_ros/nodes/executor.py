@@ -117,9 +117,7 @@ class Executor(NodeBase):
     def _set_model(self, model: pl.RewardModel, source: str) -> None:
         t0 = time.perf_counter()
         prob = self._problem
-        d = prob.discretiser if prob is not None else None
-        if d is None or not (tuple(d.bins) == model.grid_bins and np.array_equal(d.low, model.grid_low)
-                             and np.array_equal(d.high, model.grid_high)):
+        if prob is None or not prob.fits(model):  # else reuse the T estimate of the same grid
             prob = pl.problem_for_model(model, self.task, samples_per_pair=self.samples_per_pair,
                                         seed=self.model_seed)
         t1 = time.perf_counter()
