@@ -109,6 +109,9 @@ def as_vector(values: Any, field: str, *, length: Optional[int] = None,
     element finite (``non_finite``; NaN tolerated with ``allow_nan``), ``|x| <= max_abs``
     (``too_large``) and ``low <= x <= high`` (``out_of_range``).
     """
+    if type(values) is array.array and values.typecode == "d" and len(values) <= _SMALL:
+        return _as_small_vector(values, field, length, lengths, max_len, max_abs, low, high,
+                                allow_nan)
     try:
         v = _buffer_view(values)
     except TypeError as exc:
@@ -156,6 +159,44 @@ def as_vector(values: Any, field: str, *, length: Optional[int] = None,
                 raise ConversionError(f"{field}[{i}]", "out_of_range",
                                       f"{float(v[i])!r} is out of range [{lo:g}, {hi:g}]")
     return v.copy() if copy else v
+
+
+_SMALL = 32
+_INF = math.inf
+
+
+def _as_small_vector(values: array.array, field: str, length: Optional[int],
+                     lengths: Optional[Sequence[int]], max_len: Optional[int],
+                     max_abs: Optional[float], low: Optional[float], high: Optional[float],
+                     allow_nan: bool) -> np.ndarray:
+    """as_vector for a short array.array('d') (a message field): the same checks in the same
+    order with python floats, ~5x faster than the numpy path for a handful of values."""
+    n = len(values)
+    if max_len is not None and n > max_len:
+        raise ConversionError(field, "too_large", f"too large ({n} elements, at most {max_len})")
+    if length is not None and n != length:
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {length}")
+    if lengths is not None and n not in lengths:
+        exp = " or ".join(str(k) for k in lengths)
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {exp}")
+    if not n:
+        return np.empty(0)
+    for i, x in enumerate(values):
+        if x - x != 0.0 and not (allow_nan and x != x):  # inf - inf and nan - nan are nan
+            raise ConversionError(f"{field}[{i}]", "non_finite", f"{x!r} is not finite")
+    if max_abs is not None:
+        for i, x in enumerate(values):
+            if x > max_abs or x < -max_abs:
+                raise ConversionError(f"{field}[{i}]", "too_large",
+                                      f"{x!r} is too large (|x| > {max_abs:g})")
+    if low is not None or high is not None:
+        lo = -_INF if low is None else low
+        hi = _INF if high is None else high
+        for i, x in enumerate(values):
+            if x < lo or x > hi:
+                raise ConversionError(f"{field}[{i}]", "out_of_range",
+                                      f"{x!r} is out of range [{lo:g}, {hi:g}]")
+    return np.frombuffer(values, dtype=np.float64).copy()
 
 
 def to_float_array(values: Any) -> array.array:

@@ -215,3 +215,20 @@ def test_validate_message_dispatch():
 def test_time_helpers():
     t = conv.ns_to_time(3_000_000_007)
     assert (t.sec, t.nanosec) == (3, 7) and conv.time_to_ns(t) == 3_000_000_007
+
+
+@pytest.mark.parametrize("values", [[1.0, 2.0], [math.nan, 1.0], [1.0, math.inf], [1e7, math.nan],
+                                    [0.5, -1.5], [], [2e6, 0.0], list(range(40))])
+@pytest.mark.parametrize("kwargs", [{}, {"allow_nan": True}, {"low": -1.0, "high": 1.0},
+                                    {"max_abs": None, "lengths": (1, 2)}, {"max_len": 16}])
+def test_fast_path_for_message_arrays_matches_numpy_path(values, kwargs):
+    """Message fields (array.array('d')) take a pure-python fast path: same result/errors."""
+    def outcome(v):
+        try:
+            return ("ok", conv.as_vector(v, "f", **kwargs).tolist())
+        except conv.ConversionError as exc:
+            return ("err", exc.reason, str(exc))
+
+    a = outcome(array.array("d", values))
+    b = outcome(np.array(values, dtype=np.float64))
+    assert repr(a) == repr(b)
