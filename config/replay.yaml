@@ -10,5 +10,5 @@ replay:
                                 # or a list of topics ['/transition:1', ...]; 0 = start at once
     wait_timeout_s: 0.0         # start anyway after this long; 0 = wait forever
     exit_when_done: true
-    linger_s: 0.2               # stay up this long after the last message
+    ack_timeout_s: 5.0          # after the last message, wait for subscribers' acknowledgements
     executor: events            # events | single

@@ -16,7 +16,8 @@ simulator:
                                 # or a list of topics ['action', 'transition:1', ...] (matched peers)
     wait_for_recorder: false    # also wait for >= 1 subscriber on 'transition' (set true with a recorder)
     evaluation: false           # fill Transition.reward with the true reward (else NaN)
-    ack_timeout_s: 0.0          # > 0: wait at each episode end for subscribers' DDS acknowledgements
-                                # (Fast DDS acks on its heartbeat, ~2.5 s here: costs that per episode)
+    ack_timeout_s: 5.0          # before exiting, wait up to this long for every subscriber's DDS
+                                # acknowledgement of everything published (a recorder gets it all)
+    ack_every_episode: false    # also wait at each episode end (bounds a slow subscriber's backlog)
     frame_id: world             # header.frame_id
     executor: events            # events (rclpy.experimental.EventsExecutor) | single

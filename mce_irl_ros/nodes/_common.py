@@ -12,6 +12,8 @@ The run loop (:func:`run`)
   signal flag and ``node.exit_future`` are checked, so shutdown takes at most ~0.1 s.
   Everything ROS happens on that one thread: the EventsExecutor deadlocked when another
   thread used a client (``call_async``) or called ``rclpy.shutdown``.
+* Fast DDS gets a 50 ms writer heartbeat (:func:`configure_dds`), so acknowledgements and
+  the repair of samples a late-matching reader missed take milliseconds, not seconds.
 * Shutdown: ``node.on_shutdown(reason)`` (close bags, log the summary line), then the node
   is destroyed and the context shut down.  Exit codes: 0 normal/signal, 1 a callback
   raised, 2 a start-up error (bad parameter, bad model path: one line on stderr).
@@ -21,9 +23,11 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import re
 import signal
 import sys
+import tempfile
 import time
 import traceback
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
@@ -39,7 +43,8 @@ from rclpy.task import Future
 __all__ = [
     "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
     "qos_for_topic", "import_message_type", "ConfigError", "NodeBase", "DropCounter", "run",
-    "make_executor", "SUMMARY_PREFIX", "parse_summary",
+    "make_executor", "SUMMARY_PREFIX", "parse_summary", "configure_dds", "wait_acked",
+    "ros_cli_args", "FASTDDS_PROFILE_XML",
 ]
 
 # --------------------------------------------------------------------------- contract
@@ -326,10 +331,72 @@ def _config_exceptions() -> tuple:
             ParameterException)
 
 
+#: Fast DDS writer profile for the node processes: a 50 ms heartbeat instead of the default
+#: 3 s. A reliable writer learns that a reader has everything (and a reader that matched the
+#: writer a moment after the writer matched it asks for what it missed) only on a heartbeat:
+#: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a recorder that was matched late by a
+#: second got the first samples only after seconds, or never if the simulator had exited.
+FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by mce_irl_ros.nodes._common (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="mce_irl_ros_default_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+
+
+def configure_dds() -> Optional[str]:
+    """Point Fast DDS at :data:`FASTDDS_PROFILE_XML` unless the user set a profile file, another
+    RMW is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
+    Returns the profile path used (None if untouched)."""
+    rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if not rmw.startswith("rmw_fastrtps") or os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") == "0":
+        return None
+    if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
+            os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return None
+    path = os.path.join(tempfile.gettempdir(), f"mce_irl_ros_fastdds_{os.getuid()}_v1.xml")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            current = fh.read()
+    except OSError:
+        current = None
+    if current != FASTDDS_PROFILE_XML:
+        try:
+            tmp = f"{path}.{os.getpid()}.tmp"
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(FASTDDS_PROFILE_XML)
+            os.replace(tmp, path)
+        except OSError:
+            return None
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    return path
+
+
+def wait_acked(node: Node, publishers: Dict[str, Any], timeout_s: float) -> List[str]:
+    """Wait (up to ``timeout_s`` in all) until every matched subscriber of each publisher has
+    acknowledged all samples; returns the topics that timed out."""
+    from rclpy.duration import Duration
+
+    late = []
+    deadline = time.monotonic() + timeout_s
+    for name, pub in publishers.items():
+        if not pub.get_subscription_count():
+            continue
+        left = max(deadline - time.monotonic(), 0.001)
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(name)
+    return late
+
+
 def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequence[str]] = None,
         *, prog: str) -> int:
     """Create the node with ``factory(context, argv)`` and spin it until it asks to exit or a
     SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring)."""
+    configure_dds()
     argv = list(sys.argv if args is None else args)
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = [prog] + argv

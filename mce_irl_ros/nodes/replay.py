@@ -18,7 +18,7 @@ import time
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from ._common import (ConfigError, NodeBase, import_message_type, qos_for_topic, ros_cli_args,
-                      run)
+                      run, wait_acked)
 
 _TICK_S = 0.001
 
@@ -41,8 +41,9 @@ class Replay(NodeBase):
         self.wait_timeout_s = p("wait_timeout_s", 0.0, "Start anyway after waiting this long for "
                                 "subscribers (0 = wait forever).", minimum=0.0)
         self.exit_when_done = p("exit_when_done", True, "Exit after the last message (no loop).")
-        self.linger_s = p("linger_s", 0.2, "Stay up this long after the last message so late "
-                          "retransmissions can complete.", minimum=0.0)
+        self.ack_timeout_s = p("ack_timeout_s", 5.0, "After the last message, wait up to this "
+                               "long until every subscriber has acknowledged everything "
+                               "(0 = exit at once).", minimum=0.0)
         if not self.bag_path:
             raise ConfigError("no bag given: replay BAG or --ros-args -p bag:=BAG")
 
@@ -207,13 +208,12 @@ class Replay(NodeBase):
         self.get_logger().info(f"{why}: published {sum(self.published.values())} messages"
                                + (f" ({self.loops_done} loops)" if self.loops_done else ""))
         if self.exit_when_done:
-            if self.linger_s > 0:
-                self._linger = self.create_timer(self.linger_s, self._exit)
-            else:
-                self._exit()
-
-    def _exit(self) -> None:
-        self.request_exit(0, "replay finished")
+            if self.ack_timeout_s > 0:
+                late = wait_acked(self, self.publishers_by_topic, self.ack_timeout_s)
+                if late:
+                    self.get_logger().warning(f"subscribers of {late} did not acknowledge "
+                                              f"within {self.ack_timeout_s:g} s")
+            self.request_exit(0, "replay finished")
 
     def summary(self) -> dict:
         dur = None

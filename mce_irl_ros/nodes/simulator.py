@@ -29,7 +29,7 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import conversions as conv
-from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run
+from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run, wait_acked
 
 _U32_MAX = 2 ** 32 - 1
 _OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",
@@ -76,12 +76,14 @@ class Simulator(NodeBase):
         self.evaluation = p("evaluation", False, "Evaluation run: fill Transition.reward with the "
                             "true reward (else NaN). evaluation/true_reward and "
                             "EpisodeEvent.episode_return are always published.")
-        self.ack_timeout_s = p("ack_timeout_s", 0.0, "If > 0: at each episode end (and before "
-                               "exiting) wait up to this long until every matched subscriber "
-                               "has acknowledged the messages (bounds a slow recorder's backlog "
-                               "to one episode). Fast DDS acknowledges on its periodic "
-                               "heartbeat, ~2.5 s here, so each wait costs about that; "
-                               "0 = never wait.", minimum=0.0)
+        self.ack_timeout_s = p("ack_timeout_s", 5.0, "Before exiting, wait up to this long "
+                               "until every matched subscriber has acknowledged everything "
+                               "published (so a recorder gets the whole run); 0 = do not wait.",
+                               minimum=0.0)
+        self.ack_every_episode = p("ack_every_episode", False, "Also wait for the "
+                                   "acknowledgements at each episode end (bounds a slow "
+                                   "subscriber's backlog to one episode; costs up to a DDS "
+                                   "heartbeat, ~50 ms, per episode).")
         self.frame_id = p("frame_id", "world", "header.frame_id of the published messages.")
 
         from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
@@ -272,18 +274,14 @@ class Simulator(NodeBase):
         self._start_episode()
 
     def _wait_acked(self, final: bool = False) -> None:
-        if self.ack_timeout_s <= 0:
+        if self.ack_timeout_s <= 0 or not (final or self.ack_every_episode):
             return
-        from rclpy.duration import Duration
-
-        timeout = Duration(seconds=self.ack_timeout_s)
-        for name, pub in self._outputs.items():
-            if pub.get_subscription_count() and not pub.wait_for_all_acked(timeout):
-                self.ack_timeouts += 1
-                self.get_logger().warning(
-                    f"'{name}': subscribers did not acknowledge within "
-                    f"{timeout.nanoseconds / 1e9:g} s (a subscriber died or is stuck?)",
-                    throttle_duration_sec=5.0)
+        late = wait_acked(self, self._outputs, self.ack_timeout_s)
+        if late:
+            self.ack_timeouts += 1
+            self.get_logger().warning(
+                f"subscribers of {late} did not acknowledge within {self.ack_timeout_s:g} s "
+                "(a subscriber died or is stuck?)", throttle_duration_sec=5.0)
 
     # ------------------------------------------------------------------ publishing
     def _publish_observation(self, stamp: int) -> None:
@@ -424,8 +422,10 @@ class Simulator(NodeBase):
 
     def on_shutdown(self, reason: str) -> None:
         if self.in_episode and self.started and not self.finished:
-            try:  # tell listeners the running episode was cut
+            try:  # tell listeners the running episode was cut, and let them have it
                 self._end_episode(conv.EVENT_TRUNCATED, self.now_ns())
+                if self.ack_timeout_s > 0:
+                    wait_acked(self, self._outputs, min(self.ack_timeout_s, 1.0))
             except Exception:  # the context may be gone already
                 pass
         if self._run_t1 is None:
