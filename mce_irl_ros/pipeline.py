@@ -434,6 +434,8 @@ def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "m
         "n_malformed": demos.n_malformed, "dropped_episodes": dict(demos.dropped_episodes),
         "samples_per_pair": problem.samples_per_pair, "transition_seed": problem.seed,
         "task_episode_length": problem.task.episode_length,
+        "history": {k: [float(x) for x in v] for k, v in res.history.items()
+                    if k in ("feature_gap", "log_likelihood")},
     }
     meta.update(metadata or {})
     model = RewardModel(
