@@ -19,5 +19,7 @@ simulator:
     ack_timeout_s: 5.0          # before exiting, wait up to this long for every subscriber's DDS
                                 # acknowledgement of everything published (a recorder gets it all)
     ack_every_episode: false    # also wait at each episode end (bounds a slow subscriber's backlog)
+    observation_first: false    # lockstep: publish the next observation before transition/true_reward
+                                # (faster; the contract lists transition, true_reward, observation)
     frame_id: world             # header.frame_id
     executor: events            # events (rclpy.experimental.EventsExecutor) | single

@@ -6,7 +6,8 @@ Publishes ``joint_states``, ``observation``, ``transition``, ``episode_event`` a
 
 Lockstep (default): publish ``observation`` (step t), wait for an ``action`` with the same
 episode_id and step, step the physics, publish ``transition``, ``evaluation/true_reward``,
-the next ``observation`` (then ``joint_states``). After ``episode_length`` steps: EpisodeEvent
+the next ``observation`` (then ``joint_states``; ``observation_first`` moves the observation
+to the front). After ``episode_length`` steps: EpisodeEvent
 END, then reset and EpisodeEvent START (until ``num_episodes`` have ENDed). Nothing is paced:
 it runs as fast as the action round trip allows. Stepping starts only once the consumers
 exist (``wait_for_subscribers`` / ``wait_for_recorder``, checked on matched endpoint counts).
@@ -84,6 +85,13 @@ class Simulator(NodeBase):
                                    "acknowledgements at each episode end (bounds a slow "
                                    "subscriber's backlog to one episode; costs up to a DDS "
                                    "heartbeat, ~50 ms, per episode).")
+        self.observation_first = p("observation_first", False, "Lockstep: publish the next "
+                                   "observation before transition / evaluation/true_reward "
+                                   "(the contract's order is transition, true_reward, "
+                                   "observation). DDS orders nothing across topics, so no "
+                                   "subscriber can rely on either; this lets the controller "
+                                   "work while the simulator publishes the rest (~25-50 % more "
+                                   "steps/s here with a recorder).")
         self.frame_id = p("frame_id", "world", "header.frame_id of the published messages.")
 
         from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
@@ -315,6 +323,8 @@ class Simulator(NodeBase):
         self.steps += 1
         self.episode_return += reward
         last = self.t >= self.episode_length
+        if self.observation_first and not last:
+            self._publish_observation(stamp)  # the consumer computes while we publish the rest
         conv.transition_msg(self.episode_id, t, state, values, next_obs,
                             reward=reward if self.evaluation else math.nan, done=False,
                             truncated=last, stamp_ns=stamp, frame_id=self.frame_id,
@@ -328,7 +338,8 @@ class Simulator(NodeBase):
             self._publish_joint_state(stamp)
             self._episode_done(stamp)
         else:
-            self._publish_observation(stamp)
+            if not self.observation_first:
+                self._publish_observation(stamp)
             self._publish_joint_state(stamp)
 
     def _on_action(self, msg: Any) -> None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import signal
+from pathlib import Path
 
 import pytest
 
@@ -67,13 +68,15 @@ def test_signal_shutdown_closes_bag(procs, tmp_path, sig):
 
 
 def test_realtime_mode_steps_on_its_own(procs):
+    """Realtime mode, also started with the packaged --params-file plus -p overrides."""
     from mce_irl_interfaces.msg import EpisodeEvent, Transition
 
     H = 10
-    sim = procs.start("simulator", {"mode": "realtime", "control_rate": 50.0,
-                                    "real_time_factor": 2.0, "episode_length": H,
-                                    "num_episodes": 2, "wait_for_subscribers": ["transition",
-                                                                                 "episode_event"]})
+    config = Path(__file__).resolve().parents[2] / "config" / "simulator.yaml"
+    sim = procs.start("simulator", args=["--ros-args", "--params-file", str(config)],
+                      params={"mode": "realtime", "control_rate": 50.0,
+                              "real_time_factor": 2.0, "episode_length": H, "num_episodes": 2,
+                              "wait_for_subscribers": ["transition", "episode_event"]})
     with ros_client() as (node, ex):
         trs, evs = [], []
         node.create_subscription(Transition, "transition", trs.append, QOS_DATA)
