@@ -24,6 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .mdp import TabularMDP
+from .soft_vi import _transition_ops
 
 __all__ = ["Occupancy", "occupancy_measures", "policy_transition_matrix"]
 
@@ -76,21 +77,25 @@ def occupancy_measures(
             policy = np.broadcast_to(policy, (H, S, A))
         if policy.shape != (H, S, A):
             raise ValueError(f"policy has shape {policy.shape}, expected ({H}, {S}, {A}) or ({S}, {A})")
+        ops = _transition_ops(mdp)
         per_time = np.empty((H + 1, S), dtype=mdp.dtype)
         per_time[0] = d0
         disc_sa = np.zeros((S, A), dtype=mdp.dtype)
         pts = np.empty((H, S, A), dtype=mdp.dtype) if per_time_sa else None
-        sa = np.empty((S, A), dtype=mdp.dtype)
+        sa_buf = None if per_time_sa else np.empty((S, A), dtype=mdp.dtype)
+        tmp = None
         g = 1.0
         for t in range(H):
+            sa = pts[t] if pts is not None else sa_buf
             np.multiply(policy[t], per_time[t][:, None], out=sa)
-            if pts is not None:
-                pts[t] = sa
             if g == 1.0:
                 disc_sa += sa
             else:
-                disc_sa += g * sa
-            per_time[t + 1] = mdp.push_forward(sa)
+                if tmp is None:
+                    tmp = np.empty((S, A), dtype=mdp.dtype)
+                np.multiply(sa, g, out=tmp)
+                disc_sa += tmp
+            ops.push_into(sa, per_time[t + 1])
             g *= gamma
         return Occupancy(discounted=disc_sa.sum(axis=1), discounted_sa=disc_sa,
                          per_time=per_time, per_time_sa=pts)

@@ -12,48 +12,238 @@ of the same equations, found by successive approximation with a sup-norm
 stopping rule and a reported convergence status.
 
 ``backup="mellowmax"`` replaces the log-sum-exp by the log-mean-exp of eq. 33,
-a non-expansion.  Every log-sum-exp is max-shifted, so rewards of magnitude 1e3
-over horizons of 1e3 neither overflow nor lose the policy to round-off.
+a non-expansion.  Every log-sum-exp is shifted so that no exponential overflows
+or underflows (one shift per step, rows far below it by their own max), so
+rewards of magnitude 1e3 over horizons of 1e3 neither overflow nor lose the policy
+to round-off.
 """
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+import scipy.sparse as sp
 
 from .mdp import TabularMDP
+
+try:  # scipy's compiled kernels: y += A @ x without temporaries (scipy is pinned).
+    from scipy.sparse import _sparsetools as _spt
+    _csr_matvec = _spt.csr_matvec
+    _csc_matvec = _spt.csc_matvec
+except (ImportError, AttributeError):  # pragma: no cover - other scipy builds
+    _csr_matvec = _csc_matvec = None
 
 __all__ = ["SoftVIResult", "soft_value_iteration", "soft_backup", "logsumexp_rows"]
 
 BACKUPS = ("logsumexp", "mellowmax")
 
+# Dense (S, A, S) inputs with at most this fraction of non-zeros (and at least
+# _DENSE_MIN_ENTRIES entries) are planned with a CSR copy of T, made once per MDP.
+_DENSE_TO_CSR_DENSITY = 0.25
+_DENSE_MIN_ENTRIES = 1 << 16
+
+
+class _TransitionOps:
+    """The two products of every backward / forward pass, written into buffers.
+
+    ``backup_into(V, gamma, r, out, work)``: ``out = r + gamma * E_{s'~T(.|s,a)}[V(s')]`` (S, A).
+    ``push_into(x, out)``: ``out = sum_{s,a} x(s, a) T(. | s, a)`` (S,).
+
+    Sparse operators (CSR input, or dense input with few non-zeros) call scipy's
+    compiled CSR kernels directly: the backward product accumulates into ``out``
+    pre-filled with ``r``, and the forward product scatters the rows of the
+    ``(S*A, S)`` CSR matrix (its transpose seen as CSC), which streams ``x`` and
+    keeps the ``(S,)`` accumulator in cache; this is several times faster than
+    a gather through a transposed CSR copy.  Dense operators use BLAS gemv on
+    the ``(S*A, S)`` matrix in both directions.  The object holds no scratch
+    state (``work`` is the caller's ``(S,)`` buffer), so concurrent calls are safe.
+    Like the MDP's own transposed copy, it assumes T is not mutated in place.
+    """
+
+    __slots__ = ("S", "A", "kind", "P", "PT", "_csr", "__weakref__")
+
+    def __init__(self, mdp: TabularMDP):
+        self.S, self.A = mdp.n_states, mdp.n_actions
+        P = mdp.transition_matrix
+        if not sp.issparse(P) and P.size >= _DENSE_MIN_ENTRIES:
+            nnz = int(np.count_nonzero(P))
+            if nnz <= _DENSE_TO_CSR_DENSITY * P.size:
+                P = sp.csr_matrix(P)
+        if sp.issparse(P):
+            self.kind = "sparse"
+            P = P.tocsr()
+            self.P = P
+            self.PT = None
+            ok = (_csr_matvec is not None and P.indptr.dtype == P.indices.dtype
+                  and P.indices.dtype in (np.int32, np.int64)
+                  and P.data.dtype == mdp.dtype and P.has_canonical_format)
+            self._csr = (P.indptr, P.indices, P.data) if ok else None
+            if self._csr is None:
+                self.PT = P.T.tocsr()
+        else:
+            self.kind = "dense"
+            self.P = np.ascontiguousarray(P)
+            self.PT = None
+            self._csr = None
+
+    def backup_into(self, V: np.ndarray, gamma: float, r: np.ndarray, out: np.ndarray,
+                    work: Optional[np.ndarray] = None) -> np.ndarray:
+        S, A = self.S, self.A
+        dt = self.P.dtype
+        if self._csr is not None and out.flags.c_contiguous and V.dtype == out.dtype == dt:
+            if gamma == 1.0:
+                gv = np.ascontiguousarray(V)
+            elif work is not None and work.dtype == dt and work.flags.c_contiguous:
+                gv = np.multiply(V, gamma, out=work)
+            else:
+                gv = V * gamma
+            np.copyto(out, r)
+            indptr, indices, data = self._csr
+            _csr_matvec(S * A, S, indptr, indices, data, gv, out.reshape(-1))
+            return out
+        if self.kind == "dense" and out.flags.c_contiguous and V.dtype == out.dtype == dt:
+            np.dot(self.P, V, out=out.reshape(-1))
+            np.multiply(out, gamma, out=out)
+        else:
+            np.multiply((self.P @ V).reshape(S, A), gamma, out=out)
+        out += r
+        return out
+
+    def push_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        xf = x.reshape(-1)
+        dt = self.P.dtype
+        if self._csr is not None and out.flags.c_contiguous and xf.dtype == out.dtype == dt:
+            xf = np.ascontiguousarray(xf)
+            out.fill(0.0)
+            indptr, indices, data = self._csr
+            _csc_matvec(self.S, self.S * self.A, indptr, indices, data, xf, out)
+            return out
+        if self.kind == "dense":
+            if out.flags.c_contiguous and xf.dtype == out.dtype == dt:
+                return np.dot(xf, self.P, out=out)
+            return _assign(out, xf @ self.P)
+        return _assign(out, (self.PT if self.PT is not None else self.P.T) @ xf)
+
+
+def _assign(out, value):
+    out[...] = value
+    return out
+
+
+_OPS_CACHE: "weakref.WeakKeyDictionary[TabularMDP, _TransitionOps]" = weakref.WeakKeyDictionary()
+
+
+def _transition_ops(mdp: TabularMDP) -> _TransitionOps:
+    """Cached :class:`_TransitionOps` of ``mdp`` (built on first use, freed with the MDP)."""
+    ops = _OPS_CACHE.get(mdp)
+    if ops is None:
+        ops = _TransitionOps(mdp)
+        _OPS_CACHE[mdp] = ops
+    return ops
+
+
+def _rowmax(q: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``q.max(axis=1)`` into ``out``; a loop over columns is ~3x faster for small A."""
+    A = q.shape[1]
+    if A == 1 or A > 32:
+        return np.max(q, axis=1, out=out)
+    np.maximum(q[:, 0], q[:, 1], out=out)
+    for a in range(2, A):
+        np.maximum(out, q[:, a], out=out)
+    return out
+
+
+# Rows whose largest exp(q - shift) falls below this are redone with their own max shift
+# (their exponentials would lose precision to underflow): shift - 460 > row max.
+_Z_MIN = 1e-200
+# Below this max(q) the exponentials are taken unshifted (sum_a exp(q) <= A e^700 < 1e306).
+_NO_SHIFT_MAX = 700.0
+
+
+def _logsumexp_rowwise(q, prob, v, m):
+    """Exact per-row max-shifted log-sum-exp (the reference path; handles -inf rows)."""
+    S, A = q.shape
+    _rowmax(q, m)
+    finite = np.isfinite(m)
+    all_finite = bool(finite.all())
+    if not all_finite:
+        m[~finite] = 0.0
+    np.subtract(q, m[:, None], out=prob)
+    np.exp(prob, out=prob)
+    z = np.dot(prob, np.ones(A, dtype=prob.dtype), out=v) if v.flags.c_contiguous and v.dtype == prob.dtype \
+        else _assign(v, prob.sum(axis=1))
+    if not all_finite:
+        dead = ~finite
+        prob[dead] = 1.0 / A
+        z[dead] = 1.0
+    prob /= z[:, None]
+    np.log(z, out=v)
+    v += m
+    if not all_finite:
+        v[~finite] = -np.inf
+    return v, prob
+
+
+def _logsumexp_into(q: np.ndarray, prob: np.ndarray, v: np.ndarray, m: Optional[np.ndarray] = None):
+    """Shifted row log-sum-exp of ``q`` (S, A) into ``v`` (S,), softmax into ``prob``.
+
+    All rows are shifted by one scalar ``c`` (no per-row broadcast): ``c = max(q)``,
+    or ``c = 0`` (no shift pass) when ``max(q) <= 700``; either way no exponential
+    can overflow.  Any row whose own max lies so far below ``c`` that its
+    exponentials would underflow (``sum_a exp(q - c) < 1e-200``) is redone with its
+    own row max, as are all rows when ``q`` has a non-finite entry.  The result
+    equals the per-row max-shifted one up to rounding (at the scale of max|q|).
+    ``prob`` may alias ``q``.  Rows that are entirely ``-inf`` get ``v = -inf`` and
+    a uniform ``prob``.
+    """
+    S, A = q.shape
+    if m is None or m is v or m.shape != (S,):
+        m = np.empty(S, dtype=v.dtype)
+    if (S == 0 or not (v.flags.c_contiguous and v.dtype == prob.dtype == q.dtype)
+            or np.may_share_memory(prob, q)):
+        return _logsumexp_rowwise(q, prob, v, m)
+    c = float(q.max())
+    if not math.isfinite(c):
+        return _logsumexp_rowwise(q, prob, v, m)
+    if c <= _NO_SHIFT_MAX:
+        c = 0.0                          # exp(q) cannot overflow: skip the shift pass
+        np.exp(q, out=prob)
+    else:
+        np.subtract(q, c, out=prob)
+        np.exp(prob, out=prob)
+    z = np.dot(prob, np.ones(A, dtype=prob.dtype), out=v)
+    low = None
+    if float(z.min()) < _Z_MIN:
+        low = np.flatnonzero(z < _Z_MIN)
+        z[low] = 1.0                     # placeholder, rows redone below
+    np.reciprocal(z, out=m)
+    prob *= m[:, None]
+    np.log(z, out=v)
+    v += c
+    if low is not None:
+        ql = q[low]
+        pl, vl = np.empty_like(ql), np.empty(len(low), dtype=v.dtype)
+        _logsumexp_rowwise(ql, pl, vl, np.empty(len(low), dtype=v.dtype))
+        prob[low] = pl
+        v[low] = vl
+    return v, prob
+
 
 def logsumexp_rows(q: np.ndarray, out_prob: Optional[np.ndarray] = None):
-    """Row-wise max-shifted log-sum-exp of a ``(S, A)`` array.
+    """Row-wise shifted log-sum-exp of a ``(S, A)`` array (see :func:`_logsumexp_into`).
 
     Returns ``(v, prob)`` with ``v[s] = log sum_a exp q[s, a]`` and
     ``prob[s] = softmax(q[s])``.  ``prob`` is written into ``out_prob`` if given.
     Rows that are entirely ``-inf`` get ``v = -inf`` and a uniform ``prob``.
     """
-    m = q.max(axis=1)
-    finite = np.isfinite(m)
-    if not finite.all():
-        m = np.where(finite, m, 0.0)
-    prob = np.subtract(q, m[:, None], out=out_prob)
-    np.exp(prob, out=prob)
-    z = prob.sum(axis=1)
-    if not finite.all():
-        dead = ~finite
-        prob[dead] = 1.0 / q.shape[1]
-        z = np.where(dead, 1.0, z)
-    prob /= z[:, None]
-    v = np.log(z)
-    v += m
-    if not finite.all():
-        v[~finite] = -np.inf
-    return v, prob
+    q = np.asarray(q)
+    dtype = np.result_type(q.dtype, np.float64) if q.dtype.kind != "f" else q.dtype
+    prob = np.empty(q.shape, dtype=dtype) if out_prob is None else out_prob
+    v = np.empty(q.shape[0], dtype=prob.dtype)
+    return _logsumexp_into(q, prob, v)
 
 
 @dataclass
@@ -97,6 +287,13 @@ def soft_backup(q: np.ndarray, backup: str = "logsumexp", out_prob=None):
     return v, prob
 
 
+def _backup_into(q, prob, v, backup, m):
+    _logsumexp_into(q, prob, v, m)
+    if backup == "mellowmax":
+        v -= math.log(q.shape[1])
+    return v
+
+
 def soft_value_iteration(
     mdp: TabularMDP,
     reward: np.ndarray,
@@ -125,45 +322,49 @@ def soft_value_iteration(
     r = mdp.expected_reward(reward)
     S, A = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
+    ops = _transition_ops(mdp)
+    m = np.empty(S, dtype=mdp.dtype)            # (S,) scratch of the backup
+    work = np.empty(S, dtype=mdp.dtype)         # (S,) scratch: gamma * V
     if mdp.horizon is not None:
         H = mdp.horizon
         V = np.empty((H, S), dtype=mdp.dtype)
         policy = np.empty((H, S, A), dtype=mdp.dtype)
         Q = np.empty((H, S, A), dtype=mdp.dtype) if store_q else None
-        q = np.array(r, dtype=mdp.dtype, copy=True)
+        scratch = None if store_q else np.empty((S, A), dtype=mdp.dtype)
         for t in range(H - 1, -1, -1):
-            if t < H - 1:
-                np.multiply(mdp.expect_next(V[t + 1]), gamma, out=q)
-                q += r
-            if store_q:
-                Q[t] = q
-            v, _ = soft_backup(q, backup, out_prob=policy[t])
-            V[t] = v
+            q = Q[t] if store_q else scratch
+            if t == H - 1:
+                np.copyto(q, r)
+            else:
+                ops.backup_into(V[t + 1], gamma, r, q, work)
+            _backup_into(q, policy[t], V[t], backup, m)
         return SoftVIResult(V=V, Q=Q, policy=policy, backup=backup, converged=True, iterations=H)
 
     # Infinite horizon: successive approximation to the fixed point.
     if gamma >= 1.0:
         raise ValueError("infinite-horizon soft VI needs discount < 1")
     V = np.zeros(S, dtype=mdp.dtype) if init_V is None else np.array(init_V, dtype=mdp.dtype)
+    V_new = np.empty(S, dtype=mdp.dtype)
+    diff = np.empty(S, dtype=mdp.dtype)
     prob = np.empty((S, A), dtype=mdp.dtype)
     q = np.empty((S, A), dtype=mdp.dtype)
     residual = np.inf
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
-        np.multiply(mdp.expect_next(V), gamma, out=q)
-        q += r
-        v_new, _ = soft_backup(q, backup, out_prob=prob)
-        residual = float(np.max(np.abs(v_new - V)))
-        V = v_new
+        ops.backup_into(V, gamma, r, q, work)
+        _backup_into(q, prob, V_new, backup, m)
+        np.subtract(V_new, V, out=diff)
+        np.abs(diff, out=diff)
+        residual = float(diff.max())
+        V, V_new = V_new, V
         if residual <= tol:
             converged = True
             break
         if not np.isfinite(residual):
             break
     # Q and policy consistent with the returned V.
-    np.multiply(mdp.expect_next(V), gamma, out=q)
-    q += r
-    v_final, _ = soft_backup(q, backup, out_prob=prob)
+    ops.backup_into(V, gamma, r, q, work)
+    v_final = _backup_into(q, prob, V_new, backup, m)
     return SoftVIResult(V=v_final, Q=q, policy=prob, backup=backup, converged=converged,
                         iterations=it, residual=residual)
