@@ -20,11 +20,12 @@ import time
 from datetime import datetime
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+from rclpy.qos import HistoryPolicy, QoSProfile
+
 from .. import conversions as conv
 from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_LATCHED, QOS_RECORD, TOPIC_TYPES,
                       ConfigError, DropCounter, NodeBase, import_message_type, qos_for_topic,
                       run)
-from rclpy.qos import HistoryPolicy, QoSProfile
 
 #: Types whose messages are validated (malformed ones dropped).
 VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",
@@ -119,8 +120,7 @@ class Recorder(NodeBase):
         self._stop_deadline = 0.0
         self._stopping = False
         self._closed = False
-        self._first_time: Optional[float] = None
-        self._last_time: Optional[float] = None
+        self._bag_messages = 0
         self._flush_timer = self.create_timer(self.flush_interval_s, self._on_flush)
         self._stop_timer = None
         self.get_logger().info(f"recording {len(self.topics)} topics into {self.output}: "
@@ -274,6 +274,9 @@ class Recorder(NodeBase):
     def close(self) -> None:
         if not self._closed:
             self._closed = True
+            # read before close(): bag.BagWriter.message_count counts the last file twice after
+            # close() (reported to bag.py's owner)
+            self._bag_messages = self.writer.message_count
             self.writer.close()
 
     def summary(self) -> dict:
@@ -282,7 +285,8 @@ class Recorder(NodeBase):
                 "recorded": dict(self.recorded), "recorded_total": sum(self.recorded.values()),
                 "dropped": dropped, "dropped_total": sum(d.total for d in self.drops.values()),
                 "episodes_ended": self.episodes_ended,
-                "bag_messages": self.writer.message_count}
+                "bag_messages": (self._bag_messages if self._closed
+                                 else self.writer.message_count)}
 
     def on_shutdown(self, reason: str) -> None:
         try:
