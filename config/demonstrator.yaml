@@ -12,5 +12,6 @@ demonstrator:
     grid_high: [1.0, 1.0]
     samples_per_pair: 32        # simulated control steps per (cell, action) for T(s'|s,a)
     model_seed: 0               # seed of the transition estimate
+    match_timeout_s: 1.0        # at episode start wait until every discovered 'action' subscriber is matched
     reward_scale: 1.0           # inverse temperature: plan with reward_scale * r
     executor: events            # events | single

@@ -14,6 +14,7 @@ simulator:
                                 # realtime: the latest action expires (then 'stay'); 0 = never
     wait_for_subscribers: 1     # lockstep start condition: N action publishers + N observation subscribers,
                                 # or a list of topics ['action', 'transition:1', ...] (matched peers)
+    match_timeout_s: 3.0        # also wait (up to this long) until every discovered endpoint is matched
     wait_for_recorder: false    # also wait for >= 1 subscriber on 'transition' (set true with a recorder)
     evaluation: false           # fill Transition.reward with the true reward (else NaN)
     ack_timeout_s: 5.0          # before exiting, wait up to this long for every subscriber's DDS

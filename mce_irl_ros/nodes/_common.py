@@ -44,6 +44,7 @@ __all__ = [
     "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
     "qos_for_topic", "import_message_type", "ConfigError", "NodeBase", "DropCounter", "run",
     "make_executor", "SUMMARY_PREFIX", "parse_summary", "configure_dds", "wait_acked",
+    "wait_matched",
     "ros_cli_args", "FASTDDS_PROFILE_XML",
 ]
 
@@ -374,6 +375,20 @@ def configure_dds() -> Optional[str]:
             return None
     os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
     return path
+
+
+def wait_matched(node: Node, publisher: Any, timeout_s: float) -> bool:
+    """Block (polling, up to ``timeout_s``) until ``publisher`` has matched every subscription
+    the graph knows on its topic. A VOLATILE writer never sends a reader what it wrote before
+    matching it, so call this before the first publish that a late-matched subscriber (e.g. a
+    recorder) must not miss. True if all matched."""
+    topic = publisher.topic_name
+    deadline = time.monotonic() + timeout_s
+    while publisher.get_subscription_count() < node.count_subscribers(topic):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.002)
+    return True
 
 
 def wait_acked(node: Node, publishers: Dict[str, Any], timeout_s: float) -> List[str]:

@@ -20,7 +20,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import conversions as conv
-from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run
+from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run, wait_matched
 
 
 class Demonstrator(NodeBase):
@@ -43,6 +43,9 @@ class Demonstrator(NodeBase):
         self.samples_per_pair = p("samples_per_pair", 32, "Simulated samples per (cell, action) "
                                   "for the transition estimate.", minimum=1)
         self.model_seed = p("model_seed", 0, "Seed of the transition estimate.", minimum=0)
+        self.match_timeout_s = p("match_timeout_s", 1.0, "At each episode start, wait up to "
+                                 "this long until every discovered 'action' subscriber is "
+                                 "matched (so a recorder misses no action).", minimum=0.0)
         self.reward_scale = p("reward_scale", 1.0, "Inverse temperature: plan with "
                               "reward_scale * r (larger = closer to optimal).", minimum=0.0,
                               exclusive_minimum=True)
@@ -123,6 +126,13 @@ class Demonstrator(NodeBase):
         except conv.ConversionError as exc:
             self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
             return
+        if o.step == 0 and self.match_timeout_s > 0:
+            # every discovered 'action' subscriber (a recorder) must be matched before we
+            # publish, or it never gets this action (VOLATILE)
+            if not wait_matched(self, self.pub_action, self.match_timeout_s):
+                self.get_logger().warning("not every 'action' subscriber is matched after "
+                                          f"{self.match_timeout_s:g} s; publishing anyway",
+                                          throttle_duration_sec=10.0)
         a = self.act(o.observation, o.step)
         conv.action_msg(a, o.episode_id, o.step, stamp_ns=self.now_ns(),
                         frame_id=msg.header.frame_id, msg=self._m_action,

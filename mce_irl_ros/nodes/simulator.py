@@ -72,6 +72,10 @@ class Simulator(NodeBase):
                            "(default 1) matched peers (publishers for 'action', subscribers for "
                            "the outputs). Realtime mode waits only for listed topics.",
                            dynamic_typing=True)
+        self.match_timeout_s = p("match_timeout_s", 3.0, "Before the first step, also wait up "
+                                 "to this long until every endpoint already discovered on the "
+                                 "simulator's topics is matched (so no subscriber misses the "
+                                 "start).", minimum=0.0)
         self.wait_for_recorder = p("wait_for_recorder", False, "Also wait until >= 1 subscriber "
                                    "is matched on 'transition' (a recorder) before stepping.")
         self.evaluation = p("evaluation", False, "Evaluation run: fill Transition.reward with the "
@@ -154,6 +158,7 @@ class Simulator(NodeBase):
         self._run_t1: Optional[float] = None
         self._latest_action: Optional[Tuple[Any, np.ndarray, float]] = None
         self._last_wait_log = time.monotonic()
+        self._soft_since: Optional[float] = None
 
         if self.mode == "realtime":
             period = 1.0 / (self.control_rate * self.real_time_factor)
@@ -207,24 +212,49 @@ class Simulator(NodeBase):
             return self.sub_action.get_publisher_count()
         return self._outputs[topic].get_subscription_count()
 
-    def _missing(self) -> List[str]:
-        out = []
+    def _known(self, topic: str) -> int:
+        """Endpoints on ``topic`` in the ROS graph (discovered, matched or not)."""
+        if topic == "action":
+            return self.count_publishers("action")
+        return self.count_subscribers(topic)
+
+    def _missing(self) -> Tuple[List[str], List[str]]:
+        """(unmet start conditions, discovered endpoints that are not matched yet)."""
+        hard = []
         for topic, n in self._wait_targets:
             have = self._matched(topic)
             if have < n:
                 kind = "publisher(s)" if topic == "action" else "subscriber(s)"
-                out.append(f"{topic}: {have}/{n} {kind}")
-        return out
+                hard.append(f"{topic}: {have}/{n} {kind}")
+        # Every subscriber already in the graph must be matched before the first sample: a
+        # VOLATILE writer never sends a reader what it wrote before matching it (a recorder
+        # seen on 'transition' but not yet on 'observation' would miss step 0).
+        soft = []
+        for topic in ("action",) + _OUTPUT_TOPICS:
+            known, have = self._known(topic), self._matched(topic)
+            if have < known:
+                soft.append(f"{topic}: {have}/{known} discovered endpoint(s) matched")
+        return hard, soft
 
     def _check_start(self) -> None:
         if self.started:
             self._wait_timer.cancel()
             return
-        missing = self._missing()
-        if missing:
-            now = time.monotonic()
+        hard, soft = self._missing()
+        now = time.monotonic()
+        if hard:
+            self._soft_since = None
+        elif soft:
+            if self._soft_since is None:
+                self._soft_since = now
+            if now - self._soft_since >= self.match_timeout_s:
+                self.get_logger().warning(
+                    f"starting although {', '.join(soft)} after {self.match_timeout_s:g} s "
+                    "(incompatible QoS?)")
+                soft = []
+        if hard or soft:
             if now - self._last_wait_log >= 3.0:
-                self.get_logger().info("waiting for " + ", ".join(missing))
+                self.get_logger().info("waiting for " + ", ".join(hard + soft))
                 self._last_wait_log = now
             return
         self._wait_timer.cancel()
