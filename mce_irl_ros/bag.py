@@ -992,7 +992,7 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        return sum(f.count for f in self._files) + self._cur_count
+        return sum(f.count for f in self._files) + (0 if self._cur_finished else self._cur_count)
 
     @property
     def files(self) -> list[Path]:

@@ -905,3 +905,16 @@ def test_console_entry_runs_as_module(tmp_path):
                          env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "Messages:   3" in res.stdout
+
+
+def test_message_count_is_stable_across_close_and_split(tmp_path):
+    from std_msgs.msg import String
+    w = BagWriter(tmp_path / "b")
+    for i in range(5):
+        w.write("/s", String(data=str(i)), i + 1)
+    w.new_file()
+    w.write("/s", String(data="x"), 10)
+    assert w.message_count == 6
+    w.close()
+    assert w.message_count == 6
+    assert bag.info(tmp_path / "b").message_count == 6
