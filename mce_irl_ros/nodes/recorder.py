@@ -274,8 +274,8 @@ class Recorder(NodeBase):
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            # read before close(): bag.BagWriter.message_count counts the last file twice after
-            # close() (reported to bag.py's owner)
+            # read before close(): bag.BagWriter.message_count counted the last file twice
+            # after close() before 1b80941
             self._bag_messages = self.writer.message_count
             self.writer.close()
 
