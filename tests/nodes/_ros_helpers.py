@@ -22,7 +22,12 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 
 import pytest
 
-from mce_irl_ros.nodes._common import parse_summary
+from mce_irl_ros.nodes._common import configure_dds, parse_summary
+
+# The nodes' Fast DDS profile (50 ms writer heartbeat) for this process's test nodes too: a
+# reader that matches a writer a moment late gets the samples it missed on the next heartbeat
+# (3 s by default). Fast DDS reads the profile once per process, so this runs at import.
+configure_dds()
 
 _counter = itertools.count()
 

@@ -65,6 +65,12 @@ def test_malformed_messages_counted_and_dropped(procs, tmp_path):
         o_inf.observation = [1.0, math.inf, 0.0, 0.0]
         pub_o.publish(o_inf)
 
+        # the recorder must have all of it before it can stop: wait for its acknowledgements
+        from rclpy.duration import Duration
+
+        for pub in (pub_a, pub_t, pub_o):
+            assert pub.wait_for_all_acked(Duration(seconds=10)), procs.outputs()
+
         pub_a.publish(_action(Action, 0, 0, [1.0]))            # valid discrete: E
         assert spin_until(ex, lambda: last_obs().step == 1, 10, [sim]), procs.outputs()
         pub_a.publish(_action(Action, 0, 1, [0.5, -0.5]))      # valid continuous
