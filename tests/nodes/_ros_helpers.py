@@ -1,6 +1,6 @@
 """Helpers for the simulator / demonstrator / recorder / replay tests.
 
-* ``ros_domain`` fixture: a fresh ROS_DOMAIN_ID per test (from the pid and a counter),
+* ``ros_domain`` fixture: a fresh ROS_DOMAIN_ID per test (held with a lock file while in use),
   LOCALHOST discovery, logs under tmp_path; applied to this process and to every node process.
 * :class:`Procs`: node processes started from the venv console scripts, output to a file
   (no pipe to fill up), always killed at the end of the test.
@@ -10,12 +10,14 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import itertools
 import os
 import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
@@ -30,10 +32,34 @@ from mce_irl_ros.nodes._common import configure_dds, parse_summary
 configure_dds()
 
 _counter = itertools.count()
+_LOCK_DIR = Path(tempfile.gettempdir()) / f"mce_irl_ros_domains_{os.getuid()}"
+_held: Dict[int, object] = {}
 
 
 def _domain_id() -> int:
-    return 20 + (os.getpid() * 7 + 13 * next(_counter)) % 200
+    """A ROS_DOMAIN_ID in [20, 232] no other test process of this user holds right now
+    (flock'ed lock files; several suites may run on one machine at the same time)."""
+    _LOCK_DIR.mkdir(exist_ok=True)
+    start = (os.getpid() * 7 + 13 * next(_counter)) % 213
+    for k in range(213):
+        dom = 20 + (start + k) % 213
+        if dom in _held:
+            continue
+        fh = open(_LOCK_DIR / f"{dom}.lock", "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _held[dom] = fh
+        return dom
+    return 20 + start
+
+
+def _release_domain(dom: int) -> None:
+    fh = _held.pop(dom, None)
+    if fh is not None:
+        fh.close()
 
 
 @pytest.fixture
@@ -55,7 +81,10 @@ def ros_domain(tmp_path, monkeypatch) -> Dict[str, str]:
               "AMENT_PREFIX_PATH"):
         monkeypatch.setenv(k, env[k])
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    return env
+    try:
+        yield env
+    finally:
+        _release_domain(dom)
 
 
 def console_script(name: str) -> List[str]:
