@@ -85,6 +85,9 @@ class NodeProcess:
             if self._echo is not None and self._echo(line):
                 print(f"[{self.name}] {line}", flush=True)
 
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
     @property
     def output(self) -> str:
         return "\n".join(self.lines)

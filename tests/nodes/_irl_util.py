@@ -27,39 +27,9 @@ def ros_env(tmp_path, monkeypatch):
     return env
 
 
-@contextlib.contextmanager
-def client_node(name: str):
-    """An rclpy node on its own context (domain from ROS_DOMAIN_ID) and its executor."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node(name, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    try:
-        yield node, ex
-    finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        ex.shutdown()
-        rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(ex, predicate, timeout: float, procs=()) -> bool:
-    """Spin ``ex`` until ``predicate()``; False on timeout or if a process in ``procs`` exits."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        ex.spin_once(timeout_sec=0.05)
-        for p in procs:
-            if p.proc.poll() is not None and not predicate():
-                ex.spin_once(timeout_sec=0.05)
-                return predicate()
-    return predicate()
+# The test-side rclpy node and the spin loop are the node tests' shared helpers.
+from ._ros_helpers import ros_client as client_node  # noqa: E402,F401
+from ._ros_helpers import spin_until  # noqa: E402,F401
 
 
 def write_expert_bag(path: Path, n_episodes: int, *, seed: int = 3, topic: str = "/transition"):
