@@ -7,9 +7,6 @@ mce_irl_ros.launcher (plain subprocess, what `ros2 run` would execute).
 """
 from __future__ import annotations
 
-import contextlib
-import os
-import time
 from pathlib import Path
 
 import pytest
