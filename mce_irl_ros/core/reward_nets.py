@@ -1,0 +1,325 @@
+"""Torch reward networks for the dynamics-free algorithms (primer §4).
+
+Two layers, kept apart so that the algorithms never care what the nets look like:
+
+* **scalar functions** ``fn(obs, acts) -> (B,)`` of a state or a state-action pair:
+  :class:`TabularStateFn` / :class:`TabularStateActionFn` (a table indexed by integer
+  state / action ids, i.e. a linear function of one-hot inputs) and
+  :class:`MLPStateFn` / :class:`MLPStateActionFn` (float observations, discrete
+  actions one-hot encoded or continuous actions concatenated).  State functions
+  ignore ``acts``; ``fn.uses_actions`` says which kind a module is.
+* **reward nets** ``net(obs, acts, next_obs, dones) -> (B,)`` over transitions:
+  :class:`BasicRewardNet` ``r(s[, a])`` (GCL, GAN-GCL) and :class:`ShapedRewardNet`,
+  the AIRL discriminator's
+
+      f(s, a, s') = g(s[, a]) + gamma * (1 - done) * h(s') - h(s)        (eq. 129)
+
+  which exposes ``f`` (= ``forward``), ``g`` (:meth:`RewardNet.reward_test`, the
+  reward to transfer, Thm 4.5) and ``h`` (:meth:`ShapedRewardNet.potential`).
+
+``dones`` marks *termination* (``s'`` is absorbing with value 0).  Fixed-length
+episodes (primer §2.1) are truncated, never terminated, so their ``dones`` are all
+``False`` -- including the last step, whose ``h(s')`` must still count.
+
+Checkpoints are ``state_dict``s in safetensors files (no pickle):
+:func:`save_reward_net` writes the tensors plus a JSON ``config`` in the file's
+metadata, :func:`load_reward_net` loads them into a given net or rebuilds the net
+from that config; :func:`save_state_dict` / :func:`load_state_dict` do the same
+for any ``nn.Module`` given by the caller.
+
+Parameters are float64 by default (``dtype=``), like the rest of the core.
+"""
+from __future__ import annotations
+
+import json
+from typing import Any, Dict, Mapping, Optional, Sequence
+
+import torch
+from torch import nn
+
+__all__ = [
+    "TabularStateFn", "TabularStateActionFn", "MLPStateFn", "MLPStateActionFn",
+    "RewardNet", "BasicRewardNet", "ShapedRewardNet",
+    "build_module", "save_reward_net", "load_reward_net", "save_state_dict", "load_state_dict",
+]
+
+_ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+CONFIG_KEY = "mce_irl_ros.reward_net"
+
+
+def _as_index(x: torch.Tensor, n: int, name: str) -> torch.Tensor:
+    if x.dtype.is_floating_point or x.dtype == torch.bool:
+        raise TypeError(f"{name} must be integer ids for a tabular function, got dtype {x.dtype}")
+    x = x.long()
+    if x.numel() and (int(x.min()) < 0 or int(x.max()) >= n):
+        raise IndexError(f"{name} ids must lie in [0, {n}), got range [{int(x.min())}, {int(x.max())}]")
+    return x
+
+
+# ----------------------------------------------------------------- scalar functions
+class _ScalarFn(nn.Module):
+    """Base of the scalar functions: ``forward(obs, acts=None) -> (B,)``."""
+
+    uses_actions = False
+
+    def config(self) -> Dict[str, Any]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class TabularStateFn(_ScalarFn):
+    """``g(s) = table[s]`` for integer state ids (equivalently linear in one-hot ``s``)."""
+
+    def __init__(self, n_states: int, *, init: float = 0.0, dtype=torch.float64):
+        super().__init__()
+        self.n_states = int(n_states)
+        self.table = nn.Parameter(torch.full((self.n_states,), float(init), dtype=dtype))
+
+    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+        return self.table[_as_index(obs, self.n_states, "obs")]
+
+    def config(self):
+        return {"class": type(self).__name__, "n_states": self.n_states,
+                "dtype": str(self.table.dtype).replace("torch.", "")}
+
+
+class TabularStateActionFn(_ScalarFn):
+    """``g(s, a) = table[s, a]`` for integer state and action ids."""
+
+    uses_actions = True
+
+    def __init__(self, n_states: int, n_actions: int, *, init: float = 0.0, dtype=torch.float64):
+        super().__init__()
+        self.n_states, self.n_actions = int(n_states), int(n_actions)
+        self.table = nn.Parameter(torch.full((self.n_states, self.n_actions), float(init), dtype=dtype))
+
+    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+        if acts is None:
+            raise ValueError("TabularStateActionFn needs actions")
+        return self.table[_as_index(obs, self.n_states, "obs"), _as_index(acts, self.n_actions, "acts")]
+
+    def config(self):
+        return {"class": type(self).__name__, "n_states": self.n_states, "n_actions": self.n_actions,
+                "dtype": str(self.table.dtype).replace("torch.", "")}
+
+
+def _mlp(in_dim: int, hidden: Sequence[int], activation: str, dtype) -> nn.Sequential:
+    if activation not in _ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+    layers, d = [], in_dim
+    for width in hidden:
+        layers += [nn.Linear(d, int(width), dtype=dtype), _ACTIVATIONS[activation]()]
+        d = int(width)
+    layers.append(nn.Linear(d, 1, dtype=dtype))
+    return nn.Sequential(*layers)
+
+
+class MLPStateFn(_ScalarFn):
+    """``g(s)``: an MLP on float observations ``(B, obs_dim)``."""
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int] = (32, 32), *, activation: str = "relu",
+                 dtype=torch.float64):
+        super().__init__()
+        self.obs_dim, self.hidden, self.activation = int(obs_dim), tuple(int(h) for h in hidden), activation
+        self.net = _mlp(self.obs_dim, self.hidden, activation, dtype)
+
+    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+        return self.net(obs.reshape(obs.shape[0], -1).to(self.net[0].weight.dtype)).squeeze(-1)
+
+    def config(self):
+        return {"class": type(self).__name__, "obs_dim": self.obs_dim, "hidden": list(self.hidden),
+                "activation": self.activation, "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
+
+
+class MLPStateActionFn(_ScalarFn):
+    """``g(s, a)``: an MLP on ``[obs, one_hot(a)]`` (``n_actions``) or ``[obs, a]`` (``act_dim``)."""
+
+    uses_actions = True
+
+    def __init__(self, obs_dim: int, *, n_actions: Optional[int] = None, act_dim: Optional[int] = None,
+                 hidden: Sequence[int] = (32, 32), activation: str = "relu", dtype=torch.float64):
+        super().__init__()
+        if (n_actions is None) == (act_dim is None):
+            raise ValueError("give exactly one of n_actions (discrete) and act_dim (continuous)")
+        self.obs_dim = int(obs_dim)
+        self.n_actions = None if n_actions is None else int(n_actions)
+        self.act_dim = None if act_dim is None else int(act_dim)
+        self.hidden, self.activation = tuple(int(h) for h in hidden), activation
+        a_in = self.n_actions if self.n_actions is not None else self.act_dim
+        self.net = _mlp(self.obs_dim + a_in, self.hidden, activation, dtype)
+
+    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+        if acts is None:
+            raise ValueError("MLPStateActionFn needs actions")
+        dtype = self.net[0].weight.dtype
+        x = obs.reshape(obs.shape[0], -1).to(dtype)
+        if self.n_actions is not None:
+            a = nn.functional.one_hot(_as_index(acts, self.n_actions, "acts"), self.n_actions).to(dtype)
+        else:
+            a = acts.reshape(acts.shape[0], -1).to(dtype)
+        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)
+
+    def config(self):
+        return {"class": type(self).__name__, "obs_dim": self.obs_dim, "n_actions": self.n_actions,
+                "act_dim": self.act_dim, "hidden": list(self.hidden), "activation": self.activation,
+                "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
+
+
+# ----------------------------------------------------------------- reward nets
+class RewardNet(nn.Module):
+    """A reward over transitions: ``forward(obs, acts, next_obs, dones) -> (B,)``.
+
+    ``reward_test`` is the reward meant for re-use (re-optimisation, transfer,
+    evaluation); it equals ``forward`` unless a subclass says otherwise.
+    """
+
+    def forward(self, obs, acts, next_obs, dones):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def reward_test(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
+        return self.forward(obs, acts, next_obs, dones)
+
+    @property
+    def state_only(self) -> bool:
+        """True when ``reward_test`` depends on the state alone."""
+        raise NotImplementedError  # pragma: no cover
+
+    def config(self) -> Dict[str, Any]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class BasicRewardNet(RewardNet):
+    """``r(s[, a])`` from one scalar function (the GCL / GAN-GCL reward ``r_theta``)."""
+
+    def __init__(self, base: _ScalarFn):
+        super().__init__()
+        self.base = base
+
+    def forward(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
+        return self.base(obs, acts)
+
+    @property
+    def state_only(self) -> bool:
+        return not self.base.uses_actions
+
+    def config(self):
+        return {"class": type(self).__name__, "base": self.base.config()}
+
+
+class ShapedRewardNet(RewardNet):
+    """AIRL's ``f(s, a, s') = g(s[, a]) + gamma (1 - done) h(s') - h(s)`` (eq. 129).
+
+    ``forward`` / :meth:`f` is ``f`` (the discriminator's logit is ``f - log pi``);
+    :meth:`reward_test` is ``g`` alone, the reward Thm 4.5 recovers up to a
+    constant (state-only ``g``, deterministic decomposable dynamics); :meth:`potential`
+    is ``h`` (``V^soft`` up to a constant at the optimum).  ``g`` may be a
+    state-action function (primer: an option; then only ``f`` is guaranteed).
+    """
+
+    def __init__(self, g: _ScalarFn, h: _ScalarFn, discount: float):
+        super().__init__()
+        if h.uses_actions:
+            raise ValueError("the potential h must be a function of the state only")
+        if not 0.0 <= float(discount) <= 1.0:
+            raise ValueError(f"discount must be in [0, 1], got {discount}")
+        self.g = g
+        self.h = h
+        self.discount = float(discount)
+
+    def potential(self, obs) -> torch.Tensor:
+        return self.h(obs)
+
+    def f(self, obs, acts, next_obs, dones=None) -> torch.Tensor:
+        g = self.g(obs, acts)
+        h_next = self.h(next_obs)
+        if dones is not None:
+            h_next = h_next * (1.0 - dones.to(h_next.dtype))
+        return g + self.discount * h_next - self.h(obs)
+
+    def forward(self, obs, acts, next_obs, dones=None) -> torch.Tensor:
+        return self.f(obs, acts, next_obs, dones)
+
+    def reward_test(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
+        return self.g(obs, acts)
+
+    @property
+    def state_only(self) -> bool:
+        return not self.g.uses_actions
+
+    def config(self):
+        return {"class": type(self).__name__, "g": self.g.config(), "h": self.h.config(),
+                "discount": self.discount}
+
+
+# ----------------------------------------------------------------- (de)serialisation
+_FN_CLASSES = {c.__name__: c for c in (TabularStateFn, TabularStateActionFn, MLPStateFn, MLPStateActionFn)}
+
+
+def build_module(config: Mapping[str, Any]) -> nn.Module:
+    """Rebuild a scalar function or reward net (fresh parameters) from its ``config()``."""
+    cfg = dict(config)
+    name = cfg.pop("class", None)
+    if "dtype" in cfg:
+        dt = getattr(torch, str(cfg.pop("dtype")), None)
+        if not isinstance(dt, torch.dtype):
+            raise ValueError(f"unknown dtype in reward-net config: {config.get('dtype')!r}")
+        cfg["dtype"] = dt
+    if name == "BasicRewardNet":
+        return BasicRewardNet(build_module(cfg["base"]))
+    if name == "ShapedRewardNet":
+        return ShapedRewardNet(build_module(cfg["g"]), build_module(cfg["h"]), cfg["discount"])
+    if name in _FN_CLASSES:
+        cls = _FN_CLASSES[name]
+        if name.startswith("Tabular"):
+            args = [cfg.pop("n_states")] + ([cfg.pop("n_actions")] if "n_actions" in cfg else [])
+            return cls(*args, **cfg)
+        return cls(cfg.pop("obs_dim"), **cfg)
+    raise ValueError(f"unknown reward-net class in config: {name!r}")
+
+
+def _tensors(module: nn.Module) -> Dict[str, torch.Tensor]:
+    return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+
+
+def save_state_dict(path, module: nn.Module, metadata: Optional[Mapping[str, str]] = None) -> None:
+    """Write ``module.state_dict()`` to a safetensors file (string ``metadata`` optional)."""
+    from safetensors.torch import save_file
+
+    meta = None if metadata is None else {str(k): str(v) for k, v in metadata.items()}
+    save_file(_tensors(module), str(path), metadata=meta)
+
+
+def load_state_dict(path, module: nn.Module, *, strict: bool = True) -> nn.Module:
+    """Load a safetensors ``state_dict`` into ``module`` (in place; returns it)."""
+    from safetensors.torch import load_file
+
+    module.load_state_dict(load_file(str(path)), strict=strict)
+    return module
+
+
+def save_reward_net(path, net: nn.Module, metadata: Optional[Mapping[str, str]] = None) -> None:
+    """Save a reward net's parameters and its JSON ``config`` (for :func:`load_reward_net`)."""
+    meta = dict(metadata or {})
+    if CONFIG_KEY in meta:
+        raise ValueError(f"metadata key {CONFIG_KEY!r} is reserved")
+    meta[CONFIG_KEY] = json.dumps(net.config(), sort_keys=True)
+    save_state_dict(path, net, meta)
+
+
+def load_reward_net(path, net: Optional[nn.Module] = None, *, strict: bool = True) -> nn.Module:
+    """Load a file written by :func:`save_reward_net`.
+
+    With ``net`` the parameters are loaded into it (its config must match the
+    file's); without, the net is rebuilt from the stored config first.
+    """
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as fh:
+        meta = fh.metadata() or {}
+    if CONFIG_KEY not in meta:
+        raise ValueError(f"{path}: not a reward-net file (no {CONFIG_KEY!r} metadata)")
+    cfg = json.loads(meta[CONFIG_KEY])
+    if net is None:
+        net = build_module(cfg)
+    elif json.loads(json.dumps(net.config(), sort_keys=True)) != cfg:
+        raise ValueError(f"{path}: stored config {cfg} does not match the given net's {net.config()}")
+    return load_state_dict(path, net, strict=strict)

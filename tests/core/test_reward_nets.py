@@ -1,0 +1,131 @@
+"""Reward nets of the dynamics-free algorithms (core/reward_nets.py): values, the
+AIRL shaping f = g + gamma (1 - done) h' - h (eq. 129), and safetensors checkpoints."""
+import json
+
+import pytest
+import torch
+
+from mce_irl_ros.core.reward_nets import (BasicRewardNet, MLPStateActionFn, MLPStateFn, ShapedRewardNet,
+                                          TabularStateActionFn, TabularStateFn, build_module, load_reward_net,
+                                          load_state_dict, save_reward_net, save_state_dict)
+
+torch.set_num_threads(1)
+
+
+def _ids(*xs):
+    return [torch.as_tensor(x, dtype=torch.long) for x in xs]
+
+
+def test_tabular_functions_are_table_lookups():
+    g = TabularStateFn(4)
+    ga = TabularStateActionFn(4, 3)
+    with torch.no_grad():
+        g.table.copy_(torch.tensor([0.0, 1.0, 2.0, 3.0]))
+        ga.table.copy_(torch.arange(12, dtype=torch.float64).reshape(4, 3))
+    s, a = _ids([3, 0, 1], [2, 1, 0])
+    assert g.table.dtype == torch.float64
+    assert torch.equal(g(s), torch.tensor([3.0, 0.0, 1.0], dtype=torch.float64))
+    assert torch.equal(g(s, a), g(s))                     # state functions ignore actions
+    assert torch.equal(ga(s, a), torch.tensor([11.0, 1.0, 3.0], dtype=torch.float64))
+    assert not g.uses_actions and ga.uses_actions
+
+
+def test_tabular_input_validation():
+    g = TabularStateFn(4)
+    with pytest.raises(TypeError, match="integer ids"):
+        g(torch.zeros(2))
+    with pytest.raises(IndexError, match=r"\[0, 4\)"):
+        g(torch.tensor([4]))
+    with pytest.raises(ValueError, match="needs actions"):
+        TabularStateActionFn(4, 2)(torch.tensor([0]))
+
+
+def test_mlp_functions_shapes_and_action_encodings():
+    torch.manual_seed(0)
+    obs = torch.randn(5, 3, dtype=torch.float64)
+    assert MLPStateFn(3, (8,))(obs).shape == (5,)
+    disc = MLPStateActionFn(3, n_actions=4, hidden=(8,))
+    out = disc(obs, torch.tensor([0, 1, 2, 3, 0]))
+    assert out.shape == (5,) and out.dtype == torch.float64
+    # one-hot: same observation, different discrete actions -> generally different values
+    assert not torch.allclose(disc(obs[:1].repeat(4, 1), torch.arange(4)), out[:1].repeat(4))
+    cont = MLPStateActionFn(3, act_dim=2, hidden=(8,))
+    assert cont(obs, torch.randn(5, 2, dtype=torch.float64)).shape == (5,)
+    with pytest.raises(ValueError, match="exactly one"):
+        MLPStateActionFn(3)
+    with pytest.raises(ValueError, match="activation"):
+        MLPStateFn(3, activation="nope")
+
+
+def test_shaped_net_f_g_h():
+    gamma = 0.9
+    net = ShapedRewardNet(TabularStateFn(3), TabularStateFn(3), gamma)
+    with torch.no_grad():
+        net.g.table.copy_(torch.tensor([1.0, 2.0, 3.0]))
+        net.h.table.copy_(torch.tensor([10.0, 20.0, 30.0]))
+    s, a, s2 = _ids([0, 1, 2], [0, 0, 0], [1, 2, 2])
+    done = torch.tensor([False, False, True])
+    f = net(s, a, s2, done)
+    expected = torch.tensor([1 + gamma * 20 - 10, 2 + gamma * 30 - 20, 3 + 0.0 - 30], dtype=torch.float64)
+    assert torch.allclose(f, expected)
+    assert torch.allclose(net.f(s, a, s2), torch.tensor([1 + gamma * 20 - 10, 2 + gamma * 30 - 20,
+                                                          3 + gamma * 30 - 30], dtype=torch.float64))
+    assert torch.equal(net.reward_test(s), net.g(s))      # reward_test = g alone
+    assert torch.equal(net.potential(s), net.h(s))
+    assert net.state_only
+    assert not ShapedRewardNet(TabularStateActionFn(3, 2), TabularStateFn(3), gamma).state_only
+    with pytest.raises(ValueError, match="state only"):
+        ShapedRewardNet(TabularStateFn(3), TabularStateActionFn(3, 2), gamma)
+    basic = BasicRewardNet(TabularStateActionFn(3, 2))
+    assert not basic.state_only and torch.equal(basic(s, a, s2, done), basic.reward_test(s, a))
+
+
+@pytest.mark.parametrize("make", [
+    lambda: ShapedRewardNet(TabularStateActionFn(5, 2), TabularStateFn(5), 0.95),
+    lambda: ShapedRewardNet(MLPStateFn(3, (4, 4), activation="tanh"), MLPStateFn(3, (6,)), 0.5),
+    lambda: BasicRewardNet(MLPStateActionFn(3, act_dim=2, hidden=(4,))),
+    lambda: BasicRewardNet(TabularStateFn(5, dtype=torch.float32)),
+])
+def test_safetensors_round_trip(tmp_path, make):
+    torch.manual_seed(1)
+    net = make()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn_like(p))
+    path = tmp_path / "net.safetensors"
+    save_reward_net(path, net, metadata={"note": "test"})
+    # a plain safetensors file: 8-byte header length, JSON header with our config
+    raw = path.read_bytes()
+    header = json.loads(raw[8:8 + int.from_bytes(raw[:8], "little")])
+    assert header["__metadata__"]["note"] == "test"
+    assert json.loads(header["__metadata__"]["mce_irl_ros.reward_net"]) == json.loads(json.dumps(net.config()))
+    rebuilt = load_reward_net(path)                      # from the stored config
+    into = load_reward_net(path, make())                 # into a fresh net of the same config
+    for other in (rebuilt, into):
+        assert type(other) is type(net)
+        for (k1, v1), (k2, v2) in zip(net.state_dict().items(), other.state_dict().items()):
+            assert k1 == k2 and v1.dtype == v2.dtype and torch.equal(v1, v2)
+
+
+def test_load_rejects_mismatches(tmp_path):
+    path = tmp_path / "net.safetensors"
+    save_reward_net(path, BasicRewardNet(TabularStateFn(4)))
+    with pytest.raises(ValueError, match="does not match"):
+        load_reward_net(path, BasicRewardNet(TabularStateFn(5)))
+    with pytest.raises(ValueError, match="reserved"):
+        save_reward_net(path, BasicRewardNet(TabularStateFn(4)), metadata={"mce_irl_ros.reward_net": "x"})
+    plain = tmp_path / "plain.safetensors"
+    save_state_dict(plain, TabularStateFn(4))
+    with pytest.raises(ValueError, match="not a reward-net file"):
+        load_reward_net(plain)
+    with pytest.raises(ValueError, match="unknown reward-net class"):
+        build_module({"class": "Pickle"})
+
+
+def test_state_dict_helpers_for_any_module(tmp_path):
+    torch.manual_seed(2)
+    mod = torch.nn.Linear(3, 2, dtype=torch.float64)
+    path = tmp_path / "m.safetensors"
+    save_state_dict(path, mod, {"k": 1})
+    other = load_state_dict(path, torch.nn.Linear(3, 2, dtype=torch.float64))
+    assert torch.equal(other.weight, mod.weight) and torch.equal(other.bias, mod.bias)
