@@ -20,3 +20,22 @@ __all__ = [
     "epic_distance", "normalised_return", "optimal_policy_return", "policy_return",
     "Trajectories", "sample_trajectories", "empirical_occupancy",
 ]
+
+# Dynamics-free (torch) algorithms load lazily so that importing the tabular core
+# never imports torch.
+_LAZY = {
+    "AIRL": "adversarial", "GCL": "adversarial", "GANGCL": "adversarial",
+    "AdversarialResult": "adversarial",
+    "ShapedRewardNet": "reward_nets", "BasicRewardNet": "reward_nets",
+    "save_reward_net": "reward_nets", "load_reward_net": "reward_nets",
+    "TabularSoftGenerator": "generators", "Rollouts": "generators", "Transitions": "generators",
+}
+__all__ += list(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
