@@ -1,0 +1,44 @@
+#!/usr/bin/env python
+"""Run every benchmark in bench/ (what `make bench` calls).
+
+    .venv/bin/python bench/run_all.py [--quick] [extra args for each bench]
+    BENCH_ARGS=--quick make bench
+
+Each bench/bench_*.py is run in its own process with this interpreter, in name
+order, and must accept ``--quick``.  Arguments given here (or in BENCH_ARGS) are
+passed to every one.  Output is printed as it comes; the exit status is non-zero
+if any benchmark failed.  Benchmarks print tables; they assert nothing about time.
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def main(argv=None):
+    args = list(sys.argv[1:] if argv is None else argv) + shlex.split(os.environ.get("BENCH_ARGS", ""))
+    if any(a in ("-h", "--help") for a in args):
+        print(__doc__)
+        return 0
+    failed = []
+    for script in sorted(HERE.glob("bench_*.py")):
+        print(f"==> {script.relative_to(HERE.parent)} {' '.join(args)}".rstrip(), flush=True)
+        t0 = time.perf_counter()
+        rc = subprocess.call([sys.executable, str(script), *args], cwd=HERE.parent)
+        print(f"==> {script.name}: exit {rc}, {time.perf_counter() - t0:.0f} s", flush=True)
+        if rc != 0:
+            failed.append(script.name)
+    if failed:
+        print(f"failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
