@@ -41,18 +41,24 @@ __all__ = [
     "reward_estimate_msg", "reward_estimate_from_msg",
     "joint_state_msg", "joint_state_from_msg",
     "reward_model_msg", "reward_model_from_msg",
-    "validate_message", "VALIDATED_TYPES",
+    "validate_message", "VALIDATED_TYPES", "MAX_STRING_LEN", "MAX_METADATA_LEN",
+    "SequenceGuard", "NEW", "NEXT", "REPEAT", "RESTART",
 ]
 
 #: Reasons a ConversionError can give (used as counter keys by the nodes).
 REASONS = ("wrong_length", "non_finite", "too_large", "out_of_range", "not_integer",
-           "wrong_type", "inconsistent")
+           "wrong_type", "inconsistent", "duplicate", "out_of_order", "unknown_episode")
 
 #: Longest float array accepted from the wire unless a caller says otherwise.
 MAX_ARRAY_LEN = 4096
 #: Largest magnitude accepted in observations / states (the arena is [-1, 1]^2 and speeds
 #: are a few m/s; anything this big is garbage, not physics).
 MAX_ABS_VALUE = 1.0e6
+#: Longest string accepted in a header.frame_id, a reward_model_id, an algorithm / task name or
+#: a joint name (a frame id is copied into every reply: no unbounded amplification).
+MAX_STRING_LEN = 256
+#: Longest RewardModel.metadata_json accepted (as reward_model_io.MAX_METADATA_BYTES).
+MAX_METADATA_LEN = 256 * 1024
 
 OBSERVATION_DIM = 4          # [x, y, vx, vy]
 STATE_DIM = 4                # Transition.state / next_state are observations
@@ -251,6 +257,29 @@ def time_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _check_str(value: Any, field: str, max_len: int = MAX_STRING_LEN) -> str:
+    v = str(value)
+    if len(v) > max_len:
+        raise ConversionError(field, "too_large",
+                              f"too large ({len(v)} characters, at most {max_len})")
+    return v
+
+
+def header_ns(msg: Any, what: str) -> int:
+    """Validate ``msg.header`` (frame_id at most :data:`MAX_STRING_LEN` characters, nanosec
+    below 1e9) and return its stamp in integer nanoseconds."""
+    h = msg.header
+    if len(h.frame_id) > MAX_STRING_LEN:
+        raise ConversionError(f"{what}.header.frame_id", "too_large",
+                              f"too large ({len(h.frame_id)} characters, at most "
+                              f"{MAX_STRING_LEN})")
+    st = h.stamp
+    if st.nanosec >= 1_000_000_000:
+        raise ConversionError(f"{what}.header.stamp.nanosec", "out_of_range",
+                              f"{st.nanosec} is not below 1e9")
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
 def set_stamp(msg: Any, stamp_ns: Optional[int], frame_id: Optional[str] = None) -> None:
     """Fill ``msg.header`` (stamp from ns, optional frame_id)."""
     if stamp_ns is not None:
@@ -368,7 +397,8 @@ def observation_msg(observation: Any, episode_id: int, step: int, *,
 def observation_from_msg(msg: Any, *, dim: Optional[int] = OBSERVATION_DIM,
                          max_abs: Optional[float] = MAX_ABS_VALUE) -> ObservationData:
     obs = as_vector(msg.observation, "observation", length=dim, max_abs=max_abs)
-    return ObservationData(int(msg.episode_id), int(msg.step), obs, time_to_ns(msg.header.stamp))
+    return ObservationData(int(msg.episode_id), int(msg.step), obs,
+                           header_ns(msg, "observation"))
 
 
 # --------------------------------------------------------------------------- Action
@@ -432,7 +462,7 @@ def action_from_msg(msg: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
         as_vector(values, "action", low=-1.0, high=1.0, max_abs=None, copy=False)
     action = _decode_action(values, n_actions, allow_continuous)
     return ActionData(int(msg.episode_id), int(msg.step), action, values,
-                      time_to_ns(msg.header.stamp))
+                      header_ns(msg, "action"))
 
 
 # --------------------------------------------------------------------------- Transition
@@ -484,7 +514,7 @@ def transition_from_msg(msg: Any, *, state_dim: Optional[int] = STATE_DIM,
     if math.isinf(reward):
         raise ConversionError("transition.reward", "non_finite", f"{reward!r} is not finite")
     return TransitionData(int(msg.episode_id), int(msg.step), state, action, next_state, reward,
-                          bool(msg.done), bool(msg.truncated), time_to_ns(msg.header.stamp))
+                          bool(msg.done), bool(msg.truncated), header_ns(msg, "transition"))
 
 
 # --------------------------------------------------------------------------- EpisodeEvent
@@ -519,7 +549,7 @@ def episode_event_from_msg(msg: Any) -> EpisodeEventData:
         raise ConversionError("episode_event.episode_return", "non_finite",
                               f"{ret!r} is not finite")
     return EpisodeEventData(event, int(msg.episode_id), int(msg.steps), ret, int(msg.seed),
-                            time_to_ns(msg.header.stamp))
+                            header_ns(msg, "episode_event"))
 
 
 # --------------------------------------------------------------------------- RewardEstimate
@@ -540,12 +570,15 @@ def reward_estimate_msg(episode_id: int, step: int, reward: float, reward_model_
     return msg
 
 
-def reward_estimate_from_msg(msg: Any) -> RewardEstimateData:
+def reward_estimate_from_msg(msg: Any, *, allow_nan: bool = False) -> RewardEstimateData:
+    """Validate a RewardEstimate (reward finite; NaN too with ``allow_nan``: the learner sends
+    NaN before it has a model)."""
     r = float(msg.reward)
-    if not math.isfinite(r):
+    if not (math.isfinite(r) or (allow_nan and r != r)):
         raise ConversionError("reward_estimate.reward", "non_finite", f"{r!r} is not finite")
-    return RewardEstimateData(int(msg.episode_id), int(msg.step), r, str(msg.reward_model_id),
-                              time_to_ns(msg.header.stamp))
+    return RewardEstimateData(int(msg.episode_id), int(msg.step), r,
+                              _check_str(msg.reward_model_id, "reward_estimate.reward_model_id"),
+                              header_ns(msg, "reward_estimate"))
 
 
 # --------------------------------------------------------------------------- JointState
@@ -577,8 +610,12 @@ def joint_state_msg(name: Any, position: Any = (), velocity: Any = (), effort: A
 
 
 def joint_state_from_msg(msg: Any) -> JointStateData:
-    names = tuple(str(n) for n in msg.name)
+    if len(msg.name) > MAX_ARRAY_LEN:
+        raise ConversionError("joint_state.name", "too_large",
+                              f"too large ({len(msg.name)} names, at most {MAX_ARRAY_LEN})")
+    names = tuple(_check_str(n, f"joint_state.name[{i}]") for i, n in enumerate(msg.name))
     k = len(names)
+    stamp = header_ns(msg, "joint_state")
     out = []
     for fld in ("position", "velocity", "effort"):
         v = as_vector(getattr(msg, fld), f"joint_state.{fld}", max_abs=None)
@@ -586,7 +623,7 @@ def joint_state_from_msg(msg: Any) -> JointStateData:
             raise ConversionError(f"joint_state.{fld}", "wrong_length",
                                   f"wrong length {v.shape[0]}, expected {k} (one per joint) or 0")
         out.append(v)
-    return JointStateData(names, out[0], out[1], out[2], time_to_ns(msg.header.stamp))
+    return JointStateData(names, out[0], out[1], out[2], stamp)
 
 
 # --------------------------------------------------------------------------- RewardModel
@@ -657,11 +694,23 @@ def _check_reward_shape(shape: Tuple[int, ...], S: int, A: int) -> None:
 
 
 def reward_model_from_msg(msg: Any, *, max_elements: int = 64 * 1024 * 1024) -> RewardModelData:
-    """Validate and decode a RewardModel (reward reshaped to ``shape``)."""
+    """Validate and decode a RewardModel (reward reshaped to ``shape``; at most
+    ``max_elements`` reward values, strings and metadata size-limited)."""
+    if len(msg.shape) > 3:
+        raise ConversionError("reward_model.shape", "wrong_length",
+                              f"wrong length {len(msg.shape)}, expected 1, 2 or 3")
     shape = tuple(int(x) for x in msg.shape)
     S, A = int(msg.num_states), int(msg.num_actions)
     if not shape:
         raise ConversionError("reward_model.shape", "wrong_length", "empty shape")
+    model_id = _check_str(msg.reward_model_id, "reward_model.reward_model_id")
+    algorithm = _check_str(msg.algorithm, "reward_model.algorithm")
+    task = _check_str(msg.task, "reward_model.task")
+    _check_str(msg.metadata_json, "reward_model.metadata_json", MAX_METADATA_LEN)
+    stamp = header_ns(msg, "reward_model")
+    if len(msg.grid_bins) > 64:
+        raise ConversionError("reward_model.grid_bins", "too_large",
+                              f"too large ({len(msg.grid_bins)} elements, at most 64)")
     r = as_vector(msg.reward, "reward_model.reward", max_len=max_elements, max_abs=None)
     if int(np.prod(shape)) != r.shape[0]:
         raise ConversionError("reward_model.reward", "wrong_length",
@@ -692,10 +741,9 @@ def reward_model_from_msg(msg: Any, *, max_elements: int = 64 * 1024 * 1024) -> 
         if not isinstance(meta, dict):
             raise ConversionError("reward_model.metadata_json", "wrong_type",
                                   "must be a JSON object")
-    return RewardModelData(r.reshape(shape), str(msg.reward_model_id), str(msg.algorithm),
-                           str(msg.task), S, A, low, high, bins, int(msg.num_action_bins),
-                           float(msg.discount), int(msg.horizon), meta,
-                           time_to_ns(msg.header.stamp))
+    return RewardModelData(r.reshape(shape), model_id, algorithm, task, S, A, low, high, bins,
+                           int(msg.num_action_bins), float(msg.discount), int(msg.horizon), meta,
+                           stamp)
 
 
 # --------------------------------------------------------------------------- generic
@@ -717,3 +765,115 @@ def validate_message(msgtype: str, msg: Any) -> Any:
     ConversionError); returns the decoded record, or ``None`` for unvalidated types."""
     fn = VALIDATED_TYPES.get(msgtype)
     return fn(msg) if fn is not None else None
+
+
+# --------------------------------------------------------------------------- sequencing
+
+#: :meth:`SequenceGuard.check` results.
+NEW, NEXT, REPEAT, RESTART = "new", "next", "repeat", "restart"
+
+
+class _EpisodeSeen:
+    __slots__ = ("steps", "max_step", "last_stamp", "capped")
+
+    def __init__(self) -> None:
+        self.steps: set = set()
+        self.max_step = -1
+        self.last_stamp = -_INF
+        self.capped = False
+
+
+class SequenceGuard:
+    """Checks the order of the ``(episode_id, step, stamp)`` messages of one topic.
+
+    One simulator publishes each episode's steps once, in order, with non-decreasing stamps,
+    and episode ids that grow. :meth:`check` classifies a message against what was accepted
+    before (the last ``window`` episodes are remembered, at most ``max_steps`` steps each):
+
+    * ``NEW``: an episode id above every id seen (also the first message of all: a receiver
+      that starts mid-episode accepts it), or step 0 of an older, forgotten id (a restarted
+      publisher that counts ids from 0 again: the window is reset);
+    * ``NEXT``: a step of a known episode not seen before, stamp not older than the last one;
+    * ``REPEAT``: a step already accepted (the caller drops it as a duplicate, or -- for the
+      lockstep observation consumers -- answers the re-sent request again);
+    * ``RESTART`` (only with ``restart_on_step0``): step 0 of a known episode that had got
+      further: a restarted simulator reusing ids; the episode is tracked afresh.
+
+    Raises :class:`ConversionError` with reason ``out_of_order`` (a stamp older than the last
+    accepted one of that episode) or ``unknown_episode`` (a step > 0 of an id older than the
+    current episode and not remembered). A step below the highest one seen but never seen
+    itself is accepted (a gap filled: which of two messages is the wrong one is not for a
+    receiver to guess). Stamps of 0 (unset) take part like any other value.
+    """
+
+    def __init__(self, what: str, *, window: int = 8, max_steps: int = 65536,
+                 restart_on_step0: bool = False):
+        self.what = what
+        self.window = max(1, int(window))
+        self.max_steps = int(max_steps)
+        self.restart_on_step0 = restart_on_step0
+        self._eps: "dict[int, _EpisodeSeen]" = {}
+        self.latest: Optional[int] = None
+
+    def _new(self, episode_id: int) -> _EpisodeSeen:
+        e = self._eps[episode_id] = _EpisodeSeen()
+        while len(self._eps) > self.window:
+            del self._eps[next(iter(self._eps))]      # dicts keep insertion order
+        return e
+
+    @staticmethod
+    def _accept(e: _EpisodeSeen, step: int, stamp_ns: int, max_steps: int) -> None:
+        if not e.capped:
+            e.steps.add(step)
+            if len(e.steps) > max_steps:  # bounded memory: from now on only the maximum
+                e.capped = True
+                e.steps = set()
+        if step > e.max_step:
+            e.max_step = step
+        if stamp_ns > e.last_stamp:
+            e.last_stamp = stamp_ns
+
+    def check(self, episode_id: int, step: int, stamp_ns: int) -> str:
+        e = self._eps.get(episode_id)
+        where = f"{self.what} episode {episode_id} step {step}"
+        if e is None:
+            if self.latest is not None and episode_id < self.latest:
+                if step != 0:
+                    raise ConversionError(
+                        f"{self.what}.episode_id", "unknown_episode",
+                        f"{where}: unknown episode (older than the current episode "
+                        f"{self.latest} and not among the last {self.window})")
+                self._eps.clear()                      # a restarted publisher
+            self.latest = episode_id
+            self._accept(self._new(episode_id), step, stamp_ns, self.max_steps)
+            return NEW
+        if self.restart_on_step0 and step == 0 and e.max_step > 0:
+            e = self._eps[episode_id] = _EpisodeSeen()
+            self._accept(e, step, stamp_ns, self.max_steps)
+            return RESTART
+        if stamp_ns < e.last_stamp:
+            raise ConversionError(f"{self.what}.header.stamp", "out_of_order",
+                                  f"{where}: stamp {stamp_ns} ns is older than the last "
+                                  f"accepted stamp {e.last_stamp} ns of that episode")
+        if (step in e.steps) if not e.capped else (step <= e.max_step):
+            if stamp_ns > e.last_stamp:
+                e.last_stamp = stamp_ns
+            return REPEAT
+        self._accept(e, step, stamp_ns, self.max_steps)
+        return NEXT
+
+    def duplicate_error(self, episode_id: int, step: int) -> ConversionError:
+        """The ConversionError a caller raises for a ``REPEAT`` it drops."""
+        return ConversionError(f"{self.what}.step", "duplicate",
+                               f"{self.what} episode {episode_id} step {step} was already "
+                               "received (duplicate)")
+
+    def accept(self, episode_id: int, step: int, stamp_ns: int) -> str:
+        """:meth:`check`, with a ``REPEAT`` raised as a ``duplicate`` ConversionError."""
+        r = self.check(episode_id, step, stamp_ns)
+        if r == REPEAT:
+            raise self.duplicate_error(episode_id, step)
+        return r
+
+    def __len__(self) -> int:
+        return len(self._eps)
