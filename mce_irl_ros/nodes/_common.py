@@ -13,7 +13,8 @@ The run loop (:func:`run`)
   Everything ROS happens on that one thread: the EventsExecutor deadlocked when another
   thread used a client (``call_async``) or called ``rclpy.shutdown``.
 * Fast DDS gets a 50 ms writer heartbeat (:func:`configure_dds`), so acknowledgements and
-  the repair of samples a late-matching reader missed take milliseconds, not seconds.
+  the repair of samples a late-matching reader missed take milliseconds, not seconds, and a
+  3 s participant lease, so a killed peer is unmatched after ~3 s (default 20 s).
 * Shutdown: ``node.on_shutdown(reason)`` (close bags, log the summary line), then the node
   is destroyed and the context shut down.  Exit codes: 0 normal/signal, 1 a callback
   raised, 2 a start-up error (bad parameter, bad model path: one line on stderr).
@@ -42,10 +43,11 @@ from rclpy.task import Future
 
 __all__ = [
     "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
+    "TASK_KEY",
     "qos_for_topic", "import_message_type", "ConfigError", "NodeBase", "DropCounter", "run",
     "make_executor", "SUMMARY_PREFIX", "parse_summary", "configure_dds", "wait_acked",
     "wait_matched",
-    "ros_cli_args", "FASTDDS_PROFILE_XML",
+    "ros_cli_args", "FASTDDS_PROFILE_XML", "MAX_MODEL_BYTES", "check_model_file",
 ]
 
 # --------------------------------------------------------------------------- contract
@@ -75,6 +77,9 @@ TOPIC_TYPES: Dict[str, str] = {
     "reward_model": "mce_irl_interfaces/msg/RewardModel",
 }
 LATCHED_TOPICS = frozenset({"reward_model"})
+#: metadata.yaml custom_data key naming the task a bag was recorded for (recorder writes it,
+#: the learner refuses a bag of another task).
+TASK_KEY = "mce_irl_ros.task"
 #: What the recorder records by default: the simulator's data topics + the action.
 DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
                "evaluation/true_reward")
@@ -104,6 +109,99 @@ def import_message_type(msgtype: str) -> type:
     if not hasattr(cls, "get_fields_and_field_types"):
         raise ConfigError(f"{msgtype!r} is not a ROS message type")
     return cls
+
+
+# --------------------------------------------------------------------------- MJCF files
+
+#: Largest MJCF file (and each file it includes) a node accepts; the packaged model is ~3 KiB.
+MAX_MODEL_BYTES = 4 * 1024 * 1024
+_MAX_INCLUDES = 64
+_ASSET_TAGS = ("mesh", "texture", "hfield", "skin", "model")
+_DIR_ATTRS = {"mesh": "meshdir", "skin": "meshdir", "texture": "texturedir",
+              "hfield": "assetdir", "model": "assetdir"}
+
+
+def check_model_file(path: str, *, max_bytes: int = MAX_MODEL_BYTES) -> None:
+    """Refuse (ConfigError, one line) an MJCF path before MuJoCo sees it.
+
+    Policy (docs/reliability.md): a regular file of at most ``max_bytes``; well-formed XML
+    without a DTD or entity declarations; root element ``<mujoco>``; every ``<include
+    file=...>`` and every asset file (``mesh``/``texture``/``hfield``/``skin`` ``file=``,
+    ``compiler`` ``meshdir``/``texturedir``/``assetdir``) resolves -- symlinks followed --
+    inside the directory of the top-level model; included files obey the same rules (at
+    most 64 files in all).
+    """
+    import xml.etree.ElementTree as ET
+
+    top = os.path.realpath(os.fspath(path))
+    root_dir = os.path.dirname(top)
+    seen: set = set()
+
+    def inside(p: str) -> bool:
+        return os.path.commonpath([root_dir, p]) == root_dir
+
+    def check(fpath: str, shown: str, depth: int) -> None:
+        if fpath in seen:
+            raise ConfigError(f"MJCF model {shown!r} is included twice (include cycle?)")
+        seen.add(fpath)
+        if len(seen) > _MAX_INCLUDES:
+            raise ConfigError(f"MJCF model {path!r} includes more than {_MAX_INCLUDES} files")
+        if not os.path.exists(fpath):
+            raise ConfigError(f"MJCF model file not found: {shown!r}")
+        if os.path.isdir(fpath):
+            raise ConfigError(f"MJCF model path {shown!r} is a directory, not a file")
+        if not os.path.isfile(fpath):
+            raise ConfigError(f"MJCF model path {shown!r} is not a regular file")
+        size = os.path.getsize(fpath)
+        if size > max_bytes:
+            raise ConfigError(f"MJCF model file {shown!r} is {size} bytes, over the limit of "
+                              f"{max_bytes} bytes")
+        try:
+            with open(fpath, "rb") as fh:
+                data = fh.read(max_bytes + 1)
+        except OSError as exc:
+            raise ConfigError(f"cannot read MJCF model file {shown!r}: {exc}") from None
+        if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+            raise ConfigError(f"MJCF model file {shown!r} has a DTD / entity declarations "
+                              "(not allowed)")
+        try:
+            root = ET.fromstring(data)
+        except ET.ParseError as exc:
+            raise ConfigError(f"{shown!r} is not an MJCF file: not well-formed XML ({exc})") \
+                from None
+        if depth == 0 and root.tag != "mujoco":
+            raise ConfigError(f"{shown!r} is XML but not an MJCF file (root element "
+                              f"<{root.tag}>, expected <mujoco>)")
+        dirs = {"meshdir": "", "texturedir": "", "assetdir": ""}
+        for el in root.iter("compiler"):
+            for k in dirs:
+                v = el.get(k)
+                if v is not None:
+                    d = os.path.realpath(os.path.join(root_dir, v))
+                    if os.path.isabs(v) or not inside(d):
+                        raise ConfigError(f"MJCF model {shown!r}: compiler {k}={v!r} points "
+                                          "outside the model's directory (not allowed)")
+                    dirs[k] = v
+        for el in root.iter():
+            tag = el.tag if isinstance(el.tag, str) else ""
+            f = el.get("file")
+            if f is None or tag not in ("include",) + _ASSET_TAGS:
+                continue
+            base = root_dir if tag == "include" else os.path.join(
+                root_dir, dirs.get(_DIR_ATTRS.get(tag, "assetdir"), "") or
+                dirs.get("assetdir", ""))
+            target = os.path.realpath(os.path.join(base, f))
+            if os.path.isabs(f) or not inside(target):
+                raise ConfigError(f"MJCF model {shown!r}: <{tag} file={f!r}> points outside "
+                                  "the model's directory (not allowed)")
+            if tag == "include":
+                check(target, f, depth + 1)
+            elif os.path.isfile(target) and os.path.getsize(target) > 64 * max_bytes:
+                raise ConfigError(f"MJCF model {shown!r}: asset {f!r} is "
+                                  f"{os.path.getsize(target)} bytes, over the limit of "
+                                  f"{64 * max_bytes} bytes")
+
+    check(top, os.fspath(path), 0)
 
 
 # --------------------------------------------------------------------------- errors/params
@@ -337,9 +435,23 @@ def _config_exceptions() -> tuple:
 #: writer a moment after the writer matched it asks for what it missed) only on a heartbeat:
 #: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a recorder that was matched late by a
 #: second got the first samples only after seconds, or never if the simulator had exited.
+#: Participants announce themselves every 0.5 s with a 3 s lease (Fast DDS defaults: 3 s /
+#: 20 s), so the peers of a killed process (kill -9: no goodbye) unmatch it after ~3 s, not
+#: 20 s: a lockstep simulator with ``pause_when_unmatched`` stops publishing to a dead
+#: recorder that much sooner (see docs/reliability.md).
 FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 <!-- written by mce_irl_ros.nodes._common (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="mce_irl_ros_default_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="mce_irl_ros_default_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
@@ -359,7 +471,7 @@ def configure_dds() -> Optional[str]:
     if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
             os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None
-    path = os.path.join(tempfile.gettempdir(), f"mce_irl_ros_fastdds_{os.getuid()}_v1.xml")
+    path = os.path.join(tempfile.gettempdir(), f"mce_irl_ros_fastdds_{os.getuid()}_v2.xml")
     try:
         with open(path, encoding="utf-8") as fh:
             current = fh.read()
