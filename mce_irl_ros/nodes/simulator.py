@@ -15,9 +15,16 @@ exist (``wait_for_subscribers`` / ``wait_for_recorder``, checked on matched endp
 Realtime: a timer steps at ``control_rate * real_time_factor`` Hz with the latest valid
 action of the current episode (``stay`` if none, or if it is older than ``action_timeout_s``).
 
-Malformed actions (wrong length, NaN/inf, out of range, wrong episode or step) are counted by
-reason, logged in one throttled line and dropped. The summary line at exit
-(``summary {...}``) carries the counts.
+Malformed actions (wrong length, NaN/inf, out of range, wrong episode or step, a stamp older
+than the last accepted action of the episode) are counted by reason, logged in one throttled
+line and dropped. The summary line at exit (``summary {...}``) carries the counts.
+
+Faults (docs/reliability.md): a controller that dies is replaced without a manual step (the
+observation is re-published every ``action_timeout_s`` until a valid action comes; a
+re-publish is counted in ``observations_republished``, not ``observations_published``).
+``first_episode_id: -1`` gives a restarted simulator fresh episode ids; with
+``pause_when_unmatched`` the lockstep run holds while a start condition (e.g. the recorder)
+is unmet and resumes when it is met again.
 
     simulator --ros-args -p num_episodes:=10 -p seed:=3 --params-file config/simulator.yaml
 """
@@ -30,7 +37,8 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import conversions as conv
-from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run, wait_acked
+from ._common import (QOS_DATA, ConfigError, DropCounter, NodeBase, check_model_file, run,
+                      wait_acked)
 
 _U32_MAX = 2 ** 32 - 1
 _OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",
@@ -51,6 +59,12 @@ class Simulator(NodeBase):
                       "-1 = draw seeds from OS entropy.", minimum=-1)
         self.num_episodes = p("num_episodes", 0, "Episodes to run to their END (0 = forever).",
                               minimum=0)
+        first_id = p("first_episode_id", 0, "episode_id of the first episode (then +1 per "
+                     "episode). -1 = microseconds since the epoch at start-up, so a restarted "
+                     "simulator never reuses an id (receivers drop repeated (episode_id, step) "
+                     "as duplicates; see docs/reliability.md).", minimum=-1,
+                     maximum=2 ** 63 - 1)
+        self.first_episode_id = time.time_ns() // 1000 if first_id < 0 else first_id
         self.mode = p("mode", "lockstep", "'lockstep': step when the action for the current "
                       "(episode, step) arrives, as fast as possible; 'realtime': step on a timer "
                       "with the latest action.", choices=("lockstep", "realtime"))
@@ -78,6 +92,12 @@ class Simulator(NodeBase):
                                  "start).", minimum=0.0)
         self.wait_for_recorder = p("wait_for_recorder", False, "Also wait until >= 1 subscriber "
                                    "is matched on 'transition' (a recorder) before stepping.")
+        self.pause_when_unmatched = p(
+            "pause_when_unmatched", False, "Lockstep: check the start conditions "
+            "(wait_for_subscribers, wait_for_recorder) before every step too; while one is "
+            "unmet (e.g. the recorder was killed and DDS unmatched it, ~3 s) hold the step "
+            "(the action is kept) and resume once it is met again and every discovered "
+            "endpoint is matched (a restarted recorder misses nothing published after that).")
         self.evaluation = p("evaluation", False, "Evaluation run: fill Transition.reward with the "
                             "true reward (else NaN). evaluation/true_reward and "
                             "EpisodeEvent.episode_return are always published.")
@@ -100,6 +120,8 @@ class Simulator(NodeBase):
 
         from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
 
+        if model_path:
+            check_model_file(model_path)
         try:
             self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
         except ModelFileError as exc:
@@ -134,7 +156,7 @@ class Simulator(NodeBase):
         # ---- episode state
         self.started = False
         self.finished = False
-        self.episode_id = -1
+        self.episode_id = self.first_episode_id - 1
         self.t = 0
         self.obs = self.task.observation
         self.episode_return = 0.0
@@ -147,6 +169,12 @@ class Simulator(NodeBase):
         self.steps = 0
         self.transitions_published = 0
         self.observations_published = 0
+        self.observations_republished = 0
+        self.pauses = 0
+        self.paused_s = 0.0
+        self._held: Optional[Any] = None       # the action of a paused step
+        self._paused_since: Optional[float] = None
+        self._last_action_stamp = -1
         self.actions_received = 0
         self.actions_used = 0
         self.idle_steps = 0
@@ -170,7 +198,7 @@ class Simulator(NodeBase):
         self.get_logger().info(
             f"{self.task!r} from {self.task.model_path}; mode={self.mode}, "
             f"episode_length={self.episode_length}, num_episodes={self.num_episodes or 'inf'}, "
-            f"seed={self.seed}" + (f", rate={self.control_rate * self.real_time_factor:g} Hz"
+            f"seed={self.seed}, first episode id {self.first_episode_id}" + (f", rate={self.control_rate * self.real_time_factor:g} Hz"
                                    if self.mode == "realtime" else ""))
 
     # ------------------------------------------------------------------ start condition
@@ -275,6 +303,12 @@ class Simulator(NodeBase):
         return int(self._seed_rng.integers(0, 2 ** 63))
 
     def _start_episode(self, seed: Optional[int] = None) -> None:
+        if self._held is not None:  # a reset while paused: the held action is void
+            self._held = None
+            self._pause_timer.cancel()
+            self.destroy_timer(self._pause_timer)
+            self.paused_s += time.monotonic() - (self._paused_since or time.monotonic())
+            self._paused_since = None
         self.episode_seed = self._next_seed() if seed is None else int(seed)
         self._episode_index += 1
         self.episode_id += 1
@@ -283,6 +317,7 @@ class Simulator(NodeBase):
         self.episode_return = 0.0
         self.in_episode = True
         self._latest_action = None
+        self._last_action_stamp = -1
         stamp = self.now_ns()
         self._publish_event(conv.EVENT_START, 0, math.nan, stamp)
         self._publish_observation(stamp)
@@ -322,11 +357,14 @@ class Simulator(NodeBase):
                 "(a subscriber died or is stuck?)", throttle_duration_sec=5.0)
 
     # ------------------------------------------------------------------ publishing
-    def _publish_observation(self, stamp: int) -> None:
+    def _publish_observation(self, stamp: int, again: bool = False) -> None:
         conv.observation_msg(self.obs, self.episode_id, self.t, stamp_ns=stamp,
                              frame_id=self.frame_id, msg=self._m_obs, validate=False)
         self.pub_obs.publish(self._m_obs)
-        self.observations_published += 1
+        if again:
+            self.observations_republished += 1
+        else:
+            self.observations_published += 1
         self._last_obs_time = time.monotonic()
 
     def _publish_joint_state(self, stamp: int) -> None:
@@ -387,10 +425,20 @@ class Simulator(NodeBase):
             self.drops.drop("stale_episode", f"action for episode {a.episode_id} step {a.step}, "
                             f"current episode {self.episode_id} step {self.t}")
             return
+        if a.stamp_ns < self._last_action_stamp:
+            self.drops.drop("out_of_order", f"action for episode {a.episode_id} step {a.step} "
+                            f"stamped {a.stamp_ns} ns, older than the last accepted action of "
+                            f"this episode ({self._last_action_stamp} ns)")
+            return
         if self.mode == "lockstep":
-            if a.step != self.t:
+            if a.step != self.t or self._held is not None:
                 self.drops.drop("stale_step", f"action for step {a.step} of episode "
-                                f"{a.episode_id}, waiting for step {self.t}")
+                                f"{a.episode_id}, waiting for step {self.t}"
+                                + (" (paused)" if self._held is not None else ""))
+                return
+            self._last_action_stamp = a.stamp_ns
+            if self.pause_when_unmatched and self._unmet():
+                self._pause(a)
                 return
             self.actions_used += 1
             self._step(a.action, a.values)
@@ -399,7 +447,46 @@ class Simulator(NodeBase):
                 self.drops.drop("stale_step", f"action for future step {a.step} of episode "
                                 f"{a.episode_id}, current step {self.t}")
                 return
+            self._last_action_stamp = a.stamp_ns
             self._latest_action = (a.action, a.values, time.monotonic())
+
+    # ------------------------------------------------------------------ pausing (lockstep)
+    def _unmet(self) -> List[str]:
+        return [f"{t}: {self._matched(t)}/{n}" for t, n in self._wait_targets
+                if self._matched(t) < n]
+
+    def _pause(self, a: Any) -> None:
+        self._held = a
+        self._paused_since = time.monotonic()
+        self.pauses += 1
+        self.get_logger().warning(f"pausing before step {self.t} of episode {self.episode_id}: "
+                                  f"{', '.join(self._unmet())} matched")
+        self._soft_since = None
+        self._pause_timer = self.create_timer(0.01, self._check_resume)
+
+    def _check_resume(self) -> None:
+        if self._held is None:
+            return
+        if self._unmet():
+            self._soft_since = None
+            return
+        _hard, soft = self._missing()
+        now = time.monotonic()
+        if soft:
+            if self._soft_since is None:
+                self._soft_since = now
+            if now - self._soft_since < self.match_timeout_s:
+                return
+        a, self._held = self._held, None
+        self._pause_timer.cancel()
+        self.destroy_timer(self._pause_timer)
+        dt = now - (self._paused_since or now)
+        self.paused_s += dt
+        self._paused_since = None
+        self.get_logger().info(f"resuming at step {self.t} of episode {self.episode_id} after "
+                               f"{dt:.2f} s")
+        self.actions_used += 1
+        self._step(a.action, a.values)
 
     def _on_realtime_tick(self) -> None:
         if not self.started or not self.in_episode:
@@ -415,7 +502,7 @@ class Simulator(NodeBase):
         self._step(action, values)
 
     def _on_timeout_check(self) -> None:
-        if not (self.started and self.in_episode):
+        if not (self.started and self.in_episode) or self._held is not None:
             return
         if time.monotonic() - self._last_obs_time > self.action_timeout_s:
             self.action_timeouts += 1
@@ -423,7 +510,7 @@ class Simulator(NodeBase):
                 f"no valid action for episode {self.episode_id} step {self.t} within "
                 f"{self.action_timeout_s:g} s ({self.sub_action.get_publisher_count()} action "
                 "publisher(s)); re-publishing the observation", throttle_duration_sec=5.0)
-            self._publish_observation(self.now_ns())
+            self._publish_observation(self.now_ns(), again=True)
 
     # ------------------------------------------------------------------ reset service
     def _on_reset(self, request: Any, response: Any) -> Any:
@@ -454,6 +541,9 @@ class Simulator(NodeBase):
             "episodes_truncated": self.episodes_truncated, "steps": self.steps,
             "transitions_published": self.transitions_published,
             "observations_published": self.observations_published,
+            "observations_republished": self.observations_republished,
+            "first_episode_id": self.first_episode_id, "last_episode_id": self.episode_id,
+            "pauses": self.pauses, "paused_s": round(self.paused_s, 3),
             "actions_received": self.actions_received, "actions_used": self.actions_used,
             "idle_steps": self.idle_steps,
             "actions_dropped": self.drops.total, "dropped": self.drops.as_dict(),
