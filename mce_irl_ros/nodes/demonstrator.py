@@ -8,7 +8,11 @@ iteration with the TRUE reward (``core.soft_value_iteration``, finite horizon =
 pi_t(a|s), or its argmax with ``greedy``. ``policy: random`` publishes uniform random actions
 instead (the normalisation baseline).
 
-Malformed observations (wrong length, NaN/inf) are counted, logged (throttled) and dropped.
+Malformed observations (wrong length, NaN/inf, too large, a stamp older than the last one of
+the episode, a step below the episode's latest, a step > 0 of a forgotten older episode) are
+counted, logged (throttled) and dropped. A repeated (episode_id, step) is the simulator asking
+again (its action timed out): it is answered again with the same action
+(``observations_repeated``).
 
     demonstrator --ros-args -p seed:=1 -p greedy:=false --params-file config/demonstrator.yaml
 """
@@ -20,7 +24,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import conversions as conv
-from ._common import QOS_DATA, ConfigError, DropCounter, NodeBase, run, wait_matched
+from ._common import (QOS_DATA, ConfigError, DropCounter, NodeBase, check_model_file, run,
+                      wait_matched)
 
 
 class Demonstrator(NodeBase):
@@ -52,6 +57,8 @@ class Demonstrator(NodeBase):
 
         from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
 
+        if model_path:
+            check_model_file(model_path)
         try:
             self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
         except ModelFileError as exc:
@@ -71,7 +78,10 @@ class Demonstrator(NodeBase):
                                                 QOS_DATA)
         self._m_action = Action()
         self.drops = DropCounter(self, "observation")
+        self.guard = conv.SequenceGuard("observation", restart_on_step0=True)
+        self._answers: dict = {}                  # (episode_id, step) -> action, recent only
         self.observations = 0
+        self.observations_repeated = 0
         self.actions_published = 0
         self.action_counts = np.zeros(self.n_actions, dtype=np.int64)
         self.get_logger().info(f"ready: policy={self.policy_kind}"
@@ -123,9 +133,15 @@ class Demonstrator(NodeBase):
         self.observations += 1
         try:
             o = conv.observation_from_msg(msg)
+            seq = self.guard.check(o.episode_id, o.step, o.stamp_ns)
         except conv.ConversionError as exc:
             self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
             return
+        key = (o.episode_id, o.step)
+        if seq == conv.REPEAT:
+            self.observations_repeated += 1
+        elif seq == conv.RESTART:
+            self._answers.clear()
         if o.step == 0 and self.match_timeout_s > 0:
             # every discovered 'action' subscriber (a recorder) must be matched before we
             # publish, or it never gets this action (VOLATILE)
@@ -133,7 +149,12 @@ class Demonstrator(NodeBase):
                 self.get_logger().warning("not every 'action' subscriber is matched after "
                                           f"{self.match_timeout_s:g} s; publishing anyway",
                                           throttle_duration_sec=10.0)
-        a = self.act(o.observation, o.step)
+        a = self._answers.get(key) if seq == conv.REPEAT else None
+        if a is None:
+            a = self.act(o.observation, o.step)
+            if len(self._answers) >= 256:
+                self._answers.clear()
+            self._answers[key] = a
         conv.action_msg(a, o.episode_id, o.step, stamp_ns=self.now_ns(),
                         frame_id=msg.header.frame_id, msg=self._m_action,
                         n_actions=self.n_actions)
@@ -146,6 +167,7 @@ class Demonstrator(NodeBase):
 
         return {"node": "demonstrator", "policy": self.policy_kind, "greedy": self.greedy,
                 "observations": self.observations, "actions_published": self.actions_published,
+                "observations_repeated": self.observations_repeated,
                 "observations_dropped": self.drops.total, "dropped": self.drops.as_dict(),
                 "action_histogram": {ACTION_NAMES[i]: int(c)
                                      for i, c in enumerate(self.action_counts) if c}}

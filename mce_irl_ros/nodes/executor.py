@@ -35,12 +35,16 @@ import numpy as np
 from .. import conversions as conv
 from .. import pipeline as pl
 from ..reward_model_io import RewardModelFileError, load_reward_model
-from ._common import QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase, run
+from ._common import (QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase,
+                      check_model_file, run)
+
+#: Episodes remembered for the per-episode bookkeeping (bounded memory in long runs).
+_EPISODES_KEPT = 1024
 
 
-def reward_model_from_msg(msg: Any) -> pl.RewardModel:
+def reward_model_from_msg(msg: Any, *, max_elements: int = 1 << 20) -> pl.RewardModel:
     """A :class:`~mce_irl_ros.pipeline.RewardModel` from a RewardModel message (ValueError if bad)."""
-    d = conv.reward_model_from_msg(msg)
+    d = conv.reward_model_from_msg(msg, max_elements=max_elements)
     if d.reward.ndim not in (1, 2):
         raise ValueError(f"reward of shape {list(d.reward.shape)} is not supported (need [S] or "
                          "[S, A])")
@@ -71,9 +75,14 @@ class Executor(NodeBase):
         self.samples_per_pair = p("samples_per_pair", 32, "Simulated samples per (cell, action) "
                                   "for the transition estimate (as in the learner).", minimum=1)
         self.model_seed = p("model_seed", 0, "Seed of the transition estimate.", minimum=0)
+        self.max_reward_elements = p("max_reward_elements", 1 << 20, "Largest reward array "
+                                     "accepted on 'reward_model' (values; larger models are "
+                                     "counted and dropped).", minimum=1)
 
         from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
 
+        if model_path:
+            check_model_file(model_path)
         try:
             self.task = PointMassRiskyTask(model_path or None)
         except ModelFileError as exc:
@@ -85,7 +94,10 @@ class Executor(NodeBase):
         self._pending = None                      # latest observation before a policy existed
         self._last_action: Dict[Tuple[int, int], int] = {}
         self._acted: Dict[int, str] = {}          # episode id -> reward_model_id it started with
-        self._counted: set = set()
+        self._counted: Dict[int, None] = {}       # episode ids whose END/TRUNCATED was used
+        self.obs_guard = conv.SequenceGuard("observation", restart_on_step0=True)
+        self.event_guard = conv.SequenceGuard("episode_event", restart_on_step0=True)
+        self.observations_repeated = 0
         self.returns: List[float] = []
         self.episode_models: List[str] = []
         self.truncated = 0
@@ -131,7 +143,7 @@ class Executor(NodeBase):
 
     def _on_reward_model(self, msg: Any) -> None:
         try:
-            model = reward_model_from_msg(msg)
+            model = reward_model_from_msg(msg, max_elements=self.max_reward_elements)
             self._set_model(model, "topic 'reward_model'")
         except ValueError as exc:  # ConversionError is a ValueError
             self.other_drops.drop("reward_model", f"unusable reward model: {exc}")
@@ -144,9 +156,15 @@ class Executor(NodeBase):
     def _on_observation(self, msg: Any) -> None:
         try:
             o = conv.observation_from_msg(msg)
+            seq = self.obs_guard.check(o.episode_id, o.step, o.stamp_ns)
         except conv.ConversionError as exc:
             self.obs_drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
             return
+        if seq == conv.REPEAT:
+            self.observations_repeated += 1
+        elif seq == conv.RESTART:  # a restarted simulator reusing this id: forget its actions
+            for k in [k for k in self._last_action if k[0] == o.episode_id]:
+                del self._last_action[k]
         if self.policy is None:
             if self._pending is None:
                 self.log.info("observation received before a reward model: holding it")
@@ -166,18 +184,34 @@ class Executor(NodeBase):
                         msg=self._m_action, n_actions=self.task.n_actions)
         self.pub_action.publish(self._m_action)
         self.actions_published += 1
-        self._acted.setdefault(o.episode_id, self.policy.model.reward_model_id)
+        if o.episode_id not in self._acted:
+            self._acted[o.episode_id] = self.policy.model.reward_model_id
+            while len(self._acted) > _EPISODES_KEPT:
+                del self._acted[next(iter(self._acted))]
 
     def _on_event(self, msg: Any) -> None:
         try:
             ev = conv.episode_event_from_msg(msg)
+            seq = self.event_guard.accept(ev.episode_id, ev.event, ev.stamp_ns)
         except conv.ConversionError as exc:
             self.other_drops.drop(exc.reason, f"episode_event: {exc}")
             return
-        if ev.event == conv.EVENT_START or ev.episode_id not in self._acted \
-                or ev.episode_id in self._counted:
+        if ev.event == conv.EVENT_START:
+            if seq == conv.RESTART:  # a restarted simulator reusing this id
+                self._counted.pop(ev.episode_id, None)
             return
-        self._counted.add(ev.episode_id)
+        if ev.episode_id not in self._acted:
+            self.other_drops.drop("unknown_episode", f"episode_event "
+                                  f"{conv.EVENT_NAMES[ev.event]} for episode {ev.episode_id}, "
+                                  "in which this executor did not act")
+            return
+        if ev.episode_id in self._counted:
+            self.other_drops.drop("duplicate", f"episode_event {conv.EVENT_NAMES[ev.event]} for "
+                                  f"episode {ev.episode_id}, already counted")
+            return
+        self._counted[ev.episode_id] = None
+        while len(self._counted) > _EPISODES_KEPT:
+            del self._counted[next(iter(self._counted))]
         if ev.event == conv.EVENT_TRUNCATED:
             self.truncated += 1
             self.log.info(f"episode {ev.episode_id} truncated after {ev.steps} steps (not counted)")
@@ -229,6 +263,7 @@ class Executor(NodeBase):
         return {"node": "executor", "episodes": res["episodes"], "mean_return": res["mean_return"],
                 "reward_model_id": res["reward_model_id"], "models_received": self.models_received,
                 "actions_published": self.actions_published,
+                "observations_repeated": self.observations_repeated,
                 "observations_dropped": self.obs_drops.total, "dropped": self.obs_drops.as_dict(),
                 "other_dropped": self.other_drops.as_dict()}
 
