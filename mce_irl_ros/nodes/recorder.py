@@ -1,11 +1,19 @@
 """recorder: writes what it hears into an MCAP bag in rosbag2 layout (mce_irl_ros.bag).
 
 Subscribes with ``raw=True`` (serialised CDR bytes, written as they are) and RELIABLE +
-KEEP_ALL QoS, so unread samples are never overwritten on the reader side. Messages of the
-data types ``Transition``, ``Action`` and ``Observation`` are deserialised and validated
-(:mod:`mce_irl_ros.conversions`: expected lengths, finite values, valid action) and malformed
-ones are counted, logged (throttled) and dropped, never recorded. ``EpisodeEvent`` and
-``RewardEstimate`` are decoded too (episode bookkeeping for ``stop_after_episodes``).
+KEEP_ALL QoS, so unread samples are never overwritten on the reader side. A message over
+``max_message_bytes`` is dropped before it is decoded. Messages of the data types
+``Transition``, ``Action``, ``Observation``, ``EpisodeEvent``, ``RewardEstimate`` and
+``JointState`` are deserialised and validated (:mod:`mce_irl_ros.conversions`: expected
+lengths, finite values, valid action, size limits) and checked for order
+(:class:`~mce_irl_ros.conversions.SequenceGuard` per topic: a repeated (episode_id, step), a
+stamp older than the last one of the episode, a step > 0 of a forgotten older episode);
+malformed, duplicate and out-of-order ones are counted, logged (throttled) and dropped, never
+recorded.
+
+``append: true`` continues an existing bag in its next ``.mcap`` file (a restarted recorder
+uses the same command line); a bag left by a killed recorder is first repaired
+(``repair_on_append``) so that every file of it ends with a proper summary.
 
 Closes the bag cleanly on SIGINT/SIGTERM (metadata.yaml final); after a SIGKILL the bag is
 marked incomplete and ``bag_repair`` rebuilds it. The summary line at exit
@@ -15,6 +23,7 @@ marked incomplete and ``bag_repair`` rebuilds it. The summary line at exit
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from datetime import datetime
@@ -23,15 +32,54 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from rclpy.qos import HistoryPolicy, QoSProfile
 
 from .. import conversions as conv
-from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_LATCHED, QOS_RECORD, TOPIC_TYPES,
-                      ConfigError, DropCounter, NodeBase, import_message_type, qos_for_topic,
-                      run)
+from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_LATCHED, QOS_RECORD, TASK_KEY,
+                      TOPIC_TYPES, ConfigError, DropCounter, NodeBase, import_message_type,
+                      qos_for_topic, run)
 
 #: Types whose messages are validated (malformed ones dropped).
 VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",
                   "mce_irl_interfaces/msg/Observation")
 #: Types decoded for episode bookkeeping (malformed ones dropped too).
 DECODE_TYPES = ("mce_irl_interfaces/msg/EpisodeEvent", "mce_irl_interfaces/msg/RewardEstimate")
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+
+
+def make_validator(msgtype: str, *, state_dim: int = conv.STATE_DIM,
+                   n_actions: int = conv.NUM_DISCRETE_ACTIONS,
+                   validate: bool = True) -> Optional[Callable[[Any], Tuple[Any, Any]]]:
+    """The recorder's check of one decoded message of ``msgtype``: a function returning
+    ``(record, (episode_id, step, stamp_ns) or None)`` or raising ConversionError; None for
+    types that are recorded unchecked. (Used by the node and by the fuzz tests.)"""
+    def seq(m, rec, step=None):
+        return rec, (int(m.episode_id), int(m.step if step is None else step), rec.stamp_ns)
+
+    if validate and msgtype == "mce_irl_interfaces/msg/Transition":
+        return lambda m: seq(m, conv.transition_from_msg(m, state_dim=state_dim,
+                                                         n_actions=n_actions))
+    if validate and msgtype == "mce_irl_interfaces/msg/Action":
+        return lambda m: seq(m, conv.action_from_msg(m, n_actions=n_actions))
+    if validate and msgtype == "mce_irl_interfaces/msg/Observation":
+        return lambda m: seq(m, conv.observation_from_msg(m, dim=state_dim))
+    if msgtype == "mce_irl_interfaces/msg/EpisodeEvent":
+        def event(m):
+            rec = conv.episode_event_from_msg(m)
+            return rec, (rec.episode_id, rec.event, rec.stamp_ns)
+        return event
+    if msgtype == "mce_irl_interfaces/msg/RewardEstimate":
+        return lambda m: seq(m, conv.reward_estimate_from_msg(m, allow_nan=True))
+    if validate and msgtype == JOINT_STATE_TYPE:
+        last = [-math.inf]
+
+        def joints(m):  # no episode ids: only the stamps' order is checked
+            rec = conv.joint_state_from_msg(m)
+            if rec.stamp_ns < last[0]:
+                raise conv.ConversionError("joint_state.header.stamp", "out_of_order",
+                                           f"stamp {rec.stamp_ns} ns is older than the last "
+                                           f"accepted one ({last[0]} ns)")
+            last[0] = rec.stamp_ns
+            return rec, None
+        return joints
+    return None
 
 
 def default_output(base: str = "bags") -> str:
@@ -77,7 +125,20 @@ class Recorder(NodeBase):
                                   "metadata.yaml at least this often (bounds what a SIGKILL "
                                   "loses).", minimum=0.0, exclusive_minimum=True)
         self.append = p("append", False, "Continue an existing bag in a new .mcap file instead "
-                        "of refusing to overwrite it.")
+                        "of refusing to overwrite it (a new bag is created if there is none).")
+        self.repair_on_append = p("repair_on_append", True, "With append: first repair a bag "
+                                  "whose previous recorder did not close it (killed), so "
+                                  "every file ends with a proper summary.")
+        self.max_message_bytes = p("max_message_bytes", 16 * 1024 * 1024, "Largest serialised "
+                                   "message recorded; larger ones are counted and dropped "
+                                   "before they are decoded.", minimum=1)
+        self.max_file_bytes = p("max_file_bytes", 0, "Start the bag's next .mcap file when the "
+                                "current one reaches this size (bounds the writer's index "
+                                "memory in long runs); 0 = one file per recorder run.",
+                                minimum=0)
+        self.task_name = p("task", "point_mass_risky", "Task the bag is recorded for (stored as "
+                           f"custom_data {TASK_KEY!r} in metadata.yaml; the learner refuses "
+                           "bags of another task). '' = do not record it.")
 
         self.output = output or default_output()
         self.topics = self._parse_topics(topics)
@@ -87,9 +148,14 @@ class Recorder(NodeBase):
         from ..bag import BagError, BagWriter
 
         try:
+            custom = {"mce_irl_ros.recorder": "recorder node"}
+            if self.task_name:
+                custom[TASK_KEY] = self.task_name
             self.writer = BagWriter(self.output, mode="a" if self.append else "w",
                                     flush_interval_s=self.flush_interval_s,
-                                    custom_data={"mce_irl_ros.recorder": "recorder node"})
+                                    custom_data=custom,
+                                    repair_existing=self.append and self.repair_on_append,
+                                    max_file_size=self.max_file_bytes or None)
         except BagError as exc:
             raise ConfigError(f"cannot create bag {self.output!r}: {exc}") from None
         except OSError as exc:
@@ -100,6 +166,7 @@ class Recorder(NodeBase):
         self._deser = deserialize_message
         self.recorded: Dict[str, int] = {}
         self.drops: Dict[str, DropCounter] = {}
+        self.seq_guards: Dict[str, conv.SequenceGuard] = {}
         self.subs = []
         for rel, abs_name, msgtype, cls in self.topics:
             try:
@@ -109,6 +176,7 @@ class Recorder(NodeBase):
                 raise ConfigError(f"cannot record {abs_name} ({msgtype}): {exc}") from None
             self.recorded[abs_name] = 0
             self.drops[abs_name] = DropCounter(self, f"message on {abs_name}")
+            self.seq_guards[abs_name] = conv.SequenceGuard(abs_name.lstrip("/"))
             qos = self._sub_qos(rel, history)
             self.subs.append(self.create_subscription(
                 cls, rel, self._make_callback(abs_name, msgtype, cls), qos, raw=True))
@@ -123,7 +191,9 @@ class Recorder(NodeBase):
         self._bag_messages = 0
         self._flush_timer = self.create_timer(self.flush_interval_s, self._on_flush)
         self._stop_timer = None
-        self.get_logger().info(f"recording {len(self.topics)} topics into {self.output}: "
+        self.get_logger().info(f"recording {len(self.topics)} topics into {self.output}"
+                               + (f" (appending: file {self.writer.current_file.name})"
+                                  if self.append else "") + ": "
                                + ", ".join(a for _, a, _, _ in self.topics))
 
     # ------------------------------------------------------------------ setup
@@ -173,26 +243,19 @@ class Recorder(NodeBase):
         clock = self.get_clock()
         recorded = self.recorded
         drops = self.drops[topic]
-        validator = None
-        if self.validate and msgtype in VALIDATE_TYPES:
-            validator = {
-                "mce_irl_interfaces/msg/Transition": lambda m: conv.transition_from_msg(
-                    m, state_dim=self.state_dim, n_actions=self.n_actions),
-                "mce_irl_interfaces/msg/Action": lambda m: conv.action_from_msg(
-                    m, n_actions=self.n_actions),
-                "mce_irl_interfaces/msg/Observation": lambda m: conv.observation_from_msg(
-                    m, dim=self.state_dim),
-            }[msgtype]
-        elif msgtype == "mce_irl_interfaces/msg/EpisodeEvent":
-            validator = conv.episode_event_from_msg
-        elif msgtype == "mce_irl_interfaces/msg/RewardEstimate":
-            validator = lambda m: m  # noqa: E731  (decoded for episode bookkeeping only)
+        guard = self.seq_guards[topic]
+        limit = self.max_message_bytes
+        validator = make_validator(msgtype, state_dim=self.state_dim, n_actions=self.n_actions,
+                                   validate=self.validate)
         deser = self._deser
         is_event = msgtype == "mce_irl_interfaces/msg/EpisodeEvent"
 
         if validator is None:
             def callback(data: bytes) -> None:
                 if self._closed:
+                    return
+                if len(data) > limit:
+                    drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
                     return
                 write(topic, data, clock.now().nanoseconds)
                 recorded[topic] += 1
@@ -201,13 +264,18 @@ class Recorder(NodeBase):
         def callback(data: bytes) -> None:  # noqa: F811
             if self._closed:
                 return
+            if len(data) > limit:
+                drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
+                return
             try:
                 msg = deser(data, cls)
             except Exception as exc:  # not decodable as this type
                 drops.drop("undecodable", f"cannot deserialise as {msgtype}: {exc}")
                 return
             try:
-                rec = validator(msg)
+                rec, key = validator(msg)
+                if key is not None:
+                    guard.accept(*key)
             except conv.ConversionError as exc:
                 drops.drop(exc.reason, f"{exc} (episode {getattr(msg, 'episode_id', '?')}, "
                            f"step {getattr(msg, 'step', '?')})")
