@@ -13,6 +13,11 @@ Loading never unpickles or evaluates anything. Files are read whole after a size
 tensors are handed to ``safetensors.numpy.load``, and every problem -- a pickle or
 ``torch.save`` file, a truncated file, a foreign safetensors file, wrong dtypes or shapes --
 raises :class:`RewardModelFileError` naming the file and what is wrong.
+
+Learner checkpoints (:func:`save_learner_checkpoint` / :func:`load_learner_checkpoint`) use
+the same machinery: one safetensors file with the live transitions as plain numeric columns,
+the last model as the bytes of a reward model file (parsed with the checks above), and the
+learner's configuration and counters as JSON metadata.
 """
 from __future__ import annotations
 
@@ -21,8 +26,9 @@ import math
 import os
 import struct
 import secrets
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
+from typing import Dict, Optional, Union
 
 import numpy as np
 
@@ -30,7 +36,9 @@ from .pipeline import RewardModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "MAX_FILE_BYTES", "RewardModelFileError",
            "save_reward_model", "load_reward_model", "reward_model_to_bytes",
-           "reward_model_from_bytes"]
+           "reward_model_from_bytes", "LearnerCheckpoint", "save_learner_checkpoint",
+           "load_learner_checkpoint", "empty_live_columns", "CHECKPOINT_FORMAT",
+           "MAX_CHECKPOINT_BYTES"]
 
 FORMAT = "mce_irl_ros/reward_model"
 FORMAT_VERSION = 1
@@ -141,25 +149,25 @@ def _sniff_foreign(data: bytes) -> str:
     return ""
 
 
-def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardModel:
-    """Parse and validate reward model bytes; ``source`` names them in errors."""
-    def fail(msg: str):
-        raise RewardModelFileError(f"{source}: {msg}")
-
+def _read_safetensors(data: bytes, fail, *, fmt: str, version: int, spec: dict,
+                      kind: str, writer: str) -> tuple:
+    """Check a safetensors blob (header length and JSON, our ``format`` / version metadata,
+    exactly the tensors of ``spec`` with allowed dtypes and sane shapes, data complete) and
+    load it; returns ``(metadata, tensors)``. Never unpickles anything."""
     foreign = _sniff_foreign(data)
     if foreign:
-        fail(f"is {foreign}")
+        fail(f"is {foreign}".replace("not a reward model", f"not a {kind}"))
     if len(data) < 8:
-        fail(f"is only {len(data)} bytes: truncated or not a safetensors reward model file")
+        fail(f"is only {len(data)} bytes: truncated or not a safetensors {kind} file")
     (n,) = struct.unpack("<Q", data[:8])
     if n > MAX_HEADER_BYTES:
-        fail(f"is not a safetensors reward model (header length {n} is over {MAX_HEADER_BYTES})")
+        fail(f"is not a safetensors {kind} (header length {n} is over {MAX_HEADER_BYTES})")
     if 8 + n > len(data):
         fail(f"truncated: the safetensors header says {n} bytes but the file has "
              f"{len(data) - 8} after the length prefix")
     if n < 2 or data[8:9] != b"{":
         fail("is not a safetensors file (its header is not a JSON object); "
-             "reward models are written by save_reward_model")
+             f"{kind}s are written by {writer}")
     try:
         header = json.loads(data[8:8 + n].decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -167,19 +175,19 @@ def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardMo
     if not isinstance(header, dict):
         fail("safetensors header is not a JSON object")
     meta = header.get("__metadata__")
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        fail(f"is a safetensors file but not an mce_irl_ros reward model (metadata format "
-             f"{(meta or {}).get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT!r})")
-    if meta.get("format_version") != str(FORMAT_VERSION):
-        fail(f"reward model format version {meta.get('format_version')!r} is not supported "
-             f"(this code reads version {FORMAT_VERSION})")
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        fail(f"is a safetensors file but not an mce_irl_ros {kind} (metadata format "
+             f"{(meta or {}).get('format') if isinstance(meta, dict) else None!r}, expected {fmt!r})")
+    if meta.get("format_version") != str(version):
+        fail(f"{kind} format version {meta.get('format_version')!r} is not supported "
+             f"(this code reads version {version})")
 
     # Tensors: names, dtypes, ranks, and that the data section is complete.
     names = sorted(k for k in header if k != "__metadata__")
-    if names != sorted(_TENSORS):
-        fail(f"has tensors {names}, expected {sorted(_TENSORS)}")
+    if names != sorted(spec):
+        fail(f"has tensors {names}, expected {sorted(spec)}")
     end = 0
-    for name, allowed in _TENSORS.items():
+    for name, allowed in spec.items():
         t = header[name]
         if not isinstance(t, dict) or t.get("dtype") not in allowed:
             fail(f"tensor {name!r} has dtype {t.get('dtype') if isinstance(t, dict) else t!r}, "
@@ -199,6 +207,17 @@ def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardMo
         tensors = load(data)
     except SafetensorError as exc:
         fail(f"invalid safetensors data: {exc}")
+    return meta, tensors
+
+
+def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardModel:
+    """Parse and validate reward model bytes; ``source`` names them in errors."""
+    def fail(msg: str):
+        raise RewardModelFileError(f"{source}: {msg}")
+
+    meta, tensors = _read_safetensors(data, fail, fmt=FORMAT, version=FORMAT_VERSION,
+                                      spec=_TENSORS, kind="reward model",
+                                      writer="save_reward_model")
 
     text = meta.get("model")
     if not isinstance(text, str) or len(text) > MAX_METADATA_BYTES:
@@ -236,3 +255,137 @@ def reward_model_from_bytes(data: bytes, *, source: str = "<bytes>") -> RewardMo
             reward_model_id=info["reward_model_id"], metadata=info["metadata"])
     except ValueError as exc:
         fail(f"inconsistent reward model: {exc}")
+
+
+# ----------------------------------------------------------------------------- learner checkpoints
+CHECKPOINT_FORMAT = "mce_irl_ros/learner_checkpoint"
+CHECKPOINT_VERSION = 1
+#: Default cap on a learner checkpoint file (1 million live transitions are ~90 MB).
+MAX_CHECKPOINT_BYTES = 1024 * 1024 * 1024
+#: Live transition columns of a checkpoint: name -> (allowed dtypes, rank).
+CHECKPOINT_COLUMNS = {"state": (("F64",), 2), "next_state": (("F64",), 2),
+                      "action": (("I64",), 1), "episode_id": (("U64",), 1),
+                      "step": (("I64",), 1), "stamp_ns": (("I64",), 1)}
+_CKPT_TENSORS = {**{k: v[0] for k, v in CHECKPOINT_COLUMNS.items()}, "reward_model": ("U8",)}
+
+
+@dataclass
+class LearnerCheckpoint:
+    """What a live learner needs to resume: its configuration (checked on resume), counters,
+    the live transitions it has accumulated (columns of :data:`CHECKPOINT_COLUMNS`) and the
+    last learned model (or None)."""
+
+    config: dict
+    counters: dict
+    live: Dict[str, np.ndarray]
+    model: Optional[RewardModel] = None
+
+    @property
+    def n_transitions(self) -> int:
+        return int(self.live["step"].shape[0])
+
+
+def empty_live_columns(state_dim: int = 4) -> Dict[str, np.ndarray]:
+    return {"state": np.zeros((0, state_dim)), "next_state": np.zeros((0, state_dim)),
+            "action": np.zeros(0, np.int64), "episode_id": np.zeros(0, np.uint64),
+            "step": np.zeros(0, np.int64), "stamp_ns": np.zeros(0, np.int64)}
+
+
+def save_learner_checkpoint(ckpt: LearnerCheckpoint, path: PathLike) -> Path:
+    """Write ``ckpt`` to ``path`` (safetensors; JSON metadata) atomically."""
+    from safetensors.numpy import save
+
+    tensors = {}
+    for name, (dtypes, ndim) in CHECKPOINT_COLUMNS.items():
+        dt = {"F64": np.float64, "I64": np.int64, "U64": np.uint64}[dtypes[0]]
+        a = np.ascontiguousarray(ckpt.live[name], dtype=dt)
+        if a.ndim != ndim:
+            raise ValueError(f"checkpoint column {name!r} must be {ndim}-D, got {a.shape}")
+        tensors[name] = a
+    blob = reward_model_to_bytes(ckpt.model) if ckpt.model is not None else b""
+    tensors["reward_model"] = np.frombuffer(blob, dtype=np.uint8).copy()
+    try:
+        meta = {"format": CHECKPOINT_FORMAT, "format_version": str(CHECKPOINT_VERSION),
+                "config": json.dumps(ckpt.config, sort_keys=True, allow_nan=False),
+                "counters": json.dumps(ckpt.counters, sort_keys=True, allow_nan=False)}
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"checkpoint config / counters are not plain JSON: {exc}") from exc
+    return _atomic_write(Path(path), save(tensors, metadata=meta))
+
+
+def _atomic_write(path: Path, data: bytes) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def load_learner_checkpoint(path: PathLike, *,
+                            max_bytes: int = MAX_CHECKPOINT_BYTES) -> LearnerCheckpoint:
+    """Read a checkpoint written by :func:`save_learner_checkpoint` (RewardModelFileError
+    naming the file and the problem otherwise; nothing is unpickled or evaluated)."""
+    path = Path(path)
+    source = str(path)
+
+    def fail(msg: str):
+        raise RewardModelFileError(f"learner checkpoint {source!r}: {msg}")
+
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise RewardModelFileError(f"learner checkpoint not found: {source!r}") from None
+    except OSError as exc:
+        fail(f"cannot access it: {exc}")
+    if not path.is_file():
+        fail("is not a regular file")
+    if st.st_size > max_bytes:
+        fail(f"is {st.st_size} bytes, over the limit of {max_bytes} bytes")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        fail(f"cannot read it: {exc}")
+    if len(data) > max_bytes:
+        fail(f"grew beyond {max_bytes} bytes while reading")
+    meta, t = _read_safetensors(data, fail, fmt=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION,
+                                spec=_CKPT_TENSORS, kind="learner checkpoint",
+                                writer="the learner node")
+    out = {}
+    for key in ("config", "counters"):
+        try:
+            v = json.loads(meta.get(key, ""))
+        except json.JSONDecodeError as exc:
+            fail(f"metadata {key!r} is not valid JSON: {exc}")
+        if not isinstance(v, dict):
+            fail(f"metadata {key!r} is not a JSON object")
+        out[key] = v
+    n = t["step"].shape[0]
+    for name, (_d, ndim) in CHECKPOINT_COLUMNS.items():
+        a = t[name]
+        if a.ndim != ndim or a.shape[0] != n:
+            fail(f"column {name!r} has shape {list(a.shape)}, expected {ndim}-D with {n} rows")
+    if t["state"].shape != t["next_state"].shape:
+        fail(f"state {list(t['state'].shape)} and next_state {list(t['next_state'].shape)} differ")
+    for name in ("state", "next_state"):
+        if n and not np.all(np.isfinite(t[name])):
+            fail(f"column {name!r} has non-finite values")
+    if n and (t["step"].min() < 0 or t["action"].min() < 0):
+        fail("negative steps or actions")
+    model = None
+    if t["reward_model"].size:
+        model = reward_model_from_bytes(t["reward_model"].tobytes(),
+                                        source=f"{source} (reward_model)")
+    return LearnerCheckpoint(out["config"], out["counters"],
+                             {k: t[k] for k in CHECKPOINT_COLUMNS}, model)

@@ -14,7 +14,21 @@ Transition heard gets a RewardEstimate on ``learned_reward`` (reward of the curr
 the transition's state / action cell, header stamp copied; ``NaN`` with an empty
 ``reward_model_id`` before the first model exists). Malformed transitions are counted, logged
 (rate-limited) and dropped. The learner never subscribes to ``evaluation/true_reward`` and
-never reads ``Transition.reward``.
+never reads ``Transition.reward``. Live transitions are also checked for order
+(:class:`~mce_irl_ros.conversions.SequenceGuard`): a repeated (episode_id, step), an older
+stamp, a step > 0 of a forgotten older episode are counted and dropped (no estimate).
+
+Checkpoints (docs/reliability.md): with ``checkpoint`` set, the learner's state -- the last
+model and every live transition it holds, plus its counters and configuration -- is saved
+there (safetensors, no pickle; atomically) after each learn and every
+``checkpoint_interval_s`` while new transitions come in. With ``resume: true`` a learner
+started with that checkpoint present reloads it (and publishes the model at once); without
+one it starts fresh, so the same command line serves the first start and every restart.
+
+Bags are checked before learning: a bag recorded for another task (metadata
+``custom_data`` ``mce_irl_ros.task``), a ``bag_topic`` of another or unknown type, a
+Transition topic recorded with another message definition (type hash) or whose states have
+another length refuse the start with a clear error naming the bag and topic (exit 2).
 
 ROS work stays on the executor thread (see nodes/_common.py); the worker thread only
 computes, logs and writes the model file, and hands results over through a queue that a
@@ -38,12 +52,16 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .. import conversions as conv
 from .. import pipeline as pl
 from ..conversions import (ConversionError, reward_estimate_msg, reward_model_msg,
                            transition_from_msg)
-from ..reward_model_io import save_reward_model
+from ..reward_model_io import (LearnerCheckpoint, RewardModelFileError,
+                               load_learner_checkpoint, save_learner_checkpoint,
+                               save_reward_model)
 from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
-from ._common import QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase, run
+from ._common import (QOS_DATA, QOS_LATCHED, TASK_KEY, ConfigError, DropCounter, NodeBase,
+                      check_model_file, run)
 
 TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
 DEFAULT_OUTPUT_NAME = "reward_model.safetensors"
@@ -66,14 +84,28 @@ class _Transitions:
 
     def __init__(self):
         self.keys: Dict[Tuple[str, str, int], int] = {}
-        self.cols: Dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key", "step")}
+        self.cols: Dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key",
+                                                      "step", "episode_id", "stamp_ns")}
 
     def add(self, source: str, topic: str, td, action_index: int) -> int:
         key = self.keys.setdefault((source, topic, td.episode_id), len(self.keys))
         for k, v in (("state", td.state), ("action", action_index), ("next_state", td.next_state),
-                     ("key", key), ("step", td.step)):
+                     ("key", key), ("step", td.step), ("episode_id", td.episode_id),
+                     ("stamp_ns", td.stamp_ns)):
             self.cols[k].append(v)
         return key
+
+    def columns(self) -> dict:
+        """The checkpoint columns (reward_model_io.CHECKPOINT_COLUMNS)."""
+        n = len(self)
+        return {
+            "state": np.asarray(self.cols["state"], dtype=np.float64).reshape(n, -1),
+            "next_state": np.asarray(self.cols["next_state"], dtype=np.float64).reshape(n, -1),
+            "action": np.asarray(self.cols["action"], dtype=np.int64),
+            "episode_id": np.asarray(self.cols["episode_id"], dtype=np.uint64),
+            "step": np.asarray(self.cols["step"], dtype=np.int64),
+            "stamp_ns": np.asarray(self.cols["stamp_ns"], dtype=np.int64),
+        }
 
     def __len__(self) -> int:
         return len(self.cols["step"])
@@ -150,6 +182,17 @@ class Learner(NodeBase):
                                 f"every {TRANSITION_TYPE} topic).")
         model_path = P("model_path", "", "MJCF model of the task ('' = packaged); must be the "
                        "simulator's.")
+        self.checkpoint: str = P("checkpoint", "", "Learner state file (safetensors): the last "
+                                 "model and the live transitions, saved after each learn and "
+                                 "every checkpoint_interval_s; '' = no checkpoints.")
+        self.resume: bool = P("resume", False, "At start-up reload 'checkpoint' if it exists "
+                              "(a missing one starts fresh; a bad or mismatched one is an "
+                              "error).")
+        self.checkpoint_interval_s: float = P(
+            "checkpoint_interval_s", 5.0, "Also save the checkpoint this often while new live "
+            "transitions come in.", minimum=0.0, exclusive_minimum=True)
+        if self.resume and not self.checkpoint:
+            raise ConfigError("parameter 'resume' is true but 'checkpoint' is empty")
         if not self.bags and not self.live:
             raise ConfigError("nothing to learn from: give bags:=[...] and/or live:=true")
         for b in self.bags:
@@ -158,12 +201,16 @@ class Learner(NodeBase):
         if not self.output and self.bags:
             self.output = str(Path(self.bags[0]) / DEFAULT_OUTPUT_NAME)
 
+        if model_path:
+            check_model_file(model_path)
         try:
             self.task = PointMassRiskyTask(model_path or None)
         except ModelFileError as exc:
             raise ConfigError(str(exc)) from None
         self.horizon = int(horizon) or self.task.episode_length
         self.log = self.get_logger()
+        for b in self.bags:
+            self._check_bag(b)
 
         # --- state shared with the worker (guarded by the GIL + the queue hand-over)
         self.model: Optional[pl.RewardModel] = None
@@ -180,15 +227,30 @@ class Learner(NodeBase):
         self._estimates = 0
         self._learn_seconds: List[float] = []
         self.drops = DropCounter(self, "transition")
+        self.guard = conv.SequenceGuard("transition")
+        self._saved_len = -1           # live transitions in the last checkpoint
+        self._saved_model = None
+        self._checkpoints = 0
+        self._resumed: Optional[dict] = None
+        if self.resume and os.path.exists(self.checkpoint):
+            self._load_checkpoint()
+        elif self.resume:
+            self.log.info(f"no checkpoint at {self.checkpoint} yet: starting fresh")
 
         self.model_pub = self.create_publisher(_msg("RewardModel"), "reward_model", QOS_LATCHED)
         self.estimate_pub = self.create_publisher(_msg("RewardEstimate"), "learned_reward", QOS_DATA)
         self.create_subscription(_msg("Transition"), "transition", self.on_transition, QOS_DATA)
         self.create_timer(0.05, self.on_timer)
+        if self.checkpoint:
+            self.create_timer(self.checkpoint_interval_s, self._periodic_checkpoint)
+        if self.model is not None:  # resumed: publish the model at once (latched)
+            self.model_pub.publish(reward_model_to_msg(self.model, stamp_ns=self.now_ns()))
+            self.log.info(f"published resumed reward model {self.model.reward_model_id} on "
+                          f"{self.model_pub.topic_name}")
 
         self._worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
         self._worker.start()
-        self._jobs.put({"kind": "start"})
+        self._jobs.put({"kind": "start", "live": self._live.arrays() if len(self._live) else {}})
         self.log.info(
             f"learner: algorithm {self.algorithm}, bags {self.bags or '[]'}, live {self.live}, "
             f"grid {list(self.bins)}, H {self.horizon}, output {self.output or '(none)'}")
@@ -198,6 +260,7 @@ class Learner(NodeBase):
         self._transitions_heard += 1
         try:
             td = transition_from_msg(msg)
+            self.guard.accept(td.episode_id, td.step, td.stamp_ns)
         except ConversionError as exc:
             self.drops.drop(exc.reason, str(exc))
             return
@@ -246,6 +309,9 @@ class Learner(NodeBase):
             elif kind == "fatal":
                 self.log.error(payload)
                 self.request_exit(1, payload)
+            elif kind == "refused":  # unusable input bags: like a bad parameter
+                self.log.error(payload)
+                self.request_exit(2, payload)
 
     def _publish_model(self, result: pl.LearnResult) -> None:
         m = result.model
@@ -256,6 +322,8 @@ class Learner(NodeBase):
         self.model_pub.publish(reward_model_to_msg(m, stamp_ns=self.now_ns()))
         self.log.info(f"published reward model {m.reward_model_id} on "
                       f"{self.model_pub.topic_name}")
+        if self.checkpoint:
+            self._save_checkpoint("after learning")
         if self.exit_after_learning:
             self.request_exit(0, f"learned {m.reward_model_id}")
 
@@ -272,8 +340,16 @@ class Learner(NodeBase):
                     problem = self._make_problem()
                 if job["kind"] == "start":
                     if self.bags:
-                        bag_arrays = self._read_bags()
-                        self._learn(problem, bag_arrays, f"{len(self.bags)} bag(s)")
+                        try:
+                            bag_arrays = self._read_bags()
+                        except _BagRefused as exc:
+                            self._results.put(("refused", f"refusing the bags: {exc}"))
+                            self._results.put(("idle", None))
+                            continue
+                        src = f"{len(self.bags)} bag(s)"
+                        if job.get("live"):
+                            src += " + the resumed live transitions"
+                        self._learn(problem, _concat(bag_arrays, job.get("live") or {}), src)
                     else:
                         self.log.info(f"waiting for {self.relearn_every} complete live "
                                       f"episodes of {self.horizon} steps on 'transition'")
@@ -301,6 +377,45 @@ class Learner(NodeBase):
                       f"{int(problem.estimate.blocked_cells.sum())} blocked cells)")
         return problem
 
+    def _check_bag(self, path: str) -> None:
+        """Start-up checks of a bag (ConfigError naming the bag): readable, recorded for this
+        task, the selected topics are Transitions of the installed definition."""
+        from ..bag import BagError, BagReader, type_description_hash
+
+        try:
+            with BagReader(path, warn=False) as reader:
+                custom = (reader.metadata or {}).get("custom_data") or {}
+                topics = {n: t for n, t in reader.topics.items()}
+        except BagError as exc:
+            raise ConfigError(f"parameter 'bags': cannot read bag {path!r}: {exc}") from None
+        task = custom.get(TASK_KEY) if isinstance(custom, dict) else None
+        if task and str(task) != self.task.name:
+            raise ConfigError(f"bag {path!r} was recorded for task {str(task)!r} (metadata.yaml "
+                              f"custom_data {TASK_KEY}), not this learner's task "
+                              f"{self.task.name!r}")
+        listing = ", ".join(f"{n} ({t.type})" for n, t in sorted(topics.items())) or "none"
+        if self.bag_topic:
+            t = topics.get(self.bag_topic)
+            if t is None:
+                raise ConfigError(f"bag {path!r} has no topic {self.bag_topic!r} (bag_topic; "
+                                  f"topics: {listing})")
+            if t.type != TRANSITION_TYPE:
+                raise ConfigError(f"bag {path!r} topic {self.bag_topic!r} has type {t.type!r}, "
+                                  f"not {TRANSITION_TYPE} (bag_topic)")
+            selected = [self.bag_topic]
+        else:
+            selected = [n for n, t in topics.items() if t.type == TRANSITION_TYPE]
+            if not selected:
+                raise ConfigError(f"bag {path!r} has no {TRANSITION_TYPE} topic (topics: "
+                                  f"{listing})")
+        want = type_description_hash(TRANSITION_TYPE)
+        for name in selected:
+            have = topics[name].type_description_hash
+            if have and want and have != want:
+                raise ConfigError(f"bag {path!r} topic {name!r} was recorded with another "
+                                  f"definition of {TRANSITION_TYPE} (type hash {have}, the "
+                                  f"installed one is {want})")
+
     def _read_bags(self) -> dict:
         from ..bag import BagError, BagReader
 
@@ -315,14 +430,22 @@ class Learner(NodeBase):
                                     if t.type == TRANSITION_TYPE
                                     and (not self.bag_topic or name == self.bag_topic))
                     if not topics:
-                        raise ValueError(
+                        raise _BagRefused(
                             f"bag {path!r} has no {TRANSITION_TYPE} topic"
                             + (f" named {self.bag_topic!r}" if self.bag_topic else "")
                             + f" (topics: {sorted(reader.topics)})")
+                    counts: Dict[str, int] = {}
                     for m in reader.messages(topics):
+                        i = counts[m.topic] = counts.get(m.topic, 0) + 1
                         try:
                             td = transition_from_msg(m.msg)
-                        except ConversionError:
+                        except ConversionError as exc:
+                            if exc.reason == "wrong_length" and "state" in exc.field:
+                                raise _BagRefused(
+                                    f"bag {path!r} topic {m.topic!r} message {i} (log time "
+                                    f"{m.log_time_ns} ns): {exc} -- recorded for another task? "
+                                    f"(task {self.task.name!r} has {conv.STATE_DIM}-element "
+                                    "states)") from None
                             malformed += 1
                             continue
                         a = int(pl.action_indices([td.action])[0])
@@ -331,7 +454,7 @@ class Learner(NodeBase):
                             continue
                         store.add(path, m.topic, td, a)
             except BagError as exc:
-                raise ValueError(f"cannot read bag {path!r}: {exc}") from None
+                raise _BagRefused(f"cannot read bag {path!r}: {exc}") from None
             self.log.info(f"read {len(store) - n0} transitions on {topics} from {path} in "
                           f"{time.perf_counter() - t0:.2f} s")
         if malformed:
@@ -366,6 +489,85 @@ class Learner(NodeBase):
             self.log.info(f"saved reward model to {path}")
         self._results.put(("model", result))
 
+    # ------------------------------------------------------------------ checkpoints
+    def _config(self) -> dict:
+        """What a checkpoint must agree on to be resumed."""
+        return {"task": self.task.name, "grid_bins": list(self.bins), "horizon": self.horizon,
+                "algorithm": self.algorithm, "features": self.features,
+                "state_dim": conv.STATE_DIM}
+
+    def _save_checkpoint(self, why: str) -> None:
+        t0 = time.perf_counter()
+        ck = LearnerCheckpoint(
+            self._config(),
+            {"complete_live": self._complete_live,
+             "complete_at_last_learn": self._complete_at_last_learn,
+             "learns": self._learns, "transitions_heard": self._transitions_heard},
+            self._live.columns(), self.model)
+        try:
+            save_learner_checkpoint(ck, self.checkpoint)
+        except (OSError, ValueError) as exc:
+            self.log.error(f"cannot save the checkpoint {self.checkpoint}: {exc}",
+                           throttle_duration_sec=10.0)
+            return
+        self._saved_len = len(self._live)
+        self._saved_model = self.model
+        self._checkpoints += 1
+        self.log.info(f"checkpoint saved ({why}): {len(self._live)} live transitions, model "
+                      f"{self.model.reward_model_id if self.model else '(none)'} -> "
+                      f"{self.checkpoint} in {time.perf_counter() - t0:.3f} s",
+                      throttle_duration_sec=0.0 if why == "after learning" else 30.0)
+
+    def _periodic_checkpoint(self) -> None:
+        if len(self._live) != self._saved_len or self.model is not self._saved_model:
+            self._save_checkpoint("periodic")
+
+    def _load_checkpoint(self) -> None:
+        try:
+            ck = load_learner_checkpoint(self.checkpoint)
+        except RewardModelFileError as exc:
+            raise ConfigError(f"parameter 'checkpoint': {exc}") from None
+        want = self._config()
+        diff = {k: (ck.config.get(k), v) for k, v in want.items() if ck.config.get(k) != v}
+        if diff:
+            raise ConfigError(f"checkpoint {self.checkpoint!r} does not match this learner: "
+                              + "; ".join(f"{k} {a!r} in the checkpoint, {b!r} here"
+                                          for k, (a, b) in diff.items()))
+        cols = ck.live
+        if cols["state"].shape[0] and cols["state"].shape[1] != conv.STATE_DIM:
+            raise ConfigError(f"checkpoint {self.checkpoint!r}: states have "
+                              f"{cols['state'].shape[1]} elements, expected {conv.STATE_DIM}")
+        for i in range(ck.n_transitions):
+            td = conv.TransitionData(int(cols["episode_id"][i]), int(cols["step"][i]),
+                                     cols["state"][i], None, cols["next_state"][i], math.nan,
+                                     False, False, int(cols["stamp_ns"][i]))
+            try:
+                self.guard.accept(td.episode_id, td.step, td.stamp_ns)
+            except ConversionError:
+                pass
+            key = self._live.add("live", "transition", td, int(cols["action"][i]))
+            steps = self._live_steps.setdefault(key, set())
+            if td.step < self.horizon and td.step not in steps:
+                steps.add(td.step)
+                if len(steps) == self.horizon:
+                    self._complete_live += 1
+        c = ck.counters
+        self._complete_at_last_learn = min(int(c.get("complete_at_last_learn", 0) or 0),
+                                           self._complete_live)
+        if ck.model is not None:
+            if ck.model.grid_bins != self.bins:
+                raise ConfigError(f"checkpoint {self.checkpoint!r}: its model's grid "
+                                  f"{list(ck.model.grid_bins)} is not {list(self.bins)}")
+            self.model = ck.model
+            self._disc = ck.model.discretiser()
+        self._saved_len = len(self._live)
+        self._saved_model = self.model
+        self._resumed = {"transitions": ck.n_transitions, "complete_episodes": self._complete_live,
+                         "model": ck.model.reward_model_id if ck.model else ""}
+        self.log.info(f"resumed from checkpoint {self.checkpoint}: {ck.n_transitions} live "
+                      f"transitions ({self._complete_live} complete episodes), model "
+                      f"{ck.model.reward_model_id if ck.model else '(none)'}")
+
     # ------------------------------------------------------------------ shutdown
     def summary(self) -> dict:
         return {
@@ -375,12 +577,17 @@ class Learner(NodeBase):
             "dropped": self.drops.as_dict(), "live_transitions": len(self._live),
             "complete_live_episodes": self._complete_live,
             "learn_seconds": [round(s, 3) for s in self._learn_seconds],
-            "output": self.output,
+            "output": self.output, "checkpoints_saved": self._checkpoints,
+            "resumed": self._resumed,
         }
 
     def on_shutdown(self, reason: str) -> None:
         self._jobs.put(None)
         super().on_shutdown(reason)
+
+
+class _BagRefused(ValueError):
+    """An input bag cannot be used (another task, unreadable): the learner exits 2."""
 
 
 def _msg(name: str):
