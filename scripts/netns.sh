@@ -10,9 +10,10 @@
 #   namespaces   mceirl_a_TAG, mceirl_b_TAG
 #   interfaces   mia_TAG (in A, SUBNET.1/24), mib_TAG (in B, SUBNET.2/24)
 # Each namespace holds only `lo` and its end of the veth; neither end is in the host's
-# namespace, so nothing in them can reach the host's networks or any other address. A route
-# for 224.0.0.0/4 on the veth lets Fast DDS's multicast discovery (SPDP, 239.255.0.1) out of
-# the namespace (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET).
+# namespace, so nothing in them can reach the host's networks or any other address. Each
+# namespace gets a route for 224.0.0.0/4 on its veth, for programs that pick the multicast
+# interface from the routing table; Fast DDS does not need it (it sends its SPDP multicast,
+# 239.255.0.1, on every interface itself: measured, discovery works without the route).
 #
 # Run nodes inside with `ip netns exec mceirl_a_TAG <command>`. Needs root (CAP_SYS_ADMIN +
 # CAP_NET_ADMIN) and iproute2 (Debian: apt-get install -y iproute2). `create` cleans up

@@ -5,15 +5,17 @@ veth pair (scripts/netns.sh), DDS discovering and delivering over that link, not
   recorder + live learner in namespace B, multicast discovery (ROS_AUTOMATIC_DISCOVERY_RANGE
   =SUBNET). Recorded == published, the learner heard every transition, and the model it learned
   live (over the link) equals the model a learner on one host learns from the recorded bag.
-* ``test_discovery_server_across_namespaces``: no multicast route at all; the nodes find each
-  other through a Fast DDS discovery server (``fastdds discovery``) in namespace B
-  (ROS_DISCOVERY_SERVER), the way docs/deployment.md describes for networks without multicast.
+* ``test_discovery_server_across_namespaces``: the nodes find each other through a Fast DDS
+  discovery server (``fastdds discovery``) in namespace B (ROS_DISCOVERY_SERVER), the way
+  docs/deployment.md describes for networks without multicast: no RTPS multicast crosses the
+  link, A's clients talk to the server's port.
 
 Why this is not loopback: each namespace holds only ``lo`` and its end of the veth (checked);
 Fast DDS runs with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` (no shared-memory transport, which
 would otherwise be allowed between processes of one kernel), so the only path between A and B
-is the veth; and A's veth TX byte counter must rise by at least the size of every message the
-recorder in B wrote.
+is the veth; A's veth TX byte counter must rise by at least the size of every message the
+recorder in B wrote; and a passive packet counter on B's veth (AF_PACKET, :data:`SNIFFER`)
+must see at least one user DATA submessage from A per sample the recorder and learner got.
 
 Needs root (network namespaces): skipped with the reason when not root or when the kernel /
 container refuses ``ip netns add``; fails with a clear message if iproute2 is missing.
@@ -44,6 +46,69 @@ PUBLISHED_IN_A = ("/joint_states", "/observation", "/action", "/transition", "/e
                   "/evaluation/true_reward")
 
 _live_pairs: set = set()
+
+#: A passive packet counter (AF_PACKET, receive only) run inside namespace B on its veth:
+#: counts the RTPS datagrams in each direction by (source, destination, port kind) and the
+#: DATA submessages of user (non-builtin) writers in them. Stops on SIGINT, writes JSON.
+SNIFFER = r"""
+import json, signal, socket, struct, sys
+iface, out = sys.argv[1], sys.argv[2]
+s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+s.bind((iface, 0))
+s.settimeout(0.1)
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+counts = {}
+def add(key, n=1):
+    counts[key] = counts.get(key, 0) + n
+def user_data(rtps):
+    n, pos = 0, 20
+    while pos + 4 <= len(rtps):
+        sid, flags = rtps[pos], rtps[pos + 1]
+        length = struct.unpack_from("<H" if flags & 1 else ">H", rtps, pos + 2)[0]
+        if sid in (0x15, 0x16) and pos + 20 <= len(rtps):  # DATA / DATA_FRAG
+            if rtps[pos + 4 + 4 + 4 + 3] in (0x02, 0x03):  # writerId kind: user writer
+                n += 1
+        if length == 0:
+            break
+        pos += 4 + length
+    return n
+print("sniffing", iface, flush=True)
+while not stop:
+    try:
+        pkt, addr = s.recvfrom(65535)
+    except socket.timeout:
+        continue
+    except InterruptedError:
+        continue
+    if len(pkt) < 42 or pkt[12:14] != b"\x08\x00":
+        add("non_ipv4")
+        continue
+    ihl = (pkt[14] & 0x0F) * 4
+    src, dst = socket.inet_ntoa(pkt[26:30]), socket.inet_ntoa(pkt[30:34])
+    dirn = "out" if addr[2] == socket.PACKET_OUTGOING else "in"
+    if pkt[23] != 17:
+        add(f"{dirn} non_udp")
+        continue
+    if struct.unpack_from("!H", pkt, 20)[0] & 0x1FFF:  # a later IP fragment: no UDP header
+        add(f"{dirn} ip_fragment")
+        continue
+    u = 14 + ihl
+    dport = struct.unpack_from("!H", pkt, u + 2)[0]
+    payload = pkt[u + 8:]
+    if payload[:4] != b"RTPS":
+        add(f"{dirn} udp_other {dport}")
+        continue
+    cast = "multicast" if 224 <= int(dst.split(".")[0]) <= 239 else "unicast"
+    add(f"{dirn} rtps {cast}")
+    add(f"{dirn} rtps_bytes", len(pkt))
+    add(f"{dirn} user_data", user_data(payload))
+    if dport == 11811:
+        add(f"{dirn} rtps to_discovery_server")
+with open(out, "w") as fh:
+    json.dump(counts, fh, sort_keys=True)
+"""
 
 
 def _delete_pair(tag: str) -> None:
@@ -178,6 +243,20 @@ def _payload_bytes(bag_dir: Path) -> dict:
     return out
 
 
+def _start_sniffer(nodes: "_Nodes", pair: NetnsPair, out: Path) -> Proc:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = nodes.start("sniffer", pair.exec_cmd(pair.ns_b, [sys.executable, "-c", SNIFFER,
+                                                          pair.if_b, str(out)]), env)
+    assert p.wait_output("sniffing", 30), p.output
+    return p
+
+
+def _stop_sniffer(p: Proc, out: Path) -> dict:
+    p.send(signal.SIGINT)
+    assert p.wait(10) == 0, p.output
+    return json.loads(out.read_text())
+
+
 def _check_only_lo_and_veth(pair: NetnsPair) -> None:
     assert pair.links(pair.ns_a) == sorted(["lo", pair.if_a])
     assert pair.links(pair.ns_b) == sorted(["lo", pair.if_b])
@@ -204,6 +283,8 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     bag_dir = tmp_path / "net_bag"
     live_model = tmp_path / "live_model.safetensors"
     learn = {"samples_per_pair": 8, "transition_seed": 0, "horizon": H}
+    sniff_out = tmp_path / "sniff.json"
+    sniffer = _start_sniffer(nodes, pair, sniff_out)
     before = pair.stats(pair.ns_a, pair.if_a)
 
     rec = nodes.node(pair, pair.ns_b, "recorder", {"output": str(bag_dir),
@@ -226,6 +307,7 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
         print(nodes.outputs())
         raise
     after = pair.stats(pair.ns_a, pair.if_a)
+    seen = _stop_sniffer(sniffer, sniff_out)
     s_sim, s_rec, s_demo = sim.summary(), rec.summary(), demo.summary()
     s_learn = learner.summary()
     assert s_sim and s_rec and s_demo and s_learn, nodes.outputs()
@@ -242,6 +324,10 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     sent = after["tx_bytes"] - before["tx_bytes"]
     assert sent >= sum(payload.values()), (sent, payload)
     assert after["tx_packets"] - before["tx_packets"] >= n, (before, after)
+    # on the wire (seen on B's veth): SPDP multicast both ways, and at least one user DATA
+    # submessage from A per sample the recorder and the learner received
+    assert seen.get("in rtps multicast", 0) > 0 and seen.get("out rtps multicast", 0) > 0, seen
+    assert seen.get("in user_data", 0) >= s_rec["recorded_total"] + n, (seen, s_rec)
     _check_only_lo_and_veth(pair)
 
     # the same bag, learned on one host (root namespace, loopback only)
@@ -255,7 +341,8 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     assert m_live.metadata["n_demonstrations"] == m_bag.metadata["n_demonstrations"] == EPISODES
     diff = float(np.max(np.abs(m_live.reward - m_bag.reward)))
     print(f"netns: {sent} bytes / {after['tx_packets'] - before['tx_packets']} packets A->B "
-          f"on {pair.if_a} ({sum(payload.values())} bytes of recorded payload); "
+          f"on {pair.if_a} ({sum(payload.values())} bytes of recorded payload); on the wire "
+          f"{seen}; "
           f"live-over-veth vs one-host-from-bag model: max |diff| = {diff:.3g}, bitwise "
           f"{np.array_equal(m_live.reward, m_bag.reward)}")
     assert diff <= 1e-9, diff
@@ -263,9 +350,6 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
 
 def test_discovery_server_across_namespaces(netns_pair, nodes, ros_domain, tmp_path):
     pair = netns_pair
-    for ns, ifc in ((pair.ns_a, pair.if_a), (pair.ns_b, pair.if_b)):
-        # no multicast at all: discovery can only go through the server
-        subprocess.run(["ip", "-n", ns, "route", "del", "224.0.0.0/4", "dev", ifc], check=True)
     # what the venv's `fastdds` script runs (it calls a bare `python3`, maybe not the venv's)
     fastdds = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"
     if not fastdds.exists():
@@ -279,6 +363,8 @@ def test_discovery_server_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
         "-p", str(port)]), server_env)
     assert server.wait_output(r"Server is running", 30), nodes.outputs()
     bag_dir = tmp_path / "ds_bag"
+    sniff_out = tmp_path / "sniff.json"
+    sniffer = _start_sniffer(nodes, pair, sniff_out)
     before = pair.stats(pair.ns_a, pair.if_a)
     rec = nodes.node(pair, pair.ns_b, "recorder", {"output": str(bag_dir),
                                                    "stop_after_episodes": EPISODES}, env)
@@ -295,8 +381,15 @@ def test_discovery_server_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
         print(nodes.outputs())
         raise
     after = pair.stats(pair.ns_a, pair.if_a)
+    seen = _stop_sniffer(sniffer, sniff_out)
     s_sim, s_rec, s_demo = sim.summary(), rec.summary(), demo.summary()
     assert s_sim and s_rec and s_demo, nodes.outputs()
     _check_recording(s_sim, s_rec, s_demo, EPISODES * H)
+    # discovery went through the server: A's clients talked to port 11811 in B, and no RTPS
+    # multicast crossed the link (discovery-server clients do not multicast)
+    assert seen.get("in rtps to_discovery_server", 0) > 0, seen
+    assert seen.get("in rtps multicast", 0) == 0 and seen.get("out rtps multicast", 0) == 0, seen
+    assert seen.get("in user_data", 0) >= s_rec["recorded_total"], (seen, s_rec)
+    print(f"netns discovery server: on the wire {seen}")
     assert after["tx_bytes"] - before["tx_bytes"] >= sum(_payload_bytes(bag_dir).values())
     _check_only_lo_and_veth(pair)
