@@ -114,20 +114,36 @@ def _mlp(in_dim: int, hidden: Sequence[int], activation: str, dtype) -> nn.Seque
 
 
 class MLPStateFn(_ScalarFn):
-    """``g(s)``: an MLP on float observations ``(B, obs_dim)``."""
+    """``g(s)``: an MLP on float observations ``(B, obs_dim)``.
+
+    ``obs_indices`` (optional): the MLP sees only these observation columns (e.g. the
+    position ``[0, 1]`` of a point mass whose reward does not depend on its velocity).
+    """
 
     def __init__(self, obs_dim: int, hidden: Sequence[int] = (32, 32), *, activation: str = "relu",
-                 dtype=torch.float64):
+                 dtype=torch.float64, obs_indices: Optional[Sequence[int]] = None):
         super().__init__()
         self.obs_dim, self.hidden, self.activation = int(obs_dim), tuple(int(h) for h in hidden), activation
-        self.net = _mlp(self.obs_dim, self.hidden, activation, dtype)
+        self.obs_indices = None if obs_indices is None else tuple(int(i) for i in obs_indices)
+        if self.obs_indices is not None and (not self.obs_indices or min(self.obs_indices) < 0
+                                             or max(self.obs_indices) >= self.obs_dim):
+            raise ValueError(f"obs_indices must be non-empty indices into [0, {self.obs_dim}), "
+                             f"got {obs_indices!r}")
+        in_dim = self.obs_dim if self.obs_indices is None else len(self.obs_indices)
+        self.net = _mlp(in_dim, self.hidden, activation, dtype)
 
     def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
-        return self.net(obs.reshape(obs.shape[0], -1).to(self.net[0].weight.dtype)).squeeze(-1)
+        x = obs.reshape(obs.shape[0], -1)
+        if self.obs_indices is not None:
+            x = x[:, list(self.obs_indices)]
+        return self.net(x.to(self.net[0].weight.dtype)).squeeze(-1)
 
     def config(self):
-        return {"class": type(self).__name__, "obs_dim": self.obs_dim, "hidden": list(self.hidden),
-                "activation": self.activation, "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
+        cfg = {"class": type(self).__name__, "obs_dim": self.obs_dim, "hidden": list(self.hidden),
+               "activation": self.activation, "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
+        if self.obs_indices is not None:
+            cfg["obs_indices"] = list(self.obs_indices)
+        return cfg
 
 
 class MLPStateActionFn(_ScalarFn):
