@@ -56,7 +56,7 @@ from .. import conversions as conv
 from .. import pipeline as pl
 from ..conversions import (ConversionError, reward_estimate_msg, reward_model_msg,
                            transition_from_msg)
-from ..reward_model_io import (LearnerCheckpoint, RewardModelFileError,
+from ..reward_model_io import (LearnerCheckpoint, RewardModelFileError, empty_live_columns,
                                load_learner_checkpoint, save_learner_checkpoint,
                                save_reward_model)
 from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
@@ -98,6 +98,8 @@ class _Transitions:
     def columns(self) -> dict:
         """The checkpoint columns (reward_model_io.CHECKPOINT_COLUMNS)."""
         n = len(self)
+        if not n:
+            return empty_live_columns(conv.STATE_DIM)
         return {
             "state": np.asarray(self.cols["state"], dtype=np.float64).reshape(n, -1),
             "next_state": np.asarray(self.cols["next_state"], dtype=np.float64).reshape(n, -1),
@@ -228,7 +230,7 @@ class Learner(NodeBase):
         self._learn_seconds: List[float] = []
         self.drops = DropCounter(self, "transition")
         self.guard = conv.SequenceGuard("transition")
-        self._saved_len = -1           # live transitions in the last checkpoint
+        self._saved_len = 0            # live transitions in the last checkpoint
         self._saved_model = None
         self._checkpoints = 0
         self._resumed: Optional[dict] = None
@@ -248,6 +250,7 @@ class Learner(NodeBase):
             self.log.info(f"published resumed reward model {self.model.reward_model_id} on "
                           f"{self.model_pub.topic_name}")
 
+        self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
         self._worker.start()
         self._jobs.put({"kind": "start", "live": self._live.arrays() if len(self._live) else {}})
@@ -333,7 +336,7 @@ class Learner(NodeBase):
         bag_arrays: dict = {}
         while True:
             job = self._jobs.get()
-            if job is None:
+            if job is None or self._stop.is_set():
                 return
             try:
                 if problem is None:
@@ -355,6 +358,8 @@ class Learner(NodeBase):
                                       f"episodes of {self.horizon} steps on 'transition'")
                 else:
                     self._learn(problem, _concat(bag_arrays, job["live"]), job["reason"])
+            except _Stopped:
+                return
             except (ValueError, OSError) as exc:
                 msg = f"learning failed: {exc}"
                 if job["kind"] == "start" and not self.live:
@@ -469,6 +474,8 @@ class Learner(NodeBase):
         t_last = [0.0]
 
         def progress(it, theta, hist):
+            if self._stop.is_set():
+                raise _Stopped()
             now = time.perf_counter()
             if now - t_last[0] >= 0.5 or it == 1:
                 t_last[0] = now
@@ -498,13 +505,13 @@ class Learner(NodeBase):
 
     def _save_checkpoint(self, why: str) -> None:
         t0 = time.perf_counter()
-        ck = LearnerCheckpoint(
-            self._config(),
-            {"complete_live": self._complete_live,
-             "complete_at_last_learn": self._complete_at_last_learn,
-             "learns": self._learns, "transitions_heard": self._transitions_heard},
-            self._live.columns(), self.model)
         try:
+            ck = LearnerCheckpoint(
+                self._config(),
+                {"complete_live": self._complete_live,
+                 "complete_at_last_learn": self._complete_at_last_learn,
+                 "learns": self._learns, "transitions_heard": self._transitions_heard},
+                self._live.columns(), self.model)
             save_learner_checkpoint(ck, self.checkpoint)
         except (OSError, ValueError) as exc:
             self.log.error(f"cannot save the checkpoint {self.checkpoint}: {exc}",
@@ -513,10 +520,13 @@ class Learner(NodeBase):
         self._saved_len = len(self._live)
         self._saved_model = self.model
         self._checkpoints += 1
-        self.log.info(f"checkpoint saved ({why}): {len(self._live)} live transitions, model "
-                      f"{self.model.reward_model_id if self.model else '(none)'} -> "
-                      f"{self.checkpoint} in {time.perf_counter() - t0:.3f} s",
-                      throttle_duration_sec=0.0 if why == "after learning" else 30.0)
+        text = (f"checkpoint saved ({why}): {len(self._live)} live transitions, model "
+                f"{self.model.reward_model_id if self.model else '(none)'} -> "
+                f"{self.checkpoint} in {time.perf_counter() - t0:.3f} s")
+        if why == "after learning":
+            self.log.info(text)
+        else:
+            self.log.info(text, throttle_duration_sec=30.0)
 
     def _periodic_checkpoint(self) -> None:
         if len(self._live) != self._saved_len or self.model is not self._saved_model:
@@ -582,8 +592,18 @@ class Learner(NodeBase):
         }
 
     def on_shutdown(self, reason: str) -> None:
+        # stop the worker (a learn is cut at its next iteration) and wait for it: a thread
+        # still inside MuJoCo / numpy while the interpreter exits can crash it (SIGSEGV seen)
+        self._stop.set()
         self._jobs.put(None)
+        self._worker.join(10.0)
+        if self._worker.is_alive():
+            self.log.warning("the learning thread did not stop within 10 s")
         super().on_shutdown(reason)
+
+
+class _Stopped(Exception):
+    """The node is shutting down: the worker abandons its job."""
 
 
 class _BagRefused(ValueError):
