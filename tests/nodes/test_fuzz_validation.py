@@ -1,0 +1,673 @@
+"""Property-based fuzzing (hypothesis) of every message a node subscribes to, in-process.
+
+* ``conversions`` validators: a drawn malformed message (wrong array length, NaN / inf, a huge
+  array, a huge value or string, a bad stamp, ...) raises ConversionError with the expected
+  reason -- never another exception -- and a drawn well-formed one passes;
+* ``SequenceGuard``: a well-formed stream with drawn duplicates, out-of-order stamps and
+  unknown (forgotten older) episode ids injected keeps exactly the well-formed messages;
+* the node callbacks themselves (simulator ``action``; demonstrator and executor
+  ``observation``; executor ``episode_event`` and ``reward_model``; recorder every recorded
+  topic; learner ``transition``), on node objects built in this process: every malformed
+  message is counted once under its reason and dropped (nothing published / recorded /
+  learned), the node keeps working.
+
+The strategies here are also used by test_fuzz_nodes.py (real processes).
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Tuple
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mce_irl_ros import conversions as conv
+
+from ._ros_helpers import ros_domain  # noqa: F401
+
+msgs = pytest.importorskip("mce_irl_interfaces.msg")
+
+FAST = settings(max_examples=150, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+NODE = settings(max_examples=40, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                       HealthCheck.function_scoped_fixture])
+
+# --------------------------------------------------------------------------- strategies
+
+small = st.floats(-0.9, 0.9, allow_nan=False)
+nonfinite = st.sampled_from([math.nan, math.inf, -math.inf])
+huge_len = st.integers(conv.MAX_ARRAY_LEN + 1, 3 * conv.MAX_ARRAY_LEN)
+long_text = st.integers(conv.MAX_STRING_LEN + 1, 4 * conv.MAX_STRING_LEN).map(lambda n: "f" * n)
+
+
+def _vec(n):
+    return st.lists(small, min_size=n, max_size=n)
+
+
+@st.composite
+def bad_vector(draw, length: int, field: str, *, allowed=None, max_len=conv.MAX_ARRAY_LEN,
+               max_abs=True):
+    """(values, reason) for a float[] field that must have ``length`` (or one of ``allowed``)
+    finite small values."""
+    allowed = allowed or (length,)
+    kinds = ["wrong_length", "non_finite", "huge"] + (["big_value"] if max_abs else [])
+    kind = draw(st.sampled_from(kinds))
+    if kind == "wrong_length":
+        n = draw(st.integers(0, min(max_len, 40)).filter(lambda k: k not in allowed))
+        return draw(_vec(n)), "wrong_length"
+    if kind == "huge":
+        n = draw(st.integers(max_len + 1, max_len + 3 * conv.MAX_ARRAY_LEN))
+        return [0.0] * n, "too_large"
+    v = draw(_vec(length))
+    i = draw(st.integers(0, length - 1))
+    if kind == "non_finite":
+        v[i] = draw(nonfinite)
+        return v, "non_finite"
+    v[i] = draw(st.floats(1.01 * conv.MAX_ABS_VALUE, 1e300)) * draw(st.sampled_from([1, -1]))
+    return v, "too_large"
+
+
+@st.composite
+def bad_header(draw):
+    """(mutator, reason) breaking a message header."""
+    if draw(st.booleans()):
+        text = draw(long_text)
+        return (lambda m: setattr(m.header, "frame_id", text)), "too_large"
+    ns = draw(st.integers(1_000_000_000, 2 ** 32 - 1))
+    return (lambda m: setattr(m.header.stamp, "nanosec", ns)), "out_of_range"
+
+
+def valid_observation(episode=0, step=0, stamp_ns=1):
+    return conv.observation_msg([0.1, -0.2, 0.0, 0.3], episode, step, stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_observation(draw, episode=0, step=0, stamp_ns=1):
+    m = valid_observation(episode, step, stamp_ns)
+    if draw(st.integers(0, 4)) == 0:
+        f, reason = draw(bad_header())
+        f(m)
+        return m, reason
+    v, reason = draw(bad_vector(conv.OBSERVATION_DIM, "observation"))
+    m.observation = v
+    return m, reason
+
+
+def valid_action(episode=0, step=0, stamp_ns=1, a=1):
+    return conv.action_msg(a, episode, step, stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_action_values(draw) -> Tuple[list, str]:
+    kind = draw(st.sampled_from(["wrong_length", "non_finite", "huge", "out_of_range",
+                                 "not_integer", "continuous_range"]))
+    if kind == "wrong_length":
+        n = draw(st.integers(0, 16).filter(lambda k: k not in (1, 2)))
+        return [0.0] * n, "wrong_length"
+    if kind == "huge":
+        return [0.0] * draw(st.integers(17, 3 * conv.MAX_ARRAY_LEN)), "too_large"
+    if kind == "non_finite":
+        n = draw(st.sampled_from([1, 2]))
+        v = [0.0] * n
+        v[draw(st.integers(0, n - 1))] = draw(nonfinite)
+        return v, "non_finite"
+    if kind == "out_of_range":
+        a = draw(st.integers(9, 10 ** 6) | st.integers(-10 ** 6, -1))
+        return [float(a)], "out_of_range"
+    if kind == "not_integer":
+        a = draw(st.floats(-8.5, 8.5).filter(lambda x: not float(x).is_integer()))
+        return [a], "not_integer"
+    v = [draw(small), draw(small)]
+    v[draw(st.integers(0, 1))] = draw(st.floats(1.0001, 1e300)) * draw(st.sampled_from([1, -1]))
+    return v, "out_of_range"
+
+
+@st.composite
+def bad_action(draw, episode=0, step=0, stamp_ns=1):
+    m = valid_action(episode, step, stamp_ns)
+    if draw(st.integers(0, 4)) == 0:
+        f, reason = draw(bad_header())
+        f(m)
+        return m, reason
+    v, reason = draw(bad_action_values())
+    m.action = v
+    return m, reason
+
+
+def valid_transition(episode=0, step=0, stamp_ns=1):
+    return conv.transition_msg(episode, step, [0.1, 0.0, 0.0, 0.0], 1,
+                               [0.2, 0.0, 0.1, 0.0], stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_transition(draw, episode=0, step=0, stamp_ns=1):
+    m = valid_transition(episode, step, stamp_ns)
+    which = draw(st.sampled_from(["state", "next_state", "action", "reward", "header"]))
+    if which == "header":
+        f, reason = draw(bad_header())
+        f(m)
+    elif which == "reward":
+        m.reward = draw(st.sampled_from([math.inf, -math.inf]))
+        reason = "non_finite"
+    elif which == "action":
+        m.action, reason = draw(bad_action_values())
+    else:
+        v, reason = draw(bad_vector(conv.STATE_DIM, which))
+        setattr(m, which, v)
+    return m, reason
+
+
+def valid_event(event=conv.EVENT_START, episode=0, steps=0, stamp_ns=1):
+    return conv.episode_event_msg(event, episode, steps, stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_event(draw, episode=0, stamp_ns=1):
+    m = valid_event(conv.EVENT_END, episode, 5, stamp_ns)
+    kind = draw(st.sampled_from(["event", "return", "header"]))
+    if kind == "event":
+        m.event = draw(st.integers(3, 255))
+        return m, "out_of_range"
+    if kind == "return":
+        m.episode_return = draw(st.sampled_from([math.inf, -math.inf]))
+        return m, "non_finite"
+    f, reason = draw(bad_header())
+    f(m)
+    return m, reason
+
+
+def valid_estimate(episode=0, step=0, stamp_ns=1):
+    return conv.reward_estimate_msg(episode, step, -0.5, "ground_truth", stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_estimate(draw, episode=0, step=0, stamp_ns=1):
+    m = valid_estimate(episode, step, stamp_ns)
+    kind = draw(st.sampled_from(["reward", "id", "header"]))
+    if kind == "reward":
+        m.reward = draw(st.sampled_from([math.inf, -math.inf]))
+        return m, "non_finite"
+    if kind == "id":
+        m.reward_model_id = draw(long_text)
+        return m, "too_large"
+    f, reason = draw(bad_header())
+    f(m)
+    return m, reason
+
+
+def valid_joint_state(stamp_ns=1):
+    return conv.joint_state_msg(["x", "y"], [0.1, 0.2], [0.0, 0.0], [], stamp_ns=stamp_ns)
+
+
+@st.composite
+def bad_joint_state(draw, stamp_ns=1):
+    m = valid_joint_state(stamp_ns)
+    kind = draw(st.sampled_from(["length", "non_finite", "names", "name", "header"]))
+    if kind == "length":
+        m.position = [0.0] * draw(st.integers(1, 40).filter(lambda k: k != 2))
+        return m, "wrong_length"
+    if kind == "non_finite":
+        m.velocity = [0.0, draw(nonfinite)]
+        return m, "non_finite"
+    if kind == "names":
+        n = draw(huge_len)
+        m.name = ["j"] * n
+        return m, "too_large"
+    if kind == "name":
+        m.name = ["x", draw(long_text)]
+        return m, "too_large"
+    f, reason = draw(bad_header())
+    f(m)
+    return m, reason
+
+
+def valid_reward_model(side=2, model_id="m1"):
+    S = side * side
+    return conv.reward_model_msg(np.linspace(-1.0, 1.0, S), reward_model_id=model_id,
+                                 num_actions=9, grid_low=[-1, -1], grid_high=[1, 1],
+                                 grid_bins=[side, side], horizon=5, task="point_mass_risky",
+                                 algorithm="test")
+
+
+@st.composite
+def bad_reward_model(draw, max_elements=1 << 20):
+    m = valid_reward_model()
+    kind = draw(st.sampled_from(["non_finite", "length", "shape", "grid", "json", "id",
+                                 "huge", "header"]))
+    if kind == "non_finite":
+        r = [0.0] * 4
+        r[draw(st.integers(0, 3))] = draw(nonfinite)
+        m.reward = r
+        return m, "non_finite"
+    if kind == "length":
+        m.reward = [0.0] * draw(st.integers(0, 40).filter(lambda k: k != 4))
+        return m, "wrong_length"
+    if kind == "shape":
+        m.shape = [4] * draw(st.integers(4, 64))
+        return m, "wrong_length"
+    if kind == "grid":
+        m.grid_bins = [3, 3]
+        return m, "inconsistent"
+    if kind == "json":
+        m.metadata_json = draw(st.sampled_from(["{", "[1, 2]", "nan", "{'a': 1}"]))
+        return m, "wrong_type"
+    if kind == "id":
+        m.reward_model_id = draw(long_text)
+        return m, "too_large"
+    if kind == "huge":
+        n = max_elements + draw(st.integers(1, 1000))
+        m.reward = np.zeros(n)
+        m.shape = [n]
+        m.num_states = n
+        m.grid_bins = []
+        m.grid_low = []
+        m.grid_high = []
+        return m, "too_large"
+    f, reason = draw(bad_header())
+    f(m)
+    return m, reason
+
+
+# --------------------------------------------------------------------------- validators
+
+
+def _reason(fn, m, **kw):
+    try:
+        fn(m, **kw)
+    except conv.ConversionError as exc:
+        assert str(exc).startswith(exc.field), exc
+        return exc.reason
+    return None
+
+
+@FAST
+@given(st.data())
+def test_validators_reject_malformed_with_the_right_reason(data):
+    cases = [(conv.observation_from_msg, bad_observation()), (conv.action_from_msg, bad_action()),
+             (conv.transition_from_msg, bad_transition()),
+             (conv.episode_event_from_msg, bad_event()),
+             (conv.reward_estimate_from_msg, bad_estimate()),
+             (conv.joint_state_from_msg, bad_joint_state()),
+             (conv.reward_model_from_msg, bad_reward_model(max_elements=1 << 16))]
+    fn, strat = data.draw(st.sampled_from(cases))
+    m, reason = data.draw(strat)
+    kw = {"max_elements": 1 << 16} if fn is conv.reward_model_from_msg else {}
+    assert _reason(fn, m, **kw) == reason
+
+
+def test_validators_accept_the_valid_ones():
+    for fn, m in ((conv.observation_from_msg, valid_observation()),
+                  (conv.action_from_msg, valid_action()),
+                  (conv.transition_from_msg, valid_transition()),
+                  (conv.episode_event_from_msg, valid_event()),
+                  (conv.reward_estimate_from_msg, valid_estimate()),
+                  (conv.joint_state_from_msg, valid_joint_state()),
+                  (conv.reward_model_from_msg, valid_reward_model())):
+        assert _reason(fn, m) is None
+    nan = valid_estimate()
+    nan.reward = math.nan
+    assert _reason(conv.reward_estimate_from_msg, nan) == "non_finite"
+    assert conv.reward_estimate_from_msg(nan, allow_nan=True).reward != 0.0
+
+
+# --------------------------------------------------------------------------- SequenceGuard
+
+
+@st.composite
+def faulty_stream(draw):
+    """A well-formed stream (episodes k0, k0+1, ... of H steps, increasing stamps) with drawn
+    faults injected: [(episode, step, stamp, expected)], expected = None (kept) or a reason."""
+    H = draw(st.integers(1, 6))
+    n_ep = draw(st.integers(1, 12))
+    k0 = draw(st.integers(0, 50))
+    stream, clock = [], 1000
+    seen = []  # (episode, step, stamp) accepted so far
+    last_stamp = {}
+    for e in range(k0, k0 + n_ep):
+        for t in range(H):
+            for _ in range(draw(st.integers(0, 2))):      # faults before the next message
+                kind = draw(st.sampled_from(["duplicate", "old_stamp", "unknown"]))
+                if kind == "duplicate" and seen:
+                    ee, tt, ss = draw(st.sampled_from(seen[-3:]))
+                    if ee >= e - 7:  # remembered
+                        stream.append((ee, tt, max(ss, last_stamp[ee]), "duplicate"))
+                elif kind == "old_stamp" and t > 0:
+                    stream.append((e, H + 5, last_stamp[e] - draw(st.integers(1, 500)),
+                                   "out_of_order"))
+                elif kind == "unknown" and e - k0 > 8:
+                    stream.append((k0 - 1 - draw(st.integers(0, 3)) if k0 > 4 else e - 9,
+                                   draw(st.integers(1, H + 3)), clock, "unknown_episode"))
+            clock += draw(st.integers(0, 3))
+            stream.append((e, t, clock, None))
+            seen.append((e, t, clock))
+            last_stamp[e] = clock
+    return stream
+
+
+@FAST
+@given(faulty_stream())
+def test_sequence_guard_keeps_exactly_the_well_formed_stream(stream):
+    g = conv.SequenceGuard("transition")
+    for e, t, s, expected in stream:
+        try:
+            g.accept(e, t, s)
+            got = None
+        except conv.ConversionError as exc:
+            got = exc.reason
+        assert got == expected, (e, t, s, expected, got)
+    assert len(g) <= g.window
+
+
+def test_sequence_guard_restart_and_repeat_rules():
+    g = conv.SequenceGuard("observation", restart_on_step0=True)
+    assert g.check(5, 0, 10) == conv.NEW
+    assert g.check(5, 1, 11) == conv.NEXT
+    assert g.check(5, 1, 12) == conv.REPEAT          # a re-sent observation
+    assert g.check(5, 0, 13) == conv.RESTART         # a restarted simulator reusing id 5
+    assert g.check(5, 1, 14) == conv.NEXT
+    assert g.check(0, 0, 15) == conv.NEW             # ids counted from 0 again: a new run
+    assert g.check(0, 1, 16) == conv.NEXT
+    for e in range(1, 20):
+        assert g.check(e, 0, 16 + e) == conv.NEW
+    with pytest.raises(conv.ConversionError, match="unknown episode"):
+        g.check(3, 2, 40)                            # long forgotten, and not a step 0
+    d = conv.SequenceGuard("transition")
+    d.accept(1, 0, 5)
+    with pytest.raises(conv.ConversionError) as ei:
+        d.accept(1, 0, 5)
+    assert ei.value.reason == "duplicate"
+    with pytest.raises(conv.ConversionError) as ei:
+        d.accept(1, 1, 4)
+    assert ei.value.reason == "out_of_order" and "older than the last" in str(ei.value)
+    big = conv.SequenceGuard("t", max_steps=3)       # bounded memory
+    for t in range(10):
+        big.accept(0, t, t)
+    with pytest.raises(conv.ConversionError):
+        big.accept(0, 4, 20)
+
+
+# --------------------------------------------------------------------------- node callbacks
+
+
+@pytest.fixture
+def ros_ctx(ros_domain):  # noqa: F811
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _params(**kw):
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+def _node(cls, ctx, **params):
+    return cls(context=ctx, parameter_overrides=_params(**params))
+
+
+def test_simulator_action_callback(ros_ctx):
+    from mce_irl_ros.nodes.simulator import Simulator
+
+    sim = _node(Simulator, ros_ctx, episode_length=1000, action_timeout_s=0.0)
+    try:
+        sim._begin()
+        stamp = [10]
+
+        @NODE
+        @given(st.lists(bad_action(), min_size=1, max_size=8), st.data())
+        def prop(batch, data):
+            before, t0 = Counter(sim.drops.counts), sim.t
+            ep = sim.episode_id
+            want = Counter()
+            for m, reason in batch:
+                m.episode_id, m.step = ep, sim.t
+                if m.header.stamp.nanosec < 10 ** 9:
+                    conv.ns_to_time(stamp[0], m.header.stamp)
+                sim._on_action(m)
+                want[reason] += 1
+            sim._on_action(valid_action(ep, sim.t + data.draw(st.integers(1, 5)), stamp[0]))
+            sim._on_action(valid_action(ep + data.draw(st.integers(1, 10 ** 6)), sim.t,
+                                        stamp[0]))
+            want.update({"stale_step": 1, "stale_episode": 1})
+            assert sim.t == t0                      # nothing above stepped
+            stamp[0] += 10
+            sim._on_action(valid_action(ep, sim.t, stamp[0]))
+            assert sim.t == t0 + 1 and sim.steps == t0 + 1
+            sim._on_action(valid_action(ep, sim.t, stamp[0] - 5))   # older than the last
+            want["out_of_order"] += 1
+            assert sim.t == t0 + 1
+            got = Counter(sim.drops.counts)
+            got.subtract(before)
+            assert +got == want, (got, want)
+
+        prop()
+        assert sim.actions_used == sim.t
+    finally:
+        sim.destroy_node()
+
+
+def _observer_property(node, on_obs, published):
+    """Drive an observation consumer (demonstrator / executor): malformed observations are
+    dropped by reason (nothing published); valid ones, repeats too, are answered."""
+    ep = [1000]
+    stamp = [1]
+
+    @NODE
+    @given(st.lists(bad_observation(), min_size=1, max_size=8), st.data())
+    def prop(batch, data):
+        drops = node.drops if hasattr(node, "drops") else node.obs_drops
+        before, pub0 = Counter(drops.counts), published()
+        e = ep[0]
+        ep[0] += 1
+        on_obs(valid_observation(e, 0, stamp[0]))           # a new episode
+        want = Counter()
+        for m, reason in batch:
+            m.episode_id, m.step = e, 1
+            if m.header.stamp.nanosec < 10 ** 9:
+                conv.ns_to_time(stamp[0] + 1, m.header.stamp)
+            on_obs(m)
+            want[reason] += 1
+        on_obs(valid_observation(e, 1, stamp[0] + 1))
+        on_obs(valid_observation(e, 1, stamp[0] + 2))       # re-sent: answered again
+        on_obs(valid_observation(e, 2, stamp[0]))           # stamp older than the last
+        want["out_of_order"] += 1
+        on_obs(valid_observation(e - 20, 3, stamp[0] + 3))  # a forgotten older episode
+        want["unknown_episode"] += 1
+        stamp[0] += 10
+        got = Counter(drops.counts)
+        got.subtract(before)
+        assert +got == want, (got, want)
+        assert published() - pub0 == 3
+
+    prop()
+
+
+def test_demonstrator_observation_callback(ros_ctx):
+    from mce_irl_ros.nodes.demonstrator import Demonstrator
+
+    d = _node(Demonstrator, ros_ctx, policy="random", match_timeout_s=0.0)
+    try:
+        _observer_property(d, d._on_observation, lambda: d.actions_published)
+        assert d.observations_repeated >= 1
+    finally:
+        d.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def small_model_file(tmp_path_factory):
+    from mce_irl_ros import pipeline as pl
+    from mce_irl_ros.reward_model_io import save_reward_model
+
+    bins = (4, 4)
+    m = pl.RewardModel(np.linspace(-1, 1, 16), (-1.0, -1.0), (1.0, 1.0), bins, 9, 1.0, 10,
+                       "point_mass_risky", "test", "fuzz-model")
+    return save_reward_model(m, tmp_path_factory.mktemp("fz") / "m.safetensors")
+
+
+def test_executor_callbacks(ros_ctx, small_model_file):
+    from mce_irl_ros.nodes.executor import Executor
+
+    ex = _node(Executor, ros_ctx, reward_model_file=str(small_model_file), samples_per_pair=2,
+               num_episodes=0)
+    try:
+        _observer_property(ex, ex._on_observation, lambda: ex.actions_published)
+        assert ex.observations_repeated >= 1
+
+        # episode_event: malformed, duplicate and unknown-episode ENDs are dropped
+        @NODE
+        @given(st.lists(bad_event(), min_size=1, max_size=6))
+        def events(batch):
+            before = Counter(ex.other_drops.counts)
+            want = Counter(r for _, r in batch)
+            for m, _ in batch:
+                ex._on_event(m)
+            got = Counter(ex.other_drops.counts)
+            got.subtract(before)
+            assert +got == want, (got, want)
+
+        events()
+        acted = max(ex._acted)
+        n = len(ex.returns)
+        ex._on_event(valid_event(conv.EVENT_END, acted, 3, 10 ** 12))
+        ex._on_event(valid_event(conv.EVENT_END, acted, 3, 10 ** 12))       # duplicate
+        ex._on_event(valid_event(conv.EVENT_END, 10 ** 15, 3, 10 ** 12))    # never acted in
+        assert len(ex.returns) == n + 1
+        assert ex.other_drops.counts["duplicate"] == 1
+        assert ex.other_drops.counts["unknown_episode"] == 1
+
+        # reward_model on the topic: malformed ones are counted, the policy is kept
+        policy = ex.policy
+
+        @NODE
+        @given(bad_reward_model(max_elements=1 << 12))
+        def models(case):
+            m, reason = case
+            before = ex.other_drops.counts.get("reward_model", 0)
+            ex._on_reward_model(m)
+            assert ex.other_drops.counts["reward_model"] == before + 1
+            assert ex.policy is policy
+
+        ex.max_reward_elements = 1 << 12
+        models()
+    finally:
+        ex.destroy_node()
+
+
+def test_recorder_callbacks_record_only_the_valid(ros_ctx, tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from mce_irl_ros import bag
+    from mce_irl_ros.nodes.recorder import Recorder
+
+    out = tmp_path / "bag"
+    rec = _node(Recorder, ros_ctx, output=str(out), max_message_bytes=100_000)
+    cbs = {s.topic_name: s.callback for s in rec.subs}
+    strategies = {"/observation": (bad_observation, valid_observation),
+                  "/action": (bad_action, valid_action),
+                  "/transition": (bad_transition, valid_transition),
+                  "/evaluation/true_reward": (bad_estimate, valid_estimate)}
+    counter = {"ep": 10_000, "stamp": 10}
+    valid_sent = Counter()
+    try:
+        @NODE
+        @given(st.sampled_from(sorted(strategies)), st.data())
+        def prop(topic, data):
+            bad, good = strategies[topic]
+            drops = rec.drops[topic]
+            before = Counter(drops.counts)
+            counter["ep"] += 1
+            e, s = counter["ep"], counter["stamp"]
+            counter["stamp"] += 100
+            want = Counter()
+            cbs[topic](serialize_message(good(e, 0, s)))
+            valid_sent[topic] += 1
+            for m, reason in data.draw(st.lists(bad(episode=e, step=1, stamp_ns=s + 1),
+                                                max_size=6)):
+                raw = serialize_message(m)
+                if len(raw) > 100_000:
+                    reason = "too_large"  # refused before decoding
+                cbs[topic](raw)
+                want[reason] += 1
+            cbs[topic](serialize_message(good(e, 1, s + 1)))
+            cbs[topic](serialize_message(good(e, 1, s + 2)))       # duplicate
+            cbs[topic](serialize_message(good(e, 2, s)))           # stamp older
+            cbs[topic](serialize_message(good(e - 5000, 2, s + 3)))  # never seen, older
+            valid_sent[topic] += 1
+            want.update({"duplicate": 1, "out_of_order": 1, "unknown_episode": 1})
+            got = Counter(drops.counts)
+            got.subtract(before)
+            assert +got == +want, (topic, got, want)
+
+        prop()
+        # episode_event and joint_states too
+        ev = cbs["/episode_event"]
+        ev(serialize_message(valid_event(conv.EVENT_START, 7, 0, 5)))
+        ev(serialize_message(valid_event(conv.EVENT_START, 7, 0, 6)))       # duplicate
+        js = cbs["/joint_states"]
+        js(serialize_message(valid_joint_state(50)))
+        js(serialize_message(valid_joint_state(40)))                         # older stamp
+        m = valid_joint_state(60)
+        m.position = [0.0, 1.0, 2.0]                                         # wrong length
+        js(serialize_message(m))
+        assert rec.drops["/episode_event"].counts == {"duplicate": 1}
+        assert rec.drops["/joint_states"].total == 2
+        assert rec.recorded == {**{t: valid_sent[t] for t in strategies}, "/episode_event": 1,
+                                "/joint_states": 1}
+    finally:
+        rec.close()
+        rec.destroy_node()
+    # nothing malformed, duplicated or out of order made it into the bag
+    with bag.BagReader(out) as reader:
+        keys = Counter()
+        for m in reader.messages():
+            conv.validate_message(m.msgtype, m.msg)
+            if hasattr(m.msg, "step"):
+                keys[(m.topic, m.msg.episode_id, m.msg.step)] += 1
+    assert max(keys.values()) == 1
+    assert sum(keys.values()) == sum(valid_sent.values())
+
+
+def test_learner_transition_callback(ros_ctx):
+    from mce_irl_ros.nodes.learner import Learner
+
+    ln = _node(Learner, ros_ctx, live=True, samples_per_pair=2, horizon=3,
+               relearn_every_episodes=1000)
+    counter = {"ep": 0, "stamp": 10}
+    try:
+        @NODE
+        @given(st.lists(bad_transition(), max_size=8))
+        def prop(batch):
+            before, est0, live0 = Counter(ln.drops.counts), ln._estimates, len(ln._live)
+            counter["ep"] += 1
+            e, s = counter["ep"], counter["stamp"]
+            counter["stamp"] += 100
+            want = Counter()
+            for m, reason in batch:
+                m.episode_id = e
+                if m.header.stamp.nanosec < 10 ** 9:
+                    conv.ns_to_time(s, m.header.stamp)
+                ln.on_transition(m)
+                want[reason] += 1
+            ln.on_transition(valid_transition(e, 0, s))
+            ln.on_transition(valid_transition(e, 0, s + 1))    # duplicate
+            ln.on_transition(valid_transition(e, 1, s - 1))    # older stamp
+            want.update({"duplicate": 1, "out_of_order": 1})
+            got = Counter(ln.drops.counts)
+            got.subtract(before)
+            assert +got == want, (got, want)
+            assert ln._estimates == est0 + 1 and len(ln._live) == live0 + 1
+
+        prop()
+    finally:
+        ln.on_shutdown("test")
+        ln._worker.join(30)
+        ln.destroy_node()
