@@ -1,0 +1,139 @@
+"""Kill -9 and restart, during one lockstep run: the simulator, the demonstrator, the recorder.
+
+simulator (pause_when_unmatched, first_episode_id=-1) + demonstrator + recorder (append) as
+real processes; the test only listens to ``episode_event`` to see the run progress.
+
+* simulator killed mid-episode: the restarted one (same command line, first_episode_id=-1)
+  starts fresh episode ids; the bag has the killed run's episodes without a hole (the cut
+  episode from step 0 up to where it died) and the new run;
+* demonstrator killed: the simulator re-publishes the observation every action_timeout_s,
+  the restarted demonstrator answers it, nothing is lost;
+* recorder killed: DDS unmatches it after the 3 s lease, the simulator pauses; the recorder,
+  restarted with the same command line (append), repairs the killed file, continues in the
+  next file of the same bag, and the simulator resumes. Counted against the simulator's
+  published transitions, the bag misses exactly one contiguous run of transitions (those in
+  flight: the killed recorder's unflushed chunk plus what was sent to it before the lease
+  expired); its size is printed (and written to $MCE_IRL_ROS_FAULT_REPORT if set).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+from mce_irl_ros import bag
+from mce_irl_ros.nodes._common import QOS_DATA
+
+from ..nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+
+H = 20
+SIM = {"num_episodes": 0, "episode_length": H, "seed": 1, "wait_for_recorder": True,
+       "pause_when_unmatched": True, "action_timeout_s": 0.3, "first_episode_id": -1}
+DEMO = {"policy": "random", "seed": 2}
+
+
+def _kill(p) -> None:
+    os.killpg(p.popen.pid, signal.SIGKILL)
+    p.popen.wait(10)
+
+
+def report(name: str, values: dict) -> None:
+    print(f"FAULT REPORT {name}: {json.dumps(values, sort_keys=True)}")
+    path = os.environ.get("MCE_IRL_ROS_FAULT_REPORT")
+    if path:
+        with open(path, "a") as fh:
+            fh.write(json.dumps({"test": name, **values}, sort_keys=True) + "\n")
+
+
+def test_kill_demonstrator_and_recorder(procs, tmp_path):
+    from mce_irl_interfaces.msg import EpisodeEvent
+
+    out = tmp_path / "run"
+    rec_params = {"output": str(out), "append": True, "flush_interval_s": 0.2}
+    rec = procs.start("recorder", rec_params)
+    demo = procs.start("demonstrator", DEMO)
+    sim = procs.start("simulator", SIM)
+    with ros_client() as (node, ex):
+        ends = []
+        node.create_subscription(EpisodeEvent, "episode_event",
+                                 lambda m: ends.append(m.episode_id) if m.event == 1 else None,
+                                 QOS_DATA)
+
+        def progress(n, timeout=40):
+            target = len(ends) + n
+            assert spin_until(ex, lambda: len(ends) >= target, timeout, [sim]), procs.outputs()
+
+        progress(2)
+        # --- the simulator dies mid-episode; the restarted one (fresh ids) is recorded too
+        _kill(sim)
+        sim1 = sim
+        sim = procs.start("simulator", SIM, name="simulator2")
+        progress(2)
+        # --- the demonstrator dies mid-episode and is restarted
+        _kill(demo)
+        demo2 = procs.start("demonstrator", DEMO, name="demonstrator2")
+        progress(3)
+        # --- the recorder dies; the simulator pauses once DDS unmatches it (~3 s lease)
+        _kill(rec)
+        assert sim.wait_output(r"pausing before step", 30), procs.outputs()
+        rec2 = procs.start("recorder", rec_params, name="recorder2")
+        assert rec2.wait_output(r"appending: file run_1\.mcap", 30), procs.outputs()
+        assert sim.wait_output(r"resuming at step", 30), procs.outputs()
+        progress(3)
+        sim.send(signal.SIGINT)
+        assert wait_exit(sim, 20) == 0, procs.outputs()
+    rec2.send(signal.SIGINT)
+    assert wait_exit(rec2, 20) == 0, procs.outputs()
+    demo2.stop()
+
+    s = sim.summary()
+    assert s["action_timeouts"] >= 1 and s["observations_republished"] >= 1, s
+    assert s["pauses"] >= 1, s
+    # the only drops: answers to a re-published observation after the step was taken
+    assert set(s["dropped"]) <= {"stale_step"}, s
+
+    # --- the bag: complete (the killed file repaired), two files, readable by rosbags
+    bi = bag.info(out, verify=True)
+    assert bi.complete and not bi.problems, (bi.status, bi.problems)
+    assert [Path(f.path).name for f in bi.files] == ["run_0.mcap", "run_1.mcap"], bi.files
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out]) as reader:
+        keys = []
+        stamps = {}
+        for conn, _t, raw in reader.messages():
+            if conn.topic == "/transition":
+                m = reader.deserialize(raw, conn.msgtype)
+                keys.append((int(m.episode_id), int(m.step)))
+                stamps[keys[-1]] = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+    assert len(keys) == len(set(keys)), "a transition was recorded twice"
+
+    # --- the killed simulator's run: complete episodes, then the cut one from step 0 on
+    assert sim1.summary() is None
+    first = s["first_episode_id"]
+    run1 = sorted(k for k in keys if k[0] < first)
+    eps1 = sorted({e for e, _ in run1})
+    assert eps1 == list(range(eps1[0], eps1[-1] + 1)) and len(eps1) >= 2, eps1
+    assert run1 == [(e, t) for e in eps1[:-1] for t in range(H)] + \
+        [(eps1[-1], t) for t in range(len(run1) - H * (len(eps1) - 1))], "a hole in run 1"
+    report("simulator_kill", {"transitions_recorded": len(run1), "episodes": len(eps1),
+                              "cut_episode_steps": len(run1) - H * (len(eps1) - 1)})
+
+    # --- counted: what the simulator published vs what the bag has
+    published = s["transitions_published"]
+    expected = [(first + k // H, k % H) for k in range(published)]
+    have = {k for k in keys if k[0] >= first}
+    assert have <= set(expected), sorted(have - set(expected))[:5]
+    missing = [i for i, k in enumerate(expected) if k not in have]
+    contiguous = not missing or missing == list(range(missing[0], missing[-1] + 1))
+    gap_s = None
+    if missing and missing[0] > 0 and missing[-1] + 1 < len(expected):
+        gap_s = round(stamps[expected[missing[-1] + 1]] - stamps[expected[missing[0] - 1]], 3)
+    report("recorder_kill", {"published": published, "recorded": len(have),
+                             "lost_in_flight": len(missing), "gap_s": gap_s,
+                             "paused_s": s["paused_s"], "steps_per_s": s["steps_per_s"]})
+    # everything but one contiguous run (in flight when the recorder died) is in the bag
+    assert contiguous, missing[:3] + missing[-3:]
+    # ... with the killed recorder's flushed chunks before it and all after the resume after it
+    assert missing and 0 < missing[0] and missing[-1] < published - 2 * H, (missing[:1], published)
