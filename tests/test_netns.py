@@ -25,6 +25,7 @@ from __future__ import annotations
 import atexit
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -122,6 +123,19 @@ def _cleanup_all() -> None:  # a pair left by an interrupted test
         _delete_pair(tag)
 
 
+def _sweep_stale() -> None:
+    """Delete pairs this test left behind when its process was killed (the tag starts with
+    the creating pid: only pairs whose creator is gone are touched)."""
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    for tag in {m.group(1) for m in re.finditer(r"^mceirl_[ab]_([0-9a-f]{8})\b", out, re.M)}:
+        try:
+            os.kill(int(tag[:6], 16), 0)
+        except ProcessLookupError:
+            _delete_pair(tag)
+        except OSError:
+            pass
+
+
 def _new_tag() -> str:
     # 6 hex digits of the pid + 2 random: unique on this host, and says who made it
     return f"{os.getpid() % 0x1000000:06x}{secrets.token_hex(1)}"
@@ -158,6 +172,7 @@ def netns_pair():
     if shutil.which("ip") is None:
         pytest.fail("iproute2 is missing (no `ip`): apt-get install -y iproute2 "
                     "(and add it to the CI image)")
+    _sweep_stale()
     tag = _new_tag()
     _live_pairs.add(tag)
     r = subprocess.run([str(NETNS_SH), "create", tag], capture_output=True, text=True,
