@@ -127,6 +127,32 @@ class LinearIRLObjective:
         return self._solve(theta)
 
     # ------------------------------------------------------- Hessian-vector
+    def _policy_solver(self, theta, pi):
+        """Solver for (I - gamma P_pi) x = b and its transpose, factorised once per theta.
+
+        Every Hessian-vector product at the same theta (a Newton step makes several)
+        reuses one sparse LU factorisation instead of two fresh solves each.
+        """
+        cached = getattr(self, "_solver_cache", None)
+        if cached is not None and np.array_equal(cached[0], theta):
+            return cached[1]
+        mdp = self.mdp
+        S, gamma = mdp.n_states, mdp.discount
+        P_pi = policy_transition_matrix(mdp, pi)
+        if sp.issparse(P_pi):
+            lu = spla.splu((sp.identity(S, format="csc") - gamma * P_pi).tocsc())
+
+            def solve(b, transpose):
+                return lu.solve(np.ascontiguousarray(b), trans="T" if transpose else "N")
+        else:
+            import scipy.linalg as sla
+            fac = sla.lu_factor(np.eye(S) - gamma * P_pi)
+
+            def solve(b, transpose):
+                return sla.lu_solve(fac, b, trans=1 if transpose else 0)
+        self._solver_cache = (np.array(theta, copy=True), solve)
+        return solve
+
     def hessp(self, theta, v):
         """d mu_pi / d theta . v  (+ l2 v): forward-mode through soft VI and occupancy."""
         if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(v))):
@@ -157,21 +183,14 @@ class LinearIRLObjective:
                 dd = mdp.push_forward(dx)
                 g *= gamma
         else:
-            P_pi = policy_transition_matrix(mdp, pi)
+            solve = self._policy_solver(theta, pi)
             r_pi = np.einsum("sa,sa->s", pi, dr)
-            if sp.issparse(P_pi):
-                M = (sp.identity(S, format="csc") - gamma * P_pi.tocsc())
-                dV = spla.spsolve(M, r_pi)
-            else:
-                dV = np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)
+            dV = solve(r_pi, False)                          # (I - gamma P_pi) dV = r_pi
             dQ = dr + gamma * mdp.expect_next(dV)
             dpi = pi * (dQ - dV[:, None])
             D = occ.discounted
             rhs = gamma * mdp.push_forward(D[:, None] * dpi)
-            if sp.issparse(P_pi):
-                dD = spla.spsolve((sp.identity(S, format="csc") - gamma * P_pi.T.tocsc()), rhs)
-            else:
-                dD = np.linalg.solve(np.eye(S) - gamma * P_pi.T, rhs)
+            dD = solve(rhs, True)                            # (I - gamma P_pi)^T dD = rhs
             dx_disc = dD[:, None] * pi + D[:, None] * dpi
         self.passes += 1
         hv = (dx_disc.sum(axis=1) @ phi) if self.state_only else np.tensordot(dx_disc, phi, axes=([0, 1], [0, 1]))
