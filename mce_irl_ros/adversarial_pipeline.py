@@ -1,0 +1,547 @@
+"""From recorded continuous transitions to a neural reward by AIRL / GCL / GAN-GCL (no rclpy).
+
+The learner node's ``algorithm:=airl|gcl|gan_gcl`` path; the tabular path (MCE / ME IRL)
+is :mod:`mce_irl_ros.pipeline`.  Pieces:
+
+1. :func:`rollouts_from_transitions` groups transitions ``(state, action, next_state,
+   episode_id, step)`` -- from bags or a live topic -- into fixed-length
+   :class:`~mce_irl_ros.core.generators.Rollouts` of float observations and continuous
+   actions (episodes need every step ``0 .. H-1``; truncation is never a termination).
+2. :class:`AdversarialConfig` + :class:`AdversarialRun`: the reward net (AIRL: a
+   :class:`~mce_irl_ros.core.reward_nets.ShapedRewardNet` ``f = g + gamma h' - h``;
+   GCL / GAN-GCL: ``r_theta(s)``), an :class:`~mce_irl_ros.core.generators_sb3.SB3Generator`
+   (stable-baselines3 PPO or SAC) on the task's gymnasium environment, and the algorithm
+   of :mod:`mce_irl_ros.core.adversarial`.  ``train`` runs iterations with a progress
+   callback and periodic checkpoints; :meth:`AdversarialRun.save_checkpoint` /
+   :meth:`AdversarialRun.load_checkpoint` write / read one safetensors file (reward net,
+   discriminator optimiser, generator with its optimisers / replay buffer, RNG states,
+   iteration, history; no pickle) so a resumed run continues where it stopped.
+3. :func:`grid_reward` / :func:`reward_model_from_net`: the learned ``reward_test`` (AIRL's
+   ``g``) on the point-mass position grid as a :class:`~mce_irl_ros.pipeline.RewardModel`
+   (what the learner publishes and the executor plans with); :func:`plot_history` draws
+   the loss curves.
+
+The true reward is never used for learning; :func:`grid_correlation` (evaluation only)
+compares a learned grid reward with it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+__all__ = [
+    "ALGORITHMS", "AdversarialConfig", "AdversarialRun", "rollouts_from_transitions",
+    "point_mass_env_factory", "grid_reward", "reward_model_from_net", "grid_correlation",
+    "plot_history", "CHECKPOINT_FORMAT",
+]
+
+#: ``algorithm`` parameter -> RewardModel.algorithm.
+ALGORITHMS: Dict[str, str] = {"airl": "airl", "gcl": "gcl", "gan_gcl": "gan_gcl"}
+CHECKPOINT_FORMAT = "mce_irl_ros/adversarial_checkpoint"
+log = logging.getLogger(__name__)
+
+
+# ----------------------------------------------------------------------------- demonstrations
+def rollouts_from_transitions(states, actions, next_states, episode_ids, steps, horizon: int):
+    """Group transitions into ``(N, H)`` float :class:`Rollouts` (continuous actions).
+
+    Returns ``(rollouts, info)``; ``info`` counts episodes used / dropped (incomplete,
+    malformed: non-finite values or a discrete action) and steps beyond ``H`` (ignored).
+    A repeated step keeps its first occurrence.  Raises ValueError if no episode is usable.
+    """
+    import torch
+
+    from .core.generators import Rollouts
+
+    H = int(horizon)
+    if H < 1:
+        raise ValueError(f"horizon must be >= 1, got {H}")
+    ep = np.asarray(episode_ids).reshape(-1)
+    st = np.asarray(steps).reshape(-1)
+    N = ep.shape[0]
+    if N == 0:
+        raise ValueError("no transitions to learn from")
+    S = np.asarray(states, dtype=np.float64).reshape(N, -1)
+    NS = np.asarray(next_states, dtype=np.float64).reshape(N, -1)
+    if isinstance(actions, np.ndarray) and actions.dtype != object:
+        A = np.asarray(actions, dtype=np.float64).reshape(N, -1)
+    else:
+        lens = {len(np.atleast_1d(a)) for a in actions}
+        k = max(lens)
+        A = np.full((N, k), np.nan)
+        for i, a in enumerate(actions):
+            a = np.atleast_1d(np.asarray(a, dtype=np.float64))
+            if a.shape[0] == k:
+                A[i] = a
+    if A.shape[1] < 2:
+        raise ValueError("the neural algorithms learn from continuous actions (action=[vx, vy, ...]); "
+                         "these transitions carry discrete action indices")
+    good = np.all(np.isfinite(S), 1) & np.all(np.isfinite(NS), 1) & np.all(np.isfinite(A), 1)
+    order = np.lexsort((np.arange(N), st, ep))
+    bounds = np.flatnonzero(np.diff(ep[order])) + 1
+    keep, ids = [], []
+    dropped = {"incomplete": 0, "malformed": 0}
+    cut = 0
+    for idx in np.split(order, bounds):
+        s_e = st[idx]
+        first = np.concatenate([[True], np.diff(s_e) != 0])
+        idx, s_e = idx[first], s_e[first]
+        cut += int(s_e[-1] >= H)
+        m = s_e < H
+        idx, s_e = idx[m], s_e[m]
+        if s_e.size != H or s_e[0] != 0:
+            dropped["incomplete"] += 1
+            continue
+        if not np.all(good[idx]):
+            dropped["malformed"] += 1
+            continue
+        keep.append(idx)
+        ids.append(int(ep[idx[0]]))
+    if not keep:
+        raise ValueError(f"no complete episode of {H} steps among {N} transitions in "
+                         f"{len(np.unique(ep))} episodes (dropped: {dropped}); set the horizon to the "
+                         "recorded episode length")
+    I = np.stack(keep)                                   # (n, H)
+    t = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
+    roll = Rollouts(obs=t(S[I]), acts=t(A[I]), next_obs=t(NS[I]),
+                    dones=torch.zeros(I.shape, dtype=torch.bool))
+    info = {"n_episodes": len(keep), "n_transitions": N, "n_malformed": int((~good).sum()),
+            "dropped_episodes": dropped, "n_cut_to_horizon": cut, "episode_ids": ids}
+    return roll, info
+
+
+def demonstrations_fingerprint(demos) -> str:
+    h = hashlib.sha256()
+    for x in (demos.obs, demos.acts, demos.next_obs):
+        h.update(np.ascontiguousarray(x.detach().cpu().numpy()).tobytes())
+    return h.hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- environments
+def point_mass_env_factory(model_path: Optional[str] = None, episode_length: Optional[int] = None,
+                           **task_kwargs) -> Callable[[], object]:
+    """Factory of the continuous point-mass gymnasium env (the simulator's physics)."""
+    def make():
+        from .tasks.gym_env import PointMassRiskyEnv
+        from .tasks.point_mass import PointMassRiskyTask
+
+        kw = dict(task_kwargs)
+        if episode_length is not None:
+            kw["episode_length"] = int(episode_length)
+        return PointMassRiskyEnv(continuous=True, task=PointMassRiskyTask(model_path or None, **kw))
+    make.__name__ = "point_mass_continuous"
+    return make
+
+
+# ----------------------------------------------------------------------------- configuration
+@dataclass
+class AdversarialConfig:
+    """Hyper-parameters of one adversarial run (JSON round-trip: :meth:`to_json`)."""
+
+    iterations: int = 60
+    generator: str = "ppo"                    # "ppo" | "sac" (stable-baselines3)
+    gen_episodes: int = 16                    # generator episodes sampled per iteration
+    n_envs: int = 8
+    gen_lr: float = 1e-3
+    gen_epochs: int = 10                      # PPO epochs per improvement
+    gen_batch_size: int = 256
+    gen_hidden: Tuple[int, ...] = (64, 64)
+    normalize_obs: bool = False
+    normalize_reward: bool = True             # PPO: scale the relabelled rewards (VecNormalize-like)
+    discount: float = 0.99
+    gae_lambda: float = 0.95
+    disc_steps: int = 4                       # discriminator / reward steps per iteration
+    disc_batch_size: Optional[int] = 512      # per class (AIRL / GAN-GCL: None = all)
+    disc_lr: float = 1e-3
+    hidden: Tuple[int, ...] = (32, 32)        # reward net (g, h, r_theta) layers
+    reward_obs_indices: Optional[Tuple[int, ...]] = None   # g / r_theta input columns (None: all)
+    generator_reward: str = "f_minus_log_pi"  # AIRL: "f_minus_log_pi" | "f"
+    weight_decay: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        self.gen_hidden = tuple(int(h) for h in self.gen_hidden)
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.reward_obs_indices is not None:
+            self.reward_obs_indices = tuple(int(i) for i in self.reward_obs_indices)
+        if self.generator not in ("ppo", "sac"):
+            raise ValueError(f"generator must be 'ppo' or 'sac', got {self.generator!r}")
+        for name in ("iterations", "gen_episodes", "n_envs", "disc_steps", "gen_epochs", "gen_batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount}")
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        return json.loads(json.dumps(d))
+
+    @classmethod
+    def from_json(cls, d: dict) -> "AdversarialConfig":
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+# ----------------------------------------------------------------------------- the run
+class AdversarialRun:
+    """One AIRL / GCL / GAN-GCL run on fixed-length continuous demonstrations."""
+
+    def __init__(self, algorithm: str, demonstrations, env_fn: Callable[[], object],
+                 config: Optional[AdversarialConfig] = None, *, env_name: str = ""):
+        import torch
+
+        from .core.adversarial import AIRL, GANGCL, GCL
+        from .core.generators_sb3 import GaussianBCPolicy, SB3Generator
+        from .core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
+
+        algo = str(algorithm).lower()
+        if algo not in ALGORITHMS:
+            raise ValueError(f"unknown adversarial algorithm {algorithm!r}: supported are {sorted(ALGORITHMS)}")
+        self.algorithm = algo
+        self.cfg = cfg = config or AdversarialConfig()
+        self.demos = demonstrations
+        self.env_name = env_name
+        self.fingerprint = demonstrations_fingerprint(demonstrations)
+        torch.manual_seed(cfg.seed)
+        L = demonstrations.length
+        kw = dict(learning_rate=cfg.gen_lr, batch_size=cfg.gen_batch_size,
+                  policy_kwargs={"net_arch": list(cfg.gen_hidden)})
+        if cfg.generator == "ppo":
+            kw.update(n_epochs=cfg.gen_epochs, gae_lambda=cfg.gae_lambda)
+        self.generator = SB3Generator(env_fn, algo=cfg.generator, length=L, discount=cfg.discount,
+                                      n_envs=cfg.n_envs, algo_kwargs=kw, seed=cfg.seed,
+                                      episodes_per_improve=cfg.gen_episodes,
+                                      normalize_obs=cfg.normalize_obs,
+                                      normalize_reward=cfg.normalize_reward and cfg.generator == "ppo")
+        obs_dim = int(np.prod(demonstrations.obs.shape[2:]))
+        if obs_dim != int(np.prod(self.generator.obs_shape)):
+            raise ValueError(f"demonstrations have {obs_dim}-dimensional observations, the environment "
+                             f"{self.generator.obs_shape}")
+        if demonstrations.acts.shape[2:] != (self.generator.act_dim,):
+            raise ValueError(f"demonstrations have actions of shape {tuple(demonstrations.acts.shape[2:])}, "
+                             f"the environment ({self.generator.act_dim},)")
+        torch.manual_seed(cfg.seed)
+        g = MLPStateFn(obs_dim, cfg.hidden, obs_indices=cfg.reward_obs_indices)
+        common = dict(lr=cfg.disc_lr, n_gen_episodes=cfg.gen_episodes, weight_decay=cfg.weight_decay,
+                      seed=cfg.seed)
+        if algo == "airl":
+            self.net = ShapedRewardNet(g, MLPStateFn(obs_dim, cfg.hidden), cfg.discount)
+            self.trainer = AIRL(demonstrations, self.generator, self.net, disc_steps=cfg.disc_steps,
+                                batch_size=cfg.disc_batch_size, generator_reward=cfg.generator_reward,
+                                **common)
+        elif algo == "gcl":
+            self.net = BasicRewardNet(g)
+            self.bc = GaussianBCPolicy(obs_dim, self.generator.act_low, self.generator.act_high).fit(
+                demonstrations, seed=cfg.seed)
+            self.trainer = GCL(demonstrations, self.generator, self.net, demo_policy=self.bc,
+                               reward_steps=cfg.disc_steps,
+                               demo_batch_size=None if cfg.disc_batch_size is None
+                               else max(1, cfg.disc_batch_size // L), **common)
+        else:
+            self.net = BasicRewardNet(g)
+            self.trainer = GANGCL(demonstrations, self.generator, self.net, disc_steps=cfg.disc_steps,
+                                  batch_size=None if cfg.disc_batch_size is None
+                                  else max(1, cfg.disc_batch_size // L), **common)
+        self.started = time.time()
+        self.seconds = 0.0          # training wall time, accumulated over resumes
+
+    # -------------------------------------------------------------- properties
+    @property
+    def iteration(self) -> int:
+        return int(self.trainer.iteration)
+
+    @property
+    def history(self) -> Dict[str, List[float]]:
+        return self.trainer.history
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.generator.env_steps)
+
+    # -------------------------------------------------------------- training
+    def train(self, n_iterations: Optional[int] = None, *, progress: Optional[Callable[[int, dict], None]] = None,
+              checkpoint_path: Optional[str] = None, checkpoint_every: int = 0,
+              should_stop: Optional[Callable[[], bool]] = None) -> int:
+        """Run until ``config.iterations`` in total (or ``n_iterations`` more); ``progress(it,
+        last_stats)`` after each iteration; a checkpoint every ``checkpoint_every`` iterations
+        and at the end.  Returns the iteration reached."""
+        target = self.cfg.iterations if n_iterations is None else self.iteration + int(n_iterations)
+        left = target - self.iteration
+        if left <= 0:
+            return self.iteration
+        t0 = time.perf_counter()
+
+        def cb(it, algo, hist):
+            hist.setdefault("env_steps", []).append(float(self.generator.env_steps))
+            last = {k: v[-1] for k, v in hist.items() if v}
+            if progress is not None:
+                progress(it, last)
+            if checkpoint_path and checkpoint_every and it % checkpoint_every == 0 and it < target:
+                self.seconds += time.perf_counter() - cb.t
+                cb.t = time.perf_counter()
+                self.save_checkpoint(checkpoint_path)
+            return bool(should_stop and should_stop())
+        cb.t = t0
+        self.trainer.train(left, callback=cb)
+        self.seconds += time.perf_counter() - cb.t
+        if checkpoint_path:
+            self.save_checkpoint(checkpoint_path)
+        return self.iteration
+
+    # -------------------------------------------------------------- checkpoints
+    def save_checkpoint(self, path) -> None:
+        """Everything needed to continue (safetensors; written atomically)."""
+        import os
+        import secrets
+        from pathlib import Path
+
+        import torch
+        from safetensors.torch import save_file
+
+        from .core.generators_sb3 import optimizer_tensors
+
+        tensors = {f"net.{k}": v.detach().cpu().contiguous().clone() for k, v in self.net.state_dict().items()}
+        t_opt, m_opt = optimizer_tensors(self.trainer.optimizer, "disc_opt.")
+        tensors.update(t_opt)
+        g_t, g_m = self.generator.state_tensors("gen.")
+        tensors.update(g_t)
+        tensors["trainer_rng"] = self.trainer.torch_gen.get_state().clone()
+        if self.algorithm == "gan_gcl":
+            tensors["log_z"] = self.trainer.log_z.detach().clone().reshape(1)
+        if self.algorithm == "gcl":
+            tensors.update({f"bc.{k}": v.detach().clone() for k, v in self.bc.state_dict().items()})
+        state = {"algorithm": self.algorithm, "config": self.cfg.to_json(), "iteration": self.iteration,
+                 "history": self.history, "disc_opt": m_opt, "generator": g_m,
+                 "net_config": self.net.config(), "demos": self.fingerprint,
+                 "n_demonstrations": self.demos.n_episodes, "seconds": self.seconds, "env": self.env_name,
+                 "saved_at": time.time()}
+        if self.algorithm == "gan_gcl":
+            state["init_log_z_done"] = True
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        save_file(tensors, str(tmp), metadata={"format": CHECKPOINT_FORMAT, "state": json.dumps(state)})
+        os.replace(tmp, path)
+
+    @staticmethod
+    def read_checkpoint_state(path) -> dict:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            md = fh.metadata() or {}
+        if md.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: not an adversarial checkpoint (format {md.get('format')!r})")
+        return json.loads(md["state"])
+
+    def load_checkpoint(self, path, *, require_same_demonstrations: bool = True) -> dict:
+        """Restore a :meth:`save_checkpoint` file into this run (same algorithm and config)."""
+        import torch
+        from safetensors.torch import load_file
+
+        from .core.generators_sb3 import load_optimizer_tensors
+
+        state = self.read_checkpoint_state(path)
+        if state["algorithm"] != self.algorithm:
+            raise ValueError(f"{path}: checkpoint of {state['algorithm']!r}, this run is {self.algorithm!r}")
+        if json.dumps(state["net_config"], sort_keys=True) != json.dumps(self.net.config(), sort_keys=True):
+            raise ValueError(f"{path}: checkpointed reward net {state['net_config']} differs from {self.net.config()}")
+        if require_same_demonstrations and state["demos"] != self.fingerprint:
+            raise ValueError(f"{path}: the checkpoint was trained on other demonstrations "
+                             f"({state['n_demonstrations']} episodes, fingerprint {state['demos']}; now "
+                             f"{self.demos.n_episodes}, {self.fingerprint})")
+        tensors = load_file(str(path))
+        self.net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net.")})
+        load_optimizer_tensors(self.trainer.optimizer, tensors, state["disc_opt"], "disc_opt.")
+        self.generator.load_state_tensors(tensors, state["generator"], "gen.")
+        self.trainer.torch_gen.set_state(tensors["trainer_rng"].clone())
+        if self.algorithm == "gan_gcl":
+            with torch.no_grad():
+                self.trainer.log_z.fill_(float(tensors["log_z"][0]))
+            self.trainer._init_log_z = float(tensors["log_z"][0])   # do not re-initialise on resume
+        if self.algorithm == "gcl":
+            self.bc.load_state_dict({k[3:]: v for k, v in tensors.items() if k.startswith("bc.")})
+            self.trainer._demo_log_ptilde = self.bc.log_prob(self.demos).sum(dim=1)
+        self.trainer.iteration = int(state["iteration"])
+        self.trainer.history.clear()
+        self.trainer.history.update({k: [float(x) for x in v] for k, v in state["history"].items()})
+        self.seconds = float(state.get("seconds", 0.0))
+        return state
+
+    # -------------------------------------------------------------- outputs
+    def reward_test_fn(self):
+        """``reward_test(obs) -> (B,)`` (AIRL's ``g``; GCL / GAN-GCL's ``r_theta``), numpy in / out."""
+        import torch
+
+        net = self.net
+
+        def fn(obs):
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
+            with torch.no_grad():
+                return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
+        return fn
+
+
+# ----------------------------------------------------------------------------- grid outputs
+def grid_reward(net, discretiser, obs_dim: int = 4, fill: float = 0.0) -> np.ndarray:
+    """``reward_test`` at every cell centre ``[x, y, fill, ...]`` (a state-only reward; the
+    point mass's velocity set to ``fill`` = 0 unless given), ``(S,)``."""
+    import torch
+
+    c = discretiser.centres()
+    x = np.concatenate([c, np.full((c.shape[0], obs_dim - 2), float(fill))], axis=1)
+    with torch.no_grad():
+        return net.reward_test(torch.as_tensor(x, dtype=torch.float64)).detach().cpu().numpy().astype(np.float64)
+
+
+def reward_model_from_net(net, discretiser, *, algorithm: str, horizon: int, task: str,
+                          num_actions: int = 9, metadata: Optional[dict] = None):
+    """The learned reward on the grid as a :class:`~mce_irl_ros.pipeline.RewardModel` (state
+    reward, the task's objective: horizon ``H``, discount 1)."""
+    from .pipeline import RewardModel
+
+    r = grid_reward(net, discretiser)
+    return RewardModel(reward=r, grid_low=discretiser.low, grid_high=discretiser.high,
+                       grid_bins=discretiser.bins, num_actions=num_actions, discount=1.0,
+                       horizon=int(horizon), task=task, algorithm=ALGORITHMS[algorithm],
+                       metadata=json.loads(json.dumps(metadata or {}, default=_json_default)))
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def grid_correlation(reward: np.ndarray, true_reward: np.ndarray, mask: np.ndarray) -> float:
+    """Pearson correlation of a grid reward with the true one on the cells in ``mask``
+    (evaluation only)."""
+    m = np.asarray(mask, dtype=bool)
+    a, b = np.asarray(reward, dtype=np.float64)[m], np.asarray(true_reward, dtype=np.float64)[m]
+    if a.size < 2 or np.std(a) == 0 or np.std(b) == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+# ----------------------------------------------------------------------------- plots
+def plot_history(history: Dict[str, Sequence[float]], path, *, title: str = "") -> str:
+    """Loss curves (PNG): discriminator / reward loss, accuracies, generator objective and
+    entropy, per iteration.  Returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("discriminator / reward loss", ["disc_loss", "loss"]),
+              ("discriminator accuracy", ["disc_acc_expert", "disc_acc_gen"]),
+              ("generator objective", ["gen_objective"]),
+              ("generator entropy (-mean log pi)", ["gen_entropy"])]
+    if "log_z" in history or "log_z_estimate" in history:
+        panels.append(("log Z", ["log_z", "log_z_estimate"]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
+    x_key = "env_steps" if history.get("env_steps") else None
+    for ax, (name, keys) in zip(np.atleast_1d(axes), panels):
+        for k in keys:
+            y = history.get(k)
+            if y:
+                x = history[x_key][:len(y)] if x_key else np.arange(1, len(y) + 1)
+                ax.plot(x[:len(y)], y, label=k)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("environment steps" if x_key else "iteration", fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(str(path), dpi=80)
+    plt.close(fig)
+    return str(path)
+
+
+# ----------------------------------------------------------------------------- one learn (the node's job)
+@dataclass
+class AdversarialLearnResult:
+    """What :func:`learn_adversarial` produced (``model`` and ``seconds`` like ``pipeline.LearnResult``)."""
+
+    model: object                  # pipeline.RewardModel (the reward on the grid)
+    run: AdversarialRun
+    seconds: float                 # this call's wall time
+    resumed_from: int = 0          # iteration of the checkpoint resumed (0 = fresh)
+    net_path: str = ""
+    plot_path: str = ""
+    demos_info: dict = field(default_factory=dict)
+
+
+def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
+                      discretiser, task_name: str, checkpoint: str = "", resume: bool = False,
+                      checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
+                      plot_output: str = "", metadata: Optional[dict] = None,
+                      info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
+    """Demonstrations from transition ``arrays`` (``state``, ``raw_action`` or ``action``,
+    ``next_state``, ``episode_id``, ``step``) -> a trained run -> the grid reward model.
+
+    With ``resume`` and an existing ``checkpoint`` the run continues from it up to
+    ``config.iterations`` (a checkpoint of another algorithm, reward net or demonstration
+    set raises ValueError).  The net (safetensors, :func:`~mce_irl_ros.core.reward_nets.save_reward_net`)
+    and the loss curves (PNG) are written when paths are given; checkpoints go to ``checkpoint``
+    every ``checkpoint_every`` iterations and at the end.
+    """
+    import os
+
+    from .core.reward_nets import save_reward_net
+
+    t0 = time.perf_counter()
+    acts = arrays.get("raw_action", arrays.get("action"))
+    demos, dinfo = rollouts_from_transitions(arrays["state"], acts, arrays["next_state"],
+                                             arrays["episode_id"], arrays["step"], horizon)
+    info(f"{algorithm}: {dinfo['n_episodes']} demonstration episodes of {horizon} steps from "
+         f"{dinfo['n_transitions']} transitions (dropped {dinfo['dropped_episodes']})")
+    run = AdversarialRun(algorithm, demos, env_fn, config, env_name=task_name)
+    resumed = 0
+    if checkpoint and resume and os.path.exists(checkpoint):
+        st = run.load_checkpoint(checkpoint)
+        resumed = int(st["iteration"])
+        info(f"{algorithm}: resumed from checkpoint {checkpoint} at iteration {resumed} "
+             f"({run.env_steps} environment steps)")
+    if run.iteration < config.iterations:
+        info(f"{algorithm}: training iterations {run.iteration + 1}..{config.iterations} "
+             f"({config.gen_episodes} generator episodes x {horizon} steps each, {config.generator.upper()} "
+             f"generator)")
+
+        def on_iter(it, last):
+            if checkpoint_every and plot_output and it % checkpoint_every == 0:
+                try:
+                    plot_history(run.history, plot_output, title=f"{algorithm} (iteration {it})")
+                except Exception as exc:  # plotting must never stop learning
+                    info(f"cannot write the loss curves {plot_output}: {exc}")
+            if progress is not None:
+                progress(it, last)
+        run.train(progress=on_iter, checkpoint_path=checkpoint or None, checkpoint_every=checkpoint_every,
+                  should_stop=should_stop)
+    meta = {"algorithm": algorithm, "config": config.to_json(), "iterations": run.iteration,
+            "env_steps": run.env_steps, "train_seconds": round(run.seconds, 3),
+            "n_demonstrations": demos.n_episodes, "n_transitions": dinfo["n_transitions"],
+            "dropped_episodes": dinfo["dropped_episodes"], "resumed_from_iteration": resumed,
+            "reward": "reward_test on the grid (AIRL: g) at the cell centres, velocity 0",
+            "net_file": net_output or "",
+            "history": {k: [float(x) for x in v] for k, v in run.history.items()
+                        if k in ("disc_loss", "loss", "disc_acc_expert", "disc_acc_gen",
+                                 "gen_objective", "gen_entropy", "env_steps")}}
+    meta.update(metadata or {})
+    model = reward_model_from_net(run.net, discretiser, algorithm=algorithm, horizon=horizon,
+                                  task=task_name, metadata=meta)
+    if net_output:
+        save_reward_net(net_output, run.net, metadata={"reward_model_id": model.reward_model_id,
+                                                       "algorithm": algorithm})
+    if plot_output and run.history:
+        plot_history(run.history, plot_output, title=f"{algorithm}: {run.iteration} iterations, "
+                     f"{run.env_steps} environment steps")
+    return AdversarialLearnResult(model, run, time.perf_counter() - t0, resumed, net_output, plot_output, dinfo)
