@@ -55,6 +55,8 @@ SNIFFER = r"""
 import json, signal, socket, struct, sys
 iface, out = sys.argv[1], sys.argv[2]
 s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+# a buffer that holds the whole run even if this process is not scheduled (loaded machine)
+s.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 64 << 20)
 s.bind((iface, 0))
 s.settimeout(0.1)
 stop = []
@@ -75,38 +77,45 @@ def user_data(rtps):
             break
         pos += 4 + length
     return n
-print("sniffing", iface, flush=True)
-while not stop:
-    try:
-        pkt, addr = s.recvfrom(65535)
-    except socket.timeout:
-        continue
-    except InterruptedError:
-        continue
+def handle(pkt, addr):
     if len(pkt) < 42 or pkt[12:14] != b"\x08\x00":
         add("non_ipv4")
-        continue
+        return
     ihl = (pkt[14] & 0x0F) * 4
-    src, dst = socket.inet_ntoa(pkt[26:30]), socket.inet_ntoa(pkt[30:34])
+    dst = socket.inet_ntoa(pkt[30:34])
     dirn = "out" if addr[2] == socket.PACKET_OUTGOING else "in"
     if pkt[23] != 17:
         add(f"{dirn} non_udp")
-        continue
+        return
     if struct.unpack_from("!H", pkt, 20)[0] & 0x1FFF:  # a later IP fragment: no UDP header
         add(f"{dirn} ip_fragment")
-        continue
+        return
     u = 14 + ihl
     dport = struct.unpack_from("!H", pkt, u + 2)[0]
     payload = pkt[u + 8:]
     if payload[:4] != b"RTPS":
-        add(f"{dirn} udp_other {dport}")
-        continue
+        add(f"{dirn} udp_other")
+        return
     cast = "multicast" if 224 <= int(dst.split(".")[0]) <= 239 else "unicast"
     add(f"{dirn} rtps {cast}")
     add(f"{dirn} rtps_bytes", len(pkt))
     add(f"{dirn} user_data", user_data(payload))
     if dport == 11811:
         add(f"{dirn} rtps to_discovery_server")
+print("sniffing", iface, flush=True)
+while not stop:
+    try:
+        handle(*s.recvfrom(65535))
+    except (socket.timeout, InterruptedError):
+        continue
+s.setblocking(False)
+while True:  # what is still queued
+    try:
+        handle(*s.recvfrom(65535))
+    except (BlockingIOError, InterruptedError):
+        break
+# struct tpacket_stats {tp_packets, tp_drops}: SOL_PACKET 263, PACKET_STATISTICS 6
+counts["kernel_drops"] = struct.unpack("II", s.getsockopt(263, 6, 8))[1]
 with open(out, "w") as fh:
     json.dump(counts, fh, sort_keys=True)
 """
@@ -278,14 +287,21 @@ def _check_only_lo_and_veth(pair: NetnsPair) -> None:
 
 
 def _check_recording(sim: dict, rec: dict, demo: dict, n: int) -> None:
+    # On a loaded machine the simulator may re-send an observation after action_timeout_s
+    # (counted in observations_republished); the demonstrator answers it again
+    # (observations_repeated) and the recorder drops both second copies as duplicates. Those
+    # re-sends are the only extra traffic allowed; nothing may be lost.
+    resent = sim.get("observations_republished", 0)
     assert sim["transitions_published"] == n and sim["episodes_ended"] == EPISODES, sim
-    assert sim["actions_dropped"] == 0 and sim["ack_timeouts"] == 0, sim
-    assert demo["actions_published"] == n, demo
+    assert sim["actions_dropped"] <= resent and sim["ack_timeouts"] == 0, sim
+    assert demo["actions_published"] == n + demo.get("observations_repeated", 0), demo
     assert rec["recorded"]["/transition"] == sim["transitions_published"], rec
     assert rec["recorded"]["/observation"] == sim["observations_published"], rec
     assert rec["recorded"]["/action"] == n, rec
     assert rec["recorded"]["/episode_event"] == 2 * EPISODES, rec
-    assert rec["dropped_total"] == 0, rec
+    dropped = rec["dropped"]
+    duplicates = sum(d.get("duplicate", 0) for d in dropped.values())
+    assert rec["dropped_total"] == duplicates <= 2 * resent, rec
 
 
 def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_path):
@@ -342,6 +358,7 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     # on the wire (seen on B's veth): SPDP multicast both ways, and at least one user DATA
     # submessage from A per sample the recorder and the learner received
     assert seen.get("in rtps multicast", 0) > 0 and seen.get("out rtps multicast", 0) > 0, seen
+    assert seen["kernel_drops"] == 0, seen
     assert seen.get("in user_data", 0) >= s_rec["recorded_total"] + n, (seen, s_rec)
     _check_only_lo_and_veth(pair)
 
@@ -404,6 +421,7 @@ def test_discovery_server_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     # multicast crossed the link (discovery-server clients do not multicast)
     assert seen.get("in rtps to_discovery_server", 0) > 0, seen
     assert seen.get("in rtps multicast", 0) == 0 and seen.get("out rtps multicast", 0) == 0, seen
+    assert seen["kernel_drops"] == 0, seen
     assert seen.get("in user_data", 0) >= s_rec["recorded_total"], (seen, s_rec)
     print(f"netns discovery server: on the wire {seen}")
     assert after["tx_bytes"] - before["tx_bytes"] >= sum(_payload_bytes(bag_dir).values())
