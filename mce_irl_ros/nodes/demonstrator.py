@@ -34,9 +34,14 @@ class Demonstrator(NodeBase):
                          parameter_overrides=parameter_overrides)
         p = self.param
         self.policy_kind = p("policy", "expert", "'expert': the soft-optimal policy of the true "
-                             "reward; 'random': uniform random actions (baseline).",
-                             choices=("expert", "random"))
-        self.greedy = p("greedy", False, "Expert: take argmax_a pi_t(a|s) instead of sampling.")
+                             "reward; 'random': uniform random actions (baseline); 'sb3': a "
+                             "stable-baselines3 policy file (sb3_policy) acting with continuous "
+                             "[vx, vy] commands.", choices=("expert", "random", "sb3"))
+        self.greedy = p("greedy", False, "Expert: take argmax_a pi_t(a|s) instead of sampling "
+                        "(sb3: the policy's deterministic action).")
+        self.sb3_policy = p("sb3_policy", "", "policy 'sb3': the policy file (safetensors, "
+                            "written by core.generators_sb3.save_policy; e.g. an RL expert "
+                            "trained on the true reward).")
         self.seed = p("seed", 0, "Seed of the action sampler (-1 = OS entropy).", minimum=-1)
         model_path = p("model_path", "", "MJCF model of the task ('' = packaged); must be the "
                        "simulator's.")
@@ -68,8 +73,11 @@ class Demonstrator(NodeBase):
         self.n_actions = self.task.n_actions
         self.rng = np.random.default_rng(None if self.seed < 0 else self.seed)
         self.disc = None
+        self.sb3 = None
         if self.policy_kind == "expert":
             self._build_expert()
+        elif self.policy_kind == "sb3":
+            self._load_sb3()
 
         from mce_irl_interfaces.msg import Action, Observation
 
@@ -118,8 +126,30 @@ class Demonstrator(NodeBase):
             f"T estimated in {t1 - t0:.2f} s, soft VI in {t2 - t1:.3f} s; "
             f"soft value of the start distribution {start_value:.3f}")
 
-    def act(self, observation: np.ndarray, step: int) -> int:
-        """The action index for an observation at ``step``."""
+    def _load_sb3(self) -> None:
+        if not self.sb3_policy:
+            raise ConfigError("policy 'sb3' needs the parameter 'sb3_policy' (a policy file)")
+        from ..core.generators_sb3 import load_policy
+
+        try:
+            self.sb3 = load_policy(self.sb3_policy, seed=None if self.seed < 0 else self.seed)
+        except FileNotFoundError:
+            raise ConfigError(f"parameter 'sb3_policy': {self.sb3_policy!r} does not exist") from None
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"parameter 'sb3_policy': {exc}") from None
+        if self.sb3.obs_shape != (conv.STATE_DIM,) or self.sb3.act_dim != conv.CONTINUOUS_ACTION_DIM:
+            raise ConfigError(f"parameter 'sb3_policy': {self.sb3_policy!r} acts on observations of "
+                              f"shape {self.sb3.obs_shape} with {self.sb3.act_dim} actions; the task "
+                              f"has ({conv.STATE_DIM},) and {conv.CONTINUOUS_ACTION_DIM}")
+        self.get_logger().info(f"sb3 policy {self.sb3_policy} ({self.sb3.algo}, "
+                               f"{'deterministic' if self.greedy else 'sampled'})")
+
+    def act(self, observation: np.ndarray, step: int):
+        """The action for an observation at ``step``: a discrete index, or (``policy: sb3``)
+        a continuous command in ``[-1, 1]^2``."""
+        if self.sb3 is not None:
+            a = self.sb3.act(np.asarray(observation, dtype=np.float64), deterministic=self.greedy)[0]
+            return np.clip(a, -1.0, 1.0)
         if self.disc is None:
             return int(self.rng.integers(self.n_actions))
         s = int(self.disc.index(observation[:2]))
@@ -160,7 +190,8 @@ class Demonstrator(NodeBase):
                         n_actions=self.n_actions)
         self.pub_action.publish(self._m_action)
         self.actions_published += 1
-        self.action_counts[a] += 1
+        if self.sb3 is None:
+            self.action_counts[a] += 1
 
     def summary(self) -> dict:
         from ..tasks.point_mass import ACTION_NAMES
