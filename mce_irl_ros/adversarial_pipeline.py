@@ -499,6 +499,9 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     from .core.reward_nets import save_reward_net
 
     t0 = time.perf_counter()
+    for p in (net_output, plot_output, checkpoint):
+        if p:
+            os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
     acts = arrays.get("raw_action", arrays.get("action"))
     demos, dinfo = rollouts_from_transitions(arrays["state"], acts, arrays["next_state"],
                                              arrays["episode_id"], arrays["step"], horizon)

@@ -25,6 +25,18 @@ there (safetensors, no pickle; atomically) after each learn and every
 started with that checkpoint present reloads it (and publishes the model at once); without
 one it starts fresh, so the same command line serves the first start and every restart.
 
+Neural rewards (``algorithm`` ``airl``, ``gcl`` or ``gan_gcl``; docs/adversarial.md): the
+recorded continuous transitions become fixed-length demonstrations and the reward is learned
+by AIRL / GCL / GAN-GCL against a stable-baselines3 generator acting in the task's gymnasium
+environment (the simulator's MJCF physics; :mod:`mce_irl_ros.adversarial_pipeline`). Progress
+lines every ``log_every`` iterations, the loss curves as a PNG (``plot``, rewritten at every
+checkpoint), the net as safetensors (``net_output``). ``checkpoint`` then holds the training
+state (reward net, discriminator and generator optimisers, iteration, history; safetensors) every
+``checkpoint_every`` iterations; ``resume: true`` continues from it up to ``iterations``. The
+published RewardModel is the learned ``reward_test`` (AIRL's ``g``) at the grid's cell centres;
+each RewardEstimate is the net's ``reward_test`` at the transition's full state. These
+algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
+
 Bags are checked before learning: a bag recorded for another task (metadata
 ``custom_data`` ``mce_irl_ros.task``), a ``bag_topic`` of another or unknown type, a
 Transition topic recorded with another message definition (type hash) or whose states have
@@ -52,6 +64,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .. import adversarial_pipeline as ap
 from .. import conversions as conv
 from .. import pipeline as pl
 from ..conversions import (ConversionError, reward_estimate_msg, reward_model_msg,
@@ -85,13 +98,14 @@ class _Transitions:
     def __init__(self):
         self.keys: Dict[Tuple[str, str, int], int] = {}
         self.cols: Dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key",
-                                                      "step", "episode_id", "stamp_ns")}
+                                                      "step", "episode_id", "stamp_ns",
+                                                      "raw_action")}
 
     def add(self, source: str, topic: str, td, action_index: int) -> int:
         key = self.keys.setdefault((source, topic, td.episode_id), len(self.keys))
         for k, v in (("state", td.state), ("action", action_index), ("next_state", td.next_state),
                      ("key", key), ("step", td.step), ("episode_id", td.episode_id),
-                     ("stamp_ns", td.stamp_ns)):
+                     ("stamp_ns", td.stamp_ns), ("raw_action", td.action)):
             self.cols[k].append(v)
         return key
 
@@ -120,6 +134,7 @@ class _Transitions:
             "next_state": np.asarray(self.cols["next_state"], dtype=np.float64).reshape(n, -1),
             "episode_id": np.asarray(self.cols["key"], dtype=np.int64),
             "step": np.asarray(self.cols["step"], dtype=np.int64),
+            "raw_action": list(self.cols["raw_action"]),   # as recorded (continuous commands)
         }
 
 
@@ -129,7 +144,8 @@ def _concat(a: dict, b: dict) -> dict:
     if not b or not len(b["step"]):
         return a
     off = int(a["episode_id"].max()) + 1
-    out = {k: np.concatenate([a[k], b[k]]) for k in a}
+    out = {k: (a[k] + b[k]) if isinstance(a[k], list) else np.concatenate([a[k], b[k]])
+           for k in a if k in b}
     out["episode_id"] = np.concatenate([a["episode_id"], b["episode_id"] + off])
     return out
 
@@ -144,12 +160,11 @@ class Learner(NodeBase):
             "at start-up; may be empty when live is true.")]
         self.live: bool = P("live", False, "Also learn from Transitions heard on the live "
                             "'transition' topic (re-learning every relearn_every_episodes).")
-        algorithm = P("algorithm", "mce", "IRL algorithm: 'mce' (maximum causal entropy IRL) or "
-                      "'me' (maximum entropy IRL, eq. 56, for comparison).")
-        try:
-            self.algorithm = pl.check_algorithm(algorithm)
-        except ValueError as exc:
-            raise ConfigError(f"parameter 'algorithm': {exc}") from None
+        algorithm = P("algorithm", "mce", "IRL algorithm: 'mce' (maximum causal entropy IRL), "
+                      "'me' (maximum entropy IRL, eq. 56, for comparison), or a neural reward "
+                      "learned with a stable-baselines3 generator: 'airl', 'gcl', 'gan_gcl'.")
+        self.algorithm = _check_algorithm(algorithm)
+        self.neural = self.algorithm in ap.ALGORITHMS
         self.relearn_every: int = P(
             "relearn_every_episodes", 10, "Live mode: learn (again) after every this many new "
             "complete live episodes.", minimum=1)
@@ -193,8 +208,12 @@ class Learner(NodeBase):
         self.checkpoint_interval_s: float = P(
             "checkpoint_interval_s", 5.0, "Also save the checkpoint this often while new live "
             "transitions come in.", minimum=0.0, exclusive_minimum=True)
+        self._declare_neural()
         if self.resume and not self.checkpoint:
             raise ConfigError("parameter 'resume' is true but 'checkpoint' is empty")
+        if self.neural and self.live:
+            raise ConfigError(f"algorithm {self.algorithm!r} learns from bags only (live:=true "
+                              "is for mce / me); live transitions still get reward estimates")
         if not self.bags and not self.live:
             raise ConfigError("nothing to learn from: give bags:=[...] and/or live:=true")
         for b in self.bags:
@@ -202,6 +221,11 @@ class Learner(NodeBase):
                 raise ConfigError(f"parameter 'bags': {b!r} does not exist")
         if not self.output and self.bags:
             self.output = str(Path(self.bags[0]) / DEFAULT_OUTPUT_NAME)
+        if self.neural and self.output:
+            stem = self.output[:-len(".safetensors")] if self.output.endswith(".safetensors") \
+                else self.output
+            self.net_output = self.net_output or f"{stem}.net.safetensors"
+            self.plot = self.plot or f"{stem}.curves.png"
 
         if model_path:
             check_model_file(model_path)
@@ -234,7 +258,13 @@ class Learner(NodeBase):
         self._saved_model = None
         self._checkpoints = 0
         self._resumed: Optional[dict] = None
-        if self.resume and os.path.exists(self.checkpoint):
+        self._net = None               # neural: the published net (a copy; ROS thread only)
+        self._adv_iterations = 0
+        self._adv_env_steps = 0
+        if self.neural:
+            if self.resume and os.path.exists(self.checkpoint):
+                self._check_adversarial_checkpoint()
+        elif self.resume and os.path.exists(self.checkpoint):
             self._load_checkpoint()
         elif self.resume:
             self.log.info(f"no checkpoint at {self.checkpoint} yet: starting fresh")
@@ -243,7 +273,7 @@ class Learner(NodeBase):
         self.estimate_pub = self.create_publisher(_msg("RewardEstimate"), "learned_reward", QOS_DATA)
         self.create_subscription(_msg("Transition"), "transition", self.on_transition, QOS_DATA)
         self.create_timer(0.05, self.on_timer)
-        if self.checkpoint:
+        if self.checkpoint and not self.neural:
             self.create_timer(self.checkpoint_interval_s, self._periodic_checkpoint)
         if self.model is not None:  # resumed: publish the model at once (latched)
             self.model_pub.publish(reward_model_to_msg(self.model, stamp_ns=self.now_ns()))
@@ -274,6 +304,13 @@ class Learner(NodeBase):
         model = self.model
         if model is None:
             reward, model_id = math.nan, ""
+        elif self._net is not None:   # neural: reward_test (AIRL's g) at the full state
+            import torch
+
+            with torch.no_grad():
+                x = torch.as_tensor(np.asarray(td.state, dtype=np.float64).reshape(1, -1))
+                reward = float(self._net.reward_test(x)[0])
+            model_id = model.reward_model_id
         else:
             s = int(self._disc.index(td.state[:2]))
             reward = float(model.reward[s] if model.state_only else model.reward[s, a])
@@ -316,16 +353,20 @@ class Learner(NodeBase):
                 self.log.error(payload)
                 self.request_exit(2, payload)
 
-    def _publish_model(self, result: pl.LearnResult) -> None:
+    def _publish_model(self, result) -> None:
         m = result.model
         self._disc = m.discretiser()
+        if self.neural:
+            self._net = result.net_copy
+            self._adv_iterations = result.run.iteration
+            self._adv_env_steps = result.run.env_steps
         self.model = m
         self._learns += 1
         self._learn_seconds.append(result.seconds)
         self.model_pub.publish(reward_model_to_msg(m, stamp_ns=self.now_ns()))
         self.log.info(f"published reward model {m.reward_model_id} on "
                       f"{self.model_pub.topic_name}")
-        if self.checkpoint:
+        if self.checkpoint and not self.neural:
             self._save_checkpoint("after learning")
         if self.exit_after_learning:
             self.request_exit(0, f"learned {m.reward_model_id}")
@@ -339,7 +380,7 @@ class Learner(NodeBase):
             if job is None or self._stop.is_set():
                 return
             try:
-                if problem is None:
+                if problem is None and not self.neural:
                     problem = self._make_problem()
                 if job["kind"] == "start":
                     if self.bags:
@@ -360,6 +401,8 @@ class Learner(NodeBase):
                     self._learn(problem, _concat(bag_arrays, job["live"]), job["reason"])
             except _Stopped:
                 return
+            except _BagRefused as exc:  # e.g. a checkpoint of other demonstrations: exit 2
+                self._results.put(("refused", f"refusing to learn: {exc}"))
             except (ValueError, OSError) as exc:
                 msg = f"learning failed: {exc}"
                 if job["kind"] == "start" and not self.live:
@@ -466,7 +509,9 @@ class Learner(NodeBase):
             self.log.warning(f"{malformed} malformed transitions in the bags were skipped")
         return store.arrays()
 
-    def _learn(self, problem: pl.Problem, arrays: dict, source: str) -> None:
+    def _learn(self, problem: Optional[pl.Problem], arrays: dict, source: str) -> None:
+        if self.neural:
+            return self._learn_adversarial(arrays, source)
         demos = pl.build_demonstrations(arrays["state"], arrays["action"], arrays["next_state"],
                                         arrays["episode_id"], arrays["step"], problem.discretiser,
                                         self.horizon, n_actions=problem.mdp.n_actions)
@@ -578,6 +623,133 @@ class Learner(NodeBase):
                       f"transitions ({self._complete_live} complete episodes), model "
                       f"{ck.model.reward_model_id if ck.model else '(none)'}")
 
+    # ------------------------------------------------------------------ neural rewards
+    def _declare_neural(self) -> None:
+        """Parameters of the airl / gcl / gan_gcl path (declared always, used by those)."""
+        P = self.param
+        d = ap.AdversarialConfig()
+        self.adv_iterations: int = P("iterations", d.iterations, "airl/gcl/gan_gcl: training "
+                                     "iterations in total (a resumed run continues up to this).",
+                                     minimum=1)
+        generator = P("generator", d.generator, "airl/gcl/gan_gcl: the generator's "
+                      "stable-baselines3 learner.", choices=("ppo", "sac"))
+        gen_episodes: int = P("gen_episodes", d.gen_episodes, "airl/gcl/gan_gcl: generator "
+                              "episodes sampled (and learned from) per iteration.", minimum=1)
+        n_envs: int = P("n_envs", d.n_envs, "airl/gcl/gan_gcl: environment copies stepped in "
+                        "lockstep by the generator.", minimum=1)
+        disc_steps: int = P("disc_steps", d.disc_steps, "airl/gcl/gan_gcl: discriminator / "
+                            "reward gradient steps per iteration.", minimum=1)
+        disc_batch: int = P("disc_batch_size", d.disc_batch_size, "airl/gcl/gan_gcl: "
+                            "discriminator minibatch of transitions per class (0 = all).",
+                            minimum=0)
+        disc_lr: float = P("disc_lr", d.disc_lr, "airl/gcl/gan_gcl: Adam learning rate of the "
+                           "reward net.", minimum=0.0, exclusive_minimum=True)
+        gen_lr: float = P("gen_lr", d.gen_lr, "airl/gcl/gan_gcl: the generator's learning "
+                          "rate.", minimum=0.0, exclusive_minimum=True)
+        discount: float = P("discount", d.discount, "airl/gcl/gan_gcl: gamma of the generator "
+                            "and of AIRL's shaping term.", minimum=0.0, exclusive_minimum=True)
+        hidden = P("hidden", list(d.hidden), "airl/gcl/gan_gcl: hidden layer widths of the "
+                   "reward net (g, h, r_theta).")
+        reward_inputs = P("reward_inputs", "position", "airl/gcl/gan_gcl: what g / r_theta "
+                          "see: 'position' (x, y; the task's reward is positional) or 'state' "
+                          "(x, y, vx, vy).", choices=("position", "state"))
+        seed: int = P("seed", 0, "airl/gcl/gan_gcl: seed of the nets, the generator and its "
+                      "environments.", minimum=0)
+        self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
+                                       "'checkpoint' (and the loss curves) every this many "
+                                       "iterations (0 = only at the end).", minimum=0)
+        self.log_every: int = P("log_every", 1, "airl/gcl/gan_gcl: a progress line every this "
+                                "many iterations.", minimum=1)
+        self.net_output: str = P("net_output", "", "airl/gcl/gan_gcl: the reward net file "
+                                 "(safetensors; '' = <output without .safetensors>.net.safetensors).")
+        self.plot: str = P("plot", "", "airl/gcl/gan_gcl: loss curves PNG ('' = <output "
+                           "without .safetensors>.curves.png).")
+        if not self.neural:
+            return
+        if isinstance(hidden, bool) or not hidden or not all(
+                isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden):
+            raise ConfigError(f"parameter 'hidden' must be positive integers, got {hidden!r}")
+        if discount > 1.0:
+            raise ConfigError(f"parameter 'discount' must be in (0, 1], got {discount}")
+        try:
+            self.adv_config = ap.AdversarialConfig(
+                iterations=self.adv_iterations, generator=generator, gen_episodes=gen_episodes,
+                n_envs=n_envs, disc_steps=disc_steps, disc_batch_size=disc_batch or None,
+                disc_lr=disc_lr, gen_lr=gen_lr, discount=discount, hidden=tuple(hidden),
+                reward_obs_indices=(0, 1) if reward_inputs == "position" else None, seed=seed)
+        except ValueError as exc:
+            raise ConfigError(f"bad {self.algorithm} parameters: {exc}") from None
+
+    def _check_adversarial_checkpoint(self) -> None:
+        """At start-up: a checkpoint to resume must be ours and of this algorithm (exit 2)."""
+        try:
+            st = ap.AdversarialRun.read_checkpoint_state(self.checkpoint)
+        except Exception as exc:
+            raise ConfigError(f"parameter 'checkpoint': {self.checkpoint!r} cannot be resumed: "
+                              f"{exc}") from None
+        if st.get("algorithm") != self.algorithm:
+            raise ConfigError(f"checkpoint {self.checkpoint!r} is of algorithm "
+                              f"{st.get('algorithm')!r}, this learner runs {self.algorithm!r}")
+        self._resumed = {"iteration": int(st.get("iteration", 0))}
+
+    def _learn_adversarial(self, arrays: dict, source: str) -> None:
+        import copy
+
+        from ..tasks.grid import GridDiscretiser
+
+        disc = GridDiscretiser(self.task.arena.low, self.task.arena.high, self.bins)
+        cfg = self.adv_config
+        t_last = [0.0]
+
+        def progress(it, last):
+            if it % self.log_every == 0 or it == 1 or it == cfg.iterations:
+                loss = last.get("disc_loss", last.get("loss", math.nan))
+                acc = ""
+                if "disc_acc_expert" in last:
+                    acc = (f", accuracy expert {last['disc_acc_expert']:.3f} generator "
+                           f"{last['disc_acc_gen']:.3f}")
+                self.log.info(f"{self.algorithm} iteration {it}/{cfg.iterations}: loss {loss:.4f}"
+                              f"{acc}, generator objective {last.get('gen_objective', math.nan):.3f}, "
+                              f"entropy {last.get('gen_entropy', math.nan):.3f}, "
+                              f"{int(last.get('env_steps', 0))} env steps, "
+                              f"{last.get('wall_time', 0.0):.1f} s")
+
+        def stop():
+            return self._stop.is_set()
+
+        model_path = self.task.model_path if self.task.model_path else None
+        self.log.info(f"learning ({self.algorithm}) from {source}")
+        try:
+            res = ap.learn_adversarial(
+                self.algorithm, arrays, horizon=self.horizon,
+                env_fn=ap.point_mass_env_factory(model_path, self.horizon), config=cfg,
+                discretiser=disc, task_name=self.task.name, checkpoint=self.checkpoint,
+                resume=self.resume, checkpoint_every=self.checkpoint_every, progress=progress,
+                should_stop=stop, net_output=self.net_output, plot_output=self.plot,
+                metadata={"source": source, "bags": self.bags}, info=self.log.info)
+        except ValueError as exc:
+            if "checkpoint" in str(exc):
+                raise _BagRefused(str(exc)) from None
+            raise
+        if self._stop.is_set():
+            raise _Stopped()
+        m, run = res.model, res.run
+        h = run.history
+        self.log.info(f"learned {m.reward_model_id} in {res.seconds:.2f} s: {run.iteration} "
+                      f"iterations, {run.env_steps} environment steps"
+                      + (f" (resumed at iteration {res.resumed_from})" if res.resumed_from else "")
+                      + (f", final accuracy expert {h['disc_acc_expert'][-1]:.3f} generator "
+                         f"{h['disc_acc_gen'][-1]:.3f}" if h.get("disc_acc_expert") else ""))
+        if self.output:
+            path = save_reward_model(m, self.output)
+            self.log.info(f"saved reward model to {path}")
+        if res.net_path:
+            self.log.info(f"saved reward net to {res.net_path}")
+        if res.plot_path:
+            self.log.info(f"saved loss curves to {res.plot_path}")
+        res.net_copy = copy.deepcopy(run.net).eval()
+        self._results.put(("model", res))
+
     # ------------------------------------------------------------------ shutdown
     def summary(self) -> dict:
         return {
@@ -589,6 +761,8 @@ class Learner(NodeBase):
             "learn_seconds": [round(s, 3) for s in self._learn_seconds],
             "output": self.output, "checkpoints_saved": self._checkpoints,
             "resumed": self._resumed,
+            **({"iterations": self._adv_iterations, "env_steps": self._adv_env_steps,
+                "net_output": self.net_output, "plot": self.plot} if self.neural else {}),
         }
 
     def on_shutdown(self, reason: str) -> None:
@@ -600,6 +774,19 @@ class Learner(NodeBase):
         if self._worker.is_alive():
             self.log.warning("the learning thread did not stop within 10 s")
         super().on_shutdown(reason)
+
+
+def _check_algorithm(name) -> str:
+    key = str(name).strip().lower()
+    if key in ap.ALGORITHMS:
+        return key
+    try:
+        return pl.check_algorithm(key)
+    except ValueError:
+        raise ConfigError(f"parameter 'algorithm': unknown IRL algorithm {name!r}: supported are "
+                          f"{sorted(pl.ALGORITHMS) + sorted(ap.ALGORITHMS)} ('mce' = maximum causal "
+                          "entropy IRL, 'me' = maximum entropy IRL, 'airl' / 'gcl' / 'gan_gcl' = "
+                          "neural rewards with a stable-baselines3 generator)") from None
 
 
 class _Stopped(Exception):

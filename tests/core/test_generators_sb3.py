@@ -240,3 +240,48 @@ def test_airl_learns_from_bagged_expert_demonstrations(tmp_path):
     g = ap.grid_reward(run.net, disc)
     corr = ap.grid_correlation(g, true_reward_on_grid(task, disc), visited)
     assert corr > 0.5, corr
+
+
+def _expert_demos(n_episodes, seed=0):
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.tasks.gym_env import PointMassRiskyEnv
+
+    expert = load_policy(EXPERT, seed=seed)
+    env = PointMassRiskyEnv(continuous=True)
+    cols = {k: [] for k in ("state", "action", "next_state", "episode_id", "step")}
+    for e in range(n_episodes):
+        o, _ = env.reset(seed=20_000 + e)
+        for t in range(env.episode_length):
+            a = np.clip(expert.act(o)[0], -1.0, 1.0)
+            o2, *_ = env.step(a)
+            for k, v in zip(cols, (o, a, o2, e, t)):
+                cols[k].append(v)
+            o = o2
+    return ap.rollouts_from_transitions(*[np.asarray(cols[k]) for k in cols], horizon=env.episode_length)[0]
+
+
+@pytest.mark.parametrize("algorithm", ["airl", "gcl", "gan_gcl"])
+def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
+    """3 iterations straight == 2 iterations, checkpoint, a fresh run resumed for 1 more: the
+    same history and the same reward net (every RNG, optimiser and buffer state restored)."""
+    from mce_irl_ros import adversarial_pipeline as ap
+
+    demos = _expert_demos(3)
+    cfg = ap.AdversarialConfig(iterations=3, gen_episodes=2, n_envs=2, disc_batch_size=64,
+                               reward_obs_indices=(0, 1), seed=4)
+    env_fn = ap.point_mass_env_factory()
+    a = ap.AdversarialRun(algorithm, demos, env_fn, cfg)
+    a.train()
+    b = ap.AdversarialRun(algorithm, demos, env_fn, cfg)
+    b.train(2, checkpoint_path=str(tmp_path / "ck.safetensors"))
+    with pytest.raises(ValueError, match="reward net|demonstrations"):
+        ap.AdversarialRun(algorithm, _expert_demos(2), env_fn, cfg).load_checkpoint(tmp_path / "ck.safetensors")
+    c = ap.AdversarialRun(algorithm, demos, env_fn, cfg)
+    assert c.load_checkpoint(tmp_path / "ck.safetensors")["iteration"] == 2
+    c.train()
+    assert c.iteration == a.iteration == 3 and c.env_steps == a.env_steps
+    for k in a.history:
+        if k not in ("wall_time", "gen_improve_seconds"):
+            np.testing.assert_allclose(c.history[k], a.history[k], rtol=1e-9, atol=1e-12, err_msg=k)
+    for (k, v), (_, w) in zip(a.net.state_dict().items(), c.net.state_dict().items()):
+        assert torch.equal(v, w), k

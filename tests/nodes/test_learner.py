@@ -106,7 +106,7 @@ def test_learns_from_a_bag_and_saves_the_model(ros_env, tmp_path):
 
 def test_bad_parameters_exit_2_with_one_clear_line(ros_env, tmp_path):
     for params, msg in (
-            ({"live": True, "algorithm": "airl"}, "unknown IRL algorithm 'airl'"),
+            ({"live": True, "algorithm": "foo"}, "unknown IRL algorithm 'foo'"),
             ({}, "nothing to learn from"),
             ({"bags": [str(tmp_path / "missing")]}, "does not exist")):
         p = NodeProcess("learner", params, env=ros_env)
