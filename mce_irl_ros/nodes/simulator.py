@@ -198,8 +198,9 @@ class Simulator(NodeBase):
         self.get_logger().info(
             f"{self.task!r} from {self.task.model_path}; mode={self.mode}, "
             f"episode_length={self.episode_length}, num_episodes={self.num_episodes or 'inf'}, "
-            f"seed={self.seed}, first episode id {self.first_episode_id}" + (f", rate={self.control_rate * self.real_time_factor:g} Hz"
-                                   if self.mode == "realtime" else ""))
+            f"seed={self.seed}, first episode id {self.first_episode_id}"
+            + (f", rate={self.control_rate * self.real_time_factor:g} Hz"
+               if self.mode == "realtime" else ""))
 
     # ------------------------------------------------------------------ start condition
     def _parse_wait_spec(self, spec: Any) -> List[Tuple[str, int]]:

@@ -20,7 +20,7 @@ import os
 import re
 import signal
 
-from mce_irl_ros.nodes._common import QOS_DATA, QOS_LATCHED
+from mce_irl_ros.nodes._common import QOS_DATA, QOS_LATCHED, QOS_RECORD
 from mce_irl_ros.reward_model_io import load_learner_checkpoint
 
 from ..nodes._irl_util import write_expert_bag
@@ -51,10 +51,15 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
         node.create_subscription(RewardModel, "reward_model",
                                  lambda m: models.append(m.reward_model_id), QOS_LATCHED)
         est = node.create_subscription(RewardEstimate, "learned_reward", estimates.append,
-                                       QOS_DATA)
+                                       QOS_RECORD)   # KEEP_ALL: not one estimate is missed
 
         def wait(pred, timeout=60, alive=()):
             assert spin_until(ex, pred, timeout, list(alive)), procs.outputs()
+
+        def log(p, pattern, timeout=60):  # wait for a log line, listening meanwhile
+            rx = re.compile(pattern)
+            assert spin_until(ex, lambda: rx.search(p.output), timeout, [p]), procs.outputs()
+            return rx.search(p.output)
 
         # every estimate of the first learner is counted: matched before anything flows, and
         # the simulator starts once the learner listens to 'transition'
@@ -64,8 +69,7 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
 
         # --- learned from the bag, then again from 2 live episodes (checkpointed after it)
         wait(lambda: len(set(models)) >= 2, alive=[learner, sim])
-        assert learner.wait_output(r"checkpoint saved \(after learning\): [1-9]", 30), \
-            procs.outputs()
+        log(learner, r"checkpoint saved \(after learning\): [1-9]")
         wait(lambda: len(ends) >= 3)
         _kill(learner)
         for _ in range(25):   # what the dead learner sent is in (it acked nothing after)
@@ -73,19 +77,17 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
         heard_before_kill = len(estimates)
         saved = load_learner_checkpoint(ckpt)
         learner2 = procs.start("learner", learner_params, name="learner2")
-        m = learner2.wait_output(r"resumed from checkpoint .*: (\d+) live transitions "
-                                 r"\((\d+) complete episodes\), model (\S+)", 60)
-        assert m, procs.outputs()
+        m = log(learner2, r"resumed from checkpoint .*: (\d+) live transitions "
+                          r"\((\d+) complete episodes\), model (\S+)")
         resumed, resumed_model = int(m.group(1)), m.group(3)
         assert resumed == saved.n_transitions and resumed_model == saved.model.reward_model_id
         n_models = len(models)
         wait(lambda: len(models) > n_models, alive=[learner2])       # republished at once
         assert models[n_models] == resumed_model
         # its next learn uses the bag + the resumed live episodes + new ones
-        m = learner2.wait_output(r"learning \(mce\) from 1 bag\(s\) \+ the resumed live "
-                                 r"transitions: (\d+) episodes", 60)
-        assert m and int(m.group(1)) >= 3 + int(saved.counters["complete_live"]), \
-            procs.outputs()
+        m = log(learner2, r"learning \(mce\) from 1 bag\(s\) \+ the resumed live "
+                          r"transitions: (\d+) episodes")
+        assert int(m.group(1)) >= 3 + int(saved.counters["complete_live"]), procs.outputs()
         report("learner_kill", {"transitions_taken_in": heard_before_kill,
                                 "in_checkpoint": resumed,
                                 "lost_in_flight": heard_before_kill - resumed})
@@ -96,13 +98,14 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
         _kill(exe)
         exe2 = procs.start("executor", EXE, name="executor2")
         wait(lambda: len(ends) >= n + 2, alive=[sim, exe2])
-        assert exe2.wait_output(r"from topic 'reward_model'\) ready", 5), procs.outputs()
+        log(exe2, r"from topic 'reward_model'\) ready", 5)
 
         # --- the simulator dies mid-episode; the restarted one gets fresh ids, is answered
-        last_id = max(ends)
         _kill(sim)
+        last_id = max(ends)
         sim2 = procs.start("simulator", SIM, name="simulator2")
-        wait(lambda: sum(e > last_id for e in ends) >= 2, alive=[sim2, exe2])
+        first2 = int(log(sim2, r"first episode id (\d+)").group(1))
+        wait(lambda: sum(e >= first2 for e in ends) >= 2, alive=[sim2, exe2])
         sim2.send(signal.SIGINT)
         assert wait_exit(sim2, 20) == 0, procs.outputs()
     for p in (exe2, learner2):
@@ -111,7 +114,7 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
 
     s1 = sim.summary()  # None: killed
     s2 = sim2.summary()
-    assert s1 is None and s2["first_episode_id"] > last_id, s2
+    assert s1 is None and s2["first_episode_id"] == first2 > last_id, s2
     assert s2["episodes_ended"] >= 2 and set(s2["dropped"]) <= {"stale_step"}, s2
     e2 = exe2.summary()
     assert e2["episodes"] >= 2 and e2["observations_dropped"] == 0, e2

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 from pathlib import Path
 
@@ -60,27 +61,35 @@ def test_kill_demonstrator_and_recorder(procs, tmp_path):
                                  lambda m: ends.append(m.episode_id) if m.event == 1 else None,
                                  QOS_DATA)
 
-        def progress(n, timeout=40):
-            target = len(ends) + n
-            assert spin_until(ex, lambda: len(ends) >= target, timeout, [sim]), procs.outputs()
+        def progress(n, after=-1, timeout=40):
+            """n more END events (of episodes after ``after``), spinning meanwhile."""
+            target = sum(e > after for e in ends) + n
+            assert spin_until(ex, lambda: sum(e > after for e in ends) >= target, timeout,
+                              [sim]), procs.outputs()
+
+        def log(p, pattern, timeout=30):  # wait for a log line, listening meanwhile
+            rx = re.compile(pattern)
+            assert spin_until(ex, lambda: rx.search(p.output), timeout, [p]), procs.outputs()
+            return rx.search(p.output)
 
         progress(2)
         # --- the simulator dies mid-episode; the restarted one (fresh ids) is recorded too
         _kill(sim)
         sim1 = sim
         sim = procs.start("simulator", SIM, name="simulator2")
-        progress(2)
+        first2 = int(log(sim, r"first episode id (\d+)").group(1))
+        progress(2, after=first2 - 1)
         # --- the demonstrator dies mid-episode and is restarted
         _kill(demo)
         demo2 = procs.start("demonstrator", DEMO, name="demonstrator2")
         progress(3)
         # --- the recorder dies; the simulator pauses once DDS unmatches it (~3 s lease)
         _kill(rec)
-        assert sim.wait_output(r"pausing before step", 30), procs.outputs()
+        log(sim, r"pausing before step")
         rec2 = procs.start("recorder", rec_params, name="recorder2")
-        assert rec2.wait_output(r"appending: file run_1\.mcap", 30), procs.outputs()
-        assert sim.wait_output(r"resuming at step", 30), procs.outputs()
-        progress(3)
+        log(rec2, r"appending: file run_1\.mcap")
+        resumed_in = int(log(sim, r"resuming at step \d+ of episode (\d+)").group(1))
+        progress(3, after=resumed_in)
         sim.send(signal.SIGINT)
         assert wait_exit(sim, 20) == 0, procs.outputs()
     rec2.send(signal.SIGINT)
@@ -112,6 +121,7 @@ def test_kill_demonstrator_and_recorder(procs, tmp_path):
     # --- the killed simulator's run: complete episodes, then the cut one from step 0 on
     assert sim1.summary() is None
     first = s["first_episode_id"]
+    assert first == first2
     run1 = sorted(k for k in keys if k[0] < first)
     eps1 = sorted({e for e, _ in run1})
     assert eps1 == list(range(eps1[0], eps1[-1] + 1)) and len(eps1) >= 2, eps1

@@ -544,6 +544,20 @@ def test_executor_callbacks(ros_ctx, small_model_file):
         assert ex.other_drops.counts["duplicate"] == 1
         assert ex.other_drops.counts["unknown_episode"] == 1
 
+        # a restarted simulator reusing an id (first_episode_id 0 again): the executor forgets
+        # that episode's cached actions and counts its END again
+        r = 7 * 10 ** 15
+        for t in range(3):
+            ex._on_observation(valid_observation(r, t, r + t))
+        ex._on_event(valid_event(conv.EVENT_START, r, 0, r))
+        ex._on_event(valid_event(conv.EVENT_END, r, 3, r + 3))
+        assert {k for k in ex._last_action if k[0] == r} == {(r, 0), (r, 1), (r, 2)}
+        ex._on_observation(valid_observation(r, 0, r + 10))         # RESTART of episode r
+        assert {k for k in ex._last_action if k[0] == r} == {(r, 0)}
+        ex._on_event(valid_event(conv.EVENT_START, r, 0, r + 10))
+        ex._on_event(valid_event(conv.EVENT_END, r, 3, r + 13))
+        assert len(ex.returns) == n + 3
+
         # reward_model on the topic: malformed ones are counted, the policy is kept
         policy = ex.policy
 
