@@ -10,6 +10,7 @@ executor:
     samples_per_pair: 32          # T(s'|s,a) estimate on the model's grid (as in the learner)
     model_seed: 0
     model_path: ""                # MJCF of the task; "" = packaged (must be the simulator's)
+    max_reward_elements: 1048576  # larger RewardModel arrays on the topic are counted and dropped
     # The simulator waits for DDS acknowledgements of each episode; with rclpy's EventsExecutor
     # the observation subscriber did not acknowledge within its 2 s ack timeout here (measured:
     # 21 steps/s instead of ~550), so the executor runs the SingleThreadedExecutor.

@@ -19,3 +19,6 @@ learner:
     model_path: ""                # MJCF of the task; "" = packaged (must be the simulator's)
     output: ""                    # reward model file; "" = <first bag>/reward_model.safetensors
     exit_after_learning: false    # exit once the first model is learned, published and saved
+    checkpoint: ""                # learner state file (model + live transitions, safetensors); "" = none
+    resume: false                 # reload 'checkpoint' at start-up if it exists (missing = start fresh)
+    checkpoint_interval_s: 5.0    # also save it this often while live transitions come in

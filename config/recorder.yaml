@@ -15,4 +15,8 @@ recorder:
     qos_depth: 10000
     flush_interval_s: 1.0       # chunk close + metadata.yaml rewrite period (bounds SIGKILL loss)
     append: false               # continue an existing bag in a new .mcap file
+    repair_on_append: true      # with append: first repair a bag left by a killed recorder
+    max_message_bytes: 16777216 # larger serialised messages are counted and dropped before decoding
+    max_file_bytes: 0           # start the next .mcap file at this size (bounds index memory); 0 = never
+    task: point_mass_risky      # stored in metadata.yaml custom_data (the learner refuses other tasks)
     executor: events            # events | single

@@ -6,6 +6,8 @@ simulator:
     episode_length: 50          # control steps per episode (fixed; last transition truncated=true)
     seed: 0                     # episode k is reset with seed + k; -1 = OS entropy
     num_episodes: 0             # episodes to run to their END; 0 = forever
+    first_episode_id: 0         # id of the first episode (+1 each); -1 = microseconds since the epoch
+                                # (a restarted simulator never reuses ids; docs/reliability.md)
     mode: lockstep              # lockstep (step on the action for the current step) | realtime (timer)
     control_rate: 0.0           # realtime: steps per simulated second; 0 = 1 / control_dt (10 Hz)
     real_time_factor: 1.0       # realtime: the timer runs at control_rate * real_time_factor Hz
@@ -16,6 +18,8 @@ simulator:
                                 # or a list of topics ['action', 'transition:1', ...] (matched peers)
     match_timeout_s: 3.0        # also wait (up to this long) until every discovered endpoint is matched
     wait_for_recorder: false    # also wait for >= 1 subscriber on 'transition' (set true with a recorder)
+    pause_when_unmatched: false # lockstep: hold the run while a start condition is unmet (e.g. the
+                                # recorder died and was unmatched, ~3 s) and resume when it is met again
     evaluation: false           # fill Transition.reward with the true reward (else NaN)
     ack_timeout_s: 5.0          # before exiting, wait up to this long for every subscriber's DDS
                                 # acknowledgement of everything published (a recorder gets it all)
