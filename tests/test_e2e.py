@@ -35,7 +35,12 @@ def test_zero_recorded_message_loss(demo_run):
     out, _ = demo_run
     s = json.loads((out / "summary.json").read_text())
     assert s["transitions_published"] == s["transitions_recorded"] == 12 * 50
-    assert s["recorder"]["dropped_total"] == 0
+    # the only drops: observations the simulator re-published after an action timeout (a
+    # loaded machine), not recorded twice (duplicates; docs/reliability.md)
+    resent = s["simulator"].get("observations_republished", 0)
+    assert s["recorder"]["dropped_total"] == resent, s["recorder"]
+    if resent:
+        assert s["recorder"]["dropped"] == {"/observation": {"duplicate": resent}}
     assert s["simulator"]["transitions_published"] == 12 * 50
 
 
