@@ -14,6 +14,13 @@ is answered with an ``action`` for the same episode and step: sampled from
 pi_t(.|cell(observation)), or its argmax with ``greedy``. Observations that arrive before a
 policy exists are held (the latest one) and answered once it is ready.
 
+Malformed input is counted and dropped (rate-limited log line, ``dropped`` /
+``other_dropped`` in the summary): observations as in the demonstrator (a repeated
+(episode_id, step) is answered again with the same action; step 0 of a known id after it got
+further is a restarted simulator reusing ids: its cached actions are forgotten), episode
+events that are malformed, repeated or for an episode it never acted in, reward models that
+are malformed or over ``max_reward_elements`` (the current policy is kept).
+
 The true return of every episode the executor acted in is taken from its EpisodeEvent END
 (``episode_return``). After ``num_episodes`` such episodes the mean is logged, written to
 ``summary_file`` (JSON) if set, and the node exits if ``exit_when_done``.

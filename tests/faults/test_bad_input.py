@@ -6,7 +6,8 @@ one clear line naming the file (and topic) and what is wrong.
 * the same checks and parameter ranges through real node processes (all started at once);
 * the learner refusing bags: recorded for another task (metadata), transitions of another
   state length, a ``bag_topic`` of another type or of a type that is not installed, a
-  Transition topic recorded with another message definition, a bag with no Transition topic.
+  Transition topic recorded with another message definition, a bag with no Transition topic,
+  a chunk with flipped bytes (file and byte offset in the error).
 """
 from __future__ import annotations
 
@@ -126,6 +127,15 @@ def _bag_cases(tmp: Path) -> dict:
     (h / "metadata.yaml").write_text(yaml.safe_dump(meta))
     cases["definition"] = ({"bags": [str(h)]}, ["olddef", "'/transition'",
                                                 "another definition", "RIHS01_abab"])
+    c = _expert_like_bag(tmp / "flipped")
+    f = c / "flipped_0.mcap"
+    data = bytearray(f.read_bytes())
+    at = len(data) * 2 // 5                      # inside the one chunk
+    data[at:at + 8] = bytes(x ^ 0xFF for x in data[at:at + 8])
+    f.write_bytes(bytes(data))
+    cases["flipped_bytes"] = ({"bags": [str(c)], "samples_per_pair": 2},
+                              ["cannot read bag", "flipped_0.mcap", "byte offset",
+                               "CRC mismatch"])
     return cases
 
 
