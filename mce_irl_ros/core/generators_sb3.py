@@ -287,8 +287,9 @@ class SB3Generator:
     episodes_per_improve: PPO: episodes collected by ``improve`` when no fresh sample can
         be reused (default: ``n_envs``).
     gradient_steps_per_env_step: SAC: gradient steps per new environment step.
-    normalize_obs: normalise the policy's inputs with running statistics (updated after
-        each sample; the reward net sees raw observations).
+    normalize_obs: normalise the policy's inputs with running statistics, updated at the end
+        of each ``improve`` with the episodes sampled since (so every ``log pi`` within one
+        AIRL iteration is the same policy's); the reward net sees raw observations.
     normalize_reward: PPO: divide the relabelled rewards by a running standard deviation
         of the discounted returns (VecNormalize's reward scaling; the objective's optimum
         is unchanged).
@@ -350,6 +351,7 @@ class SB3Generator:
         self._pending: Optional[dict] = None
         self._since_improve = 0
         self._seeded = [False] * self.n_envs
+        self._norm_pending: List[np.ndarray] = []   # observations for the normaliser (at improve)
 
     # -------------------------------------------------------------- construction
     def _build_model(self):
@@ -514,8 +516,7 @@ class SB3Generator:
             self._pending = {"version": self._version, "roll": roll, "cat": cat}
         else:
             self._add_replay(cat)
-        if self.normalizer is not None:
-            self.normalizer.update(cat["obs"].reshape((-1,) + self.obs_shape))
+        self._norm_pending.append(cat["obs"])
         return roll
 
     def log_prob(self, rollouts: Rollouts) -> torch.Tensor:
@@ -535,6 +536,13 @@ class SB3Generator:
         environment's own reward with the learner's own entropy settings (an RL expert)."""
         t0 = time.perf_counter()
         stats = self._improve_ppo(reward) if self.algo == "ppo" else self._improve_sac(reward)
+        # the observation statistics change only here, after the update: within one AIRL
+        # iteration (sample -> log_prob of the demonstrations -> discriminator -> improve) every
+        # log pi is the same policy's
+        if self.normalizer is not None:
+            for x in self._norm_pending:
+                self.normalizer.update(x.reshape((-1,) + self.obs_shape))
+        self._norm_pending = []
         self._version += 1
         self.improvements += 1
         stats["env_steps"] = float(self.env_steps)
@@ -548,8 +556,7 @@ class SB3Generator:
         p = self._pending
         if p is None or p["version"] != self._version:
             roll, cat = self._collect(self.episodes_per_improve, record_values=True)
-            if self.normalizer is not None:
-                self.normalizer.update(cat["obs"].reshape((-1,) + self.obs_shape))
+            self._norm_pending.append(cat["obs"])
         else:
             roll, cat = p["roll"], p["cat"]
         self._pending = None
@@ -615,8 +622,7 @@ class SB3Generator:
         if self._since_improve == 0:
             roll, cat = self._collect(self.episodes_per_improve, record_values=False)
             self._add_replay(cat)
-            if self.normalizer is not None:
-                self.normalizer.update(cat["obs"].reshape((-1,) + self.obs_shape))
+            self._norm_pending.append(cat["obs"])
         c = 0.0 if reward is None else float(reward.log_pi_coef)
         if c > 0:
             if model.ent_coef_optimizer is not None:
@@ -744,6 +750,7 @@ class SB3Generator:
         self.model._n_updates = int(meta.get("n_updates", 0))
         self.model.num_timesteps = self.env_steps
         self._pending = None
+        self._norm_pending = []
         self._since_improve = 0
         self._seeded = [bool(x) for x in meta.get("seeded", [True] * self.n_envs)]
         if "np_random" in meta:

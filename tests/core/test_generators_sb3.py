@@ -152,7 +152,7 @@ def test_state_round_trip_continues_identically(tmp_path, algo):
 def test_saved_policy_acts_and_scores_like_the_generator(tmp_path):
     gen = _toy(low=-2.0, high=2.0, dim=2, seed=0, normalize_obs=True)
     gen.sample(4)
-    r = gen.sample(3)        # (updates the observation normaliser: save after it)
+    r = gen.sample(3)
     save_policy(tmp_path / "p.safetensors", gen, metadata={"note": "test"})
     actor = load_policy(tmp_path / "p.safetensors", seed=0)
     obs, acts = r.obs.reshape(-1, 3).numpy(), r.acts.reshape(-1, 2).numpy()
@@ -285,3 +285,17 @@ def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
             np.testing.assert_allclose(c.history[k], a.history[k], rtol=1e-9, atol=1e-12, err_msg=k)
     for (k, v), (_, w) in zip(a.net.state_dict().items(), c.net.state_dict().items()):
         assert torch.equal(v, w), k
+
+
+def test_seals_mujoco_fixed_horizon():
+    """seals' fixed-horizon MuJoCo variants fit the protocol as they are (1000 steps, never done)."""
+    pytest.importorskip("seals")
+    pytest.importorskip("imageio")
+    gen = SB3Generator("seals/Swimmer-v1", algo="ppo", n_envs=2, discount=0.99, normalize_obs=True,
+                       algo_kwargs={"n_epochs": 1, "batch_size": 500}, seed=0)
+    assert gen.length == 1000 and gen.act_dim == 2
+    r = gen.sample(2)
+    assert r.obs.shape == (2, 1000, 10) and not r.dones.any()
+    assert torch.allclose(gen.log_prob(r), r.log_probs, atol=2e-3)
+    stats = gen.improve(GeneratorReward(lambda o, a, n, d: n[:, 0] - o[:, 0], 1.0))
+    assert stats["env_steps"] == 2000 and math.isfinite(stats["value_loss"])
