@@ -22,3 +22,4 @@ learner:
     checkpoint: ""                # learner state file (model + live transitions, safetensors); "" = none
     resume: false                 # reload 'checkpoint' at start-up if it exists (missing = start fresh)
     checkpoint_interval_s: 5.0    # also save it this often while live transitions come in
+    executor: events              # events (rclpy.experimental.EventsExecutor) | single
