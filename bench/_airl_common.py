@@ -1,0 +1,148 @@
+"""What both sides of bench/bench_airl.py share: environments, the retraining protocol, evaluation.
+
+Imported by bench/bench_airl.py (the project's .venv: gymnasium 1.4, stable-baselines3 2.9.2,
+mujoco 4) and by bench/_imitation_airl_side.py (.venv-imitation: gymnasium 0.29,
+stable-baselines3 2.2.1, mujoco 2.3.7), so it uses only APIs both versions have and imports
+nothing of imitation nor of the project's learning code.  The point-mass env is the
+project's gymnasium wrapper (mce_irl_ros.tasks.gym_env, plain gymnasium + mujoco); its
+trajectories were checked identical under mujoco 2.3.7 and 4.0.1 (docs/benchmarks.md).
+
+Retraining protocol (the score of a learned reward): a fresh stable-baselines3 PPO
+("MlpPolicy", Gaussian actions clipped to the Box; the same hyper-parameters for every
+reward) trained for ``steps`` environment steps on ``r_t = reward_fn(s_t)`` (a state reward
+of the state the action is taken in, like the point mass's true reward), then evaluated by
+the environment's true return over ``n_eval`` episodes with the stochastic policy.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Callable, Dict, Optional
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:
+    sys.path.insert(0, REPO)
+
+#: benchmark env name -> (episode length, retrain PPO n_steps per env)
+ENVS = {
+    "point_mass": {"length": 50, "n_steps": 100},
+    "seals/Swimmer-v1": {"length": 1000, "n_steps": 250},
+    "seals/Hopper-v1": {"length": 1000, "n_steps": 250},
+    "seals/HalfCheetah-v1": {"length": 1000, "n_steps": 250},
+}
+
+
+def make_env_fn(name: str) -> Callable[[], object]:
+    """Zero-argument factory of the benchmark env (fixed-length episodes)."""
+    if name == "point_mass":
+        def make():
+            from mce_irl_ros.tasks.gym_env import PointMassRiskyEnv
+            return PointMassRiskyEnv(continuous=True)
+        make.__name__ = "point_mass"
+        return make
+    if name.startswith("seals/"):
+        def make():
+            import gymnasium as gym
+            import seals  # noqa: F401  (registers seals/*)
+            return gym.make(name)
+        make.__name__ = name
+        return make
+    raise ValueError(f"unknown benchmark env {name!r}; known: {sorted(ENVS)}")
+
+
+def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes: int, seed: int,
+                    length: int) -> np.ndarray:
+    """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``)."""
+    envs = [env_fn() for _ in range(n_episodes)]
+    obs = np.stack([np.asarray(e.reset(seed=seed + i)[0], dtype=np.float64) for i, e in enumerate(envs)])
+    ret = np.zeros(n_episodes)
+    for _ in range(length):
+        a = np.asarray(act(obs), dtype=np.float64).reshape(n_episodes, -1)
+        nxt = []
+        for i, e in enumerate(envs):
+            lo, hi = e.action_space.low, e.action_space.high
+            o, r, term, trunc, _ = e.step(np.clip(a[i], lo, hi).astype(e.action_space.dtype))
+            ret[i] += float(r)
+            nxt.append(np.asarray(o, dtype=np.float64))
+        obs = np.stack(nxt)
+    return ret
+
+
+def random_returns(env_fn, n_episodes: int, seed: int, length: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    env = env_fn()
+    lo, hi = env.action_space.low, env.action_space.high
+    return rollout_returns(lambda o: rng.uniform(lo, hi, size=(o.shape[0],) + lo.shape), env_fn,
+                           n_episodes, seed, length)
+
+
+def sb3_act(model, deterministic: bool = False):
+    return lambda obs: model.predict(obs.astype(np.float32), deterministic=deterministic)[0]
+
+
+def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
+            *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None) -> Dict[str, float]:
+    """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
+    environment steps; returns the true return of its stochastic policy and the wall time."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    torch.set_num_threads(1)
+    spec = ENVS[env_name]
+    env_fn = make_env_fn(env_name)
+
+    class LearnedReward(gym.Wrapper):
+        def reset(self, **kw):
+            o, info = self.env.reset(**kw)
+            self._obs = np.asarray(o, dtype=np.float64)
+            return o, info
+
+        def step(self, action):
+            o, r, term, trunc, info = self.env.step(action)
+            info = dict(info, true_reward=r)
+            r = float(reward_fn(self._obs[None])[0])
+            self._obs = np.asarray(o, dtype=np.float64)
+            return o, r, term, trunc, info
+
+    def make(i):
+        def f():
+            e = env_fn()
+            return LearnedReward(e) if reward_fn is not None else e
+        return f
+
+    venv = DummyVecEnv([make(i) for i in range(n_envs)])
+    venv.seed(seed)
+    kw = dict(n_steps=spec["n_steps"], batch_size=256, n_epochs=10, learning_rate=1e-3, gamma=0.99,
+              gae_lambda=0.95, ent_coef=0.0, seed=seed, device="cpu", verbose=0)
+    kw.update(ppo_kwargs or {})
+    t0 = time.perf_counter()
+    import warnings
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+        model = PPO("MlpPolicy", venv, **kw)
+    model.learn(total_timesteps=int(steps))
+    wall = time.perf_counter() - t0
+    ret = rollout_returns(sb3_act(model), env_fn, n_eval, 50_000 + seed, spec["length"])
+    return {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
+            "steps": int(model.num_timesteps)}
+
+
+def normalised(score: float, random: float, expert: float) -> float:
+    return float((score - random) / (expert - random))
+
+
+def save_demos(path, obs, acts, returns, env_name: str, source: str) -> None:
+    """Demonstrations as .npz (no pickle): obs (N, L+1, d), acts (N, L, k), true returns (N,)."""
+    np.savez(path, obs=np.asarray(obs, dtype=np.float64), acts=np.asarray(acts, dtype=np.float64),
+             returns=np.asarray(returns, dtype=np.float64), env=np.asarray(env_name), source=np.asarray(source))
+
+
+def load_demos(path) -> dict:
+    z = np.load(path, allow_pickle=False)
+    return {"obs": z["obs"], "acts": z["acts"], "returns": z["returns"], "env": str(z["env"]),
+            "source": str(z["source"])}

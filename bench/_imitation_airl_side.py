@@ -1,0 +1,112 @@
+"""The `imitation` side of bench/bench_airl.py.  Runs ONLY inside .venv-imitation.
+
+It calls the peer library (imitation 1.0.1: ``imitation.algorithms.adversarial.airl.AIRL``
+with its ``BasicShapedRewardNet`` and a stable-baselines3 PPO generator); nothing of it is
+copied here.  bench_airl.py talks to this script through files: a job in JSON, the
+demonstrations in .npz (np.load(allow_pickle=False)), results in JSON.  No pickle.
+
+    .venv-imitation/bin/python bench/_imitation_airl_side.py JOB.json
+
+Job keys: ``env`` (bench/_airl_common.ENVS), ``demos`` (.npz), ``seeds``, ``airl_steps``,
+``retrain_steps``, ``gen_episodes`` (per round: PPO n_steps = gen_episodes * L / n_envs),
+``n_envs``, ``disc_steps`` (n_disc_updates_per_round), ``demo_batch_size``, ``disc_lr``,
+``gen_lr``, ``hidden``, ``discount``, ``n_eval``, ``out`` (JSON).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+
+import _airl_common as common  # noqa: E402
+
+
+def run_seed(job: dict, seed: int, demos: dict) -> dict:
+    import torch as th
+    from imitation.algorithms.adversarial.airl import AIRL
+    from imitation.data.types import Trajectory
+    from imitation.rewards.reward_nets import BasicShapedRewardNet
+    from imitation.util.networks import RunningNorm
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    th.set_num_threads(1)
+    env_name = job["env"]
+    L = common.ENVS[env_name]["length"]
+    env_fn = common.make_env_fn(env_name)
+    trajs = [Trajectory(obs=demos["obs"][i].astype(np.float32), acts=demos["acts"][i].astype(np.float32),
+                        infos=None, terminal=True) for i in range(demos["obs"].shape[0])]
+    n_envs = int(job["n_envs"])
+    venv = DummyVecEnv([env_fn for _ in range(n_envs)])
+    venv.seed(seed)
+    n_steps = int(job["gen_episodes"]) * L // n_envs
+    import warnings
+    warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+    gen = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=256, n_epochs=10, learning_rate=job["gen_lr"],
+              gamma=job["discount"], gae_lambda=0.95, ent_coef=0.0, seed=seed, device="cpu", verbose=0,
+              policy_kwargs={"net_arch": [64, 64]})
+    hidden = tuple(job["hidden"])
+    net = BasicShapedRewardNet(venv.observation_space, venv.action_space, reward_hid_sizes=hidden,
+                               potential_hid_sizes=hidden, use_state=True, use_action=False,
+                               use_next_state=False, use_done=False, discount_factor=job["discount"],
+                               normalize_input_layer=RunningNorm)
+    trainer = AIRL(demonstrations=trajs, demo_batch_size=int(job["demo_batch_size"]), venv=venv, gen_algo=gen,
+                   reward_net=net, n_disc_updates_per_round=int(job["disc_steps"]),
+                   disc_opt_kwargs={"lr": job["disc_lr"]}, allow_variable_horizon=False,
+                   log_dir=job.get("log_dir", "/tmp/imitation_airl_logs"))
+    t0 = time.perf_counter()
+    trainer.train(total_timesteps=int(job["airl_steps"]))
+    wall = time.perf_counter() - t0
+    gen_ret = common.rollout_returns(common.sb3_act(gen), env_fn, int(job["n_eval"]), 50_000 + seed, L)
+    reward_test = trainer.reward_test
+    k = venv.action_space.shape[0]
+
+    def g(obs):
+        o = np.asarray(obs, dtype=np.float32)
+        z = np.zeros((o.shape[0], k), dtype=np.float32)
+        return reward_test.predict(o, z, o, np.zeros(o.shape[0], dtype=bool))
+
+    rt = common.retrain(env_name, g, int(job["retrain_steps"]), seed, n_eval=int(job["n_eval"]))
+    out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": int(gen.num_timesteps),
+           "generator_true_return": float(gen_ret.mean()), "retrain": rt}
+    grid = job.get("grid")
+    if grid is not None:   # the learned g on the point-mass grid (cell centres, velocity 0)
+        c = np.asarray(grid, dtype=np.float64)
+        x = np.concatenate([c, np.zeros((c.shape[0], demos["obs"].shape[2] - 2))], axis=1)
+        out["grid_g"] = [float(v) for v in g(x)]
+    return out
+
+
+def main(path: str) -> int:
+    with open(path) as fh:
+        job = json.load(fh)
+    import imitation
+    import stable_baselines3
+    import gymnasium
+    import mujoco
+
+    demos = common.load_demos(job["demos"])
+    results = {"versions": {"imitation": imitation.__version__, "stable_baselines3": stable_baselines3.__version__,
+                            "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__},
+               "runs": []}
+    for seed in job["seeds"]:
+        r = run_seed(job, int(seed), demos)
+        results["runs"].append(r)
+        print(json.dumps({"imitation_seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
+                          "generator_true_return": round(r["generator_true_return"], 2),
+                          "retrain_true_return": round(r["retrain"]["true_return"], 2)}), flush=True)
+        with open(job["out"], "w") as fh:
+            json.dump(results, fh)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1]))

@@ -1,0 +1,433 @@
+"""AIRL on continuous control: ours (core.adversarial.AIRL + core.generators_sb3.SB3Generator)
+side by side with imitation 1.0.1's AIRL on the same env, the same demonstrations and the
+same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
+
+    .venv/bin/python bench/bench_airl.py                                  # point mass, 3 seeds
+    .venv/bin/python bench/bench_airl.py --env seals/Swimmer-v1 --airl-steps 50000 --retrain-steps 50000
+    .venv/bin/python bench/bench_airl.py --quick                          # 1 seed, small budget
+    .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
+
+Per seed and library: AIRL for ``--airl-steps`` generator environment steps, then the score
+of the learned reward: a fresh SB3 PPO trained from scratch on it for ``--retrain-steps``
+(bench/_airl_common.retrain: the same protocol and hyper-parameters for every reward,
+including the true reward as a reference), evaluated by the true return of 50 episodes,
+normalised ``(score - random) / (expert - random)`` (random: uniform actions; expert: the
+demonstrations' mean return).  Also: the AIRL generator's own normalised return, and (point
+mass) the Pearson correlation of the learned g on the 12 x 12 grid with the true reward on
+the cells the expert visits.  Wall times are of this shared 2-core machine (noisy).
+
+Demonstrations come from an RL expert trained on the true reward (SB3 PPO through
+core.generators_sb3, saved with save_policy; ``train-expert``):
+
+* point mass: recorded through ROS -- simulator + demonstrator (``policy: sb3``) + recorder
+  processes -> an MCAP bag -> read back with mce_irl_ros.bag, as the learner node does;
+* seals MuJoCo envs: there is no ROS simulator node for them, so the expert's rollouts are
+  written straight into a bag with mce_irl_ros.bag.BagWriter as Transition messages (and read
+  back the same way).
+
+Both libraries get the same demonstrations as .npz (np.load(allow_pickle=False)).  imitation
+runs in .venv-imitation (imitation 1.0.1 pins gymnasium~=0.29 / stable-baselines3~=2.2.1),
+created here on first use, plus mujoco 2.3.7 (gymnasium 0.29's MuJoCo XML does not load in
+mujoco >= 3) and imageio; bench/_imitation_airl_side.py is that side.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+import _airl_common as common  # noqa: E402
+
+RESULTS = REPO / "bench" / "results"
+IMIT_VENV = REPO / ".venv-imitation"
+IMIT_PY = IMIT_VENV / "bin" / "python"
+IMIT_SIDE = REPO / "bench" / "_imitation_airl_side.py"
+IMIT_PINS = (["torch==2.13.0"], ["imitation==1.0.1", "seals==0.2.1"], ["mujoco==2.3.7", "imageio==2.38.2"])
+POINT_MASS_EXPERT = REPO / "tests" / "data" / "point_mass_expert_ppo.safetensors"
+
+
+def expert_path(env: str) -> Path:
+    if env == "point_mass":
+        return POINT_MASS_EXPERT
+    return RESULTS / "experts" / (env.replace("/", "_") + "_ppo.safetensors")
+
+
+# ----------------------------------------------------------------------------- experts
+def train_expert(env: str, steps: int, out: Path, seed: int = 0, log=print) -> dict:
+    """SB3 PPO (tanh-squashed, core.generators_sb3) on the TRUE reward, saved with save_policy."""
+    import torch
+
+    from mce_irl_ros.core.generators_sb3 import SB3Generator, save_policy
+
+    torch.set_num_threads(1)
+    L = common.ENVS[env]["length"]
+    n_envs = 8
+    episodes = 16 if env == "point_mass" else 8
+    kw = dict(learning_rate=1e-3 if env == "point_mass" else 3e-4, n_epochs=10, batch_size=256, ent_coef=0.0)
+    gen = SB3Generator(common.make_env_fn(env), algo="ppo", length=L, n_envs=n_envs, episodes_per_improve=episodes,
+                       discount=0.99 if env == "point_mass" else 0.999, algo_kwargs=kw, seed=seed,
+                       normalize_obs=env != "point_mass")
+    t0 = time.perf_counter()
+    it = 0
+    while gen.env_steps < steps:
+        r = gen.sample(episodes)
+        gen.improve(None)
+        it += 1
+        if it % 10 == 0:
+            log(f"expert {env}: {gen.env_steps} steps, return {r.info['env_reward'].sum(1).mean():.2f}, "
+                f"{time.perf_counter() - t0:.0f} s")
+    ev = gen.evaluate(32)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_policy(out, gen, metadata={"trained_on": "true reward", "env_steps": gen.env_steps,
+                                    "eval_return": ev["mean"], "seed": seed})
+    log(f"expert {env}: saved {out} (return {ev['mean']:.2f} +- {ev['std']:.2f})")
+    return ev
+
+
+# ----------------------------------------------------------------------------- demonstrations
+def _read_transition_bag(path: Path, state_dim=None) -> dict:
+    """Transitions of a bag (mce_irl_ros.bag), checked for finiteness."""
+    from mce_irl_ros.bag import BagReader
+
+    cols = {k: [] for k in ("state", "action", "next_state", "episode_id", "step")}
+    with BagReader(path) as r:
+        topics = [n for n, t in r.topics.items() if t.type == "mce_irl_interfaces/msg/Transition"]
+        for m in r.messages(topics):
+            msg = m.msg
+            vals = (np.asarray(msg.state, dtype=np.float64), np.asarray(msg.action, dtype=np.float64),
+                    np.asarray(msg.next_state, dtype=np.float64), int(msg.episode_id), int(msg.step))
+            if not all(np.all(np.isfinite(v)) for v in vals[:3]):
+                continue
+            for k, v in zip(cols, vals):
+                cols[k].append(v)
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def record_point_mass_bag(bag: Path, episodes: int, seed: int, log=print) -> dict:
+    """simulator + demonstrator(policy sb3) + recorder as ROS processes, to completion."""
+    from mce_irl_ros.launcher import ProcessGroup, ros_env
+
+    env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
+    t0 = time.perf_counter()
+    with ProcessGroup(env) as g:
+        rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes,
+                                   "topics": ["transition", "action", "observation", "episode_event",
+                                              "evaluation/true_reward"]})
+        if not rec.wait_for_line("recording", 60):
+            raise RuntimeError("recorder did not start:\n" + rec.output)
+        demo = g.start("demonstrator", {"policy": "sb3", "sb3_policy": str(POINT_MASS_EXPERT), "seed": seed,
+                                        "executor": "single"})
+        sim = g.start("simulator", {"num_episodes": episodes, "seed": seed, "wait_for_recorder": True,
+                                    "executor": "single"})
+        for p, t in ((sim, 600), (rec, 60)):
+            if p.wait(timeout=t) != 0:
+                raise RuntimeError(f"{p.name} failed:\n" + "\n".join(p.lines[-30:]))
+        demo.stop()
+    log(f"recorded {episodes} expert episodes through ROS into {bag} in {time.perf_counter() - t0:.1f} s")
+    return _read_transition_bag(bag)
+
+
+def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, log=print) -> dict:
+    """No ROS simulator node for seals envs: the expert's rollouts go straight into a bag
+    (BagWriter, Transition messages), then are read back like any bag."""
+    from mce_irl_ros.bag import BagWriter
+    from mce_irl_ros.conversions import transition_msg
+    from mce_irl_ros.core.generators_sb3 import load_policy
+
+    expert = load_policy(expert_path(env_name), seed=seed)
+    env = common.make_env_fn(env_name)()
+    L = common.ENVS[env_name]["length"]
+    t0 = time.perf_counter()
+    k = 0
+    with BagWriter(bag, custom_data={"mce_irl_ros.task": env_name, "mce_irl_ros.source": "BagWriter (no simulator node)"}) as w:
+        for e in range(episodes):
+            o, _ = env.reset(seed=10_000 + e)
+            for t in range(L):
+                a = np.clip(expert.act(o)[0], env.action_space.low, env.action_space.high)
+                o2, r, term, trunc, _ = env.step(a.astype(np.float32))
+                stamp = 1_000_000_000 + k * 1_000_000
+                w.write("/transition", transition_msg(e, t, o, a, o2, truncated=trunc, stamp_ns=stamp,
+                                                      state_dim=None), stamp)
+                o, k = o2, k + 1
+    log(f"wrote {episodes} expert episodes of {env_name} into {bag} with BagWriter in {time.perf_counter() - t0:.1f} s")
+    return _read_transition_bag(bag)
+
+
+def demos_from_arrays(arrays: dict, env_name: str, L: int):
+    from mce_irl_ros.adversarial_pipeline import rollouts_from_transitions
+
+    roll, info = rollouts_from_transitions(arrays["state"], arrays["action"], arrays["next_state"],
+                                           arrays["episode_id"], arrays["step"], L)
+    return roll, info
+
+
+def true_returns(roll, env_name: str) -> np.ndarray:
+    """The demonstrations' true returns (evaluation only): point mass r(s_t) from the position;
+    seals: replaying is not possible, so None (the caller uses the recorded rewards)."""
+    if env_name == "point_mass":
+        from mce_irl_ros.tasks.point_mass import default_task
+        task = default_task()
+        pos = roll.obs.numpy()[..., :2]
+        return task.reward_at(pos).sum(axis=1)
+    return None
+
+
+# ----------------------------------------------------------------------------- imitation venv
+def ensure_imitation(log=print) -> str:
+    """'' if .venv-imitation works, else why not (it is created / completed here on first use)."""
+    check = "import imitation.algorithms.adversarial.airl, seals, mujoco, imageio"
+    if IMIT_PY.exists() and subprocess.run([str(IMIT_PY), "-c", check], capture_output=True).returncode == 0:
+        return ""
+    steps = [] if IMIT_PY.exists() else [["python3.11", "-m", "venv", str(IMIT_VENV)]]
+    for pins in IMIT_PINS:
+        steps.append([str(IMIT_PY), "-m", "pip", "install", "-q"] + pins)
+    for cmd in steps:
+        log("imitation venv: " + " ".join(cmd))
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            return f"`{' '.join(cmd)}` failed: {r.stderr[-500:]}"
+    r = subprocess.run([str(IMIT_PY), "-c", check], capture_output=True, text=True)
+    return "" if r.returncode == 0 else f"import fails: {r.stderr[-500:]}"
+
+
+# ----------------------------------------------------------------------------- our side
+def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+
+    torch.set_num_threads(1)
+    L = common.ENVS[env_name]["length"]
+    iters = max(1, args.airl_steps // (args.gen_episodes * L))
+    cfg = ap.AdversarialConfig(iterations=iters, gen_episodes=args.gen_episodes, n_envs=args.n_envs,
+                               disc_steps=args.disc_steps, disc_batch_size=args.demo_batch_size,
+                               disc_lr=args.disc_lr, gen_lr=args.gen_lr, hidden=tuple(args.hidden),
+                               discount=args.discount, reward_obs_indices=reward_obs_indices, seed=seed,
+                               normalize_obs=env_name != "point_mass")
+    run = ap.AdversarialRun("airl", demos, common.make_env_fn(env_name), cfg, env_name=env_name)
+    t0 = time.perf_counter()
+    run.train()
+    wall = time.perf_counter() - t0
+    gen_ret = run.generator.evaluate(args.n_eval)["mean"]
+    fn = run.reward_test_fn()
+    rt = common.retrain(env_name, fn, args.retrain_steps, seed, n_eval=args.n_eval)
+    h = run.history
+    acc = (np.asarray(h["disc_acc_expert"]) + np.asarray(h["disc_acc_gen"])) / 2
+    out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": run.env_steps, "generator_true_return": gen_ret,
+           "retrain": rt, "disc_acc_max": float(acc.max()), "disc_acc_last5": float(acc[-5:].mean())}
+    if grid is not None:
+        c = np.asarray(grid)
+        x = np.concatenate([c, np.zeros((c.shape[0], demos.obs.shape[2] - 2))], axis=1)
+        out["grid_g"] = [float(v) for v in fn(x)]
+    return out
+
+
+# ----------------------------------------------------------------------------- report
+def _stats(xs, digits: int = 3):
+    xs = np.asarray([x for x in xs if x is not None and np.isfinite(x)], dtype=np.float64)
+    if not xs.size:
+        return "n/a"
+    return f"{xs.mean():.{digits}f} ± {xs.std():.{digits}f}" if xs.size > 1 else f"{xs.mean():.{digits}f}"
+
+
+def report(res: dict) -> str:
+    rnd, exp = res["random_return"], res["expert_return"]
+    lines = [f"env {res['env']}: AIRL {res['airl_steps']} generator env steps + retrain {res['retrain_steps']} "
+             f"steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
+             f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))", "",
+             "| variant | normalised return, PPO retrained on the learned reward (per seed) | its true return | "
+             "normalised return of the AIRL generator | its true return | corr(g, r) on expert cells | "
+             "AIRL wall s / seed | retrain wall s / seed |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, runs in res["variants"].items():
+        if isinstance(runs, str):
+            lines.append(f"| {name} | {runs} | | | | |")
+            continue
+        nr = [common.normalised(r["retrain"]["true_return"], rnd, exp) for r in runs]
+        ng = [common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
+              for r in runs]
+        corr = [r.get("grid_corr") for r in runs]
+        raw_r = [r["retrain"]["true_return"] for r in runs]
+        raw_g = [r.get("generator_true_return") for r in runs]
+        lines.append(f"| {name} | {_stats(nr, 2)} ({', '.join(f'{x:.2f}' for x in nr)}) | {_stats(raw_r, 1)} | "
+                     f"{_stats(ng, 2)} | {_stats(raw_g, 1)} | {_stats(corr, 2)} | "
+                     f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
+                     f"{_stats([r['retrain']['wall_s'] for r in runs], 0)} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert"))
+    ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
+    ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap_.add_argument("--airl-steps", type=int, default=48_000)
+    ap_.add_argument("--retrain-steps", type=int, default=48_000)
+    ap_.add_argument("--demos", type=int, default=30, help="expert episodes")
+    ap_.add_argument("--gen-episodes", type=int, default=None, help="generator episodes per iteration / round")
+    ap_.add_argument("--n-envs", type=int, default=8)
+    ap_.add_argument("--disc-steps", type=int, default=4)
+    ap_.add_argument("--demo-batch-size", type=int, default=512)
+    ap_.add_argument("--disc-lr", type=float, default=1e-3)
+    ap_.add_argument("--gen-lr", type=float, default=None)
+    ap_.add_argument("--hidden", type=int, nargs="+", default=[32, 32])
+    ap_.add_argument("--discount", type=float, default=0.99)
+    ap_.add_argument("--n-eval", type=int, default=50)
+    ap_.add_argument("--steps", type=int, default=200_000, help="train-expert: environment steps")
+    ap_.add_argument("--no-imitation", action="store_true")
+    ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
+    ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
+    ap_.add_argument("--out", default=None)
+    ap_.add_argument("--report", default=None, help="print the table of a results JSON and exit")
+    args = ap_.parse_args(argv)
+    if args.report:
+        print(report(json.loads(Path(args.report).read_text())))
+        return 0
+    L = common.ENVS[args.env]["length"]
+    if args.gen_episodes is None:
+        args.gen_episodes = 16 if args.env == "point_mass" else 8
+    if args.gen_lr is None:
+        args.gen_lr = 1e-3 if args.env == "point_mass" else 3e-4
+    if args.quick:
+        args.seeds, args.airl_steps, args.retrain_steps = args.seeds[:1], 16_000, 16_000
+    log = lambda m: print(m, flush=True)  # noqa: E731
+
+    if args.command == "train-expert":
+        train_expert(args.env, args.steps, expert_path(args.env), log=log)
+        return 0
+
+    tag = args.env.replace("/", "_") + ("_quick" if args.quick else "")
+    work = RESULTS / f"airl_{tag}"
+    work.mkdir(parents=True, exist_ok=True)
+    if not expert_path(args.env).exists():
+        log(f"no expert for {args.env}: training one ({args.steps} steps)")
+        train_expert(args.env, args.steps, expert_path(args.env), log=log)
+
+    # --- demonstrations: a bag, read back, exported as .npz for both sides
+    bag = work / "expert_bag"
+    if bag.exists():
+        arrays = _read_transition_bag(bag)
+        log(f"re-using the demonstrations in {bag}")
+    elif args.env == "point_mass":
+        arrays = record_point_mass_bag(bag, args.demos, seed=1, log=log)
+    else:
+        arrays = write_seals_bag(args.env, bag, args.demos, seed=1, log=log)
+    demos, dinfo = demos_from_arrays(arrays, args.env, L)
+    source = ("simulator + demonstrator(policy sb3) + recorder -> bag" if args.env == "point_mass"
+              else "expert rollouts -> BagWriter -> bag (no ROS simulator for seals envs)")
+    npz = work / "demos.npz"
+    obs_full = np.concatenate([demos.obs.numpy(), demos.next_obs.numpy()[:, -1:]], axis=1)
+    env_fn = common.make_env_fn(args.env)
+    ret = true_returns(demos, args.env)
+    if ret is None:   # seals: the expert's true returns from fresh rollouts of the same policy
+        from mce_irl_ros.core.generators_sb3 import load_policy
+        ex = load_policy(expert_path(args.env), seed=1)
+        ret = common.rollout_returns(lambda o: ex.act(o), env_fn, min(args.demos, 20), 10_000, L)
+    common.save_demos(npz, obs_full, demos.acts.numpy(), ret, args.env, source)
+    expert_ret = float(np.mean(ret))
+    random_ret = float(common.random_returns(env_fn, 50, 777, L).mean())
+    log(f"{demos.n_episodes} demonstrations (expert return {expert_ret:.2f}); random return {random_ret:.2f}")
+
+    grid, r_true, visited = None, None, None
+    if args.env == "point_mass":
+        from mce_irl_ros.tasks.grid import default_discretiser, true_reward_on_grid
+        from mce_irl_ros.tasks.point_mass import default_task
+        disc = default_discretiser()
+        grid = disc.centres()
+        r_true = true_reward_on_grid(default_task(), disc)
+        visited = np.zeros(disc.n_states, bool)
+        visited[disc.index(demos.obs.numpy().reshape(-1, demos.obs.shape[2])[:, :2])] = True
+
+    res = {"env": args.env, "airl_steps": args.airl_steps, "retrain_steps": args.retrain_steps,
+           "seeds": args.seeds, "n_demos": demos.n_episodes, "demo_source": source,
+           "expert_return": expert_ret, "random_return": random_ret,
+           "config": {k: v for k, v in vars(args).items() if k not in ("command",)}, "variants": {}}
+    out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}.json"
+
+    def save():
+        out_path.write_text(json.dumps(res, indent=1))
+
+    def add_corr(runs):
+        if grid is None:
+            return
+        from mce_irl_ros.adversarial_pipeline import grid_correlation
+        for r in runs:
+            if "grid_g" in r:
+                r["grid_corr"] = grid_correlation(np.asarray(r["grid_g"]), r_true, visited)
+
+    variants = []
+    if args.env == "point_mass" and "ours_pos" not in args.skip:
+        variants.append(("ours: AIRL, g(x, y)", (0, 1)))
+    if "ours_state" not in args.skip:
+        variants.append(("ours: AIRL, g(s)", None))
+    for name, idx in variants:
+        runs = []
+        for seed in args.seeds:
+            r = run_ours(args.env, demos, seed, args, idx, grid)
+            runs.append(r)
+            add_corr([r])
+            log(json.dumps({"variant": name, "seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
+                            "gen_norm": round(common.normalised(r["generator_true_return"], random_ret, expert_ret), 3),
+                            "retrain_norm": round(common.normalised(r["retrain"]["true_return"], random_ret, expert_ret), 3),
+                            "corr": r.get("grid_corr")}))
+            res["variants"][name] = runs
+            save()
+
+    if not args.no_imitation and "imitation" not in args.skip:
+        why = ensure_imitation(log)
+        name = "imitation 1.0.1: AIRL, g(s)"
+        if why:
+            res["variants"][name] = f"unavailable: {why}"
+        else:
+            job = {"env": args.env, "demos": str(npz), "seeds": args.seeds, "airl_steps": args.airl_steps,
+                   "retrain_steps": args.retrain_steps, "gen_episodes": args.gen_episodes, "n_envs": args.n_envs,
+                   "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
+                   "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
+                   "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
+                   "grid": None if grid is None else grid.tolist()}
+            jf = work / "imitation_job.json"
+            jf.write_text(json.dumps(job))
+            env = dict(os.environ, PYTHONPATH=str(REPO))
+            r = subprocess.run([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env, text=True, capture_output=True)
+            sys.stdout.write("".join(ln + "\n" for ln in r.stdout.splitlines() if ln.startswith("{")))
+            if r.returncode != 0:
+                res["variants"][name] = f"failed: {r.stderr[-800:]}"
+                log(r.stderr[-3000:])
+            else:
+                im = json.loads(Path(job["out"]).read_text())
+                res["imitation_versions"] = im["versions"]
+                add_corr(im["runs"])
+                res["variants"][name] = im["runs"]
+        save()
+
+    if "true" not in args.skip:
+        runs = []
+        for seed in args.seeds:
+            rt = common.retrain(args.env, None, args.retrain_steps, seed, n_eval=args.n_eval)
+            runs.append({"seed": seed, "retrain": rt})
+            log(json.dumps({"variant": "true reward", "seed": seed,
+                            "retrain_norm": round(common.normalised(rt["true_return"], random_ret, expert_ret), 3)}))
+        res["variants"]["reference: PPO on the true reward (same retrain protocol)"] = runs
+        save()
+    text = report(res)
+    (work / "table.md").write_text(text + "\n")
+    print("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
