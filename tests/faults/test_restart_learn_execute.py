@@ -82,8 +82,11 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
         resumed, resumed_model = int(m.group(1)), m.group(3)
         assert resumed == saved.n_transitions and resumed_model == saved.model.reward_model_id
         n_models = len(models)
-        wait(lambda: len(models) > n_models, alive=[learner2])       # republished at once
-        assert models[n_models] == resumed_model
+        # republished at once; a model the killed learner published after its last checkpoint
+        # (killed between publish and save) may still arrive first, so look for the resumed one
+        wait(lambda: resumed_model in models[n_models:], alive=[learner2])
+        late = [m for m in models[n_models:models.index(resumed_model, n_models)]]
+        assert all(m != resumed_model and m.startswith("mce_irl-") for m in late), late
         # its next learn uses the bag + the resumed live episodes + new ones
         m = log(learner2, r"learning \(mce\) from 1 bag\(s\) \+ the resumed live "
                           r"transitions: (\d+) episodes")
