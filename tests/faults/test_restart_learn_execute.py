@@ -82,11 +82,14 @@ def test_kill_learner_executor_simulator(procs, tmp_path):
         resumed, resumed_model = int(m.group(1)), m.group(3)
         assert resumed == saved.n_transitions and resumed_model == saved.model.reward_model_id
         n_models = len(models)
-        # republished at once; a model the killed learner published after its last checkpoint
-        # (killed between publish and save) may still arrive first, so look for the resumed one
-        wait(lambda: resumed_model in models[n_models:], alive=[learner2])
-        late = [m for m in models[n_models:models.index(resumed_model, n_models)]]
-        assert all(m != resumed_model and m.startswith("mce_irl-") for m in late), late
+        wait(lambda: len(models) > n_models, alive=[learner2])
+        # republished at once, before any new learn; reward_model is latched with depth 1, so a
+        # subscriber that matches learner2 late gets only its newest model — check the order
+        # in learner2's own log rather than which sample this client happened to get first
+        out = learner2.output
+        i_pub = out.find(f"published resumed reward model {resumed_model} on")
+        i_learned = out.find("learned mce_irl-")
+        assert i_pub >= 0 and (i_learned < 0 or i_pub < i_learned), procs.outputs()
         # its next learn uses the bag + the resumed live episodes + new ones
         m = log(learner2, r"learning \(mce\) from 1 bag\(s\) \+ the resumed live "
                           r"transitions: (\d+) episodes")
