@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
-__all__ = ["ros_env", "NodeProcess", "ProcessGroup", "node_executable"]
+__all__ = ["ros_env", "NodeProcess", "ProcessGroup", "node_executable", "ros_args"]
 
 
 def ros_env(domain_id: Optional[int] = None, log_dir: Optional[str] = None,
@@ -51,7 +51,8 @@ def node_executable(name: str) -> List[str]:
     return [sys.executable, "-m", f"mce_irl_ros.nodes.{name}"]
 
 
-def _ros_args(params: Dict[str, object]) -> List[str]:
+def ros_args(params: Dict[str, object]) -> List[str]:
+    """``--ros-args -p k:=v ...`` for a parameter dict (bools, numbers, strings, lists)."""
     out: List[str] = []
     for k, v in params.items():
         if isinstance(v, bool):
@@ -68,7 +69,7 @@ class NodeProcess:
     def __init__(self, name: str, params: Optional[Dict[str, object]] = None, *, env=None,
                  executable: Optional[str] = None, echo=None, cwd=None, extra_args: Sequence[str] = ()):
         self.name = name
-        cmd = node_executable(executable or name) + list(extra_args) + _ros_args(params or {})
+        cmd = node_executable(executable or name) + list(extra_args) + ros_args(params or {})
         self.cmd = cmd
         self.lines: List[str] = []
         self._echo = echo

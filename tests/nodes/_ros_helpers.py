@@ -87,22 +87,9 @@ def ros_domain(tmp_path, monkeypatch) -> Dict[str, str]:
         _release_domain(dom)
 
 
-def console_script(name: str) -> List[str]:
-    exe = Path(sys.executable).parent / name
-    if exe.exists():
-        return [str(exe)]
-    return [sys.executable, "-m", f"mce_irl_ros.nodes.{name}"]
-
-
-def ros_args(params: Dict[str, object]) -> List[str]:
-    out: List[str] = []
-    for k, v in params.items():
-        if isinstance(v, bool):
-            v = "true" if v else "false"
-        elif isinstance(v, (list, tuple)):
-            v = "[" + ",".join(f"'{x}'" if isinstance(x, str) else str(x) for x in v) + "]"
-        out += ["-p", f"{k}:={v}"]
-    return ["--ros-args"] + out if out else []
+# The command line of a node process is built exactly as the demo builds it.
+from mce_irl_ros.launcher import node_executable as console_script  # noqa: E402
+from mce_irl_ros.launcher import ros_args  # noqa: E402
 
 
 class Proc:
