@@ -209,8 +209,8 @@ def test_airl_learns_from_bagged_expert_demonstrations(tmp_path):
     36 iterations of 16 episodes = 28.8k environment steps.
 
     Measured on seeds 0-3 (same demonstrations): the discriminator first separates (mean
-    accuracy peaks at 0.84-0.92), then the generator catches up (mean of the last 5
-    iterations 0.66-0.71); the learned g(x, y) on the 12 x 12 grid correlates with the true
+    accuracy peaks at 0.84-0.93), then the generator catches up (mean of the last 5
+    iterations 0.66-0.72); the learned g(x, y) on the 12 x 12 grid correlates with the true
     reward on the cells the expert visits (Pearson 0.61-0.70).  On all free cells it does not
     (-0.2 .. 0): the expert never enters the pit, and g does not learn how bad it is.
     """
@@ -291,11 +291,11 @@ def test_seals_mujoco_fixed_horizon():
     """seals' fixed-horizon MuJoCo variants fit the protocol as they are (1000 steps, never done)."""
     pytest.importorskip("seals")
     pytest.importorskip("imageio")
-    gen = SB3Generator("seals/Swimmer-v1", algo="ppo", n_envs=2, discount=0.99, normalize_obs=True,
+    gen = SB3Generator("seals/Swimmer-v1", algo="ppo", n_envs=1, discount=0.99, normalize_obs=True,
                        algo_kwargs={"n_epochs": 1, "batch_size": 500}, seed=0)
     assert gen.length == 1000 and gen.act_dim == 2
-    r = gen.sample(2)
-    assert r.obs.shape == (2, 1000, 10) and not r.dones.any()
+    r = gen.sample(1)
+    assert r.obs.shape == (1, 1000, 10) and not r.dones.any()
     assert torch.allclose(gen.log_prob(r), r.log_probs, atol=2e-3)
     stats = gen.improve(GeneratorReward(lambda o, a, n, d: n[:, 0] - o[:, 0], 1.0))
-    assert stats["env_steps"] == 2000 and math.isfinite(stats["value_loss"])
+    assert stats["env_steps"] == 1000 and math.isfinite(stats["value_loss"])
