@@ -86,26 +86,10 @@ def reward_model_to_bytes(model: RewardModel) -> bytes:
 
 
 def save_reward_model(model: RewardModel, path: PathLike) -> Path:
-    """Write ``model`` to ``path`` atomically (temporary file + rename); returns the path."""
-    path = Path(path)
-    data = reward_model_to_bytes(model)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # O_EXCL on a random name (like mkstemp) but mode 0o666 & ~umask, not mkstemp's 0o600.
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    """Write ``model`` to ``path`` atomically; returns the path.
+
+    Atomic: a temporary file in the same directory, fsync, then rename (see _atomic_write)."""
+    return _atomic_write(Path(path), reward_model_to_bytes(model))
 
 
 # ----------------------------------------------------------------------------- load
