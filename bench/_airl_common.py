@@ -84,13 +84,19 @@ def sb3_act(model, deterministic: bool = False):
 
 
 def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
-            *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None) -> Dict[str, float]:
+            *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None,
+            recipe: Optional[dict] = None) -> Dict[str, float]:
     """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
-    environment steps; returns the true return of its stochastic policy and the wall time."""
+    environment steps; returns the true return of its stochastic policy and the wall time.
+
+    ``recipe`` (optional) replaces the default hyper-parameters with an expert's PPO recipe
+    (bench_airl._recipe: PPO keyword arguments plus ``gamma``, ``n_envs``, ``episodes`` per
+    update, ``normalize_obs`` / ``normalize_reward`` -> VecNormalize, ``activation`` -> (64, 64)
+    nets); ``ppo_kwargs`` still apply on top."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
     spec = ENVS[env_name]
@@ -115,11 +121,24 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
             return LearnedReward(e) if reward_fn is not None else e
         return f
 
-    venv = DummyVecEnv([make(i) for i in range(n_envs)])
-    venv.seed(seed)
     kw = dict(n_steps=spec["n_steps"], batch_size=256, n_epochs=10, learning_rate=1e-3, gamma=0.99,
               gae_lambda=0.95, ent_coef=0.0, seed=seed, device="cpu", verbose=0)
+    norm_obs = norm_reward = False
+    if recipe is not None:
+        rc = dict(recipe)
+        n_envs = int(rc.pop("n_envs"))
+        kw["n_steps"] = int(rc.pop("episodes")) * spec["length"] // n_envs
+        norm_obs, norm_reward = bool(rc.pop("normalize_obs")), bool(rc.pop("normalize_reward"))
+        activation = rc.pop("activation", None)
+        if activation is not None:
+            kw["policy_kwargs"] = dict(activation_fn=getattr(torch.nn, activation),
+                                       net_arch=dict(pi=[64, 64], vf=[64, 64]))
+        kw.update(rc)
     kw.update(ppo_kwargs or {})
+    venv = DummyVecEnv([make(i) for i in range(n_envs)])
+    venv.seed(seed)
+    if norm_obs or norm_reward:
+        venv = VecNormalize(venv, norm_obs=norm_obs, norm_reward=norm_reward, gamma=kw["gamma"])
     t0 = time.perf_counter()
     import warnings
     with warnings.catch_warnings():
@@ -127,7 +146,11 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
         model = PPO("MlpPolicy", venv, **kw)
     model.learn(total_timesteps=int(steps))
     wall = time.perf_counter() - t0
-    ret = rollout_returns(sb3_act(model), env_fn, n_eval, 50_000 + seed, spec["length"])
+    act = sb3_act(model)
+    if norm_obs:   # the policy acts on normalised observations (frozen statistics)
+        venv.training = False
+        act = lambda obs, _act=act: _act(venv.normalize_obs(obs))  # noqa: E731
+    ret = rollout_returns(act, env_fn, n_eval, 50_000 + seed, spec["length"])
     return {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
             "steps": int(model.num_timesteps)}
 

@@ -10,7 +10,8 @@ demonstrations in .npz (np.load(allow_pickle=False)), results in JSON.  No pickl
 Job keys: ``env`` (bench/_airl_common.ENVS), ``demos`` (.npz), ``seeds``, ``airl_steps``,
 ``retrain_steps``, ``gen_episodes`` (per round: PPO n_steps = gen_episodes * L / n_envs),
 ``n_envs``, ``disc_steps`` (n_disc_updates_per_round), ``demo_batch_size``, ``disc_lr``,
-``gen_lr``, ``hidden``, ``discount``, ``n_eval``, ``retrain_gamma`` (default 0.99), ``out`` (JSON).
+``gen_lr``, ``hidden``, ``discount``, ``n_eval``, ``retrain_gamma`` (default 0.99),
+``retrain_recipe`` (optional: _airl_common.retrain's ``recipe``), ``out`` (JSON).
 """
 from __future__ import annotations
 
@@ -75,7 +76,8 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
         return reward_test.predict(o, z, o, np.zeros(o.shape[0], dtype=bool))
 
     rt = common.retrain(env_name, g, int(job["retrain_steps"]), seed, n_eval=int(job["n_eval"]),
-                        ppo_kwargs={"gamma": float(job.get("retrain_gamma", 0.99))})
+                        ppo_kwargs={"gamma": float(job.get("retrain_gamma", 0.99))},
+                        recipe=job.get("retrain_recipe"))
     out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": int(gen.num_timesteps),
            "generator_true_return": float(gen_ret.mean()), "retrain": rt}
     grid = job.get("grid")

@@ -289,17 +289,32 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
                                replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
                                potential_penalty=args.potential_penalty, generator_reward=args.generator_reward)
     run = ap.AdversarialRun("airl", demos, common.make_env_fn(env_name), cfg, env_name=env_name)
+    milestones = sorted(m for m in (getattr(args, "eval_at", None) or []) if 0 < m < args.airl_steps)
+    curve = []       # the generator's true return at env-step milestones of this one run
+
+    def progress(it, last):
+        while milestones and run.env_steps >= milestones[0]:
+            milestones.pop(0)
+            ev = run.generator.evaluate(getattr(args, "n_eval_curve", 20))["mean"]
+            curve.append({"env_steps": run.env_steps, "generator_true_return": ev})
+            print(json.dumps({"seed": seed, "env_steps": run.env_steps, "generator_true_return": round(ev, 2),
+                              "airl_wall_s": round(time.perf_counter() - t0, 1)}), flush=True)
+
     t0 = time.perf_counter()
-    run.train()
+    run.train(progress=progress)
     wall = time.perf_counter() - t0
     gen_ret = run.generator.evaluate(args.n_eval)["mean"]
+    curve.append({"env_steps": run.env_steps, "generator_true_return": gen_ret})
+    if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
+        run.save_checkpoint(Path(args.save_dir) / f"ours_airl_seed{seed}.safetensors")
     fn = run.reward_test_fn()
     rt = common.retrain(env_name, fn, args.retrain_steps, seed, n_eval=args.n_eval,
-                        ppo_kwargs={"gamma": args.retrain_gamma})
+                        ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
     h = run.history
     acc = (np.asarray(h["disc_acc_expert"]) + np.asarray(h["disc_acc_gen"])) / 2
     out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": run.env_steps, "generator_true_return": gen_ret,
-           "retrain": rt, "disc_acc_max": float(acc.max()), "disc_acc_last5": float(acc[-5:].mean())}
+           "retrain": rt, "disc_acc_max": float(acc.max()), "disc_acc_last5": float(acc[-5:].mean()),
+           "generator_curve": curve}
     if grid is not None:
         c = np.asarray(grid)
         x = np.concatenate([c, np.zeros((c.shape[0], demos.obs.shape[2] - 2))], axis=1)
@@ -327,7 +342,9 @@ def report(res: dict) -> str:
              f"steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
              f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))"
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
-             + f"; AIRL discount {cfg.get('discount', 0.99)}, retrain discount {cfg.get('retrain_gamma', 0.99)}", "",
+             + f"; AIRL discount {cfg.get('discount', 0.99)}, retrain discount {cfg.get('retrain_gamma', 0.99)}"
+             + (f", retrain recipe {cfg['retrain_recipe']} {' '.join(cfg.get('retrain_ppo') or [])}"
+                if cfg.get("retrain_recipe", "default") != "default" else ""), "",
              "| variant | normalised return, PPO retrained on the learned reward (per seed) | its true return | "
              "normalised return of the AIRL generator | its true return | corr(g, r) on expert cells | "
              "AIRL wall s / seed | retrain wall s / seed |",
@@ -346,7 +363,100 @@ def report(res: dict) -> str:
                      f"{_stats(ng, 2)}{_per_seed(ng)} | {_stats(raw_g, 1)} | {_stats(corr, 2)} | "
                      f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
                      f"{_stats([r['retrain']['wall_s'] for r in runs], 0)} |")
+    curves = {name: runs for name, runs in res["variants"].items()
+              if not isinstance(runs, str) and any(len(r.get("generator_curve", ())) > 1 for r in runs)}
+    for name, runs in curves.items():
+        steps = sorted({c["env_steps"] for r in runs for c in r["generator_curve"]})
+        lines += ["", f"{name}: the AIRL generator's normalised return along the same run (per seed)", "",
+                  "| generator env steps | " + " | ".join(f"{s:,}" for s in steps) + " |",
+                  "|---|" + "---|" * len(steps)]
+        cells = []
+        for s_ in steps:
+            xs = [common.normalised(c["generator_true_return"], rnd, exp)
+                  for r in runs for c in r["generator_curve"] if c["env_steps"] == s_]
+            cells.append(f"{_stats(xs, 2)}{_per_seed(xs)}")
+        lines.append("| normalised return | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _reward_from_checkpoint(path: Path):
+    """``reward_test(obs) -> (B,)`` of a saved AIRL run (AdversarialRun.save_checkpoint file)."""
+    import torch
+    from safetensors.torch import load_file
+
+    from mce_irl_ros.adversarial_pipeline import AdversarialRun
+    from mce_irl_ros.core.reward_nets import build_module
+
+    state = AdversarialRun.read_checkpoint_state(path)
+    net = build_module(state["net_config"])
+    net.load_state_dict({k[4:]: v for k, v in load_file(str(path)).items() if k.startswith("net.")})
+    net.eval()
+
+    def fn(obs):
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
+        with torch.no_grad():
+            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
+    return fn, state
+
+
+def rescore(args, log=print) -> int:
+    """Score the rewards a finished bench run saved (work folder ``ours_airl_seed*.safetensors``)
+    again under another retrain protocol (``--retrain-recipe`` / ``--retrain-ppo`` /
+    ``--retrain-steps``), with PPO on the true reward under the same protocol as the reference.
+    Writes ``airl_<tag>_rescore_<recipe>.json`` next to the run's own results."""
+    tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
+    work, src_json = RESULTS / f"airl_{tag}", RESULTS / f"airl_{tag}.json"
+    if not src_json.exists():
+        raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
+    src = json.loads(src_json.read_text())
+    name = "ours: AIRL, g(s)"
+    gen = {r["seed"]: r.get("generator_true_return") for r in src["variants"].get(name, [])
+           if not isinstance(r, str)}
+    ckpts = {s: work / f"ours_airl_seed{s}.safetensors" for s in args.seeds}
+    missing = [str(p) for p in ckpts.values() if not p.exists()]
+    if missing:
+        raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
+                         "cannot be rescored)")
+    res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
+               rescored_from=str(src_json.relative_to(REPO)),
+               config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
+                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma))
+    suffix = args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
+    out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
+    rnd, exp = src["random_return"], src["expert_return"]
+    log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
+        f"{_retrain_recipe(args)} + {_retrain_ppo(args)} -> {out_path.name}")
+    variants = [] if "ours_state" in args.skip else [(name, s) for s in args.seeds]
+    variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
+                                                for s in args.seeds]
+    for vname, seed in variants:
+        fn = None if vname.startswith("reference") else _reward_from_checkpoint(ckpts[seed])[0]
+        rt = common.retrain(args.env, fn, args.retrain_steps, seed, n_eval=args.n_eval,
+                            ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+        run = {"seed": seed, "retrain": rt}
+        if fn is not None and gen.get(seed) is not None:
+            run["generator_true_return"] = gen[seed]
+        res["variants"].setdefault(vname, []).append(run)
+        out_path.write_text(json.dumps(res, indent=1))
+        log(json.dumps({"variant": vname, "seed": seed, "retrain_wall_s": round(rt["wall_s"], 1),
+                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
+    print("\n" + report(res))
+    return 0
+
+
+def _retrain_recipe(args) -> Optional[dict]:
+    """The retrain PPO recipe (None: _airl_common.retrain's fixed default protocol)."""
+    name = getattr(args, "retrain_recipe", "default")
+    return None if name == "default" else _recipe(args.env, name)
+
+
+def _retrain_ppo(args) -> dict:
+    """Keyword arguments of the retrain PPO on top of its recipe: the discount
+    (``--retrain-gamma``; a recipe's own unless given) and ``--retrain-ppo`` overrides."""
+    kw = _overrides(getattr(args, "retrain_ppo", []))
+    rec = _retrain_recipe(args)
+    gamma = args.retrain_gamma if args.retrain_gamma is not None else (rec or {}).get("gamma", 0.99)
+    return dict(kw, gamma=kw.get("gamma", gamma))
 
 
 def _overrides(items) -> dict:
@@ -370,7 +480,7 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -386,8 +496,15 @@ def main(argv=None) -> int:
     ap_.add_argument("--hidden", type=int, nargs="+", default=[32, 32])
     ap_.add_argument("--discount", type=float, default=0.99)
     ap_.add_argument("--n-eval", type=int, default=50)
-    ap_.add_argument("--retrain-gamma", type=float, default=0.99,
-                     help="discount of the retrained PPO (every variant, both libraries)")
+    ap_.add_argument("--retrain-gamma", type=float, default=None,
+                     help="discount of the retrained PPO (every variant, both libraries; default 0.99, "
+                          "or the --retrain-recipe's)")
+    ap_.add_argument("--retrain-recipe", default="default", choices=("default", *RECIPES),
+                     help="PPO hyper-parameters of the retrained policy (every variant, both libraries): "
+                          "default = the fixed protocol of _airl_common.retrain; model-card = the experts' "
+                          "recipe with observation and reward normalisation")
+    ap_.add_argument("--retrain-ppo", nargs="*", default=[], metavar="KEY=VALUE",
+                     help="override entries of the retrain PPO (e.g. batch_size=32, as the Swimmer expert)")
     ap_.add_argument("--replay-episodes", type=int, default=None,
                      help="ours: past generator episodes kept for the discriminator's negative class "
                           "(point mass: 1000, i.e. the whole run; else 0)")
@@ -405,6 +522,10 @@ def main(argv=None) -> int:
     ap_.add_argument("--ppo", nargs="*", default=[], metavar="KEY=VALUE",
                      help="train-expert (and a missing expert): override entries of the recipe (numbers or names)")
     ap_.add_argument("--tag", default="", help="suffix of the work folder / results file (e.g. per expert)")
+    ap_.add_argument("--eval-at", type=int, nargs="*", default=None, metavar="STEPS",
+                     help="ours: also evaluate the AIRL generator at these generator env steps of the same run "
+                          "(default: every 500k below --airl-steps)")
+    ap_.add_argument("--n-eval-curve", type=int, default=20, help="episodes per --eval-at evaluation")
     ap_.add_argument("--no-imitation", action="store_true")
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
@@ -427,7 +548,10 @@ def main(argv=None) -> int:
         args.seeds, args.airl_steps, args.retrain_steps = args.seeds[:1], 16_000, 16_000
     log = lambda m: print(m, flush=True)  # noqa: E731
 
+    args.retrain_gamma = _retrain_ppo(args)["gamma"]
     expert = Path(args.expert) if args.expert else expert_path(args.env)
+    if args.command == "rescore":
+        return rescore(args, log)
     if args.command == "train-expert":
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0
@@ -435,6 +559,9 @@ def main(argv=None) -> int:
     tag = args.env.replace("/", "_") + ("_quick" if args.quick else "") + (f"_{args.tag}" if args.tag else "")
     work = RESULTS / f"airl_{tag}"
     work.mkdir(parents=True, exist_ok=True)
+    args.save_dir = str(work)
+    if args.eval_at is None:
+        args.eval_at = list(range(500_000, args.airl_steps, 500_000))
     if not expert.exists():
         log(f"no expert for {args.env}: training one ({args.steps} steps, recipe {args.recipe})")
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
@@ -519,7 +646,7 @@ def main(argv=None) -> int:
                    "retrain_steps": args.retrain_steps, "gen_episodes": args.gen_episodes, "n_envs": args.n_envs,
                    "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
                    "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
-                   "retrain_gamma": args.retrain_gamma,
+                   "retrain_gamma": _retrain_ppo(args)["gamma"], "retrain_recipe": _retrain_recipe(args),
                    "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
                    "grid": None if grid is None else grid.tolist()}
             jf = work / "imitation_job.json"
@@ -541,7 +668,7 @@ def main(argv=None) -> int:
         runs = []
         for seed in args.seeds:
             rt = common.retrain(args.env, None, args.retrain_steps, seed, n_eval=args.n_eval,
-                                ppo_kwargs={"gamma": args.retrain_gamma})
+                                ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
             runs.append({"seed": seed, "retrain": rt})
             log(json.dumps({"variant": "true reward", "seed": seed,
                             "retrain_norm": round(common.normalised(rt["true_return"], random_ret, expert_ret), 3)}))
