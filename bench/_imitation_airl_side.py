@@ -11,7 +11,9 @@ Job keys: ``env`` (bench/_airl_common.ENVS), ``demos`` (.npz), ``seeds``, ``airl
 ``retrain_steps``, ``gen_episodes`` (per round: PPO n_steps = gen_episodes * L / n_envs),
 ``n_envs``, ``disc_steps`` (n_disc_updates_per_round), ``demo_batch_size``, ``disc_lr``,
 ``gen_lr``, ``hidden``, ``discount``, ``n_eval``, ``retrain_gamma`` (default 0.99),
-``retrain_recipe`` (optional: _airl_common.retrain's ``recipe``), ``out`` (JSON).
+``retrain_recipe`` (optional: _airl_common.retrain's ``recipe``), ``out`` (JSON),
+``config`` (``"bench"``, the default: the settings above, matched to ours; ``"published"``:
+imitation's own tuned benchmark configuration for the env, PUBLISHED below).
 """
 from __future__ import annotations
 
@@ -28,6 +30,57 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 
 import _airl_common as common  # noqa: E402
+
+
+#: imitation's tuned AIRL configuration for the seals envs, as its benchmarking/
+#: airl_seals_{swimmer,hopper}_best_hp_eval.json files list it (10M steps there): PPO settings,
+#: ``rl_batch`` environment steps per round (``n_steps * n_envs``), the discriminator's
+#: updates per round / demo batch / generator replay buffer.  The same files add, for every
+#: env: ReLU (64, 64) policy nets behind a RunningNorm features extractor, and a
+#: BasicShapedRewardNet with RunningNorm inputs inside a NormalizedRewardNet (RunningNorm
+#: output).  One deviation here: the reward is state-only (``use_action=False``) so that the
+#: bench's retraining protocol (a state reward) applies to it as to ours.
+PUBLISHED = {
+    "seals/Swimmer-v1": dict(ppo=dict(batch_size=64, clip_range=0.1, ent_coef=0.006137718463434523, gae_lambda=0.95,
+                                      gamma=0.999, learning_rate=0.0013390060486393868, max_grad_norm=2.0,
+                                      n_epochs=5, vf_coef=0.6162112311062333),
+                             rl_batch=16384, demo_batch_size=128, n_disc_updates_per_round=16,
+                             gen_replay_buffer_capacity=16384),
+    "seals/Hopper-v1": dict(ppo=dict(batch_size=512, clip_range=0.1, ent_coef=0.009709494745755033, gae_lambda=0.98,
+                                     gamma=0.995, learning_rate=0.0005807211840258373, max_grad_norm=0.9,
+                                     n_epochs=20, vf_coef=0.20315938606555833),
+                            rl_batch=8192, demo_batch_size=2048, n_disc_updates_per_round=16,
+                            gen_replay_buffer_capacity=8192),
+}
+
+
+def _published_trainer(job, env_name, venv, trajs, seed):
+    """The generator, reward net and AIRL trainer of imitation's published configuration."""
+    import torch as th
+    from imitation.algorithms.adversarial.airl import AIRL
+    from imitation.policies.base import NormalizeFeaturesExtractor
+    from imitation.rewards.reward_nets import BasicShapedRewardNet, NormalizedRewardNet
+    from imitation.util.networks import RunningNorm
+    from stable_baselines3 import PPO
+
+    if env_name not in PUBLISHED:
+        raise SystemExit(f"no published imitation configuration for {env_name}; have {sorted(PUBLISHED)}")
+    cfg = PUBLISHED[env_name]
+    ppo = dict(cfg["ppo"])
+    n_envs = venv.num_envs
+    gen = PPO("MlpPolicy", venv, n_steps=cfg["rl_batch"] // n_envs, seed=seed, device="cpu", verbose=0,
+              policy_kwargs=dict(activation_fn=th.nn.ReLU, net_arch=dict(pi=[64, 64], vf=[64, 64]),
+                                 features_extractor_class=NormalizeFeaturesExtractor,
+                                 features_extractor_kwargs=dict(normalize_class=RunningNorm)), **ppo)
+    base = BasicShapedRewardNet(venv.observation_space, venv.action_space, use_state=True, use_action=False,
+                                use_next_state=False, use_done=False, discount_factor=ppo["gamma"],
+                                normalize_input_layer=RunningNorm)
+    net = NormalizedRewardNet(base, normalize_output_layer=RunningNorm)
+    trainer = AIRL(demonstrations=trajs, demo_batch_size=cfg["demo_batch_size"], venv=venv, gen_algo=gen,
+                   reward_net=net, n_disc_updates_per_round=cfg["n_disc_updates_per_round"],
+                   gen_replay_buffer_capacity=cfg["gen_replay_buffer_capacity"], allow_variable_horizon=False,
+                   log_dir=job.get("log_dir", "/tmp/imitation_airl_logs"))
+    return gen, trainer
 
 
 def run_seed(job: dict, seed: int, demos: dict) -> dict:
@@ -51,18 +104,21 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
     n_steps = int(job["gen_episodes"]) * L // n_envs
     import warnings
     warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
-    gen = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=256, n_epochs=10, learning_rate=job["gen_lr"],
-              gamma=job["discount"], gae_lambda=0.95, ent_coef=0.0, seed=seed, device="cpu", verbose=0,
-              policy_kwargs={"net_arch": [64, 64]})
-    hidden = tuple(job["hidden"])
-    net = BasicShapedRewardNet(venv.observation_space, venv.action_space, reward_hid_sizes=hidden,
-                               potential_hid_sizes=hidden, use_state=True, use_action=False,
-                               use_next_state=False, use_done=False, discount_factor=job["discount"],
-                               normalize_input_layer=RunningNorm)
-    trainer = AIRL(demonstrations=trajs, demo_batch_size=int(job["demo_batch_size"]), venv=venv, gen_algo=gen,
-                   reward_net=net, n_disc_updates_per_round=int(job["disc_steps"]),
-                   disc_opt_kwargs={"lr": job["disc_lr"]}, allow_variable_horizon=False,
-                   log_dir=job.get("log_dir", "/tmp/imitation_airl_logs"))
+    if job.get("config", "bench") == "published":
+        gen, trainer = _published_trainer(job, env_name, venv, trajs, seed)
+    else:
+        gen = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=256, n_epochs=10, learning_rate=job["gen_lr"],
+                  gamma=job["discount"], gae_lambda=0.95, ent_coef=0.0, seed=seed, device="cpu", verbose=0,
+                  policy_kwargs={"net_arch": [64, 64]})
+        hidden = tuple(job["hidden"])
+        net = BasicShapedRewardNet(venv.observation_space, venv.action_space, reward_hid_sizes=hidden,
+                                   potential_hid_sizes=hidden, use_state=True, use_action=False,
+                                   use_next_state=False, use_done=False, discount_factor=job["discount"],
+                                   normalize_input_layer=RunningNorm)
+        trainer = AIRL(demonstrations=trajs, demo_batch_size=int(job["demo_batch_size"]), venv=venv,
+                       gen_algo=gen, reward_net=net, n_disc_updates_per_round=int(job["disc_steps"]),
+                       disc_opt_kwargs={"lr": job["disc_lr"]}, allow_variable_horizon=False,
+                       log_dir=job.get("log_dir", "/tmp/imitation_airl_logs"))
     t0 = time.perf_counter()
     trainer.train(total_timesteps=int(job["airl_steps"]))
     wall = time.perf_counter() - t0

@@ -526,6 +526,10 @@ def main(argv=None) -> int:
                      help="ours: also evaluate the AIRL generator at these generator env steps of the same run "
                           "(default: every 500k below --airl-steps)")
     ap_.add_argument("--n-eval-curve", type=int, default=20, help="episodes per --eval-at evaluation")
+    ap_.add_argument("--imitation-config", default="bench", choices=("bench", "published"),
+                     help="imitation's side: bench = the settings matched to ours (the flags above); published = "
+                          "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
+                          "PUBLISHED: its PPO, discriminator and normalisation settings)")
     ap_.add_argument("--no-imitation", action="store_true")
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
@@ -638,7 +642,7 @@ def main(argv=None) -> int:
 
     if not args.no_imitation and "imitation" not in args.skip:
         why = ensure_imitation(log)
-        name = "imitation 1.0.1: AIRL, g(s)"
+        name = "imitation 1.0.1: AIRL, g(s)" + (", its published config" if args.imitation_config == "published" else "")
         if why:
             res["variants"][name] = f"unavailable: {why}"
         else:
@@ -647,6 +651,7 @@ def main(argv=None) -> int:
                    "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
                    "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
                    "retrain_gamma": _retrain_ppo(args)["gamma"], "retrain_recipe": _retrain_recipe(args),
+                   "config": args.imitation_config,
                    "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
                    "grid": None if grid is None else grid.tolist()}
             jf = work / "imitation_job.json"
