@@ -399,6 +399,58 @@ def _reward_from_checkpoint(path: Path):
     return fn, state
 
 
+#: seals observations hold qpos then qvel, the torso's x position first: its index and that
+#: of the forward velocity (the true reward is mostly that velocity).
+X_INDICES = {"seals/Swimmer-v1": (0, 5), "seals/Hopper-v1": (0, 6), "seals/HalfCheetah-v1": (0, 9)}
+
+
+def diagnose(args, log=print) -> int:
+    """What the saved rewards of a bench run (``ours_airl_seed*.safetensors``) respond to:
+    Pearson correlations of g(s_t) with the true step reward r_t, the x position and the
+    forward velocity, on the expert's states and on a random policy's (where a fresh PPO
+    starts).  Inference only."""
+    if args.env not in X_INDICES:
+        raise SystemExit(f"diagnose: seals envs only ({sorted(X_INDICES)})")
+    tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
+    work = RESULTS / f"airl_{tag}"
+    ix, iv = X_INDICES[args.env]
+    L = common.ENVS[args.env]["length"]
+    demos = common.load_demos(work / "demos.npz")
+    env_fn = common.make_env_fn(args.env)
+    # random-policy states and their true step rewards
+    rng = np.random.default_rng(777)
+    env = env_fn()
+    rs, rr = [], []
+    for e in range(10):
+        o, _ = env.reset(seed=777 + e)
+        for _ in range(L):
+            o2, r, *_ = env.step(rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32))
+            rs.append(np.asarray(o, np.float64))
+            rr.append(float(r))
+            o = o2
+    sets = {"expert states": demos["obs"][:, :-1].reshape(-1, demos["obs"].shape[2]),
+            "random-policy states": np.stack(rs)}
+    corr = lambda a, b: float(np.corrcoef(a, b)[0, 1])  # noqa: E731
+    rows = []
+    for seed in args.seeds:
+        path = work / f"ours_airl_seed{seed}.safetensors"
+        if not path.exists():
+            raise SystemExit(f"diagnose: no saved reward {path}")
+        fn, _ = _reward_from_checkpoint(path)
+        for name, S in sets.items():
+            g = fn(S)
+            row = {"seed": seed, "states": name, "corr_g_x": corr(g, S[:, ix]), "corr_g_vx": corr(g, S[:, iv]),
+                   "g_std": float(g.std())}
+            if name.startswith("random"):
+                row["corr_g_r"] = corr(g, np.asarray(rr))
+            rows.append(row)
+            log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
+    out = RESULTS / f"airl_{tag}_diagnose.json"
+    out.write_text(json.dumps(rows, indent=1))
+    log(f"wrote {out}")
+    return 0
+
+
 def rescore(args, log=print) -> int:
     """Score the rewards a finished bench run saved (work folder ``ours_airl_seed*.safetensors``)
     again under another retrain protocol (``--retrain-recipe`` / ``--retrain-ppo`` /
@@ -444,9 +496,18 @@ def rescore(args, log=print) -> int:
     return 0
 
 
+#: The fixed default retrain protocol (_airl_common.retrain: 8 envs x 250 steps per update,
+#: batch 256, 10 epochs, lr 1e-3, GAE 0.95) plus VecNormalize of observations and rewards:
+#: the one change that makes a reward's scale irrelevant to the retrained PPO.
+RETRAIN_VECNORM = dict(n_envs=8, episodes=2, normalize_obs=True, normalize_reward=True, batch_size=256,
+                       n_epochs=10, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95, ent_coef=0.0)
+
+
 def _retrain_recipe(args) -> Optional[dict]:
     """The retrain PPO recipe (None: _airl_common.retrain's fixed default protocol)."""
     name = getattr(args, "retrain_recipe", "default")
+    if name == "vecnorm":
+        return dict(RETRAIN_VECNORM) if args.env != "point_mass" else dict(RETRAIN_VECNORM, episodes=16)
     return None if name == "default" else _recipe(args.env, name)
 
 
@@ -480,7 +541,7 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -499,10 +560,11 @@ def main(argv=None) -> int:
     ap_.add_argument("--retrain-gamma", type=float, default=None,
                      help="discount of the retrained PPO (every variant, both libraries; default 0.99, "
                           "or the --retrain-recipe's)")
-    ap_.add_argument("--retrain-recipe", default="default", choices=("default", *RECIPES),
+    ap_.add_argument("--retrain-recipe", default="default", choices=("default", "vecnorm", *RECIPES),
                      help="PPO hyper-parameters of the retrained policy (every variant, both libraries): "
-                          "default = the fixed protocol of _airl_common.retrain; model-card = the experts' "
-                          "recipe with observation and reward normalisation")
+                          "default = the fixed protocol of _airl_common.retrain; vecnorm = the same plus "
+                          "observation and reward normalisation; model-card = the experts' recipe (with both "
+                          "normalisations)")
     ap_.add_argument("--retrain-ppo", nargs="*", default=[], metavar="KEY=VALUE",
                      help="override entries of the retrain PPO (e.g. batch_size=32, as the Swimmer expert)")
     ap_.add_argument("--replay-episodes", type=int, default=None,
@@ -556,6 +618,8 @@ def main(argv=None) -> int:
     expert = Path(args.expert) if args.expert else expert_path(args.env)
     if args.command == "rescore":
         return rescore(args, log)
+    if args.command == "diagnose":
+        return diagnose(args, log)
     if args.command == "train-expert":
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0
