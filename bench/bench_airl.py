@@ -289,8 +289,17 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
                                replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
                                potential_penalty=args.potential_penalty, generator_reward=args.generator_reward)
     run = ap.AdversarialRun("airl", demos, common.make_env_fn(env_name), cfg, env_name=env_name)
-    milestones = sorted(m for m in (getattr(args, "eval_at", None) or []) if 0 < m < args.airl_steps)
     curve = []       # the generator's true return at env-step milestones of this one run
+    wall0 = 0.0
+    prior = getattr(args, "resume_runs", {}).get(seed)
+    if prior is not None:   # --resume-from: continue the saved run of that tag (same demonstrations)
+        run.load_checkpoint(prior["checkpoint"])
+        curve = list(prior["run"].get("generator_curve", []))
+        wall0 = float(prior["run"].get("airl_wall_s", 0.0))
+        print(json.dumps({"seed": seed, "resumed_from": str(prior["checkpoint"]), "env_steps": run.env_steps,
+                          "iteration": run.iteration}), flush=True)
+    milestones = sorted(m for m in (getattr(args, "eval_at", None) or [])
+                        if run.env_steps < m < args.airl_steps)
 
     def progress(it, last):
         while milestones and run.env_steps >= milestones[0]:
@@ -302,8 +311,10 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
 
     t0 = time.perf_counter()
     run.train(progress=progress)
-    wall = time.perf_counter() - t0
+    wall = wall0 + time.perf_counter() - t0
     gen_ret = run.generator.evaluate(args.n_eval)["mean"]
+    if curve and curve[-1]["env_steps"] == run.env_steps:   # a milestone crossed on the last iteration
+        curve.pop()
     curve.append({"env_steps": run.env_steps, "generator_true_return": gen_ret})
     if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
         run.save_checkpoint(Path(args.save_dir) / f"ours_airl_seed{seed}.safetensors")
@@ -592,6 +603,9 @@ def main(argv=None) -> int:
                      help="imitation's side: bench = the settings matched to ours (the flags above); published = "
                           "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
                           "PUBLISHED: its PPO, discriminator and normalisation settings)")
+    ap_.add_argument("--resume-from", default=None, metavar="TAG",
+                     help="ours: continue each seed's saved AIRL run of the bench run tagged TAG (its "
+                          "demonstrations, checkpoint and generator curve) up to --airl-steps in total")
     ap_.add_argument("--no-imitation", action="store_true")
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
@@ -628,6 +642,19 @@ def main(argv=None) -> int:
     work = RESULTS / f"airl_{tag}"
     work.mkdir(parents=True, exist_ok=True)
     args.save_dir = str(work)
+    args.resume_runs = {}
+    if args.resume_from:
+        src_tag = args.env.replace("/", "_") + f"_{args.resume_from}"
+        src = json.loads((RESULTS / f"airl_{src_tag}.json").read_text())
+        runs = {r["seed"]: r for r in src["variants"].get("ours: AIRL, g(s)", []) if not isinstance(r, str)}
+        for seed in args.seeds:
+            ck = RESULTS / f"airl_{src_tag}" / f"ours_airl_seed{seed}.safetensors"
+            if seed not in runs or not ck.exists():
+                raise SystemExit(f"--resume-from {args.resume_from}: no saved run of seed {seed} ({ck})")
+            args.resume_runs[seed] = {"checkpoint": ck, "run": runs[seed]}
+        if not (work / "expert_bag").exists():   # the same demonstrations (the checkpoint checks them too)
+            import shutil
+            shutil.copytree(RESULTS / f"airl_{src_tag}" / "expert_bag", work / "expert_bag")
     if args.eval_at is None:
         args.eval_at = list(range(500_000, args.airl_steps, 500_000))
     if not expert.exists():
@@ -672,7 +699,7 @@ def main(argv=None) -> int:
     res = {"env": args.env, "airl_steps": args.airl_steps, "retrain_steps": args.retrain_steps,
            "seeds": args.seeds, "n_demos": demos.n_episodes, "demo_source": source,
            "expert_return": expert_ret, "random_return": random_ret,
-           "config": {k: v for k, v in vars(args).items() if k not in ("command",)}, "variants": {}}
+           "config": {k: v for k, v in vars(args).items() if k not in ("command", "resume_runs")}, "variants": {}}
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}.json"
 
     def save():
