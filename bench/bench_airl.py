@@ -319,8 +319,9 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
     if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
         run.save_checkpoint(Path(args.save_dir) / f"ours_airl_seed{seed}.safetensors")
     fn = run.reward_test_fn()
-    rt = common.retrain(env_name, fn, args.retrain_steps, seed, n_eval=args.n_eval,
-                        ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+    rt = None if args.retrain_steps <= 0 else common.retrain(   # --retrain-steps 0: the generator only
+        env_name, fn, args.retrain_steps, seed, n_eval=args.n_eval, ppo_kwargs=_retrain_ppo(args),
+        recipe=_retrain_recipe(args))
     h = run.history
     acc = (np.asarray(h["disc_acc_expert"]) + np.asarray(h["disc_acc_gen"])) / 2
     out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": run.env_steps, "generator_true_return": gen_ret,
@@ -364,16 +365,17 @@ def report(res: dict) -> str:
         if isinstance(runs, str):
             lines.append(f"| {name} | {runs} | | | | |")
             continue
-        nr = [common.normalised(r["retrain"]["true_return"], rnd, exp) for r in runs]
+        nr = [common.normalised(r["retrain"]["true_return"], rnd, exp) if r.get("retrain") else None
+              for r in runs]
         ng = [common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
               for r in runs]
         corr = [r.get("grid_corr") for r in runs]
-        raw_r = [r["retrain"]["true_return"] for r in runs]
+        raw_r = [r["retrain"]["true_return"] if r.get("retrain") else None for r in runs]
         raw_g = [r.get("generator_true_return") for r in runs]
         lines.append(f"| {name} | {_stats(nr, 2)}{_per_seed(nr)} | {_stats(raw_r, 1)} | "
                      f"{_stats(ng, 2)}{_per_seed(ng)} | {_stats(raw_g, 1)} | {_stats(corr, 2)} | "
                      f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
-                     f"{_stats([r['retrain']['wall_s'] for r in runs], 0)} |")
+                     f"{_stats([r['retrain']['wall_s'] if r.get('retrain') else None for r in runs], 0)} |")
     curves = {name: runs for name, runs in res["variants"].items()
               if not isinstance(runs, str) and any(len(r.get("generator_curve", ())) > 1 for r in runs)}
     for name, runs in curves.items():
@@ -556,7 +558,8 @@ def main(argv=None) -> int:
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
-    ap_.add_argument("--retrain-steps", type=int, default=48_000)
+    ap_.add_argument("--retrain-steps", type=int, default=48_000,
+                     help="retraining PPO steps per learned reward (0: ours, score the generator only)")
     ap_.add_argument("--demos", type=int, default=30, help="expert episodes")
     ap_.add_argument("--gen-episodes", type=int, default=None, help="generator episodes per iteration / round")
     ap_.add_argument("--n-envs", type=int, default=8)
@@ -638,6 +641,10 @@ def main(argv=None) -> int:
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0
 
+    if args.retrain_steps <= 0:   # the generator only: nothing to retrain, on either side
+        if not (args.no_imitation or "imitation" in args.skip):
+            raise SystemExit("--retrain-steps 0 scores our generator only: add --skip imitation")
+        args.skip = sorted(set(args.skip) | {"true"})
     tag = args.env.replace("/", "_") + ("_quick" if args.quick else "") + (f"_{args.tag}" if args.tag else "")
     work = RESULTS / f"airl_{tag}"
     work.mkdir(parents=True, exist_ok=True)
@@ -726,7 +733,8 @@ def main(argv=None) -> int:
             add_corr([r])
             log(json.dumps({"variant": name, "seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
                             "gen_norm": round(common.normalised(r["generator_true_return"], random_ret, expert_ret), 3),
-                            "retrain_norm": round(common.normalised(r["retrain"]["true_return"], random_ret, expert_ret), 3),
+                            "retrain_norm": round(common.normalised(r["retrain"]["true_return"], random_ret, expert_ret), 3)
+                            if r["retrain"] else None,
                             "corr": r.get("grid_corr")}))
             res["variants"][name] = runs
             save()
