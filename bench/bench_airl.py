@@ -394,22 +394,10 @@ def report(res: dict) -> str:
 
 def _reward_from_checkpoint(path: Path):
     """``reward_test(obs) -> (B,)`` of a saved AIRL run (AdversarialRun.save_checkpoint file)."""
-    import torch
-    from safetensors.torch import load_file
+    from mce_irl_ros.adversarial_pipeline import AdversarialRun, reward_test_fn
 
-    from mce_irl_ros.adversarial_pipeline import AdversarialRun
-    from mce_irl_ros.core.reward_nets import build_module
-
-    state = AdversarialRun.read_checkpoint_state(path)
-    net = build_module(state["net_config"])
-    net.load_state_dict({k[4:]: v for k, v in load_file(str(path)).items() if k.startswith("net.")})
-    net.eval()
-
-    def fn(obs):
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
-        with torch.no_grad():
-            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
-    return fn, state
+    net = AdversarialRun.reward_net_from_checkpoint(path)
+    return reward_test_fn(net), AdversarialRun.read_checkpoint_state(path)
 
 
 #: seals observations hold qpos then qvel, the torso's x position first: its index and that

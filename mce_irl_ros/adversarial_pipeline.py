@@ -39,7 +39,7 @@ import numpy as np
 __all__ = [
     "ALGORITHMS", "AdversarialConfig", "AdversarialRun", "rollouts_from_transitions",
     "point_mass_env_factory", "grid_reward", "reward_model_from_net", "grid_correlation",
-    "plot_history", "CHECKPOINT_FORMAT",
+    "plot_history", "reward_test_fn", "CHECKPOINT_FORMAT",
 ]
 
 #: ``algorithm`` parameter -> RewardModel.algorithm.
@@ -332,6 +332,19 @@ class AdversarialRun:
             raise ValueError(f"{path}: not an adversarial checkpoint (format {md.get('format')!r})")
         return json.loads(md["state"])
 
+    @staticmethod
+    def reward_net_from_checkpoint(path):
+        """The trained reward net of a :meth:`save_checkpoint` file alone (no environment, no
+        generator: e.g. to score the reward again), in eval mode."""
+        from safetensors.torch import load_file
+
+        from .core.reward_nets import build_module
+
+        state = AdversarialRun.read_checkpoint_state(path)
+        net = build_module(state["net_config"])
+        net.load_state_dict({k[4:]: v for k, v in load_file(str(path)).items() if k.startswith("net.")})
+        return net.eval()
+
     def load_checkpoint(self, path, *, require_same_demonstrations: bool = True) -> dict:
         """Restore a :meth:`save_checkpoint` file into this run (same algorithm and config)."""
         import torch
@@ -371,15 +384,18 @@ class AdversarialRun:
     # -------------------------------------------------------------- outputs
     def reward_test_fn(self):
         """``reward_test(obs) -> (B,)`` (AIRL's ``g``; GCL / GAN-GCL's ``r_theta``), numpy in / out."""
-        import torch
+        return reward_test_fn(self.net)
 
-        net = self.net
 
-        def fn(obs):
-            x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
-            with torch.no_grad():
-                return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
-        return fn
+def reward_test_fn(net):
+    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients."""
+    import torch
+
+    def fn(obs):
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
+        with torch.no_grad():
+            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
+    return fn
 
 
 # ----------------------------------------------------------------------------- grid outputs

@@ -292,6 +292,11 @@ def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
             np.testing.assert_allclose(c.history[k], a.history[k], rtol=1e-9, atol=1e-12, err_msg=k)
     for (k, v), (_, w) in zip(a.net.state_dict().items(), c.net.state_dict().items()):
         assert torch.equal(v, w), k
+    # the reward net alone from the file scores states as the run that saved it did
+    x = demos.obs.reshape(-1, demos.obs.shape[2]).numpy()[:50]
+    alone = ap.reward_test_fn(ap.AdversarialRun.reward_net_from_checkpoint(tmp_path / "ck.safetensors"))(x)
+    np.testing.assert_array_equal(alone, b.reward_test_fn()(x))
+    assert not np.array_equal(alone, a.reward_test_fn()(x))     # 2 iterations, not 3
 
 
 def test_seals_mujoco_fixed_horizon():
