@@ -5,6 +5,7 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py                                  # point mass, 3 seeds
     .venv/bin/python bench/bench_airl.py --env seals/Swimmer-v1 --airl-steps 50000 --retrain-steps 50000
     .venv/bin/python bench/bench_airl.py --quick                          # 1 seed, small budget
+    .venv/bin/python bench/bench_airl.py --jobs 3                         # the 3 seeds at once (3 processes)
     .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
@@ -40,11 +41,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Optional
 
@@ -272,6 +275,37 @@ def ensure_imitation(log=print) -> str:
     return "" if r.returncode == 0 else f"import fails: {r.stderr[-500:]}"
 
 
+def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
+    """Run bench/_imitation_airl_side.py in .venv-imitation on ``job``'s seeds, split over up to
+    ``jobs`` concurrent processes (one job file and one result file each).  Returns ``(why it
+    failed or '', runs sorted by seed)``; each run carries its process's library versions as
+    ``_versions``."""
+    seeds = list(job["seeds"])
+    n = max(1, min(jobs, len(seeds)))
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    procs = []
+    for i in range(n):
+        sub = dict(job, seeds=seeds[i::n])
+        if n > 1:
+            sub["out"] = str(work / f"imitation_{i}.json")
+            sub["log_dir"] = f"{job['log_dir']}_{i}"
+        jf = work / ("imitation_job.json" if n == 1 else f"imitation_job_{i}.json")
+        jf.write_text(json.dumps(sub))
+        procs.append((sub, subprocess.Popen([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env, text=True,
+                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)))
+    failed, runs = [], []
+    for sub, proc in procs:
+        out, err = proc.communicate()
+        sys.stdout.write("".join(ln + "\n" for ln in out.splitlines() if ln.startswith("{")))
+        if proc.returncode != 0:
+            failed.append(f"seeds {sub['seeds']}: {err[-800:]}")
+            log(err[-3000:])
+            continue
+        im = json.loads(Path(sub["out"]).read_text())
+        runs += [dict(r, _versions=im["versions"]) for r in im["runs"]]
+    return "; ".join(failed), sorted(runs, key=lambda r: r["seed"])
+
+
 # ----------------------------------------------------------------------------- our side
 def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
     import torch
@@ -332,6 +366,32 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
         x = np.concatenate([c, np.zeros((c.shape[0], demos.obs.shape[2] - 2))], axis=1)
         out["grid_g"] = [float(v) for v in fn(x)]
     return out
+
+
+def _ours_seed(seed: int, env_name: str, arrays: dict, args, reward_obs_indices, grid) -> dict:
+    """One seed of one of our variants, from the demonstrations' arrays (a ``--jobs`` worker's unit)."""
+    demos, _ = demos_from_arrays(arrays, env_name, common.ENVS[env_name]["length"])
+    return run_ours(env_name, demos, seed, args, reward_obs_indices, grid)
+
+
+def _true_seed(seed: int, env_name: str, args) -> dict:
+    """PPO retrained on the true reward, one seed (the reference row)."""
+    return {"seed": seed, "retrain": common.retrain(env_name, None, args.retrain_steps, seed, n_eval=args.n_eval,
+                                                    ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))}
+
+
+def map_seeds(fn, seeds, jobs: int, *fargs):
+    """Yield ``(seed, fn(seed, *fargs))`` as each seed finishes: in this process when ``jobs`` is 1,
+    else in up to ``jobs`` worker processes (spawned, so no forked torch / MuJoCo state)."""
+    if jobs <= 1 or len(seeds) <= 1:
+        for seed in seeds:
+            yield seed, fn(seed, *fargs)
+        return
+    with ProcessPoolExecutor(max_workers=min(jobs, len(seeds)),
+                             mp_context=multiprocessing.get_context("spawn")) as ex:
+        futures = {ex.submit(fn, seed, *fargs): seed for seed in seeds}
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()
 
 
 # ----------------------------------------------------------------------------- report
@@ -597,6 +657,9 @@ def main(argv=None) -> int:
     ap_.add_argument("--resume-from", default=None, metavar="TAG",
                      help="ours: continue each seed's saved AIRL run of the bench run tagged TAG (its "
                           "demonstrations, checkpoint and generator curve) up to --airl-steps in total")
+    ap_.add_argument("--jobs", type=int, default=1,
+                     help="run up to this many seeds at once, each in its own process (every variant, both "
+                          "libraries; results are the same as one at a time, the wall times are not)")
     ap_.add_argument("--no-imitation", action="store_true")
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
@@ -715,9 +778,9 @@ def main(argv=None) -> int:
         variants.append(("ours: AIRL, g(s)", None))
     for name, idx in variants:
         runs = []
-        for seed in args.seeds:
-            r = run_ours(args.env, demos, seed, args, idx, grid)
+        for seed, r in map_seeds(_ours_seed, args.seeds, args.jobs, args.env, arrays, args, idx, grid):
             runs.append(r)
+            runs.sort(key=lambda x: x["seed"])
             add_corr([r])
             log(json.dumps({"variant": name, "seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
                             "gen_norm": round(common.normalised(r["generator_true_return"], random_ret, expert_ret), 3),
@@ -741,29 +804,24 @@ def main(argv=None) -> int:
                    "config": args.imitation_config,
                    "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
                    "grid": None if grid is None else grid.tolist()}
-            jf = work / "imitation_job.json"
-            jf.write_text(json.dumps(job))
-            env = dict(os.environ, PYTHONPATH=str(REPO))
-            r = subprocess.run([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env, text=True, capture_output=True)
-            sys.stdout.write("".join(ln + "\n" for ln in r.stdout.splitlines() if ln.startswith("{")))
-            if r.returncode != 0:
-                res["variants"][name] = f"failed: {r.stderr[-800:]}"
-                log(r.stderr[-3000:])
+            failed, runs = run_imitation_side(job, work, args.jobs, log)
+            if failed:
+                res["variants"][name] = f"failed: {failed}"
             else:
-                im = json.loads(Path(job["out"]).read_text())
-                res["imitation_versions"] = im["versions"]
-                add_corr(im["runs"])
-                res["variants"][name] = im["runs"]
+                res["imitation_versions"] = runs[0].pop("_versions")
+                for r in runs:
+                    r.pop("_versions", None)
+                add_corr(runs)
+                res["variants"][name] = runs
         save()
 
     if "true" not in args.skip:
         runs = []
-        for seed in args.seeds:
-            rt = common.retrain(args.env, None, args.retrain_steps, seed, n_eval=args.n_eval,
-                                ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
-            runs.append({"seed": seed, "retrain": rt})
-            log(json.dumps({"variant": "true reward", "seed": seed,
-                            "retrain_norm": round(common.normalised(rt["true_return"], random_ret, expert_ret), 3)}))
+        for seed, r in map_seeds(_true_seed, args.seeds, args.jobs, args.env, args):
+            runs.append(r)
+            runs.sort(key=lambda x: x["seed"])
+            log(json.dumps({"variant": "true reward", "seed": seed, "retrain_norm": round(
+                common.normalised(r["retrain"]["true_return"], random_ret, expert_ret), 3)}))
         res["variants"]["reference: PPO on the true reward (same retrain protocol)"] = runs
         save()
     text = report(res)
