@@ -211,10 +211,44 @@ def record_point_mass_bag(bag: Path, episodes: int, seed: int, log=print) -> dic
     return _read_transition_bag(bag)
 
 
+def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Optional[Path] = None,
+                     log=print) -> dict:
+    """simulator (``task: <env>``) + demonstrator (``policy: sb3``, the expert) + recorder as ROS
+    processes, to completion: the seals demonstrations recorded the way a user records them.
+    Episode e is reset with seed 10_000 + e and the expert samples with ``seed``, as in
+    :func:`write_seals_bag` (which gives the same transitions without ROS)."""
+    from mce_irl_ros.launcher import ProcessGroup, ros_env
+
+    expert = expert or expert_path(env_name)
+    task = common.make_env_fn(env_name)()
+    obs_dim, act_dim = int(task.observation_space.shape[0]), int(task.action_space.shape[0])
+    env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
+    t0 = time.perf_counter()
+    with ProcessGroup(env) as g:
+        rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes,
+                                   "state_dim": obs_dim, "action_dim": act_dim,
+                                   "topics": ["transition", "action", "observation", "episode_event",
+                                              "evaluation/true_reward", "joint_states"]})
+        if not rec.wait_for_line("recording", 60):
+            raise RuntimeError("recorder did not start:\n" + rec.output)
+        demo = g.start("demonstrator", {"task": env_name, "policy": "sb3", "sb3_policy": str(expert),
+                                        "seed": seed, "executor": "single"})
+        sim = g.start("simulator", {"task": env_name, "episode_length": 0, "num_episodes": episodes,
+                                    "seed": 10_000, "wait_for_recorder": True, "executor": "single"})
+        for p, t in ((sim, 1800), (rec, 60)):
+            if p.wait(timeout=t) != 0:
+                raise RuntimeError(f"{p.name} failed:\n" + "\n".join(p.lines[-30:]))
+        demo.stop()
+    log(f"recorded {episodes} expert episodes of {env_name} through ROS into {bag} in "
+        f"{time.perf_counter() - t0:.1f} s")
+    return _read_transition_bag(bag)
+
+
 def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Optional[Path] = None,
                     log=print) -> dict:
-    """No ROS simulator node for seals envs: the expert's rollouts go straight into a bag
-    (BagWriter, Transition messages), then are read back like any bag."""
+    """The expert's rollouts straight into a bag (BagWriter, Transition messages), read back
+    like any bag: ``--demo-source bagwriter``, the same transitions as :func:`record_seals_bag`
+    without ROS."""
     from mce_irl_ros.bag import BagWriter
     from mce_irl_ros.conversions import transition_msg
     from mce_irl_ros.core.generators_sb3 import load_policy
@@ -645,6 +679,10 @@ def main(argv=None) -> int:
                           "bench/results/experts/<env>_ppo.safetensors)")
     ap_.add_argument("--ppo", nargs="*", default=[], metavar="KEY=VALUE",
                      help="train-expert (and a missing expert): override entries of the recipe (numbers or names)")
+    ap_.add_argument("--demo-source", default="ros", choices=("ros", "bagwriter"),
+                     help="seals envs: record the demonstrations through ROS (simulator task:=<env> + "
+                          "demonstrator policy sb3 + recorder; default) or write the same rollouts "
+                          "into the bag directly (BagWriter; same transitions, no ROS)")
     ap_.add_argument("--tag", default="", help="suffix of the work folder / results file (e.g. per expert)")
     ap_.add_argument("--eval-at", type=int, nargs="*", default=None, metavar="STEPS",
                      help="ours: also evaluate the AIRL generator at these generator env steps of the same run "
@@ -726,11 +764,14 @@ def main(argv=None) -> int:
         log(f"re-using the demonstrations in {bag}")
     elif args.env == "point_mass":
         arrays = record_point_mass_bag(bag, args.demos, seed=1, log=log)
+    elif args.demo_source == "ros":
+        arrays = record_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
     else:
         arrays = write_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
     demos, dinfo = demos_from_arrays(arrays, args.env, L)
-    source = ("simulator + demonstrator(policy sb3) + recorder -> bag" if args.env == "point_mass"
-              else "expert rollouts -> BagWriter -> bag (no ROS simulator for seals envs)")
+    source = ("simulator + demonstrator(policy sb3) + recorder -> bag"
+              if args.env == "point_mass" or args.demo_source == "ros"
+              else "expert rollouts -> BagWriter -> bag (no ROS)")
     npz = work / "demos.npz"
     obs_full = np.concatenate([demos.obs.numpy(), demos.next_obs.numpy()[:, -1:]], axis=1)
     env_fn = common.make_env_fn(args.env)

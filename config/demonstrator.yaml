@@ -2,6 +2,7 @@
 # `demonstrator --ros-args --params-file config/demonstrator.yaml`). Defaults shown.
 demonstrator:
   ros__parameters:
+    task: point_mass            # the simulator's task: point_mass | a gymnasium env id (policy sb3 or random)
     policy: expert              # expert (soft-optimal policy of the TRUE reward) | random (uniform baseline)
     greedy: false               # expert: argmax_a pi_t(a|s) instead of sampling
     seed: 0                     # action sampler seed; -1 = OS entropy

@@ -8,6 +8,7 @@ recorder:
     validate: true              # drop malformed Transition / Action / Observation (never recorded)
     state_dim: 4                # expected observation / state length
     num_actions: 9              # valid discrete action indices 0..8
+    action_dim: 2               # length of a continuous action in [-1, 1] (seals/Hopper-v1: 3)
     stop_after_episodes: 0      # exit after N EpisodeEvent END (once that episode is complete); 0 = never
     drain_timeout_s: 2.0        # longest wait for the last episode's remaining messages
     stop_grace_s: 0.05          # keep recording this long after that (joint_states stragglers)

@@ -2,8 +2,11 @@
 # `simulator --ros-args --params-file config/simulator.yaml [-p name:=value ...]`). Defaults shown.
 simulator:
   ros__parameters:
+    task: point_mass            # point_mass | a gymnasium env id with a Box action space (seals/Hopper-v1,
+                                # seals/Swimmer-v1, ...; tasks/gym_task.py)
     model_path: ""              # MJCF of the point-mass task; "" = packaged tasks/assets/point_mass.xml
-    episode_length: 50          # control steps per episode (fixed; last transition truncated=true)
+    episode_length: 50          # control steps per episode (fixed; last transition truncated=true);
+                                # 0 = the task's own (a gymnasium env's TimeLimit: seals 1000)
     seed: 0                     # episode k is reset with seed + k; -1 = OS entropy
     num_episodes: 0             # episodes to run to their END; 0 = forever
     first_episode_id: 0         # id of the first episode (+1 each); -1 = microseconds since the epoch

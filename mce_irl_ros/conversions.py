@@ -406,27 +406,37 @@ def observation_from_msg(msg: Any, *, dim: Optional[int] = OBSERVATION_DIM,
 # --------------------------------------------------------------------------- Action
 
 
-def action_values(action: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS) -> np.ndarray:
-    """The float vector of an action: ``[float(a)]`` for an index, else a ``(2,)`` vector."""
+def _check_action_dim(action_dim: int) -> int:
+    if int(action_dim) != action_dim or action_dim < 2 or action_dim > 16:
+        raise ValueError(f"action_dim must be an int in [2, 16] (a length-1 action is a discrete "
+                         f"index), got {action_dim!r}")
+    return int(action_dim)
+
+
+def action_values(action: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
+                  action_dim: int = CONTINUOUS_ACTION_DIM) -> np.ndarray:
+    """The float vector of an action: ``[float(a)]`` for an index, else an ``(action_dim,)``
+    vector in ``[-1, 1]`` (the point mass: 2; a gymnasium task: its action space, normalised)."""
     if isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)):
         a = int(action)
         if not 0 <= a < n_actions:
             raise ConversionError("action", "out_of_range",
                                   f"discrete action {a} is out of range [0, {n_actions})")
         return np.array([float(a)])
-    return as_vector(action, "action", length=CONTINUOUS_ACTION_DIM, low=-1.0, high=1.0)
+    return as_vector(action, "action", length=_check_action_dim(action_dim), low=-1.0, high=1.0)
 
 
 def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: Optional[int] = None,
                frame_id: str = "", msg: Any = None,
-               n_actions: int = NUM_DISCRETE_ACTIONS) -> Any:
+               n_actions: int = NUM_DISCRETE_ACTIONS,
+               action_dim: int = CONTINUOUS_ACTION_DIM) -> Any:
     """mce_irl_interfaces/Action for a discrete index (sent as ``[float(a)]``) or a
     continuous ``[vx_cmd, vy_cmd]`` in ``[-1, 1]^2``."""
     if msg is None:
         from mce_irl_interfaces.msg import Action
 
         msg = Action()
-    values = action_values(action, n_actions=n_actions)
+    values = action_values(action, n_actions=n_actions, action_dim=action_dim)
     set_stamp(msg, stamp_ns, frame_id)
     msg.episode_id = _check_uint(episode_id, "action.episode_id", _U64)
     msg.step = _check_uint(step, "action.step", _U32)
@@ -435,14 +445,15 @@ def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: Optional[in
 
 
 def _decode_action(values: np.ndarray, n_actions: int, allow_continuous: bool,
-                   field: str = "action") -> Union[int, np.ndarray]:
+                   field: str = "action",
+                   action_dim: int = CONTINUOUS_ACTION_DIM) -> Union[int, np.ndarray]:
     n = values.shape[0]
-    lengths = (1, CONTINUOUS_ACTION_DIM) if allow_continuous else (1,)
+    lengths = (1, _check_action_dim(action_dim)) if allow_continuous else (1,)
     if n not in lengths:
         exp = " or ".join(str(k) for k in lengths)
         raise ConversionError(field, "wrong_length",
                               f"wrong length {n}, expected {exp} (1 = discrete index, "
-                              f"{CONTINUOUS_ACTION_DIM} = continuous command)")
+                              f"{action_dim} = continuous command)")
     if n == 1:
         a = float(values[0])
         if not a.is_integer():
@@ -456,13 +467,14 @@ def _decode_action(values: np.ndarray, n_actions: int, allow_continuous: bool,
 
 
 def action_from_msg(msg: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
-                    allow_continuous: bool = True) -> ActionData:
-    """Validate an Action: length 1 (an integral index in ``[0, n_actions)``) or length 2
-    (finite, in ``[-1, 1]``)."""
+                    allow_continuous: bool = True,
+                    action_dim: int = CONTINUOUS_ACTION_DIM) -> ActionData:
+    """Validate an Action: length 1 (an integral index in ``[0, n_actions)``) or length
+    ``action_dim`` (finite, in ``[-1, 1]``; the point mass: 2)."""
     values = as_vector(msg.action, "action", max_len=16, max_abs=None)
-    if values.shape[0] == CONTINUOUS_ACTION_DIM and allow_continuous:
+    if values.shape[0] == action_dim and allow_continuous:
         as_vector(values, "action", low=-1.0, high=1.0, max_abs=None, copy=False)
-    action = _decode_action(values, n_actions, allow_continuous)
+    action = _decode_action(values, n_actions, allow_continuous, action_dim=action_dim)
     return ActionData(int(msg.episode_id), int(msg.step), action, values,
                       header_ns(msg, "action"))
 
@@ -502,16 +514,17 @@ def transition_msg(episode_id: int, step: int, state: Any, action: Any, next_sta
 
 def transition_from_msg(msg: Any, *, state_dim: Optional[int] = STATE_DIM,
                         n_actions: int = NUM_DISCRETE_ACTIONS, allow_continuous: bool = True,
-                        max_abs: Optional[float] = MAX_ABS_VALUE) -> TransitionData:
-    """Validate a Transition (state / next_state length and finiteness, a valid action,
-    reward finite or NaN)."""
+                        max_abs: Optional[float] = MAX_ABS_VALUE,
+                        action_dim: int = CONTINUOUS_ACTION_DIM) -> TransitionData:
+    """Validate a Transition (state / next_state length and finiteness, a valid action:
+    an index or ``action_dim`` values in ``[-1, 1]``, reward finite or NaN)."""
     state = as_vector(msg.state, "transition.state", length=state_dim, max_abs=max_abs)
     next_state = as_vector(msg.next_state, "transition.next_state", length=state_dim,
                            max_abs=max_abs)
     action = as_vector(msg.action, "transition.action", max_len=16, max_abs=None)
-    if action.shape[0] == CONTINUOUS_ACTION_DIM and allow_continuous:
+    if action.shape[0] == action_dim and allow_continuous:
         as_vector(action, "transition.action", low=-1.0, high=1.0, max_abs=None, copy=False)
-    _decode_action(action, n_actions, allow_continuous, "transition.action")
+    _decode_action(action, n_actions, allow_continuous, "transition.action", action_dim=action_dim)
     reward = float(msg.reward)
     if math.isinf(reward):
         raise ConversionError("transition.reward", "non_finite", f"{reward!r} is not finite")

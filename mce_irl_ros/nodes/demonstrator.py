@@ -33,6 +33,8 @@ class Demonstrator(NodeBase):
         super().__init__("demonstrator", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
         p = self.param
+        self.task_name = p("task", "point_mass", "The simulator's task: 'point_mass' or a "
+                           "gymnasium env id (then policy 'sb3' or 'random').")
         self.policy_kind = p("policy", "expert", "'expert': the soft-optimal policy of the true "
                              "reward; 'random': uniform random actions (baseline); 'sb3': a "
                              "stable-baselines3 policy file (sb3_policy) acting with continuous "
@@ -61,17 +63,10 @@ class Demonstrator(NodeBase):
                               "reward_scale * r (larger = closer to optimal).", minimum=0.0,
                               exclusive_minimum=True)
 
-        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
-
-        if model_path:
-            check_model_file(model_path)
-        try:
-            self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
-        except ModelFileError as exc:
-            raise ConfigError(str(exc)) from None
-        except (ValueError, OSError) as exc:
-            raise ConfigError(f"cannot build the task: {exc}") from None
+        self.task = self._make_task(model_path)
         self.n_actions = self.task.n_actions
+        self.obs_dim = getattr(self.task, "obs_dim", conv.OBSERVATION_DIM)
+        self.action_dim = getattr(self.task, "action_dim", conv.CONTINUOUS_ACTION_DIM)
         self.rng = np.random.default_rng(None if self.seed < 0 else self.seed)
         self.disc = None
         self.sb3 = None
@@ -97,6 +92,28 @@ class Demonstrator(NodeBase):
         self.get_logger().info(f"ready: policy={self.policy_kind}"
                                + ("" if self.policy_kind == "random" else
                                   f" ({'greedy' if self.greedy else 'sampled'})"))
+
+    def _make_task(self, model_path: str):
+        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
+        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+
+        if is_gym_task(self.task_name):
+            if self.policy_kind == "expert":
+                raise ConfigError(f"policy 'expert' plans on the point-mass grid; for task "
+                                  f"{self.task_name!r} use policy 'sb3' (a trained expert) or "
+                                  "'random'")
+            try:   # built for its spaces only (the dims the policy and messages must have)
+                return GymTask(self.task_name, episode_length=0)
+            except GymTaskError as exc:
+                raise ConfigError(f"parameter 'task': {exc}") from None
+        if model_path:
+            check_model_file(model_path)
+        try:
+            return PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
+        except ModelFileError as exc:
+            raise ConfigError(str(exc)) from None
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot build the task: {exc}") from None
 
     def _build_expert(self) -> None:
         from ..core import soft_value_iteration
@@ -139,10 +156,10 @@ class Demonstrator(NodeBase):
             raise ConfigError(f"parameter 'sb3_policy': {self.sb3_policy!r} does not exist") from None
         except (ValueError, OSError) as exc:
             raise ConfigError(f"parameter 'sb3_policy': {exc}") from None
-        if self.sb3.obs_shape != (conv.STATE_DIM,) or self.sb3.act_dim != conv.CONTINUOUS_ACTION_DIM:
+        if self.sb3.obs_shape != (self.obs_dim,) or self.sb3.act_dim != self.action_dim:
             raise ConfigError(f"parameter 'sb3_policy': {self.sb3_policy!r} acts on observations of "
-                              f"shape {self.sb3.obs_shape} with {self.sb3.act_dim} actions; the task "
-                              f"has ({conv.STATE_DIM},) and {conv.CONTINUOUS_ACTION_DIM}")
+                              f"shape {self.sb3.obs_shape} with {self.sb3.act_dim} actions; task "
+                              f"{self.task_name!r} has ({self.obs_dim},) and {self.action_dim}")
         self.get_logger().info(f"sb3 policy {self.sb3_policy} ({self.sb3.algo}, "
                                f"{'deterministic' if self.greedy else 'sampled'})")
 
@@ -152,6 +169,8 @@ class Demonstrator(NodeBase):
         if self.sb3 is not None:
             a = self.sb3.act(np.asarray(observation, dtype=np.float64), deterministic=self.greedy)[0]
             return np.clip(a, -1.0, 1.0)
+        if not self.n_actions:   # a gymnasium task, policy 'random': uniform in [-1, 1]^k
+            return self.rng.uniform(-1.0, 1.0, self.action_dim)
         if self.disc is None:
             return int(self.rng.integers(self.n_actions))
         s = int(self.disc.index(observation[:2]))
@@ -164,7 +183,7 @@ class Demonstrator(NodeBase):
     def _on_observation(self, msg: Any) -> None:
         self.observations += 1
         try:
-            o = conv.observation_from_msg(msg)
+            o = conv.observation_from_msg(msg, dim=self.obs_dim)
             seq = self.guard.check(o.episode_id, o.step, o.stamp_ns)
         except conv.ConversionError as exc:
             self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
@@ -197,10 +216,10 @@ class Demonstrator(NodeBase):
             self._answers[key] = a
         conv.action_msg(a, o.episode_id, o.step, stamp_ns=self.now_ns(),
                         frame_id=msg.header.frame_id, msg=self._m_action,
-                        n_actions=self.n_actions)
+                        n_actions=self.n_actions, action_dim=self.action_dim)
         self.pub_action.publish(self._m_action)
         self.actions_published += 1
-        if self.sb3 is None:
+        if self.sb3 is None and self.n_actions:
             self.action_counts[a] += 1
 
     def summary(self) -> dict:

@@ -47,7 +47,8 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
 def make_validator(msgtype: str, *, state_dim: int = conv.STATE_DIM,
                    n_actions: int = conv.NUM_DISCRETE_ACTIONS,
-                   validate: bool = True) -> Optional[Callable[[Any], Tuple[Any, Any]]]:
+                   validate: bool = True,
+                   action_dim: int = conv.CONTINUOUS_ACTION_DIM) -> Optional[Callable[[Any], Tuple[Any, Any]]]:
     """The recorder's check of one decoded message of ``msgtype``: a function returning
     ``(record, (episode_id, step, stamp_ns) or None)`` or raising ConversionError; None for
     types that are recorded unchecked. (Used by the node and by the fuzz tests.)"""
@@ -56,9 +57,11 @@ def make_validator(msgtype: str, *, state_dim: int = conv.STATE_DIM,
 
     if validate and msgtype == "mce_irl_interfaces/msg/Transition":
         return lambda m: seq(m, conv.transition_from_msg(m, state_dim=state_dim,
-                                                         n_actions=n_actions))
+                                                         n_actions=n_actions,
+                                                         action_dim=action_dim))
     if validate and msgtype == "mce_irl_interfaces/msg/Action":
-        return lambda m: seq(m, conv.action_from_msg(m, n_actions=n_actions))
+        return lambda m: seq(m, conv.action_from_msg(m, n_actions=n_actions,
+                                                     action_dim=action_dim))
     if validate and msgtype == "mce_irl_interfaces/msg/Observation":
         return lambda m: seq(m, conv.observation_from_msg(m, dim=state_dim))
     if msgtype == "mce_irl_interfaces/msg/EpisodeEvent":
@@ -109,6 +112,9 @@ class Recorder(NodeBase):
                            "transition states.", minimum=1)
         self.n_actions = p("num_actions", conv.NUM_DISCRETE_ACTIONS, "Number of discrete "
                            "actions (valid indices 0..num_actions-1).", minimum=1)
+        self.action_dim = p("action_dim", conv.CONTINUOUS_ACTION_DIM, "Length of a continuous "
+                            "action (values in [-1, 1]; the point mass: 2, seals/Hopper-v1: 3).",
+                            minimum=2, maximum=16)
         self.stop_after_episodes = p("stop_after_episodes", 0, "Exit after this many "
                                      "EpisodeEvent END messages, once the last episode's "
                                      "messages are in (0 = record until stopped).", minimum=0)
@@ -209,7 +215,7 @@ class Recorder(NodeBase):
             # must not see re-sent, older messages as the live stream's
             self._classes[abs_name] = (msgtype, cls, make_validator(
                 msgtype, state_dim=self.state_dim, n_actions=self.n_actions,
-                validate=self.validate))
+                validate=self.validate, action_dim=self.action_dim))
 
         # episode bookkeeping (stop_after_episodes)
         self.episodes_ended = 0
@@ -294,7 +300,7 @@ class Recorder(NodeBase):
         guard = self.seq_guards[topic]
         limit = self.max_message_bytes
         validator = make_validator(msgtype, state_dim=self.state_dim, n_actions=self.n_actions,
-                                   validate=self.validate)
+                                   validate=self.validate, action_dim=self.action_dim)
         deser = self._deser
         is_event = msgtype == "mce_irl_interfaces/msg/EpisodeEvent"
         written, first_live = self._written, self._first_live

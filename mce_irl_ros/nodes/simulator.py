@@ -1,4 +1,5 @@
-"""simulator: MuJoCo physics of the built-in point-mass task on the ROS graph.
+"""simulator: MuJoCo physics of the built-in point-mass task (or of a gymnasium env, ``task``)
+on the ROS graph.
 
 Publishes ``joint_states``, ``observation``, ``transition``, ``episode_event`` and
 ``evaluation/true_reward``; subscribes ``action``; serves ``simulator/reset``
@@ -27,6 +28,12 @@ re-publish is counted in ``observations_republished``, not ``observations_publis
 is unmet and resumes when it is met again.
 
     simulator --ros-args -p num_episodes:=10 -p seed:=3 --params-file config/simulator.yaml
+    simulator --ros-args -p task:=seals/Hopper-v1 -p num_episodes:=30 -p seed:=10000
+
+``task`` other than ``point_mass`` is a gymnasium env id (tasks.gym_task.GymTask): its
+observations on ``observation`` / ``transition``, its actions as ``action_dim`` floats in
+[-1, 1] (its Box, normalised), its MuJoCo one-dof joints on ``joint_states``, its reward on
+``evaluation/true_reward``; ``episode_length`` 0 = its TimeLimit (seals: 1000).
 """
 from __future__ import annotations
 
@@ -52,11 +59,15 @@ class Simulator(NodeBase):
         super().__init__("simulator", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
         p = self.param
+        self.task_name = p("task", "point_mass", "'point_mass' (the built-in task) or a "
+                           "gymnasium env id with a Box action space, e.g. seals/Hopper-v1 "
+                           "(fixed-horizon seals variants: no early termination).")
         model_path = p("model_path", "", "MJCF model file of the point-mass task; '' = the "
                        "packaged mce_irl_ros/tasks/assets/point_mass.xml.")
         self.episode_length = p("episode_length", 50, "Control steps per episode (fixed "
-                                "length; the last transition has truncated=true).",
-                                minimum=1, maximum=_U32_MAX)
+                                "length; the last transition has truncated=true); 0 = the "
+                                "task's own (a gymnasium env's TimeLimit).",
+                                minimum=0, maximum=_U32_MAX)
         self.seed = p("seed", 0, "Seed of the first episode; episode k is reset with seed + k. "
                       "-1 = draw seeds from OS entropy.", minimum=-1)
         self.num_episodes = p("num_episodes", 0, "Episodes to run to their END (0 = forever).",
@@ -132,16 +143,12 @@ class Simulator(NodeBase):
                                "about (then the gap is known exactly), or after this long.",
                                minimum=0.0)
 
-        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
-
-        if model_path:
-            check_model_file(model_path)
-        try:
-            self.task = PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
-        except ModelFileError as exc:
-            raise ConfigError(str(exc)) from None
-        except (ValueError, OSError) as exc:
-            raise ConfigError(f"cannot build the task: {exc}") from None
+        self.task = self._make_task(model_path)
+        self.episode_length = self.task.episode_length
+        self.action_dim = getattr(self.task, "action_dim", conv.CONTINUOUS_ACTION_DIM)
+        # the action of a realtime step without a fresh one: 'stay' (index 0) or a zero vector
+        self._idle_action = ((0, np.array([0.0])) if self.task.n_actions else
+                             (np.zeros(self.action_dim), np.zeros(self.action_dim)))
         if self.control_rate == 0.0:
             self.control_rate = 1.0 / self.task.control_dt
         self._wait_targets = self._parse_wait_spec(self.wait_spec)
@@ -334,6 +341,27 @@ class Simulator(NodeBase):
         self._wait_timer.cancel()
         self._begin()
 
+    def _make_task(self, model_path: str):
+        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
+        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+
+        if is_gym_task(self.task_name):
+            if model_path:
+                raise ConfigError(f"parameter 'model_path' is for the point-mass task; task "
+                                  f"{self.task_name!r} brings its own model")
+            try:
+                return GymTask(self.task_name, episode_length=self.episode_length)
+            except GymTaskError as exc:
+                raise ConfigError(f"parameter 'task': {exc}") from None
+        if model_path:
+            check_model_file(model_path)
+        try:
+            return PointMassRiskyTask(model_path or None, episode_length=self.episode_length or 50)
+        except ModelFileError as exc:
+            raise ConfigError(str(exc)) from None
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot build the task: {exc}") from None
+
     def _begin(self) -> None:
         self.started = True
         if self._wait_targets:
@@ -477,7 +505,8 @@ class Simulator(NodeBase):
     def _on_action(self, msg: Any) -> None:
         self.actions_received += 1
         try:
-            a = conv.action_from_msg(msg, n_actions=self.task.n_actions)
+            a = conv.action_from_msg(msg, n_actions=self.task.n_actions,
+                                     action_dim=self.action_dim)
         except conv.ConversionError as exc:
             self.drops.drop(exc.reason, f"{exc} (episode {msg.episode_id}, step {msg.step})")
             return
@@ -634,7 +663,7 @@ class Simulator(NodeBase):
             action, values = la[0], la[1]
             self.actions_used += 1
         else:
-            action, values = 0, np.array([0.0])
+            action, values = self._idle_action
             self.idle_steps += 1
         self._step(action, values)
 
