@@ -320,16 +320,22 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
     procs = []
     for i in range(n):
         sub = dict(job, seeds=seeds[i::n])
+        suffix = "" if n == 1 else f"_{i}"
         if n > 1:
-            sub["out"] = str(work / f"imitation_{i}.json")
-            sub["log_dir"] = f"{job['log_dir']}_{i}"
-        jf = work / ("imitation_job.json" if n == 1 else f"imitation_job_{i}.json")
+            sub["out"] = str(work / f"imitation{suffix}.json")
+            sub["log_dir"] = f"{job['log_dir']}{suffix}"
+        jf = work / f"imitation_job{suffix}.json"
         jf.write_text(json.dumps(sub))
-        procs.append((sub, subprocess.Popen([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env, text=True,
-                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)))
+        # output to files, not pipes: a pipe nobody reads yet (the first process is waited for
+        # first) fills with imitation's progress bars and stalls the other processes
+        logs = (work / f"imitation{suffix}.stdout.log", work / f"imitation{suffix}.stderr.log")
+        with open(logs[0], "w") as fo, open(logs[1], "w") as fe:
+            procs.append((sub, logs, subprocess.Popen([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env,
+                                                      stdout=fo, stderr=fe)))
     failed, runs = [], []
-    for sub, proc in procs:
-        out, err = proc.communicate()
+    for sub, logs, proc in procs:
+        proc.wait()
+        out, err = (f.read_text(errors="replace") for f in logs)
         sys.stdout.write("".join(ln + "\n" for ln in out.splitlines() if ln.startswith("{")))
         if proc.returncode != 0:
             failed.append(f"seeds {sub['seeds']}: {err[-800:]}")
