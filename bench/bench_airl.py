@@ -220,8 +220,9 @@ def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert:
     from mce_irl_ros.launcher import ProcessGroup, ros_env
 
     expert = expert or expert_path(env_name)
-    task = common.make_env_fn(env_name)()
-    obs_dim, act_dim = int(task.observation_space.shape[0]), int(task.action_space.shape[0])
+    probe = common.make_env_fn(env_name)()   # for the dims the recorder validates
+    obs_dim, act_dim = int(probe.observation_space.shape[0]), int(probe.action_space.shape[0])
+    probe.close()
     env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
     t0 = time.perf_counter()
     with ProcessGroup(env) as g:
@@ -312,8 +313,7 @@ def ensure_imitation(log=print) -> str:
 def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
     """Run bench/_imitation_airl_side.py in .venv-imitation on ``job``'s seeds, split over up to
     ``jobs`` concurrent processes (one job file and one result file each).  Returns ``(why it
-    failed or '', runs sorted by seed)``; each run carries its process's library versions as
-    ``_versions``."""
+    failed or '', runs sorted by seed, the library versions imitation's side reported)``."""
     seeds = list(job["seeds"])
     n = max(1, min(jobs, len(seeds)))
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -332,7 +332,7 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
         with open(logs[0], "w") as fo, open(logs[1], "w") as fe:
             procs.append((sub, logs, subprocess.Popen([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env,
                                                       stdout=fo, stderr=fe)))
-    failed, runs = [], []
+    failed, runs, versions = [], [], {}
     for sub, logs, proc in procs:
         proc.wait()
         out, err = (f.read_text(errors="replace") for f in logs)
@@ -342,8 +342,9 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
             log(err[-3000:])
             continue
         im = json.loads(Path(sub["out"]).read_text())
-        runs += [dict(r, _versions=im["versions"]) for r in im["runs"]]
-    return "; ".join(failed), sorted(runs, key=lambda r: r["seed"])
+        runs += im["runs"]
+        versions = im["versions"]
+    return "; ".join(failed), sorted(runs, key=lambda r: r["seed"]), versions
 
 
 # ----------------------------------------------------------------------------- our side
@@ -851,13 +852,11 @@ def main(argv=None) -> int:
                    "config": args.imitation_config,
                    "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
                    "grid": None if grid is None else grid.tolist()}
-            failed, runs = run_imitation_side(job, work, args.jobs, log)
+            failed, runs, versions = run_imitation_side(job, work, args.jobs, log)
             if failed:
                 res["variants"][name] = f"failed: {failed}"
             else:
-                res["imitation_versions"] = runs[0].pop("_versions")
-                for r in runs:
-                    r.pop("_versions", None)
+                res["imitation_versions"] = versions
                 add_corr(runs)
                 res["variants"][name] = runs
         save()

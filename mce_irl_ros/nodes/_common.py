@@ -211,6 +211,32 @@ class ConfigError(Exception):
     """A start-up error (bad parameter value, missing file): one line, exit code 2."""
 
 
+def make_task(task: str, model_path: str, episode_length: int):
+    """The task a simulator / demonstrator steps or acts in, or a ConfigError naming the
+    parameter: the point mass (``task`` 'point_mass', ``model_path`` its MJCF, '' = packaged;
+    ``episode_length`` 0 = 50) or a gymnasium env (tasks.gym_task.GymTask; ``episode_length``
+    0 = its TimeLimit)."""
+    from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
+    from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+
+    if is_gym_task(task):
+        if model_path:
+            raise ConfigError(f"parameter 'model_path' is for the point-mass task; task "
+                              f"{task!r} brings its own model")
+        try:
+            return GymTask(task, episode_length=episode_length)
+        except GymTaskError as exc:
+            raise ConfigError(f"parameter 'task': {exc}") from None
+    if model_path:
+        check_model_file(model_path)
+    try:
+        return PointMassRiskyTask(model_path or None, episode_length=episode_length or 50)
+    except ModelFileError as exc:
+        raise ConfigError(str(exc)) from None
+    except (ValueError, OSError) as exc:
+        raise ConfigError(f"cannot build the task: {exc}") from None
+
+
 def _type_name(default: Any) -> str:
     if isinstance(default, bool):
         return "a bool (true/false)"

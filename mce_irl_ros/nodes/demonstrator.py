@@ -24,7 +24,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import conversions as conv
-from ._common import (QOS_DATA, ConfigError, DropCounter, NodeBase, check_model_file, run,
+from ._common import (QOS_DATA, ConfigError, DropCounter, NodeBase, make_task, run,
                       wait_matched)
 
 
@@ -63,7 +63,13 @@ class Demonstrator(NodeBase):
                               "reward_scale * r (larger = closer to optimal).", minimum=0.0,
                               exclusive_minimum=True)
 
-        self.task = self._make_task(model_path)
+        from ..tasks.gym_task import is_gym_task
+
+        if is_gym_task(self.task_name) and self.policy_kind == "expert":
+            raise ConfigError(f"policy 'expert' plans on the point-mass grid; for task "
+                              f"{self.task_name!r} use policy 'sb3' (a trained expert) or 'random'")
+        # a gymnasium task is built for its spaces only (the dims the policy and messages have)
+        self.task = make_task(self.task_name, model_path, self.episode_length)
         self.n_actions = self.task.n_actions
         self.obs_dim = getattr(self.task, "obs_dim", conv.OBSERVATION_DIM)
         self.action_dim = getattr(self.task, "action_dim", conv.CONTINUOUS_ACTION_DIM)
@@ -92,28 +98,6 @@ class Demonstrator(NodeBase):
         self.get_logger().info(f"ready: policy={self.policy_kind}"
                                + ("" if self.policy_kind == "random" else
                                   f" ({'greedy' if self.greedy else 'sampled'})"))
-
-    def _make_task(self, model_path: str):
-        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
-        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
-
-        if is_gym_task(self.task_name):
-            if self.policy_kind == "expert":
-                raise ConfigError(f"policy 'expert' plans on the point-mass grid; for task "
-                                  f"{self.task_name!r} use policy 'sb3' (a trained expert) or "
-                                  "'random'")
-            try:   # built for its spaces only (the dims the policy and messages must have)
-                return GymTask(self.task_name, episode_length=0)
-            except GymTaskError as exc:
-                raise ConfigError(f"parameter 'task': {exc}") from None
-        if model_path:
-            check_model_file(model_path)
-        try:
-            return PointMassRiskyTask(model_path or None, episode_length=self.episode_length)
-        except ModelFileError as exc:
-            raise ConfigError(str(exc)) from None
-        except (ValueError, OSError) as exc:
-            raise ConfigError(f"cannot build the task: {exc}") from None
 
     def _build_expert(self) -> None:
         from ..core import soft_value_iteration

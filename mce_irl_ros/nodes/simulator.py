@@ -46,8 +46,8 @@ import numpy as np
 
 from .. import conversions as conv
 from ..resend import ResendBuffer
-from ._common import (QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase,
-                      check_model_file, run, wait_acked)
+from ._common import (QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase, make_task,
+                      run, wait_acked)
 
 _U32_MAX = 2 ** 32 - 1
 _OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",
@@ -143,7 +143,7 @@ class Simulator(NodeBase):
                                "about (then the gap is known exactly), or after this long.",
                                minimum=0.0)
 
-        self.task = self._make_task(model_path)
+        self.task = make_task(self.task_name, model_path, self.episode_length)
         self.episode_length = self.task.episode_length
         self.action_dim = getattr(self.task, "action_dim", conv.CONTINUOUS_ACTION_DIM)
         # the action of a realtime step without a fresh one: 'stay' (index 0) or a zero vector
@@ -340,27 +340,6 @@ class Simulator(NodeBase):
             return
         self._wait_timer.cancel()
         self._begin()
-
-    def _make_task(self, model_path: str):
-        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
-        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
-
-        if is_gym_task(self.task_name):
-            if model_path:
-                raise ConfigError(f"parameter 'model_path' is for the point-mass task; task "
-                                  f"{self.task_name!r} brings its own model")
-            try:
-                return GymTask(self.task_name, episode_length=self.episode_length)
-            except GymTaskError as exc:
-                raise ConfigError(f"parameter 'task': {exc}") from None
-        if model_path:
-            check_model_file(model_path)
-        try:
-            return PointMassRiskyTask(model_path or None, episode_length=self.episode_length or 50)
-        except ModelFileError as exc:
-            raise ConfigError(str(exc)) from None
-        except (ValueError, OSError) as exc:
-            raise ConfigError(f"cannot build the task: {exc}") from None
 
     def _begin(self) -> None:
         self.started = True

@@ -81,7 +81,7 @@ def test_swimmer_demonstrations_through_ros_equal_direct_rollouts(procs, tmp_pat
 
 def test_gym_simulator_drops_actions_of_the_wrong_length(procs):
     """A point-mass controller (2-element actions) against Hopper (3): every action is dropped
-    by reason, the simulator re-publishes its observation and exits cleanly when stopped."""
+    by reason, and the simulator, still waiting for a valid one, re-publishes its observation."""
     from mce_irl_interfaces.msg import Action, Observation
 
     from ._ros_helpers import ros_client, spin_until
@@ -101,7 +101,11 @@ def test_gym_simulator_drops_actions_of_the_wrong_length(procs):
             a.action = [0.0, 0.0]
             pub.publish(a)
             ex.spin_once(timeout_sec=0.2)
-        spin_until(ex, lambda: False, 1.0)
+        # no valid action within action_timeout_s: the observation of step 0 comes again
+        assert spin_until(ex, lambda: len(seen) >= 2, 30), procs.outputs()
+        assert (seen[-1].episode_id, seen[-1].step) == (seen[0].episode_id, 0)
     sim.stop(signal.SIGINT)
     s = sim.summary()
-    assert s["steps"] == 0 and s["actions_dropped"] >= 1 and "wrong_length" in s["dropped"], s
+    assert s["steps"] == 0 and s["observations_republished"] >= 1, s
+    assert s["actions_received"] >= 1 and s["actions_dropped"] == s["actions_received"], s
+    assert "wrong_length" in s["dropped"], s
