@@ -28,9 +28,11 @@ core.generators_sb3, saved with save_policy; ``train-expert``):
 
 * point mass: recorded through ROS -- simulator + demonstrator (``policy: sb3``) + recorder
   processes -> an MCAP bag -> read back with mce_irl_ros.bag, as the learner node does;
-* seals MuJoCo envs: there is no ROS simulator node for them, so the expert's rollouts are
-  written straight into a bag with mce_irl_ros.bag.BagWriter as Transition messages (and read
-  back the same way).
+* seals MuJoCo envs: recorded through ROS the same way, with the simulator's gymnasium task
+  (``task: <env>``, ``--demo-source ros``, the default), or the same rollouts written straight
+  into a bag with mce_irl_ros.bag.BagWriter (``--demo-source bagwriter``; bit-identical
+  transitions). Either bag is labelled with the env (custom_data ``mce_irl_ros.task``), so the
+  learner node (``task: <env>``) learns from it too.
 
 Both libraries get the same demonstrations as .npz (np.load(allow_pickle=False)).  imitation
 runs in .venv-imitation (imitation 1.0.1 pins gymnasium~=0.29 / stable-baselines3~=2.2.1),
@@ -226,7 +228,7 @@ def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert:
     env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
     t0 = time.perf_counter()
     with ProcessGroup(env) as g:
-        rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes,
+        rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes, "task": env_name,
                                    "state_dim": obs_dim, "action_dim": act_dim,
                                    "topics": ["transition", "action", "observation", "episode_event",
                                               "evaluation/true_reward", "joint_states"]})

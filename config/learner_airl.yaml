@@ -3,6 +3,7 @@
 # Defaults shown (the point-mass budget of docs/benchmarks.md is iterations 60 = 48k environment steps).
 learner:
   ros__parameters:
+    task: point_mass              # the built-in point mass (a gymnasium task: config/learner_airl_seals.yaml)
     algorithm: airl               # airl | gcl | gan_gcl (mce | me: see config/learner.yaml)
     bags: []                      # bag directories of expert Transitions (continuous [vx, vy] actions)
     horizon: 0                    # episode length H (0 = the task's); episodes need steps 0..H-1
@@ -11,6 +12,7 @@ learner:
     gen_episodes: 16              # generator episodes sampled (and learned from) per iteration
     n_envs: 8                     # environment copies stepped in lockstep
     gen_lr: 0.001                 # generator learning rate
+    normalize_obs: false          # running normalisation of the generator's observations
     disc_steps: 16                # discriminator / reward Adam steps per iteration
     replay_episodes: 1000         # airl: past generator episodes in the discriminator's negative class (0 = on-policy)
     replay_fraction: 0.5          # airl: the buffer's share of that class

@@ -18,8 +18,9 @@ is :mod:`mce_irl_ros.pipeline`.  Pieces:
    iteration, history; no pickle) so a resumed run continues where it stopped.
 3. :func:`grid_reward` / :func:`reward_model_from_net`: the learned ``reward_test`` (AIRL's
    ``g``) on the point-mass position grid as a :class:`~mce_irl_ros.pipeline.RewardModel`
-   (what the learner publishes and the executor plans with); :func:`plot_history` draws
-   the loss curves.
+   (what the learner publishes and the executor plans with); a gymnasium task has no grid,
+   and its reward is the net itself, described by a :class:`NetRewardModel`;
+   :func:`plot_history` draws the loss curves.
 
 The true reward is never used for learning; :func:`grid_correlation` (evaluation only)
 compares a learned grid reward with it.
@@ -39,7 +40,7 @@ import numpy as np
 __all__ = [
     "ALGORITHMS", "AdversarialConfig", "AdversarialRun", "rollouts_from_transitions",
     "point_mass_env_factory", "grid_reward", "reward_model_from_net", "grid_correlation",
-    "plot_history", "reward_test_fn", "CHECKPOINT_FORMAT",
+    "plot_history", "reward_test_fn", "CHECKPOINT_FORMAT", "NetRewardModel", "gym_task_env_factory",
 ]
 
 #: ``algorithm`` parameter -> RewardModel.algorithm.
@@ -122,6 +123,14 @@ def point_mass_env_factory(model_path: Optional[str] = None, episode_length: Opt
         return PointMassRiskyEnv(continuous=True, task=PointMassRiskyTask(model_path or None, **kw))
     make.__name__ = "point_mass_continuous"
     return make
+
+
+def gym_task_env_factory(env_id: str, episode_length: int = 0) -> Callable[[], object]:
+    """Factory of a gymnasium task as the simulator steps it (tasks.gym_task.GymTaskEnv:
+    actions normalised to [-1, 1], fixed length, early termination absorbed)."""
+    from .tasks.gym_task import gym_task_env_factory as factory
+
+    return factory(env_id, episode_length)
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -423,6 +432,37 @@ def reward_model_from_net(net, discretiser, *, algorithm: str, horizon: int, tas
                        metadata=json.loads(json.dumps(metadata or {}, default=_json_default)))
 
 
+@dataclass
+class NetRewardModel:
+    """A learned reward that is a net on the full observation (a gymnasium task: no grid).
+
+    ``reward_test(obs)`` of the net saved in ``net_file`` (AIRL's ``g``; GCL / GAN-GCL's
+    ``r_theta``) is the reward; ``reward_model_id`` is ``<algorithm>-<UTC time>-<8 hex of a
+    hash of the net's parameters>`` and goes on every RewardEstimate made with it."""
+
+    algorithm: str
+    task: str
+    obs_dim: int
+    horizon: int
+    reward_model_id: str = ""
+    net_file: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_net(cls, net, *, algorithm: str, task: str, obs_dim: int, horizon: int,
+                 metadata: Optional[dict] = None) -> "NetRewardModel":
+        from datetime import datetime, timezone
+
+        h = hashlib.sha256()
+        for name, p in sorted(net.state_dict().items()):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(p.detach().cpu().numpy()).tobytes())
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        return cls(ALGORITHMS[algorithm], task, int(obs_dim), int(horizon),
+                   f"{ALGORITHMS[algorithm]}-{stamp}-{h.hexdigest()[:8]}",
+                   metadata=json.loads(json.dumps(metadata or {}, default=_json_default)))
+
+
 def _json_default(x):
     if isinstance(x, np.generic):
         return x.item()
@@ -481,7 +521,7 @@ def plot_history(history: Dict[str, Sequence[float]], path, *, title: str = "") 
 class AdversarialLearnResult:
     """What :func:`learn_adversarial` produced (``model`` and ``seconds`` like ``pipeline.LearnResult``)."""
 
-    model: object                  # pipeline.RewardModel (the reward on the grid)
+    model: object                  # pipeline.RewardModel (the reward on the grid) or NetRewardModel
     run: AdversarialRun
     seconds: float                 # this call's wall time
     resumed_from: int = 0          # iteration of the checkpoint resumed (0 = fresh)
@@ -491,12 +531,14 @@ class AdversarialLearnResult:
 
 
 def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
-                      discretiser, task_name: str, checkpoint: str = "", resume: bool = False,
+                      discretiser=None, task_name: str, checkpoint: str = "", resume: bool = False,
                       checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
                       plot_output: str = "", metadata: Optional[dict] = None,
                       info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
     """Demonstrations from transition ``arrays`` (``state``, ``raw_action`` or ``action``,
-    ``next_state``, ``episode_id``, ``step``) -> a trained run -> the grid reward model.
+    ``next_state``, ``episode_id``, ``step``) -> a trained run -> the grid reward model
+    (``discretiser`` given: the point mass) or a :class:`NetRewardModel` (``discretiser``
+    None: a gymnasium task, whose reward is the net on the full observation).
 
     With ``resume`` and an existing ``checkpoint`` the run continues from it up to
     ``config.iterations`` (a checkpoint of another algorithm, reward net or demonstration
@@ -543,17 +585,26 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
             "env_steps": run.env_steps, "train_seconds": round(run.seconds, 3),
             "n_demonstrations": demos.n_episodes, "n_transitions": dinfo["n_transitions"],
             "dropped_episodes": dinfo["dropped_episodes"], "resumed_from_iteration": resumed,
-            "reward": "reward_test on the grid (AIRL: g) at the cell centres, velocity 0",
+            "reward": ("reward_test on the grid (AIRL: g) at the cell centres, velocity 0"
+                       if discretiser is not None else
+                       "reward_test (AIRL: g) of the net in net_file, on the full observation"),
             "net_file": net_output or "",
             "history": {k: [float(x) for x in v] for k, v in run.history.items()
                         if k in ("disc_loss", "loss", "disc_acc_expert", "disc_acc_gen",
                                  "gen_objective", "gen_entropy", "env_steps")}}
     meta.update(metadata or {})
-    model = reward_model_from_net(run.net, discretiser, algorithm=algorithm, horizon=horizon,
-                                  task=task_name, metadata=meta)
+    if discretiser is not None:
+        model = reward_model_from_net(run.net, discretiser, algorithm=algorithm, horizon=horizon,
+                                      task=task_name, metadata=meta)
+    else:
+        model = NetRewardModel.from_net(run.net, algorithm=algorithm, task=task_name,
+                                        obs_dim=int(np.prod(demos.obs.shape[2:])), horizon=horizon,
+                                        metadata=meta)
+        model.net_file = net_output or ""
     if net_output:
         save_reward_net(net_output, run.net, metadata={"reward_model_id": model.reward_model_id,
-                                                       "algorithm": algorithm})
+                                                       "algorithm": algorithm, "task": task_name,
+                                                       "horizon": str(int(horizon))})
     if plot_output and run.history:
         plot_history(run.history, plot_output, title=f"{algorithm}: {run.iteration} iterations, "
                      f"{run.env_steps} environment steps")

@@ -19,11 +19,13 @@ FILES = {
     "recorder.yaml": ("recorder", ["recorder.py"]),
     "learner.yaml": ("learner", ["learner.py"]),
     "learner_airl.yaml": ("learner", ["learner.py"]),
+    "learner_airl_seals.yaml": ("learner", ["learner.py"]),
     "executor.yaml": ("executor", ["executor.py"]),
     "replay.yaml": ("replay", ["replay.py"]),
 }
 # per file: parameters whose value there is deliberately not the node default
 OVERRIDES = {"learner_airl.yaml": {"algorithm"},
+             "learner_airl_seals.yaml": {"algorithm", "task", "iterations", "log_every"},
              "executor.yaml": {"executor"}}   # documented in the file: single, not events
 
 _MISSING = object()
@@ -70,6 +72,21 @@ def test_config_file_matches_the_node(fname):
                       and (isinstance(v, bool) == isinstance(decl[k], bool)))}
     assert not wrong, (f"config/{fname} shows values that are not the node's defaults "
                        f"(file, node): {wrong}")
+
+
+#: learner parameters whose default depends on the task (learner.ADVERSARIAL_DEFAULTS)
+TASK_DEFAULTS = {"learner_airl.yaml": "point_mass", "learner_airl_seals.yaml": "gym"}
+
+
+@pytest.mark.parametrize("fname", sorted(TASK_DEFAULTS))
+def test_learner_task_dependent_defaults_shown(fname):
+    from mce_irl_ros.nodes.learner import ADVERSARIAL_DEFAULTS
+
+    params = yaml.safe_load((ROOT / "config" / fname).read_text())["learner"]["ros__parameters"]
+    want = ADVERSARIAL_DEFAULTS[TASK_DEFAULTS[fname]]
+    assert set(want) <= set(params), f"config/{fname} does not show {sorted(set(want) - set(params))}"
+    wrong = {k: (params[k], v) for k, v in want.items() if params[k] != v or type(params[k]) is not type(v)}
+    assert not wrong, f"config/{fname}: (file, node default for its task) {wrong}"
 
 
 def test_the_check_can_fail(tmp_path):

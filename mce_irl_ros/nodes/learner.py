@@ -37,6 +37,18 @@ published RewardModel is the learned ``reward_test`` (AIRL's ``g``) at the grid'
 each RewardEstimate is the net's ``reward_test`` at the transition's full state. These
 algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
 
+Gymnasium tasks (``task:=seals/Hopper-v1``, any env the simulator steps; airl / gcl / gan_gcl
+only): the bags' Transitions carry the env's observations and its actions normalised to
+``[-1, 1]`` (:mod:`mce_irl_ros.tasks.gym_task`), and the generator practises in the same
+task (``GymTaskEnv``: the same normalisation, fixed length, absorbed termination). There is
+no grid, so nothing is published on ``reward_model``: the reward *is* the net, saved to
+``net_output`` (safetensors, ``core.reward_nets.load_reward_net``), and every RewardEstimate
+on ``learned_reward`` is its ``reward_test`` at the transition's observation, with the net's
+``reward_model_id``. The defaults of the adversarial parameters are then the seals
+benchmark's (docs/benchmarks.md): 4 generator episodes per iteration, generator learning
+rate 3e-4, 4 discriminator steps, no replay buffer, g on the full observation, normalised
+generator observations.
+
 Bags are checked before learning: a bag recorded for another task (metadata
 ``custom_data`` ``mce_irl_ros.task``), a ``bag_topic`` of another or unknown type, a
 Transition topic recorded with another message definition (type hash) or whose states have
@@ -50,6 +62,7 @@ Example::
 
     learner --ros-args -p bags:="['bags/expert']" -p exit_after_learning:=true
     learner --ros-args --params-file config/learner.yaml -p live:=true
+    learner --ros-args -p task:=seals/Hopper-v1 -p algorithm:=airl -p bags:="['bags/hopper']"
 """
 from __future__ import annotations
 
@@ -72,14 +85,22 @@ from ..conversions import (ConversionError, reward_estimate_msg, reward_model_ms
 from ..reward_model_io import (LearnerCheckpoint, RewardModelFileError, empty_live_columns,
                                load_learner_checkpoint, save_learner_checkpoint,
                                save_reward_model)
-from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+from ..tasks.gym_task import is_gym_task
 from ._common import (QOS_DATA, QOS_LATCHED, TASK_KEY, ConfigError, DropCounter, NodeBase,
-                      check_model_file, run)
+                      make_task, run)
 
 TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
 DEFAULT_OUTPUT_NAME = "reward_model.safetensors"
 #: Action bins per axis of the 9 discrete "king moves" ({-1, 0, 1} x {-1, 0, 1}).
 ACTION_BINS_PER_AXIS = 3
+#: Defaults of the adversarial parameters that differ between the point mass and a
+#: gymnasium task (the point-mass and the seals benchmark settings, docs/benchmarks.md).
+ADVERSARIAL_DEFAULTS = {
+    "point_mass": {"gen_episodes": 16, "gen_lr": 1e-3, "disc_steps": 16, "replay_episodes": 1000,
+                   "reward_inputs": "position", "normalize_obs": False},
+    "gym": {"gen_episodes": 4, "gen_lr": 3e-4, "disc_steps": 4, "replay_episodes": 0,
+            "reward_inputs": "state", "normalize_obs": True},
+}
 
 
 def reward_model_to_msg(model: pl.RewardModel, stamp_ns: Optional[int] = None):
@@ -181,6 +202,11 @@ class Learner(NodeBase):
         super().__init__("learner", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
         P = self.param
+        task = P("task", "point_mass", "The task the bags were recorded in, as the simulator's "
+                 "'task': 'point_mass' (the built-in point mass; every algorithm) or a gymnasium "
+                 "env id with a Box action space (e.g. seals/Hopper-v1; airl / gcl / gan_gcl "
+                 "only: the reward is a net on the full observation, no grid).")
+        self.gym = is_gym_task(task)
         self.bags: List[str] = [str(b) for b in P(
             "bags", [], "Bag directories (rosbag2 layout, MCAP) whose Transitions are learned from "
             "at start-up; may be empty when live is true.")]
@@ -191,6 +217,10 @@ class Learner(NodeBase):
                       "learned with a stable-baselines3 generator: 'airl', 'gcl', 'gan_gcl'.")
         self.algorithm = _check_algorithm(algorithm)
         self.neural = self.algorithm in ap.ALGORITHMS
+        if self.gym and not self.neural:
+            raise ConfigError(f"parameter 'algorithm': {self.algorithm!r} learns a tabular reward "
+                              f"on the point-mass grid; task {task!r} has continuous states: use "
+                              "airl, gcl or gan_gcl")
         self.relearn_every: int = P(
             "relearn_every_episodes", 10, "Live mode: learn (again) after every this many new "
             "complete live episodes.", minimum=1)
@@ -257,14 +287,16 @@ class Learner(NodeBase):
                 else self.output
             self.net_output = self.net_output or f"{stem}.net.safetensors"
             self.plot = self.plot or f"{stem}.curves.png"
+        if self.gym:   # no grid model to write: the net file is the reward
+            self.output = ""
 
-        if model_path:
-            check_model_file(model_path)
-        try:
-            self.task = PointMassRiskyTask(model_path or None)
-        except ModelFileError as exc:
-            raise ConfigError(str(exc)) from None
+        self.task = make_task(task, model_path, int(horizon) if self.gym else 0)
+        if self.gym:
+            self.task.close()   # its dimensions and length are what the learner needs
         self.horizon = int(horizon) or self.task.episode_length
+        self.state_dim = self.task.obs_dim if self.gym else conv.STATE_DIM
+        self.action_dim = self.task.action_dim if self.gym else conv.CONTINUOUS_ACTION_DIM
+        self.n_discrete = 0 if self.gym else conv.NUM_DISCRETE_ACTIONS
         self.log = self.get_logger()
         for b in self.bags:
             self._check_bag(b)
@@ -317,20 +349,22 @@ class Learner(NodeBase):
         self._worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
         self._worker.start()
         self._jobs.put({"kind": "start", "live": self._live.arrays() if len(self._live) else {}})
-        self.log.info(
-            f"learner: algorithm {self.algorithm}, bags {self.bags or '[]'}, live {self.live}, "
-            f"grid {list(self.bins)}, H {self.horizon}, output {self.output or '(none)'}")
+        where = (f"task {self.task.name} ({self.state_dim}-d observations, {self.action_dim}-d "
+                 f"actions), net {self.net_output or '(none)'}" if self.gym else
+                 f"grid {list(self.bins)}, output {self.output or '(none)'}")
+        self.log.info(f"learner: algorithm {self.algorithm}, bags {self.bags or '[]'}, live "
+                      f"{self.live}, H {self.horizon}, {where}")
 
     # ------------------------------------------------------------------ ROS thread
     def on_transition(self, msg) -> None:
         self._transitions_heard += 1
         try:
-            td = transition_from_msg(msg)
+            td = self._decode(msg)
             self.guard.accept(td.episode_id, td.step, td.stamp_ns)
         except ConversionError as exc:
             self.drops.drop(exc.reason, str(exc))
             return
-        a = int(pl.action_indices([td.action])[0])
+        a = 0 if self.gym else int(pl.action_indices([td.action])[0])
         if a < 0:  # a valid continuous command always maps; an index was range-checked
             self.drops.drop("out_of_range", f"transition.action {td.action.tolist()} unusable")
             return
@@ -356,6 +390,11 @@ class Learner(NodeBase):
             if self.max_live and len(self._live) > self.max_live:
                 self._slide_live_window()
             self._maybe_relearn()
+
+    def _decode(self, msg):
+        """A Transition of this learner's task (its state length and action size)."""
+        return transition_from_msg(msg, state_dim=self.state_dim, n_actions=self.n_discrete,
+                                   action_dim=self.action_dim)
 
     def _take_live(self, td, action_index: int) -> None:
         """Store one live transition and count its episode complete once it has every step."""
@@ -406,7 +445,7 @@ class Learner(NodeBase):
 
     def _publish_model(self, result) -> None:
         m = result.model
-        self._disc = m.discretiser()
+        self._disc = None if self.gym else m.discretiser()
         if self.neural:
             self._net = result.net_copy
             self._adv_iterations = result.run.iteration
@@ -414,9 +453,14 @@ class Learner(NodeBase):
         self.model = m
         self._learns += 1
         self._learn_seconds.append(result.seconds)
-        self.model_pub.publish(reward_model_to_msg(m, stamp_ns=self.now_ns()))
-        self.log.info(f"published reward model {m.reward_model_id} on "
-                      f"{self.model_pub.topic_name}")
+        if self.gym:   # no grid: the net is the model; estimates carry its id
+            self.log.info(f"reward net {m.reward_model_id} in use: estimates on "
+                          f"{self.estimate_pub.topic_name} (no grid RewardModel for task "
+                          f"{self.task.name})")
+        else:
+            self.model_pub.publish(reward_model_to_msg(m, stamp_ns=self.now_ns()))
+            self.log.info(f"published reward model {m.reward_model_id} on "
+                          f"{self.model_pub.topic_name}")
         if self.checkpoint and not self.neural:
             self._save_checkpoint("after learning")
         if self.exit_after_learning:
@@ -537,17 +581,17 @@ class Learner(NodeBase):
                     for m in reader.messages(topics):
                         i = counts[m.topic] = counts.get(m.topic, 0) + 1
                         try:
-                            td = transition_from_msg(m.msg)
+                            td = self._decode(m.msg)
                         except ConversionError as exc:
                             if exc.reason == "wrong_length" and "state" in exc.field:
                                 raise _BagRefused(
                                     f"bag {path!r} topic {m.topic!r} message {i} (log time "
                                     f"{m.log_time_ns} ns): {exc} -- recorded for another task? "
-                                    f"(task {self.task.name!r} has {conv.STATE_DIM}-element "
+                                    f"(task {self.task.name!r} has {self.state_dim}-element "
                                     "states)") from None
                             malformed += 1
                             continue
-                        a = int(pl.action_indices([td.action])[0])
+                        a = 0 if self.gym else int(pl.action_indices([td.action])[0])
                         if a < 0:
                             malformed += 1
                             continue
@@ -676,22 +720,28 @@ class Learner(NodeBase):
         """Parameters of the airl / gcl / gan_gcl path (declared always, used by those)."""
         P = self.param
         d = ap.AdversarialConfig()
+        td = ADVERSARIAL_DEFAULTS["gym" if self.gym else "point_mass"]
+        per_task = " (default: the point mass {}, a gymnasium task {})".format
+        pm, gy = ADVERSARIAL_DEFAULTS["point_mass"], ADVERSARIAL_DEFAULTS["gym"]
         self.adv_iterations: int = P("iterations", d.iterations, "airl/gcl/gan_gcl: training "
                                      "iterations in total (a resumed run continues up to this).",
                                      minimum=1)
         generator = P("generator", d.generator, "airl/gcl/gan_gcl: the generator's "
                       "stable-baselines3 learner.", choices=("ppo", "sac"))
-        gen_episodes: int = P("gen_episodes", d.gen_episodes, "airl/gcl/gan_gcl: generator "
-                              "episodes sampled (and learned from) per iteration.", minimum=1)
+        gen_episodes: int = P("gen_episodes", td["gen_episodes"], "airl/gcl/gan_gcl: generator "
+                              "episodes sampled (and learned from) per iteration"
+                              + per_task(pm["gen_episodes"], gy["gen_episodes"]) + ".", minimum=1)
         n_envs: int = P("n_envs", d.n_envs, "airl/gcl/gan_gcl: environment copies stepped in "
                         "lockstep by the generator.", minimum=1)
-        disc_steps: int = P("disc_steps", 16, "airl/gcl/gan_gcl: discriminator / reward "
-                            "gradient steps per iteration (16: the point-mass benchmark's "
-                            "setting, docs/benchmarks.md).", minimum=1)
-        replay: int = P("replay_episodes", 1000, "airl: past generator episodes kept for the "
-                        "discriminator's negative class (the early generators' falls into the "
-                        "pit teach g the pit; docs/benchmarks.md); 0 = on-policy AIRL.",
-                        minimum=0)
+        disc_steps: int = P("disc_steps", td["disc_steps"], "airl/gcl/gan_gcl: discriminator / "
+                            "reward gradient steps per iteration (the benchmarks' settings, "
+                            "docs/benchmarks.md)" + per_task(pm["disc_steps"], gy["disc_steps"])
+                            + ".", minimum=1)
+        replay: int = P("replay_episodes", td["replay_episodes"], "airl: past generator episodes "
+                        "kept for the discriminator's negative class (on the point mass the "
+                        "early generators' falls into the pit teach g the pit; "
+                        "docs/benchmarks.md); 0 = on-policy AIRL"
+                        + per_task(pm["replay_episodes"], gy["replay_episodes"]) + ".", minimum=0)
         replay_fraction: float = P("replay_fraction", 0.5, "airl: the buffer's share of the "
                                    "discriminator's negative class.", minimum=0.0, maximum=1.0)
         disc_batch: int = P("disc_batch_size", d.disc_batch_size, "airl/gcl/gan_gcl: "
@@ -699,15 +749,22 @@ class Learner(NodeBase):
                             minimum=0)
         disc_lr: float = P("disc_lr", d.disc_lr, "airl/gcl/gan_gcl: Adam learning rate of the "
                            "reward net.", minimum=0.0, exclusive_minimum=True)
-        gen_lr: float = P("gen_lr", d.gen_lr, "airl/gcl/gan_gcl: the generator's learning "
-                          "rate.", minimum=0.0, exclusive_minimum=True)
+        gen_lr: float = P("gen_lr", td["gen_lr"], "airl/gcl/gan_gcl: the generator's learning "
+                          "rate" + per_task(pm["gen_lr"], gy["gen_lr"]) + ".", minimum=0.0,
+                          exclusive_minimum=True)
+        normalize_obs: bool = P("normalize_obs", td["normalize_obs"], "airl/gcl/gan_gcl: "
+                                "normalise the generator's observations (running mean / std; "
+                                "the reward net always sees them as recorded)"
+                                + per_task(pm["normalize_obs"], gy["normalize_obs"]) + ".")
         discount: float = P("discount", d.discount, "airl/gcl/gan_gcl: gamma of the generator "
                             "and of AIRL's shaping term.", minimum=0.0, exclusive_minimum=True)
         hidden = P("hidden", list(d.hidden), "airl/gcl/gan_gcl: hidden layer widths of the "
                    "reward net (g, h, r_theta).")
-        reward_inputs = P("reward_inputs", "position", "airl/gcl/gan_gcl: what g / r_theta "
-                          "see: 'position' (x, y; the task's reward is positional) or 'state' "
-                          "(x, y, vx, vy).", choices=("position", "state"))
+        reward_inputs = P("reward_inputs", td["reward_inputs"], "airl/gcl/gan_gcl: what g / "
+                          "r_theta see: 'position' (the point mass's x, y; its reward is "
+                          "positional) or 'state' (the whole observation; the only choice for "
+                          "a gymnasium task)" + per_task(pm["reward_inputs"], gy["reward_inputs"])
+                          + ".", choices=("position", "state"))
         seed: int = P("seed", 0, "airl/gcl/gan_gcl: seed of the nets, the generator and its "
                       "environments.", minimum=0)
         self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
@@ -726,11 +783,15 @@ class Learner(NodeBase):
             raise ConfigError(f"parameter 'hidden' must be positive integers, got {hidden!r}")
         if discount > 1.0:
             raise ConfigError(f"parameter 'discount' must be in (0, 1], got {discount}")
+        if self.gym and reward_inputs == "position":
+            raise ConfigError("parameter 'reward_inputs': 'position' is the point mass's (x, y); "
+                              "a gymnasium task's reward net sees the whole observation ('state')")
         try:
             self.adv_config = ap.AdversarialConfig(
                 iterations=self.adv_iterations, generator=generator, gen_episodes=gen_episodes,
                 n_envs=n_envs, disc_steps=disc_steps, disc_batch_size=disc_batch or None,
                 disc_lr=disc_lr, gen_lr=gen_lr, discount=discount, hidden=tuple(hidden),
+                normalize_obs=normalize_obs,
                 reward_obs_indices=(0, 1) if reward_inputs == "position" else None, seed=seed,
                 replay_episodes=replay if self.algorithm == "airl" else 0,
                 replay_fraction=replay_fraction if replay and self.algorithm == "airl" else None)
@@ -754,9 +815,9 @@ class Learner(NodeBase):
 
         from ..tasks.grid import GridDiscretiser
 
-        disc = GridDiscretiser(self.task.arena.low, self.task.arena.high, self.bins)
+        disc = None if self.gym else GridDiscretiser(self.task.arena.low, self.task.arena.high,
+                                                     self.bins)
         cfg = self.adv_config
-        t_last = [0.0]
 
         def progress(it, last):
             if it % self.log_every == 0 or it == 1 or it == cfg.iterations:
@@ -774,12 +835,15 @@ class Learner(NodeBase):
         def stop():
             return self._stop.is_set()
 
-        model_path = self.task.model_path if self.task.model_path else None
+        if self.gym:
+            env_fn = ap.gym_task_env_factory(self.task.name, self.horizon)
+        else:
+            env_fn = ap.point_mass_env_factory(self.task.model_path or None, self.horizon)
         self.log.info(f"learning ({self.algorithm}) from {source}")
         try:
             res = ap.learn_adversarial(
                 self.algorithm, arrays, horizon=self.horizon,
-                env_fn=ap.point_mass_env_factory(model_path, self.horizon), config=cfg,
+                env_fn=env_fn, config=cfg,
                 discretiser=disc, task_name=self.task.name, checkpoint=self.checkpoint,
                 resume=self.resume, checkpoint_every=self.checkpoint_every, progress=progress,
                 should_stop=stop, net_output=self.net_output, plot_output=self.plot,

@@ -14,16 +14,21 @@ fixed length ``episode_length`` (the primer's advice, section 2.1): use the fixe
 ``seals/*`` variants.  An env that terminates early anyway is held in its terminal state
 (reward 0, the observation repeated, ``info["absorbing"]``) until the horizon, as seals'
 ``AbsorbAfterDone`` does, and ``absorbed_steps`` counts those steps.
+
+:class:`GymTaskEnv` is the same task as a gymnasium env again -- the normalised ``[-1, 1]``
+actions, the fixed length, the absorbed termination -- for the learner's generator: what it
+practises in is exactly what the simulator recorded the demonstrations in.
 """
 from __future__ import annotations
 
 from typing import Optional
 
+import gymnasium as gym
 import numpy as np
 
 from .point_mass import JointStateData
 
-__all__ = ["GymTask", "GymTaskError", "is_gym_task"]
+__all__ = ["GymTask", "GymTaskEnv", "GymTaskError", "gym_task_env_factory", "is_gym_task"]
 
 # MuJoCo joint types with one degree of freedom (mjJNT_SLIDE, mjJNT_HINGE).
 _ONE_DOF_JOINTS = (2, 3)
@@ -33,10 +38,15 @@ class GymTaskError(ValueError):
     """The env cannot be made, or is not one the simulator can step (named in the message)."""
 
 
+#: Names of the built-in point mass: the ``task`` parameter's and the bags' (its ``name``).
+POINT_MASS_NAMES = ("point_mass", "point_mass_risky")
+
+
 def is_gym_task(name: str) -> bool:
     """True for a gymnasium env id (``seals/Hopper-v1``, ``Pendulum-v1``), False for the
-    built-in point mass (``point_mass`` or ``''``)."""
-    return bool(name) and name != "point_mass"
+    built-in point mass (``point_mass``, ``point_mass_risky`` -- the name its bags carry --
+    or ``''``)."""
+    return bool(name) and name not in POINT_MASS_NAMES
 
 
 class GymTask:
@@ -45,8 +55,6 @@ class GymTask:
     n_actions = 0   # no discrete actions: every action is a continuous vector
 
     def __init__(self, env_id: str, episode_length: int = 0):
-        import gymnasium as gym
-
         if env_id.startswith("seals/"):
             try:
                 import seals  # noqa: F401  (registers the seals/* ids)
@@ -58,6 +66,7 @@ class GymTask:
             raise GymTaskError(f"task {env_id!r}: gymnasium.make failed: "
                                f"{type(exc).__name__}: {exc}") from None
         self.env_id = env_id
+        self.name = env_id          # the bag's task (recorder custom_data), as PointMassRiskyTask.name
         act, obs = self.env.action_space, self.env.observation_space
         if not isinstance(act, gym.spaces.Box) or len(act.shape) != 1:
             raise GymTaskError(f"task {env_id!r}: the simulator needs a 1-D Box action space, "
@@ -168,3 +177,41 @@ class GymTask:
     def __repr__(self) -> str:
         return (f"GymTask({self.env_id!r}, H={self.episode_length}, obs_dim={self.obs_dim}, "
                 f"action_dim={self.action_dim}, control_dt={self.control_dt:g})")
+
+
+class GymTaskEnv(gym.Env):
+    """A :class:`GymTask` as a gymnasium env: actions in ``[-1, 1]^action_dim`` (the task's
+    normalisation), observations as the task's (float64), ``terminated`` always ``False``
+    and ``truncated`` after exactly ``episode_length`` steps (an early termination of the
+    underlying env is absorbed, as on the simulator)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env_id: str, episode_length: int = 0):
+        super().__init__()
+        self.task = GymTask(env_id, episode_length=episode_length)
+        self.episode_length = self.task.episode_length
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_dim,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.task.obs_dim,), dtype=np.float64)
+
+    def reset(self, *, seed: Optional[int] = None, options=None):
+        super().reset(seed=seed)
+        return self.task.reset(seed), {}
+
+    def step(self, action):
+        obs, reward, info = self.task.step(action)
+        return obs, reward, False, self.task.done, info
+
+    def close(self) -> None:
+        self.task.close()
+
+    def __repr__(self) -> str:
+        return f"GymTaskEnv({self.task!r})"
+
+
+def gym_task_env_factory(env_id: str, episode_length: int = 0):
+    """Zero-argument factory of :class:`GymTaskEnv` (the learner's generator environments)."""
+    def make():
+        return GymTaskEnv(env_id, episode_length=episode_length)
+    make.__name__ = env_id
+    return make

@@ -83,4 +83,37 @@ def test_unusable_envs_are_refused_with_the_reason(env_id, words):
 
 def test_is_gym_task():
     assert not is_gym_task("point_mass") and not is_gym_task("")
+    assert not is_gym_task("point_mass_risky")   # the name the point mass's bags carry
     assert is_gym_task("seals/Hopper-v1")
+
+
+def test_gym_task_env_is_the_env_as_the_simulator_steps_it():
+    """GymTaskEnv (the learner's generator env) equals gymnasium.make of the seals env step for
+    step over a whole episode (a unit action box: the actions pass unchanged), truncates at the
+    fixed length and never terminates."""
+    from mce_irl_ros.tasks.gym_task import GymTaskEnv, gym_task_env_factory
+
+    ours, ref = gym_task_env_factory("seals/Swimmer-v1")(), gym.make("seals/Swimmer-v1")
+    assert isinstance(ours, GymTaskEnv) and ours.episode_length == 1000
+    assert ours.action_space.shape == (2,) and float(ours.action_space.low[0]) == -1.0
+    o1, _ = ours.reset(seed=4)
+    o2, _ = ref.reset(seed=4)
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(1)
+    for t in range(1000):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        o1, r1, term1, trunc1, _ = ours.step(a)
+        o2, r2, term2, trunc2, _ = ref.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2 and not term1 and trunc1 == (t == 999) and trunc2 == trunc1
+
+
+def test_gym_task_env_absorbs_an_early_termination():
+    from mce_irl_ros.tasks.gym_task import GymTaskEnv
+
+    env = GymTaskEnv("Hopper-v5", episode_length=300)   # falls under random actions
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    flags = [env.step(rng.uniform(-1, 1, 3))[2:4] for _ in range(300)]
+    assert not any(term for term, _ in flags) and [tr for _, tr in flags].index(True) == 299
+    assert env.task.absorbed_steps > 0                   # it did terminate early, and was held

@@ -1,0 +1,32 @@
+# learner node, AIRL on a gymnasium task (docs/ros_interfaces.md "Gymnasium tasks", docs/benchmarks.md).
+# `learner --ros-args --params-file config/learner_airl_seals.yaml -p bags:="['bags/hopper']"`
+# The values are the node's defaults for a gymnasium task (the seals benchmark's settings);
+# iterations 500 = 500 x 4 x 1000 = 2M generator environment steps.
+learner:
+  ros__parameters:
+    task: seals/Hopper-v1         # the simulator's task the bags were recorded in
+    algorithm: airl               # airl | gcl | gan_gcl (mce / me need the point-mass grid)
+    bags: []                      # bag directories of expert Transitions (recorder task:=<the same env>)
+    horizon: 0                    # episode length H (0 = the task's: 1000 for seals)
+    iterations: 500               # training iterations in total (resume continues up to this)
+    generator: ppo                # the generator's stable-baselines3 learner: ppo | sac
+    gen_episodes: 4               # generator episodes sampled (and learned from) per iteration
+    n_envs: 8                     # environment copies stepped in lockstep
+    gen_lr: 0.0003                # generator learning rate
+    normalize_obs: true           # running normalisation of the generator's observations
+    disc_steps: 4                 # discriminator Adam steps per iteration
+    replay_episodes: 0            # on-policy AIRL (the seals benchmark's setting)
+    disc_batch_size: 512          # transitions per class per step (0 = all)
+    disc_lr: 0.001                # reward net learning rate
+    discount: 0.99                # gamma of the generator and of AIRL's shaping gamma h(s') - h(s)
+    hidden: [32, 32]              # reward net layers (g, h)
+    reward_inputs: state          # g sees the whole observation
+    seed: 0
+    output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
+    net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors
+    plot: ""                      # loss curves PNG; "" = <output stem>.curves.png
+    checkpoint: ""                # training state (safetensors); "" = none
+    checkpoint_every: 10          # iterations between checkpoints (and loss-curve updates)
+    resume: false                 # continue from 'checkpoint' if it exists
+    log_every: 10                 # a progress line every this many iterations
+    exit_after_learning: false    # exit once the reward is learned and saved

@@ -1,0 +1,126 @@
+"""learner node on a gymnasium task (``task: seals/Swimmer-v1``, algorithm airl): learns from
+a bag recorded by the simulator (the same task) + demonstrator + recorder, writes the net
+(no grid model), checkpoint / resume, RewardEstimates = the net's g at the full observation,
+live transitions of the wrong size counted and dropped, and a point-mass bag refused.
+
+Budgets are tiny (2-3 generator iterations of 2 short episodes): this checks the plumbing. What
+the same core learns on seals envs is measured by bench/bench_airl.py (docs/benchmarks.md).
+"""
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+
+pytest.importorskip("seals")
+pytest.importorskip("stable_baselines3")
+
+from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+
+ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
+SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,
+         "disc_batch_size": 32, "executor": "single"}
+
+
+def _record(procs, out, task=ENV):
+    rec = procs.start("recorder", {"output": str(out), "stop_after_episodes": EPISODES, "task": task,
+                                   "state_dim": OBS, "action_dim": ACT,
+                                   "topics": ["transition", "action", "episode_event"]})
+    demo = procs.start("demonstrator", {"task": ENV, "policy": "random", "seed": 1, "executor": "single"})
+    sim = procs.start("simulator", {"task": ENV, "episode_length": H, "num_episodes": EPISODES,
+                                    "seed": 3, "wait_for_recorder": True, "executor": "single"})
+    try:
+        assert wait_exit(sim, 120) == 0, procs.outputs()
+        assert wait_exit(rec, 30) == 0, procs.outputs()
+        demo.stop(signal.SIGINT)
+    except BaseException:
+        print(procs.outputs())
+        raise
+    assert sim.summary()["transitions_published"] == EPISODES * H
+
+
+def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
+    from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    import torch
+
+    from mce_irl_ros.adversarial_pipeline import AdversarialRun
+    from mce_irl_ros.conversions import transition_msg
+    from mce_irl_ros.core.reward_nets import load_reward_net
+
+    bag = tmp_path / "swimmer"
+    _record(procs, bag)
+    ck = tmp_path / "airl.ckpt.safetensors"
+    out = tmp_path / "model" / "airl.safetensors"
+    lr1 = procs.start("learner", {"bags": [str(bag)], "iterations": 2, "checkpoint": str(ck),
+                                  "checkpoint_every": 1, "output": str(out), "exit_after_learning": True,
+                                  **SMALL}, name="learner1")
+    assert wait_exit(lr1, 180) == 0, lr1.output
+    o1 = lr1.output
+    assert f"{EPISODES} demonstration episodes of {H} steps" in o1, o1
+    assert "airl iteration 2/2" in o1 and f"no grid RewardModel for task {ENV}" in o1, o1
+    net_file = tmp_path / "model" / "airl.net.safetensors"
+    assert not out.exists()                      # no grid model for a gymnasium task
+    assert (tmp_path / "model" / "airl.curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    s1 = lr1.summary()
+    assert s1["iterations"] == 2 and s1["env_steps"] == 2 * 2 * H and s1["output"] == "", s1
+    assert s1["net_output"] == str(net_file) and s1["reward_model_id"].startswith("airl-"), s1
+    st = AdversarialRun.read_checkpoint_state(ck)
+    assert st["iteration"] == 2 and st["algorithm"] == "airl"
+    from safetensors import safe_open
+    with safe_open(str(net_file), framework="pt") as fh:
+        meta = fh.metadata()
+    assert meta["task"] == ENV and meta["horizon"] == str(H) and meta["reward_model_id"] == s1["reward_model_id"]
+
+    # resume to 3 iterations, stay up: live transitions get the net's g(s); wrong sizes dropped
+    lr2 = procs.start("learner", {"bags": [str(bag)], "iterations": 3, "checkpoint": str(ck),
+                                  "resume": True, "output": str(out), **SMALL}, name="learner2")
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(3, OBS))
+    try:
+        with ros_client("gym_learner_client") as (node, ex):
+            data = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            models, estimates = [], []
+            node.create_subscription(RewardModel, "reward_model", models.append, latched)
+            node.create_subscription(RewardEstimate, "learned_reward", estimates.append, data)
+            pub = node.create_publisher(Transition, "transition", data)
+            assert spin_until(ex, lambda: "in use: estimates" in lr2.output
+                              and pub.get_subscription_count() >= 1, 180, [lr2]), lr2.output
+            for k, s in enumerate(states):
+                pub.publish(transition_msg(7, k, s, [0.5, -0.5], s + 0.1, stamp_ns=10 ** 9 + k, state_dim=OBS))
+            bad = [(np.zeros(4), [0.5, -0.5]),          # a point-mass state
+                   (states[0], [0.5, -0.5, 0.0]),       # a 3-d action
+                   (states[0], [2.0])]                  # a discrete index: the task has none
+            for k, (s, a) in enumerate(bad, start=3):
+                pub.publish(transition_msg(7, k, s, a, s, stamp_ns=10 ** 9 + k, validate=False))
+            assert spin_until(ex, lambda: len(estimates) >= 3 and "dropped" in lr2.output, 30, [lr2]), \
+                lr2.output
+            spin_until(ex, lambda: False, 0.5)
+    finally:
+        lr2.stop()
+    o2 = lr2.output
+    assert "resumed from checkpoint" in o2 and "airl iteration 3/3" in o2 and "airl iteration 1/" not in o2, o2
+    s2 = lr2.summary()
+    assert s2["iterations"] == 3 and s2["dropped"].get("wrong_length", 0) == 2, s2
+    assert sum(s2["dropped"].values()) == 3, s2          # + the length-1 (discrete) action
+    assert not models                                    # nothing on reward_model: no grid
+    net = load_reward_net(net_file)
+    with torch.no_grad():
+        g = net.reward_test(torch.as_tensor(states)).numpy()
+    got = sorted(estimates, key=lambda e: e.step)
+    assert [e.step for e in got] == [0, 1, 2], [e.step for e in got]
+    assert all(e.reward_model_id == s2["reward_model_id"] for e in got)
+    np.testing.assert_allclose([e.reward for e in got], g, rtol=1e-9, atol=1e-12)
+    assert all(math.isfinite(e.reward) for e in got)
+
+
+def test_gym_task_learner_refuses_a_point_mass_bag(procs, tmp_path):
+    bag = tmp_path / "pm"
+    _record(procs, bag, task="point_mass_risky")   # labelled as the point mass's
+    lr = procs.start("learner", {"bags": [str(bag)], "iterations": 1, **SMALL})
+    assert wait_exit(lr, 60) == 2, lr.output
+    assert "recorded for task 'point_mass_risky'" in lr.output and ENV in lr.output, lr.output
