@@ -7,6 +7,8 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py --quick                          # 1 seed, small budget
     .venv/bin/python bench/bench_airl.py --jobs 3                         # the 3 seeds at once (3 processes)
     .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
+    .venv/bin/python bench/bench_airl.py node-check --env seals/Hopper-v1 --demos 10 \
+        --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # learner node == this bench
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
 iteration / round for both libraries (``--disc-steps``), and for ours a buffer of the whole
@@ -350,6 +352,75 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
 
 
 # ----------------------------------------------------------------------------- our side
+def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indices=None):
+    """Our AdversarialConfig for the bench's flags (one place: run_ours and node-check)."""
+    from mce_irl_ros import adversarial_pipeline as ap
+
+    return ap.AdversarialConfig(iterations=iterations, gen_episodes=args.gen_episodes, n_envs=args.n_envs,
+                                disc_steps=args.disc_steps, disc_batch_size=args.demo_batch_size,
+                                disc_lr=args.disc_lr, gen_lr=args.gen_lr, hidden=tuple(args.hidden),
+                                discount=args.discount, reward_obs_indices=reward_obs_indices, seed=seed,
+                                normalize_obs=env_name != "point_mass",
+                                replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
+                                potential_penalty=args.potential_penalty, generator_reward=args.generator_reward)
+
+
+def node_check(args, expert: Path, log=print) -> int:
+    """The learner node is the bench's AIRL: record ``--demos`` expert episodes of a seals env
+    through ROS, learn ``--iterations`` from the bag with the learner node as a user runs it
+    (``learner --params-file config/learner_airl_seals.yaml -p task:=<env>``, its defaults),
+    learn the same iterations in-process with this bench's own path (its bag reader and
+    :func:`ours_config` for the flags given), and compare the two reward nets parameter for
+    parameter. Exit 0 if they are identical, 1 if not."""
+    import subprocess
+
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.launcher import ros_env
+
+    if args.env == "point_mass":
+        raise SystemExit("node-check: give a seals env (--env seals/Hopper-v1); the point mass's learner "
+                         "node is checked in docs/benchmarks.md, 'The learner node, end to end'")
+    torch.set_num_threads(1)
+    L = common.ENVS[args.env]["length"]
+    work = Path(tempfile.mkdtemp(prefix="bench_airl_node_check_"))
+    bag = work / "expert_bag"
+    arrays = record_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
+    seed = args.seeds[0]
+    cmd = [str(REPO / ".venv" / "bin" / "learner"), "--ros-args", "--params-file",
+           str(REPO / "config" / "learner_airl_seals.yaml"), "-p", f"task:={args.env}",
+           "-p", f"bags:=['{bag}']", "-p", f"iterations:={args.iterations}", "-p", f"seed:={seed}",
+           "-p", "exit_after_learning:=true", "-p", "log_every:=1"]
+    log("learner node: " + " ".join(cmd[1:]))
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=ros_env(log_dir=str(work / "ros_log")), capture_output=True, text=True,
+                          timeout=7200)
+    node_s = time.perf_counter() - t0
+    out = proc.stdout + proc.stderr
+    if proc.returncode != 0:
+        log(out[-4000:])
+        raise SystemExit(f"node-check: the learner node exited {proc.returncode}")
+    for line in out.splitlines():
+        if "iteration" in line or "learned" in line:
+            log("  " + line.split("]: ", 1)[-1])
+    node_net = load_reward_net(bag / "reward_model.net.safetensors")
+    demos, _ = demos_from_arrays(arrays, args.env, L)
+    t0 = time.perf_counter()
+    run = ap.AdversarialRun("airl", demos, common.make_env_fn(args.env),
+                            ours_config(args.env, args, args.iterations, seed), env_name=args.env)
+    run.train()
+    bench_s = time.perf_counter() - t0
+    a, b = node_net.state_dict(), run.net.state_dict()
+    diff = max(float((a[k] - b[k]).abs().max()) for k in b) if set(a) == set(b) else float("inf")
+    same = diff == 0.0
+    log(json.dumps({"env": args.env, "iterations": args.iterations, "env_steps": run.env_steps, "seed": seed,
+                    "node_wall_s": round(node_s, 1), "bench_train_s": round(bench_s, 1),
+                    "nets_identical": same, "max_abs_diff": diff}))
+    return 0 if same else 1
+
+
 def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
     import torch
 
@@ -358,13 +429,7 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
     torch.set_num_threads(1)
     L = common.ENVS[env_name]["length"]
     iters = max(1, args.airl_steps // (args.gen_episodes * L))
-    cfg = ap.AdversarialConfig(iterations=iters, gen_episodes=args.gen_episodes, n_envs=args.n_envs,
-                               disc_steps=args.disc_steps, disc_batch_size=args.demo_batch_size,
-                               disc_lr=args.disc_lr, gen_lr=args.gen_lr, hidden=tuple(args.hidden),
-                               discount=args.discount, reward_obs_indices=reward_obs_indices, seed=seed,
-                               normalize_obs=env_name != "point_mass",
-                               replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
-                               potential_penalty=args.potential_penalty, generator_reward=args.generator_reward)
+    cfg = ours_config(env_name, args, iters, seed, reward_obs_indices)
     run = ap.AdversarialRun("airl", demos, common.make_env_fn(env_name), cfg, env_name=env_name)
     curve = []       # the generator's true return at env-step milestones of this one run
     wall0 = 0.0
@@ -645,14 +710,15 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
     ap_.add_argument("--retrain-steps", type=int, default=48_000,
                      help="retraining PPO steps per learned reward (0: ours, score the generator only)")
     ap_.add_argument("--demos", type=int, default=30, help="expert episodes")
-    ap_.add_argument("--gen-episodes", type=int, default=None, help="generator episodes per iteration / round")
+    ap_.add_argument("--gen-episodes", type=int, default=None,
+                     help="generator episodes per iteration / round (point mass 16, else 4)")
     ap_.add_argument("--n-envs", type=int, default=8)
     ap_.add_argument("--disc-steps", type=int, default=None,
                      help="discriminator steps per iteration / round, both libraries (point mass 16, else 4)")
@@ -681,6 +747,7 @@ def main(argv=None) -> int:
     ap_.add_argument("--generator-reward", default="f_minus_log_pi", choices=("f_minus_log_pi", "f"),
                      help="ours: what the generator is improved on (imitation's is f)")
     ap_.add_argument("--steps", type=int, default=200_000, help="train-expert: environment steps")
+    ap_.add_argument("--iterations", type=int, default=3, help="node-check: AIRL iterations of both runs")
     ap_.add_argument("--recipe", default="default", choices=("default", *RECIPES),
                      help="train-expert: PPO hyper-parameters (model-card: those of imitation's released experts)")
     ap_.add_argument("--expert", default=None,
@@ -718,7 +785,7 @@ def main(argv=None) -> int:
         return 0
     L = common.ENVS[args.env]["length"]
     if args.gen_episodes is None:
-        args.gen_episodes = 16 if args.env == "point_mass" else 8
+        args.gen_episodes = 16 if args.env == "point_mass" else 4   # 4: every seals table's setting
     if args.disc_steps is None:
         args.disc_steps = 16 if args.env == "point_mass" else 4
     if args.replay_episodes is None:
@@ -735,6 +802,8 @@ def main(argv=None) -> int:
         return rescore(args, log)
     if args.command == "diagnose":
         return diagnose(args, log)
+    if args.command == "node-check":
+        return node_check(args, expert, log)
     if args.command == "train-expert":
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0
