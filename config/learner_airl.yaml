@@ -25,6 +25,7 @@ learner:
     output: ""                    # RewardModel file (g on the grid); "" = <first bag>/reward_model.safetensors
     net_output: ""                # reward net (safetensors); "" = <output stem>.net.safetensors
     plot: ""                      # loss curves PNG; "" = <output stem>.curves.png
+    policy_output: ""             # the generator's policy (demonstrator policy:=sb3); "" = <output stem>.policy.safetensors
     checkpoint: ""                # training state (safetensors); "" = none
     checkpoint_every: 10          # iterations between checkpoints (and loss-curve updates)
     resume: false                 # continue from 'checkpoint' if it exists

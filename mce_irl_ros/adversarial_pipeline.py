@@ -527,13 +527,14 @@ class AdversarialLearnResult:
     resumed_from: int = 0          # iteration of the checkpoint resumed (0 = fresh)
     net_path: str = ""
     plot_path: str = ""
+    policy_path: str = ""
     demos_info: dict = field(default_factory=dict)
 
 
 def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
                       discretiser=None, task_name: str, checkpoint: str = "", resume: bool = False,
                       checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
-                      plot_output: str = "", metadata: Optional[dict] = None,
+                      plot_output: str = "", policy_output: str = "", metadata: Optional[dict] = None,
                       info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
     """Demonstrations from transition ``arrays`` (``state``, ``raw_action`` or ``action``,
     ``next_state``, ``episode_id``, ``step``) -> a trained run -> the grid reward model
@@ -543,7 +544,9 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     With ``resume`` and an existing ``checkpoint`` the run continues from it up to
     ``config.iterations`` (a checkpoint of another algorithm, reward net or demonstration
     set raises ValueError).  The net (safetensors, :func:`~mce_irl_ros.core.reward_nets.save_reward_net`)
-    and the loss curves (PNG) are written when paths are given; checkpoints go to ``checkpoint``
+    the loss curves (PNG) and the generator's policy (``policy_output``,
+    :func:`~mce_irl_ros.core.generators_sb3.save_policy`: what the demonstrator's
+    ``policy: sb3`` acts with) are written when paths are given; checkpoints go to ``checkpoint``
     every ``checkpoint_every`` iterations and at the end.
     """
     import os
@@ -551,7 +554,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     from .core.reward_nets import save_reward_net
 
     t0 = time.perf_counter()
-    for p in (net_output, plot_output, checkpoint):
+    for p in (net_output, plot_output, policy_output, checkpoint):
         if p:
             os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
     acts = arrays.get("raw_action", arrays.get("action"))
@@ -605,7 +608,14 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
         save_reward_net(net_output, run.net, metadata={"reward_model_id": model.reward_model_id,
                                                        "algorithm": algorithm, "task": task_name,
                                                        "horizon": str(int(horizon))})
+    if policy_output:
+        from .core.generators_sb3 import save_policy
+
+        save_policy(policy_output, run.generator, metadata={
+            "reward_model_id": model.reward_model_id, "algorithm": algorithm, "task": task_name,
+            "iterations": run.iteration, "env_steps": run.env_steps})
     if plot_output and run.history:
         plot_history(run.history, plot_output, title=f"{algorithm}: {run.iteration} iterations, "
                      f"{run.env_steps} environment steps")
-    return AdversarialLearnResult(model, run, time.perf_counter() - t0, resumed, net_output, plot_output, dinfo)
+    return AdversarialLearnResult(model, run, time.perf_counter() - t0, resumed, net_output, plot_output,
+                                  policy_output, dinfo)

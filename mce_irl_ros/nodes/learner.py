@@ -287,6 +287,7 @@ class Learner(NodeBase):
                 else self.output
             self.net_output = self.net_output or f"{stem}.net.safetensors"
             self.plot = self.plot or f"{stem}.curves.png"
+            self.policy_output = self.policy_output or f"{stem}.policy.safetensors"
         if self.gym:   # no grid model to write: the net file is the reward
             self.output = ""
 
@@ -776,6 +777,10 @@ class Learner(NodeBase):
                                  "(safetensors; '' = <output without .safetensors>.net.safetensors).")
         self.plot: str = P("plot", "", "airl/gcl/gan_gcl: loss curves PNG ('' = <output "
                            "without .safetensors>.curves.png).")
+        self.policy_output: str = P("policy_output", "", "airl/gcl/gan_gcl: the generator's "
+                                    "policy after learning (safetensors; the demonstrator's "
+                                    "policy:=sb3 acts with it; '' = <output without "
+                                    ".safetensors>.policy.safetensors).")
         if not self.neural:
             return
         if isinstance(hidden, bool) or not hidden or not all(
@@ -847,6 +852,7 @@ class Learner(NodeBase):
                 discretiser=disc, task_name=self.task.name, checkpoint=self.checkpoint,
                 resume=self.resume, checkpoint_every=self.checkpoint_every, progress=progress,
                 should_stop=stop, net_output=self.net_output, plot_output=self.plot,
+                policy_output=self.policy_output,
                 metadata={"source": source, "bags": self.bags}, info=self.log.info)
         except ValueError as exc:
             if "checkpoint" in str(exc):
@@ -868,6 +874,9 @@ class Learner(NodeBase):
             self.log.info(f"saved reward net to {res.net_path}")
         if res.plot_path:
             self.log.info(f"saved loss curves to {res.plot_path}")
+        if res.policy_path:
+            self.log.info(f"saved the generator's policy to {res.policy_path} (demonstrator "
+                          "policy:=sb3 sb3_policy:=<it>)")
         res.net_copy = copy.deepcopy(run.net).eval()
         self._results.put(("model", res))
 
@@ -885,7 +894,8 @@ class Learner(NodeBase):
             "output": self.output, "checkpoints_saved": self._checkpoints,
             "resumed": self._resumed,
             **({"iterations": self._adv_iterations, "env_steps": self._adv_env_steps,
-                "net_output": self.net_output, "plot": self.plot} if self.neural else {}),
+                "net_output": self.net_output, "plot": self.plot,
+                "policy_output": self.policy_output} if self.neural else {}),
         }
 
     def on_shutdown(self, reason: str) -> None:

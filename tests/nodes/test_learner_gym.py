@@ -1,6 +1,6 @@
 """learner node on a gymnasium task (``task: seals/Swimmer-v1``, algorithm airl): learns from
 a bag recorded by the simulator (the same task) + demonstrator + recorder, writes the net
-(no grid model), checkpoint / resume, RewardEstimates = the net's g at the full observation,
+(no grid model) and the generator's policy, checkpoint / resume, RewardEstimates = the net's g at the full observation,
 live transitions of the wrong size counted and dropped, and a point-mass bag refused.
 
 Budgets are tiny (2-3 generator iterations of 2 short episodes): this checks the plumbing. What
@@ -69,6 +69,20 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     assert s1["net_output"] == str(net_file) and s1["reward_model_id"].startswith("airl-"), s1
     st = AdversarialRun.read_checkpoint_state(ck)
     assert st["iteration"] == 2 and st["algorithm"] == "airl"
+    from mce_irl_ros.core.generators_sb3 import load_policy   # what demonstrator policy:=sb3 loads
+    actor = load_policy(tmp_path / "model" / "airl.policy.safetensors", seed=0)
+    a = actor.act(np.zeros((5, OBS)))
+    assert a.shape == (5, ACT) and np.all(np.abs(a) <= 1.0)
+    assert actor.cfg["metadata"]["reward_model_id"] == s1["reward_model_id"]
+    # ... and the demonstrator drives the simulator with it
+    demo = procs.start("demonstrator", {"task": ENV, "policy": "sb3", "seed": 2, "executor": "single",
+                                        "sb3_policy": str(tmp_path / "model" / "airl.policy.safetensors")},
+                       name="learned_policy")
+    sim = procs.start("simulator", {"task": ENV, "episode_length": H, "num_episodes": 1, "seed": 9,
+                                    "executor": "single"}, name="sim_learned_policy")
+    assert wait_exit(sim, 120) == 0, procs.outputs()
+    demo.stop(signal.SIGINT)
+    assert sim.summary()["transitions_published"] == H and demo.summary()["actions_published"] == H
     from safetensors import safe_open
     with safe_open(str(net_file), framework="pt") as fh:
         meta = fh.metadata()
