@@ -232,6 +232,21 @@ def ros_client(name: str = "test_client"):
         rclpy.try_shutdown(context=ctx)
 
 
+def learner_endpoints(node):
+    """What a user of the learner sees, on a test client ``node``: lists that fill with the
+    RewardModels (latched) and RewardEstimates heard, and a Transition publisher to it."""
+    from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    data = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    models, estimates = [], []
+    node.create_subscription(RewardModel, "reward_model", models.append, latched)
+    node.create_subscription(RewardEstimate, "learned_reward", estimates.append, data)
+    return models, estimates, node.create_publisher(Transition, "transition", data)
+
+
 def spin_until(ex, predicate: Callable[[], bool], timeout: float,
                procs: Iterable[Proc] = ()) -> bool:
     """Spin ``ex`` until ``predicate()``; False on timeout or when a process in ``procs`` has

@@ -16,7 +16,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # noqa: F401
+                           spin_until, wait_exit)
 
 EXPERT = Path(__file__).resolve().parents[1] / "data" / "point_mass_expert_ppo.safetensors"
 EPISODES = 4
@@ -43,8 +44,6 @@ def _record(procs, out: Path):
 
 
 def test_airl_learner_from_recorded_bag_checkpoint_resume_estimates(procs, tmp_path):
-    from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     import torch
 
     from mce_irl_ros.adversarial_pipeline import AdversarialRun
@@ -83,13 +82,7 @@ def test_airl_learner_from_recorded_bag_checkpoint_resume_estimates(procs, tmp_p
                                   **SMALL}, name="learner2")
     try:
         with ros_client("airl_test_client") as (node, ex):
-            data = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            models, estimates = [], []
-            node.create_subscription(RewardModel, "reward_model", models.append, latched)
-            node.create_subscription(RewardEstimate, "learned_reward", estimates.append, data)
-            pub = node.create_publisher(Transition, "transition", data)
+            models, estimates, pub = learner_endpoints(node)
             assert spin_until(ex, lambda: models and pub.get_subscription_count() >= 1, 120, [lr2]), \
                 lr2.output
             states = np.array([[-0.75, -0.08, 0.0, 0.0], [0.75, -0.08, 0.0, 0.0], [0.0, 0.8, 1.6, 0.0]])

@@ -17,7 +17,8 @@ import pytest
 pytest.importorskip("seals")
 pytest.importorskip("stable_baselines3")
 
-from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # noqa: F401
+                           spin_until, wait_exit)
 
 ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
 SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,
@@ -42,8 +43,6 @@ def _record(procs, out, task=ENV):
 
 
 def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
-    from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     import torch
 
     from mce_irl_ros.adversarial_pipeline import AdversarialRun
@@ -95,13 +94,7 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     states = rng.normal(size=(3, OBS))
     try:
         with ros_client("gym_learner_client") as (node, ex):
-            data = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            models, estimates = [], []
-            node.create_subscription(RewardModel, "reward_model", models.append, latched)
-            node.create_subscription(RewardEstimate, "learned_reward", estimates.append, data)
-            pub = node.create_publisher(Transition, "transition", data)
+            models, estimates, pub = learner_endpoints(node)
             assert spin_until(ex, lambda: "in use: estimates" in lr2.output
                               and pub.get_subscription_count() >= 1, 180, [lr2]), lr2.output
             for k, s in enumerate(states):
