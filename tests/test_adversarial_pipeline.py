@@ -1,0 +1,62 @@
+"""adversarial_pipeline.learn_adversarial on a gymnasium task (no grid): every algorithm gives
+a NetRewardModel whose id hashes the net, and writes the net and the generator's policy."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("seals")
+pytest.importorskip("stable_baselines3")
+
+ENV, H = "seals/Swimmer-v1", 20
+
+
+def _random_transitions(n_episodes=3):
+    from mce_irl_ros.tasks.gym_task import GymTaskEnv
+
+    env = GymTaskEnv(ENV, episode_length=H)
+    rng = np.random.default_rng(0)
+    rows = {k: [] for k in ("state", "raw_action", "next_state", "episode_id", "step")}
+    for e in range(n_episodes):
+        o, _ = env.reset(seed=e)
+        for t in range(H):
+            a = rng.uniform(-1, 1, 2)
+            o2, *_ = env.step(a)
+            for k, v in zip(rows, (o, a, o2, e, t)):
+                rows[k].append(v)
+            o = o2
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+@pytest.mark.parametrize("algorithm", ["airl", "gcl", "gan_gcl"])
+def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.generators_sb3 import load_policy
+    from mce_irl_ros.core.reward_nets import load_reward_net
+
+    cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
+                               normalize_obs=True)
+    net_file, pol_file = tmp_path / "r.net.safetensors", tmp_path / "r.policy.safetensors"
+    res = ap.learn_adversarial(algorithm, _random_transitions(), horizon=H,
+                               env_fn=ap.gym_task_env_factory(ENV, H), config=cfg, task_name=ENV,
+                               net_output=str(net_file), policy_output=str(pol_file))
+    m = res.model
+    assert isinstance(m, ap.NetRewardModel)
+    assert (m.algorithm, m.task, m.obs_dim, m.horizon, m.net_file) == (algorithm, ENV, 10, H, str(net_file))
+    assert m.metadata["iterations"] == 2 and m.metadata["env_steps"] == 2 * 2 * H
+    # the id's hash part is the net's parameters: the same net gives it again, a changed one not
+    again = ap.NetRewardModel.from_net(res.run.net, algorithm=algorithm, task=ENV, obs_dim=10, horizon=H)
+    assert again.reward_model_id.rsplit("-", 1)[1] == m.reward_model_id.rsplit("-", 1)[1]
+    with torch.no_grad():
+        next(res.run.net.parameters()).add_(1.0)
+    changed = ap.NetRewardModel.from_net(res.run.net, algorithm=algorithm, task=ENV, obs_dim=10, horizon=H)
+    assert changed.reward_model_id.rsplit("-", 1)[1] != m.reward_model_id.rsplit("-", 1)[1]
+    net = load_reward_net(net_file)
+    x = torch.as_tensor(np.random.default_rng(1).normal(size=(4, 10)))
+    with torch.no_grad():
+        assert net.reward_test(x).shape == (4,)
+    actor = load_policy(pol_file, seed=0)
+    assert actor.act(np.zeros((3, 10))).shape == (3, 2)
+    assert actor.cfg["metadata"]["reward_model_id"] == m.reward_model_id
