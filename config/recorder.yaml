@@ -6,9 +6,9 @@ recorder:
     topics: [joint_states, observation, action, transition, episode_event, evaluation/true_reward]
                                 # contract topics, or 'name:pkg/msg/Type' for others
     validate: true              # drop malformed Transition / Action / Observation (never recorded)
-    state_dim: 4                # expected observation / state length
+    state_dim: 0                # expected observation / state length (0 = the task's: point mass 4, seals/Hopper-v1 12)
     num_actions: 9              # valid discrete action indices 0..8
-    action_dim: 2               # length of a continuous action in [-1, 1] (seals/Hopper-v1: 3)
+    action_dim: 0               # length of a continuous action in [-1, 1] (0 = the task's: point mass 2, seals/Hopper-v1 3)
     stop_after_episodes: 0      # exit after N EpisodeEvent END (once that episode is complete); 0 = never
     drain_timeout_s: 2.0        # longest wait for the last episode's remaining messages
     stop_grace_s: 0.05          # keep recording this long after that (joint_states stragglers)

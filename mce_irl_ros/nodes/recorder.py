@@ -108,13 +108,17 @@ class Recorder(NodeBase):
                    "others.")
         self.validate = p("validate", True, "Deserialise and validate Transition / Action / "
                           "Observation messages; malformed ones are dropped, not recorded.")
-        self.state_dim = p("state_dim", conv.STATE_DIM, "Expected length of observations and "
-                           "transition states.", minimum=1)
+        self.state_dim = p("state_dim", 0, "Expected length of observations and transition "
+                           "states (0 = the task's: the point mass 4, a gymnasium task its "
+                           "observation's, e.g. seals/Hopper-v1 12).", minimum=0)
         self.n_actions = p("num_actions", conv.NUM_DISCRETE_ACTIONS, "Number of discrete "
                            "actions (valid indices 0..num_actions-1).", minimum=1)
-        self.action_dim = p("action_dim", conv.CONTINUOUS_ACTION_DIM, "Length of a continuous "
-                            "action (values in [-1, 1]; the point mass: 2, seals/Hopper-v1: 3).",
-                            minimum=2, maximum=16)
+        self.action_dim = p("action_dim", 0, "Length of a continuous action (values in "
+                            "[-1, 1]; 0 = the task's: the point mass 2, a gymnasium task its "
+                            "action's, e.g. seals/Hopper-v1 3).", minimum=0, maximum=16)
+        if self.action_dim == 1:
+            raise ConfigError("parameter 'action_dim' must be 0 (the task's) or 2..16, got 1 "
+                              "(a length-1 action is a discrete index)")
         self.stop_after_episodes = p("stop_after_episodes", 0, "Exit after this many "
                                      "EpisodeEvent END messages, once the last episode's "
                                      "messages are in (0 = record until stopped).", minimum=0)
@@ -151,6 +155,7 @@ class Recorder(NodeBase):
         self.task_name = p("task", "point_mass_risky", "Task the bag is recorded for (stored as "
                            f"custom_data {TASK_KEY!r} in metadata.yaml; the learner refuses "
                            "bags of another task). '' = do not record it.")
+        self._task_dims()
 
         self.output = output or default_output()
         self.topics = self._parse_topics(topics)
@@ -247,10 +252,31 @@ class Recorder(NodeBase):
             self._match_timer = self.create_timer(0.05, self._on_match_check)
         self.get_logger().info(f"recording {len(self.topics)} topics into {self.output}"
                                + (f" (appending: file {self.writer.current_file.name})"
-                                  if self.append else "") + ": "
+                                  if self.append else "")
+                               + f" (task {self.task_name or '(none)'}: states {self.state_dim}, "
+                               f"actions {self.action_dim}): "
                                + ", ".join(a for _, a, _, _ in self.topics))
 
     # ------------------------------------------------------------------ setup
+    def _task_dims(self) -> None:
+        """state_dim / action_dim left at 0: the recorded task's (a gymnasium env is made once
+        to read its spaces; the point mass for '' or its own name)."""
+        if self.state_dim and self.action_dim:
+            return
+        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
+
+        if is_gym_task(self.task_name):
+            try:
+                task = GymTask(self.task_name)
+            except GymTaskError as exc:
+                raise ConfigError(f"parameter 'task' (for state_dim / action_dim 0): {exc}") from None
+            dims = (task.obs_dim, task.action_dim)
+            task.close()
+        else:
+            dims = (conv.STATE_DIM, conv.CONTINUOUS_ACTION_DIM)
+        self.state_dim = self.state_dim or dims[0]
+        self.action_dim = self.action_dim or dims[1]
+
     def _parse_topics(self, topics: Sequence[Any]) -> List[Tuple[str, str, str, type]]:
         out = []
         seen = set()

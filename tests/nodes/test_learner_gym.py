@@ -26,9 +26,9 @@ SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_e
 
 
 def _record(procs, out, task=ENV):
+    dims = {} if task == ENV else {"state_dim": OBS, "action_dim": ACT}   # else: the task's (0)
     rec = procs.start("recorder", {"output": str(out), "stop_after_episodes": EPISODES, "task": task,
-                                   "state_dim": OBS, "action_dim": ACT,
-                                   "topics": ["transition", "action", "episode_event"]})
+                                   "topics": ["transition", "action", "episode_event"], **dims})
     demo = procs.start("demonstrator", {"task": ENV, "policy": "random", "seed": 1, "executor": "single"})
     sim = procs.start("simulator", {"task": ENV, "episode_length": H, "num_episodes": EPISODES,
                                     "seed": 3, "wait_for_recorder": True, "executor": "single"})
@@ -40,6 +40,9 @@ def _record(procs, out, task=ENV):
         print(procs.outputs())
         raise
     assert sim.summary()["transitions_published"] == EPISODES * H
+    if task == ENV:   # the recorder took the task's sizes: every transition validated and kept
+        assert f"task {ENV}: states {OBS}, actions {ACT}" in rec.output, rec.output
+        assert rec.summary()["dropped"] == {}, rec.summary()
 
 
 def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
