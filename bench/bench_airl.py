@@ -224,14 +224,11 @@ def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert:
     from mce_irl_ros.launcher import ProcessGroup, ros_env
 
     expert = expert or expert_path(env_name)
-    probe = common.make_env_fn(env_name)()   # for the dims the recorder validates
-    obs_dim, act_dim = int(probe.observation_space.shape[0]), int(probe.action_space.shape[0])
-    probe.close()
     env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
     t0 = time.perf_counter()
     with ProcessGroup(env) as g:
+        # the recorder validates at the task's sizes (state_dim / action_dim 0: from task)
         rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes, "task": env_name,
-                                   "state_dim": obs_dim, "action_dim": act_dim,
                                    "topics": ["transition", "action", "observation", "episode_event",
                                               "evaluation/true_reward", "joint_states"]})
         if not rec.wait_for_line("recording", 60):
@@ -372,8 +369,6 @@ def node_check(args, expert: Path, log=print) -> int:
     learn the same iterations in-process with this bench's own path (its bag reader and
     :func:`ours_config` for the flags given), and compare the two reward nets parameter for
     parameter. Exit 0 if they are identical, 1 if not."""
-    import subprocess
-
     import torch
 
     from mce_irl_ros import adversarial_pipeline as ap

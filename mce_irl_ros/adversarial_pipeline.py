@@ -128,9 +128,12 @@ def point_mass_env_factory(model_path: Optional[str] = None, episode_length: Opt
 def gym_task_env_factory(env_id: str, episode_length: int = 0) -> Callable[[], object]:
     """Factory of a gymnasium task as the simulator steps it (tasks.gym_task.GymTaskEnv:
     actions normalised to [-1, 1], fixed length, early termination absorbed)."""
-    from .tasks.gym_task import gym_task_env_factory as factory
+    def make():
+        from .tasks.gym_task import GymTaskEnv
 
-    return factory(env_id, episode_length)
+        return GymTaskEnv(env_id, episode_length=episode_length)
+    make.__name__ = env_id
+    return make
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -450,17 +453,16 @@ class NetRewardModel:
 
     @classmethod
     def from_net(cls, net, *, algorithm: str, task: str, obs_dim: int, horizon: int,
-                 metadata: Optional[dict] = None) -> "NetRewardModel":
-        from datetime import datetime, timezone
+                 net_file: str = "", metadata: Optional[dict] = None) -> "NetRewardModel":
+        from .pipeline import stamped_reward_model_id
 
         h = hashlib.sha256()
         for name, p in sorted(net.state_dict().items()):
             h.update(name.encode())
             h.update(np.ascontiguousarray(p.detach().cpu().numpy()).tobytes())
-        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         return cls(ALGORITHMS[algorithm], task, int(obs_dim), int(horizon),
-                   f"{ALGORITHMS[algorithm]}-{stamp}-{h.hexdigest()[:8]}",
-                   metadata=json.loads(json.dumps(metadata or {}, default=_json_default)))
+                   stamped_reward_model_id(ALGORITHMS[algorithm], h), net_file,
+                   json.loads(json.dumps(metadata or {}, default=_json_default)))
 
 
 def _json_default(x):
@@ -602,8 +604,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     else:
         model = NetRewardModel.from_net(run.net, algorithm=algorithm, task=task_name,
                                         obs_dim=int(np.prod(demos.obs.shape[2:])), horizon=horizon,
-                                        metadata=meta)
-        model.net_file = net_output or ""
+                                        net_file=net_output, metadata=meta)
     if net_output:
         save_reward_net(net_output, run.net, metadata={"reward_model_id": model.reward_model_id,
                                                        "algorithm": algorithm, "task": task_name,

@@ -183,8 +183,14 @@ def new_reward_model_id(model: RewardModel) -> str:
     h = hashlib.sha256()
     for arr in (model.reward, model.grid_low, model.grid_high, np.asarray(model.grid_bins)):
         h.update(np.ascontiguousarray(arr).tobytes())
+    return stamped_reward_model_id(model.algorithm, h)
+
+
+def stamped_reward_model_id(algorithm: str, digest) -> str:
+    """``<algorithm>-<UTC time>-<first 8 hex of digest>`` (``digest``: a hashlib object of
+    what the model is; the one id format of grid models and reward nets)."""
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    return f"{model.algorithm or 'reward'}-{stamp}-{h.hexdigest()[:8]}"
+    return f"{algorithm or 'reward'}-{stamp}-{digest.hexdigest()[:8]}"
 
 
 # ----------------------------------------------------------------------------- demonstrations

@@ -295,9 +295,9 @@ class Learner(NodeBase):
         if self.gym:
             self.task.close()   # its dimensions and length are what the learner needs
         self.horizon = int(horizon) or self.task.episode_length
-        self.state_dim = self.task.obs_dim if self.gym else conv.STATE_DIM
-        self.action_dim = self.task.action_dim if self.gym else conv.CONTINUOUS_ACTION_DIM
-        self.n_discrete = 0 if self.gym else conv.NUM_DISCRETE_ACTIONS
+        self.state_dim = getattr(self.task, "obs_dim", conv.STATE_DIM)
+        self.action_dim = getattr(self.task, "action_dim", conv.CONTINUOUS_ACTION_DIM)
+        self.n_discrete = self.task.n_actions
         self.log = self.get_logger()
         for b in self.bags:
             self._check_bag(b)

@@ -35,7 +35,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from .. import conversions as conv
 from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_DATA, QOS_LATCHED, QOS_RECORD, TASK_KEY,
                       TOPIC_TYPES, ConfigError, DropCounter, NodeBase, import_message_type,
-                      qos_for_topic, run)
+                      make_task, qos_for_topic, run)
 
 #: Types whose messages are validated (malformed ones dropped).
 VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",
@@ -263,13 +263,10 @@ class Recorder(NodeBase):
         to read its spaces; the point mass for '' or its own name)."""
         if self.state_dim and self.action_dim:
             return
-        from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
+        from ..tasks.gym_task import is_gym_task
 
         if is_gym_task(self.task_name):
-            try:
-                task = GymTask(self.task_name)
-            except GymTaskError as exc:
-                raise ConfigError(f"parameter 'task' (for state_dim / action_dim 0): {exc}") from None
+            task = make_task(self.task_name, "", 0)
             dims = (task.obs_dim, task.action_dim)
             task.close()
         else:

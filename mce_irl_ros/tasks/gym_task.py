@@ -28,7 +28,7 @@ import numpy as np
 
 from .point_mass import JointStateData
 
-__all__ = ["GymTask", "GymTaskEnv", "GymTaskError", "gym_task_env_factory", "is_gym_task"]
+__all__ = ["GymTask", "GymTaskEnv", "GymTaskError", "is_gym_task"]
 
 # MuJoCo joint types with one degree of freedom (mjJNT_SLIDE, mjJNT_HINGE).
 _ONE_DOF_JOINTS = (2, 3)
@@ -207,11 +207,3 @@ class GymTaskEnv(gym.Env):
 
     def __repr__(self) -> str:
         return f"GymTaskEnv({self.task!r})"
-
-
-def gym_task_env_factory(env_id: str, episode_length: int = 0):
-    """Zero-argument factory of :class:`GymTaskEnv` (the learner's generator environments)."""
-    def make():
-        return GymTaskEnv(env_id, episode_length=episode_length)
-    make.__name__ = env_id
-    return make
