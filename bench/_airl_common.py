@@ -169,3 +169,80 @@ def load_demos(path) -> dict:
     z = np.load(path, allow_pickle=False)
     return {"obs": z["obs"], "acts": z["acts"], "returns": z["returns"], "env": str(z["env"]),
             "source": str(z["source"])}
+
+
+# ----------------------------------------------------------------------------- exported rewards
+#: layer kinds of an exported MLP reward (save_mlp_reward / load_mlp_reward)
+MLP_LAYER_KINDS = ("norm", "linear", "relu", "tanh", "leaky_relu", "squeeze")
+
+
+def save_mlp_reward(path, layers, arrays: Dict[str, np.ndarray], probe_x, probe_y, meta: dict) -> None:
+    """A feed-forward state reward as .npz (no pickle), so that a reward learned in one venv is
+    evaluated in another by the same retraining code.  ``layers``: a list of dicts with
+    ``kind`` in MLP_LAYER_KINDS (``norm`` also ``eps``: ``(x - mean) / sqrt(var + eps)``;
+    ``linear``: ``x @ weight.T + bias``); ``arrays``: ``"<i>.<name>"`` -> array for layer i
+    (``mean``/``var``, ``weight``/``bias``).  ``probe_x`` / ``probe_y``: states and the source
+    library's own outputs on them, which load_mlp_reward checks the reloaded net against."""
+    import json
+    for i, layer in enumerate(layers):
+        if layer.get("kind") not in MLP_LAYER_KINDS:
+            raise ValueError(f"layer {i}: kind {layer.get('kind')!r} not one of {MLP_LAYER_KINDS}")
+    np.savez(path, layers=np.asarray(json.dumps(layers)), meta=np.asarray(json.dumps(meta)),
+             probe_x=np.asarray(probe_x, dtype=np.float64), probe_y=np.asarray(probe_y, dtype=np.float64),
+             **{f"a.{k}": np.asarray(v, dtype=np.float64) for k, v in arrays.items()})
+
+
+def load_mlp_reward(path, tol: float = 1e-4):
+    """``(reward_fn(obs (B, d)) -> (B,), meta)`` of a save_mlp_reward file.  Raises ValueError
+    naming the file if a layer is unknown, an array is missing or misshaped, or the reloaded
+    net's outputs on the saved probe states differ from the source library's by more than
+    ``tol`` (relative to their scale)."""
+    import json
+    z = np.load(path, allow_pickle=False)
+    try:
+        layers = json.loads(str(z["layers"]))
+        meta = json.loads(str(z["meta"]))
+        probe_x, probe_y = z["probe_x"], z["probe_y"]
+    except KeyError as e:
+        raise ValueError(f"{path}: not an exported reward (no {e})") from None
+    arrays = {k[2:]: z[k] for k in z.files if k.startswith("a.")}
+
+    def need(i, name):
+        if f"{i}.{name}" not in arrays:
+            raise ValueError(f"{path}: layer {i} ({layers[i]['kind']}) has no array {name!r}")
+        return arrays[f"{i}.{name}"]
+
+    ops = []
+    for i, layer in enumerate(layers):
+        kind = layer.get("kind")
+        if kind == "norm":
+            mean, scale = need(i, "mean"), np.sqrt(need(i, "var") + float(layer["eps"]))
+            ops.append(lambda x, m=mean, s=scale: (x - m) / s)
+        elif kind == "linear":
+            w, b = need(i, "weight"), need(i, "bias")
+            if w.ndim != 2 or b.shape != (w.shape[0],):
+                raise ValueError(f"{path}: layer {i}: weight {w.shape} / bias {b.shape} do not fit")
+            ops.append(lambda x, w=w, b=b: x @ w.T + b)
+        elif kind == "relu":
+            ops.append(lambda x: np.maximum(x, 0.0))
+        elif kind == "tanh":
+            ops.append(np.tanh)
+        elif kind == "leaky_relu":
+            ops.append(lambda x, s=float(layer.get("slope", 0.01)): np.where(x > 0, x, s * x))
+        elif kind == "squeeze":
+            ops.append(lambda x: x.reshape(x.shape[0]))
+        else:
+            raise ValueError(f"{path}: layer {i}: unknown kind {kind!r} (known: {MLP_LAYER_KINDS})")
+
+    def reward_fn(obs):
+        x = np.asarray(obs, dtype=np.float64)
+        for op in ops:
+            x = op(x)
+        return x.reshape(x.shape[0])
+
+    got = reward_fn(probe_x)
+    err = float(np.max(np.abs(got - probe_y))) / max(1.0, float(np.max(np.abs(probe_y))))
+    if not err <= tol:
+        raise ValueError(f"{path}: the reloaded reward differs from the source library's on the saved "
+                         f"probe states (relative max error {err:.3g} > {tol})")
+    return reward_fn, dict(meta, probe_rel_err=err)

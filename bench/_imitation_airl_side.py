@@ -13,7 +13,10 @@ Job keys: ``env`` (bench/_airl_common.ENVS), ``demos`` (.npz), ``seeds``, ``airl
 ``gen_lr``, ``hidden``, ``discount``, ``n_eval``, ``retrain_gamma`` (default 0.99),
 ``retrain_recipe`` (optional: _airl_common.retrain's ``recipe``), ``out`` (JSON),
 ``config`` (``"bench"``, the default: the settings above, matched to ours; ``"published"``:
-imitation's own tuned benchmark configuration for the env, PUBLISHED below).
+imitation's own tuned benchmark configuration for the env, PUBLISHED below), ``reward_dir``
+(optional: each seed's learned g(s) is exported there as ``imitation_reward_seed<k>.npz``,
+_airl_common.save_mlp_reward, so bench_airl.py rescore retrains it in the project's venv).
+``retrain_steps`` 0: no retraining here (the generator's score and the exported reward only).
 """
 from __future__ import annotations
 
@@ -83,6 +86,39 @@ def _published_trainer(job, env_name, venv, trajs, seed):
     return gen, trainer
 
 
+def export_reward(net, path, probe_obs, n_actions: int, meta: dict) -> None:
+    """imitation's BasicRewardNet g(s) (``reward_test``: an ``mlp`` Sequential of RunningNorm,
+    Linear, activations and a SqueezeLayer) -> _airl_common.save_mlp_reward, with imitation's
+    own ``predict`` on ``probe_obs`` as the probe outputs.  Refuses what it does not know."""
+    import torch as th
+    from imitation.util.networks import RunningNorm
+
+    if getattr(net, "use_action", False) or getattr(net, "use_next_state", False) or getattr(net, "use_done", False):
+        raise ValueError("export_reward: a state-only reward net expected (use_action/next_state/done False)")
+    kinds = {th.nn.ReLU: "relu", th.nn.Tanh: "tanh", th.nn.LeakyReLU: "leaky_relu"}
+    layers, arrays = [], {}
+    for i, (name, mod) in enumerate(net.mlp.named_children()):
+        if isinstance(mod, RunningNorm):
+            layers.append({"kind": "norm", "eps": float(mod.eps)})
+            arrays[f"{i}.mean"] = mod.running_mean.detach().cpu().numpy()
+            arrays[f"{i}.var"] = mod.running_var.detach().cpu().numpy()
+        elif isinstance(mod, th.nn.Linear):
+            layers.append({"kind": "linear"})
+            arrays[f"{i}.weight"] = mod.weight.detach().cpu().numpy()
+            arrays[f"{i}.bias"] = mod.bias.detach().cpu().numpy()
+        elif type(mod) in kinds:
+            layers.append({"kind": kinds[type(mod)], **({"slope": float(mod.negative_slope)}
+                                                         if isinstance(mod, th.nn.LeakyReLU) else {})})
+        elif type(mod).__name__ == "SqueezeLayer":
+            layers.append({"kind": "squeeze"})
+        else:
+            raise ValueError(f"export_reward: layer {name} ({type(mod).__name__}) has no exported form")
+    o = np.asarray(probe_obs, dtype=np.float32)
+    z = np.zeros((o.shape[0], n_actions), dtype=np.float32)
+    y = net.predict(o, z, o, np.zeros(o.shape[0], dtype=bool))
+    common.save_mlp_reward(path, layers, arrays, o.astype(np.float64), y, meta)
+
+
 def run_seed(job: dict, seed: int, demos: dict) -> dict:
     import torch as th
     from imitation.algorithms.adversarial.airl import AIRL
@@ -131,11 +167,23 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
         z = np.zeros((o.shape[0], k), dtype=np.float32)
         return reward_test.predict(o, z, o, np.zeros(o.shape[0], dtype=bool))
 
-    rt = common.retrain(env_name, g, int(job["retrain_steps"]), seed, n_eval=int(job["n_eval"]),
-                        ppo_kwargs={"gamma": float(job.get("retrain_gamma", 0.99))},
-                        recipe=job.get("retrain_recipe"))
     out = {"seed": seed, "airl_wall_s": wall, "airl_env_steps": int(gen.num_timesteps),
-           "generator_true_return": float(gen_ret.mean()), "retrain": rt}
+           "generator_true_return": float(gen_ret.mean()), "retrain": None}
+    if job.get("reward_dir"):
+        rng = np.random.default_rng(seed)
+        states = demos["obs"].reshape(-1, demos["obs"].shape[2])
+        probe = np.concatenate([states[rng.choice(len(states), 256, replace=False)],
+                                rng.normal(size=(64, states.shape[1])) * states.std(0) + states.mean(0)])
+        path = os.path.join(job["reward_dir"], f"imitation_reward_seed{seed}.npz")
+        export_reward(reward_test, path, probe, k, {"library": "imitation", "env": env_name, "seed": seed,
+                                                    "config": job.get("config", "bench"),
+                                                    "airl_env_steps": int(gen.num_timesteps),
+                                                    "generator_true_return": out["generator_true_return"]})
+        out["reward_file"] = path
+    if int(job["retrain_steps"]) > 0:
+        out["retrain"] = common.retrain(env_name, g, int(job["retrain_steps"]), seed, n_eval=int(job["n_eval"]),
+                                        ppo_kwargs={"gamma": float(job.get("retrain_gamma", 0.99))},
+                                        recipe=job.get("retrain_recipe"))
     grid = job.get("grid")
     if grid is not None:   # the learned g on the point-mass grid (cell centres, velocity 0)
         c = np.asarray(grid, dtype=np.float64)
@@ -161,7 +209,8 @@ def main(path: str) -> int:
         results["runs"].append(r)
         print(json.dumps({"imitation_seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
                           "generator_true_return": round(r["generator_true_return"], 2),
-                          "retrain_true_return": round(r["retrain"]["true_return"], 2)}), flush=True)
+                          "retrain_true_return": round(r["retrain"]["true_return"], 2) if r["retrain"] else None}),
+              flush=True)
         with open(job["out"], "w") as fh:
             json.dump(results, fh)
     return 0

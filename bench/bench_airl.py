@@ -615,24 +615,55 @@ def diagnose(args, log=print) -> int:
     return 0
 
 
+def _imitation_variant(src: dict):
+    """The name of the imitation variant of a results JSON (None if it has none)."""
+    return next((n for n in src["variants"] if n.startswith("imitation")), None)
+
+
+def _retrain_unit(unit, args) -> dict:
+    """One retraining of ``rescore``: ``unit`` = (variant, seed, saved reward file or None for
+    the true reward); a ``--jobs`` worker's unit, so the reward is loaded in the worker."""
+    _, seed, path = unit
+    fn = None
+    if path is not None:
+        fn = common.load_mlp_reward(path)[0] if path.endswith(".npz") else _reward_from_checkpoint(Path(path))[0]
+    return common.retrain(args.env, fn, args.retrain_steps, seed, n_eval=args.n_eval,
+                          ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+
+
 def rescore(args, log=print) -> int:
-    """Score the rewards a finished bench run saved (work folder ``ours_airl_seed*.safetensors``)
-    again under another retrain protocol (``--retrain-recipe`` / ``--retrain-ppo`` /
-    ``--retrain-steps``), with PPO on the true reward under the same protocol as the reference.
-    Writes ``airl_<tag>_rescore_<recipe>.json`` next to the run's own results."""
+    """Score the rewards a finished bench run saved again under a retrain protocol
+    (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
+    same code: ours (work folder ``ours_airl_seed*.safetensors``) and imitation's where its side
+    exported them (``imitation_reward_seed*.npz``, checked against imitation's own outputs on
+    load; ``--skip imitation`` leaves them out), with PPO on the true reward under the same
+    protocol as the reference (``--skip true``).  Writes ``airl_<tag>_rescore_<recipe>_<steps>.json``
+    next to the run's own results."""
     tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
     work, src_json = RESULTS / f"airl_{tag}", RESULTS / f"airl_{tag}.json"
     if not src_json.exists():
         raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
     src = json.loads(src_json.read_text())
-    name = "ours: AIRL, g(s)"
-    gen = {r["seed"]: r.get("generator_true_return") for r in src["variants"].get(name, [])
-           if not isinstance(r, str)}
-    ckpts = {s: work / f"ours_airl_seed{s}.safetensors" for s in args.seeds}
-    missing = [str(p) for p in ckpts.values() if not p.exists()]
+    name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
+    gen = {}
+    for vname in (name, im_name):
+        runs = src["variants"].get(vname, []) if vname else []
+        gen[vname] = {} if isinstance(runs, str) else {r["seed"]: r.get("generator_true_return") for r in runs}
+    rewards = {}   # (variant, seed) -> the saved reward file
+    if "ours_state" not in args.skip:
+        rewards.update({(name, s): work / f"ours_airl_seed{s}.safetensors" for s in args.seeds})
+    if im_name and "imitation" not in args.skip:
+        rewards.update({(im_name, s): work / f"imitation_reward_seed{s}.npz" for s in args.seeds})
+    missing = [str(p) for p in rewards.values() if not p.exists()]
     if missing:
         raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
-                         "cannot be rescored)")
+                         "cannot be rescored; --skip ours_state / imitation leaves a side out)")
+    for (vname, seed), path in rewards.items():   # fail now, not after hours of retraining
+        if path.suffix == ".npz":
+            log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
+                f"{common.load_mlp_reward(path)[1]['probe_rel_err']:.1e}")
+        else:
+            _reward_from_checkpoint(path)
     res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
                rescored_from=str(src_json.relative_to(REPO)),
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
@@ -642,17 +673,17 @@ def rescore(args, log=print) -> int:
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
         f"{_retrain_recipe(args)} + {_retrain_ppo(args)} -> {out_path.name}")
-    variants = [] if "ours_state" in args.skip else [(name, s) for s in args.seeds]
+    variants = sorted(rewards, key=lambda k: (k[0] != name, k[1]))
     variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
                                                 for s in args.seeds]
-    for vname, seed in variants:
-        fn = None if vname.startswith("reference") else _reward_from_checkpoint(ckpts[seed])[0]
-        rt = common.retrain(args.env, fn, args.retrain_steps, seed, n_eval=args.n_eval,
-                            ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+    units = [(vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None)
+             for vname, seed in variants]
+    for (vname, seed, path), rt in map_seeds(_retrain_unit, units, args.jobs, args):
         run = {"seed": seed, "retrain": rt}
-        if fn is not None and gen.get(seed) is not None:
-            run["generator_true_return"] = gen[seed]
+        if path is not None and gen.get(vname, {}).get(seed) is not None:
+            run["generator_true_return"] = gen[vname][seed]
         res["variants"].setdefault(vname, []).append(run)
+        res["variants"][vname].sort(key=lambda r: r["seed"])
         out_path.write_text(json.dumps(res, indent=1))
         log(json.dumps({"variant": vname, "seed": seed, "retrain_wall_s": round(rt["wall_s"], 1),
                         "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
@@ -803,9 +834,7 @@ def main(argv=None) -> int:
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0
 
-    if args.retrain_steps <= 0:   # the generator only: nothing to retrain, on either side
-        if not (args.no_imitation or "imitation" in args.skip):
-            raise SystemExit("--retrain-steps 0 scores our generator only: add --skip imitation")
+    if args.retrain_steps <= 0:   # the generators only, and the saved rewards for `rescore`
         args.skip = sorted(set(args.skip) | {"true"})
     tag = args.env.replace("/", "_") + ("_quick" if args.quick else "") + (f"_{args.tag}" if args.tag else "")
     work = RESULTS / f"airl_{tag}"
@@ -915,7 +944,7 @@ def main(argv=None) -> int:
                    "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
                    "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
                    "retrain_gamma": _retrain_ppo(args)["gamma"], "retrain_recipe": _retrain_recipe(args),
-                   "config": args.imitation_config,
+                   "config": args.imitation_config, "reward_dir": str(work),
                    "out": str(work / "imitation.json"), "log_dir": str(work / "imitation_logs"),
                    "grid": None if grid is None else grid.tolist()}
             failed, runs, versions = run_imitation_side(job, work, args.jobs, log)
