@@ -42,13 +42,23 @@ def test_live_transitions_get_one_estimate_each(ros_env):
             data = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            estimates, models = [], []
+            estimates, probed, models = [], [], []
             pub = node.create_publisher(Transition, "transition", data)
-            node.create_subscription(RewardEstimate, "learned_reward", estimates.append, data)
+            sub = node.create_subscription(
+                RewardEstimate, "learned_reward",
+                lambda e: (probed if e.episode_id >= 1000 else estimates).append(e), data)
             node.create_subscription(RewardModel, "reward_model", models.append, latched)
             assert spin_until(ex, lambda: pub.get_subscription_count() >= 1
-                              and node.count_publishers("learned_reward") >= 1, 20, [learner]), \
-                learner.output
+                              and sub.get_publisher_count() >= 1, 20, [learner]), learner.output
+            # a VOLATILE estimate sent before the learner's writer has matched this reader is
+            # lost: probe the round trip first, one single-step episode (ids 1000, 1001, ...)
+            # at a time, until one probe's estimate comes back
+            probes = 0
+            while not probed:
+                assert probes < 50, learner.output
+                pub.publish(_transition(Transition, 1000 + probes, 0, 0.0, 50))
+                probes += 1
+                spin_until(ex, lambda: probed, 0.2, [learner])
 
             # episode 0 (+ one malformed transition): no model yet -> NaN, empty model id
             for k in range(H):
@@ -82,7 +92,7 @@ def test_live_transitions_get_one_estimate_each(ros_env):
         assert e.reward == pytest.approx(reward[cell])
     out = learner.output
     assert "dropped transition" in out and "non_finite" in out
-    assert '"estimates_published": 10' in out and '"transitions_heard": 11' in out
+    assert f'"estimates_published": {10 + probes}' in out and f'"transitions_heard": {11 + probes}' in out
     assert [t for t, _ in subscribed] == ["/transition"], subscribed
 
 
