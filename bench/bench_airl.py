@@ -510,6 +510,44 @@ def _per_seed(xs) -> str:
     return f" ({', '.join(f'{x:.2f}' for x in xs)})" if len(xs) > 1 else ""
 
 
+def permutation_p(xs, ys) -> float:
+    """One-sided exact permutation p-value of ``mean(xs) - mean(ys)`` being this large if the
+    two sets of per-seed scores were exchangeable: the share of the C(n+m, n) relabellings
+    whose difference of means is at least the observed one (ties counted)."""
+    from itertools import combinations
+
+    z = np.asarray(list(xs) + list(ys), dtype=np.float64)
+    n = len(xs)
+    observed = z[:n].mean() - z[n:].mean()
+    total = z.sum()
+    diffs = [(z[list(c)].sum() / n) - (total - z[list(c)].sum()) / (len(z) - n)
+             for c in combinations(range(len(z)), n)]
+    return float(np.mean(np.asarray(diffs) >= observed - 1e-12))
+
+
+def _comparison(res: dict) -> list:
+    """Ours against imitation's variant on the retrained score, when a results JSON has both:
+    the difference of the means and its permutation p-value (how often seeds this few give a
+    gap this large by chance)."""
+    rnd, exp = res["random_return"], res["expert_return"]
+    im = _imitation_variant(res)
+    ours = res["variants"].get("ours: AIRL, g(s)")
+    if im is None or isinstance(ours, (str, type(None))) or isinstance(res["variants"][im], str):
+        return []
+    out = []
+    for what, key in (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator")):
+        def score(r):
+            if key == "retrain":
+                return common.normalised(r["retrain"]["true_return"], rnd, exp) if r.get("retrain") else None
+            return common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
+        xs = [v for v in map(score, ours) if v is not None]
+        ys = [v for v in map(score, res["variants"][im]) if v is not None]
+        if len(xs) >= 2 and len(ys) >= 2:
+            out.append(f"{what}: ours - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
+                       f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
+    return ["", *out] if out else []
+
+
 def report(res: dict) -> str:
     rnd, exp = res["random_return"], res["expert_return"]
     cfg = res.get("config", {})
@@ -539,6 +577,7 @@ def report(res: dict) -> str:
                      f"{_stats(ng, 2)}{_per_seed(ng)} | {_stats(raw_g, 1)} | {_stats(corr, 2)} | "
                      f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
                      f"{_stats([r['retrain']['wall_s'] if r.get('retrain') else None for r in runs], 0)} |")
+    lines += _comparison(res)
     curves = {name: runs for name, runs in res["variants"].items()
               if not isinstance(runs, str) and any(len(r.get("generator_curve", ())) > 1 for r in runs)}
     for name, runs in curves.items():

@@ -1,7 +1,11 @@
-"""bench/_airl_common's exported MLP rewards (how imitation's learned g(s) reaches the
-project's venv for `bench_airl.py rescore`): the reloaded net computes what torch computes
-with the same weights, and a file whose probe outputs disagree, or that names an unknown
-layer or misses an array, is refused with its name in the error."""
+"""Helpers of bench/bench_airl.py that a number in docs/benchmarks.md rests on.
+
+* _airl_common's exported MLP rewards (how imitation's learned g(s) reaches the project's
+  venv for `bench_airl.py rescore`): the reloaded net computes what torch computes with the
+  same weights, and a file whose probe outputs disagree, or that names an unknown layer or
+  misses an array, is refused with its name in the error.
+* The permutation p-value of the report's ours-vs-imitation line.
+"""
 from __future__ import annotations
 
 import sys
@@ -65,3 +69,20 @@ def test_wrong_probe_outputs_unknown_layers_and_missing_arrays_are_refused(tmp_p
     np.savez(bad, x=np.zeros(2))
     with pytest.raises(ValueError, match="not an exported reward"):
         common.load_mlp_reward(bad)
+
+
+def test_permutation_p_is_the_exact_share_of_relabellings():
+    import bench_airl
+
+    # 3 vs 3 seeds: C(6, 3) = 20 relabellings; a complete separation is the 1 most extreme
+    assert bench_airl.permutation_p([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(1 / 20)
+    assert bench_airl.permutation_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == 1.0
+    # any other split: the share counted by brute force over the 20 splits
+    xs, ys = [4.0, 2.0, 3.0], [5.0, 1.0, 0.5]
+    from itertools import combinations
+    z = xs + ys
+    obs = np.mean(xs) - np.mean(ys)
+    want = np.mean([np.mean([z[i] for i in c]) - np.mean([z[i] for i in range(6) if i not in c]) >= obs - 1e-12
+                    for c in combinations(range(6), 3)])
+    assert bench_airl.permutation_p(xs, ys) == pytest.approx(want)
+    assert bench_airl.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
