@@ -730,6 +730,51 @@ def rescore(args, log=print) -> int:
     return 0
 
 
+def plot(args, log=print) -> int:
+    """``plot --report A.json B.json ... --out F.png``: each results JSON (a bench run or its
+    rescores) as one panel column, the per-seed normalised scores of every variant as dots
+    (retrained PPO filled, the AIRL generator hollow) with their mean as a bar."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not args.report or not args.out:
+        raise SystemExit("plot: --report RESULTS.json [...] and --out FILE.png are required")
+    results = [(Path(p), json.loads(Path(p).read_text())) for p in args.report]
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 4.2), sharey=True, squeeze=False)
+    colours = {"ours": "tab:blue", "imitation": "tab:orange", "reference": "tab:gray"}
+    for ax, (path, res) in zip(axes[0], results):
+        rnd, exp = res["random_return"], res["expert_return"]
+        cfg = res.get("config", {})
+        names = [n for n, r in res["variants"].items() if not isinstance(r, str)]
+        for i, name in enumerate(names):
+            c = colours.get(name.split(":")[0].split(" ")[0], "tab:green")
+            for key, filled, dx in (("retrain", True, -0.12), ("generator", False, 0.12)):
+                ys = [common.normalised(r["retrain"]["true_return"], rnd, exp) if key == "retrain" and r.get("retrain")
+                      else common.normalised(r["generator_true_return"], rnd, exp)
+                      if key == "generator" and "generator_true_return" in r else None for r in res["variants"][name]]
+                ys = [y for y in ys if y is not None]
+                if not ys:
+                    continue
+                ax.scatter(np.full(len(ys), i + dx), ys, s=28, zorder=3, edgecolors=c,
+                           facecolors=c if filled else "none",
+                           label=("PPO retrained on the reward" if filled else "AIRL generator") if i == 0 else None)
+                ax.hlines(np.mean(ys), i + dx - 0.09, i + dx + 0.09, colors=c, linewidth=2.5, zorder=2)
+        ax.set_xticks(range(len(names)))
+        ax.set_xticklabels([n.split(",")[0].replace(": AIRL", "") if not n.startswith("reference")
+                            else "PPO, true reward" for n in names], fontsize=8)
+        ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
+        ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps\nretrain {res['retrain_steps']:,} steps, "
+                     f"protocol {cfg.get('retrain_recipe', 'default')}", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("normalised return (1 = expert, 0 = random)")
+    axes[0][0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    log(f"wrote {args.out}")
+    return 0
+
+
 #: The fixed default retrain protocol (_airl_common.retrain: 8 envs x 250 steps per update,
 #: batch 256, 10 epochs, lr 1e-3, GAE 0.95) plus VecNormalize of observations and rewards:
 #: the one change that makes a reward's scale irrelevant to the retrained PPO.
@@ -775,7 +820,7 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -843,9 +888,15 @@ def main(argv=None) -> int:
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
     ap_.add_argument("--out", default=None)
-    ap_.add_argument("--report", default=None, help="print the table of a results JSON and exit")
+    ap_.add_argument("--report", default=None, nargs="+",
+                     help="print the table of a results JSON and exit (plot: the JSONs to draw)")
     args = ap_.parse_args(argv)
+    if args.command == "plot":
+        return plot(args)
     if args.report:
+        if len(args.report) != 1:
+            raise SystemExit("--report prints one results JSON (several are for plot)")
+        args.report = args.report[0]
         print(report(json.loads(Path(args.report).read_text())))
         return 0
     L = common.ENVS[args.env]["length"]
