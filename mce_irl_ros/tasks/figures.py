@@ -22,28 +22,11 @@ from .point_mass import default_task
 
 
 def optimistic_policy(mdp, reward):
-    """ME IRL's optimistic backup V_t = logsumexp_a [r + log E exp V_{t+1}] -> policy (H, S, A)."""
-    from scipy.special import logsumexp
+    """ME IRL's optimistic backup V_t = logsumexp_a [r + log E exp V_{t+1}] -> policy (H, S, A):
+    the action marginals of the core's ME trajectory model (core.me_irl.me_partition, eq. 56)."""
+    from ..core.me_irl import me_partition
 
-    S, A, H = mdp.n_states, mdp.n_actions, mdp.horizon
-    P = mdp.transition_matrix.tocsr()
-    rows = np.repeat(np.arange(S * A), np.diff(P.indptr))
-    logp = np.log(P.data)
-    policy = np.empty((H, S, A))
-    V = np.zeros(S)
-    for t in range(H - 1, -1, -1):
-        if t == H - 1:
-            q = np.repeat(reward[:, None], A, axis=1)
-        else:
-            z = logp + V[P.indices]
-            m = np.full(S * A, -np.inf)
-            np.maximum.at(m, rows, z)
-            acc = np.zeros(S * A)
-            np.add.at(acc, rows, np.exp(z - m[rows]))
-            q = reward[:, None] + (m + np.log(acc)).reshape(S, A)
-        V = logsumexp(q, axis=1)
-        policy[t] = np.exp(q - V[:, None])
-    return policy
+    return me_partition(mdp, reward).policy
 
 
 def run_policy(task, disc, policy, n_episodes, seed):

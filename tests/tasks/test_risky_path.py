@@ -3,7 +3,8 @@
 The soft-optimal (MCE) policy, planned on the *estimated* T with the *true*
 reward and rolled out in the MuJoCo physics, goes round the divider (the sure
 long path) and almost never falls into the pit.  A planner with ME IRL's
-optimistic backup ``V_t(s) = logsumexp_a [r(s) + log E_{s'} exp V_{t+1}(s')]``
+optimistic backup ``V_t(s) = logsumexp_a [r(s) + log E_{s'} exp V_{t+1}(s')]`` (the
+core's ME trajectory model, ``core.me_irl.me_partition``)
 ("pay a log cost to choose the outcome") takes the risky shortcut along the
 ledge instead, and falls in the pit a large fraction of the time.
 """
@@ -13,33 +14,9 @@ import pytest
 soft_vi = pytest.importorskip("mce_irl_ros.core.soft_vi")
 
 from mce_irl_ros.tasks import true_reward_on_grid  # noqa: E402
+from mce_irl_ros.core.me_irl import me_partition  # noqa: E402
 
 N_EPISODES = 50
-
-
-def optimistic_policy(mdp, reward):
-    """Finite-horizon soft VI with the ME IRL backup log E_{s'} exp V(s') -> policy (H, S, A)."""
-    S, A, H = mdp.n_states, mdp.n_actions, mdp.horizon
-    P = mdp.transition_matrix.tocsr()
-    rows = np.repeat(np.arange(S * A), np.diff(P.indptr))
-    logp = np.log(P.data)
-    policy = np.empty((H, S, A))
-    V = np.zeros(S)
-    for t in range(H - 1, -1, -1):
-        if t == H - 1:
-            q = np.repeat(reward[:, None], A, axis=1)
-        else:
-            z = logp + V[P.indices]
-            m = np.full(S * A, -np.inf)
-            np.maximum.at(m, rows, z)
-            acc = np.zeros(S * A)
-            np.add.at(acc, rows, np.exp(z - m[rows]))
-            q = reward[:, None] + (m + np.log(acc)).reshape(S, A)
-        qm = q.max(axis=1, keepdims=True)
-        e = np.exp(q - qm)
-        V = (qm + np.log(e.sum(axis=1, keepdims=True)))[:, 0]
-        policy[t] = e / e.sum(axis=1, keepdims=True)
-    return policy
 
 
 def rollout(task, disc, policy, n_episodes=N_EPISODES, seed=0):
@@ -72,7 +49,7 @@ def planned(estimated):
     r = true_reward_on_grid(task, disc)
     mce = soft_vi.soft_value_iteration(mdp, r)
     assert mce.policy.shape == (mdp.horizon, mdp.n_states, mdp.n_actions)
-    return task, disc, mdp, r, mce.policy, optimistic_policy(mdp, r)
+    return task, disc, mdp, r, mce.policy, me_partition(mdp, r).policy   # the ME model's optimistic planner
 
 
 def reach_probability(mdp, policy, cells):
