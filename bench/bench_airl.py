@@ -768,8 +768,8 @@ def plot(args, log=print) -> int:
                      f"protocol {cfg.get('retrain_recipe', 'default')}", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("normalised return (1 = expert, 0 = random)")
-    axes[0][0].legend(fontsize=8, loc="lower left")
-    fig.tight_layout()
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(args.out, dpi=110)
     log(f"wrote {args.out}")
     return 0
