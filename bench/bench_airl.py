@@ -943,6 +943,8 @@ def main(argv=None) -> int:
         if not (work / "expert_bag").exists():   # the same demonstrations (the checkpoint checks them too)
             import shutil
             shutil.copytree(RESULTS / f"airl_{src_tag}" / "expert_bag", work / "expert_bag")
+            if (RESULTS / f"airl_{src_tag}" / "expert_bag.source").exists():
+                shutil.copy(RESULTS / f"airl_{src_tag}" / "expert_bag.source", work / "expert_bag.source")
     if args.eval_at is None:
         args.eval_at = list(range(500_000, args.airl_steps, 500_000))
     if not expert.exists():
@@ -950,20 +952,25 @@ def main(argv=None) -> int:
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
 
     # --- demonstrations: a bag, read back, exported as .npz for both sides
-    bag = work / "expert_bag"
+    # (how a bag was made is kept beside it, expert_bag.source: a re-used or copied bag keeps its label)
+    bag, bag_source = work / "expert_bag", work / "expert_bag.source"
     if bag.exists():
         arrays = _read_transition_bag(bag)
-        log(f"re-using the demonstrations in {bag}")
-    elif args.env == "point_mass":
-        arrays = record_point_mass_bag(bag, args.demos, seed=1, log=log)
-    elif args.demo_source == "ros":
-        arrays = record_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
+        source = (bag_source.read_text().strip() if bag_source.exists()
+                  else "a re-used bag (how it was made was not recorded)")
+        log(f"re-using the demonstrations in {bag} ({source})")
     else:
-        arrays = write_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
+        if args.env == "point_mass":
+            arrays = record_point_mass_bag(bag, args.demos, seed=1, log=log)
+        elif args.demo_source == "ros":
+            arrays = record_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
+        else:
+            arrays = write_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
+        source = ("simulator + demonstrator(policy sb3) + recorder -> bag"
+                  if args.env == "point_mass" or args.demo_source == "ros"
+                  else "expert rollouts -> BagWriter -> bag (no ROS)")
+        bag_source.write_text(source + "\n")
     demos, dinfo = demos_from_arrays(arrays, args.env, L)
-    source = ("simulator + demonstrator(policy sb3) + recorder -> bag"
-              if args.env == "point_mass" or args.demo_source == "ros"
-              else "expert rollouts -> BagWriter -> bag (no ROS)")
     npz = work / "demos.npz"
     obs_full = np.concatenate([demos.obs.numpy(), demos.next_obs.numpy()[:, -1:]], axis=1)
     env_fn = common.make_env_fn(args.env)
