@@ -172,7 +172,7 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
     if job.get("reward_dir"):
         rng = np.random.default_rng(seed)
         states = demos["obs"].reshape(-1, demos["obs"].shape[2])
-        probe = np.concatenate([states[rng.choice(len(states), 256, replace=False)],
+        probe = np.concatenate([states[rng.choice(len(states), min(256, len(states)), replace=False)],
                                 rng.normal(size=(64, states.shape[1])) * states.std(0) + states.mean(0)])
         path = os.path.join(job["reward_dir"], f"imitation_reward_seed{seed}.npz")
         export_reward(reward_test, path, probe, k, {"library": "imitation", "env": env_name, "seed": seed,

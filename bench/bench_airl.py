@@ -878,6 +878,10 @@ def main(argv=None) -> int:
                      help="imitation's side: bench = the settings matched to ours (the flags above); published = "
                           "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
                           "PUBLISHED: its PPO, discriminator and normalisation settings)")
+    ap_.add_argument("--imitation-retrain-venv", default="ours", choices=("ours", "imitation"),
+                     help="where imitation's learned reward is retrained: by the same code as ours in "
+                          "this venv (its side exports g(s); the default since 2026-12-17), or in "
+                          ".venv-imitation (older sb3 / gymnasium / mujoco: the tables before)")
     ap_.add_argument("--resume-from", default=None, metavar="TAG",
                      help="ours: continue each seed's saved AIRL run of the bench run tagged TAG (its "
                           "demonstrations, checkpoint and generator curve) up to --airl-steps in total")
@@ -1036,8 +1040,9 @@ def main(argv=None) -> int:
         if why:
             res["variants"][name] = f"unavailable: {why}"
         else:
+            retrain_here = args.imitation_retrain_venv == "ours"
             job = {"env": args.env, "demos": str(npz), "seeds": args.seeds, "airl_steps": args.airl_steps,
-                   "retrain_steps": args.retrain_steps, "gen_episodes": args.gen_episodes, "n_envs": args.n_envs,
+                   "retrain_steps": 0 if retrain_here else args.retrain_steps, "gen_episodes": args.gen_episodes, "n_envs": args.n_envs,
                    "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
                    "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
                    "retrain_gamma": _retrain_ppo(args)["gamma"], "retrain_recipe": _retrain_recipe(args),
@@ -1048,6 +1053,13 @@ def main(argv=None) -> int:
             if failed:
                 res["variants"][name] = f"failed: {failed}"
             else:
+                if retrain_here and args.retrain_steps > 0:   # its exported g(s), retrained by our code
+                    units = [(name, r["seed"], r["reward_file"]) for r in runs]
+                    by_seed = {r["seed"]: r for r in runs}
+                    for (_, seed, _), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+                        by_seed[seed]["retrain"] = dict(rt, venv="project")
+                        log(json.dumps({"variant": name, "seed": seed, "retrain_norm": round(
+                            common.normalised(rt["true_return"], random_ret, expert_ret), 3)}))
                 res["imitation_versions"] = versions
                 add_corr(runs)
                 res["variants"][name] = runs
