@@ -660,14 +660,27 @@ def _imitation_variant(src: dict):
 
 
 def _retrain_unit(unit, args) -> dict:
-    """One retraining of ``rescore``: ``unit`` = (variant, seed, saved reward file or None for
-    the true reward); a ``--jobs`` worker's unit, so the reward is loaded in the worker."""
-    _, seed, path = unit
+    """One retraining: ``unit`` = (variant, seed, saved reward file or None for the true reward,
+    retrain index j); PPO's seed is ``seed + 1000 * j`` (j = 0: the seed itself, as before
+    --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
+    _, seed, path, j = unit
     fn = None
     if path is not None:
         fn = common.load_mlp_reward(path)[0] if path.endswith(".npz") else _reward_from_checkpoint(Path(path))[0]
-    return common.retrain(args.env, fn, args.retrain_steps, seed, n_eval=args.n_eval,
+    return common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
                           ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+
+
+def _mean_retrain(rts: list) -> dict:
+    """K retrainings of one reward (in retrain order j) as one score: the mean true return
+    (``true_return``), the spread across the K PPO runs (``retrain_std``), each run's return
+    (``per_retrain``)."""
+    if len(rts) == 1:
+        return rts[0]
+    ret = np.asarray([r["true_return"] for r in rts])
+    return {"true_return": float(ret.mean()), "retrain_std": float(ret.std()),
+            "per_retrain": [float(x) for x in ret], "true_return_std": float(np.mean([r["true_return_std"] for r in rts])),
+            "wall_s": float(np.mean([r["wall_s"] for r in rts])), "steps": rts[0]["steps"], "n_retrains": len(rts)}
 
 
 def rescore(args, log=print) -> int:
@@ -707,7 +720,8 @@ def rescore(args, log=print) -> int:
                rescored_from=str(src_json.relative_to(REPO)),
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
                            retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma))
-    suffix = args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
+    suffix = (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
+              + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
@@ -715,17 +729,23 @@ def rescore(args, log=print) -> int:
     variants = sorted(rewards, key=lambda k: (k[0] != name, k[1]))
     variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
                                                 for s in args.seeds]
-    units = [(vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None)
-             for vname, seed in variants]
-    for (vname, seed, path), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+    k = max(1, int(args.retrain_seeds))
+    units = [(vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None, j)
+             for vname, seed in variants for j in range(k)]
+    done = {}
+    for (vname, seed, path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+        log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
+                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
+        done.setdefault((vname, seed), {})[j] = rt
+        if len(done[(vname, seed)]) < k:
+            continue
+        rt = _mean_retrain([done[(vname, seed)][i] for i in range(k)])   # in retrain order
         run = {"seed": seed, "retrain": rt}
         if path is not None and gen.get(vname, {}).get(seed) is not None:
             run["generator_true_return"] = gen[vname][seed]
         res["variants"].setdefault(vname, []).append(run)
         res["variants"][vname].sort(key=lambda r: r["seed"])
         out_path.write_text(json.dumps(res, indent=1))
-        log(json.dumps({"variant": vname, "seed": seed, "retrain_wall_s": round(rt["wall_s"], 1),
-                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
     print("\n" + report(res))
     return 0
 
@@ -878,6 +898,9 @@ def main(argv=None) -> int:
                      help="imitation's side: bench = the settings matched to ours (the flags above); published = "
                           "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
                           "PUBLISHED: its PPO, discriminator and normalisation settings)")
+    ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
+                     help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
+                          "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")
     ap_.add_argument("--imitation-retrain-venv", default="ours", choices=("ours", "imitation"),
                      help="where imitation's learned reward is retrained: by the same code as ours in "
                           "this venv (its side exports g(s); the default since 2026-12-17), or in "
@@ -1054,9 +1077,9 @@ def main(argv=None) -> int:
                 res["variants"][name] = f"failed: {failed}"
             else:
                 if retrain_here and args.retrain_steps > 0:   # its exported g(s), retrained by our code
-                    units = [(name, r["seed"], r["reward_file"]) for r in runs]
+                    units = [(name, r["seed"], r["reward_file"], 0) for r in runs]
                     by_seed = {r["seed"]: r for r in runs}
-                    for (_, seed, _), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+                    for (_, seed, _, _), rt in map_seeds(_retrain_unit, units, args.jobs, args):
                         by_seed[seed]["retrain"] = dict(rt, venv="project")
                         log(json.dumps({"variant": name, "seed": seed, "retrain_norm": round(
                             common.normalised(rt["true_return"], random_ret, expert_ret), 3)}))
