@@ -86,10 +86,11 @@ def _published_trainer(job, env_name, venv, trajs, seed):
     return gen, trainer
 
 
-def export_reward(net, path, probe_obs, n_actions: int, meta: dict) -> None:
+def export_reward(net, predict, path, probe_obs, meta: dict) -> None:
     """imitation's BasicRewardNet g(s) (``reward_test``: an ``mlp`` Sequential of RunningNorm,
     Linear, activations and a SqueezeLayer) -> _airl_common.save_mlp_reward, with imitation's
-    own ``predict`` on ``probe_obs`` as the probe outputs.  Refuses what it does not know."""
+    own outputs ``predict(probe_obs)`` (its ``predict`` of g) as the probe outputs.  Refuses
+    what it does not know."""
     import torch as th
     from imitation.util.networks import RunningNorm
 
@@ -114,9 +115,7 @@ def export_reward(net, path, probe_obs, n_actions: int, meta: dict) -> None:
         else:
             raise ValueError(f"export_reward: layer {name} ({type(mod).__name__}) has no exported form")
     o = np.asarray(probe_obs, dtype=np.float32)
-    z = np.zeros((o.shape[0], n_actions), dtype=np.float32)
-    y = net.predict(o, z, o, np.zeros(o.shape[0], dtype=bool))
-    common.save_mlp_reward(path, layers, arrays, o.astype(np.float64), y, meta)
+    common.save_mlp_reward(path, layers, arrays, o.astype(np.float64), predict(o), meta)
 
 
 def run_seed(job: dict, seed: int, demos: dict) -> dict:
@@ -175,10 +174,10 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
         probe = np.concatenate([states[rng.choice(len(states), min(256, len(states)), replace=False)],
                                 rng.normal(size=(64, states.shape[1])) * states.std(0) + states.mean(0)])
         path = os.path.join(job["reward_dir"], f"imitation_reward_seed{seed}.npz")
-        export_reward(reward_test, path, probe, k, {"library": "imitation", "env": env_name, "seed": seed,
-                                                    "config": job.get("config", "bench"),
-                                                    "airl_env_steps": int(gen.num_timesteps),
-                                                    "generator_true_return": out["generator_true_return"]})
+        export_reward(reward_test, g, path, probe, {"library": "imitation", "env": env_name, "seed": seed,
+                                                     "config": job.get("config", "bench"),
+                                                     "airl_env_steps": int(gen.num_timesteps),
+                                                     "generator_true_return": out["generator_true_return"]})
         out["reward_file"] = path
     if int(job["retrain_steps"]) > 0:
         out["retrain"] = common.retrain(env_name, g, int(job["retrain_steps"]), seed, n_eval=int(job["n_eval"]),

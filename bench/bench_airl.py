@@ -477,10 +477,9 @@ def _ours_seed(seed: int, env_name: str, arrays: dict, args, reward_obs_indices,
     return run_ours(env_name, demos, seed, args, reward_obs_indices, grid)
 
 
-def _true_seed(seed: int, env_name: str, args) -> dict:
+def _true_seed(seed: int, args) -> dict:
     """PPO retrained on the true reward, one seed (the reference row)."""
-    return {"seed": seed, "retrain": common.retrain(env_name, None, args.retrain_steps, seed, n_eval=args.n_eval,
-                                                    ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))}
+    return {"seed": seed, "retrain": _retrain_unit(("reference", seed, None, 0), args)}
 
 
 def map_seeds(fn, seeds, jobs: int, *fargs):
@@ -510,6 +509,15 @@ def _per_seed(xs) -> str:
     return f" ({', '.join(f'{x:.2f}' for x in xs)})" if len(xs) > 1 else ""
 
 
+def normalised_scores(runs, key: str, rnd: float, exp: float) -> list:
+    """Each run's normalised score, None where it has none: ``key`` "retrain" (PPO retrained
+    on its reward) or "generator" (the AIRL generator)."""
+    if key == "retrain":
+        return [common.normalised(r["retrain"]["true_return"], rnd, exp) if r.get("retrain") else None for r in runs]
+    return [common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
+            for r in runs]
+
+
 def permutation_p(xs, ys) -> float:
     """One-sided exact permutation p-value of ``mean(xs) - mean(ys)`` being this large if the
     two sets of per-seed scores were exchangeable: the share of the C(n+m, n) relabellings
@@ -536,12 +544,8 @@ def _comparison(res: dict) -> list:
         return []
     out = []
     for what, key in (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator")):
-        def score(r):
-            if key == "retrain":
-                return common.normalised(r["retrain"]["true_return"], rnd, exp) if r.get("retrain") else None
-            return common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
-        xs = [v for v in map(score, ours) if v is not None]
-        ys = [v for v in map(score, res["variants"][im]) if v is not None]
+        xs = [v for v in normalised_scores(ours, key, rnd, exp) if v is not None]
+        ys = [v for v in normalised_scores(res["variants"][im], key, rnd, exp) if v is not None]
         if len(xs) >= 2 and len(ys) >= 2:
             out.append(f"{what}: ours - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
                        f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
@@ -566,10 +570,7 @@ def report(res: dict) -> str:
         if isinstance(runs, str):
             lines.append(f"| {name} | {runs} | | | | |")
             continue
-        nr = [common.normalised(r["retrain"]["true_return"], rnd, exp) if r.get("retrain") else None
-              for r in runs]
-        ng = [common.normalised(r["generator_true_return"], rnd, exp) if "generator_true_return" in r else None
-              for r in runs]
+        nr, ng = (normalised_scores(runs, key, rnd, exp) for key in ("retrain", "generator"))
         corr = [r.get("grid_corr") for r in runs]
         raw_r = [r["retrain"]["true_return"] if r.get("retrain") else None for r in runs]
         raw_g = [r.get("generator_true_return") for r in runs]
@@ -760,20 +761,17 @@ def plot(args, log=print) -> int:
 
     if not args.report or not args.out:
         raise SystemExit("plot: --report RESULTS.json [...] and --out FILE.png are required")
-    results = [(Path(p), json.loads(Path(p).read_text())) for p in args.report]
+    results = [json.loads(Path(p).read_text()) for p in args.report]
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 4.2), sharey=True, squeeze=False)
     colours = {"ours": "tab:blue", "imitation": "tab:orange", "reference": "tab:gray"}
-    for ax, (path, res) in zip(axes[0], results):
+    for ax, res in zip(axes[0], results):
         rnd, exp = res["random_return"], res["expert_return"]
         cfg = res.get("config", {})
         names = [n for n, r in res["variants"].items() if not isinstance(r, str)]
         for i, name in enumerate(names):
             c = colours.get(name.split(":")[0].split(" ")[0], "tab:green")
             for key, filled, dx in (("retrain", True, -0.12), ("generator", False, 0.12)):
-                ys = [common.normalised(r["retrain"]["true_return"], rnd, exp) if key == "retrain" and r.get("retrain")
-                      else common.normalised(r["generator_true_return"], rnd, exp)
-                      if key == "generator" and "generator_true_return" in r else None for r in res["variants"][name]]
-                ys = [y for y in ys if y is not None]
+                ys = [y for y in normalised_scores(res["variants"][name], key, rnd, exp) if y is not None]
                 if not ys:
                     continue
                 ax.scatter(np.full(len(ys), i + dx), ys, s=28, zorder=3, edgecolors=c,
@@ -1090,7 +1088,7 @@ def main(argv=None) -> int:
 
     if "true" not in args.skip:
         runs = []
-        for seed, r in map_seeds(_true_seed, args.seeds, args.jobs, args.env, args):
+        for seed, r in map_seeds(_true_seed, args.seeds, args.jobs, args):
             runs.append(r)
             runs.sort(key=lambda x: x["seed"])
             log(json.dumps({"variant": "true reward", "seed": seed, "retrain_norm": round(
