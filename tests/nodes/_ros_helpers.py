@@ -264,6 +264,22 @@ def spin_until(ex, predicate: Callable[[], bool], timeout: float,
     return predicate()
 
 
+def probe_round_trip(ex, pub, probe_msg: Callable[[int], object], answered: Callable[[], bool],
+                     procs: Iterable[Proc] = (), max_probes: int = 50) -> int:
+    """Publish ``probe_msg(k)`` (k = 0, 1, ...) one at a time until ``answered()``; returns how
+    many were sent.  Both sides' matched counts do not say that the node's *writer* has matched
+    this process's reader: a VOLATILE answer sent before that is lost, so a test that counts
+    answers first waits for one to come back.  Fails after ``max_probes``."""
+    procs = list(procs)
+    k = 0
+    while not answered():
+        assert k < max_probes, f"no answer to {k} probes:\n" + "\n".join(p.output for p in procs)
+        pub.publish(probe_msg(k))
+        k += 1
+        spin_until(ex, answered, 0.2, procs)
+    return k
+
+
 def wait_exit(proc: Proc, timeout: float) -> int:
     try:
         return proc.wait(timeout)

@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from mce_irl_ros import bag, conversions as conv
 from mce_irl_ros.nodes._common import QOS_DATA, QOS_LATCHED
 
-from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from ._ros_helpers import (probe_round_trip, procs, ros_client, ros_domain,  # noqa: F401
+                           spin_until, wait_exit)
 from .test_fuzz_validation import (bad_action, bad_estimate, bad_event, bad_joint_state,
                                    bad_observation, bad_transition,
                                    valid_action, valid_estimate, valid_event,
@@ -78,7 +79,10 @@ def test_simulator_process_drops_bad_actions(procs):
     _check_drop_log(sim, "action")
 
 
-def _observer_batches(pub, actions, ex, proc, want, first_episode):
+def _observer_batches(pub, actions, probed, ex, proc, want, first_episode):
+    """Drawn bad observations between valid ones, episode ``first_episode`` on; answers to
+    episodes below it go to ``probed`` (the round-trip probes, episodes 3000, 3001, ...)."""
+    probe_round_trip(ex, pub, lambda k: valid_observation(3000 + k, 0, 1 + k), lambda: probed, [proc])
     ep = [first_episode]
     stamp = [100]
 
@@ -113,13 +117,14 @@ def test_demonstrator_process_drops_bad_observations(procs):
 
     d = procs.start("demonstrator", {"policy": "random"})
     with ros_client() as (node, ex):
-        actions = []
-        node.create_subscription(Action, "action", actions.append, QOS_DATA)
+        actions, probed = [], []
+        node.create_subscription(Action, "action", lambda a: (probed if a.episode_id < 5000 else actions)
+                                 .append(a), QOS_DATA)
         pub = node.create_publisher(Observation, "observation", QOS_DATA)
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1
                           and node.count_publishers("action") >= 1, 30, [d]), procs.outputs()
         want = Counter()
-        _observer_batches(pub, actions, ex, d, want, 5000)
+        _observer_batches(pub, actions, probed, ex, d, want, 5000)
         d.send(signal.SIGINT)
         assert wait_exit(d, 20) == 0, procs.outputs()
     s = d.summary()
@@ -133,8 +138,9 @@ def test_executor_process_drops_bad_input(procs):
 
     exe = procs.start("executor", {"num_episodes": 0, "samples_per_pair": 2})
     with ros_client() as (node, ex):
-        actions = []
-        node.create_subscription(Action, "action", actions.append, QOS_DATA)
+        actions, probed = [], []
+        node.create_subscription(Action, "action", lambda a: (probed if a.episode_id < 5000 else actions)
+                                 .append(a), QOS_DATA)
         pub = node.create_publisher(Observation, "observation", QOS_DATA)
         pub_ev = node.create_publisher(EpisodeEvent, "episode_event", QOS_DATA)
         pub_m = node.create_publisher(RewardModel, "reward_model", QOS_LATCHED)
@@ -144,7 +150,7 @@ def test_executor_process_drops_bad_input(procs):
         pub_m.publish(valid_reward_model(4))
         assert exe.wait_output(r"policy for reward model m1 .* ready", 30), procs.outputs()
         want = Counter()
-        _observer_batches(pub, actions, ex, exe, want, 5000)
+        _observer_batches(pub, actions, probed, ex, exe, want, 5000)
         # reward_model (latched, depth 1: only the latest counts): a malformed one is refused
         m = valid_reward_model(4, "m2")
         m.reward = [float("nan")] * 16
@@ -265,11 +271,15 @@ def test_learner_process_drops_bad_transitions(procs):
     ln = procs.start("learner", {"live": True, "samples_per_pair": 2, "horizon": 3,
                                  "relearn_every_episodes": 1000})
     with ros_client() as (node, ex):
-        est = []
-        sub = node.create_subscription(RewardEstimate, "learned_reward", est.append, QOS_DATA)
+        est, probed = [], []
+        sub = node.create_subscription(   # probes: single-step episodes 500, 501, ...
+            RewardEstimate, "learned_reward",
+            lambda m: (probed if m.episode_id < 1000 else est).append(m), QOS_DATA)
         pub = node.create_publisher(Transition, "transition", QOS_DATA)
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1
                           and sub.get_publisher_count() >= 1, 30, [ln]), procs.outputs()
+        probes = probe_round_trip(ex, pub, lambda k: valid_transition(500 + k, 0, 1 + k),
+                                  lambda: probed, [ln])
         want = Counter()
         ep = [1000]
 
@@ -300,6 +310,7 @@ def test_learner_process_drops_bad_transitions(procs):
         assert wait_exit(ln, 20) == 0, procs.outputs()
     s = ln.summary()
     assert Counter(s["dropped"]) == want, (s["dropped"], want)
-    assert s["live_transitions"] == s["estimates_published"] == len(est)
+    # every probe got an estimate; the ones sent before the match never arrived
+    assert s["live_transitions"] == s["estimates_published"] == len(est) + probes
     _check_drop_log(ln, "transition")
     assert np.isfinite(len(est))

@@ -12,6 +12,7 @@ import pytest
 from mce_irl_ros.launcher import NodeProcess
 
 from ._irl_util import client_node, ros_env, spin_until, write_expert_bag  # noqa: F401
+from ._ros_helpers import probe_round_trip
 
 H = 5  # live test horizon: one "episode" is 5 transitions
 
@@ -50,15 +51,9 @@ def test_live_transitions_get_one_estimate_each(ros_env):
             node.create_subscription(RewardModel, "reward_model", models.append, latched)
             assert spin_until(ex, lambda: pub.get_subscription_count() >= 1
                               and sub.get_publisher_count() >= 1, 20, [learner]), learner.output
-            # a VOLATILE estimate sent before the learner's writer has matched this reader is
-            # lost: probe the round trip first, one single-step episode (ids 1000, 1001, ...)
-            # at a time, until one probe's estimate comes back
-            probes = 0
-            while not probed:
-                assert probes < 50, learner.output
-                pub.publish(_transition(Transition, 1000 + probes, 0, 0.0, 50))
-                probes += 1
-                spin_until(ex, lambda: probed, 0.2, [learner])
+            # probe the round trip with single-step episodes 1000, 1001, ... (ignored below)
+            probes = probe_round_trip(ex, pub, lambda k: _transition(Transition, 1000 + k, 0, 0.0, 50),
+                                      lambda: probed, [learner])
 
             # episode 0 (+ one malformed transition): no model yet -> NaN, empty model id
             for k in range(H):
