@@ -549,9 +549,12 @@ def wait_acked(node: Node, publishers: Dict[str, Any], timeout_s: float) -> List
 
 
 def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequence[str]] = None,
-        *, prog: str) -> int:
+        *, prog: str, console: Optional[bool] = None) -> int:
     """Create the node with ``factory(context, argv)`` and spin it until it asks to exit or a
-    SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring)."""
+    SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring).
+    ``console`` (default: ``args is None``, a console script's ``main()``): the process is
+    ours to end, so it leaves through ``os._exit`` after the teardown."""
+    console = args is None if console is None else bool(console)
     configure_dds()
     argv = list(sys.argv if args is None else args)
     if args is not None and (not argv or argv[0].startswith("-")):
@@ -619,13 +622,12 @@ def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequen
                       file=sys.stderr)
         # The node's own work is closed now (bags, summary line); what follows is rclpy and
         # DDS teardown, bounded by a watchdog (a hang there once kept a finished recorder
-        # alive past its test's 30 s).  As a console script (args None) the process then
+        # alive past its test's 30 s).  As a console script (``console``) the process then
         # leaves through os._exit with the node's code, skipping interpreter finalization
         # (the garbage collection of the DDS participant); in-process callers just return.
-        with TeardownWatchdog(prog, code_of=lambda: code,
-                              backstop=args is None) as wd:
+        with TeardownWatchdog(prog, code_of=lambda: code, backstop=console) as wd:
             _teardown(node, executor, ctx, wd)
-        if args is None:
+        if console:
             _flush_and_exit(code)
 
 

@@ -271,7 +271,7 @@ def main(args: Optional[Sequence[str]] = None) -> int:
     except SystemExit as exc:  # --help (0) or an argparse error (2); it printed already
         return int(exc.code or 0)
     return run(lambda ctx, _argv: Replay(context=ctx, parameter_overrides=overrides), argv,
-               prog="replay")
+               prog="replay", console=args is None)
 
 
 if __name__ == "__main__":
