@@ -9,6 +9,9 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
     .venv/bin/python bench/bench_airl.py node-check --env seals/Hopper-v1 --demos 10 \
         --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # learner node == this bench
+    .venv/bin/python bench/bench_airl.py rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
+        --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
+    .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
 iteration / round for both libraries (``--disc-steps``), and for ours a buffer of the whole
@@ -45,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing
 import os
 import subprocess
@@ -53,7 +57,7 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -552,6 +556,71 @@ def _comparison(res: dict) -> list:
     return ["", *out] if out else []
 
 
+#: What results JSONs must share to be pooled: the env, both budgets, the normalisation and
+#: the retrain protocol (keys of the JSON, then of its ``config``).
+POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return")
+POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
+
+
+def pool_results(results: list, names: Sequence[str] = ()) -> dict:
+    """One results JSON from several runs of the same bench on other seeds: the runs of each
+    variant concatenated (sorted by seed).  Refuses (ValueError, naming the file and the key)
+    results that differ in what :data:`POOL_KEYS` / :data:`POOL_CONFIG_KEYS` fix, variants
+    that are not in every file, and a seed that two files both have."""
+    names = list(names) or [f"results {i}" for i in range(len(results))]
+    first = results[0]
+    for name, res in zip(names[1:], results[1:]):
+        for k in POOL_KEYS:
+            a, b = first.get(k), res.get(k)
+            same = (math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) and isinstance(b, float) else a == b)
+            if not same:
+                raise ValueError(f"{name}: {k} is {b!r}, {names[0]} has {a!r}")
+        for k in POOL_CONFIG_KEYS:
+            a, b = first.get("config", {}).get(k), res.get("config", {}).get(k)
+            if a != b:
+                raise ValueError(f"{name}: config {k} is {b!r}, {names[0]} has {a!r}")
+        if set(res["variants"]) != set(first["variants"]):
+            raise ValueError(f"{name}: variants {sorted(res['variants'])}, {names[0]} has {sorted(first['variants'])}")
+    out = dict(first, variants={}, seeds=[], pooled_from=names)
+    for vname in first["variants"]:
+        runs, seen = [], {}
+        for name, res in zip(names, results):
+            part = res["variants"][vname]
+            if isinstance(part, str):
+                raise ValueError(f"{name}: variant {vname!r} did not run ({part})")
+            for r in part:
+                if r["seed"] in seen:
+                    raise ValueError(f"seed {r['seed']} of {vname!r} is in both {seen[r['seed']]} and {name}")
+                seen[r["seed"]] = name
+                runs.append(r)
+        out["variants"][vname] = sorted(runs, key=lambda r: r["seed"])
+    out["seeds"] = sorted({r["seed"] for runs in out["variants"].values() for r in runs})
+    return out
+
+
+def _retrain_spread(res: dict) -> list:
+    """For rewards retrained K > 1 times (``rescore --retrain-seeds K``): each seed's K
+    normalised returns, the mean spread across one reward's K PPO runs against the spread of
+    the per-reward means across seeds."""
+    rnd, exp = res["random_return"], res["expert_return"]
+    out = []
+    for name, runs in res["variants"].items():
+        if isinstance(runs, str):
+            continue
+        multi = [r for r in runs if r.get("retrain") and r["retrain"].get("n_retrains", 1) > 1]
+        if not multi:
+            continue
+        per = {r["seed"]: [common.normalised(x, rnd, exp) for x in r["retrain"]["per_retrain"]] for r in multi}
+        within = float(np.mean([np.std(v) for v in per.values()]))
+        across = float(np.std([np.mean(v) for v in per.values()]))
+        ks = sorted({len(v) for v in per.values()})
+        out.append(f"{name}: each reward retrained {'/'.join(map(str, ks))} times "
+                   f"(PPO seeds seed + 1000 j); per seed "
+                   + "; ".join(f"{s}: " + " / ".join(f"{x:.2f}" for x in v) for s, v in sorted(per.items()))
+                   + f". Spread of one reward's retrains {within:.2f} (mean sd), of the seeds' means {across:.2f}")
+    return ["", *out] if out else []
+
+
 def report(res: dict) -> str:
     rnd, exp = res["random_return"], res["expert_return"]
     cfg = res.get("config", {})
@@ -579,6 +648,7 @@ def report(res: dict) -> str:
                      f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
                      f"{_stats([r['retrain']['wall_s'] if r.get('retrain') else None for r in runs], 0)} |")
     lines += _comparison(res)
+    lines += _retrain_spread(res)
     curves = {name: runs for name, runs in res["variants"].items()
               if not isinstance(runs, str) and any(len(r.get("generator_curve", ())) > 1 for r in runs)}
     for name, runs in curves.items():
@@ -914,15 +984,17 @@ def main(argv=None) -> int:
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
     ap_.add_argument("--out", default=None)
     ap_.add_argument("--report", default=None, nargs="+",
-                     help="print the table of a results JSON and exit (plot: the JSONs to draw)")
+                     help="print the table of a results JSON and exit; several JSONs of the same env, budgets "
+                          "and retrain protocol (other seeds) are pooled into one table (plot: the JSONs to draw)")
     args = ap_.parse_args(argv)
     if args.command == "plot":
         return plot(args)
     if args.report:
-        if len(args.report) != 1:
-            raise SystemExit("--report prints one results JSON (several are for plot)")
-        args.report = args.report[0]
-        print(report(json.loads(Path(args.report).read_text())))
+        results = [json.loads(Path(p).read_text()) for p in args.report]
+        try:   # several: their seeds pooled into one table (same env, budgets, protocol)
+            print(report(results[0] if len(results) == 1 else pool_results(results, args.report)))
+        except ValueError as exc:
+            raise SystemExit(f"--report: {exc}")
         return 0
     L = common.ENVS[args.env]["length"]
     if args.gen_episodes is None:

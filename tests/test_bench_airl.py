@@ -5,6 +5,9 @@
   same weights, and a file whose probe outputs disagree, or that names an unknown layer or
   misses an array, is refused with its name in the error.
 * The permutation p-value of the report's ours-vs-imitation line.
+* `--report A.json B.json`: other seeds' runs pooled into one table (and refused when the env,
+  budgets, normalisation or retrain protocol differ, or a seed is in both); the line of a
+  reward's K retrains.
 """
 from __future__ import annotations
 
@@ -86,3 +89,51 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
                     for c in combinations(range(6), 3)])
     assert bench_airl.permutation_p(xs, ys) == pytest.approx(want)
     assert bench_airl.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
+
+
+def _results(seeds, scores, **over):
+    """A rescore JSON of two variants: normalised scores = true returns (random 0, expert 1)."""
+    res = {"env": "seals/Hopper-v1", "airl_steps": 500000, "retrain_steps": 500000, "expert_return": 1.0,
+           "random_return": 0.0, "seeds": list(seeds), "n_demos": 30, "demo_source": "test",
+           "config": {"retrain_recipe": "vecnorm", "retrain_ppo": [], "retrain_gamma": 0.99}, "variants": {}}
+    for name, xs in scores.items():
+        res["variants"][name] = [{"seed": s, "retrain": {"true_return": x, "wall_s": 1.0}} for s, x in zip(seeds, xs)]
+    res.update(over)
+    return res
+
+
+OURS, IM = "ours: AIRL, g(s)", "imitation 1.0.1: AIRL, g(s), its published config"
+
+
+def test_pooled_report_has_every_seed_and_refuses_what_differs():
+    import bench_airl
+
+    a = _results([0, 1], {OURS: [0.9, 0.8], IM: [0.1, 0.2]})
+    b = _results([2, 3, 4], {OURS: [0.7, 0.6, 0.95], IM: [0.3, 0.4, 0.5]})
+    pooled = bench_airl.pool_results([a, b], ["a.json", "b.json"])
+    assert pooled["seeds"] == [0, 1, 2, 3, 4]
+    assert [r["retrain"]["true_return"] for r in pooled["variants"][OURS]] == [0.9, 0.8, 0.7, 0.6, 0.95]
+    text = bench_airl.report(pooled)
+    # 5 vs 5 seeds, every one of ours above every one of imitation's: p = 1 / C(10, 5)
+    assert "ours - imitation = +0.490" in text and f"p = {1 / 252:.3f}" in text, text
+    with pytest.raises(ValueError, match=r"b.json: retrain_steps is 1000000"):
+        bench_airl.pool_results([a, dict(b, retrain_steps=1000000)], ["a.json", "b.json"])
+    with pytest.raises(ValueError, match=r"b.json: config retrain_recipe is 'default'"):
+        bench_airl.pool_results([a, dict(b, config=dict(b["config"], retrain_recipe="default"))], ["a.json", "b.json"])
+    with pytest.raises(ValueError, match=r"seed 1 of 'ours: AIRL, g\(s\)' is in both a.json and b.json"):
+        bench_airl.pool_results([a, _results([1], {OURS: [0.5], IM: [0.5]})], ["a.json", "b.json"])
+    with pytest.raises(ValueError, match=r"b.json: variants"):
+        bench_airl.pool_results([a, _results([2], {OURS: [0.5]})], ["a.json", "b.json"])
+
+
+def test_report_shows_each_rewards_retrains_when_there_are_several():
+    import bench_airl
+
+    res = _results([0, 1], {OURS: [0.0, 0.0]})
+    for run, per in zip(res["variants"][OURS], ([0.2, 0.4, 0.6], [0.8, 0.8, 0.8])):
+        run["retrain"].update(true_return=float(np.mean(per)), per_retrain=per, n_retrains=3)
+    text = bench_airl.report(res)
+    line = next(ln for ln in text.splitlines() if "retrained 3 times" in ln)
+    assert "0: 0.20 / 0.40 / 0.60; 1: 0.80 / 0.80 / 0.80" in line, line
+    # within: mean of the sds (0.163, 0); across: sd of the means (0.4, 0.8) = 0.2
+    assert "retrains 0.08 (mean sd), of the seeds' means 0.20" in line, line
