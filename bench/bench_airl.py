@@ -565,8 +565,8 @@ POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount"
 def pool_results(results: list, names: Sequence[str] = ()) -> dict:
     """One results JSON from several runs of the same bench on other seeds: the runs of each
     variant concatenated (sorted by seed).  Refuses (ValueError, naming the file and the key)
-    results that differ in what :data:`POOL_KEYS` / :data:`POOL_CONFIG_KEYS` fix, variants
-    that are not in every file, and a seed that two files both have."""
+    results that differ in what :data:`POOL_KEYS` / :data:`POOL_CONFIG_KEYS` fix, in the
+    retrains per reward, variants that are not in every file, and a seed two files both have."""
     names = list(names) or [f"results {i}" for i in range(len(results))]
     first = results[0]
     for name, res in zip(names[1:], results[1:]):
@@ -581,6 +581,9 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
                 raise ValueError(f"{name}: config {k} is {b!r}, {names[0]} has {a!r}")
         if set(res["variants"]) != set(first["variants"]):
             raise ValueError(f"{name}: variants {sorted(res['variants'])}, {names[0]} has {sorted(first['variants'])}")
+        if _retrains_per_reward(res) != _retrains_per_reward(first):
+            raise ValueError(f"{name}: each reward retrained {_retrains_per_reward(res)} times, "
+                             f"{names[0]}: {_retrains_per_reward(first)} (rescore --retrain-seeds)")
     out = dict(first, variants={}, seeds=[], pooled_from=names)
     for vname in first["variants"]:
         runs, seen = [], {}
@@ -596,6 +599,12 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
         out["variants"][vname] = sorted(runs, key=lambda r: r["seed"])
     out["seeds"] = sorted({r["seed"] for runs in out["variants"].values() for r in runs})
     return out
+
+
+def _retrains_per_reward(res: dict) -> list:
+    """The K of ``rescore --retrain-seeds K`` in a results JSON (sorted set over its runs)."""
+    return sorted({r["retrain"].get("n_retrains", 1) for runs in res["variants"].values()
+                   if not isinstance(runs, str) for r in runs if r.get("retrain")})
 
 
 def _retrain_spread(res: dict) -> list:

@@ -124,6 +124,11 @@ def test_pooled_report_has_every_seed_and_refuses_what_differs():
         bench_airl.pool_results([a, _results([1], {OURS: [0.5], IM: [0.5]})], ["a.json", "b.json"])
     with pytest.raises(ValueError, match=r"b.json: variants"):
         bench_airl.pool_results([a, _results([2], {OURS: [0.5]})], ["a.json", "b.json"])
+    k3 = _results([2], {OURS: [0.5], IM: [0.5]})
+    for runs in k3["variants"].values():
+        runs[0]["retrain"].update(per_retrain=[0.5] * 3, n_retrains=3)
+    with pytest.raises(ValueError, match=r"b.json: each reward retrained \[3\] times, a.json: \[1\]"):
+        bench_airl.pool_results([a, k3], ["a.json", "b.json"])
 
 
 def test_report_shows_each_rewards_retrains_when_there_are_several():
