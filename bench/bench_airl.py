@@ -861,8 +861,10 @@ def plot(args, log=print) -> int:
         ax.set_xticklabels([n.split(",")[0].replace(": AIRL", "") if not n.startswith("reference")
                             else "PPO, true reward" for n in names], fontsize=8)
         ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
+        ks = _retrains_per_reward(res)
         ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps\nretrain {res['retrain_steps']:,} steps, "
-                     f"protocol {cfg.get('retrain_recipe', 'default')}", fontsize=9)
+                     f"protocol {cfg.get('retrain_recipe', 'default')}"
+                     + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("normalised return (1 = expert, 0 = random)")
     fig.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8, frameon=False)
