@@ -363,7 +363,8 @@ def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indi
                                 discount=args.discount, reward_obs_indices=reward_obs_indices, seed=seed,
                                 normalize_obs=env_name != "point_mass",
                                 replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
-                                potential_penalty=args.potential_penalty, generator_reward=args.generator_reward)
+                                potential_penalty=args.potential_penalty, generator_reward=args.generator_reward,
+                                reward_input_norm=args.reward_input_norm)
 
 
 def node_check(args, expert: Path, log=print) -> int:
@@ -953,6 +954,9 @@ def main(argv=None) -> int:
     ap_.add_argument("--replay-fraction", type=float, default=None,
                      help="ours: the buffer's share of the negative class (default 0.5 with a buffer)")
     ap_.add_argument("--potential-penalty", type=float, default=0.0, help="ours: lambda * mean(h^2)")
+    ap_.add_argument("--reward-input-norm", action="store_true",
+                     help="ours: g and h standardise their inputs by running statistics of the discriminator's "
+                          "states (as imitation's RunningNorm does; raw inputs by default)")
     ap_.add_argument("--generator-reward", default="f_minus_log_pi", choices=("f_minus_log_pi", "f"),
                      help="ours: what the generator is improved on (imitation's is f)")
     ap_.add_argument("--steps", type=int, default=200_000, help="train-expert: environment steps")

@@ -166,6 +166,7 @@ class AdversarialConfig:
     replay_episodes: int = 0
     replay_fraction: Optional[float] = None   # None: 0.5 when replay_episodes > 0
     potential_penalty: float = 0.0            # AIRL: lambda * mean(h^2) in the discriminator loss
+    reward_input_norm: bool = False           # AIRL: g and h standardise their inputs (RunningNorm)
 
     def __post_init__(self):
         self.gen_hidden = tuple(int(h) for h in self.gen_hidden)
@@ -229,11 +230,15 @@ class AdversarialRun:
             raise ValueError(f"demonstrations have actions of shape {tuple(demonstrations.acts.shape[2:])}, "
                              f"the environment ({self.generator.act_dim},)")
         torch.manual_seed(cfg.seed)
-        g = MLPStateFn(obs_dim, cfg.hidden, obs_indices=cfg.reward_obs_indices)
+        if cfg.reward_input_norm and algo != "airl":
+            raise ValueError(f"reward_input_norm is an AIRL option (its discriminator steps update the "
+                             f"statistics), not {algo}'s")
+        norm = bool(cfg.reward_input_norm)
+        g = MLPStateFn(obs_dim, cfg.hidden, obs_indices=cfg.reward_obs_indices, input_norm=norm)
         common = dict(lr=cfg.disc_lr, n_gen_episodes=cfg.gen_episodes, weight_decay=cfg.weight_decay,
                       seed=cfg.seed)
         if algo == "airl":
-            self.net = ShapedRewardNet(g, MLPStateFn(obs_dim, cfg.hidden), cfg.discount)
+            self.net = ShapedRewardNet(g, MLPStateFn(obs_dim, cfg.hidden, input_norm=norm), cfg.discount)
             self.trainer = AIRL(demonstrations, self.generator, self.net, disc_steps=cfg.disc_steps,
                                 batch_size=cfg.disc_batch_size, generator_reward=cfg.generator_reward,
                                 replay_episodes=cfg.replay_episodes, replay_fraction=cfg.replay_fraction,

@@ -198,6 +198,11 @@ class AIRL(_Trainer):
         by ``g`` where ``g`` can carry them (the shaping term is still free to do what
         only it can: in the point mass's pit ``s' = s`` and ``gamma h(s') - h(s) =
         (gamma - 1) h(s)``).
+
+    A reward net whose scalar functions standardise their inputs (``MLPStateFn(...,
+    input_norm=True)``, a :class:`~mce_irl_ros.core.reward_nets.RunningNorm`) gets the states
+    ``s`` and ``s'`` of both classes' minibatches added to its statistics before each
+    discriminator step; the generator's rewards use the statistics as they stand.
     """
 
     keys = ("disc_loss", "disc_acc_expert", "disc_acc_gen", "gen_objective", "gen_entropy")
@@ -239,6 +244,9 @@ class AIRL(_Trainer):
         if float(potential_penalty) < 0:
             raise ValueError(f"potential_penalty must be >= 0, got {potential_penalty}")
         self.potential_penalty = float(potential_penalty)
+        #: a net that standardises its inputs (MLPStateFn(input_norm=True)) gets the states of
+        #: every discriminator step, expert and generator, added to its statistics first
+        self._input_norm = reward_net.has_input_norm
         #: past generator episodes, oldest first (``log_probs`` dropped: recomputed when used)
         self.replay: Optional[Rollouts] = None
 
@@ -264,6 +272,8 @@ class AIRL(_Trainer):
             ig = self._minibatch(len(gen), self.batch_size)
             e = expert if ie is None else expert[ie]
             g = gen if ig is None else gen[ig]
+            if self._input_norm:   # the states of this step, both classes (g and h standardise them)
+                self.reward_net.update_input_norm(torch.cat([e.obs, e.next_obs, g.obs, g.next_obs]))
             le, lg = self.logits(e), self.logits(g)
             # eq. 86 per class: -E_D log D - E_pi log(1 - D)
             neg = _mean(F.softplus(lg), g.weights)

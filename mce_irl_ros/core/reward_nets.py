@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 __all__ = [
-    "TabularStateFn", "TabularStateActionFn", "MLPStateFn", "MLPStateActionFn",
+    "TabularStateFn", "TabularStateActionFn", "MLPStateFn", "MLPStateActionFn", "RunningNorm",
     "RewardNet", "BasicRewardNet", "ShapedRewardNet",
     "build_module", "save_reward_net", "load_reward_net", "save_state_dict", "load_state_dict",
 ]
@@ -61,6 +61,9 @@ class _ScalarFn(nn.Module):
     """Base of the scalar functions: ``forward(obs, acts=None) -> (B,)``."""
 
     uses_actions = False
+
+    def update_input_norm(self, obs: torch.Tensor) -> None:
+        """Add ``obs`` to the input statistics (only :class:`MLPStateFn` with ``input_norm``)."""
 
     def config(self) -> Dict[str, Any]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -113,15 +116,55 @@ def _mlp(in_dim: int, hidden: Sequence[int], activation: str, dtype) -> nn.Seque
     return nn.Sequential(*layers)
 
 
+class RunningNorm(nn.Module):
+    """``(x - mean) / sqrt(var + eps)`` per input column, with the mean and (population)
+    variance of every batch passed to :meth:`update` (Chan et al.'s pooled update; buffers, so
+    they are saved with the net).  ``forward`` never updates: the trainer decides which
+    inputs count (AIRL: the states of each discriminator step), and labelling rewards or
+    evaluating the net leaves the statistics alone.  Before any update it is the identity."""
+
+    def __init__(self, dim: int, eps: float = 1e-5, dtype=torch.float64):
+        super().__init__()
+        self.eps = float(eps)
+        self.register_buffer("mean", torch.zeros(int(dim), dtype=dtype))
+        self.register_buffer("var", torch.ones(int(dim), dtype=dtype) - self.eps)
+        self.register_buffer("count", torch.zeros((), dtype=dtype))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, self.mean.shape[0]).to(self.mean.dtype)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean, b_var = x.mean(0), x.var(0, unbiased=False)
+        if float(self.count) == 0.0:
+            self.mean.copy_(b_mean)
+            self.var.copy_(b_var)
+            self.count.fill_(n)
+            return
+        tot = self.count + n
+        delta = b_mean - self.mean
+        m2 = self.var * self.count + b_var * n + delta ** 2 * self.count * n / tot
+        self.mean.add_(delta * n / tot)
+        self.var.copy_(m2 / tot)
+        self.count.copy_(tot)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / torch.sqrt(self.var + self.eps)
+
+
 class MLPStateFn(_ScalarFn):
     """``g(s)``: an MLP on float observations ``(B, obs_dim)``.
 
     ``obs_indices`` (optional): the MLP sees only these observation columns (e.g. the
     position ``[0, 1]`` of a point mass whose reward does not depend on its velocity).
+    ``input_norm``: the MLP sees its columns standardised by a :class:`RunningNorm`
+    (statistics from :meth:`update_input_norm`; raw inputs by default).
     """
 
     def __init__(self, obs_dim: int, hidden: Sequence[int] = (32, 32), *, activation: str = "relu",
-                 dtype=torch.float64, obs_indices: Optional[Sequence[int]] = None):
+                 dtype=torch.float64, obs_indices: Optional[Sequence[int]] = None,
+                 input_norm: bool = False):
         super().__init__()
         self.obs_dim, self.hidden, self.activation = int(obs_dim), tuple(int(h) for h in hidden), activation
         self.obs_indices = None if obs_indices is None else tuple(int(i) for i in obs_indices)
@@ -130,19 +173,32 @@ class MLPStateFn(_ScalarFn):
             raise ValueError(f"obs_indices must be non-empty indices into [0, {self.obs_dim}), "
                              f"got {obs_indices!r}")
         in_dim = self.obs_dim if self.obs_indices is None else len(self.obs_indices)
+        self.norm = RunningNorm(in_dim, dtype=dtype) if input_norm else None
         self.net = _mlp(in_dim, self.hidden, activation, dtype)
 
-    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def _columns(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.reshape(obs.shape[0], -1)
         if self.obs_indices is not None:
             x = x[:, list(self.obs_indices)]
-        return self.net(x.to(self.net[0].weight.dtype)).squeeze(-1)
+        return x.to(self.net[0].weight.dtype)
+
+    def update_input_norm(self, obs: torch.Tensor) -> None:
+        if self.norm is not None:
+            self.norm.update(self._columns(obs))
+
+    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+        x = self._columns(obs)
+        if self.norm is not None:
+            x = self.norm(x)
+        return self.net(x).squeeze(-1)
 
     def config(self):
         cfg = {"class": type(self).__name__, "obs_dim": self.obs_dim, "hidden": list(self.hidden),
                "activation": self.activation, "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
         if self.obs_indices is not None:
             cfg["obs_indices"] = list(self.obs_indices)
+        if self.norm is not None:
+            cfg["input_norm"] = True
         return cfg
 
 
@@ -193,6 +249,17 @@ class RewardNet(nn.Module):
 
     def reward_test(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
         return self.forward(obs, acts, next_obs, dones)
+
+    def update_input_norm(self, obs: torch.Tensor) -> None:
+        """Add the states ``obs`` to the input statistics of every scalar function that
+        standardises its inputs (``MLPStateFn(input_norm=True)``); a no-op otherwise."""
+        for m in self.modules():
+            if m is not self and isinstance(m, _ScalarFn):
+                m.update_input_norm(obs)
+
+    @property
+    def has_input_norm(self) -> bool:
+        return any(isinstance(m, RunningNorm) for m in self.modules())
 
     @property
     def state_only(self) -> bool:

@@ -260,17 +260,20 @@ def _expert_demos(n_episodes, seed=0):
     return ap.rollouts_from_transitions(*[np.asarray(cols[k]) for k in cols], horizon=env.episode_length)[0]
 
 
-@pytest.mark.parametrize("algorithm", ["airl", "airl_replay", "gcl", "gan_gcl"])
+@pytest.mark.parametrize("algorithm", ["airl", "airl_replay", "airl_norm", "gcl", "gan_gcl"])
 def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
     """3 iterations straight == 2 iterations, checkpoint, a fresh run resumed for 1 more: the
     same history and the same reward net (every RNG, optimiser and buffer state restored;
-    ``airl_replay``: also AIRL's buffer of past generator episodes)."""
+    ``airl_replay``: also AIRL's buffer of past generator episodes; ``airl_norm``: the reward
+    net's input statistics)."""
     from mce_irl_ros import adversarial_pipeline as ap
 
     demos = _expert_demos(3)
     extra = {}
     if algorithm == "airl_replay":
         algorithm, extra = "airl", {"replay_episodes": 3, "potential_penalty": 0.1}
+    if algorithm == "airl_norm":
+        algorithm, extra = "airl", {"reward_input_norm": True}
     cfg = ap.AdversarialConfig(iterations=3, gen_episodes=2, n_envs=2, disc_batch_size=64,
                                reward_obs_indices=(0, 1), seed=4, **extra)
     env_fn = ap.point_mass_env_factory()
@@ -282,9 +285,11 @@ def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
         ap.AdversarialRun(algorithm, _expert_demos(2), env_fn, cfg).load_checkpoint(tmp_path / "ck.safetensors")
     c = ap.AdversarialRun(algorithm, demos, env_fn, cfg)
     assert c.load_checkpoint(tmp_path / "ck.safetensors")["iteration"] == 2
-    if extra:
+    if "replay_episodes" in extra:
         assert c.trainer.replay.n_episodes == 3
         assert torch.equal(c.trainer.replay.obs, b.trainer.replay.obs)
+    if "reward_input_norm" in extra:   # 2 iterations x 4 steps x (s, s') of 64 + 64 transitions
+        assert float(c.net.g.norm.count) == float(c.net.h.norm.count) == 2 * 4 * 4 * 64
     c.train()
     assert c.iteration == a.iteration == 3 and c.env_steps == a.env_steps
     for k in a.history:
@@ -297,6 +302,9 @@ def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
     alone = ap.reward_test_fn(ap.AdversarialRun.reward_net_from_checkpoint(tmp_path / "ck.safetensors"))(x)
     np.testing.assert_array_equal(alone, b.reward_test_fn()(x))
     assert not np.array_equal(alone, a.reward_test_fn()(x))     # 2 iterations, not 3
+    if "reward_input_norm" in extra:
+        with pytest.raises(ValueError, match="reward_input_norm is an AIRL option"):
+            ap.AdversarialRun("gcl", demos, env_fn, cfg)
 
 
 def test_seals_mujoco_fixed_horizon():

@@ -5,9 +5,9 @@ import json
 import pytest
 import torch
 
-from mce_irl_ros.core.reward_nets import (BasicRewardNet, MLPStateActionFn, MLPStateFn, ShapedRewardNet,
-                                          TabularStateActionFn, TabularStateFn, build_module, load_reward_net,
-                                          load_state_dict, save_reward_net, save_state_dict)
+from mce_irl_ros.core.reward_nets import (BasicRewardNet, MLPStateActionFn, MLPStateFn, RunningNorm,
+                                          ShapedRewardNet, TabularStateActionFn, TabularStateFn, build_module,
+                                          load_reward_net, load_state_dict, save_reward_net, save_state_dict)
 
 torch.set_num_threads(1)
 
@@ -85,6 +85,8 @@ def test_shaped_net_f_g_h():
     lambda: ShapedRewardNet(MLPStateFn(3, (4, 4), activation="tanh"), MLPStateFn(3, (6,)), 0.5),
     lambda: BasicRewardNet(MLPStateActionFn(3, act_dim=2, hidden=(4,))),
     lambda: BasicRewardNet(TabularStateFn(5, dtype=torch.float32)),
+    lambda: ShapedRewardNet(MLPStateFn(3, (4,), input_norm=True, obs_indices=[0, 2]),
+                            MLPStateFn(3, (4,), input_norm=True), 0.9),
 ])
 def test_safetensors_round_trip(tmp_path, make):
     torch.manual_seed(1)
@@ -92,6 +94,7 @@ def test_safetensors_round_trip(tmp_path, make):
     with torch.no_grad():
         for p in net.parameters():
             p.add_(torch.randn_like(p))
+    net.update_input_norm(torch.randn(20, 3, dtype=torch.float64) * 3 + 1)   # statistics are saved too
     path = tmp_path / "net.safetensors"
     save_reward_net(path, net, metadata={"note": "test"})
     # a plain safetensors file: 8-byte header length, JSON header with our config
@@ -129,3 +132,39 @@ def test_state_dict_helpers_for_any_module(tmp_path):
     save_state_dict(path, mod, {"k": 1})
     other = load_state_dict(path, torch.nn.Linear(3, 2, dtype=torch.float64))
     assert torch.equal(other.weight, mod.weight) and torch.equal(other.bias, mod.bias)
+
+
+def test_running_norm_pools_batches_exactly_and_forward_never_updates():
+    torch.manual_seed(0)
+    parts = [torch.randn(n, 3, dtype=torch.float64) * torch.tensor([1.0, 10.0, 0.1]) + 5 for n in (7, 1, 30)]
+    norm = RunningNorm(3)
+    x0 = torch.randn(4, 3, dtype=torch.float64)
+    assert torch.allclose(norm(x0), x0)                     # identity before any update
+    for x in parts:
+        norm.update(x)
+    allx = torch.cat(parts)
+    assert float(norm.count) == 38
+    torch.testing.assert_close(norm.mean, allx.mean(0), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(norm.var, allx.var(0, unbiased=False), rtol=1e-12, atol=1e-12)
+    before = {k: v.clone() for k, v in norm.state_dict().items()}
+    y = norm(allx)
+    assert all(torch.equal(v, norm.state_dict()[k]) for k, v in before.items())
+    torch.testing.assert_close(y.mean(0), torch.zeros(3, dtype=torch.float64), rtol=0, atol=1e-9)
+
+
+def test_input_norm_makes_g_invariant_to_the_scale_of_each_input():
+    """Same weights, inputs rescaled per column (a x + b): after updating each net's statistics
+    on its own version of the same states, the two give the same values."""
+    torch.manual_seed(2)
+    a, b = torch.tensor([100.0, 0.3, 3.0]), torch.tensor([-5.0, 2.0, 0.0])   # var >> eps (1e-5)
+    x = torch.randn(64, 3, dtype=torch.float64)
+    f1, f2 = MLPStateFn(3, (8, 8), input_norm=True), MLPStateFn(3, (8, 8), input_norm=True)
+    f2.net.load_state_dict(f1.net.state_dict())
+    f1.update_input_norm(x)
+    f2.update_input_norm(a * x + b)
+    torch.testing.assert_close(f1(x), f2(a * x + b), rtol=1e-3, atol=1e-4)
+    raw1, raw2 = MLPStateFn(3, (8, 8)), MLPStateFn(3, (8, 8))
+    raw2.load_state_dict(raw1.state_dict())
+    assert not torch.allclose(raw1(x), raw2(a * x + b))     # without it they differ
+    assert "input_norm" not in raw1.config() and f1.config()["input_norm"] is True
+    assert not ShapedRewardNet(raw1, raw2, 0.9).has_input_norm and ShapedRewardNet(f1, f2, 0.9).has_input_norm
