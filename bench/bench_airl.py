@@ -585,7 +585,7 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
         if _retrains_per_reward(res) != _retrains_per_reward(first):
             raise ValueError(f"{name}: each reward retrained {_retrains_per_reward(res)} times, "
                              f"{names[0]}: {_retrains_per_reward(first)} (rescore --retrain-seeds)")
-    out = dict(first, variants={}, seeds=[], pooled_from=names)
+    out = dict(first, variants={}, pooled_from=names)
     for vname in first["variants"]:
         runs, seen = [], {}
         for name, res in zip(names, results):

@@ -19,11 +19,13 @@ The run loop (:func:`run`)
   is destroyed and the context shut down and destroyed, bounded by :class:`TeardownWatchdog`
   (:data:`TEARDOWN_TIMEOUT_S`; a stuck teardown is logged with its stage and thread stacks,
   and the process exits with the node's code).  Run as a console script the process then
-  leaves through ``os._exit``: interpreter finalization is skipped.  Exit codes: 0 normal/signal, 1 a callback
-  raised, 2 a start-up error (bad parameter, bad model path: one line on stderr).
+  leaves through ``os._exit``: interpreter finalization is skipped.  Exit codes: 0
+  normal/signal, 1 a callback raised, 2 a start-up error (bad parameter, bad model path: one
+  line on stderr).
 """
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import json
 import math
@@ -32,6 +34,7 @@ import re
 import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
@@ -646,10 +649,8 @@ class TeardownWatchdog:
 
     def __init__(self, prog: str, *, code_of: Callable[[], int] = lambda: 0,
                  timeout_s: Optional[float] = None, backstop: bool = False,
-                 backstop_s: float = 20.0, exit_fn: Callable[[int], Any] = None,
+                 backstop_s: float = 20.0, exit_fn: Optional[Callable[[int], Any]] = None,
                  stream=None) -> None:
-        import threading
-
         self.prog = prog
         self.code_of = code_of
         self.timeout_s = TEARDOWN_TIMEOUT_S if timeout_s is None else float(timeout_s)
@@ -664,8 +665,6 @@ class TeardownWatchdog:
 
     def __enter__(self) -> "TeardownWatchdog":
         if self.backstop:
-            import faulthandler
-
             faulthandler.dump_traceback_later(self.timeout_s + self.backstop_s, exit=True,
                                               file=self.stream or sys.__stderr__)
         self._thread.start()
@@ -675,8 +674,6 @@ class TeardownWatchdog:
         self._done.set()   # the faulthandler backstop stays armed until the process exits
 
     def _watch(self) -> None:
-        import threading
-
         if self._done.wait(self.timeout_s):
             return
         self.fired = True
