@@ -21,6 +21,7 @@ learner:
     discount: 0.99                # gamma of the generator and of AIRL's shaping gamma h(s') - h(s)
     hidden: [32, 32]              # reward net layers (g, h, r_theta)
     reward_inputs: position       # what g / r_theta see: position (x, y) | state (x, y, vx, vy)
+    reward_input_norm: false      # airl: g and h standardise their inputs (running statistics, saved with the net)
     seed: 0
     output: ""                    # RewardModel file (g on the grid); "" = <first bag>/reward_model.safetensors
     net_output: ""                # reward net (safetensors); "" = <output stem>.net.safetensors

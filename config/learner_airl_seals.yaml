@@ -21,6 +21,7 @@ learner:
     discount: 0.99                # gamma of the generator and of AIRL's shaping gamma h(s') - h(s)
     hidden: [32, 32]              # reward net layers (g, h)
     reward_inputs: state          # g sees the whole observation
+    reward_input_norm: false      # airl: g and h standardise their inputs (running statistics, saved with the net)
     seed: 0
     output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
     net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors

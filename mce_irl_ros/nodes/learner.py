@@ -97,9 +97,9 @@ ACTION_BINS_PER_AXIS = 3
 #: gymnasium task (the point-mass and the seals benchmark settings, docs/benchmarks.md).
 ADVERSARIAL_DEFAULTS = {
     "point_mass": {"gen_episodes": 16, "gen_lr": 1e-3, "disc_steps": 16, "replay_episodes": 1000,
-                   "reward_inputs": "position", "normalize_obs": False},
+                   "reward_inputs": "position", "normalize_obs": False, "reward_input_norm": False},
     "gym": {"gen_episodes": 4, "gen_lr": 3e-4, "disc_steps": 4, "replay_episodes": 0,
-            "reward_inputs": "state", "normalize_obs": True},
+            "reward_inputs": "state", "normalize_obs": True, "reward_input_norm": False},
 }
 
 
@@ -766,6 +766,11 @@ class Learner(NodeBase):
                           "positional) or 'state' (the whole observation; the only choice for "
                           "a gymnasium task)" + per_task(pm["reward_inputs"], gy["reward_inputs"])
                           + ".", choices=("position", "state"))
+        input_norm: bool = P("reward_input_norm", td["reward_input_norm"], "airl: g and h "
+                             "standardise their inputs by running statistics of the states "
+                             "(both classes, updated before each discriminator step; saved in "
+                             "the net file), so a state column's units do not matter"
+                             + per_task(pm["reward_input_norm"], gy["reward_input_norm"]) + ".")
         seed: int = P("seed", 0, "airl/gcl/gan_gcl: seed of the nets, the generator and its "
                       "environments.", minimum=0)
         self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
@@ -788,6 +793,9 @@ class Learner(NodeBase):
             raise ConfigError(f"parameter 'hidden' must be positive integers, got {hidden!r}")
         if discount > 1.0:
             raise ConfigError(f"parameter 'discount' must be in (0, 1], got {discount}")
+        if input_norm and self.algorithm != "airl":
+            raise ConfigError(f"parameter 'reward_input_norm' is an airl option (its discriminator "
+                              f"steps update the statistics), not {self.algorithm}'s")
         if self.gym and reward_inputs == "position":
             raise ConfigError("parameter 'reward_inputs': 'position' is the point mass's (x, y); "
                               "a gymnasium task's reward net sees the whole observation ('state')")
@@ -799,7 +807,8 @@ class Learner(NodeBase):
                 normalize_obs=normalize_obs,
                 reward_obs_indices=(0, 1) if reward_inputs == "position" else None, seed=seed,
                 replay_episodes=replay if self.algorithm == "airl" else 0,
-                replay_fraction=replay_fraction if replay and self.algorithm == "airl" else None)
+                replay_fraction=replay_fraction if replay and self.algorithm == "airl" else None,
+                reward_input_norm=bool(input_norm))
         except ValueError as exc:
             raise ConfigError(f"bad {self.algorithm} parameters: {exc}") from None
 

@@ -127,6 +127,8 @@ def test_neural_learner_refusals(procs, tmp_path):
         ({"bags": [str(bag)], "algorithm": "gan_gcl", "checkpoint": str(ck), "resume": True},
          "cannot be resumed"),
         ({"bags": [str(bag)], "algorithm": "airl", "hidden": [0]}, "'hidden' must be positive"),
+        ({"bags": [str(bag)], "algorithm": "gcl", "reward_input_norm": True},
+         "'reward_input_norm' is an airl option"),
     ]
     for i, (params, msg) in enumerate(cases):
         p = procs.start("learner", params, name=f"bad{i}")

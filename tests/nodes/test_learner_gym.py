@@ -1,6 +1,7 @@
 """learner node on a gymnasium task (``task: seals/Swimmer-v1``, algorithm airl): learns from
 a bag recorded by the simulator (the same task) + demonstrator + recorder, writes the net
-(no grid model) and the generator's policy, checkpoint / resume, RewardEstimates = the net's g at the full observation,
+(no grid model) and the generator's policy, checkpoint / resume (with reward_input_norm: the
+statistics go on from the checkpoint), RewardEstimates = the net's g at the full observation,
 live transitions of the wrong size counted and dropped, and a point-mass bag refused.
 
 Budgets are tiny (2-3 generator iterations of 2 short episodes): this checks the plumbing. What
@@ -22,7 +23,7 @@ from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # 
 
 ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
 SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,
-         "disc_batch_size": 32, "executor": "single"}
+         "disc_batch_size": 32, "executor": "single", "reward_input_norm": True}
 
 
 def _record(procs, out, task=ENV):
@@ -89,6 +90,8 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     with safe_open(str(net_file), framework="pt") as fh:
         meta = fh.metadata()
     assert meta["task"] == ENV and meta["horizon"] == str(H) and meta["reward_model_id"] == s1["reward_model_id"]
+    counts2 = [float(m.norm.count) for m in (load_reward_net(net_file).g, load_reward_net(net_file).h)]
+    assert counts2[0] > 0 and counts2[0] == counts2[1], counts2     # reward_input_norm: g and h saw the states
 
     # resume to 3 iterations, stay up: live transitions get the net's g(s); wrong sizes dropped
     lr2 = procs.start("learner", {"bags": [str(bag)], "iterations": 3, "checkpoint": str(ck),
@@ -119,6 +122,8 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     assert sum(s2["dropped"].values()) == 3, s2          # + the length-1 (discrete) action
     assert not models                                    # nothing on reward_model: no grid
     net = load_reward_net(net_file)
+    # the statistics went on from the checkpoint: iteration 3 added as many states as 1 or 2 did
+    assert float(net.g.norm.count) == float(net.h.norm.count) == 1.5 * counts2[0]
     with torch.no_grad():
         g = net.reward_test(torch.as_tensor(states)).numpy()
     got = sorted(estimates, key=lambda e: e.step)
