@@ -405,8 +405,14 @@ class AdversarialRun:
 
 
 def reward_test_fn(net):
-    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients."""
+    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients: a numpy copy
+    of an MLP's weights where the net has one (``RewardNet.reward_test_numpy``, a snapshot:
+    5-8x cheaper per call on one state at a time), the torch net otherwise."""
     import torch
+
+    fast = net.reward_test_numpy()
+    if fast is not None:
+        return fast
 
     def fn(obs):
         x = torch.as_tensor(np.asarray(obs, dtype=np.float64))

@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 from typing import Any, Dict, Mapping, Optional, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -44,6 +45,12 @@ __all__ = [
 ]
 
 _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+
+
+#: numpy twins of ``_ACTIVATIONS`` (MLPStateFn.numpy_forward)
+_NUMPY_ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh,
+                      "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
+                      "silu": lambda x: x * 0.5 * (1.0 + np.tanh(0.5 * x))}
 CONFIG_KEY = "mce_irl_ros.reward_net"
 
 
@@ -192,6 +199,39 @@ class MLPStateFn(_ScalarFn):
             x = self.norm(x)
         return self.net(x).squeeze(-1)
 
+    def numpy_forward(self):
+        """A numpy copy of this function for inference: ``fn(obs (B, obs_dim)) -> (B,)``,
+        float64, the same operations as :meth:`forward` (column selection, standardisation,
+        the MLP).  A snapshot: later training of the module does not change it.  For one
+        state at a time (a learner node's estimate of a live transition, a gymnasium
+        wrapper's reward per step) it costs 5-8x less than a torch call
+        (bench/bench_reward_inference.py; docs/adversarial.md, "Inference")."""
+        layers = [(m.weight.detach().cpu().numpy().astype(np.float64).T.copy(),
+                   m.bias.detach().cpu().numpy().astype(np.float64).copy())
+                  for m in self.net if isinstance(m, nn.Linear)]
+        act = _NUMPY_ACTIVATIONS[self.activation]
+        cols = None if self.obs_indices is None else list(self.obs_indices)
+        if self.norm is not None:
+            mean = self.norm.mean.detach().cpu().numpy().astype(np.float64).copy()
+            scale = np.sqrt(self.norm.var.detach().cpu().numpy().astype(np.float64) + self.norm.eps)
+        obs_dim = self.obs_dim
+
+        def fn(obs):
+            x = np.asarray(obs, dtype=np.float64)
+            x = x.reshape(x.shape[0], -1)
+            if x.shape[1] != obs_dim:
+                raise ValueError(f"observations of {x.shape[1]} columns, the net takes {obs_dim}")
+            if cols is not None:
+                x = x[:, cols]
+            if self.norm is not None:
+                x = (x - mean) / scale
+            for i, (w, b) in enumerate(layers):
+                x = x @ w + b
+                if i < len(layers) - 1:
+                    x = act(x)
+            return x[:, 0]
+        return fn
+
     def config(self):
         cfg = {"class": type(self).__name__, "obs_dim": self.obs_dim, "hidden": list(self.hidden),
                "activation": self.activation, "dtype": str(self.net[0].weight.dtype).replace("torch.", "")}
@@ -261,6 +301,17 @@ class RewardNet(nn.Module):
     def has_input_norm(self) -> bool:
         return any(isinstance(m, RunningNorm) for m in self.modules())
 
+    def _test_fn(self) -> Optional[_ScalarFn]:
+        """The scalar function ``reward_test`` evaluates (None: not a single one)."""
+        return None
+
+    def reward_test_numpy(self):
+        """``reward_test`` as a numpy function of the states, ``fn(obs (B, d)) -> (B,)``, when
+        it is an :class:`MLPStateFn` (:meth:`MLPStateFn.numpy_forward`, a snapshot of the
+        weights); None otherwise (tabular or state-action functions: use the torch net)."""
+        fn = self._test_fn()
+        return fn.numpy_forward() if isinstance(fn, MLPStateFn) else None
+
     @property
     def state_only(self) -> bool:
         """True when ``reward_test`` depends on the state alone."""
@@ -279,6 +330,9 @@ class BasicRewardNet(RewardNet):
 
     def forward(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
         return self.base(obs, acts)
+
+    def _test_fn(self):
+        return self.base
 
     @property
     def state_only(self) -> bool:
@@ -323,6 +377,9 @@ class ShapedRewardNet(RewardNet):
 
     def reward_test(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
         return self.g(obs, acts)
+
+    def _test_fn(self):
+        return self.g
 
     @property
     def state_only(self) -> bool:

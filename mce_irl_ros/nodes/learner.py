@@ -324,7 +324,7 @@ class Learner(NodeBase):
         self._saved_model = None
         self._checkpoints = 0
         self._resumed: Optional[dict] = None
-        self._net = None               # neural: the published net (a copy; ROS thread only)
+        self._net = None               # neural: the published net's reward_test (numpy; ROS thread only)
         self._adv_iterations = 0
         self._adv_env_steps = 0
         if self.neural:
@@ -373,11 +373,7 @@ class Learner(NodeBase):
         if model is None:
             reward, model_id = math.nan, ""
         elif self._net is not None:   # neural: reward_test (AIRL's g) at the full state
-            import torch
-
-            with torch.no_grad():
-                x = torch.as_tensor(np.asarray(td.state, dtype=np.float64).reshape(1, -1))
-                reward = float(self._net.reward_test(x)[0])
+            reward = float(self._net(np.asarray(td.state, dtype=np.float64).reshape(1, -1))[0])
             model_id = model.reward_model_id
         else:
             s = int(self._disc.index(td.state[:2]))
@@ -448,7 +444,7 @@ class Learner(NodeBase):
         m = result.model
         self._disc = None if self.gym else m.discretiser()
         if self.neural:
-            self._net = result.net_copy
+            self._net = ap.reward_test_fn(result.net_copy)   # numpy in / out (an MLP's: numpy)
             self._adv_iterations = result.run.iteration
             self._adv_env_steps = result.run.env_steps
         self.model = m

@@ -2,6 +2,8 @@
 AIRL shaping f = g + gamma (1 - done) h' - h (eq. 129), and safetensors checkpoints."""
 import json
 
+import numpy as np
+
 import pytest
 import torch
 
@@ -168,3 +170,48 @@ def test_input_norm_makes_g_invariant_to_the_scale_of_each_input():
     assert not torch.allclose(raw1(x), raw2(a * x + b))     # without it they differ
     assert "input_norm" not in raw1.config() and f1.config()["input_norm"] is True
     assert not ShapedRewardNet(raw1, raw2, 0.9).has_input_norm and ShapedRewardNet(f1, f2, 0.9).has_input_norm
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "elu", "silu"])
+@pytest.mark.parametrize("norm, cols", [(False, None), (True, None), (True, [0, 2])])
+def test_numpy_forward_is_the_torch_forward(activation, norm, cols):
+    torch.manual_seed(3)
+    fn = MLPStateFn(3, (8, 5), activation=activation, input_norm=norm, obs_indices=cols)
+    x = torch.randn(40, 3, dtype=torch.float64) * torch.tensor([5.0, 0.1, 2.0], dtype=torch.float64) + 1.0
+    fn.update_input_norm(x[:20])
+    fast = fn.numpy_forward()
+    with torch.no_grad():
+        want = fn(x).numpy()
+    np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast(x.numpy()[:1]), want[:1], rtol=1e-12, atol=1e-12)   # one state
+    # a snapshot: training the module afterwards leaves it as it was
+    with torch.no_grad():
+        fn.net[0].weight.add_(1.0)
+        fn.update_input_norm(x * 3.0)
+    np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-12, atol=1e-12)
+    with torch.no_grad():
+        assert not np.allclose(fn(x).numpy(), want)
+    with pytest.raises(ValueError, match="4 columns, the net takes 3"):
+        fast(np.zeros((2, 4)))
+
+
+def test_reward_test_numpy_of_each_net():
+    from mce_irl_ros.adversarial_pipeline import reward_test_fn
+
+    torch.manual_seed(0)
+    g, h = MLPStateFn(4, (6,), input_norm=True), MLPStateFn(4, (6,), input_norm=True)
+    shaped = ShapedRewardNet(g, h, 0.9)
+    shaped.update_input_norm(torch.randn(30, 4, dtype=torch.float64) * 2)
+    x = np.random.default_rng(1).normal(size=(7, 4))
+    with torch.no_grad():
+        want = shaped.reward_test(torch.as_tensor(x)).numpy()
+    np.testing.assert_allclose(shaped.reward_test_numpy()(x), want, rtol=1e-12, atol=1e-12)   # g, not f or h
+    np.testing.assert_allclose(reward_test_fn(shaped)(x), want, rtol=1e-12, atol=1e-12)
+    basic = BasicRewardNet(MLPStateFn(4, (6,)))
+    with torch.no_grad():
+        np.testing.assert_allclose(basic.reward_test_numpy()(x), basic.reward_test(torch.as_tensor(x)).numpy(),
+                                   rtol=1e-12, atol=1e-12)
+    # no numpy twin: tabular and state-action functions go through torch
+    assert BasicRewardNet(TabularStateFn(5)).reward_test_numpy() is None
+    sa = ShapedRewardNet(MLPStateActionFn(4, act_dim=2), MLPStateFn(4, (6,)), 0.9)
+    assert sa.reward_test_numpy() is None
