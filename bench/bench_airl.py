@@ -539,22 +539,43 @@ def permutation_p(xs, ys) -> float:
 
 
 def _comparison(res: dict) -> list:
-    """Ours against imitation's variant on the retrained score, when a results JSON has both:
-    the difference of the means and its permutation p-value (how often seeds this few give a
-    gap this large by chance)."""
+    """Each of our state-only variants against imitation's on the retrained score and the
+    generator, when a results JSON has both: the difference of the means and its permutation
+    p-value (how often seeds this few give a gap this large by chance)."""
     rnd, exp = res["random_return"], res["expert_return"]
     im = _imitation_variant(res)
-    ours = res["variants"].get("ours: AIRL, g(s)")
-    if im is None or isinstance(ours, (str, type(None))) or isinstance(res["variants"][im], str):
+    if im is None or isinstance(res["variants"][im], str):
         return []
+    ours_names = [n for n, runs in res["variants"].items()
+                  if n.startswith("ours: AIRL, g(s)") and not isinstance(runs, str)]
     out = []
-    for what, key in (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator")):
-        xs = [v for v in normalised_scores(ours, key, rnd, exp) if v is not None]
-        ys = [v for v in normalised_scores(res["variants"][im], key, rnd, exp) if v is not None]
-        if len(xs) >= 2 and len(ys) >= 2:
-            out.append(f"{what}: ours - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
-                       f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
+    for name in ours_names:
+        who = "ours" if name == "ours: AIRL, g(s)" else f"ours ({name.split('g(s), ', 1)[-1]})"
+        for what, key in (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator")):
+            xs = [v for v in normalised_scores(res["variants"][name], key, rnd, exp) if v is not None]
+            ys = [v for v in normalised_scores(res["variants"][im], key, rnd, exp) if v is not None]
+            if len(xs) >= 2 and len(ys) >= 2:
+                out.append(f"{what}: {who} - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
+                           f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
     return ["", *out] if out else []
+
+
+#: The suffix a results JSON's ``config`` gives our variants' names in reports and pools
+#: (the bench names its variants the same whatever its flags: ``rescore`` finds them so).
+VARIANT_FLAGS = (("reward_input_norm", "input norm"),)
+
+
+def label_variants(res: dict) -> dict:
+    """``res`` with our variants named by the flags that change them (``VARIANT_FLAGS``:
+    "ours: AIRL, g(s)" of a ``--reward-input-norm`` run is "ours: AIRL, g(s), input norm"), so
+    that pooled runs with and without a flag stay apart.  Idempotent."""
+    cfg = res.get("config", {})
+    suffix = "".join(f", {label}" for key, label in VARIANT_FLAGS if cfg.get(key))
+    if not suffix:
+        return res
+    variants = {(n + suffix if n.startswith("ours:") and not n.endswith(suffix) else n): runs
+                for n, runs in res["variants"].items()}
+    return dict(res, variants=variants)
 
 
 #: What results JSONs must share to be pooled: the env, both budgets, the normalisation and
@@ -564,11 +585,14 @@ POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount"
 
 
 def pool_results(results: list, names: Sequence[str] = ()) -> dict:
-    """One results JSON from several runs of the same bench on other seeds: the runs of each
-    variant concatenated (sorted by seed).  Refuses (ValueError, naming the file and the key)
-    results that differ in what :data:`POOL_KEYS` / :data:`POOL_CONFIG_KEYS` fix, in the
-    retrains per reward, variants that are not in every file, and a seed two files both have."""
+    """One results JSON from several runs of the same bench: the runs of each variant
+    concatenated over the files that have it (sorted by seed), variants named by
+    :func:`label_variants`.  So other seeds of a run, or another variant's rescore on the same
+    bag, pool into one table.  Refuses (ValueError, naming the file and the key) results that
+    differ in what :data:`POOL_KEYS` / :data:`POOL_CONFIG_KEYS` fix, in the retrains per
+    reward, and a seed of a variant that two files both have."""
     names = list(names) or [f"results {i}" for i in range(len(results))]
+    results = [label_variants(r) for r in results]
     first = results[0]
     for name, res in zip(names[1:], results[1:]):
         for k in POOL_KEYS:
@@ -580,15 +604,16 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
             a, b = first.get("config", {}).get(k), res.get("config", {}).get(k)
             if a != b:
                 raise ValueError(f"{name}: config {k} is {b!r}, {names[0]} has {a!r}")
-        if set(res["variants"]) != set(first["variants"]):
-            raise ValueError(f"{name}: variants {sorted(res['variants'])}, {names[0]} has {sorted(first['variants'])}")
         if _retrains_per_reward(res) != _retrains_per_reward(first):
             raise ValueError(f"{name}: each reward retrained {_retrains_per_reward(res)} times, "
                              f"{names[0]}: {_retrains_per_reward(first)} (rescore --retrain-seeds)")
     out = dict(first, variants={}, pooled_from=names)
-    for vname in first["variants"]:
+    vnames = list(dict.fromkeys(v for res in results for v in res["variants"]))   # first-seen order
+    for vname in vnames:
         runs, seen = [], {}
         for name, res in zip(names, results):
+            if vname not in res["variants"]:
+                continue
             part = res["variants"][vname]
             if isinstance(part, str):
                 raise ValueError(f"{name}: variant {vname!r} did not run ({part})")
@@ -841,7 +866,7 @@ def plot(args, log=print) -> int:
 
     if not args.report or not args.out:
         raise SystemExit("plot: --report RESULTS.json [...] and --out FILE.png are required")
-    results = [json.loads(Path(p).read_text()) for p in args.report]
+    results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 4.2), sharey=True, squeeze=False)
     colours = {"ours": "tab:blue", "imitation": "tab:orange", "reference": "tab:gray"}
     for ax, res in zip(axes[0], results):
@@ -849,7 +874,7 @@ def plot(args, log=print) -> int:
         cfg = res.get("config", {})
         names = [n for n, r in res["variants"].items() if not isinstance(r, str)]
         for i, name in enumerate(names):
-            c = colours.get(name.split(":")[0].split(" ")[0], "tab:green")
+            c = "tab:green" if name.endswith("input norm") else colours.get(name.split(":")[0].split(" ")[0], "tab:olive")
             for key, filled, dx in (("retrain", True, -0.12), ("generator", False, 0.12)):
                 ys = [y for y in normalised_scores(res["variants"][name], key, rnd, exp) if y is not None]
                 if not ys:
@@ -859,8 +884,8 @@ def plot(args, log=print) -> int:
                            label=("PPO retrained on the reward" if filled else "AIRL generator") if i == 0 else None)
                 ax.hlines(np.mean(ys), i + dx - 0.09, i + dx + 0.09, colors=c, linewidth=2.5, zorder=2)
         ax.set_xticks(range(len(names)))
-        ax.set_xticklabels([n.split(",")[0].replace(": AIRL", "") if not n.startswith("reference")
-                            else "PPO, true reward" for n in names], fontsize=8)
+        ax.set_xticklabels([n.split(",")[0].replace(": AIRL", "") + ("\ninput norm" if n.endswith("input norm") else "")
+                            if not n.startswith("reference") else "PPO, true reward" for n in names], fontsize=8)
         ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
         ks = _retrains_per_reward(res)
         ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps\nretrain {res['retrain_steps']:,} steps, "
@@ -1005,7 +1030,7 @@ def main(argv=None) -> int:
     if args.command == "plot":
         return plot(args)
     if args.report:
-        results = [json.loads(Path(p).read_text()) for p in args.report]
+        results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
         try:   # several: their seeds pooled into one table (same env, budgets, protocol)
             print(report(results[0] if len(results) == 1 else pool_results(results, args.report)))
         except ValueError as exc:

@@ -122,8 +122,6 @@ def test_pooled_report_has_every_seed_and_refuses_what_differs():
         bench_airl.pool_results([a, dict(b, config=dict(b["config"], retrain_recipe="default"))], ["a.json", "b.json"])
     with pytest.raises(ValueError, match=r"seed 1 of 'ours: AIRL, g\(s\)' is in both a.json and b.json"):
         bench_airl.pool_results([a, _results([1], {OURS: [0.5], IM: [0.5]})], ["a.json", "b.json"])
-    with pytest.raises(ValueError, match=r"b.json: variants"):
-        bench_airl.pool_results([a, _results([2], {OURS: [0.5]})], ["a.json", "b.json"])
     k3 = _results([2], {OURS: [0.5], IM: [0.5]})
     for runs in k3["variants"].values():
         runs[0]["retrain"].update(per_retrain=[0.5] * 3, n_retrains=3)
@@ -142,3 +140,31 @@ def test_report_shows_each_rewards_retrains_when_there_are_several():
     assert "0: 0.20 / 0.40 / 0.60; 1: 0.80 / 0.80 / 0.80" in line, line
     # within: mean of the sds (0.163, 0); across: sd of the means (0.4, 0.8) = 0.2
     assert "retrains 0.08 (mean sd), of the seeds' means 0.20" in line, line
+
+
+def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
+    import bench_airl
+
+    raw = _results([0, 1], {OURS: [0.5, 0.6], IM: [0.7, 0.8]})
+    norm = _results([0, 1], {OURS: [0.9, 1.0]})
+    norm["config"]["reward_input_norm"] = True
+    im_more = _results([2, 3], {IM: [0.6, 0.7]})
+    norm_more = _results([2, 3], {OURS: [0.95, 0.85]})
+    norm_more["config"]["reward_input_norm"] = True
+    pooled = bench_airl.pool_results([raw, norm, im_more, norm_more], ["raw", "norm", "im", "norm2"])
+    normed = OURS + ", input norm"
+    assert list(pooled["variants"]) == [OURS, IM, normed]
+    ret = {n: [(r["seed"], r["retrain"]["true_return"]) for r in runs] for n, runs in pooled["variants"].items()}
+    assert ret[OURS] == [(0, 0.5), (1, 0.6)]                      # the raw-input runs alone
+    assert ret[normed] == [(0, 0.9), (1, 1.0), (2, 0.95), (3, 0.85)]
+    assert ret[IM] == [(0, 0.7), (1, 0.8), (2, 0.6), (3, 0.7)]
+    assert pooled["seeds"] == [0, 1, 2, 3]
+    text = bench_airl.report(pooled)
+    # each of ours against imitation: 2 vs 4 seeds, and 4 vs 4 (all of the norm runs above)
+    assert "PPO retrained on the learned reward: ours - imitation = -0.150 normalised (2 vs 4 seeds" in text, text
+    assert ("PPO retrained on the learned reward: ours (input norm) - imitation = +0.225 normalised "
+            f"(4 vs 4 seeds; one-sided permutation p = {1 / 70:.3f})") in text, text
+    assert bench_airl.label_variants(bench_airl.label_variants(norm))["variants"].keys() == {normed}
+    # the same seed of the same (labelled) variant in two files is still refused
+    with pytest.raises(ValueError, match=r"seed 0 of 'ours: AIRL, g\(s\), input norm' is in both norm and n"):
+        bench_airl.pool_results([norm, norm], ["norm", "n"])
