@@ -211,7 +211,8 @@ class MLPStateFn(_ScalarFn):
                   for m in self.net if isinstance(m, nn.Linear)]
         act = _NUMPY_ACTIVATIONS[self.activation]
         cols = None if self.obs_indices is None else list(self.obs_indices)
-        if self.norm is not None:
+        norm = self.norm is not None
+        if norm:
             mean = self.norm.mean.detach().cpu().numpy().astype(np.float64).copy()
             scale = np.sqrt(self.norm.var.detach().cpu().numpy().astype(np.float64) + self.norm.eps)
         obs_dim = self.obs_dim
@@ -223,7 +224,7 @@ class MLPStateFn(_ScalarFn):
                 raise ValueError(f"observations of {x.shape[1]} columns, the net takes {obs_dim}")
             if cols is not None:
                 x = x[:, cols]
-            if self.norm is not None:
+            if norm:
                 x = (x - mean) / scale
             for i, (w, b) in enumerate(layers):
                 x = x @ w + b
