@@ -4,6 +4,7 @@ learner node pays per live transition (docs/adversarial.md, "Inference").
 
     .venv/bin/python bench/bench_reward_inference.py            # ours; + imitation if its venv exists
     .venv/bin/python bench/bench_reward_inference.py --no-imitation
+    .venv/bin/python bench/bench_reward_inference.py --quick    # 5 x 500 calls (make bench's --quick)
 
 Ours: a Hopper-sized AIRL ``g`` (12 inputs, MLP (32, 32), float64), raw and with
 ``input_norm``, through the torch module (``net.reward_test`` under ``no_grad``) and through
@@ -31,7 +32,7 @@ OBS, HIDDEN, CALLS, REPEATS = 12, (32, 32), 2000, 7
 
 
 def median_us(fn, x) -> float:
-    for _ in range(200):
+    for _ in range(min(200, CALLS)):
         fn(x)
     ts = []
     for _ in range(REPEATS):
@@ -107,7 +108,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--no-imitation", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="5 repeats of 500 calls")
     args = ap.parse_args(argv)
+    global CALLS, REPEATS
+    if args.quick:
+        CALLS, REPEATS = 500, 5
     res = ours(args.batches)
     if not args.no_imitation:
         if IMITATION_PY.exists():
