@@ -11,6 +11,7 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
         --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # learner node == this bench
     .venv/bin/python bench/bench_airl.py rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
         --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
+    .venv/bin/python bench/bench_airl.py rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
     .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
@@ -780,13 +781,62 @@ def _retrain_unit(unit, args) -> dict:
 def _mean_retrain(rts: list) -> dict:
     """K retrainings of one reward (in retrain order j) as one score: the mean true return
     (``true_return``), the spread across the K PPO runs (``retrain_std``), each run's return
-    (``per_retrain``)."""
+    (``per_retrain``) and whole record (``retrains``, what ``rescore --reuse`` takes back).
+    Records reused from files that kept only the returns add no evaluation sd or wall time."""
     if len(rts) == 1:
         return rts[0]
     ret = np.asarray([r["true_return"] for r in rts])
+
+    def mean_of(key):
+        xs = [r[key] for r in rts if r.get(key) is not None]
+        return float(np.mean(xs)) if xs else None
+
     return {"true_return": float(ret.mean()), "retrain_std": float(ret.std()),
-            "per_retrain": [float(x) for x in ret], "true_return_std": float(np.mean([r["true_return_std"] for r in rts])),
-            "wall_s": float(np.mean([r["wall_s"] for r in rts])), "steps": rts[0]["steps"], "n_retrains": len(rts)}
+            "per_retrain": [float(x) for x in ret], "true_return_std": mean_of("true_return_std"),
+            "wall_s": mean_of("wall_s"), "steps": rts[0]["steps"], "n_retrains": len(rts), "retrains": list(rts)}
+
+
+#: What must match between a rescore and an earlier one whose retrains it reuses (besides the
+#: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config.
+REUSE_KEYS = ("retrain_steps",)
+REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval")
+
+
+def reusable_retrains(paths: Sequence, res: dict) -> dict:
+    """``rescore --reuse A.json ...``: ``(variant, seed) -> {j: retrain record}`` from earlier
+    rescores of the same saved rewards under the same protocol.  Retrain j of a reward is PPO
+    seed ``seed + 1000 j`` and reproduces exactly, so a K = 3 rescore after a K = 1 one needs
+    only j = 1, 2.  A K = 1 file gives its j = 0 record; a K > 1 file its ``retrains`` (older
+    files: only the returns, ``per_retrain``).  The first file that has a j keeps it.  A file
+    of other rewards or another protocol is refused, naming the file and the key."""
+    out: dict = {}
+    for p in paths:
+        old = json.loads(Path(p).read_text())
+        if old.get("rescored_from") != res["rescored_from"]:
+            raise SystemExit(f"rescore --reuse {p}: it rescored {old.get('rescored_from')!r}, "
+                             f"this rescore {res['rescored_from']!r} (not the same saved rewards)")
+        for key in REUSE_KEYS:
+            if old.get(key) != res[key]:
+                raise SystemExit(f"rescore --reuse {p}: {key} is {old.get(key)!r}, this rescore's {res[key]!r}")
+        for key in REUSE_CONFIG_KEYS:
+            a, b = old.get("config", {}).get(key), res["config"].get(key)
+            if a != b:
+                raise SystemExit(f"rescore --reuse {p}: config {key} is {a!r}, this rescore's {b!r}")
+        for vname, runs in old["variants"].items():
+            for run in ([] if isinstance(runs, str) else runs):
+                rt = run.get("retrain")
+                if not rt:
+                    continue
+                if "retrains" in rt:
+                    recs = rt["retrains"]
+                elif "per_retrain" in rt:
+                    recs = [{"true_return": x, "steps": rt["steps"]} for x in rt["per_retrain"]]
+                else:
+                    recs = [rt]
+                slot = out.setdefault((vname, run["seed"]), {})
+                for j, rec in enumerate(recs):
+                    slot.setdefault(j, dict({k: v for k, v in rec.items() if k != "reused_from"}, reused_from=str(p)))
+    return out
 
 
 def rescore(args, log=print) -> int:
@@ -825,7 +875,7 @@ def rescore(args, log=print) -> int:
     res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
                rescored_from=str(src_json.relative_to(REPO)),
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
-                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma))
+                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval))
     suffix = (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
               + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
@@ -836,22 +886,39 @@ def rescore(args, log=print) -> int:
     variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
                                                 for s in args.seeds]
     k = max(1, int(args.retrain_seeds))
-    units = [(vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None, j)
-             for vname, seed in variants for j in range(k)]
-    done = {}
-    for (vname, seed, path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
-        log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
-                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
-        done.setdefault((vname, seed), {})[j] = rt
-        if len(done[(vname, seed)]) < k:
-            continue
+    reuse = reusable_retrains(args.reuse, res) if args.reuse else {}
+    if args.reuse:
+        res["reused_from"] = [str(p) for p in args.reuse]
+    done, units = {}, []
+    for vname, seed in variants:
+        for j in range(k):
+            rec = reuse.get((vname, seed), {}).get(j)
+            if rec is not None:
+                done.setdefault((vname, seed), {})[j] = rec
+            else:
+                units.append((vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None, j))
+    if args.reuse:
+        log(f"reusing {sum(len(d) for d in done.values())} of {len(variants) * k} retrains "
+            f"({', '.join(map(str, args.reuse))}); {len(units)} to run")
+
+    def finish(vname, seed):
         rt = _mean_retrain([done[(vname, seed)][i] for i in range(k)])   # in retrain order
         run = {"seed": seed, "retrain": rt}
-        if path is not None and gen.get(vname, {}).get(seed) is not None:
+        if (vname, seed) in rewards and gen.get(vname, {}).get(seed) is not None:
             run["generator_true_return"] = gen[vname][seed]
         res["variants"].setdefault(vname, []).append(run)
         res["variants"][vname].sort(key=lambda r: r["seed"])
         out_path.write_text(json.dumps(res, indent=1))
+
+    for vname, seed in variants:
+        if len(done.get((vname, seed), {})) == k:
+            finish(vname, seed)
+    for (vname, seed, path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+        log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
+                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
+        done.setdefault((vname, seed), {})[j] = rt
+        if len(done[(vname, seed)]) == k:
+            finish(vname, seed)
     print("\n" + report(res))
     return 0
 
@@ -1009,6 +1076,9 @@ def main(argv=None) -> int:
     ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
                      help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
                           "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")
+    ap_.add_argument("--reuse", nargs="+", default=[], metavar="RESCORE.json",
+                     help="rescore: take the retrains these earlier rescores of the same saved rewards and "
+                          "protocol already ran (retrain j of a reward reproduces exactly) and run only the rest")
     ap_.add_argument("--imitation-retrain-venv", default="ours", choices=("ours", "imitation"),
                      help="where imitation's learned reward is retrained: by the same code as ours in "
                           "this venv (its side exports g(s); the default since 2026-12-17), or in "

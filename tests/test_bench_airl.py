@@ -8,6 +8,8 @@
 * `--report A.json B.json`: other seeds' runs pooled into one table (and refused when the env,
   budgets, normalisation or retrain protocol differ, or a seed is in both); the line of a
   reward's K retrains.
+* `rescore --reuse`: earlier retrains of the same rewards and protocol are taken, only the
+  missing ones run, and a file of another protocol or other rewards is refused.
 """
 from __future__ import annotations
 
@@ -168,3 +170,59 @@ def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
     # the same seed of the same (labelled) variant in two files is still refused
     with pytest.raises(ValueError, match=r"seed 0 of 'ours: AIRL, g\(s\), input norm' is in both norm and n"):
         bench_airl.pool_results([norm, norm], ["norm", "n"])
+
+
+def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp_path, monkeypatch):
+    import json
+
+    import bench_airl
+
+    results = tmp_path / "bench" / "results"
+    results.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    src = {"env": "seals/Hopper-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0, 1], "n_demos": 3,
+           "demo_source": "test", "expert_return": 100.0, "random_return": 0.0, "config": {"n_eval": 50}, "variants": {}}
+    (results / "airl_seals_Hopper-v1_t.json").write_text(json.dumps(src))
+    ref = "reference: PPO on the true reward (same retrain protocol)"
+    calls = []
+
+    def fake_unit(unit, args):
+        _, seed, _, j = unit
+        calls.append((seed, j))
+        return {"true_return": 10.0 * seed + j, "true_return_std": 1.0, "wall_s": 2.0, "steps": 1000}
+
+    monkeypatch.setattr(bench_airl, "_retrain_unit", fake_unit)
+    base = ["rescore", "--env", "seals/Hopper-v1", "--tag", "t", "--seeds", "0", "1", "--skip", "ours_state",
+            "imitation", "--retrain-recipe", "vecnorm", "--retrain-steps", "1000"]
+    k1 = tmp_path / "k1.json"
+    assert bench_airl.main(base + ["--out", str(k1)]) == 0                 # K = 1: j = 0 of both seeds
+    assert calls == [(0, 0), (1, 0)]
+    # an older K = 2 file that kept only the returns; its j = 0 of seed 1 loses to k1.json's (first file)
+    old = json.loads(k1.read_text())
+    old["variants"][ref] = [{"seed": 1, "retrain": {"true_return": 0.0, "per_retrain": [-5.0, 5.0], "steps": 1000,
+                                                    "n_retrains": 2}}]
+    k2 = tmp_path / "k2_old.json"
+    k2.write_text(json.dumps(old))
+    calls.clear()
+    k3 = tmp_path / "k3.json"
+    assert bench_airl.main(base + ["--retrain-seeds", "3", "--reuse", str(k1), str(k2), "--out", str(k3)]) == 0
+    assert sorted(calls) == [(0, 1), (0, 2), (1, 2)]                       # only what neither file had
+    res = json.loads(k3.read_text())
+    per = {r["seed"]: r["retrain"]["per_retrain"] for r in res["variants"][ref]}
+    assert per == {0: [0.0, 1.0, 2.0], 1: [10.0, 5.0, 12.0]}
+    seed1 = res["variants"][ref][1]["retrain"]
+    assert [r.get("reused_from") for r in seed1["retrains"]] == [str(k1), str(k2), None]
+    assert seed1["wall_s"] == 2.0 and res["reused_from"] == [str(k1), str(k2)]
+    # all three now in one file: a K = 3 rescore reusing it runs nothing
+    calls.clear()
+    assert bench_airl.main(base + ["--retrain-seeds", "3", "--reuse", str(k3), "--out", str(tmp_path / "again.json")]) == 0
+    assert calls == []
+    assert json.loads((tmp_path / "again.json").read_text())["variants"][ref][0]["retrain"]["per_retrain"] == [0.0, 1.0, 2.0]
+    # another protocol, or other saved rewards, is refused with the file and the key
+    with pytest.raises(SystemExit, match=r"k1.json: config retrain_recipe is 'vecnorm', this rescore's 'default'"):
+        bench_airl.main([a if a != "vecnorm" else "default" for a in base] + ["--reuse", str(k1)])
+    other = dict(old, rescored_from="bench/results/airl_seals_Hopper-v1_u.json")
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    with pytest.raises(SystemExit, match=r"other.json: it rescored 'bench/results/airl_seals_Hopper-v1_u.json'"):
+        bench_airl.main(base + ["--reuse", str(tmp_path / "other.json")])
