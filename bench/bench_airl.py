@@ -682,7 +682,7 @@ def report(res: dict) -> str:
         lines.append(f"| {name} | {_stats(nr, 2)}{_per_seed(nr)} | {_stats(raw_r, 1)} | "
                      f"{_stats(ng, 2)}{_per_seed(ng)} | {_stats(raw_g, 1)} | {_stats(corr, 2)} | "
                      f"{_stats([r.get('airl_wall_s') for r in runs], 0)} | "
-                     f"{_stats([r['retrain']['wall_s'] if r.get('retrain') else None for r in runs], 0)} |")
+                     f"{_stats([r['retrain'].get('wall_s') if r.get('retrain') else None for r in runs], 0)} |")
     lines += _comparison(res)
     lines += _retrain_spread(res)
     curves = {name: runs for name, runs in res["variants"].items()
@@ -830,7 +830,8 @@ def reusable_retrains(paths: Sequence, res: dict) -> dict:
                 if "retrains" in rt:
                     recs = rt["retrains"]
                 elif "per_retrain" in rt:
-                    recs = [{"true_return": x, "steps": rt["steps"]} for x in rt["per_retrain"]]
+                    recs = [{"true_return": x, "true_return_std": None, "wall_s": None, "steps": rt["steps"]}
+                            for x in rt["per_retrain"]]
                 else:
                     recs = [rt]
                 slot = out.setdefault((vname, run["seed"]), {})

@@ -219,6 +219,12 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
     assert bench_airl.main(base + ["--retrain-seeds", "3", "--reuse", str(k3), "--out", str(tmp_path / "again.json")]) == 0
     assert calls == []
     assert json.loads((tmp_path / "again.json").read_text())["variants"][ref][0]["retrain"]["per_retrain"] == [0.0, 1.0, 2.0]
+    # K = 1 from the old-format file alone: its j = 0 record has the return only, and the table still prints
+    calls.clear()
+    assert bench_airl.main(base + ["--seeds", "1", "--reuse", str(k2), "--out", str(tmp_path / "k1_of_old.json")]) == 0
+    assert calls == []
+    one = json.loads((tmp_path / "k1_of_old.json").read_text())["variants"][ref][0]["retrain"]
+    assert one["true_return"] == -5.0 and one["wall_s"] is None
     # another protocol, or other saved rewards, is refused with the file and the key
     with pytest.raises(SystemExit, match=r"k1.json: config retrain_recipe is 'vecnorm', this rescore's 'default'"):
         bench_airl.main([a if a != "vecnorm" else "default" for a in base] + ["--reuse", str(k1)])
