@@ -926,7 +926,8 @@ def rescore(args, log=print) -> int:
 
 def plot(args, log=print) -> int:
     """``plot --report A.json B.json ... --out F.png``: each results JSON (a bench run or its
-    rescores) as one panel column, the per-seed normalised scores of every variant as dots
+    rescores) as one panel column (``--pool``: one panel of the files pooled as ``--report``
+    pools them), the per-seed normalised scores of every variant as dots
     (retrained PPO filled, the AIRL generator hollow) with their mean as a bar."""
     import matplotlib
     matplotlib.use("Agg")
@@ -935,7 +936,13 @@ def plot(args, log=print) -> int:
     if not args.report or not args.out:
         raise SystemExit("plot: --report RESULTS.json [...] and --out FILE.png are required")
     results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
-    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 4.2), sharey=True, squeeze=False)
+    if args.pool:   # one panel: the files' seeds pooled (what --report prints for them)
+        try:
+            results = [pool_results(results, args.report)]
+        except ValueError as exc:
+            raise SystemExit(f"plot --pool: {exc}")
+    width = max(4.2, 1.8 * max(len(r["variants"]) for r in results))   # room for the title and labels
+    fig, axes = plt.subplots(1, len(results), figsize=(width * len(results), 4.2), sharey=True, squeeze=False)
     colours = {"ours": "tab:blue", "imitation": "tab:orange", "reference": "tab:gray"}
     for ax, res in zip(axes[0], results):
         rnd, exp = res["random_return"], res["expert_return"]
@@ -1094,6 +1101,8 @@ def main(argv=None) -> int:
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
     ap_.add_argument("--out", default=None)
+    ap_.add_argument("--pool", action="store_true",
+                     help="plot: draw the --report files pooled into one panel (same env, budgets, protocol)")
     ap_.add_argument("--report", default=None, nargs="+",
                      help="print the table of a results JSON and exit; several JSONs of the same env, budgets "
                           "and retrain protocol (other seeds) are pooled into one table (plot: the JSONs to draw)")

@@ -232,3 +232,26 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
     (tmp_path / "other.json").write_text(json.dumps(other))
     with pytest.raises(SystemExit, match=r"other.json: it rescored 'bench/results/airl_seals_Hopper-v1_u.json'"):
         bench_airl.main(base + ["--reuse", str(tmp_path / "other.json")])
+
+
+def test_plot_pool_draws_the_pooled_files_in_one_panel_and_refuses_what_does_not_pool(tmp_path):
+    import json
+
+    import bench_airl
+
+    pytest.importorskip("matplotlib")
+    raw = _results([0, 1], {OURS: [0.5, 0.6], IM: [0.7, 0.8]})
+    norm = _results([0, 1], {OURS: [0.9, 1.0]})
+    norm["config"]["reward_input_norm"] = True
+    files = []
+    for name, res in (("raw", raw), ("norm", norm), ("other", dict(raw, retrain_steps=1))):
+        files.append(tmp_path / f"{name}.json")
+        files[-1].write_text(json.dumps(res))
+    out = tmp_path / "f.png"
+    assert bench_airl.main(["plot", "--pool", "--report", str(files[0]), str(files[1]), "--out", str(out)]) == 0
+    from PIL import Image
+    w_pooled = Image.open(out).size[0]
+    assert bench_airl.main(["plot", "--report", str(files[0]), str(files[1]), "--out", str(out)]) == 0
+    assert Image.open(out).size[0] > w_pooled     # two panels (one per file) are wider than the one pooled
+    with pytest.raises(SystemExit, match=r"plot --pool: .*other.json: retrain_steps is 1"):
+        bench_airl.main(["plot", "--pool", "--report", str(files[0]), str(files[2]), "--out", str(out)])
