@@ -549,12 +549,15 @@ def _comparison(res: dict) -> list:
         return []
     ours_names = [n for n, runs in res["variants"].items()
                   if n.startswith("ours: AIRL, g(s)") and not isinstance(runs, str)]
+    keys = (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator"))
+    theirs = {key: [v for v in normalised_scores(res["variants"][im], key, rnd, exp) if v is not None]
+              for _, key in keys}
     out = []
     for name in ours_names:
         who = "ours" if name == "ours: AIRL, g(s)" else f"ours ({name.split('g(s), ', 1)[-1]})"
-        for what, key in (("PPO retrained on the learned reward", "retrain"), ("AIRL generator", "generator")):
+        for what, key in keys:
             xs = [v for v in normalised_scores(res["variants"][name], key, rnd, exp) if v is not None]
-            ys = [v for v in normalised_scores(res["variants"][im], key, rnd, exp) if v is not None]
+            ys = theirs[key]
             if len(xs) >= 2 and len(ys) >= 2:
                 out.append(f"{what}: {who} - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
                            f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
@@ -585,6 +588,21 @@ POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_retu
 POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
 
 
+def _first_difference(ref: dict, other: dict, keys: Sequence[str], config_keys: Sequence[str]):
+    """The first of ``keys`` (of the results JSONs) or ``config_keys`` (of their ``config``) in
+    which ``other`` differs from ``ref`` (floats to 1e-9): ``(label, ref's value, other's)``,
+    or None.  What pooling (:func:`pool_results`) and ``rescore --reuse`` check."""
+    for k in keys:
+        a, b = ref.get(k), other.get(k)
+        if not (math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) and isinstance(b, float) else a == b):
+            return k, a, b
+    for k in config_keys:
+        a, b = ref.get("config", {}).get(k), other.get("config", {}).get(k)
+        if a != b:
+            return f"config {k}", a, b
+    return None
+
+
 def pool_results(results: list, names: Sequence[str] = ()) -> dict:
     """One results JSON from several runs of the same bench: the runs of each variant
     concatenated over the files that have it (sorted by seed), variants named by
@@ -596,15 +614,9 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
     results = [label_variants(r) for r in results]
     first = results[0]
     for name, res in zip(names[1:], results[1:]):
-        for k in POOL_KEYS:
-            a, b = first.get(k), res.get(k)
-            same = (math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) and isinstance(b, float) else a == b)
-            if not same:
-                raise ValueError(f"{name}: {k} is {b!r}, {names[0]} has {a!r}")
-        for k in POOL_CONFIG_KEYS:
-            a, b = first.get("config", {}).get(k), res.get("config", {}).get(k)
-            if a != b:
-                raise ValueError(f"{name}: config {k} is {b!r}, {names[0]} has {a!r}")
+        diff = _first_difference(first, res, POOL_KEYS, POOL_CONFIG_KEYS)
+        if diff:
+            raise ValueError(f"{name}: {diff[0]} is {diff[2]!r}, {names[0]} has {diff[1]!r}")
         if _retrains_per_reward(res) != _retrains_per_reward(first):
             raise ValueError(f"{name}: each reward retrained {_retrains_per_reward(res)} times, "
                              f"{names[0]}: {_retrains_per_reward(first)} (rescore --retrain-seeds)")
@@ -815,13 +827,9 @@ def reusable_retrains(paths: Sequence, res: dict) -> dict:
         if old.get("rescored_from") != res["rescored_from"]:
             raise SystemExit(f"rescore --reuse {p}: it rescored {old.get('rescored_from')!r}, "
                              f"this rescore {res['rescored_from']!r} (not the same saved rewards)")
-        for key in REUSE_KEYS:
-            if old.get(key) != res[key]:
-                raise SystemExit(f"rescore --reuse {p}: {key} is {old.get(key)!r}, this rescore's {res[key]!r}")
-        for key in REUSE_CONFIG_KEYS:
-            a, b = old.get("config", {}).get(key), res["config"].get(key)
-            if a != b:
-                raise SystemExit(f"rescore --reuse {p}: config {key} is {a!r}, this rescore's {b!r}")
+        diff = _first_difference(res, old, REUSE_KEYS, REUSE_CONFIG_KEYS)
+        if diff:
+            raise SystemExit(f"rescore --reuse {p}: {diff[0]} is {diff[2]!r}, this rescore's {diff[1]!r}")
         for vname, runs in old["variants"].items():
             for run in ([] if isinstance(runs, str) else runs):
                 rt = run.get("retrain")
