@@ -16,9 +16,10 @@ the environment's true return over ``n_eval`` episodes with the stochastic polic
 from __future__ import annotations
 
 import os
+import random
 import sys
 import time
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
@@ -54,12 +55,16 @@ def make_env_fn(name: str) -> Callable[[], object]:
 
 
 def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes: int, seed: int,
-                    length: int) -> np.ndarray:
-    """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``)."""
+                    length: int, state_reward: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+    """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``).
+    With ``state_reward``: ``(true returns, learned returns)``, the learned return being
+    ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets)."""
     envs = [env_fn() for _ in range(n_episodes)]
     obs = np.stack([np.asarray(e.reset(seed=seed + i)[0], dtype=np.float64) for i, e in enumerate(envs)])
-    ret = np.zeros(n_episodes)
+    ret, learned = np.zeros(n_episodes), np.zeros(n_episodes)
     for _ in range(length):
+        if state_reward is not None:
+            learned += np.asarray(state_reward(obs), dtype=np.float64).reshape(n_episodes)
         a = np.asarray(act(obs), dtype=np.float64).reshape(n_episodes, -1)
         nxt = []
         for i, e in enumerate(envs):
@@ -68,7 +73,7 @@ def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes:
             ret[i] += float(r)
             nxt.append(np.asarray(o, dtype=np.float64))
         obs = np.stack(nxt)
-    return ret
+    return ret if state_reward is None else (ret, learned)
 
 
 def random_returns(env_fn, n_episodes: int, seed: int, length: int) -> np.ndarray:
@@ -85,9 +90,16 @@ def sb3_act(model, deterministic: bool = False):
 
 def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
             *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None,
-            recipe: Optional[dict] = None) -> Dict[str, float]:
+            recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10) -> Dict[str, float]:
     """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
     environment steps; returns the true return of its stochastic policy and the wall time.
+
+    ``curve_at``: environment-step counts at which the policy so far is also evaluated, on
+    ``n_curve`` episodes (seeds 60_000 + seed + i), by its true return and (learned reward) its
+    learned return: ``curve`` in the result, one ``{steps, true_return, learned_return}`` per
+    count, taken at the first update boundary at or past it.  The evaluation saves and restores
+    torch's, numpy's and Python's global random states, so the training run, and the final
+    score, are the same as without it.
 
     ``recipe`` (optional) replaces the default hyper-parameters with an expert's PPO recipe
     (bench_airl._recipe: PPO keyword arguments plus ``gamma``, ``n_envs``, ``episodes`` per
@@ -144,15 +156,49 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
         model = PPO("MlpPolicy", venv, **kw)
-    model.learn(total_timesteps=int(steps))
-    wall = time.perf_counter() - t0
-    act = sb3_act(model)
+
+    def policy_act():   # the stochastic policy on raw observations (VecNormalize's statistics as they are)
+        act = sb3_act(model)
+        return (lambda obs, _act=act: _act(venv.normalize_obs(obs))) if norm_obs else act  # noqa: E731
+
+    curve, eval_wall = [], 0.0
+    milestones = sorted(int(m) for m in curve_at if 0 < int(m) < int(steps))
+    callback = None
+    if milestones:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Curve(BaseCallback):
+            def _on_rollout_start(self) -> None:   # the policy after the last update, before the next rollout
+                nonlocal eval_wall
+                if not milestones or self.num_timesteps < milestones[0]:
+                    return
+                while milestones and self.num_timesteps >= milestones[0]:
+                    milestones.pop(0)
+                t = time.perf_counter()
+                states = (torch.get_rng_state(), np.random.get_state(), random.getstate())
+                try:
+                    true, learned = rollout_returns(policy_act(), env_fn, n_curve, 60_000 + seed, spec["length"],
+                                                    state_reward=reward_fn or (lambda o: np.zeros(len(o))))
+                finally:
+                    torch.set_rng_state(states[0]), np.random.set_state(states[1]), random.setstate(states[2])
+                curve.append({"steps": int(self.num_timesteps), "true_return": float(true.mean()),
+                              "learned_return": float(learned.mean()) if reward_fn is not None else None})
+                eval_wall += time.perf_counter() - t
+
+            def _on_step(self) -> bool:
+                return True
+
+        callback = Curve()
+    model.learn(total_timesteps=int(steps), callback=callback)
+    wall = time.perf_counter() - t0 - eval_wall
     if norm_obs:   # the policy acts on normalised observations (frozen statistics)
         venv.training = False
-        act = lambda obs, _act=act: _act(venv.normalize_obs(obs))  # noqa: E731
-    ret = rollout_returns(act, env_fn, n_eval, 50_000 + seed, spec["length"])
-    return {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
-            "steps": int(model.num_timesteps)}
+    ret = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"])
+    out = {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
+           "steps": int(model.num_timesteps)}
+    if curve_at:
+        out["curve"] = curve
+    return out
 
 
 def normalised(score: float, random: float, expert: float) -> float:

@@ -12,6 +12,8 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
         --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
     .venv/bin/python bench/bench_airl.py rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
+    .venv/bin/python bench/bench_airl.py rescore ... --retrain-eval-at 250000 500000 750000   # + curves
+    .venv/bin/python bench/bench_airl.py curves --report R.json --out F.png   # the retrain curves drawn
     .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
@@ -786,8 +788,28 @@ def _retrain_unit(unit, args) -> dict:
     fn = None
     if path is not None:
         fn = common.load_mlp_reward(path)[0] if path.endswith(".npz") else _reward_from_checkpoint(Path(path))[0]
-    return common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
-                          ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args))
+    eval_at = list(getattr(args, "retrain_eval_at", None) or [])
+    rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
+                        ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
+                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20))
+    if eval_at and fn is not None and (Path(path).parent / "demos.npz").exists():   # the curve's scale
+        rt["demo_learned_return"] = demo_learned_return(fn, Path(path).parent / "demos.npz")
+        rng = np.random.default_rng(seed)
+        env = common.make_env_fn(args.env)()
+        lo, hi = env.action_space.low, env.action_space.high
+        rt["random_learned_return"] = float(common.rollout_returns(
+            lambda o: rng.uniform(lo, hi, size=(o.shape[0],) + lo.shape), common.make_env_fn(args.env),
+            getattr(args, "n_eval_curve", 20), 70_000 + seed, common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
+    return rt
+
+
+def demo_learned_return(fn, demos_path) -> float:
+    """The demonstrations' mean learned return ``sum_t g(s_t)`` (t < L, the states actions
+    were taken in; what a retrain curve's ``learned_return`` is compared with)."""
+    obs = common.load_demos(demos_path)["obs"]
+    n, length = obs.shape[0], obs.shape[1] - 1
+    g = np.asarray(fn(obs[:, :length].reshape(n * length, -1)), dtype=np.float64).reshape(n, length)
+    return float(g.sum(axis=1).mean())
 
 
 def _mean_retrain(rts: list) -> dict:
@@ -884,7 +906,8 @@ def rescore(args, log=print) -> int:
     res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
                rescored_from=str(src_json.relative_to(REPO)),
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
-                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval))
+                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval,
+                           retrain_eval_at=args.retrain_eval_at or []))
     suffix = (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
               + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
@@ -924,7 +947,9 @@ def rescore(args, log=print) -> int:
             finish(vname, seed)
     for (vname, seed, path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
         log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
-                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}))
+                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}
+                       | ({"curve_norm": {c["steps"]: round(common.normalised(c["true_return"], rnd, exp), 3)
+                                          for c in rt["curve"]}} if rt.get("curve") else {})))
         done.setdefault((vname, seed), {})[j] = rt
         if len(done[(vname, seed)]) == k:
             finish(vname, seed)
@@ -983,6 +1008,78 @@ def plot(args, log=print) -> int:
     return 0
 
 
+def retrain_curves(res: dict) -> list:
+    """Every retrain of a results JSON that has a curve (``rescore --retrain-eval-at``):
+    ``(variant, seed, j, steps, normalised true returns, normalised learned returns or None)``,
+    the run's final score appended at its last step.  The learned return is normalised like
+    the true one, by the same reward: ``(G - G_random) / (G_demos - G_random)``, so 1 is the
+    demonstrations' learned return and a retrain above 1 there "beats the expert" by g."""
+    rnd, exp = res["random_return"], res["expert_return"]
+    out = []
+    for vname, runs in res["variants"].items():
+        for run in ([] if isinstance(runs, str) else runs):
+            rt = run.get("retrain") or {}
+            for j, rec in enumerate(rt.get("retrains", [rt])):
+                if not rec.get("curve"):
+                    continue
+                steps = [c["steps"] for c in rec["curve"]] + [rec["steps"]]
+                true = [common.normalised(c["true_return"], rnd, exp) for c in rec["curve"]]
+                true.append(common.normalised(rec["true_return"], rnd, exp))
+                learned = None
+                if rec.get("demo_learned_return") is not None and rec["curve"][0]["learned_return"] is not None:
+                    g_rnd, g_exp = rec["random_learned_return"], rec["demo_learned_return"]
+                    learned = [(c["learned_return"] - g_rnd) / (g_exp - g_rnd) for c in rec["curve"]]
+                    steps_l = steps[:-1]
+                    learned = (steps_l, learned)
+                out.append((vname, run["seed"], j, steps, true, learned))
+    return out
+
+
+def curves(args, log=print) -> int:
+    """``curves --report A.json ... --out F.png``: the retrain curves of rescores run with
+    ``--retrain-eval-at``, one column per variant: the normalised true return of each PPO run
+    along its training (top) and its normalised learned return (bottom; 1 = the
+    demonstrations under the same g).  A run whose learned return keeps rising while its true
+    return falls is optimising the learned reward past what it shares with the true one."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not args.report or not args.out:
+        raise SystemExit("curves: --report RESCORE.json [...] and --out FILE.png are required")
+    rows = []
+    for p in args.report:
+        res = label_variants(json.loads(Path(p).read_text()))
+        rows += [(res["env"],) + r for r in retrain_curves(res)]
+    if not rows:
+        raise SystemExit(f"curves: no retrain curves in {', '.join(args.report)} "
+                         "(rescore with --retrain-eval-at STEPS ... records them)")
+    names = list(dict.fromkeys(r[1] for r in rows))
+    fig, axes = plt.subplots(2, len(names), figsize=(4.6 * len(names), 6.4), sharex=True, squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for col, name in enumerate(names):
+        top, bottom = axes[0][col], axes[1][col]
+        for env, _, seed, j, steps, true, learned in (r for r in rows if r[1] == name):
+            c, lbl = cmap(seed % 10), f"seed {seed}" + (f", retrain {j}" if j else "")
+            top.plot(steps, true, marker="o", ms=3, color=c, label=lbl)
+            if learned is not None:
+                bottom.plot(*learned, marker="o", ms=3, color=c)
+        top.set_title(f"{env}: {name}", fontsize=9)
+        for ax in (top, bottom):
+            ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
+            ax.grid(alpha=0.3)
+        bottom.set_xlabel("retrain env steps")
+        top.legend(fontsize=7)
+        if name.startswith("reference"):
+            bottom.text(0.5, 0.5, "true reward: the top row", ha="center", va="center", transform=bottom.transAxes)
+    axes[0][0].set_ylabel("normalised true return")
+    axes[1][0].set_ylabel("normalised learned return\n(1 = demonstrations under g)")
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    log(f"wrote {args.out}")
+    return 0
+
+
 #: The fixed default retrain protocol (_airl_common.retrain: 8 envs x 250 steps per update,
 #: batch 256, 10 epochs, lr 1e-3, GAE 0.95) plus VecNormalize of observations and rewards:
 #: the one change that makes a reward's scale irrelevant to the retrained PPO.
@@ -1028,7 +1125,7 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -1084,7 +1181,11 @@ def main(argv=None) -> int:
     ap_.add_argument("--eval-at", type=int, nargs="*", default=None, metavar="STEPS",
                      help="ours: also evaluate the AIRL generator at these generator env steps of the same run "
                           "(default: every 500k below --airl-steps)")
-    ap_.add_argument("--n-eval-curve", type=int, default=20, help="episodes per --eval-at evaluation")
+    ap_.add_argument("--n-eval-curve", type=int, default=20,
+                     help="episodes per --eval-at / --retrain-eval-at evaluation")
+    ap_.add_argument("--retrain-eval-at", type=int, nargs="*", default=None, metavar="STEPS",
+                     help="rescore: also evaluate each retrained PPO at these env steps of its run (true and "
+                          "learned return; the run and its score stay the same; `curves` draws them)")
     ap_.add_argument("--imitation-config", default="bench", choices=("bench", "published"),
                      help="imitation's side: bench = the settings matched to ours (the flags above); published = "
                           "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
@@ -1117,6 +1218,8 @@ def main(argv=None) -> int:
     args = ap_.parse_args(argv)
     if args.command == "plot":
         return plot(args)
+    if args.command == "curves":
+        return curves(args)
     if args.report:
         results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
         try:   # several: their seeds pooled into one table (same env, budgets, protocol)

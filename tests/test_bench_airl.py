@@ -255,3 +255,59 @@ def test_plot_pool_draws_the_pooled_files_in_one_panel_and_refuses_what_does_not
     assert Image.open(out).size[0] > w_pooled     # two panels (one per file) are wider than the one pooled
     with pytest.raises(SystemExit, match=r"plot --pool: .*other.json: retrain_steps is 1"):
         bench_airl.main(["plot", "--pool", "--report", str(files[0]), str(files[2]), "--out", str(out)])
+
+
+def test_retrain_curve_evaluates_along_the_way_without_changing_the_run():
+    """`rescore --retrain-eval-at`: the policy is evaluated at the asked step counts (true and
+    learned return), and the run itself is the one without the curve (same final score), so a
+    curve can be added to a retrain whose score is already in a table.  Point mass: 800 steps
+    per PPO update, so 1500 and 3000 are taken at 1600 and 3200."""
+    pytest.importorskip("stable_baselines3")
+    reward = lambda obs: -np.linalg.norm(obs[:, :2] - 0.5, axis=1)  # noqa: E731
+    kw = dict(n_eval=4, recipe=None)
+    plain = common.retrain("point_mass", reward, 4000, 3, **kw)
+    curved = common.retrain("point_mass", reward, 4000, 3, curve_at=[1500, 3000, 9000], n_curve=3, **kw)
+    assert "curve" not in plain
+    assert curved["true_return"] == plain["true_return"] and curved["steps"] == plain["steps"] == 4000
+    assert [c["steps"] for c in curved["curve"]] == [1600, 3200]   # 9000 is past the run's end
+    for c in curved["curve"]:
+        assert np.isfinite(c["true_return"]) and c["learned_return"] < 0   # the reward is negative everywhere
+    true_curve = common.retrain("point_mass", None, 1600, 3, curve_at=[800], n_curve=2, **kw)["curve"]
+    assert [c["steps"] for c in true_curve] == [800] and true_curve[0]["learned_return"] is None
+
+
+def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curves(tmp_path):
+    """`curves`: each retrain's true return normalised by random / expert, its learned return by
+    the same g's random-policy and demonstration returns (1 = the demonstrations), the final
+    score appended; K > 1 retrains each give a line; a file without curves is refused."""
+    import json
+
+    import bench_airl
+
+    pytest.importorskip("matplotlib")
+    rec = {"true_return": 80.0, "true_return_std": 1.0, "wall_s": 1.0, "steps": 300,
+           "curve": [{"steps": 100, "true_return": 20.0, "learned_return": 5.0},
+                     {"steps": 200, "true_return": 60.0, "learned_return": 25.0}],
+           "demo_learned_return": 15.0, "random_learned_return": -5.0}
+    res = _results([0], {OURS: [0.8]})
+    res["random_return"], res["expert_return"] = 0.0, 100.0
+    res["variants"][OURS][0]["retrain"] = dict(rec)
+    ref = "reference: PPO on the true reward (same retrain protocol)"
+    true_rec = dict(rec, curve=[dict(c, learned_return=None) for c in rec["curve"]])
+    for key in ("demo_learned_return", "random_learned_return"):
+        true_rec.pop(key)
+    res["variants"][ref] = [{"seed": 2, "retrain": {"true_return": 80.0, "steps": 300, "n_retrains": 2,
+                                                    "retrains": [true_rec, dict(true_rec, curve=[])]}}]
+    rows = bench_airl.retrain_curves(res)
+    assert rows[0][:4] == (OURS, 0, 0, [100, 200, 300])
+    assert rows[0][4] == pytest.approx([0.2, 0.6, 0.8])
+    assert rows[0][5] == ([100, 200], pytest.approx([0.5, 1.5]))   # (5 + 5) / 20, (25 + 5) / 20
+    assert len(rows) == 2 and rows[1][:3] == (ref, 2, 0) and rows[1][5] is None   # the curve-less retrain is left out
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps(res))
+    out = tmp_path / "c.png"
+    assert bench_airl.main(["curves", "--report", str(f), "--out", str(out)]) == 0 and out.stat().st_size > 0
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(_results([0], {OURS: [0.8]})))
+    with pytest.raises(SystemExit, match=r"no retrain curves in .*bare.json"):
+        bench_airl.main(["curves", "--report", str(bare), "--out", str(out)])
