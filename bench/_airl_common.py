@@ -97,7 +97,8 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     ``curve_at``: environment-step counts at which the policy so far is also evaluated, on
     ``n_curve`` episodes (seeds 60_000 + seed + i), by its true return and (learned reward) its
     learned return: ``curve`` in the result, one ``{steps, true_return, learned_return}`` per
-    count, taken at the first update boundary at or past it.  The evaluation saves and restores
+    count, taken at the first update boundary at or past it, and the final policy's
+    ``learned_return`` on the scoring episodes.  The evaluation saves and restores
     torch's, numpy's and Python's global random states, so the training run, and the final
     score, are the same as without it.
 
@@ -193,11 +194,16 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     wall = time.perf_counter() - t0 - eval_wall
     if norm_obs:   # the policy acts on normalised observations (frozen statistics)
         venv.training = False
-    ret = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"])
+    if curve_at and reward_fn is not None:   # the final policy's learned return too (same episodes, same score)
+        ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"],
+                                       state_reward=reward_fn)
+    else:
+        ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"]), None
     out = {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
            "steps": int(model.num_timesteps)}
     if curve_at:
         out["curve"] = curve
+        out["learned_return"] = None if learned is None else float(learned.mean())
     return out
 
 

@@ -1028,9 +1028,10 @@ def retrain_curves(res: dict) -> list:
                 learned = None
                 if rec.get("demo_learned_return") is not None and rec["curve"][0]["learned_return"] is not None:
                     g_rnd, g_exp = rec["random_learned_return"], rec["demo_learned_return"]
-                    learned = [(c["learned_return"] - g_rnd) / (g_exp - g_rnd) for c in rec["curve"]]
-                    steps_l = steps[:-1]
-                    learned = (steps_l, learned)
+                    pts = [(c["steps"], c["learned_return"]) for c in rec["curve"]]
+                    if rec.get("learned_return") is not None:   # the final policy's (runs since it is recorded)
+                        pts.append((rec["steps"], rec["learned_return"]))
+                    learned = ([s for s, _ in pts], [(g - g_rnd) / (g_exp - g_rnd) for _, g in pts])
                 out.append((vname, run["seed"], j, steps, true, learned))
     return out
 

@@ -267,8 +267,9 @@ def test_retrain_curve_evaluates_along_the_way_without_changing_the_run():
     kw = dict(n_eval=4, recipe=None)
     plain = common.retrain("point_mass", reward, 4000, 3, **kw)
     curved = common.retrain("point_mass", reward, 4000, 3, curve_at=[1500, 3000, 9000], n_curve=3, **kw)
-    assert "curve" not in plain
+    assert "curve" not in plain and "learned_return" not in plain
     assert curved["true_return"] == plain["true_return"] and curved["steps"] == plain["steps"] == 4000
+    assert curved["learned_return"] < 0
     assert [c["steps"] for c in curved["curve"]] == [1600, 3200]   # 9000 is past the run's end
     for c in curved["curve"]:
         assert np.isfinite(c["true_return"]) and c["learned_return"] < 0   # the reward is negative everywhere
@@ -302,6 +303,8 @@ def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curv
     assert rows[0][:4] == (OURS, 0, 0, [100, 200, 300])
     assert rows[0][4] == pytest.approx([0.2, 0.6, 0.8])
     assert rows[0][5] == ([100, 200], pytest.approx([0.5, 1.5]))   # (5 + 5) / 20, (25 + 5) / 20
+    res["variants"][OURS][0]["retrain"]["learned_return"] = 0.0     # the final policy's, where recorded
+    assert bench_airl.retrain_curves(res)[0][5] == ([100, 200, 300], pytest.approx([0.5, 1.5, 0.25]))
     assert len(rows) == 2 and rows[1][:3] == (ref, 2, 0) and rows[1][5] is None   # the curve-less retrain is left out
     f = tmp_path / "r.json"
     f.write_text(json.dumps(res))
