@@ -1060,12 +1060,14 @@ def curves(args, log=print) -> int:
     cmap = plt.get_cmap("tab10")
     for col, name in enumerate(names):
         top, bottom = axes[0][col], axes[1][col]
+        labelled = set()
         for env, _, seed, j, steps, true, learned in (r for r in rows if r[1] == name):
             c, lbl = cmap(seed % 10), f"seed {seed}" + (f", retrain {j}" if j else "")
-            top.plot(steps, true, marker="o", ms=3, color=c, label=lbl)
+            top.plot(steps, true, marker="o", ms=3, color=c, label=None if lbl in labelled else lbl)
+            labelled.add(lbl)   # a run drawn from two files (two spans of its steps) is named once
             if learned is not None:
                 bottom.plot(*learned, marker="o", ms=3, color=c)
-        top.set_title(f"{env}: {name}", fontsize=9)
+        top.set_title(f"{env}\n{name.replace(' (same retrain protocol)', '')}", fontsize=9)
         for ax in (top, bottom):
             ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
             ax.grid(alpha=0.3)
