@@ -76,12 +76,33 @@ def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes:
     return ret if state_reward is None else (ret, learned)
 
 
-def random_returns(env_fn, n_episodes: int, seed: int, length: int) -> np.ndarray:
+def random_returns(env_fn, n_episodes: int, seed: int, length: int, state_reward=None):
+    """The true returns of a uniform-random policy on ``n_episodes`` episodes (reset seeds
+    ``seed + i``, actions drawn from ``default_rng(seed)``); with ``state_reward``, the pair
+    (true returns, learned returns) as rollout_returns gives it."""
     rng = np.random.default_rng(seed)
     env = env_fn()
     lo, hi = env.action_space.low, env.action_space.high
     return rollout_returns(lambda o: rng.uniform(lo, hi, size=(o.shape[0],) + lo.shape), env_fn,
-                           n_episodes, seed, length)
+                           n_episodes, seed, length, state_reward=state_reward)
+
+
+def schedule(value, name: str = "learning_rate"):
+    """A PPO hyper-parameter as SB3 takes it: a number as it is, ``"lin_X"`` as the linear
+    schedule from X at the start to 0 at the end of the run (rl-baselines3-zoo's spelling).
+    SB3 calls it with the fraction of the run still to go, counted after each rollout, so the
+    last update of a run has 0, and a run that overshoots its budget a negative fraction,
+    clamped to 0 here (a negative learning rate would climb the loss).  Anything else: ValueError."""
+    if not isinstance(value, str):
+        return value
+    head, _, x = value.partition("_")
+    try:
+        start = float(x)
+    except ValueError:
+        start = None
+    if head != "lin" or start is None or not start > 0:
+        raise ValueError(f"{name} {value!r}: expected a number or 'lin_X' with X > 0 (e.g. lin_1e-3)")
+    return lambda progress_remaining: max(float(progress_remaining), 0.0) * start
 
 
 def sb3_act(model, deterministic: bool = False):
@@ -148,6 +169,9 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
                                        net_arch=dict(pi=[64, 64], vf=[64, 64]))
         kw.update(rc)
     kw.update(ppo_kwargs or {})
+    for key in ("learning_rate", "clip_range"):   # "lin_X": decayed linearly to 0 over the run
+        if key in kw:
+            kw[key] = schedule(kw[key], key)
     venv = DummyVecEnv([make(i) for i in range(n_envs)])
     venv.seed(seed)
     if norm_obs or norm_reward:
@@ -200,7 +224,8 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     else:
         ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"]), None
     out = {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
-           "steps": int(model.num_timesteps)}
+           "steps": int(model.num_timesteps),
+           "last_learning_rate": float(model.policy.optimizer.param_groups[0]["lr"])}   # of the last update
     if curve_at:
         out["curve"] = curve
         out["learned_return"] = None if learned is None else float(learned.mean())

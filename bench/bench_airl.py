@@ -794,12 +794,9 @@ def _retrain_unit(unit, args) -> dict:
                         curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20))
     if eval_at and fn is not None and (Path(path).parent / "demos.npz").exists():   # the curve's scale
         rt["demo_learned_return"] = demo_learned_return(fn, Path(path).parent / "demos.npz")
-        rng = np.random.default_rng(seed)
-        env = common.make_env_fn(args.env)()
-        lo, hi = env.action_space.low, env.action_space.high
-        rt["random_learned_return"] = float(common.rollout_returns(
-            lambda o: rng.uniform(lo, hi, size=(o.shape[0],) + lo.shape), common.make_env_fn(args.env),
-            getattr(args, "n_eval_curve", 20), 70_000 + seed, common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
+        rt["random_learned_return"] = float(common.random_returns(
+            common.make_env_fn(args.env), getattr(args, "n_eval_curve", 20), 70_000 + seed,
+            common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
     return rt
 
 
@@ -1088,13 +1085,20 @@ def curves(args, log=print) -> int:
 #: the one change that makes a reward's scale irrelevant to the retrained PPO.
 RETRAIN_VECNORM = dict(n_envs=8, episodes=2, normalize_obs=True, normalize_reward=True, batch_size=256,
                        n_epochs=10, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95, ent_coef=0.0)
+#: RETRAIN_VECNORM with the learning rate decayed linearly from 1e-3 to 0 over the run
+#: (rl-baselines3-zoo's ``lin_`` schedules): at a constant 1e-3 a policy can collapse in the
+#: last updates of a run on the very reward it is trained on (docs/benchmarks.md, "Hopper: a
+#: twice longer retrain"), so the score would measure PPO's luck, not the reward.
+RETRAIN_VECNORM_LIN = dict(RETRAIN_VECNORM, learning_rate="lin_1e-3")
+RETRAIN_RECIPES = {"vecnorm": RETRAIN_VECNORM, "vecnorm-lin": RETRAIN_VECNORM_LIN}
 
 
 def _retrain_recipe(args) -> Optional[dict]:
     """The retrain PPO recipe (None: _airl_common.retrain's fixed default protocol)."""
     name = getattr(args, "retrain_recipe", "default")
-    if name == "vecnorm":
-        return dict(RETRAIN_VECNORM) if args.env != "point_mass" else dict(RETRAIN_VECNORM, episodes=16)
+    if name in RETRAIN_RECIPES:
+        rec = RETRAIN_RECIPES[name]
+        return dict(rec) if args.env != "point_mass" else dict(rec, episodes=16)
     return None if name == "default" else _recipe(args.env, name)
 
 
@@ -1149,10 +1153,11 @@ def main(argv=None) -> int:
     ap_.add_argument("--retrain-gamma", type=float, default=None,
                      help="discount of the retrained PPO (every variant, both libraries; default 0.99, "
                           "or the --retrain-recipe's)")
-    ap_.add_argument("--retrain-recipe", default="default", choices=("default", "vecnorm", *RECIPES),
+    ap_.add_argument("--retrain-recipe", default="default", choices=("default", *RETRAIN_RECIPES, *RECIPES),
                      help="PPO hyper-parameters of the retrained policy (every variant, both libraries): "
                           "default = the fixed protocol of _airl_common.retrain; vecnorm = the same plus "
-                          "observation and reward normalisation; model-card = the experts' recipe (with both "
+                          "observation and reward normalisation; vecnorm-lin = vecnorm with the learning "
+                          "rate decayed linearly from 1e-3 to 0 over the run; model-card = the experts' recipe (with both "
                           "normalisations)")
     ap_.add_argument("--retrain-ppo", nargs="*", default=[], metavar="KEY=VALUE",
                      help="override entries of the retrain PPO (e.g. batch_size=32, as the Swimmer expert)")

@@ -8,6 +8,8 @@
 * `--report A.json B.json`: other seeds' runs pooled into one table (and refused when the env,
   budgets, normalisation or retrain protocol differ, or a seed is in both); the line of a
   reward's K retrains.
+* The retrain's PPO schedules (`lin_X`, the `vecnorm-lin` protocol) and the random policy's
+  returns under a learned reward.
 * `rescore --reuse`: earlier retrains of the same rewards and protocol are taken, only the
   missing ones run, and a file of another protocol or other rewards is refused.
 """
@@ -314,3 +316,42 @@ def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curv
     bare.write_text(json.dumps(_results([0], {OURS: [0.8]})))
     with pytest.raises(SystemExit, match=r"no retrain curves in .*bare.json"):
         bench_airl.main(["curves", "--report", str(bare), "--out", str(out)])
+
+
+def test_lin_schedules_decay_to_zero_and_bad_spellings_are_refused():
+    assert common.schedule(3e-4) == 3e-4
+    lin = common.schedule("lin_1e-3")
+    assert lin(1.0) == pytest.approx(1e-3) and lin(0.25) == pytest.approx(2.5e-4) and lin(0.0) == 0.0
+    assert lin(-0.2) == 0.0   # a run past its budget: never a negative learning rate
+    for bad in ("lin_", "lin_x", "lin_-1", "exp_1e-3", "1e-3"):
+        with pytest.raises(ValueError, match=r"clip_range .*expected a number or 'lin_X'"):
+            common.schedule(bad, "clip_range")
+
+
+def test_vecnorm_lin_retrain_decays_its_learning_rate_over_the_run():
+    """`--retrain-recipe vecnorm-lin` is vecnorm with lr lin_1e-3: the last PPO update of the
+    run uses learning rate 0 (SB3 counts the run's remaining fraction after each rollout; with
+    vecnorm it stays 1e-3)."""
+    pytest.importorskip("stable_baselines3")
+    import argparse
+
+    import bench_airl
+    reward = lambda obs: -np.linalg.norm(obs[:, :2] - 0.5, axis=1)  # noqa: E731
+    runs = {}
+    for name in ("vecnorm", "vecnorm-lin"):
+        args = argparse.Namespace(env="point_mass", retrain_recipe=name, retrain_ppo=[], retrain_gamma=None)
+        recipe = bench_airl._retrain_recipe(args)
+        runs[name] = common.retrain("point_mass", reward, 4800, 3, n_eval=4, recipe=recipe,
+                                    ppo_kwargs=bench_airl._retrain_ppo(args))
+    assert bench_airl._retrain_recipe(args)["learning_rate"] == "lin_1e-3"
+    assert runs["vecnorm"]["last_learning_rate"] == pytest.approx(1e-3)
+    assert runs["vecnorm-lin"]["last_learning_rate"] == 0.0
+
+
+def test_random_returns_under_a_learned_reward_are_the_plain_ones_plus_the_learned_sum():
+    env_fn = common.make_env_fn("point_mass")
+    reward = lambda obs: obs[:, 0] - 2.0 * obs[:, 1]  # noqa: E731
+    plain = common.random_returns(env_fn, 3, 11, 20)
+    true, learned = common.random_returns(env_fn, 3, 11, 20, state_reward=reward)
+    np.testing.assert_array_equal(true, plain)
+    assert learned.shape == (3,) and np.all(np.isfinite(learned)) and np.any(learned != 0)
