@@ -671,6 +671,50 @@ def _retrain_spread(res: dict) -> list:
     return ["", *out] if out else []
 
 
+#: ``late_scores``: the checkpoints a retrain is scored by besides its final policy, those at
+#: or past this fraction of its run (``rescore --retrain-eval-at``).
+LATE_FROM = 0.75
+
+
+def late_scores(res: dict, from_frac: float = LATE_FROM) -> dict:
+    """Each reward's retrained score by its late checkpoints: per variant, per seed, the mean
+    normalised true return of the final policy and of the curve points at ``from_frac`` of
+    the run or later, averaged over the reward's retrains.  Less the luck of the last PPO
+    updates than the final score alone (a run can collapse in its last 2%, "Hopper: a twice
+    longer retrain").  Only rewards whose every retrain has such a curve point."""
+    rnd, exp = res["random_return"], res["expert_return"]
+    out = {}
+    for vname, runs in res["variants"].items():
+        for run in ([] if isinstance(runs, str) else runs):
+            rt = run.get("retrain") or {}
+            per = []
+            for rec in rt.get("retrains", [rt]):
+                late = [c["true_return"] for c in rec.get("curve") or () if c["steps"] >= from_frac * rec["steps"]]
+                if not late:
+                    break
+                per.append(float(np.mean([common.normalised(x, rnd, exp) for x in late + [rec["true_return"]]])))
+            else:
+                if per:
+                    out.setdefault(vname, {})[run["seed"]] = float(np.mean(per))
+    return out
+
+
+def _late_report(res: dict) -> list:
+    late = late_scores(res)
+    if not late:
+        return []
+    lines = ["", f"Scored by the late checkpoints (the final policy and the curve points at >= {LATE_FROM:.0%} "
+             "of the run, normalised, mean per reward):", ""]
+    lines += [f"- {name}: {_stats(list(v.values()), 2)}{_per_seed(list(v.values()))}" for name, v in late.items()]
+    im = _imitation_variant(res)
+    for name, v in late.items():
+        if name.startswith("ours") and im in late and len(v) >= 2 and len(late[im]) >= 2:
+            xs, ys = list(v.values()), list(late[im].values())
+            lines.append(f"- {name} - imitation = {np.mean(xs) - np.mean(ys):+.3f} ({len(xs)} vs {len(ys)} seeds; "
+                         f"one-sided permutation p = {permutation_p(xs, ys):.3f})")
+    return lines
+
+
 def report(res: dict) -> str:
     rnd, exp = res["random_return"], res["expert_return"]
     cfg = res.get("config", {})
@@ -699,6 +743,7 @@ def report(res: dict) -> str:
                      f"{_stats([r['retrain'].get('wall_s') if r.get('retrain') else None for r in runs], 0)} |")
     lines += _comparison(res)
     lines += _retrain_spread(res)
+    lines += _late_report(res)
     curves = {name: runs for name, runs in res["variants"].items()
               if not isinstance(runs, str) and any(len(r.get("generator_curve", ())) > 1 for r in runs)}
     for name, runs in curves.items():

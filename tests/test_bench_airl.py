@@ -355,3 +355,28 @@ def test_random_returns_under_a_learned_reward_are_the_plain_ones_plus_the_learn
     true, learned = common.random_returns(env_fn, 3, 11, 20, state_reward=reward)
     np.testing.assert_array_equal(true, plain)
     assert learned.shape == (3,) and np.all(np.isfinite(learned)) and np.any(learned != 0)
+
+
+def test_late_scores_average_the_final_policy_with_the_late_curve_points():
+    """The late-checkpoint score: per reward, the mean normalised return of the curve points at
+    >= 75% of the run and the final policy, averaged over its retrains; a reward with a retrain
+    lacking such a point is left out, and the report prints the score and ours - imitation."""
+    import bench_airl
+
+    def rec(final, pts):
+        return {"true_return": final, "steps": 1000, "curve": [{"steps": s, "true_return": x} for s, x in pts]}
+
+    res = _results([0, 1], {OURS: [0.8, 0.8], IM: [0.5, 0.5]})
+    res["random_return"], res["expert_return"] = 0.0, 100.0
+    ours, im = res["variants"][OURS], res["variants"][IM]
+    ours[0]["retrain"] = rec(10.0, [(500, 90.0), (750, 100.0), (900, 70.0)])      # (100 + 70 + 10) / 3
+    ours[1]["retrain"] = bench_airl._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])  # (0.7 + 0.3) / 2
+    im[0]["retrain"] = rec(50.0, [(900, 30.0)])
+    im[1]["retrain"] = rec(50.0, [(500, 30.0)])        # no point at >= 750: left out
+    late = bench_airl.late_scores(res)
+    assert late[OURS] == {0: pytest.approx(0.6), 1: pytest.approx(0.5)}
+    assert late[IM] == {0: pytest.approx(0.4)}
+    text = bench_airl.report(res)
+    assert "Scored by the late checkpoints" in text and "0.55 ± 0.05 (0.60, 0.50)" in text
+    im[1]["retrain"] = rec(50.0, [(800, 30.0)])
+    assert "- " + OURS + " - imitation = +0.150 (2 vs 2 seeds" in bench_airl.report(res)
