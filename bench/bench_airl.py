@@ -541,6 +541,12 @@ def permutation_p(xs, ys) -> float:
     return float(np.mean(np.asarray(diffs) >= observed - 1e-12))
 
 
+def _gap(xs, ys, unit: str = "") -> str:
+    """``mean(xs) - mean(ys)`` with the seed counts and its one-sided permutation p."""
+    return (f"{np.mean(xs) - np.mean(ys):+.3f}{unit} ({len(xs)} vs {len(ys)} seeds; "
+            f"one-sided permutation p = {permutation_p(xs, ys):.3f})")
+
+
 def _comparison(res: dict) -> list:
     """Each of our state-only variants against imitation's on the retrained score and the
     generator, when a results JSON has both: the difference of the means and its permutation
@@ -561,8 +567,7 @@ def _comparison(res: dict) -> list:
             xs = [v for v in normalised_scores(res["variants"][name], key, rnd, exp) if v is not None]
             ys = theirs[key]
             if len(xs) >= 2 and len(ys) >= 2:
-                out.append(f"{what}: {who} - imitation = {np.mean(xs) - np.mean(ys):+.3f} normalised "
-                           f"({len(xs)} vs {len(ys)} seeds; one-sided permutation p = {permutation_p(xs, ys):.3f})")
+                out.append(f"{what}: {who} - imitation = {_gap(xs, ys, ' normalised')}")
     return ["", *out] if out else []
 
 
@@ -710,8 +715,7 @@ def _late_report(res: dict) -> list:
     for name, v in late.items():
         if name.startswith("ours") and im in late and len(v) >= 2 and len(late[im]) >= 2:
             xs, ys = list(v.values()), list(late[im].values())
-            lines.append(f"- {name} - imitation = {np.mean(xs) - np.mean(ys):+.3f} ({len(xs)} vs {len(ys)} seeds; "
-                         f"one-sided permutation p = {permutation_p(xs, ys):.3f})")
+            lines.append(f"- {name} - imitation = {_gap(xs, ys)}")
     return lines
 
 
