@@ -479,6 +479,20 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
     return out
 
 
+def _reward_columns(exclude, obs_dim: int) -> Optional[tuple]:
+    """``--reward-obs-exclude``: the observation columns g sees (None: all of them)."""
+    if not exclude:
+        return None
+    bad = sorted({int(c) for c in exclude if not 0 <= int(c) < obs_dim})
+    if bad:
+        raise SystemExit(f"--reward-obs-exclude: column(s) {bad} are not in [0, {obs_dim}) "
+                         f"(the observations have {obs_dim} columns)")
+    keep = tuple(i for i in range(obs_dim) if i not in {int(c) for c in exclude})
+    if not keep:
+        raise SystemExit(f"--reward-obs-exclude: excludes all {obs_dim} observation columns")
+    return keep
+
+
 def _ours_seed(seed: int, env_name: str, arrays: dict, args, reward_obs_indices, grid) -> dict:
     """One seed of one of our variants, from the demonstrations' arrays (a ``--jobs`` worker's unit)."""
     demos, _ = demos_from_arrays(arrays, env_name, common.ENVS[env_name]["length"])
@@ -573,7 +587,9 @@ def _comparison(res: dict) -> list:
 
 #: The suffix a results JSON's ``config`` gives our variants' names in reports and pools
 #: (the bench names its variants the same whatever its flags: ``rescore`` finds them so).
-VARIANT_FLAGS = (("reward_input_norm", "input norm"),)
+VARIANT_FLAGS = (("reward_input_norm", lambda v: "input norm"),
+                 ("reward_obs_exclude", lambda v: "g without column" + ("s " if len(v) > 1 else " ")
+                  + " ".join(str(c) for c in v)))
 
 
 def label_variants(res: dict) -> dict:
@@ -581,7 +597,7 @@ def label_variants(res: dict) -> dict:
     "ours: AIRL, g(s)" of a ``--reward-input-norm`` run is "ours: AIRL, g(s), input norm"), so
     that pooled runs with and without a flag stay apart.  Idempotent."""
     cfg = res.get("config", {})
-    suffix = "".join(f", {label}" for key, label in VARIANT_FLAGS if cfg.get(key))
+    suffix = "".join(f", {label(cfg[key])}" for key, label in VARIANT_FLAGS if cfg.get(key))
     if not suffix:
         return res
     variants = {(n + suffix if n.startswith("ours:") and not n.endswith(suffix) else n): runs
@@ -1219,6 +1235,9 @@ def main(argv=None) -> int:
     ap_.add_argument("--reward-input-norm", action="store_true",
                      help="ours: g and h standardise their inputs by running statistics of the discriminator's "
                           "states (as imitation's RunningNorm does; raw inputs by default)")
+    ap_.add_argument("--reward-obs-exclude", type=int, nargs="+", default=None, metavar="COL",
+                     help="ours: observation columns g(s) does not see (e.g. 0, seals/Swimmer-v1's x "
+                          "position; h still sees all)")
     ap_.add_argument("--generator-reward", default="f_minus_log_pi", choices=("f_minus_log_pi", "f"),
                      help="ours: what the generator is improved on (imitation's is f)")
     ap_.add_argument("--steps", type=int, default=200_000, help="train-expert: environment steps")
@@ -1400,7 +1419,7 @@ def main(argv=None) -> int:
     if args.env == "point_mass" and "ours_pos" not in args.skip:
         variants.append(("ours: AIRL, g(x, y)", (0, 1)))
     if "ours_state" not in args.skip:
-        variants.append(("ours: AIRL, g(s)", None))
+        variants.append(("ours: AIRL, g(s)", _reward_columns(args.reward_obs_exclude, demos.obs.shape[2])))
     for name, idx in variants:
         runs = []
         for seed, r in map_seeds(_ours_seed, args.seeds, args.jobs, args.env, arrays, args, idx, grid):
