@@ -367,7 +367,8 @@ def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indi
                                 normalize_obs=env_name != "point_mass",
                                 replay_episodes=args.replay_episodes, replay_fraction=args.replay_fraction,
                                 potential_penalty=args.potential_penalty, generator_reward=args.generator_reward,
-                                reward_input_norm=args.reward_input_norm)
+                                reward_input_norm=args.reward_input_norm,
+                                reward_obs_exclude=getattr(args, "reward_obs_exclude", None))
 
 
 def node_check(args, expert: Path, log=print) -> int:
@@ -477,20 +478,6 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
         x = np.concatenate([c, np.zeros((c.shape[0], demos.obs.shape[2] - 2))], axis=1)
         out["grid_g"] = [float(v) for v in fn(x)]
     return out
-
-
-def _reward_columns(exclude, obs_dim: int) -> Optional[tuple]:
-    """``--reward-obs-exclude``: the observation columns g sees (None: all of them)."""
-    if not exclude:
-        return None
-    bad = sorted({int(c) for c in exclude if not 0 <= int(c) < obs_dim})
-    if bad:
-        raise SystemExit(f"--reward-obs-exclude: column(s) {bad} are not in [0, {obs_dim}) "
-                         f"(the observations have {obs_dim} columns)")
-    keep = tuple(i for i in range(obs_dim) if i not in {int(c) for c in exclude})
-    if not keep:
-        raise SystemExit(f"--reward-obs-exclude: excludes all {obs_dim} observation columns")
-    return keep
 
 
 def _ours_seed(seed: int, env_name: str, arrays: dict, args, reward_obs_indices, grid) -> dict:
@@ -1330,6 +1317,15 @@ def main(argv=None) -> int:
 
     if args.retrain_steps <= 0:   # the generators only, and the saved rewards for `rescore`
         args.skip = sorted(set(args.skip) | {"true"})
+    if args.reward_obs_exclude:      # a bad column is refused now, not after the demonstrations
+        from mce_irl_ros import adversarial_pipeline as ap
+        env = common.make_env_fn(args.env)()
+        try:
+            ap.reward_columns(ours_config(args.env, args, 1, 0), int(np.prod(env.observation_space.shape)))
+        except ValueError as exc:
+            raise SystemExit(f"--reward-obs-exclude: {exc}") from None
+        finally:
+            env.close()
     tag = args.env.replace("/", "_") + ("_quick" if args.quick else "") + (f"_{args.tag}" if args.tag else "")
     work = RESULTS / f"airl_{tag}"
     work.mkdir(parents=True, exist_ok=True)
@@ -1419,7 +1415,7 @@ def main(argv=None) -> int:
     if args.env == "point_mass" and "ours_pos" not in args.skip:
         variants.append(("ours: AIRL, g(x, y)", (0, 1)))
     if "ours_state" not in args.skip:
-        variants.append(("ours: AIRL, g(s)", _reward_columns(args.reward_obs_exclude, demos.obs.shape[2])))
+        variants.append(("ours: AIRL, g(s)", None))
     for name, idx in variants:
         runs = []
         for seed, r in map_seeds(_ours_seed, args.seeds, args.jobs, args.env, arrays, args, idx, grid):

@@ -22,6 +22,7 @@ learner:
     hidden: [32, 32]              # reward net layers (g, h)
     reward_inputs: state          # g sees the whole observation
     reward_input_norm: false      # airl: g and h standardise their inputs (running statistics, saved with the net)
+    # reward_obs_exclude: [0]     # observation columns g does not see (seals/Swimmer-v1: its x position; default none)
     seed: 0
     output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
     net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors

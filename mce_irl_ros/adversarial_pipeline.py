@@ -158,6 +158,9 @@ class AdversarialConfig:
     disc_lr: float = 1e-3
     hidden: Tuple[int, ...] = (32, 32)        # reward net (g, h, r_theta) layers
     reward_obs_indices: Optional[Tuple[int, ...]] = None   # g / r_theta input columns (None: all)
+    # or the columns g / r_theta do not see (e.g. (0,), seals/Swimmer-v1's x position; AIRL's h
+    # still sees them); resolved against the observations' width by reward_columns()
+    reward_obs_exclude: Optional[Tuple[int, ...]] = None
     generator_reward: str = "f_minus_log_pi"  # AIRL: "f_minus_log_pi" | "f"
     weight_decay: float = 0.0
     seed: int = 0
@@ -173,6 +176,14 @@ class AdversarialConfig:
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.reward_obs_indices is not None:
             self.reward_obs_indices = tuple(int(i) for i in self.reward_obs_indices)
+        if self.reward_obs_exclude is not None:
+            self.reward_obs_exclude = tuple(sorted({int(i) for i in self.reward_obs_exclude})) or None
+            if self.reward_obs_exclude and min(self.reward_obs_exclude) < 0:
+                raise ValueError(f"reward_obs_exclude must be column indices >= 0, got "
+                                 f"{list(self.reward_obs_exclude)}")
+            if self.reward_obs_exclude and self.reward_obs_indices is not None:
+                raise ValueError("give reward_obs_indices (the columns g sees) or reward_obs_exclude "
+                                 "(those it does not), not both")
         if self.generator not in ("ppo", "sac"):
             raise ValueError(f"generator must be 'ppo' or 'sac', got {self.generator!r}")
         for name in ("iterations", "gen_episodes", "n_envs", "disc_steps", "gen_epochs", "gen_batch_size"):
@@ -189,6 +200,22 @@ class AdversarialConfig:
     def from_json(cls, d: dict) -> "AdversarialConfig":
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def reward_columns(config: AdversarialConfig, obs_dim: int) -> Optional[Tuple[int, ...]]:
+    """The observation columns of ``obs_dim`` that g / r_theta see under ``config``
+    (``reward_obs_indices``, or all but ``reward_obs_exclude``; None: all of them).
+    ValueError names a column outside the observations, or an exclusion of every column."""
+    if not config.reward_obs_exclude:
+        return config.reward_obs_indices
+    bad = [c for c in config.reward_obs_exclude if c >= obs_dim]
+    if bad:
+        raise ValueError(f"reward_obs_exclude: column(s) {bad} are not in [0, {obs_dim}) "
+                         f"(the observations have {obs_dim} columns)")
+    keep = tuple(i for i in range(obs_dim) if i not in config.reward_obs_exclude)
+    if not keep:
+        raise ValueError(f"reward_obs_exclude excludes all {obs_dim} observation columns")
+    return keep
 
 
 # ----------------------------------------------------------------------------- the run
@@ -234,7 +261,7 @@ class AdversarialRun:
             raise ValueError(f"reward_input_norm is an AIRL option (its discriminator steps update the "
                              f"statistics), not {algo}'s")
         norm = bool(cfg.reward_input_norm)
-        g = MLPStateFn(obs_dim, cfg.hidden, obs_indices=cfg.reward_obs_indices, input_norm=norm)
+        g = MLPStateFn(obs_dim, cfg.hidden, obs_indices=reward_columns(cfg, obs_dim), input_norm=norm)
         common = dict(lr=cfg.disc_lr, n_gen_episodes=cfg.gen_episodes, weight_decay=cfg.weight_decay,
                       seed=cfg.seed)
         if algo == "airl":

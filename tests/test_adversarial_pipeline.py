@@ -60,3 +60,41 @@ def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
     actor = load_policy(pol_file, seed=0)
     assert actor.act(np.zeros((3, 10))).shape == (3, 2)
     assert actor.cfg["metadata"]["reward_model_id"] == m.reward_model_id
+
+
+def test_reward_obs_exclude_hides_columns_from_g_not_from_h(tmp_path):
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import load_reward_net
+
+    cfg = ap.AdversarialConfig(iterations=1, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
+                               normalize_obs=True, reward_obs_exclude=[1, 0, 0])
+    assert cfg.reward_obs_exclude == (0, 1)
+    assert ap.reward_columns(cfg, 10) == tuple(range(2, 10))
+    assert ap.reward_columns(ap.AdversarialConfig(), 10) is None
+    assert ap.reward_columns(ap.AdversarialConfig(reward_obs_indices=[0, 1]), 10) == (0, 1)
+    with pytest.raises(ValueError, match=r"column\(s\) \[10, 12\] are not in \[0, 10\)"):
+        ap.reward_columns(ap.AdversarialConfig(reward_obs_exclude=[12, 3, 10]), 10)
+    with pytest.raises(ValueError, match="excludes all 2 observation columns"):
+        ap.reward_columns(ap.AdversarialConfig(reward_obs_exclude=[0, 1]), 2)
+    with pytest.raises(ValueError, match="indices >= 0"):
+        ap.AdversarialConfig(reward_obs_exclude=[-1])
+    with pytest.raises(ValueError, match="not both"):
+        ap.AdversarialConfig(reward_obs_exclude=[0], reward_obs_indices=[1, 2])
+    net_file = tmp_path / "r.net.safetensors"
+    ap.learn_adversarial("airl", _random_transitions(), horizon=H, env_fn=ap.gym_task_env_factory(ENV, H),
+                         config=cfg, task_name=ENV, net_output=str(net_file),
+                         policy_output=str(tmp_path / "r.policy.safetensors"))
+    net = load_reward_net(net_file)          # the saved net keeps its columns
+    s = torch.as_tensor(np.random.default_rng(1).normal(size=(8, 10)))
+    moved = s.clone()
+    moved[:, :2] += 3.0
+    with torch.no_grad():
+        assert torch.allclose(net.g(s), net.g(moved))
+        assert not torch.allclose(net.h(s), net.h(moved))
+    # an exclusion outside the task's observations is refused when the run is built
+    with pytest.raises(ValueError, match=r"column\(s\) \[10\]"):
+        ap.learn_adversarial("airl", _random_transitions(), horizon=H, env_fn=ap.gym_task_env_factory(ENV, H),
+                             config=ap.AdversarialConfig(iterations=1, gen_episodes=2, n_envs=2,
+                                                         reward_obs_exclude=[10]), task_name=ENV)

@@ -382,29 +382,26 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     assert "- " + OURS + " - imitation = +0.150 (2 vs 2 seeds" in bench_airl.report(res)
 
 
-def test_reward_obs_exclude_picks_the_columns_g_sees_and_names_the_variant():
+def test_reward_obs_exclude_reaches_our_config_and_names_the_variant(tmp_path, monkeypatch):
+    import argparse
+
     import bench_airl
 
-    assert bench_airl._reward_columns(None, 10) is None
-    assert bench_airl._reward_columns([0], 10) == tuple(range(1, 10))
-    assert bench_airl._reward_columns([0, 1, 1], 4) == (2, 3)
-    with pytest.raises(SystemExit, match=r"column\(s\) \[4, 7\] are not in \[0, 4\)"):
-        bench_airl._reward_columns([7, 0, 4], 4)
-    with pytest.raises(SystemExit, match="excludes all 2 observation columns"):
-        bench_airl._reward_columns([0, 1], 2)
+    monkeypatch.setattr(bench_airl, "RESULTS", tmp_path)
+
+    args = argparse.Namespace(gen_episodes=4, n_envs=8, disc_steps=4, demo_batch_size=512, disc_lr=1e-3,
+                              gen_lr=3e-4, hidden=[32, 32], discount=0.99, replay_episodes=0,
+                              replay_fraction=None, potential_penalty=0.0, generator_reward="f",
+                              reward_input_norm=True, reward_obs_exclude=[0])
+    cfg = bench_airl.ours_config("seals/Swimmer-v1", args, 10, 3)
+    assert (cfg.reward_obs_exclude, cfg.reward_obs_indices, cfg.seed) == ((0,), None, 3)
     one = _results([0], {OURS: [0.5]})
     one["config"]["reward_obs_exclude"] = [0]
     assert list(bench_airl.label_variants(one)["variants"]) == [OURS + ", g without column 0"]
     both = _results([0], {OURS: [0.5]})
     both["config"].update(reward_input_norm=True, reward_obs_exclude=[0, 1])
     assert list(bench_airl.label_variants(both)["variants"]) == [OURS + ", input norm, g without columns 0 1"]
-    # such a run's reward does not move with the excluded column; h still sees it
-    from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet
-
-    net = ShapedRewardNet(MLPStateFn(4, (8,), obs_indices=bench_airl._reward_columns([0], 4)),
-                          MLPStateFn(4, (8,)), 0.99)
-    s = torch.randn(16, 4, dtype=torch.float64)
-    s2 = s.clone()
-    s2[:, 0] += 5.0
-    assert torch.allclose(net.g(s), net.g(s2))
-    assert not torch.allclose(net.h(s), net.h(s2))
+    with pytest.raises(SystemExit, match=r"--reward-obs-exclude: reward_obs_exclude: column\(s\) \[10\]"):
+        bench_airl.main(["--env", "seals/Swimmer-v1", "--reward-obs-exclude", "10", "--tag", "x", "--seeds", "0",
+                         "--airl-steps", "4000", "--retrain-steps", "0", "--skip", "imitation"])
+    assert list(tmp_path.iterdir()) == []          # refused before any work

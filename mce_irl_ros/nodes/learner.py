@@ -762,6 +762,10 @@ class Learner(NodeBase):
                           "positional) or 'state' (the whole observation; the only choice for "
                           "a gymnasium task)" + per_task(pm["reward_inputs"], gy["reward_inputs"])
                           + ".", choices=("position", "state"))
+        obs_exclude = P("reward_obs_exclude", [], "airl/gcl/gan_gcl: observation columns g / "
+                        "r_theta do not see (e.g. [0]: seals/Swimmer-v1's x position, which its "
+                        "true reward does not use; AIRL's h still sees them). A column outside "
+                        "the observations is refused when the run starts.")
         input_norm: bool = P("reward_input_norm", td["reward_input_norm"], "airl: g and h "
                              "standardise their inputs by running statistics of the states "
                              "(both classes, updated before each discriminator step; saved in "
@@ -792,6 +796,13 @@ class Learner(NodeBase):
         if input_norm and self.algorithm != "airl":
             raise ConfigError(f"parameter 'reward_input_norm' is an airl option (its discriminator "
                               f"steps update the statistics), not {self.algorithm}'s")
+        if obs_exclude and (not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                                    for c in obs_exclude)):
+            raise ConfigError(f"parameter 'reward_obs_exclude' must be column indices >= 0, "
+                              f"got {obs_exclude!r}")
+        if obs_exclude and reward_inputs == "position":
+            raise ConfigError("parameter 'reward_obs_exclude' is for reward_inputs:=state "
+                              "('position' already gives g the point mass's x, y alone)")
         if self.gym and reward_inputs == "position":
             raise ConfigError("parameter 'reward_inputs': 'position' is the point mass's (x, y); "
                               "a gymnasium task's reward net sees the whole observation ('state')")
@@ -804,7 +815,7 @@ class Learner(NodeBase):
                 reward_obs_indices=(0, 1) if reward_inputs == "position" else None, seed=seed,
                 replay_episodes=replay if self.algorithm == "airl" else 0,
                 replay_fraction=replay_fraction if replay and self.algorithm == "airl" else None,
-                reward_input_norm=bool(input_norm))
+                reward_input_norm=bool(input_norm), reward_obs_exclude=obs_exclude or None)
         except ValueError as exc:
             raise ConfigError(f"bad {self.algorithm} parameters: {exc}") from None
 

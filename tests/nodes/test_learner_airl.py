@@ -129,6 +129,10 @@ def test_neural_learner_refusals(procs, tmp_path):
         ({"bags": [str(bag)], "algorithm": "airl", "hidden": [0]}, "'hidden' must be positive"),
         ({"bags": [str(bag)], "algorithm": "gcl", "reward_input_norm": True},
          "'reward_input_norm' is an airl option"),
+        ({"bags": [str(bag)], "algorithm": "airl", "reward_obs_exclude": [-1]},
+         "'reward_obs_exclude' must be column indices >= 0, got [-1]"),
+        ({"bags": [str(bag)], "algorithm": "airl", "reward_obs_exclude": [0]},   # the point mass: 'position'
+         "'reward_obs_exclude' is for reward_inputs:=state"),
     ]
     for i, (params, msg) in enumerate(cases):
         p = procs.start("learner", params, name=f"bad{i}")

@@ -23,7 +23,7 @@ from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # 
 
 ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
 SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,
-         "disc_batch_size": 32, "executor": "single", "reward_input_norm": True}
+         "disc_batch_size": 32, "executor": "single", "reward_input_norm": True, "reward_obs_exclude": [0]}
 
 
 def _record(procs, out, task=ENV):
@@ -92,6 +92,8 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     assert meta["task"] == ENV and meta["horizon"] == str(H) and meta["reward_model_id"] == s1["reward_model_id"]
     counts2 = [float(m.norm.count) for m in (load_reward_net(net_file).g, load_reward_net(net_file).h)]
     assert counts2[0] > 0 and counts2[0] == counts2[1], counts2     # reward_input_norm: g and h saw the states
+    saved = load_reward_net(net_file)            # reward_obs_exclude [0]: g without the x position, h with it
+    assert saved.g.obs_indices == tuple(range(1, OBS)) and saved.h.obs_indices is None
 
     # resume to 3 iterations, stay up: live transitions get the net's g(s); wrong sizes dropped
     lr2 = procs.start("learner", {"bags": [str(bag)], "iterations": 3, "checkpoint": str(ck),
