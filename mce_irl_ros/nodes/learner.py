@@ -765,7 +765,7 @@ class Learner(NodeBase):
         obs_exclude = P("reward_obs_exclude", [], "airl/gcl/gan_gcl: observation columns g / "
                         "r_theta do not see (e.g. [0]: seals/Swimmer-v1's x position, which its "
                         "true reward does not use; AIRL's h still sees them). A column outside "
-                        "the observations is refused when the run starts.")
+                        "the observations is refused when the run is built.")
         input_norm: bool = P("reward_input_norm", td["reward_input_norm"], "airl: g and h "
                              "standardise their inputs by running statistics of the states "
                              "(both classes, updated before each discriminator step; saved in "
