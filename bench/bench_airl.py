@@ -919,6 +919,18 @@ def reusable_retrains(paths: Sequence, res: dict) -> dict:
     return out
 
 
+def rescore_suffix(args) -> str:
+    """The protocol part of a rescore's file name: the recipe, its ``--retrain-ppo`` overrides,
+    a discount other than the recipe's own (``_g0.999``: ``--retrain-gamma``) and ``_xK``."""
+    rec = _retrain_recipe(args) or {}
+    own = rec.get("gamma", 0.99)
+    g = args.retrain_gamma
+    return (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
+            + (f"_g{g:g}" if g is not None and g != own and not any(o.startswith("gamma=") for o in args.retrain_ppo)
+               else "")
+            + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
+
+
 def rescore(args, log=print) -> int:
     """Score the rewards a finished bench run saved again under a retrain protocol
     (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
@@ -957,8 +969,7 @@ def rescore(args, log=print) -> int:
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
                            retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval,
                            retrain_eval_at=args.retrain_eval_at or []))
-    suffix = (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
-              + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
+    suffix = rescore_suffix(args)
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "

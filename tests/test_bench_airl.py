@@ -236,6 +236,25 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
         bench_airl.main(base + ["--reuse", str(tmp_path / "other.json")])
 
 
+def test_rescore_file_name_names_a_discount_other_than_the_recipes():
+    from argparse import Namespace
+
+    import bench_airl
+
+    def suffix(recipe="vecnorm-lin", ppo=(), gamma=None, k=1):
+        args = Namespace(env="seals/Swimmer-v1", retrain_recipe=recipe, retrain_ppo=list(ppo), retrain_gamma=gamma,
+                         retrain_seeds=k)
+        args.retrain_gamma = bench_airl._retrain_ppo(args)["gamma"]     # as main() resolves it
+        return bench_airl.rescore_suffix(args)
+
+    assert suffix() == "vecnorm-lin"                                    # the recipe's own 0.99
+    assert suffix(gamma=0.99) == "vecnorm-lin"
+    assert suffix(gamma=0.999, k=2) == "vecnorm-lin_g0.999_x2"          # not the 0.99 file's name
+    assert suffix(ppo=["gamma=0.999"]) == "vecnorm-lin_gamma0.999"      # named once, by the override
+    assert suffix(recipe="zoo") == "zoo"                                # the zoo recipe's own 0.9999
+    assert suffix(recipe="zoo", gamma=0.99) == "zoo_g0.99"
+
+
 def test_plot_pool_draws_the_pooled_files_in_one_panel_and_refuses_what_does_not_pool(tmp_path):
     import json
 
