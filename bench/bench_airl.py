@@ -922,12 +922,10 @@ def reusable_retrains(paths: Sequence, res: dict) -> dict:
 def rescore_suffix(args) -> str:
     """The protocol part of a rescore's file name: the recipe, its ``--retrain-ppo`` overrides,
     a discount other than the recipe's own (``_g0.999``: ``--retrain-gamma``) and ``_xK``."""
-    rec = _retrain_recipe(args) or {}
-    own = rec.get("gamma", 0.99)
     g = args.retrain_gamma
-    return (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo)
-            + (f"_g{g:g}" if g is not None and g != own and not any(o.startswith("gamma=") for o in args.retrain_ppo)
-               else "")
+    named_by_override = any(o.startswith("gamma=") for o in args.retrain_ppo)
+    discount = f"_g{g:g}" if g is not None and g != _recipe_discount(args) and not named_by_override else ""
+    return (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo) + discount
             + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
 
 
@@ -1169,9 +1167,13 @@ def _retrain_ppo(args) -> dict:
     """Keyword arguments of the retrain PPO on top of its recipe: the discount
     (``--retrain-gamma``; a recipe's own unless given) and ``--retrain-ppo`` overrides."""
     kw = _overrides(getattr(args, "retrain_ppo", []))
-    rec = _retrain_recipe(args)
-    gamma = args.retrain_gamma if args.retrain_gamma is not None else (rec or {}).get("gamma", 0.99)
+    gamma = args.retrain_gamma if args.retrain_gamma is not None else _recipe_discount(args)
     return dict(kw, gamma=kw.get("gamma", gamma))
+
+
+def _recipe_discount(args) -> float:
+    """The retrain recipe's own discount (0.99 for the fixed default protocol)."""
+    return (_retrain_recipe(args) or {}).get("gamma", 0.99)
 
 
 def _overrides(items) -> dict:
