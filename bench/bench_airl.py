@@ -929,6 +929,11 @@ def rescore_suffix(args) -> str:
             + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
 
 
+#: What a rescore copies from the AIRL run of each reward into its own runs (the report's generator
+#: and AIRL wall columns), beside the new retrains.
+_AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
+
+
 def rescore(args, log=print) -> int:
     """Score the rewards a finished bench run saved again under a retrain protocol
     (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
@@ -943,10 +948,11 @@ def rescore(args, log=print) -> int:
         raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
     src = json.loads(src_json.read_text())
     name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
-    gen = {}
+    gen = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
     for vname in (name, im_name):
         runs = src["variants"].get(vname, []) if vname else []
-        gen[vname] = {} if isinstance(runs, str) else {r["seed"]: r.get("generator_true_return") for r in runs}
+        gen[vname] = {} if isinstance(runs, str) else {
+            r["seed"]: {k: r[k] for k in _AIRL_RUN_KEYS if r.get(k) is not None} for r in runs}
     rewards = {}   # (variant, seed) -> the saved reward file
     if "ours_state" not in args.skip:
         rewards.update({(name, s): work / f"ours_airl_seed{s}.safetensors" for s in args.seeds})
@@ -994,8 +1000,8 @@ def rescore(args, log=print) -> int:
     def finish(vname, seed):
         rt = _mean_retrain([done[(vname, seed)][i] for i in range(k)])   # in retrain order
         run = {"seed": seed, "retrain": rt}
-        if (vname, seed) in rewards and gen.get(vname, {}).get(seed) is not None:
-            run["generator_true_return"] = gen[vname][seed]
+        if (vname, seed) in rewards:
+            run.update(gen.get(vname, {}).get(seed, {}))
         res["variants"].setdefault(vname, []).append(run)
         res["variants"][vname].sort(key=lambda r: r["seed"])
         out_path.write_text(json.dumps(res, indent=1))

@@ -236,6 +236,36 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
         bench_airl.main(base + ["--reuse", str(tmp_path / "other.json")])
 
 
+def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_path, monkeypatch, capsys):
+    import json
+
+    import bench_airl
+
+    results = tmp_path / "bench" / "results"
+    (results / "airl_seals_Swimmer-v1_t").mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    runs = [{"seed": s, "airl_wall_s": 1800.0 + s, "airl_env_steps": 1000, "generator_true_return": 90.0 + s,
+             "retrain": None} for s in (0, 1)]
+    src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0, 1], "n_demos": 3,
+           "demo_source": "test", "expert_return": 100.0, "random_return": 0.0, "config": {"n_eval": 50},
+           "variants": {OURS: runs}}
+    (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
+    for s in (0, 1):
+        (results / "airl_seals_Swimmer-v1_t" / f"ours_airl_seed{s}.safetensors").write_bytes(b"")
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: {
+        "true_return": 50.0, "true_return_std": 1.0, "wall_s": 600.0, "steps": 1000})
+    out = tmp_path / "r.json"
+    assert bench_airl.main(["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "1", "--skip", "true",
+                            "imitation", "--retrain-steps", "1000", "--out", str(out)]) == 0
+    (run,) = json.loads(out.read_text())["variants"][OURS]
+    assert (run["seed"], run["airl_wall_s"], run["airl_env_steps"], run["generator_true_return"]) == (1, 1801.0, 1000, 91.0)
+    assert run["retrain"]["true_return"] == 50.0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {OURS} |"))
+    assert row.rstrip(" |").endswith("| 1801 | 600")       # the AIRL wall column is the run's, not n/a
+
+
 def test_rescore_file_name_names_a_discount_other_than_the_recipes():
     from argparse import Namespace
 
