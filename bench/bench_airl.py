@@ -948,10 +948,10 @@ def rescore(args, log=print) -> int:
         raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
     src = json.loads(src_json.read_text())
     name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
-    gen = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
+    airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
     for vname in (name, im_name):
         runs = src["variants"].get(vname, []) if vname else []
-        gen[vname] = {} if isinstance(runs, str) else {
+        airl_measured[vname] = {} if isinstance(runs, str) else {
             r["seed"]: {k: r[k] for k in _AIRL_RUN_KEYS if r.get(k) is not None} for r in runs}
     rewards = {}   # (variant, seed) -> the saved reward file
     if "ours_state" not in args.skip:
@@ -1001,7 +1001,7 @@ def rescore(args, log=print) -> int:
         rt = _mean_retrain([done[(vname, seed)][i] for i in range(k)])   # in retrain order
         run = {"seed": seed, "retrain": rt}
         if (vname, seed) in rewards:
-            run.update(gen.get(vname, {}).get(seed, {}))
+            run.update(airl_measured.get(vname, {}).get(seed, {}))
         res["variants"].setdefault(vname, []).append(run)
         res["variants"][vname].sort(key=lambda r: r["seed"])
         out_path.write_text(json.dumps(res, indent=1))
