@@ -13,6 +13,8 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
         --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
     .venv/bin/python bench/bench_airl.py rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
     .venv/bin/python bench/bench_airl.py rescore ... --retrain-eval-at 250000 500000 750000   # + curves
+    .venv/bin/python bench/bench_airl.py rescore ... --reward-at 500000 --skip imitation   # ours' reward
+                                             # as saved at that --eval-at point of the run (a snapshot)
     .venv/bin/python bench/bench_airl.py curves --report R.json --out F.png   # the retrain curves drawn
     .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
 
@@ -425,6 +427,12 @@ def node_check(args, expert: Path, log=print) -> int:
     return 0 if same else 1
 
 
+def snapshot_name(seed: int, milestone: int | None = None) -> str:
+    """The work-folder file of ours' saved AIRL run of ``seed``: at its end, or the snapshot
+    taken when its generator passed ``milestone`` env steps (an ``--eval-at`` point)."""
+    return f"ours_airl_seed{seed}" + (f"_at{milestone}" if milestone is not None else "") + ".safetensors"
+
+
 def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
     import torch
 
@@ -449,11 +457,18 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
 
     def progress(it, last):
         while milestones and run.env_steps >= milestones[0]:
-            milestones.pop(0)
+            m = milestones.pop(0)
             ev = run.generator.evaluate(getattr(args, "n_eval_curve", 20))["mean"]
-            curve.append({"env_steps": run.env_steps, "generator_true_return": ev})
+            point = {"env_steps": run.env_steps, "generator_true_return": ev,
+                     "airl_wall_s": wall0 + time.perf_counter() - t0}
+            if getattr(args, "save_dir", None):   # the reward as it is here: `rescore --reward-at m` scores it
+                snap = Path(args.save_dir) / snapshot_name(seed, m)
+                run.save_checkpoint(snap)
+                point.update(milestone=m, snapshot=snap.name)
+            curve.append(point)
             print(json.dumps({"seed": seed, "env_steps": run.env_steps, "generator_true_return": round(ev, 2),
-                              "airl_wall_s": round(time.perf_counter() - t0, 1)}), flush=True)
+                              "airl_wall_s": round(point["airl_wall_s"], 1)}
+                             | ({"snapshot": point["snapshot"]} if "snapshot" in point else {})), flush=True)
 
     t0 = time.perf_counter()
     run.train(progress=progress)
@@ -463,7 +478,7 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
         curve.pop()
     curve.append({"env_steps": run.env_steps, "generator_true_return": gen_ret})
     if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
-        run.save_checkpoint(Path(args.save_dir) / f"ours_airl_seed{seed}.safetensors")
+        run.save_checkpoint(Path(args.save_dir) / snapshot_name(seed))
     fn = run.reward_test_fn()
     rt = None if args.retrain_steps <= 0 else common.retrain(   # --retrain-steps 0: the generator only
         env_name, fn, args.retrain_steps, seed, n_eval=args.n_eval, ppo_kwargs=_retrain_ppo(args),
@@ -594,7 +609,7 @@ def label_variants(res: dict) -> dict:
 
 #: What results JSONs must share to be pooled: the env, both budgets, the normalisation and
 #: the retrain protocol (keys of the JSON, then of its ``config``).
-POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return")
+POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return", "reward_at")
 POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
 
 
@@ -725,8 +740,10 @@ def _late_report(res: dict) -> list:
 def report(res: dict) -> str:
     rnd, exp = res["random_return"], res["expert_return"]
     cfg = res.get("config", {})
-    lines = [f"env {res['env']}: AIRL {res['airl_steps']} generator env steps + retrain {res['retrain_steps']} "
-             f"steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
+    lines = [f"env {res['env']}: AIRL {res['airl_steps']} generator env steps"
+             + (f" (ours' reward snapshot of a {res['snapshot_of_airl_steps']}-step run)"
+                if res.get("reward_at") is not None else "")
+             + f" + retrain {res['retrain_steps']} steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
              f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))"
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
              + f"; AIRL discount {cfg.get('discount', 0.99)}, retrain discount {cfg.get('retrain_gamma', 0.99)}"
@@ -809,7 +826,7 @@ def diagnose(args, log=print) -> int:
     corr = lambda a, b: float(np.corrcoef(a, b)[0, 1])  # noqa: E731
     rows = []
     for seed in args.seeds:
-        path = work / f"ours_airl_seed{seed}.safetensors"
+        path = work / snapshot_name(seed, getattr(args, "reward_at", None))
         if not path.exists():
             raise SystemExit(f"diagnose: no saved reward {path}")
         fn, _ = _reward_from_checkpoint(path)
@@ -821,7 +838,8 @@ def diagnose(args, log=print) -> int:
                 row["corr_g_r"] = corr(g, np.asarray(rr))
             rows.append(row)
             log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
-    out = RESULTS / f"airl_{tag}_diagnose.json"
+    at = getattr(args, "reward_at", None)
+    out = RESULTS / (f"airl_{tag}_diagnose.json" if at is None else f"airl_{tag}_at{at}_diagnose.json")
     out.write_text(json.dumps(rows, indent=1))
     log(f"wrote {out}")
     return 0
@@ -881,7 +899,7 @@ def _mean_retrain(rts: list) -> dict:
 
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
 #: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config.
-REUSE_KEYS = ("retrain_steps",)
+REUSE_KEYS = ("retrain_steps", "reward_at")
 REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval")
 
 
@@ -934,6 +952,21 @@ def rescore_suffix(args) -> str:
 _AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
 
 
+def _airl_measured_at(run: dict, at, src_json) -> dict:
+    """What the AIRL run of one seed measured, to carry into a rescore of its reward: at the
+    run's end, or (``at``: ``rescore --reward-at``) at the snapshot its generator curve recorded
+    there: the generator's return, the env steps and the wall time up to that point."""
+    if at is None:
+        return {k: run[k] for k in _AIRL_RUN_KEYS if run.get(k) is not None}
+    point = next((c for c in run.get("generator_curve", []) if c.get("milestone") == at), None)
+    if point is None:
+        have = sorted(c["milestone"] for c in run.get("generator_curve", []) if "milestone" in c)
+        raise SystemExit(f"rescore --reward-at {at}: seed {run['seed']} of {src_json.name} has no snapshot "
+                         f"there (its snapshots: {have or 'none'})")
+    return {"generator_true_return": point["generator_true_return"], "airl_env_steps": point["env_steps"],
+            "airl_wall_s": point["airl_wall_s"]}
+
+
 def rescore(args, log=print) -> int:
     """Score the rewards a finished bench run saved again under a retrain protocol
     (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
@@ -948,20 +981,27 @@ def rescore(args, log=print) -> int:
         raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
     src = json.loads(src_json.read_text())
     name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
+    at = getattr(args, "reward_at", None)
+    if at is not None and im_name and "imitation" not in args.skip:
+        raise SystemExit(f"rescore --reward-at {at}: only ours saves mid-run rewards (imitation's side "
+                         "exports its final reward); add --skip imitation")
     airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
     for vname in (name, im_name):
         runs = src["variants"].get(vname, []) if vname else []
         airl_measured[vname] = {} if isinstance(runs, str) else {
-            r["seed"]: {k: r[k] for k in _AIRL_RUN_KEYS if r.get(k) is not None} for r in runs}
+            r["seed"]: _airl_measured_at(r, at if vname == name else None, src_json) for r in runs
+            if vname == name or at is None}
     rewards = {}   # (variant, seed) -> the saved reward file
     if "ours_state" not in args.skip:
-        rewards.update({(name, s): work / f"ours_airl_seed{s}.safetensors" for s in args.seeds})
+        rewards.update({(name, s): work / snapshot_name(s, at) for s in args.seeds})
     if im_name and "imitation" not in args.skip:
         rewards.update({(im_name, s): work / f"imitation_reward_seed{s}.npz" for s in args.seeds})
     missing = [str(p) for p in rewards.values() if not p.exists()]
     if missing:
         raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
-                         "cannot be rescored; --skip ours_state / imitation leaves a side out)")
+                         "cannot be rescored; --skip ours_state / imitation leaves a side out"
+                         + (f"; --reward-at {at} needs a run whose --eval-at included {at}, from 2026-12-18 on)"
+                            if at is not None else ")"))
     for (vname, seed), path in rewards.items():   # fail now, not after hours of retraining
         if path.suffix == ".npz":
             log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
@@ -973,7 +1013,9 @@ def rescore(args, log=print) -> int:
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
                            retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval,
                            retrain_eval_at=args.retrain_eval_at or []))
-    suffix = rescore_suffix(args)
+    if at is not None:   # the reward of the run as it was at `at` generator steps: that is its AIRL budget
+        res.update(reward_at=at, airl_steps=at, snapshot_of_airl_steps=src["airl_steps"])
+    suffix = rescore_suffix(args) + ("" if at is None else f"_at{at}")
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
@@ -1060,7 +1102,8 @@ def plot(args, log=print) -> int:
                             if not n.startswith("reference") else "PPO, true reward" for n in names], fontsize=8)
         ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
         ks = _retrains_per_reward(res)
-        ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps\nretrain {res['retrain_steps']:,} steps, "
+        snap = f" (snapshot of {res['snapshot_of_airl_steps']:,})" if res.get("reward_at") is not None else ""
+        ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps{snap}\nretrain {res['retrain_steps']:,} steps, "
                      f"protocol {cfg.get('retrain_recipe', 'default')}"
                      + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
@@ -1261,8 +1304,9 @@ def main(argv=None) -> int:
                           "into the bag directly (BagWriter; same transitions, no ROS)")
     ap_.add_argument("--tag", default="", help="suffix of the work folder / results file (e.g. per expert)")
     ap_.add_argument("--eval-at", type=int, nargs="*", default=None, metavar="STEPS",
-                     help="ours: also evaluate the AIRL generator at these generator env steps of the same run "
-                          "(default: every 500k below --airl-steps)")
+                     help="ours: also evaluate the AIRL generator at these generator env steps of the same run, "
+                          "and save the reward there (ours_airl_seed<s>_at<STEPS>.safetensors, for rescore "
+                          "--reward-at; default: every 500k below --airl-steps)")
     ap_.add_argument("--n-eval-curve", type=int, default=20,
                      help="episodes per --eval-at / --retrain-eval-at evaluation")
     ap_.add_argument("--retrain-eval-at", type=int, nargs="*", default=None, metavar="STEPS",
@@ -1272,6 +1316,9 @@ def main(argv=None) -> int:
                      help="imitation's side: bench = the settings matched to ours (the flags above); published = "
                           "imitation's own tuned benchmark configuration for the env (bench/_imitation_airl_side.py "
                           "PUBLISHED: its PPO, discriminator and normalisation settings)")
+    ap_.add_argument("--reward-at", type=int, default=None, metavar="STEPS",
+                     help="rescore / diagnose: ours' reward as it was at this --eval-at point of the run "
+                          "(the snapshot ours_airl_seed<s>_at<STEPS>.safetensors; ours only)")
     ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
                      help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
                           "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")

@@ -12,6 +12,8 @@
   returns under a learned reward.
 * `rescore --reuse`: earlier retrains of the same rewards and protocol are taken, only the
   missing ones run, and a file of another protocol or other rewards is refused.
+* `--eval-at` snapshots: ours' reward saved as it was at each point, and `rescore --reward-at`
+  retrains that snapshot, carries the generator's return measured there, and writes its own file.
 """
 from __future__ import annotations
 
@@ -454,3 +456,78 @@ def test_reward_obs_exclude_reaches_our_config_and_names_the_variant(tmp_path, m
         bench_airl.main(["--env", "seals/Swimmer-v1", "--reward-obs-exclude", "10", "--tag", "x", "--seeds", "0",
                          "--airl-steps", "4000", "--retrain-steps", "0", "--skip", "imitation"])
     assert list(tmp_path.iterdir()) == []          # refused before any work
+
+
+class _FakeRun:
+    """An AdversarialRun stand-in for run_ours: 250 generator env steps per iteration, a
+    checkpoint file that holds the env steps it was saved at."""
+
+    def __init__(self, *a, **k):
+        self.env_steps, self.iteration = 0, 0
+        self.history = {"disc_acc_expert": [0.6] * 8, "disc_acc_gen": [0.6] * 8}
+        self.generator = type("G", (), {"evaluate": lambda g, n: {"mean": float(self.env_steps)}})()
+
+    def train(self, progress):
+        for it in range(4):
+            self.env_steps += 250
+            progress(it, it == 3)
+
+    def save_checkpoint(self, path):
+        Path(path).write_text(str(self.env_steps))
+
+    def reward_test_fn(self):
+        return lambda x: np.zeros(len(x))
+
+
+def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_scores_that_snapshot(
+        tmp_path, monkeypatch, capsys):
+    import json
+    from argparse import Namespace
+
+    import bench_airl
+    from mce_irl_ros import adversarial_pipeline
+
+    results = tmp_path / "bench" / "results"
+    work = results / "airl_seals_Swimmer-v1_t"
+    work.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    monkeypatch.setattr(bench_airl, "ours_config", lambda *a, **k: None)
+    monkeypatch.setattr(adversarial_pipeline, "AdversarialRun", _FakeRun)
+    args = Namespace(airl_steps=1000, gen_episodes=1, eval_at=[400, 700], n_eval_curve=1, n_eval=1,
+                     save_dir=str(work), retrain_steps=0)
+    out = bench_airl.run_ours("seals/Swimmer-v1", None, 0, args, None)
+    # each milestone's snapshot is the reward as it was when the generator passed it, not at the end
+    assert {p.name: p.read_text() for p in work.iterdir()} == {
+        "ours_airl_seed0.safetensors": "1000", "ours_airl_seed0_at400.safetensors": "500",
+        "ours_airl_seed0_at700.safetensors": "750"}
+    assert [(c["env_steps"], c.get("milestone")) for c in out["generator_curve"]] == [(500, 400), (750, 700), (1000, None)]
+
+    src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
+           "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
+           "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
+    (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    retrained = []
+    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: retrained.append(Path(unit[2]).name) or {
+        "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
+    cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--skip", "true", "imitation",
+           "--retrain-steps", "1000"]
+    assert bench_airl.main(cmd + ["--reward-at", "700"]) == 0
+    assert retrained == ["ours_airl_seed0_at700.safetensors"]
+    res = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_at700_1000.json").read_text())
+    assert (res["reward_at"], res["airl_steps"], res["snapshot_of_airl_steps"]) == (700, 700, 1000)
+    (run,) = res["variants"][OURS]
+    assert (run["generator_true_return"], run["airl_env_steps"]) == (750.0, 750)   # the generator there, not at the end
+    assert "snapshot of a 1000-step run" in capsys.readouterr().out
+    # the end-of-run rescore is another file, and pooling the two is refused (not the same rewards)
+    assert bench_airl.main(cmd) == 0
+    assert retrained[-1] == "ours_airl_seed0.safetensors"
+    end = results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json"
+    assert json.loads(end.read_text())["variants"][OURS][0]["generator_true_return"] == 1000.0
+    with pytest.raises(ValueError, match="at700: airl_steps is 700, end has 1000"):
+        bench_airl.pool_results([json.loads(end.read_text()), res], ["end", "at700"])
+    with pytest.raises(SystemExit, match="seed 0 of airl_seals_Swimmer-v1_t.json has no snapshot there"):
+        bench_airl.main(cmd + ["--reward-at", "600"])
+    with pytest.raises(SystemExit, match="only ours saves mid-run rewards"):
+        bench_airl.main([c for c in cmd if c != "imitation"] + ["--reward-at", "700"])
