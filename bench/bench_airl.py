@@ -1102,7 +1102,8 @@ def plot(args, log=print) -> int:
                             if not n.startswith("reference") else "PPO, true reward" for n in names], fontsize=8)
         ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
         ks = _retrains_per_reward(res)
-        snap = f" (snapshot of {res['snapshot_of_airl_steps']:,})" if res.get("reward_at") is not None else ""
+        snap = (f"\nits reward at that point of a {res['snapshot_of_airl_steps']:,}-step run"
+                if res.get("reward_at") is not None else "")
         ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps{snap}\nretrain {res['retrain_steps']:,} steps, "
                      f"protocol {cfg.get('retrain_recipe', 'default')}"
                      + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
