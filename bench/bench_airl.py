@@ -474,9 +474,10 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
     run.train(progress=progress)
     wall = wall0 + time.perf_counter() - t0
     gen_ret = run.generator.evaluate(args.n_eval)["mean"]
-    if curve and curve[-1]["env_steps"] == run.env_steps:   # a milestone crossed on the last iteration
-        curve.pop()
-    curve.append({"env_steps": run.env_steps, "generator_true_return": gen_ret})
+    end = {"env_steps": run.env_steps, "generator_true_return": gen_ret, "airl_wall_s": wall}
+    if curve and curve[-1]["env_steps"] == run.env_steps:   # a milestone crossed on the last iteration:
+        end.update({k: v for k, v in curve.pop().items() if k in ("milestone", "snapshot")})   # its snapshot stays named
+    curve.append(end)
     if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
         run.save_checkpoint(Path(args.save_dir) / snapshot_name(seed))
     fn = run.reward_test_fn()
@@ -806,6 +807,7 @@ def diagnose(args, log=print) -> int:
         raise SystemExit(f"diagnose: seals envs only ({sorted(X_INDICES)})")
     tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
     work = RESULTS / f"airl_{tag}"
+    at = getattr(args, "reward_at", None)
     ix, iv = X_INDICES[args.env]
     L = common.ENVS[args.env]["length"]
     demos = common.load_demos(work / "demos.npz")
@@ -826,7 +828,7 @@ def diagnose(args, log=print) -> int:
     corr = lambda a, b: float(np.corrcoef(a, b)[0, 1])  # noqa: E731
     rows = []
     for seed in args.seeds:
-        path = work / snapshot_name(seed, getattr(args, "reward_at", None))
+        path = work / snapshot_name(seed, at)
         if not path.exists():
             raise SystemExit(f"diagnose: no saved reward {path}")
         fn, _ = _reward_from_checkpoint(path)
@@ -838,7 +840,6 @@ def diagnose(args, log=print) -> int:
                 row["corr_g_r"] = corr(g, np.asarray(rr))
             rows.append(row)
             log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
-    at = getattr(args, "reward_at", None)
     out = RESULTS / (f"airl_{tag}_diagnose.json" if at is None else f"airl_{tag}_at{at}_diagnose.json")
     out.write_text(json.dumps(rows, indent=1))
     log(f"wrote {out}")
@@ -986,11 +987,10 @@ def rescore(args, log=print) -> int:
         raise SystemExit(f"rescore --reward-at {at}: only ours saves mid-run rewards (imitation's side "
                          "exports its final reward); add --skip imitation")
     airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
-    for vname in (name, im_name):
+    for vname in (name, im_name) if at is None else (name,):   # --reward-at: ours only (checked above)
         runs = src["variants"].get(vname, []) if vname else []
         airl_measured[vname] = {} if isinstance(runs, str) else {
-            r["seed"]: _airl_measured_at(r, at if vname == name else None, src_json) for r in runs
-            if vname == name or at is None}
+            r["seed"]: _airl_measured_at(r, at, src_json) for r in runs}
     rewards = {}   # (variant, seed) -> the saved reward file
     if "ours_state" not in args.skip:
         rewards.update({(name, s): work / snapshot_name(s, at) for s in args.seeds})
@@ -1403,7 +1403,7 @@ def main(argv=None) -> int:
         src = json.loads((RESULTS / f"airl_{src_tag}.json").read_text())
         runs = {r["seed"]: r for r in src["variants"].get("ours: AIRL, g(s)", []) if not isinstance(r, str)}
         for seed in args.seeds:
-            ck = RESULTS / f"airl_{src_tag}" / f"ours_airl_seed{seed}.safetensors"
+            ck = RESULTS / f"airl_{src_tag}" / snapshot_name(seed)
             if seed not in runs or not ck.exists():
                 raise SystemExit(f"--resume-from {args.resume_from}: no saved run of seed {seed} ({ck})")
             args.resume_runs[seed] = {"checkpoint": ck, "run": runs[seed]}
