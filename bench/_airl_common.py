@@ -55,14 +55,18 @@ def make_env_fn(name: str) -> Callable[[], object]:
 
 
 def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes: int, seed: int,
-                    length: int, state_reward: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+                    length: int, state_reward: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                    states_out: Optional[list] = None):
     """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``).
     With ``state_reward``: ``(true returns, learned returns)``, the learned return being
-    ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets)."""
+    ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets).
+    ``states_out`` (a list): each step's ``(n, d)`` states actions are taken in are appended."""
     envs = [env_fn() for _ in range(n_episodes)]
     obs = np.stack([np.asarray(e.reset(seed=seed + i)[0], dtype=np.float64) for i, e in enumerate(envs)])
     ret, learned = np.zeros(n_episodes), np.zeros(n_episodes)
     for _ in range(length):
+        if states_out is not None:
+            states_out.append(obs)
         if state_reward is not None:
             learned += np.asarray(state_reward(obs), dtype=np.float64).reshape(n_episodes)
         a = np.asarray(act(obs), dtype=np.float64).reshape(n_episodes, -1)
@@ -74,6 +78,12 @@ def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes:
             nxt.append(np.asarray(o, dtype=np.float64))
         obs = np.stack(nxt)
     return ret if state_reward is None else (ret, learned)
+
+
+def _demo_distance(visited: list, demo_states: np.ndarray) -> float:
+    """The energy distance of rollout_returns' ``states_out`` steps to the demonstrations' states."""
+    from mce_irl_ros.core.metrics import state_energy_distance
+    return state_energy_distance(np.concatenate(visited, axis=0), demo_states)
 
 
 def random_returns(env_fn, n_episodes: int, seed: int, length: int, state_reward=None):
@@ -111,7 +121,8 @@ def sb3_act(model, deterministic: bool = False):
 
 def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
             *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None,
-            recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10) -> Dict[str, float]:
+            recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10,
+            demo_states: Optional[np.ndarray] = None) -> Dict[str, float]:
     """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
     environment steps; returns the true return of its stochastic policy and the wall time.
 
@@ -126,7 +137,13 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     ``recipe`` (optional) replaces the default hyper-parameters with an expert's PPO recipe
     (bench_airl._recipe: PPO keyword arguments plus ``gamma``, ``n_envs``, ``episodes`` per
     update, ``normalize_obs`` / ``normalize_reward`` -> VecNormalize, ``activation`` -> (64, 64)
-    nets); ``ppo_kwargs`` still apply on top."""
+    nets); ``ppo_kwargs`` still apply on top.
+
+    ``demo_states`` (optional, ``(m, d)``: the demonstrations' states): the result, and every
+    curve point, also gets ``demo_energy_distance``, the energy distance
+    (core.metrics.state_energy_distance) between the states the policy visits in those
+    evaluation episodes and the demonstrations' -- how closely it imitates, measured without
+    any reward."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
@@ -201,13 +218,17 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
                     milestones.pop(0)
                 t = time.perf_counter()
                 states = (torch.get_rng_state(), np.random.get_state(), random.getstate())
+                visited = [] if demo_states is not None else None
                 try:
                     true, learned = rollout_returns(policy_act(), env_fn, n_curve, 60_000 + seed, spec["length"],
-                                                    state_reward=reward_fn or (lambda o: np.zeros(len(o))))
+                                                    state_reward=reward_fn or (lambda o: np.zeros(len(o))),
+                                                    states_out=visited)
                 finally:
                     torch.set_rng_state(states[0]), np.random.set_state(states[1]), random.setstate(states[2])
                 curve.append({"steps": int(self.num_timesteps), "true_return": float(true.mean()),
                               "learned_return": float(learned.mean()) if reward_fn is not None else None})
+                if demo_states is not None:
+                    curve[-1]["demo_energy_distance"] = _demo_distance(visited, demo_states)
                 eval_wall += time.perf_counter() - t
 
             def _on_step(self) -> bool:
@@ -218,14 +239,18 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     wall = time.perf_counter() - t0 - eval_wall
     if norm_obs:   # the policy acts on normalised observations (frozen statistics)
         venv.training = False
+    visited = [] if demo_states is not None else None
     if curve_at and reward_fn is not None:   # the final policy's learned return too (same episodes, same score)
         ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"],
-                                       state_reward=reward_fn)
+                                       state_reward=reward_fn, states_out=visited)
     else:
-        ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"]), None
+        ret, learned = rollout_returns(policy_act(), env_fn, n_eval, 50_000 + seed, spec["length"],
+                                       states_out=visited), None
     out = {"true_return": float(ret.mean()), "true_return_std": float(ret.std()), "wall_s": wall,
            "steps": int(model.num_timesteps),
            "last_learning_rate": float(model.policy.optimizer.param_groups[0]["lr"])}   # of the last update
+    if demo_states is not None:
+        out["demo_energy_distance"] = _demo_distance(visited, demo_states)
     if curve_at:
         out["curve"] = curve
         out["learned_return"] = None if learned is None else float(learned.mean())

@@ -16,6 +16,8 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py rescore ... --reward-at 500000 --skip imitation   # ours' reward
                                              # as saved at that --eval-at point of the run (a snapshot)
     .venv/bin/python bench/bench_airl.py curves --report R.json --out F.png   # the retrain curves drawn
+    .venv/bin/python bench/bench_airl.py select --report R500k.json R750k.json   # per seed, the reward
+                          # whose retrained policy is closest to the demonstrations' states (no true reward)
     .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
 
 Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
@@ -860,9 +862,14 @@ def _retrain_unit(unit, args) -> dict:
     if path is not None:
         fn = common.load_mlp_reward(path)[0] if path.endswith(".npz") else _reward_from_checkpoint(Path(path))[0]
     eval_at = list(getattr(args, "retrain_eval_at", None) or [])
+    demos = Path(path).parent / "demos.npz" if path is not None else None
+    demo_states = None
+    if demos is not None and demos.exists():   # how closely the retrained policy visits the demonstrators' states
+        obs = common.load_demos(demos)["obs"]
+        demo_states = obs[:, :-1].reshape(-1, obs.shape[-1])
     rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
                         ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
-                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20))
+                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states)
     if eval_at and fn is not None and (Path(path).parent / "demos.npz").exists():   # the curve's scale
         rt["demo_learned_return"] = demo_learned_return(fn, Path(path).parent / "demos.npz")
         rt["random_learned_return"] = float(common.random_returns(
@@ -895,7 +902,9 @@ def _mean_retrain(rts: list) -> dict:
 
     return {"true_return": float(ret.mean()), "retrain_std": float(ret.std()),
             "per_retrain": [float(x) for x in ret], "true_return_std": mean_of("true_return_std"),
-            "wall_s": mean_of("wall_s"), "steps": rts[0]["steps"], "n_retrains": len(rts), "retrains": list(rts)}
+            "wall_s": mean_of("wall_s"), "steps": rts[0]["steps"], "n_retrains": len(rts), "retrains": list(rts),
+            **({"demo_energy_distance": mean_of("demo_energy_distance")}
+               if mean_of("demo_energy_distance") is not None else {})}
 
 
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
@@ -1144,6 +1153,101 @@ def retrain_curves(res: dict) -> list:
     return out
 
 
+def _distance_at(rt: dict, at: Optional[int]) -> Optional[float]:
+    """A retrain record's ``demo_energy_distance``: its final policy's (``at`` None), or its
+    curve point's at ``at`` steps; the mean over the K retrains of a ``_mean_retrain`` record."""
+    recs = rt.get("retrains") or [rt]
+    xs = []
+    for r in recs:
+        if at is None:
+            x = r.get("demo_energy_distance")
+        else:
+            x = next((c.get("demo_energy_distance") for c in r.get("curve", []) if c["steps"] >= at), None)
+        if x is None:
+            return None
+        xs.append(x)
+    return float(np.mean(xs))
+
+
+def select_rewards(results: Sequence[dict], names: Sequence[str], at: Optional[int] = None) -> dict:
+    """``select``: of several rescores of one run's rewards (its snapshots, say), take for each
+    seed the reward whose retrained policy's states are closest to the demonstrations'
+    (smallest ``demo_energy_distance``, of the final policy or of its curve point at ``at``
+    steps), a choice that uses no true reward.  Returns the per-seed table and the normalised
+    true returns of each file, of the selection, and of the oracle that picks by true return
+    (an upper bound, not a method).  ValueError: files of other envs, budgets or seeds, or a
+    retrain without the distance (rescored before it was measured)."""
+    name = "ours: AIRL, g(s)"
+    if len(results) < 2:
+        raise ValueError("select needs at least two rescores to choose between")
+    first = results[0]
+    for res, path in zip(results, names):
+        for key in ("env", "retrain_steps", "expert_return", "random_return"):
+            if res.get(key) != first.get(key):
+                raise ValueError(f"{path}: {key} {res.get(key)!r} differs from {names[0]}'s {first.get(key)!r}")
+        if name not in res["variants"] or isinstance(res["variants"][name], str):
+            raise ValueError(f"{path}: has no retrained '{name}' runs")
+    rnd, exp = first["random_return"], first["expert_return"]
+    by_seed = [{r["seed"]: r for r in res["variants"][name]} for res in results]
+    seeds = sorted(set.intersection(*(set(b) for b in by_seed)))
+    if not seeds:
+        raise ValueError("the files have no seed in common")
+    rows = []
+    for seed in seeds:
+        dist, score = [], []
+        for b, path in zip(by_seed, names):
+            rt = b[seed].get("retrain")
+            d = _distance_at(rt, at) if rt else None
+            if d is None:
+                where = "its final policy" if at is None else f"its curve point at {at} steps"
+                raise ValueError(f"{path}: seed {seed} has no demo_energy_distance for {where} "
+                                 "(rescored before the distance was measured: rescore it again)")
+            dist.append(d)
+            score.append(common.normalised(rt["true_return"], rnd, exp))
+        pick = int(np.argmin(dist))
+        rows.append({"seed": seed, "distance": dist, "normalised": score, "selected": pick,
+                     "selected_file": names[pick], "oracle": int(np.argmax(score))})
+    table = np.asarray([r["normalised"] for r in rows])
+    chosen = table[np.arange(len(rows)), [r["selected"] for r in rows]]
+    return {"env": first["env"], "files": list(names), "select_at": at, "seeds": seeds, "rows": rows,
+            "per_file_mean": table.mean(axis=0).tolist(), "per_file_std": table.std(axis=0).tolist(),
+            "selected_mean": float(chosen.mean()), "selected_std": float(chosen.std()),
+            "selected": chosen.tolist(), "oracle_mean": float(table.max(axis=1).mean()),
+            "selected_vs_files_p": [permutation_p(chosen, table[:, k]) for k in range(table.shape[1])]}
+
+
+def select(args, log=print) -> int:
+    """``select --report A.json B.json ... [--select-at N] [--out S.json]``: select_rewards,
+    printed as a table."""
+    if not args.report:
+        raise SystemExit("select: --report RESCORE.json RESCORE.json [...] is required")
+    try:
+        out = select_rewards([json.loads(Path(p).read_text()) for p in args.report], args.report,
+                             getattr(args, "select_at", None))
+    except ValueError as exc:
+        raise SystemExit(f"select: {exc}")
+    short = [Path(p).name for p in args.report]
+    where = "final policy" if out["select_at"] is None else f"policy at {out['select_at']} retrain steps"
+    log(f"{out['env']}: per seed, the reward whose retrained {where} is closest to the demonstrations' "
+        "states (energy distance, no true reward used)")
+    for k, n in enumerate(short):
+        log(f"  [{k}] {n}")
+    log("seed | " + " | ".join(f"[{k}] distance, normalised" for k in range(len(short))) + " | selected")
+    for r in out["rows"]:
+        cells = " | ".join(f"{d:.3f}, {v:.3f}" for d, v in zip(r["distance"], r["normalised"]))
+        log(f"{r['seed']} | {cells} | [{r['selected']}]")
+    for k, n in enumerate(short):
+        log(f"[{k}] mean {out['per_file_mean'][k]:.3f} +- {out['per_file_std'][k]:.3f}; "
+            f"selected - [{k}]: {out['selected_mean'] - out['per_file_mean'][k]:+.3f} "
+            f"(one-sided permutation p = {out['selected_vs_files_p'][k]:.3f})")
+    log(f"selected: {out['selected_mean']:.3f} +- {out['selected_std']:.3f} "
+        f"({', '.join(f'{v:.2f}' for v in out['selected'])}); oracle by true return {out['oracle_mean']:.3f}")
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1))
+        log(f"wrote {args.out}")
+    return 0
+
+
 def curves(args, log=print) -> int:
     """``curves --report A.json ... --out F.png``: the retrain curves of rescores run with
     ``--retrain-eval-at``, one column per variant: the normalised true return of each PPO run
@@ -1247,7 +1351,8 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves"))
+    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves",
+                                                            "select"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -1340,6 +1445,9 @@ def main(argv=None) -> int:
     ap_.add_argument("--skip", nargs="*", default=[], help="variants to skip: ours_pos ours_state imitation true")
     ap_.add_argument("--quick", action="store_true", help="1 seed, 16k + 16k steps")
     ap_.add_argument("--out", default=None)
+    ap_.add_argument("--select-at", type=int, default=None, metavar="STEPS",
+                     help="select: compare the retrained policies' distances at this curve point "
+                          "(--retrain-eval-at) instead of at the end of the retrain")
     ap_.add_argument("--pool", action="store_true",
                      help="plot: draw the --report files pooled into one panel (same env, budgets, protocol)")
     ap_.add_argument("--report", default=None, nargs="+",
@@ -1350,6 +1458,8 @@ def main(argv=None) -> int:
         return plot(args)
     if args.command == "curves":
         return curves(args)
+    if args.command == "select":
+        return select(args)
     if args.report:
         results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
         try:   # several: their seeds pooled into one table (same env, budgets, protocol)

@@ -330,6 +330,29 @@ def test_retrain_curve_evaluates_along_the_way_without_changing_the_run():
     assert [c["steps"] for c in true_curve] == [800] and true_curve[0]["learned_return"] is None
 
 
+def test_retrain_measures_how_far_its_policy_is_from_the_demonstrations_states_without_changing_the_run():
+    """`demo_states`: the retrained policy's evaluation states are compared with the
+    demonstrations' (energy distance, no reward used), at the end and at each curve point,
+    and the run is the one without it.  The point mass policy stays near the origin's box, so
+    states shifted far away are farther than the policy's own states."""
+    pytest.importorskip("stable_baselines3")
+    reward = lambda obs: -np.linalg.norm(obs[:, :2] - 0.5, axis=1)  # noqa: E731
+    kw = dict(n_eval=4, recipe=None, curve_at=[1500], n_curve=3)
+    plain = common.retrain("point_mass", reward, 3200, 3, **kw)
+    visited = []
+    env_fn = common.make_env_fn("point_mass")
+    common.rollout_returns(lambda o: np.zeros((len(o), 2)), env_fn, 4, 0, 50, states_out=visited)
+    own = np.concatenate(visited)
+    assert own.shape == (4 * 50, env_fn().observation_space.shape[0])
+    near = common.retrain("point_mass", reward, 3200, 3, demo_states=own, **kw)
+    far = common.retrain("point_mass", reward, 3200, 3, demo_states=own + 10.0, **kw)
+    assert near["true_return"] == far["true_return"] == plain["true_return"]
+    assert "demo_energy_distance" not in plain
+    assert 0 <= near["demo_energy_distance"] < far["demo_energy_distance"]
+    assert [c["steps"] for c in near["curve"]] == [1600]
+    assert 0 <= near["curve"][0]["demo_energy_distance"] < far["curve"][0]["demo_energy_distance"]
+
+
 def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curves(tmp_path):
     """`curves`: each retrain's true return normalised by random / expert, its learned return by
     the same g's random-policy and demonstration returns (1 = the demonstrations), the final
@@ -531,3 +554,45 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
         bench_airl.main(cmd + ["--reward-at", "600"])
     with pytest.raises(SystemExit, match="only ours saves mid-run rewards"):
         bench_airl.main([c for c in cmd if c != "imitation"] + ["--reward-at", "700"])
+
+
+def _rescore_with_distances(scores, distances, curve_distances=None):
+    """A rescore JSON of ours' retrains: per seed (0, 1, ...) its true return and distance."""
+    runs = []
+    for seed, (ret, dist) in enumerate(zip(scores, distances)):
+        rt = {"true_return": ret, "steps": 100, "demo_energy_distance": dist}
+        if curve_distances is not None:
+            rt["curve"] = [{"steps": 50, "true_return": ret / 2, "demo_energy_distance": curve_distances[seed]}]
+        runs.append({"seed": seed, "retrain": rt})
+    return {"env": "point_mass", "retrain_steps": 100, "expert_return": 10.0, "random_return": 0.0,
+            "variants": {"ours: AIRL, g(s)": runs}}
+
+
+def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonstrations(tmp_path, capsys):
+    import json
+
+    import bench_airl as bench
+    a = _rescore_with_distances([9.0, 2.0, 8.0], [0.1, 0.9, 0.2], curve_distances=[0.5, 0.1, 0.5])
+    b = _rescore_with_distances([5.0, 7.0, 9.0], [0.3, 0.2, 0.4], curve_distances=[0.1, 0.5, 0.1])
+    out = bench.select_rewards([a, b], ["a.json", "b.json"])
+    assert [r["selected"] for r in out["rows"]] == [0, 1, 0]     # by distance, not by return
+    assert out["selected"] == pytest.approx([0.9, 0.7, 0.8])
+    assert out["per_file_mean"] == pytest.approx([19 / 30, 21 / 30])
+    assert out["oracle_mean"] == pytest.approx((0.9 + 0.7 + 0.9) / 3)   # seed 2's oracle differs from the pick
+    at = bench.select_rewards([a, b], ["a.json", "b.json"], at=50)     # by the curve point's distance
+    assert [r["selected"] for r in at["rows"]] == [1, 0, 1]
+    # K retrains: the mean distance of the K
+    k2 = _rescore_with_distances([9.0, 2.0, 8.0], [0.1, 0.9, 0.2])
+    k2["variants"]["ours: AIRL, g(s)"][0]["retrain"] = {"true_return": 9.0, "retrains": [
+        {"true_return": 9.0, "demo_energy_distance": 0.1}, {"true_return": 9.0, "demo_energy_distance": 0.7}]}
+    assert bench.select_rewards([k2, b], ["k2.json", "b.json"])["rows"][0]["selected"] == 1
+    for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"), (_rescore_with_distances([1.0], [None]), "seed 0 has no demo_energy")):
+        with pytest.raises(ValueError, match=msg):
+            bench.select_rewards([a, bad], ["a.json", "bad.json"])
+    with pytest.raises(ValueError, match="at least two"):
+        bench.select_rewards([a], ["a.json"])
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a)), pb.write_text(json.dumps(b))
+    assert bench.main(["select", "--report", str(pa), str(pb), "--out", str(tmp_path / "s.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "selected: 0.800" in printed and json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)

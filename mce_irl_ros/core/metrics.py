@@ -43,6 +43,7 @@ __all__ = [
     "feature_gap",
     "FeatureGap",
     "normalised_return",
+    "state_energy_distance",
 ]
 
 
@@ -482,3 +483,54 @@ def normalised_return(score: float, random: float, expert: float) -> float:
     if den == 0:
         return float("nan")
     return float((score - random) / den)
+
+
+def _mean_pairwise(a: np.ndarray, b: np.ndarray, chunk: int = 1024) -> float:
+    """``mean_{i,j} ||a_i - b_j||_2``, in row chunks (never more than ``chunk x len(b)`` at once)."""
+    total = 0.0
+    for i in range(0, len(a), chunk):
+        d = a[i:i + chunk, None, :] - b[None, :, :]
+        total += float(np.sqrt(np.einsum("ijk,ijk->ij", d, d)).sum())
+    return total / (len(a) * len(b))
+
+
+def state_energy_distance(states, reference, *, max_samples: int = 2000, seed: int = 0,
+                          standardise: bool = True) -> float:
+    """How far a policy's states are from a reference set (the demonstrations'): the energy
+    distance ``sqrt(2 E|X - Y| - E|X - X'| - E|Y - Y'|)`` (Szekely & Rizzo) between the two
+    samples, ``X`` from ``states`` and ``Y`` from ``reference``, with the Euclidean norm.
+
+    It is 0 only for equal distributions, needs no bandwidth, and for 1-D samples it is
+    ``scipy.stats.energy_distance``.  With ``standardise`` (default) every coordinate is first
+    divided by the reference's standard deviation (after subtracting its mean; a constant
+    coordinate keeps scale 1), so no single feature's units dominate.  Each sample larger than
+    ``max_samples`` is thinned to that many rows drawn without replacement (``seed``), which
+    keeps the cost ``O(max_samples^2 d)``.  It uses no reward: it is a check of imitation that
+    needs only the demonstrations, e.g. to choose among learned rewards by how closely the
+    policy trained on each visits the demonstrator's states.
+
+    ``states`` (n, d) and ``reference`` (m, d) (1-D arrays are one coordinate); ValueError on
+    an empty sample, a dimension mismatch or a non-finite value.
+    """
+    x = np.asarray(states, dtype=np.float64)
+    y = np.asarray(reference, dtype=np.float64)
+    x = x[:, None] if x.ndim == 1 else x
+    y = y[:, None] if y.ndim == 1 else y
+    for name, a in (("states", x), ("reference", y)):
+        if a.ndim != 2 or len(a) == 0:
+            raise ValueError(f"state_energy_distance: {name} must be a non-empty (n, d) array, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"state_energy_distance: {name} has a non-finite value")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"state_energy_distance: states have {x.shape[1]} coordinates, reference {y.shape[1]}")
+    rng = np.random.default_rng(seed)
+    if len(x) > max_samples:
+        x = x[rng.choice(len(x), max_samples, replace=False)]
+    if len(y) > max_samples:
+        y = y[rng.choice(len(y), max_samples, replace=False)]
+    if standardise:
+        mu, sd = y.mean(axis=0), y.std(axis=0)
+        sd = np.where(sd > 0, sd, 1.0)
+        x, y = (x - mu) / sd, (y - mu) / sd
+    e2 = 2.0 * _mean_pairwise(x, y) - _mean_pairwise(x, x) - _mean_pairwise(y, y)
+    return float(np.sqrt(max(e2, 0.0)))

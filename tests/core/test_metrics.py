@@ -258,3 +258,39 @@ def test_feature_gap():
                                np.einsum("sa,sad->d", oE.discounted_sa, phi_sa))
     oh = feature_gap(np.eye(10), oE, oL)
     assert oh.linf == pytest.approx(np.abs(oE.discounted - oL.discounted).max())
+
+
+def test_state_energy_distance_matches_scipy_in_1d_and_orders_shifts():
+    from scipy.stats import energy_distance
+
+    from mce_irl_ros.core.metrics import state_energy_distance
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0, 1, 300), rng.normal(0.5, 2, 400)
+    assert state_energy_distance(a, b, standardise=False) == pytest.approx(energy_distance(a, b), rel=1e-10)
+    ref = rng.normal(size=(500, 4))
+    same = rng.normal(size=(500, 4))
+    near, far = same + [0.3, 0, 0, 0], same + [3.0, 0, 0, 0]
+    d_same, d_near, d_far = (state_energy_distance(s, ref) for s in (same, near, far))
+    assert d_same < 0.15 < d_near < d_far
+    assert state_energy_distance(ref, ref) == pytest.approx(0.0, abs=1e-6)
+    # standardising: a coordinate in large units does not swamp one in small units
+    scaled = np.column_stack([ref[:, 0] * 1000.0, ref[:, 1:]])
+    moved = np.column_stack([scaled[:, 0], ref[:, 1:] + [1.0, 0, 0]])
+    d_std, d_raw = state_energy_distance(moved, scaled), state_energy_distance(moved, scaled, standardise=False)
+    assert d_std > 0.3 and d_raw < d_std / 3
+    # thinning keeps the estimate close, and is deterministic in the seed
+    big_x, big_y = rng.normal(size=(3000, 2)), rng.normal(1.0, 1.0, size=(3000, 2))
+    full = state_energy_distance(big_x, big_y, max_samples=3000)
+    thin = state_energy_distance(big_x, big_y, max_samples=1000, seed=1)
+    assert thin == state_energy_distance(big_x, big_y, max_samples=1000, seed=1)
+    assert thin == pytest.approx(full, rel=0.1)
+
+
+def test_state_energy_distance_errors():
+    from mce_irl_ros.core.metrics import state_energy_distance
+    with pytest.raises(ValueError, match="reference must be a non-empty"):
+        state_energy_distance(np.zeros((3, 2)), np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="states have 2 coordinates, reference 3"):
+        state_energy_distance(np.zeros((3, 2)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="states has a non-finite"):
+        state_energy_distance(np.array([[0.0, np.nan]]), np.zeros((3, 2)))
