@@ -1209,7 +1209,11 @@ def select_rewards(results: Sequence[dict], names: Sequence[str], at: Optional[i
                      "selected_file": names[pick], "oracle": int(np.argmax(score))})
     table = np.asarray([r["normalised"] for r in rows])
     chosen = table[np.arange(len(rows)), [r["selected"] for r in rows]]
+    from scipy.stats import spearmanr
+    dists = np.asarray([r["distance"] for r in rows])
+    rho = spearmanr(dists.ravel(), table.ravel())[0] if dists.size > 2 else float("nan")
     return {"env": first["env"], "files": list(names), "select_at": at, "seeds": seeds, "rows": rows,
+            "spearman_distance_return": float(rho),
             "per_file_mean": table.mean(axis=0).tolist(), "per_file_std": table.std(axis=0).tolist(),
             "selected_mean": float(chosen.mean()), "selected_std": float(chosen.std()),
             "selected": chosen.tolist(), "oracle_mean": float(table.max(axis=1).mean()),
@@ -1242,10 +1246,45 @@ def select(args, log=print) -> int:
             f"(one-sided permutation p = {out['selected_vs_files_p'][k]:.3f})")
     log(f"selected: {out['selected_mean']:.3f} +- {out['selected_std']:.3f} "
         f"({', '.join(f'{v:.2f}' for v in out['selected'])}); oracle by true return {out['oracle_mean']:.3f}")
+    log(f"Spearman correlation of distance and normalised return over every (seed, file): "
+        f"{out['spearman_distance_return']:+.3f} (negative: closer policies score higher)")
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))
         log(f"wrote {args.out}")
+        png = Path(args.out).with_suffix(".png")
+        _plot_selection(out, short, png)
+        log(f"wrote {png}")
     return 0
+
+
+def _plot_selection(out: dict, short: Sequence[str], png: Path) -> None:
+    """select's picture: each seed's rewards as points (distance to the demonstrations' states,
+    normalised return), joined per seed, the selected one ringed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    markers = "os^Dv<>p"
+    for r in out["rows"]:
+        line, = ax.plot(r["distance"], r["normalised"], "-", alpha=0.5, lw=1)
+        for k, (d, v) in enumerate(zip(r["distance"], r["normalised"])):
+            ax.plot(d, v, markers[k % len(markers)], color=line.get_color(), ms=7,
+                    label=f"[{k}] {short[k]}" if r is out["rows"][0] else None)
+        k = r["selected"]
+        ax.plot(r["distance"][k], r["normalised"][k], "o", ms=15, mfc="none", mec="k", lw=1.5)
+        ax.annotate(f"seed {r['seed']}", (r["distance"][k], r["normalised"][k]), fontsize=7,
+                    xytext=(6, -10), textcoords="offset points")
+    ax.axhline(1.0, color="grey", ls=":", lw=1)
+    where = "end of retrain" if out["select_at"] is None else f"{out['select_at']} retrain steps"
+    ax.set_xlabel(f"energy distance to the demonstrations' states ({where})")
+    ax.set_ylabel("normalised true return of the retrained policy")
+    ax.set_title(f"{out['env']}: selected (ringed) {out['selected_mean']:.2f}, oracle {out['oracle_mean']:.2f}, "
+                 f"Spearman {out['spearman_distance_return']:+.2f}", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
 
 
 def curves(args, log=print) -> int:

@@ -596,3 +596,6 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     assert bench.main(["select", "--report", str(pa), str(pb), "--out", str(tmp_path / "s.json")]) == 0
     printed = capsys.readouterr().out
     assert "selected: 0.800" in printed and json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)
+    assert (tmp_path / "s.png").stat().st_size > 0
+    # ranks of the distances (0.1, 0.3, 0.9, 0.2, 0.2, 0.4) against the scores' (0.9, 0.5, 0.2, 0.7, 0.8, 0.9)
+    assert out["spearman_distance_return"] == pytest.approx(-9 / 17)
