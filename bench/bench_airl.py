@@ -1185,6 +1185,10 @@ def select_rewards(results: Sequence[dict], names: Sequence[str], at: Optional[i
         for key in ("env", "retrain_steps", "expert_return", "random_return"):
             if res.get(key) != first.get(key):
                 raise ValueError(f"{path}: {key} {res.get(key)!r} differs from {names[0]}'s {first.get(key)!r}")
+        for key in REUSE_CONFIG_KEYS:   # the same retrain protocol
+            mine, theirs = res.get("config", {}).get(key), first.get("config", {}).get(key)
+            if mine != theirs:
+                raise ValueError(f"{path}: config {key} {mine!r} differs from {names[0]}'s {theirs!r}")
         if name not in res["variants"] or isinstance(res["variants"][name], str):
             raise ValueError(f"{path}: has no retrained '{name}' runs")
     rnd, exp = first["random_return"], first["expert_return"]

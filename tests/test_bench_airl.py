@@ -586,7 +586,8 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     k2["variants"]["ours: AIRL, g(s)"][0]["retrain"] = {"true_return": 9.0, "retrains": [
         {"true_return": 9.0, "demo_energy_distance": 0.1}, {"true_return": 9.0, "demo_energy_distance": 0.7}]}
     assert bench.select_rewards([k2, b], ["k2.json", "b.json"])["rows"][0]["selected"] == 1
-    for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"), (_rescore_with_distances([1.0], [None]), "seed 0 has no demo_energy")):
+    for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"), (dict(b, config={"retrain_recipe": "vecnorm"}), "retrain_recipe"),
+                     (_rescore_with_distances([1.0], [None]), "seed 0 has no demo_energy")):
         with pytest.raises(ValueError, match=msg):
             bench.select_rewards([a, bad], ["a.json", "bad.json"])
     with pytest.raises(ValueError, match="at least two"):
