@@ -1270,11 +1270,13 @@ def _plot_selection(out: dict, short: Sequence[str], png: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     markers = "os^Dv<>p"
-    for r in out["rows"]:
-        line, = ax.plot(r["distance"], r["normalised"], "-", alpha=0.5, lw=1)
+    for k, name in enumerate(short):   # the legend: one grey marker per file
+        ax.plot([], [], markers[k % len(markers)], color="grey", ms=7, label=f"[{k}] {name}")
+    for i, r in enumerate(out["rows"]):
+        colour = plt.cm.tab10(i % 10)
+        ax.plot(r["distance"], r["normalised"], "-", color=colour, alpha=0.5, lw=1)
         for k, (d, v) in enumerate(zip(r["distance"], r["normalised"])):
-            ax.plot(d, v, markers[k % len(markers)], color=line.get_color(), ms=7,
-                    label=f"[{k}] {short[k]}" if r is out["rows"][0] else None)
+            ax.plot(d, v, markers[k % len(markers)], color=colour, ms=7)
         k = r["selected"]
         ax.plot(r["distance"][k], r["normalised"][k], "o", ms=15, mfc="none", mec="k", lw=1.5)
         ax.annotate(f"seed {r['seed']}", (r["distance"][k], r["normalised"][k]), fontsize=7,
