@@ -870,8 +870,8 @@ def _retrain_unit(unit, args) -> dict:
     rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
                         ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
                         curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states)
-    if eval_at and fn is not None and (Path(path).parent / "demos.npz").exists():   # the curve's scale
-        rt["demo_learned_return"] = demo_learned_return(fn, Path(path).parent / "demos.npz")
+    if eval_at and fn is not None and demo_states is not None:   # the curve's scale
+        rt["demo_learned_return"] = demo_learned_return(fn, demos)
         rt["random_learned_return"] = float(common.random_returns(
             common.make_env_fn(args.env), getattr(args, "n_eval_curve", 20), 70_000 + seed,
             common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
@@ -903,8 +903,7 @@ def _mean_retrain(rts: list) -> dict:
     return {"true_return": float(ret.mean()), "retrain_std": float(ret.std()),
             "per_retrain": [float(x) for x in ret], "true_return_std": mean_of("true_return_std"),
             "wall_s": mean_of("wall_s"), "steps": rts[0]["steps"], "n_retrains": len(rts), "retrains": list(rts),
-            **({"demo_energy_distance": mean_of("demo_energy_distance")}
-               if mean_of("demo_energy_distance") is not None else {})}
+            **({"demo_energy_distance": distance} if (distance := mean_of("demo_energy_distance")) is not None else {})}
 
 
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
@@ -1181,14 +1180,11 @@ def select_rewards(results: Sequence[dict], names: Sequence[str], at: Optional[i
     if len(results) < 2:
         raise ValueError("select needs at least two rescores to choose between")
     first = results[0]
-    for res, path in zip(results, names):
-        for key in ("env", "retrain_steps", "expert_return", "random_return"):
-            if res.get(key) != first.get(key):
-                raise ValueError(f"{path}: {key} {res.get(key)!r} differs from {names[0]}'s {first.get(key)!r}")
-        for key in REUSE_CONFIG_KEYS:   # the same retrain protocol
-            mine, theirs = res.get("config", {}).get(key), first.get("config", {}).get(key)
-            if mine != theirs:
-                raise ValueError(f"{path}: config {key} {mine!r} differs from {names[0]}'s {theirs!r}")
+    for res, path in zip(results, names):   # the same env, normalisation and retrain protocol
+        diff = _first_difference(first, res, ("env", "retrain_steps", "expert_return", "random_return"),
+                                 REUSE_CONFIG_KEYS)
+        if diff:
+            raise ValueError(f"{path}: {diff[0]} {diff[2]!r} differs from {names[0]}'s {diff[1]!r}")
         if name not in res["variants"] or isinstance(res["variants"][name], str):
             raise ValueError(f"{path}: has no retrained '{name}' runs")
     rnd, exp = first["random_return"], first["expert_return"]
