@@ -612,7 +612,8 @@ def label_variants(res: dict) -> dict:
 
 #: What results JSONs must share to be pooled: the env, both budgets, the normalisation and
 #: the retrain protocol (keys of the JSON, then of its ``config``).
-POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return", "reward_at")
+POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return", "reward_at",
+             "reward_mean_of")
 POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
 
 
@@ -746,6 +747,8 @@ def report(res: dict) -> str:
     lines = [f"env {res['env']}: AIRL {res['airl_steps']} generator env steps"
              + (f" (ours' reward snapshot of a {res['snapshot_of_airl_steps']}-step run)"
                 if res.get("reward_at") is not None else "")
+             + (f" (ours' reward: the standardised mean of its snapshots at {res['reward_mean_of']} of a "
+                f"{res['snapshot_of_airl_steps']}-step run)" if res.get("reward_mean_of") else "")
              + f" + retrain {res['retrain_steps']} steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
              f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))"
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
@@ -858,15 +861,20 @@ def _retrain_unit(unit, args) -> dict:
     retrain index j); PPO's seed is ``seed + 1000 * j`` (j = 0: the seed itself, as before
     --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
     _, seed, path, j = unit
-    fn = None
-    if path is not None:
-        fn = common.load_mlp_reward(path)[0] if path.endswith(".npz") else _reward_from_checkpoint(Path(path))[0]
+    paths = [] if path is None else [path] if isinstance(path, str) else list(path)
+    fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p))[0] for p in paths]
     eval_at = list(getattr(args, "retrain_eval_at", None) or [])
-    demos = Path(path).parent / "demos.npz" if path is not None else None
+    demos = Path(paths[0]).parent / "demos.npz" if paths else None
     demo_states = None
     if demos is not None and demos.exists():   # how closely the retrained policy visits the demonstrators' states
         obs = common.load_demos(demos)["obs"]
         demo_states = obs[:, :-1].reshape(-1, obs.shape[-1])
+    if len(fns) > 1:   # rescore --reward-mean-of: the snapshots' standardised mean
+        if demo_states is None:
+            raise SystemExit(f"rescore --reward-mean-of: no demonstrations {demos} to standardise the rewards on")
+        fn = common.standardised_mean_reward(fns, demo_states)
+    else:
+        fn = fns[0] if fns else None
     rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
                         ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
                         curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states)
@@ -908,7 +916,7 @@ def _mean_retrain(rts: list) -> dict:
 
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
 #: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config.
-REUSE_KEYS = ("retrain_steps", "reward_at")
+REUSE_KEYS = ("retrain_steps", "reward_at", "reward_mean_of")
 REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval")
 
 
@@ -961,7 +969,7 @@ def rescore_suffix(args) -> str:
 _AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
 
 
-def _airl_measured_at(run: dict, at, src_json) -> dict:
+def _airl_measured_at(run: dict, at, src_json, flag: str = "--reward-at") -> dict:
     """What the AIRL run of one seed measured, to carry into a rescore of its reward: at the
     run's end, or (``at``: ``rescore --reward-at``) at the snapshot its generator curve recorded
     there: the generator's return, the env steps and the wall time up to that point."""
@@ -970,10 +978,28 @@ def _airl_measured_at(run: dict, at, src_json) -> dict:
     point = next((c for c in run.get("generator_curve", []) if c.get("milestone") == at), None)
     if point is None:
         have = sorted(c["milestone"] for c in run.get("generator_curve", []) if "milestone" in c)
-        raise SystemExit(f"rescore --reward-at {at}: seed {run['seed']} of {src_json.name} has no snapshot "
+        raise SystemExit(f"rescore {flag} {at}: seed {run['seed']} of {src_json.name} has no snapshot "
                          f"there (its snapshots: {have or 'none'})")
     return {"generator_true_return": point["generator_true_return"], "airl_env_steps": point["env_steps"],
             "airl_wall_s": point["airl_wall_s"]}
+
+
+def _mean_of_points(points, at, src: dict) -> Optional[list]:
+    """``rescore --reward-mean-of``'s points, checked and sorted (None when not given): at least
+    two distinct points, none past the run's end (its end: the final reward), not with --reward-at."""
+    if not points:
+        return None
+    if at is not None:
+        raise SystemExit("rescore: --reward-at and --reward-mean-of both given; one reward per rescore")
+    pts = sorted(set(int(p) for p in points))
+    if len(pts) < 2:
+        raise SystemExit(f"rescore --reward-mean-of {points}: needs two or more distinct points "
+                         "(one snapshot: --reward-at)")
+    late = [p for p in pts if p > src["airl_steps"] or p <= 0]
+    if late:
+        raise SystemExit(f"rescore --reward-mean-of: {late} outside the run (1 to {src['airl_steps']} "
+                         "generator steps; its end is its final reward)")
+    return pts
 
 
 def rescore(args, log=print) -> int:
@@ -991,26 +1017,32 @@ def rescore(args, log=print) -> int:
     src = json.loads(src_json.read_text())
     name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
     at = getattr(args, "reward_at", None)
-    if at is not None and im_name and "imitation" not in args.skip:
-        raise SystemExit(f"rescore --reward-at {at}: only ours saves mid-run rewards (imitation's side "
+    mean_of = _mean_of_points(getattr(args, "reward_mean_of", None), at, src)
+    flag = "--reward-at" if at is not None else "--reward-mean-of" if mean_of else None
+    if flag and im_name and "imitation" not in args.skip:
+        raise SystemExit(f"rescore {flag}: only ours saves mid-run rewards (imitation's side "
                          "exports its final reward); add --skip imitation")
+    # the point of the run whose generator the rescore reports: --reward-at's, or the last of --reward-mean-of's
+    last = at if not mean_of else (None if mean_of[-1] == src["airl_steps"] else mean_of[-1])
     airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
-    for vname in (name, im_name) if at is None else (name,):   # --reward-at: ours only (checked above)
+    for vname in (name, im_name) if flag is None else (name,):   # ours only there (checked above)
         runs = src["variants"].get(vname, []) if vname else []
         airl_measured[vname] = {} if isinstance(runs, str) else {
-            r["seed"]: _airl_measured_at(r, at, src_json) for r in runs}
-    rewards = {}   # (variant, seed) -> the saved reward file
+            r["seed"]: _airl_measured_at(r, last, src_json, flag or "--reward-at") for r in runs}
+    rewards = {}   # (variant, seed) -> the saved reward file, or the files whose mean it is
     if "ours_state" not in args.skip:
-        rewards.update({(name, s): work / snapshot_name(s, at) for s in args.seeds})
+        rewards.update({(name, s): work / snapshot_name(s, at) if not mean_of else tuple(
+            work / snapshot_name(s, None if m == src["airl_steps"] else m) for m in mean_of) for s in args.seeds})
     if im_name and "imitation" not in args.skip:
         rewards.update({(im_name, s): work / f"imitation_reward_seed{s}.npz" for s in args.seeds})
-    missing = [str(p) for p in rewards.values() if not p.exists()]
+    files = {(k, p) for k, v in rewards.items() for p in (v if isinstance(v, tuple) else (v,))}
+    missing = sorted(str(p) for _, p in files if not p.exists())
     if missing:
         raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
                          "cannot be rescored; --skip ours_state / imitation leaves a side out"
-                         + (f"; --reward-at {at} needs a run whose --eval-at included {at}, from 2026-12-18 on)"
-                            if at is not None else ")"))
-    for (vname, seed), path in rewards.items():   # fail now, not after hours of retraining
+                         + (f"; {flag} needs a run whose --eval-at included each point, from 2026-12-18 on)"
+                            if flag else ")"))
+    for (vname, seed), path in sorted(files):   # fail now, not after hours of retraining
         if path.suffix == ".npz":
             log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
                 f"{common.load_mlp_reward(path)[1]['probe_rel_err']:.1e}")
@@ -1023,7 +1055,10 @@ def rescore(args, log=print) -> int:
                            retrain_eval_at=args.retrain_eval_at or []))
     if at is not None:   # the reward of the run as it was at `at` generator steps: that is its AIRL budget
         res.update(reward_at=at, airl_steps=at, snapshot_of_airl_steps=src["airl_steps"])
-    suffix = rescore_suffix(args) + ("" if at is None else f"_at{at}")
+    if mean_of:   # snapshots up to the last point: that is its AIRL budget
+        res.update(reward_mean_of=mean_of, airl_steps=mean_of[-1], snapshot_of_airl_steps=src["airl_steps"])
+    suffix = rescore_suffix(args) + ("" if at is None else f"_at{at}") + (
+        "_mean" + "-".join(map(str, mean_of)) if mean_of else "")
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
@@ -1042,7 +1077,9 @@ def rescore(args, log=print) -> int:
             if rec is not None:
                 done.setdefault((vname, seed), {})[j] = rec
             else:
-                units.append((vname, seed, str(rewards[(vname, seed)]) if (vname, seed) in rewards else None, j))
+                path = rewards.get((vname, seed))
+                units.append((vname, seed, None if path is None else tuple(map(str, path))
+                              if isinstance(path, tuple) else str(path), j))
     if args.reuse:
         log(f"reusing {sum(len(d) for d in done.values())} of {len(variants) * k} retrains "
             f"({', '.join(map(str, args.reuse))}); {len(units)} to run")
@@ -1112,6 +1149,8 @@ def plot(args, log=print) -> int:
         ks = _retrains_per_reward(res)
         snap = (f"\nits reward at that point of a {res['snapshot_of_airl_steps']:,}-step run"
                 if res.get("reward_at") is not None else "")
+        if res.get("reward_mean_of"):
+            snap = f"\nits reward: the mean of its snapshots at {'/'.join(f'{m:,}' for m in res['reward_mean_of'])}"
         ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps{snap}\nretrain {res['retrain_steps']:,} steps, "
                      f"protocol {cfg.get('retrain_recipe', 'default')}"
                      + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
@@ -1466,6 +1505,10 @@ def main(argv=None) -> int:
     ap_.add_argument("--reward-at", type=int, default=None, metavar="STEPS",
                      help="rescore / diagnose: ours' reward as it was at this --eval-at point of the run "
                           "(the snapshot ours_airl_seed<s>_at<STEPS>.safetensors; ours only)")
+    ap_.add_argument("--reward-mean-of", type=int, nargs="+", default=None, metavar="STEPS",
+                     help="rescore: ours' reward as the mean of its snapshots at these --eval-at points (the "
+                          "run's --airl-steps: its final reward), each standardised on the demonstrations' "
+                          "states so that they weigh the same; ours only")
     ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
                      help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
                           "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")

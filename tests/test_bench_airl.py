@@ -556,6 +556,99 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
         bench_airl.main([c for c in cmd if c != "imitation"] + ["--reward-at", "700"])
 
 
+def test_standardised_mean_reward_weighs_each_reward_the_same_whatever_its_scale():
+    rng = np.random.default_rng(3)
+    states, probe = rng.normal(size=(200, 3)), rng.normal(size=(7, 3))
+    f1 = lambda x: x[:, 0]                                  # noqa: E731
+    f2 = lambda x: np.tanh(x[:, 1]) + x[:, 2] ** 2          # noqa: E731
+    fn = common.standardised_mean_reward([f1, f2], states)
+    z = lambda f, x: (f(x) - f(states).mean()) / f(states).std()   # noqa: E731
+    assert fn(probe) == pytest.approx((z(f1, probe) + z(f2, probe)) / 2)
+    # a snapshot 100 times larger (and shifted) weighs the same: the mean does not change
+    big = common.standardised_mean_reward([lambda x: 100 * f1(x) + 5, f2], states)
+    assert big(probe) == pytest.approx(fn(probe))
+    assert np.mean(fn(states)) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="reward 1 is constant"):
+        common.standardised_mean_reward([f1, lambda x: np.ones(len(x))], states)
+    with pytest.raises(ValueError, match="no rewards"):
+        common.standardised_mean_reward([], states)
+    with pytest.raises(ValueError, match="states must be"):
+        common.standardised_mean_reward([f1], states[:1])
+
+
+def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(tmp_path, monkeypatch, capsys):
+    import json
+    from argparse import Namespace
+
+    import bench_airl
+    from mce_irl_ros import adversarial_pipeline
+
+    results = tmp_path / "bench" / "results"
+    work = results / "airl_seals_Swimmer-v1_t"
+    work.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    monkeypatch.setattr(bench_airl, "ours_config", lambda *a, **k: None)
+    monkeypatch.setattr(adversarial_pipeline, "AdversarialRun", _FakeRun)
+    args = Namespace(airl_steps=1000, gen_episodes=1, eval_at=[400, 700], n_eval_curve=1, n_eval=1,
+                     save_dir=str(work), retrain_steps=0)
+    out = bench_airl.run_ours("seals/Swimmer-v1", None, 0, args, None)
+    src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
+           "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
+           "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
+    (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    real_unit, units = bench_airl._retrain_unit, []
+    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
+        "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
+    cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--skip", "true", "imitation",
+           "--retrain-steps", "1000"]
+    assert bench_airl.main(cmd + ["--reward-mean-of", "1000", "700"]) == 0
+    # the snapshot at 700 and the run's end (its final reward), in order
+    assert [[Path(p).name for p in u[2]] for u in units] == [
+        ["ours_airl_seed0_at700.safetensors", "ours_airl_seed0.safetensors"]]
+    res = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_mean700-1000_1000.json").read_text())
+    assert (res["reward_mean_of"], res["airl_steps"], res["snapshot_of_airl_steps"]) == ([700, 1000], 1000, 1000)
+    assert res["variants"][OURS][0]["generator_true_return"] == 1000.0   # the generator at the last point
+    assert "standardised mean of its snapshots at [700, 1000]" in capsys.readouterr().out
+    assert bench_airl.main(cmd + ["--reward-mean-of", "400", "700"]) == 0
+    res2 = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_mean400-700_1000.json").read_text())
+    assert (res2["airl_steps"], res2["variants"][OURS][0]["generator_true_return"]) == (700, 750.0)
+    assert bench_airl.main(cmd) == 0   # the end-of-run reward alone: the same budget, another reward
+    end = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json").read_text())
+    with pytest.raises(ValueError, match="mean: reward_mean_of is \\[700, 1000\\], end has None"):
+        bench_airl.pool_results([end, res], ["end", "mean"])
+    for bad, msg in ((["--reward-mean-of", "700"], "two or more distinct"),
+                     (["--reward-mean-of", "700", "700"], "two or more distinct"),
+                     (["--reward-mean-of", "700", "2000"], "outside the run"),
+                     (["--reward-mean-of", "400", "600"], "--reward-mean-of 600: seed 0 .* has no snapshot there"),
+                     (["--reward-mean-of", "600", "700"], "ours_airl_seed0_at600.safetensors"),
+                     (["--reward-mean-of", "400", "700", "--reward-at", "700"], "both given")):
+        with pytest.raises(SystemExit, match=msg):
+            bench_airl.main(cmd + bad)
+    with pytest.raises(SystemExit, match="--reward-mean-of: only ours"):
+        bench_airl.main([c for c in cmd if c != "imitation"] + ["--reward-mean-of", "400", "700"])
+    assert len(units) == 3                                  # nothing ran for the refused ones
+
+    # the worker loads each snapshot and retrains their standardised mean
+    demos = tmp_path / "d"
+    demos.mkdir()
+    obs = np.random.default_rng(0).normal(size=(2, 6, 3))
+    common.save_demos(demos / "demos.npz", obs, np.zeros((2, 5, 1)), np.zeros(2), "seals/Swimmer-v1", "test")
+    fake = {"a.safetensors": lambda x: x[:, 0], "b.safetensors": lambda x: 10 * x[:, 1]}
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda p: (fake[Path(p).name], None))
+    got = {}
+    monkeypatch.setattr(common, "retrain", lambda env, fn, *a, **k: got.update(fn=fn, demo_states=k["demo_states"])
+                        or {"true_return": 1.0})
+    worker = Namespace(env="seals/Swimmer-v1", retrain_steps=10, n_eval=1, retrain_eval_at=[], retrain_ppo=[],
+                       retrain_gamma=None, retrain_recipe="default")
+    real_unit(("v", 0, (str(demos / "a.safetensors"), str(demos / "b.safetensors")), 0), worker)
+    states = obs[:, :-1].reshape(-1, 3)
+    assert got["demo_states"] == pytest.approx(states)
+    want = common.standardised_mean_reward([fake["a.safetensors"], fake["b.safetensors"]], states)
+    assert got["fn"](obs[0]) == pytest.approx(want(obs[0]))
+    real_unit(("v", 0, str(demos / "b.safetensors"), 0), worker)   # one file: that reward as it is
+    assert got["fn"](obs[0]) == pytest.approx(10 * obs[0][:, 1])
 def _rescore_with_distances(scores, distances, curve_distances=None):
     """A rescore JSON of ours' retrains: per seed (0, 1, ...) its true return and distance."""
     runs = []
