@@ -1296,6 +1296,21 @@ def select(args, log=print) -> int:
     return 0
 
 
+def _distinct_parts(names: Sequence[str]) -> list:
+    """The names less the start and end they all share, cut at ``_`` (the legend of files that
+    differ in one part: ``..._at500000_1000000.json``, ``..._mean500000-..._1000000.json`` ->
+    ``at500000``, ``mean500000-...``); if a name would be left empty, the names as they are."""
+    if len(names) < 2:
+        return list(names)
+    pre = os.path.commonprefix(list(names))
+    suf = os.path.commonprefix([n[::-1] for n in names])[::-1]
+    head = pre.rfind("_") + 1                     # cut at the separators, not inside a number
+    tail = len(suf) - suf.find("_") if "_" in suf else 0
+    if any(len(n) - tail <= head for n in names):
+        return list(names)
+    return [n[head:len(n) - tail] for n in names]
+
+
 def _plot_selection(out: dict, short: Sequence[str], png: Path) -> None:
     """select's picture: each seed's rewards as points (distance to the demonstrations' states,
     normalised return), joined per seed, the selected one ringed."""
@@ -1303,9 +1318,9 @@ def _plot_selection(out: dict, short: Sequence[str], png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
     markers = "os^Dv<>p"
-    for k, name in enumerate(short):   # the legend: one grey marker per file
+    for k, name in enumerate(_distinct_parts(short)):   # the legend: one grey marker per file
         ax.plot([], [], markers[k % len(markers)], color="grey", ms=7, label=f"[{k}] {name}")
     for i, r in enumerate(out["rows"]):
         colour = plt.cm.tab10(i % 10)
@@ -1322,9 +1337,9 @@ def _plot_selection(out: dict, short: Sequence[str], png: Path) -> None:
     ax.set_ylabel("normalised true return of the retrained policy")
     ax.set_title(f"{out['env']}: selected (ringed) {out['selected_mean']:.2f}, oracle {out['oracle_mean']:.2f}, "
                  f"Spearman {out['spearman_distance_return']:+.2f}", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=min(3, len(short)), frameon=False)
     fig.tight_layout()
-    fig.savefig(png, dpi=120)
+    fig.savefig(png, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 

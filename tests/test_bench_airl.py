@@ -691,5 +691,9 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     printed = capsys.readouterr().out
     assert "selected: 0.800" in printed and json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)
     assert (tmp_path / "s.png").stat().st_size > 0
+    # the picture's legend names each file by the part where they differ, cut at "_"
+    assert bench._distinct_parts(["r_at500000_1000000.json", "r_mean500000-750000_1000000.json"]) == [
+        "at500000", "mean500000-750000"]
+    assert bench._distinct_parts(["a.json", "b.json"]) == ["a.json", "b.json"]   # nothing would be left
     # ranks of the distances (0.1, 0.3, 0.9, 0.2, 0.2, 0.4) against the scores' (0.9, 0.5, 0.2, 0.7, 0.8, 0.9)
     assert out["spearman_distance_return"] == pytest.approx(-9 / 17)
