@@ -122,7 +122,8 @@ def sb3_act(model, deterministic: bool = False):
 def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
             *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None,
             recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10,
-            demo_states: Optional[np.ndarray] = None) -> Dict[str, float]:
+            demo_states: Optional[np.ndarray] = None,
+            progress: Optional[Callable[[dict], None]] = None) -> Dict[str, float]:
     """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
     environment steps; returns the true return of its stochastic policy and the wall time.
 
@@ -143,7 +144,12 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     curve point, also gets ``demo_energy_distance``, the energy distance
     (core.metrics.state_energy_distance) between the states the policy visits in those
     evaluation episodes and the demonstrations' -- how closely it imitates, measured without
-    any reward."""
+    any reward.
+
+    ``progress`` (optional): called with ``{"steps", "wall_s"}`` each time the run passes
+    another tenth of ``steps``, and with each curve point (``{"steps", "wall_s", "true_return",
+    ...}``) as it is taken, so that an hour-long retrain says how far it is; it changes nothing
+    of the run."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
@@ -205,13 +211,18 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
 
     curve, eval_wall = [], 0.0
     milestones = sorted(int(m) for m in curve_at if 0 < int(m) < int(steps))
+    tenths = [int(steps) * k // 10 for k in range(1, 10)] if progress is not None else []
     callback = None
-    if milestones:
+    if milestones or tenths:
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Curve(BaseCallback):
             def _on_rollout_start(self) -> None:   # the policy after the last update, before the next rollout
                 nonlocal eval_wall
+                if tenths and self.num_timesteps >= tenths[0]:
+                    while tenths and self.num_timesteps >= tenths[0]:
+                        tenths.pop(0)
+                    progress({"steps": int(self.num_timesteps), "wall_s": time.perf_counter() - t0})
                 if not milestones or self.num_timesteps < milestones[0]:
                     return
                 while milestones and self.num_timesteps >= milestones[0]:
@@ -230,6 +241,8 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
                 if demo_states is not None:
                     curve[-1]["demo_energy_distance"] = _demo_distance(visited, demo_states)
                 eval_wall += time.perf_counter() - t
+                if progress is not None:
+                    progress(dict(curve[-1], wall_s=time.perf_counter() - t0))
 
             def _on_step(self) -> bool:
                 return True

@@ -877,13 +877,29 @@ def _retrain_unit(unit, args) -> dict:
         fn = fns[0] if fns else None
     rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
                         ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
-                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states)
+                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states,
+                        progress=_retrain_progress(unit, args))
     if eval_at and fn is not None and demo_states is not None:   # the curve's scale
         rt["demo_learned_return"] = demo_learned_return(fn, demos)
         rt["random_learned_return"] = float(common.random_returns(
             common.make_env_fn(args.env), getattr(args, "n_eval_curve", 20), 70_000 + seed,
             common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
     return rt
+
+
+def _retrain_progress(unit, args):
+    """A retrain's progress lines (one JSON line on stdout per tenth of the run and per curve
+    point; the workers share the parent's stdout, so a --jobs run's log says how far each is)."""
+    vname, seed, _, j = unit
+    total = int(args.retrain_steps)
+
+    def say(point: dict) -> None:
+        line = {"variant": vname, "seed": seed, "retrain": j, "progress": f"{point['steps'] / total:.0%}",
+                "steps": point["steps"], "wall_s": round(point["wall_s"], 1)}
+        line.update({k: round(v, 3) for k, v in point.items()
+                     if k not in ("steps", "wall_s") and isinstance(v, float)})
+        print(json.dumps(line), flush=True)
+    return say
 
 
 def demo_learned_return(fn, demos_path) -> float:

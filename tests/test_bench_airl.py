@@ -328,6 +328,17 @@ def test_retrain_curve_evaluates_along_the_way_without_changing_the_run():
         assert np.isfinite(c["true_return"]) and c["learned_return"] < 0   # the reward is negative everywhere
     true_curve = common.retrain("point_mass", None, 1600, 3, curve_at=[800], n_curve=2, **kw)["curve"]
     assert [c["steps"] for c in true_curve] == [800] and true_curve[0]["learned_return"] is None
+    # progress: a line per tenth of the run passed (at the next update boundary) and per curve
+    # point as it is taken; the run is still the same
+    said = []
+    told = common.retrain("point_mass", reward, 4000, 3, curve_at=[1500, 3000], n_curve=3, progress=said.append, **kw)
+    assert told["true_return"] == plain["true_return"]
+    assert [(p["steps"], "true_return" in p) for p in said] == [
+        (800, False), (1600, False), (1600, True), (2400, False), (3200, False), (3200, True)]
+    assert all(p["wall_s"] >= 0 for p in said)
+    said.clear()
+    assert common.retrain("point_mass", reward, 4000, 3, progress=said.append, **kw)["true_return"] == plain["true_return"]
+    assert [p["steps"] for p in said] == [800, 1600, 2400, 3200]
 
 
 def test_retrain_measures_how_far_its_policy_is_from_the_demonstrations_states_without_changing_the_run():
@@ -638,8 +649,8 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     fake = {"a.safetensors": lambda x: x[:, 0], "b.safetensors": lambda x: 10 * x[:, 1]}
     monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda p: (fake[Path(p).name], None))
     got = {}
-    monkeypatch.setattr(common, "retrain", lambda env, fn, *a, **k: got.update(fn=fn, demo_states=k["demo_states"])
-                        or {"true_return": 1.0})
+    monkeypatch.setattr(common, "retrain", lambda env, fn, *a, **k: got.update(
+        fn=fn, demo_states=k["demo_states"], progress=k["progress"]) or {"true_return": 1.0})
     worker = Namespace(env="seals/Swimmer-v1", retrain_steps=10, n_eval=1, retrain_eval_at=[], retrain_ppo=[],
                        retrain_gamma=None, retrain_recipe="default")
     real_unit(("v", 0, (str(demos / "a.safetensors"), str(demos / "b.safetensors")), 0), worker)
@@ -649,6 +660,10 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     assert got["fn"](obs[0]) == pytest.approx(want(obs[0]))
     real_unit(("v", 0, str(demos / "b.safetensors"), 0), worker)   # one file: that reward as it is
     assert got["fn"](obs[0]) == pytest.approx(10 * obs[0][:, 1])
+    capsys.readouterr()
+    got["progress"]({"steps": 5, "wall_s": 1.25, "true_return": 2.0})   # the worker's progress line
+    assert json.loads(capsys.readouterr().out) == {"variant": "v", "seed": 0, "retrain": 0, "progress": "50%",
+                                                   "steps": 5, "wall_s": 1.2, "true_return": 2.0}
 def _rescore_with_distances(scores, distances, curve_distances=None):
     """A rescore JSON of ours' retrains: per seed (0, 1, ...) its true return and distance."""
     runs = []
