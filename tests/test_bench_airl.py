@@ -513,9 +513,9 @@ class _FakeRun:
         return lambda x: np.zeros(len(x))
 
 
-def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_scores_that_snapshot(
-        tmp_path, monkeypatch, capsys):
-    import json
+def _fake_snapshot_run(tmp_path, monkeypatch):
+    """run_ours with _FakeRun, 1000 steps, snapshots at 400 and 700, in a tmp results folder:
+    (the bench module, the results folder, the work folder, ours' run record)."""
     from argparse import Namespace
 
     import bench_airl
@@ -530,7 +530,14 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
     monkeypatch.setattr(adversarial_pipeline, "AdversarialRun", _FakeRun)
     args = Namespace(airl_steps=1000, gen_episodes=1, eval_at=[400, 700], n_eval_curve=1, n_eval=1,
                      save_dir=str(work), retrain_steps=0)
-    out = bench_airl.run_ours("seals/Swimmer-v1", None, 0, args, None)
+    return bench_airl, results, work, bench_airl.run_ours("seals/Swimmer-v1", None, 0, args, None)
+
+
+def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_scores_that_snapshot(
+        tmp_path, monkeypatch, capsys):
+    import json
+
+    bench_airl, results, work, out = _fake_snapshot_run(tmp_path, monkeypatch)
     # each milestone's snapshot is the reward as it was when the generator passed it, not at the end
     assert {p.name: p.read_text() for p in work.iterdir()} == {
         "ours_airl_seed0.safetensors": "1000", "ours_airl_seed0_at400.safetensors": "500",
@@ -591,19 +598,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     import json
     from argparse import Namespace
 
-    import bench_airl
-    from mce_irl_ros import adversarial_pipeline
-
-    results = tmp_path / "bench" / "results"
-    work = results / "airl_seals_Swimmer-v1_t"
-    work.mkdir(parents=True)
-    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
-    monkeypatch.setattr(bench_airl, "RESULTS", results)
-    monkeypatch.setattr(bench_airl, "ours_config", lambda *a, **k: None)
-    monkeypatch.setattr(adversarial_pipeline, "AdversarialRun", _FakeRun)
-    args = Namespace(airl_steps=1000, gen_episodes=1, eval_at=[400, 700], n_eval_curve=1, n_eval=1,
-                     save_dir=str(work), retrain_steps=0)
-    out = bench_airl.run_ours("seals/Swimmer-v1", None, 0, args, None)
+    bench_airl, results, work, out = _fake_snapshot_run(tmp_path, monkeypatch)
     src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
