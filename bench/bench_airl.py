@@ -857,7 +857,8 @@ def _imitation_variant(src: dict):
 
 
 def _retrain_unit(unit, args) -> dict:
-    """One retraining: ``unit`` = (variant, seed, saved reward file or None for the true reward,
+    """One retraining: ``unit`` = (variant, seed, saved reward file, or the files whose
+    standardised mean is the reward (``--reward-mean-of``), or None for the true reward,
     retrain index j); PPO's seed is ``seed + 1000 * j`` (j = 0: the seed itself, as before
     --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
     _, seed, path, j = unit
@@ -865,7 +866,7 @@ def _retrain_unit(unit, args) -> dict:
     fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p))[0] for p in paths]
     eval_at = list(getattr(args, "retrain_eval_at", None) or [])
     demos = Path(paths[0]).parent / "demos.npz" if paths else None
-    demo_states = None
+    obs = demo_states = None
     if demos is not None and demos.exists():   # how closely the retrained policy visits the demonstrators' states
         obs = common.load_demos(demos)["obs"]
         demo_states = obs[:, :-1].reshape(-1, obs.shape[-1])
@@ -880,7 +881,7 @@ def _retrain_unit(unit, args) -> dict:
                         curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states,
                         progress=_retrain_progress(unit, args))
     if eval_at and fn is not None and demo_states is not None:   # the curve's scale
-        rt["demo_learned_return"] = demo_learned_return(fn, demos)
+        rt["demo_learned_return"] = demo_learned_return(fn, obs)
         rt["random_learned_return"] = float(common.random_returns(
             common.make_env_fn(args.env), getattr(args, "n_eval_curve", 20), 70_000 + seed,
             common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
@@ -902,10 +903,10 @@ def _retrain_progress(unit, args):
     return say
 
 
-def demo_learned_return(fn, demos_path) -> float:
-    """The demonstrations' mean learned return ``sum_t g(s_t)`` (t < L, the states actions
-    were taken in; what a retrain curve's ``learned_return`` is compared with)."""
-    obs = common.load_demos(demos_path)["obs"]
+def demo_learned_return(fn, obs: np.ndarray) -> float:
+    """The demonstrations' mean learned return ``sum_t g(s_t)`` (``obs``: their ``(n, L + 1, d)``
+    observations; t < L, the states actions were taken in; what a retrain curve's
+    ``learned_return`` is compared with)."""
     n, length = obs.shape[0], obs.shape[1] - 1
     g = np.asarray(fn(obs[:, :length].reshape(n * length, -1)), dtype=np.float64).reshape(n, length)
     return float(g.sum(axis=1).mean())
@@ -985,10 +986,11 @@ def rescore_suffix(args) -> str:
 _AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
 
 
-def _airl_measured_at(run: dict, at, src_json, flag: str = "--reward-at") -> dict:
+def _airl_measured_at(run: dict, at, src_json, flag: Optional[str]) -> dict:
     """What the AIRL run of one seed measured, to carry into a rescore of its reward: at the
     run's end, or (``at``: ``rescore --reward-at``) at the snapshot its generator curve recorded
-    there: the generator's return, the env steps and the wall time up to that point."""
+    there: the generator's return, the env steps and the wall time up to that point (``flag``: the
+    rescore option that asked for ``at``, named when the run has no snapshot there)."""
     if at is None:
         return {k: run[k] for k in _AIRL_RUN_KEYS if run.get(k) is not None}
     point = next((c for c in run.get("generator_curve", []) if c.get("milestone") == at), None)
@@ -1038,20 +1040,23 @@ def rescore(args, log=print) -> int:
     if flag and im_name and "imitation" not in args.skip:
         raise SystemExit(f"rescore {flag}: only ours saves mid-run rewards (imitation's side "
                          "exports its final reward); add --skip imitation")
+    def milestone(m):   # a point of the run -> its snapshot's milestone (its end: the final reward, None)
+        return None if m == src["airl_steps"] else m
+
     # the point of the run whose generator the rescore reports: --reward-at's, or the last of --reward-mean-of's
-    last = at if not mean_of else (None if mean_of[-1] == src["airl_steps"] else mean_of[-1])
+    last = at if not mean_of else milestone(mean_of[-1])
     airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
     for vname in (name, im_name) if flag is None else (name,):   # ours only there (checked above)
         runs = src["variants"].get(vname, []) if vname else []
         airl_measured[vname] = {} if isinstance(runs, str) else {
-            r["seed"]: _airl_measured_at(r, last, src_json, flag or "--reward-at") for r in runs}
-    rewards = {}   # (variant, seed) -> the saved reward file, or the files whose mean it is
+            r["seed"]: _airl_measured_at(r, last, src_json, flag) for r in runs}
+    rewards = {}   # (variant, seed) -> the saved reward files (several: the reward is their mean)
     if "ours_state" not in args.skip:
-        rewards.update({(name, s): work / snapshot_name(s, at) if not mean_of else tuple(
-            work / snapshot_name(s, None if m == src["airl_steps"] else m) for m in mean_of) for s in args.seeds})
+        rewards.update({(name, s): tuple(work / snapshot_name(s, milestone(m)) for m in mean_of)
+                        if mean_of else (work / snapshot_name(s, at),) for s in args.seeds})
     if im_name and "imitation" not in args.skip:
-        rewards.update({(im_name, s): work / f"imitation_reward_seed{s}.npz" for s in args.seeds})
-    files = {(k, p) for k, v in rewards.items() for p in (v if isinstance(v, tuple) else (v,))}
+        rewards.update({(im_name, s): (work / f"imitation_reward_seed{s}.npz",) for s in args.seeds})
+    files = {(k, p) for k, paths in rewards.items() for p in paths}
     missing = sorted(str(p) for _, p in files if not p.exists())
     if missing:
         raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
@@ -1093,9 +1098,8 @@ def rescore(args, log=print) -> int:
             if rec is not None:
                 done.setdefault((vname, seed), {})[j] = rec
             else:
-                path = rewards.get((vname, seed))
-                units.append((vname, seed, None if path is None else tuple(map(str, path))
-                              if isinstance(path, tuple) else str(path), j))
+                paths = rewards.get((vname, seed))
+                units.append((vname, seed, None if paths is None else tuple(map(str, paths)), j))
     if args.reuse:
         log(f"reusing {sum(len(d) for d in done.values())} of {len(variants) * k} retrains "
             f"({', '.join(map(str, args.reuse))}); {len(units)} to run")

@@ -550,8 +550,11 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
     monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
     retrained = []
-    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: retrained.append(Path(unit[2]).name) or {
-        "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
+    def one_file_unit(unit, args):
+        (path,) = unit[2]                                   # one saved reward, not a mean
+        retrained.append(Path(path).name)
+        return {"true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000}
+    monkeypatch.setattr(bench_airl, "_retrain_unit", one_file_unit)
     cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--skip", "true", "imitation",
            "--retrain-steps", "1000"]
     assert bench_airl.main(cmd + ["--reward-at", "700"]) == 0
