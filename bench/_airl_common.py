@@ -273,27 +273,13 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
 def standardised_mean_reward(fns: Sequence[Callable[[np.ndarray], np.ndarray]], states: np.ndarray):
     """``obs (B, d) -> (B,)``: the mean of the rewards ``fns`` after standardising each by its
     mean and standard deviation on ``states`` (the demonstrations'), so that snapshots of one
-    AIRL run weigh the same whatever their scale (g's spread grows as a run goes on).  The shift
-    changes no policy's ranking (fixed-length episodes); the scale sets each reward's weight.
-    ValueError: no rewards, no states, or a reward that is constant or non-finite on them."""
-    if not fns:
-        raise ValueError("standardised_mean_reward: no rewards to average")
-    states = np.asarray(states, dtype=np.float64)
-    if states.ndim != 2 or states.shape[0] < 2:
-        raise ValueError(f"standardised_mean_reward: states must be (n >= 2, d), got {states.shape}")
-    scales = []
-    for k, fn in enumerate(fns):
-        g = np.asarray(fn(states), dtype=np.float64).reshape(-1)
-        mu, sd = float(g.mean()), float(g.std())
-        if not (np.isfinite(mu) and np.isfinite(sd)) or sd <= 0.0:
-            raise ValueError(f"standardised_mean_reward: reward {k} is constant or non-finite on the "
-                             f"{states.shape[0]} reference states (mean {mu}, std {sd})")
-        scales.append((mu, sd))
+    AIRL run weigh the same whatever their scale: the core's
+    :func:`mce_irl_ros.core.reward_nets.standardised_mean_reward` (the learner node's
+    ``reward_mean_of_snapshots``).  ValueError: no rewards, no states, or a reward that is
+    constant or non-finite on them."""
+    from mce_irl_ros.core.reward_nets import standardised_mean_reward as core_mean
 
-    def fn(obs):
-        return sum((np.asarray(f(obs), dtype=np.float64).reshape(-1) - mu) / sd
-                   for f, (mu, sd) in zip(fns, scales)) / len(fns)
-    return fn
+    return core_mean(fns, states)
 
 
 def normalised(score: float, random: float, expert: float) -> float:

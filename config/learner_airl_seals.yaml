@@ -23,6 +23,8 @@ learner:
     reward_inputs: state          # g sees the whole observation
     reward_input_norm: false      # airl: g and h standardise their inputs (running statistics, saved with the net)
     # reward_obs_exclude: [0]     # observation columns g does not see (seals/Swimmer-v1: its x position; default none)
+    # snapshot_at: [250, 375]     # iterations whose reward net is also saved (<net_output stem>.it<N>.safetensors; default none)
+    reward_mean_of_snapshots: false   # publish the standardised mean of the snapshots and the final net (needs snapshot_at)
     seed: 0
     output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
     net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors

@@ -432,20 +432,12 @@ class AdversarialRun:
 
 
 def reward_test_fn(net):
-    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients: a numpy copy
-    of an MLP's weights where the net has one (``RewardNet.reward_test_numpy``, a snapshot:
-    5-8x cheaper per call on one state at a time), the torch net otherwise."""
-    import torch
+    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients
+    (:func:`~mce_irl_ros.core.reward_nets.numpy_reward_test`: the numpy snapshot of an MLP's
+    weights where the net has one, the torch net otherwise)."""
+    from .core.reward_nets import numpy_reward_test
 
-    fast = net.reward_test_numpy()
-    if fast is not None:
-        return fast
-
-    def fn(obs):
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
-        with torch.no_grad():
-            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
-    return fn
+    return numpy_reward_test(net)
 
 
 # ----------------------------------------------------------------------------- grid outputs
@@ -569,12 +561,58 @@ class AdversarialLearnResult:
     plot_path: str = ""
     policy_path: str = ""
     demos_info: dict = field(default_factory=dict)
+    net: object = None             # the published reward net: run.net, or the snapshots' MeanRewardNet
+    snapshot_paths: List[str] = field(default_factory=list)   # reward nets saved at ``snapshot_at``
+
+
+def snapshot_path(net_output: str, iteration: int) -> str:
+    """Where :func:`learn_adversarial` saves the reward net of ``iteration``:
+    ``<net_output without .safetensors>.it<iteration>.safetensors``."""
+    stem = net_output[:-len(".safetensors")] if net_output.endswith(".safetensors") else net_output
+    return f"{stem}.it{int(iteration)}.safetensors"
+
+
+def check_snapshot_at(snapshot_at: Sequence[int], iterations: int, *, mean: bool = False) -> Tuple[int, ...]:
+    """``snapshot_at`` as a sorted tuple of iterations in ``[1, iterations)`` (ValueError naming
+    the bad entry otherwise; ``mean`` needs at least one, the final net being the last member)."""
+    pts = list(snapshot_at or ())
+    for p in pts:
+        if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or not 1 <= int(p) < int(iterations):
+            raise ValueError(f"snapshot_at: {p!r} is not an iteration in [1, {int(iterations)}) (the final "
+                             "net is always the last snapshot)")
+    if len(set(int(p) for p in pts)) != len(pts):
+        raise ValueError(f"snapshot_at: repeated iterations in {pts}")
+    if mean and not pts:
+        raise ValueError("the mean of the snapshots needs snapshot_at: at least one iteration before the end")
+    return tuple(sorted(int(p) for p in pts))
+
+
+def _load_snapshot(path: str, fingerprint: str, algorithm: str):
+    """A snapshot written by this run (or the run it resumes): ValueError naming the file if it
+    is missing or of other demonstrations / another algorithm."""
+    import os
+
+    from safetensors import safe_open
+
+    from .core.reward_nets import load_reward_net
+
+    if not os.path.exists(path):
+        raise ValueError(f"reward snapshot {path} is missing: the run passed its iteration without "
+                         "saving it (resumed from a checkpoint of a run without snapshot_at?)")
+    with safe_open(path, framework="pt") as fh:
+        meta = fh.metadata() or {}
+    if meta.get("demonstrations") != fingerprint or meta.get("algorithm") != algorithm:
+        raise ValueError(f"reward snapshot {path} is of another run (algorithm {meta.get('algorithm')!r}, "
+                         f"demonstrations {meta.get('demonstrations')!r}; this run: {algorithm!r}, "
+                         f"{fingerprint!r})")
+    return load_reward_net(path).eval()
 
 
 def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
                       discretiser=None, task_name: str, checkpoint: str = "", resume: bool = False,
                       checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
                       plot_output: str = "", policy_output: str = "", metadata: Optional[dict] = None,
+                      snapshot_at: Sequence[int] = (), reward_mean: bool = False,
                       info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
     """Demonstrations from transition ``arrays`` (``state``, ``raw_action`` or ``action``,
     ``next_state``, ``episode_id``, ``step``) -> a trained run -> the grid reward model
@@ -588,12 +626,22 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     :func:`~mce_irl_ros.core.generators_sb3.save_policy`: what the demonstrator's
     ``policy: sb3`` acts with) are written when paths are given; checkpoints go to ``checkpoint``
     every ``checkpoint_every`` iterations and at the end.
+
+    ``snapshot_at`` (iterations) saves the reward net at those iterations and at the end to
+    :func:`snapshot_path` files beside ``net_output`` (required then).  With ``reward_mean``
+    the published reward is the :class:`~mce_irl_ros.core.reward_nets.MeanRewardNet` of
+    those snapshots and the final net, each standardised on the demonstrations' states
+    (docs/adversarial.md, "The mean of a run's snapshots"); ``net_output`` then holds that
+    mean (self-contained), the final net alone its ``.it<iterations>`` snapshot.
     """
     import os
 
-    from .core.reward_nets import save_reward_net
+    from .core.reward_nets import MeanRewardNet, save_reward_net
 
     t0 = time.perf_counter()
+    snapshot_at = check_snapshot_at(snapshot_at, config.iterations, mean=reward_mean)
+    if snapshot_at and not net_output:
+        raise ValueError("snapshot_at needs net_output: the snapshots are saved beside it")
     for p in (net_output, plot_output, policy_output, checkpoint):
         if p:
             os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
@@ -603,6 +651,16 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     info(f"{algorithm}: {dinfo['n_episodes']} demonstration episodes of {horizon} steps from "
          f"{dinfo['n_transitions']} transitions (dropped {dinfo['dropped_episodes']})")
     run = AdversarialRun(algorithm, demos, env_fn, config, env_name=task_name)
+    fingerprint = demonstrations_fingerprint(demos)
+
+    def save_snapshot(it: int) -> str:
+        path = snapshot_path(net_output, it)
+        save_reward_net(path, run.net, metadata={
+            "algorithm": algorithm, "task": task_name, "iteration": str(int(it)),
+            "env_steps": str(int(run.env_steps)), "demonstrations": fingerprint})
+        info(f"{algorithm}: saved the reward net of iteration {it} ({run.env_steps} environment steps) "
+             f"to {path}")
+        return path
     resumed = 0
     if checkpoint and resume and os.path.exists(checkpoint):
         st = run.load_checkpoint(checkpoint)
@@ -620,6 +678,8 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                     plot_history(run.history, plot_output, title=f"{algorithm} (iteration {it})")
                 except Exception as exc:  # plotting must never stop learning
                     info(f"cannot write the loss curves {plot_output}: {exc}")
+            if it in snapshot_at:
+                save_snapshot(it)
             if progress is not None:
                 progress(it, last)
         run.train(progress=on_iter, checkpoint_path=checkpoint or None, checkpoint_every=checkpoint_every,
@@ -636,17 +696,31 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                         if k in ("disc_loss", "loss", "disc_acc_expert", "disc_acc_gen",
                                  "gen_objective", "gen_entropy", "env_steps")}}
     meta.update(metadata or {})
+    net, snaps = run.net, []
+    if snapshot_at and run.iteration >= config.iterations:   # a run cut short keeps what it saved
+        snaps = [snapshot_path(net_output, it) for it in snapshot_at] + [save_snapshot(run.iteration)]
+        meta["snapshots"] = {"iterations": list(snapshot_at) + [run.iteration], "files": snaps}
+        if reward_mean:
+            members = [_load_snapshot(p, fingerprint, algorithm) for p in snaps[:-1]] + [run.net]
+            states = demos.obs.reshape(-1, int(np.prod(demos.obs.shape[2:])))   # s_0 .. s_{L-1}
+            net = MeanRewardNet.standardised(members, states.detach().cpu().numpy())
+            meta["reward"] = ("the mean of the snapshots' reward_test (AIRL: g), each standardised "
+                              "by its mean / std on the demonstrations' states")
+            meta["snapshots"].update(shift=net.shift.tolist(), scale=net.scale.tolist())
+            info(f"{algorithm}: the published reward is the standardised mean of the {len(snaps)} "
+                 f"snapshots (iterations {meta['snapshots']['iterations']}; their std on the "
+                 f"demonstrations' states {[round(x, 4) for x in net.scale.tolist()]})")
     if discretiser is not None:
-        model = reward_model_from_net(run.net, discretiser, algorithm=algorithm, horizon=horizon,
+        model = reward_model_from_net(net, discretiser, algorithm=algorithm, horizon=horizon,
                                       task=task_name, metadata=meta)
     else:
-        model = NetRewardModel.from_net(run.net, algorithm=algorithm, task=task_name,
+        model = NetRewardModel.from_net(net, algorithm=algorithm, task=task_name,
                                         obs_dim=int(np.prod(demos.obs.shape[2:])), horizon=horizon,
                                         net_file=net_output, metadata=meta)
     if net_output:
-        save_reward_net(net_output, run.net, metadata={"reward_model_id": model.reward_model_id,
-                                                       "algorithm": algorithm, "task": task_name,
-                                                       "horizon": str(int(horizon))})
+        save_reward_net(net_output, net, metadata={"reward_model_id": model.reward_model_id,
+                                                   "algorithm": algorithm, "task": task_name,
+                                                   "horizon": str(int(horizon))})
     if policy_output:
         from .core.generators_sb3 import save_policy
 
@@ -657,4 +731,4 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
         plot_history(run.history, plot_output, title=f"{algorithm}: {run.iteration} iterations, "
                      f"{run.env_steps} environment steps")
     return AdversarialLearnResult(model, run, time.perf_counter() - t0, resumed, net_output, plot_output,
-                                  policy_output, dinfo)
+                                  policy_output, dinfo, net, snaps)

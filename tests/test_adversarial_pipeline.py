@@ -98,3 +98,61 @@ def test_reward_obs_exclude_hides_columns_from_g_not_from_h(tmp_path):
         ap.learn_adversarial("airl", _random_transitions(), horizon=H, env_fn=ap.gym_task_env_factory(ENV, H),
                              config=ap.AdversarialConfig(iterations=1, gen_episodes=2, n_envs=2,
                                                          reward_obs_exclude=[10]), task_name=ENV)
+
+
+def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_path):
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+
+    def learn(iterations, **kw):
+        cfg = ap.AdversarialConfig(iterations=iterations, gen_episodes=2, n_envs=2, disc_batch_size=32,
+                                   seed=0, normalize_obs=True)
+        return ap.learn_adversarial("airl", kw.pop("arrays", demos), horizon=H,
+                                    env_fn=ap.gym_task_env_factory(ENV, H), config=cfg, task_name=ENV, **kw)
+
+    demos = _random_transitions()
+    net_file, ck = tmp_path / "r.net.safetensors", tmp_path / "ck.safetensors"
+    res = learn(3, net_output=str(net_file), snapshot_at=[2, 1], reward_mean=True, checkpoint=str(ck))
+    snaps = [str(tmp_path / f"r.net.it{i}.safetensors") for i in (1, 2, 3)]
+    assert res.snapshot_paths == snaps and res.model.metadata["snapshots"]["iterations"] == [1, 2, 3]
+    members = [load_reward_net(p) for p in snaps]
+    x = torch.as_tensor(np.random.default_rng(1).normal(size=(5, 10)))
+    with torch.no_grad():
+        np.testing.assert_array_equal(members[-1].reward_test(x).numpy(), res.run.net.reward_test(x).numpy())
+        assert not torch.allclose(members[0].reward_test(x), members[1].reward_test(x))   # snapshots differ
+    # the published net (res.net, and the file net_output) is their mean, standardised on the
+    # demonstrations' states
+    states = np.concatenate([demos["state"]])
+    want = MeanRewardNet.standardised(members, states)
+    published = load_reward_net(net_file)
+    assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
+    with torch.no_grad():
+        np.testing.assert_allclose(published.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+        np.testing.assert_allclose(res.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    assert res.model.metadata["snapshots"]["scale"] == pytest.approx(want.scale.tolist(), rel=1e-10)
+    again = ap.NetRewardModel.from_net(published, algorithm="airl", task=ENV, obs_dim=10, horizon=H)
+    assert again.reward_model_id.rsplit("-", 1)[1] == res.model.reward_model_id.rsplit("-", 1)[1]
+
+    # resumed past its snapshots: they come from the files the first run wrote
+    longer = learn(4, net_output=str(net_file), snapshot_at=[1, 2, 3], reward_mean=True, checkpoint=str(ck),
+                   resume=True)
+    assert longer.resumed_from == 3 and len(longer.net.members) == 4
+    # ... and a snapshot the run never saved, or one of other demonstrations, is refused by name
+    with pytest.raises(ValueError, match=r"r\.net\.it2\.safetensors is missing"):
+        (tmp_path / "r.net.it2.safetensors").unlink()
+        learn(4, net_output=str(net_file), snapshot_at=[1, 2], reward_mean=True, checkpoint=str(ck), resume=True)
+    other = {k: v.copy() for k, v in demos.items()}
+    other["state"] = other["state"] + 1.0
+    learn(2, arrays=other, net_output=str(tmp_path / "o.net.safetensors"), snapshot_at=[1])
+    (tmp_path / "o.net.it1.safetensors").replace(tmp_path / "r.net.it1.safetensors")
+    with pytest.raises(ValueError, match=r"r\.net\.it1\.safetensors is of another run"):
+        learn(4, net_output=str(net_file), snapshot_at=[1], reward_mean=True, checkpoint=str(ck), resume=True)
+    # bad points are refused before anything runs
+    for bad, msg in (([3], r"3 is not an iteration in \[1, 3\)"), ([1, 1], "repeated"), ([], "needs snapshot_at"),
+                     ([True], "True is not an iteration")):
+        with pytest.raises(ValueError, match=msg):
+            learn(3, net_output=str(net_file), snapshot_at=bad, reward_mean=True)
+    with pytest.raises(ValueError, match="needs net_output"):
+        learn(3, snapshot_at=[1])

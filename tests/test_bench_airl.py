@@ -577,26 +577,6 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
         bench_airl.main([c for c in cmd if c != "imitation"] + ["--reward-at", "700"])
 
 
-def test_standardised_mean_reward_weighs_each_reward_the_same_whatever_its_scale():
-    rng = np.random.default_rng(3)
-    states, probe = rng.normal(size=(200, 3)), rng.normal(size=(7, 3))
-    f1 = lambda x: x[:, 0]                                  # noqa: E731
-    f2 = lambda x: np.tanh(x[:, 1]) + x[:, 2] ** 2          # noqa: E731
-    fn = common.standardised_mean_reward([f1, f2], states)
-    z = lambda f, x: (f(x) - f(states).mean()) / f(states).std()   # noqa: E731
-    assert fn(probe) == pytest.approx((z(f1, probe) + z(f2, probe)) / 2)
-    # a snapshot 100 times larger (and shifted) weighs the same: the mean does not change
-    big = common.standardised_mean_reward([lambda x: 100 * f1(x) + 5, f2], states)
-    assert big(probe) == pytest.approx(fn(probe))
-    assert np.mean(fn(states)) == pytest.approx(0.0, abs=1e-12)
-    with pytest.raises(ValueError, match="reward 1 is constant"):
-        common.standardised_mean_reward([f1, lambda x: np.ones(len(x))], states)
-    with pytest.raises(ValueError, match="no rewards"):
-        common.standardised_mean_reward([], states)
-    with pytest.raises(ValueError, match="states must be"):
-        common.standardised_mean_reward([f1], states[:1])
-
-
 def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(tmp_path, monkeypatch, capsys):
     import json
     from argparse import Namespace

@@ -40,7 +40,8 @@ from torch import nn
 
 __all__ = [
     "TabularStateFn", "TabularStateActionFn", "MLPStateFn", "MLPStateActionFn", "RunningNorm",
-    "RewardNet", "BasicRewardNet", "ShapedRewardNet",
+    "RewardNet", "BasicRewardNet", "ShapedRewardNet", "MeanRewardNet",
+    "reward_standardisation", "standardised_mean", "standardised_mean_reward", "numpy_reward_test",
     "build_module", "save_reward_net", "load_reward_net", "save_state_dict", "load_state_dict",
 ]
 
@@ -391,6 +392,122 @@ class ShapedRewardNet(RewardNet):
                 "discount": self.discount}
 
 
+def reward_standardisation(fns: Sequence, states) -> list:
+    """``[(mean, std), ...]`` of each reward ``fn(states (n, d)) -> (n,)`` (numpy in / out) on
+    ``states``: what :class:`MeanRewardNet` divides by, so that rewards of different scale
+    (snapshots of one AIRL run: g's spread grows as the run goes on) weigh the same.
+    ValueError: no rewards, fewer than 2 states, or a reward constant or non-finite on them."""
+    if not fns:
+        raise ValueError("reward standardisation: no rewards to average")
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim != 2 or states.shape[0] < 2:
+        raise ValueError(f"reward standardisation: states must be (n >= 2, d), got {states.shape}")
+    out = []
+    for k, fn in enumerate(fns):
+        g = np.asarray(fn(states), dtype=np.float64).reshape(-1)
+        mu, sd = float(g.mean()), float(g.std())
+        if not (np.isfinite(mu) and np.isfinite(sd)) or sd <= 1e-12 * max(1.0, abs(mu)):   # round-off
+            raise ValueError(f"reward standardisation: reward {k} is constant or non-finite on the "
+                             f"{states.shape[0]} reference states (mean {mu}, std {sd})")
+        out.append((mu, sd))
+    return out
+
+
+def standardised_mean(fns: Sequence, scales: Sequence):
+    """``obs -> (B,)``: the mean over ``fns`` of ``(fn(obs) - mean) / std`` (numpy), with
+    ``scales`` the ``(mean, std)`` pairs of :func:`reward_standardisation`."""
+    fns, scales = list(fns), [(float(m), float(s)) for m, s in scales]
+    if len(fns) != len(scales) or not fns:
+        raise ValueError(f"standardised mean: {len(fns)} rewards, {len(scales)} (mean, std) pairs")
+
+    def fn(obs):
+        return sum((np.asarray(f(obs), dtype=np.float64).reshape(-1) - mu) / sd
+                   for f, (mu, sd) in zip(fns, scales)) / len(fns)
+    return fn
+
+
+def standardised_mean_reward(fns: Sequence, states):
+    """``obs -> (B,)``: the mean of the numpy rewards ``fns``, each standardised by its mean
+    and standard deviation on ``states`` (:func:`reward_standardisation`; the same as a
+    :class:`MeanRewardNet` of nets whose ``reward_test`` these are)."""
+    return standardised_mean(fns, reward_standardisation(fns, states))
+
+
+class MeanRewardNet(RewardNet):
+    """The mean of several reward nets' ``reward_test``, each standardised first:
+
+        r(s[, a]) = 1/K  sum_k (g_k(s[, a]) - mu_k) / sd_k
+
+    with ``mu_k``, ``sd_k`` the mean and standard deviation of ``g_k`` on reference states
+    (:meth:`standardised`: the demonstrations').  Built from snapshots of one AIRL run it is
+    a vote of the run's rewards: a feature one snapshot alone rewards is diluted by the
+    others (docs/benchmarks.md, "Swimmer: the mean of a run's last three rewards").  The
+    shift changes no policy's ranking on fixed-length episodes; the scale sets each member's
+    weight.  A reward, not a discriminator: ``forward`` is ``reward_test``.  Saved and loaded
+    like any reward net (the members' weights and the statistics in one file)."""
+
+    def __init__(self, members: Sequence[RewardNet], shift: Sequence[float], scale: Sequence[float]):
+        super().__init__()
+        members = list(members)
+        if not members:
+            raise ValueError("MeanRewardNet needs at least one member")
+        if not (len(shift) == len(scale) == len(members)):
+            raise ValueError(f"MeanRewardNet: {len(members)} members, {len(shift)} shifts, "
+                             f"{len(scale)} scales")
+        sc = torch.as_tensor(np.asarray(scale, dtype=np.float64))
+        sh = torch.as_tensor(np.asarray(shift, dtype=np.float64))
+        if not (torch.isfinite(sc).all() and torch.isfinite(sh).all() and (sc > 0).all()):
+            raise ValueError(f"MeanRewardNet: shifts must be finite and scales > 0, got {shift}, {scale}")
+        self.members = nn.ModuleList(members)
+        self.register_buffer("shift", sh)
+        self.register_buffer("scale", sc)
+
+    @classmethod
+    def standardised(cls, members: Sequence[RewardNet], states) -> "MeanRewardNet":
+        """The mean of ``members`` standardised on ``states`` ((n, d) array)."""
+        from_fns = [numpy_reward_test(m) for m in members]
+        stats = reward_standardisation(from_fns, states)
+        return cls(members, [m for m, _ in stats], [s for _, s in stats])
+
+    def forward(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
+        return self.reward_test(obs, acts)
+
+    def reward_test(self, obs, acts=None, next_obs=None, dones=None) -> torch.Tensor:
+        total = 0.0
+        for k, m in enumerate(self.members):
+            total = total + (m.reward_test(obs, acts) - self.shift[k].to(obs.dtype)) / self.scale[k].to(obs.dtype)
+        return total / len(self.members)
+
+    def reward_test_numpy(self):
+        """The same mean through each member's numpy snapshot (None if one has none)."""
+        fns = [m.reward_test_numpy() for m in self.members]
+        if any(f is None for f in fns):
+            return None
+        return standardised_mean(fns, zip(self.shift.tolist(), self.scale.tolist()))
+
+    @property
+    def state_only(self) -> bool:
+        return all(m.state_only for m in self.members)
+
+    def config(self):
+        return {"class": type(self).__name__, "members": [m.config() for m in self.members]}
+
+
+def numpy_reward_test(net: RewardNet):
+    """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients: the numpy
+    snapshot of the weights where the net has one (:meth:`RewardNet.reward_test_numpy`,
+    5-8x cheaper per call on one state at a time), the torch net otherwise."""
+    fast = net.reward_test_numpy()
+    if fast is not None:
+        return fast
+
+    def fn(obs):
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
+        with torch.no_grad():
+            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
+    return fn
+
+
 # ----------------------------------------------------------------- (de)serialisation
 _FN_CLASSES = {c.__name__: c for c in (TabularStateFn, TabularStateActionFn, MLPStateFn, MLPStateActionFn)}
 
@@ -408,6 +525,9 @@ def build_module(config: Mapping[str, Any]) -> nn.Module:
         return BasicRewardNet(build_module(cfg["base"]))
     if name == "ShapedRewardNet":
         return ShapedRewardNet(build_module(cfg["g"]), build_module(cfg["h"]), cfg["discount"])
+    if name == "MeanRewardNet":   # shift / scale are buffers: placeholders until loaded
+        k = len(cfg["members"])
+        return MeanRewardNet([build_module(m) for m in cfg["members"]], [0.0] * k, [1.0] * k)
     if name in _FN_CLASSES:
         cls = _FN_CLASSES[name]
         if name.startswith("Tabular"):

@@ -34,7 +34,9 @@ checkpoint), the net as safetensors (``net_output``). ``checkpoint`` then holds 
 state (reward net, discriminator and generator optimisers, iteration, history; safetensors) every
 ``checkpoint_every`` iterations; ``resume: true`` continues from it up to ``iterations``. The
 published RewardModel is the learned ``reward_test`` (AIRL's ``g``) at the grid's cell centres;
-each RewardEstimate is the net's ``reward_test`` at the transition's full state. These
+each RewardEstimate is the net's ``reward_test`` at the transition's full state. ``snapshot_at``
+also saves the net at those iterations (and the end), and ``reward_mean_of_snapshots`` publishes
+their standardised mean (``core.reward_nets.MeanRewardNet``) instead of the final net. These
 algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
 
 Gymnasium tasks (``task:=seals/Hopper-v1``, any env the simulator steps; airl / gcl / gan_gcl
@@ -327,6 +329,7 @@ class Learner(NodeBase):
         self._net = None               # neural: the published net's reward_test (numpy; ROS thread only)
         self._adv_iterations = 0
         self._adv_env_steps = 0
+        self._snapshots: List[str] = []   # reward nets saved at snapshot_at (and the end)
         if self.neural:
             if self.resume and os.path.exists(self.checkpoint):
                 self._check_adversarial_checkpoint()
@@ -447,6 +450,7 @@ class Learner(NodeBase):
             self._net = ap.reward_test_fn(result.net_copy)   # numpy in / out (an MLP's: numpy)
             self._adv_iterations = result.run.iteration
             self._adv_env_steps = result.run.env_steps
+            self._snapshots = list(result.snapshot_paths)
         self.model = m
         self._learns += 1
         self._learn_seconds.append(result.seconds)
@@ -771,6 +775,15 @@ class Learner(NodeBase):
                              "(both classes, updated before each discriminator step; saved in "
                              "the net file), so a state column's units do not matter"
                              + per_task(pm["reward_input_norm"], gy["reward_input_norm"]) + ".")
+        snapshot_at = P("snapshot_at", [], "airl/gcl/gan_gcl: iterations at which the reward "
+                        "net is also saved, beside net_output as <net_output stem>.it<N>.safetensors "
+                        "(the final net too, as .it<iterations>); [] = none.")
+        self.reward_mean: bool = P("reward_mean_of_snapshots", False, "airl/gcl/gan_gcl: publish "
+                                   "and save as net_output the mean of the snapshot_at nets and the "
+                                   "final one, each standardised by its mean / std on the "
+                                   "demonstrations' states, instead of the final net alone (a vote "
+                                   "of the run's rewards: docs/adversarial.md, \"The mean of a run's "
+                                   "snapshots\").")
         seed: int = P("seed", 0, "airl/gcl/gan_gcl: seed of the nets, the generator and its "
                       "environments.", minimum=0)
         self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
@@ -806,6 +819,11 @@ class Learner(NodeBase):
         if self.gym and reward_inputs == "position":
             raise ConfigError("parameter 'reward_inputs': 'position' is the point mass's (x, y); "
                               "a gymnasium task's reward net sees the whole observation ('state')")
+        try:
+            self.snapshot_at = ap.check_snapshot_at(snapshot_at, self.adv_iterations,
+                                                    mean=self.reward_mean)
+        except ValueError as exc:
+            raise ConfigError(f"parameter 'snapshot_at' / 'reward_mean_of_snapshots': {exc}") from None
         try:
             self.adv_config = ap.AdversarialConfig(
                 iterations=self.adv_iterations, generator=generator, gen_episodes=gen_episodes,
@@ -868,7 +886,8 @@ class Learner(NodeBase):
                 discretiser=disc, task_name=self.task.name, checkpoint=self.checkpoint,
                 resume=self.resume, checkpoint_every=self.checkpoint_every, progress=progress,
                 should_stop=stop, net_output=self.net_output, plot_output=self.plot,
-                policy_output=self.policy_output,
+                policy_output=self.policy_output, snapshot_at=self.snapshot_at,
+                reward_mean=self.reward_mean,
                 metadata={"source": source, "bags": self.bags}, info=self.log.info)
         except ValueError as exc:
             if "checkpoint" in str(exc):
@@ -893,7 +912,7 @@ class Learner(NodeBase):
         if res.policy_path:
             self.log.info(f"saved the generator's policy to {res.policy_path} (demonstrator "
                           "policy:=sb3 sb3_policy:=<it>)")
-        res.net_copy = copy.deepcopy(run.net).eval()
+        res.net_copy = copy.deepcopy(res.net).eval()    # the published net (the snapshots' mean, if asked)
         self._results.put(("model", res))
 
     # ------------------------------------------------------------------ shutdown
@@ -911,7 +930,8 @@ class Learner(NodeBase):
             "resumed": self._resumed,
             **({"iterations": self._adv_iterations, "env_steps": self._adv_env_steps,
                 "net_output": self.net_output, "plot": self.plot,
-                "policy_output": self.policy_output} if self.neural else {}),
+                "policy_output": self.policy_output, "snapshots": self._snapshots,
+                "reward_mean_of_snapshots": self.reward_mean} if self.neural else {}),
         }
 
     def on_shutdown(self, reason: str) -> None:

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from mce_irl_ros.core.reward_nets import (BasicRewardNet, MLPStateActionFn, MLPStateFn, RunningNorm,
-                                          ShapedRewardNet, TabularStateActionFn, TabularStateFn, build_module,
-                                          load_reward_net, load_state_dict, save_reward_net, save_state_dict)
+from mce_irl_ros.core.reward_nets import (BasicRewardNet, MeanRewardNet, MLPStateActionFn, MLPStateFn,
+                                          RunningNorm, ShapedRewardNet, TabularStateActionFn, TabularStateFn,
+                                          build_module, load_reward_net, load_state_dict, save_reward_net,
+                                          save_state_dict, standardised_mean_reward)
 
 torch.set_num_threads(1)
 
@@ -215,3 +216,64 @@ def test_reward_test_numpy_of_each_net():
     assert BasicRewardNet(TabularStateFn(5)).reward_test_numpy() is None
     sa = ShapedRewardNet(MLPStateActionFn(4, act_dim=2), MLPStateFn(4, (6,)), 0.9)
     assert sa.reward_test_numpy() is None
+
+
+def test_standardised_mean_reward_weighs_each_reward_the_same_whatever_its_scale():
+    rng = np.random.default_rng(3)
+    states, probe = rng.normal(size=(200, 3)), rng.normal(size=(7, 3))
+    f1 = lambda x: x[:, 0]                                  # noqa: E731
+    f2 = lambda x: np.tanh(x[:, 1]) + x[:, 2] ** 2          # noqa: E731
+    fn = standardised_mean_reward([f1, f2], states)
+    z = lambda f, x: (f(x) - f(states).mean()) / f(states).std()   # noqa: E731
+    assert fn(probe) == pytest.approx((z(f1, probe) + z(f2, probe)) / 2)
+    # a snapshot 100 times larger (and shifted) weighs the same: the mean does not change
+    big = standardised_mean_reward([lambda x: 100 * f1(x) + 5, f2], states)
+    assert big(probe) == pytest.approx(fn(probe))
+    assert np.mean(fn(states)) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="reward 1 is constant"):
+        standardised_mean_reward([f1, lambda x: np.ones(len(x))], states)
+    with pytest.raises(ValueError, match="no rewards"):
+        standardised_mean_reward([], states)
+    with pytest.raises(ValueError, match="states must be"):
+        standardised_mean_reward([f1], states[:1])
+
+
+def test_mean_reward_net_is_the_standardised_mean_of_its_members_and_round_trips(tmp_path):
+    torch.manual_seed(0)
+    members = [ShapedRewardNet(MLPStateFn(3, (5,)), MLPStateFn(3, (5,)), 0.9) for _ in range(3)]
+    with torch.no_grad():                       # members of very different scale
+        members[2].g.net[-1].weight.mul_(50.0)
+    states, probe = np.random.default_rng(0).normal(size=(100, 3)), np.random.default_rng(1).normal(size=(6, 3))
+    mean = MeanRewardNet.standardised(members, states)
+    want = standardised_mean_reward([m.reward_test_numpy() for m in members], states)(probe)
+    with torch.no_grad():
+        got = mean.reward_test(torch.as_tensor(probe)).numpy()
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mean.reward_test_numpy()(probe), want, rtol=1e-12, atol=1e-12)
+    g_on_states = [m.reward_test_numpy()(states) for m in members]
+    np.testing.assert_allclose(mean.scale.numpy(), [g.std() for g in g_on_states], rtol=1e-12)
+    np.testing.assert_allclose(mean.shift.numpy(), [g.mean() for g in g_on_states], rtol=1e-12)
+    assert mean.scale.numpy()[2] > 10 * mean.scale.numpy()[:2].max()      # the scaled-up member
+    assert mean.state_only and torch.equal(mean(torch.as_tensor(probe)), mean.reward_test(torch.as_tensor(probe)))
+    with torch.no_grad():                       # on the reference states: mean 0 (each member's is)
+        assert abs(float(mean.reward_test(torch.as_tensor(states)).mean())) < 1e-12
+    # one file holds the members and their statistics; it loads with no other input
+    save_reward_net(tmp_path / "mean.safetensors", mean)
+    back = load_reward_net(tmp_path / "mean.safetensors")
+    assert isinstance(back, MeanRewardNet) and len(back.members) == 3
+    with torch.no_grad():
+        np.testing.assert_array_equal(back.reward_test(torch.as_tensor(probe)).numpy(), got)
+    # a member without a numpy twin: the mean goes through torch
+    tab = MeanRewardNet([BasicRewardNet(TabularStateFn(4))], [0.0], [1.0])
+    assert tab.reward_test_numpy() is None
+    with pytest.raises(ValueError, match="scales > 0"):
+        MeanRewardNet(members[:1], [0.0], [0.0])
+    with pytest.raises(ValueError, match="2 members, 1 shifts"):
+        MeanRewardNet(members[:2], [0.0], [1.0])
+    with pytest.raises(ValueError, match="at least one member"):
+        MeanRewardNet([], [], [])
+    flat = BasicRewardNet(MLPStateFn(3, (5,)))
+    with torch.no_grad():
+        flat.base.net[-1].weight.zero_()
+    with pytest.raises(ValueError, match="reward 1 is constant"):
+        MeanRewardNet.standardised([members[0], flat], states)

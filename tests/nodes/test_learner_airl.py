@@ -133,6 +133,10 @@ def test_neural_learner_refusals(procs, tmp_path):
          "'reward_obs_exclude' must be column indices >= 0, got [-1]"),
         ({"bags": [str(bag)], "algorithm": "airl", "reward_obs_exclude": [0]},   # the point mass: 'position'
          "'reward_obs_exclude' is for reward_inputs:=state"),
+        ({"bags": [str(bag)], "algorithm": "airl", "iterations": 4, "snapshot_at": [2, 4]},
+         "snapshot_at: 4 is not an iteration in [1, 4)"),
+        ({"bags": [str(bag)], "algorithm": "airl", "reward_mean_of_snapshots": True},
+         "the mean of the snapshots needs snapshot_at"),
     ]
     for i, (params, msg) in enumerate(cases):
         p = procs.start("learner", params, name=f"bad{i}")

@@ -1,7 +1,8 @@
 """learner node on a gymnasium task (``task: seals/Swimmer-v1``, algorithm airl): learns from
 a bag recorded by the simulator (the same task) + demonstrator + recorder, writes the net
 (no grid model) and the generator's policy, checkpoint / resume (with reward_input_norm: the
-statistics go on from the checkpoint), RewardEstimates = the net's g at the full observation,
+statistics go on from the checkpoint), reward snapshots kept across the restart and their
+standardised mean published, RewardEstimates = the published net at the full observation,
 live transitions of the wrong size counted and dropped, and a point-mass bag refused.
 
 Budgets are tiny (2-3 generator iterations of 2 short episodes): this checks the plumbing. What
@@ -46,6 +47,16 @@ def _record(procs, out, task=ENV):
         assert rec.summary()["dropped"] == {}, rec.summary()
 
 
+def _bag_states(bag):
+    """The states of every Transition in ``bag`` (what the learner's demonstrations start from)."""
+    from mce_irl_ros.bag import BagReader
+    from mce_irl_ros.conversions import transition_from_msg
+
+    with BagReader(bag) as reader:
+        return np.array([transition_from_msg(m.msg, state_dim=OBS, action_dim=ACT).state
+                         for m in reader.messages(["/transition"])])
+
+
 def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     import torch
 
@@ -59,7 +70,7 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     out = tmp_path / "model" / "airl.safetensors"
     lr1 = procs.start("learner", {"bags": [str(bag)], "iterations": 2, "checkpoint": str(ck),
                                   "checkpoint_every": 1, "output": str(out), "exit_after_learning": True,
-                                  **SMALL}, name="learner1")
+                                  "snapshot_at": [1], **SMALL}, name="learner1")
     assert wait_exit(lr1, 180) == 0, lr1.output
     o1 = lr1.output
     assert f"{EPISODES} demonstration episodes of {H} steps" in o1, o1
@@ -70,6 +81,12 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     s1 = lr1.summary()
     assert s1["iterations"] == 2 and s1["env_steps"] == 2 * 2 * H and s1["output"] == "", s1
     assert s1["net_output"] == str(net_file) and s1["reward_model_id"].startswith("airl-"), s1
+    snap = [str(tmp_path / "model" / f"airl.net.it{i}.safetensors") for i in (1, 2, 3)]
+    assert s1["snapshots"] == snap[:2] and not s1["reward_mean_of_snapshots"], s1
+    x = torch.as_tensor(np.random.default_rng(5).normal(size=(4, OBS)))
+    with torch.no_grad():   # without the mean the published net is the final one, its last snapshot
+        assert torch.equal(load_reward_net(net_file).reward_test(x), load_reward_net(snap[1]).reward_test(x))
+        assert not torch.equal(load_reward_net(snap[0]).reward_test(x), load_reward_net(snap[1]).reward_test(x))
     st = AdversarialRun.read_checkpoint_state(ck)
     assert st["iteration"] == 2 and st["algorithm"] == "airl"
     from mce_irl_ros.core.generators_sb3 import load_policy   # what demonstrator policy:=sb3 loads
@@ -96,8 +113,10 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     assert saved.g.obs_indices == tuple(range(1, OBS)) and saved.h.obs_indices is None
 
     # resume to 3 iterations, stay up: live transitions get the net's g(s); wrong sizes dropped
+    # ... publishing the standardised mean of the snapshots at 1 and 2 (saved by learner1) and 3
     lr2 = procs.start("learner", {"bags": [str(bag)], "iterations": 3, "checkpoint": str(ck),
-                                  "resume": True, "output": str(out), **SMALL}, name="learner2")
+                                  "resume": True, "output": str(out), "snapshot_at": [1, 2],
+                                  "reward_mean_of_snapshots": True, **SMALL}, name="learner2")
     rng = np.random.default_rng(0)
     states = rng.normal(size=(3, OBS))
     try:
@@ -123,11 +142,19 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     assert s2["iterations"] == 3 and s2["dropped"].get("wrong_length", 0) == 2, s2
     assert sum(s2["dropped"].values()) == 3, s2          # + the length-1 (discrete) action
     assert not models                                    # nothing on reward_model: no grid
-    net = load_reward_net(net_file)
+    assert s2["snapshots"] == snap and s2["reward_mean_of_snapshots"], s2
+    assert "the published reward is the standardised mean of the 3 snapshots (iterations [1, 2, 3]" in o2, o2
+    net = load_reward_net(snap[2])               # the final net
     # the statistics went on from the checkpoint: iteration 3 added as many states as 1 or 2 did
     assert float(net.g.norm.count) == float(net.h.norm.count) == 1.5 * counts2[0]
+    from mce_irl_ros.core.reward_nets import MeanRewardNet
+    demo_states = _bag_states(bag)
+    mean = MeanRewardNet.standardised([load_reward_net(p) for p in snap], demo_states)
+    published = load_reward_net(net_file)
+    assert isinstance(published, MeanRewardNet)
     with torch.no_grad():
-        g = net.reward_test(torch.as_tensor(states)).numpy()
+        g = published.reward_test(torch.as_tensor(states)).numpy()
+        np.testing.assert_allclose(g, mean.reward_test(torch.as_tensor(states)).numpy(), rtol=1e-9)
     got = sorted(estimates, key=lambda e: e.step)
     assert [e.step for e in got] == [0, 1, 2], [e.step for e in got]
     assert all(e.reward_model_id == s2["reward_model_id"] for e in got)
