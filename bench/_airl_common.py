@@ -270,18 +270,6 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
     return out
 
 
-def standardised_mean_reward(fns: Sequence[Callable[[np.ndarray], np.ndarray]], states: np.ndarray):
-    """``obs (B, d) -> (B,)``: the mean of the rewards ``fns`` after standardising each by its
-    mean and standard deviation on ``states`` (the demonstrations'), so that snapshots of one
-    AIRL run weigh the same whatever their scale: the core's
-    :func:`mce_irl_ros.core.reward_nets.standardised_mean_reward` (the learner node's
-    ``reward_mean_of_snapshots``).  ValueError: no rewards, no states, or a reward that is
-    constant or non-finite on them."""
-    from mce_irl_ros.core.reward_nets import standardised_mean_reward as core_mean
-
-    return core_mean(fns, states)
-
-
 def normalised(score: float, random: float, expert: float) -> float:
     return float((score - random) / (expert - random))
 

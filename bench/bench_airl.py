@@ -873,7 +873,9 @@ def _retrain_unit(unit, args) -> dict:
     if len(fns) > 1:   # rescore --reward-mean-of: the snapshots' standardised mean
         if demo_states is None:
             raise SystemExit(f"rescore --reward-mean-of: no demonstrations {demos} to standardise the rewards on")
-        fn = common.standardised_mean_reward(fns, demo_states)
+        from mce_irl_ros.core.reward_nets import standardised_mean_reward
+
+        fn = standardised_mean_reward(fns, demo_states)
     else:
         fn = fns[0] if fns else None
     rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,

@@ -696,13 +696,14 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                         if k in ("disc_loss", "loss", "disc_acc_expert", "disc_acc_gen",
                                  "gen_objective", "gen_entropy", "env_steps")}}
     meta.update(metadata or {})
+    obs_dim = int(np.prod(demos.obs.shape[2:]))
     net, snaps = run.net, []
     if snapshot_at and run.iteration >= config.iterations:   # a run cut short keeps what it saved
         snaps = [snapshot_path(net_output, it) for it in snapshot_at] + [save_snapshot(run.iteration)]
         meta["snapshots"] = {"iterations": list(snapshot_at) + [run.iteration], "files": snaps}
         if reward_mean:
             members = [_load_snapshot(p, fingerprint, algorithm) for p in snaps[:-1]] + [run.net]
-            states = demos.obs.reshape(-1, int(np.prod(demos.obs.shape[2:])))   # s_0 .. s_{L-1}
+            states = demos.obs.reshape(-1, obs_dim)   # s_0 .. s_{L-1}
             net = MeanRewardNet.standardised(members, states.detach().cpu().numpy())
             meta["reward"] = ("the mean of the snapshots' reward_test (AIRL: g), each standardised "
                               "by its mean / std on the demonstrations' states")
@@ -715,7 +716,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                                       task=task_name, metadata=meta)
     else:
         model = NetRewardModel.from_net(net, algorithm=algorithm, task=task_name,
-                                        obs_dim=int(np.prod(demos.obs.shape[2:])), horizon=horizon,
+                                        obs_dim=obs_dim, horizon=horizon,
                                         net_file=net_output, metadata=meta)
     if net_output:
         save_reward_net(net_output, net, metadata={"reward_model_id": model.reward_model_id,

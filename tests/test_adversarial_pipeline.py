@@ -124,8 +124,7 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
         assert not torch.allclose(members[0].reward_test(x), members[1].reward_test(x))   # snapshots differ
     # the published net (res.net, and the file net_output) is their mean, standardised on the
     # demonstrations' states
-    states = np.concatenate([demos["state"]])
-    want = MeanRewardNet.standardised(members, states)
+    want = MeanRewardNet.standardised(members, demos["state"])
     published = load_reward_net(net_file)
     assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
     with torch.no_grad():
@@ -140,8 +139,8 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
                    resume=True)
     assert longer.resumed_from == 3 and len(longer.net.members) == 4
     # ... and a snapshot the run never saved, or one of other demonstrations, is refused by name
+    (tmp_path / "r.net.it2.safetensors").unlink()
     with pytest.raises(ValueError, match=r"r\.net\.it2\.safetensors is missing"):
-        (tmp_path / "r.net.it2.safetensors").unlink()
         learn(4, net_output=str(net_file), snapshot_at=[1, 2], reward_mean=True, checkpoint=str(ck), resume=True)
     other = {k: v.copy() for k, v in demos.items()}
     other["state"] = other["state"] + 1.0

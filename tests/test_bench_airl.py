@@ -634,7 +634,8 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     real_unit(("v", 0, (str(demos / "a.safetensors"), str(demos / "b.safetensors")), 0), worker)
     states = obs[:, :-1].reshape(-1, 3)
     assert got["demo_states"] == pytest.approx(states)
-    want = common.standardised_mean_reward([fake["a.safetensors"], fake["b.safetensors"]], states)
+    from mce_irl_ros.core.reward_nets import standardised_mean_reward
+    want = standardised_mean_reward([fake["a.safetensors"], fake["b.safetensors"]], states)
     assert got["fn"](obs[0]) == pytest.approx(want(obs[0]))
     real_unit(("v", 0, str(demos / "b.safetensors"), 0), worker)   # one file: that reward as it is
     assert got["fn"](obs[0]) == pytest.approx(10 * obs[0][:, 1])
