@@ -613,7 +613,7 @@ def label_variants(res: dict) -> dict:
 #: What results JSONs must share to be pooled: the env, both budgets, the normalisation and
 #: the retrain protocol (keys of the JSON, then of its ``config``).
 POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return", "reward_at",
-             "reward_mean_of")
+             "reward_mean_of", "ensemble")
 POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
 
 
@@ -749,6 +749,8 @@ def report(res: dict) -> str:
                 if res.get("reward_at") is not None else "")
              + (f" (ours' reward: the standardised mean of its snapshots at {res['reward_mean_of']} of a "
                 f"{res['snapshot_of_airl_steps']}-step run)" if res.get("reward_mean_of") else "")
+             + (f" (ours' reward: the standardised mean of {res['ensemble']} AIRL seeds' rewards, groups "
+                f"{res['ensemble_groups']}; a group is named by its first seed)" if res.get("ensemble") else "")
              + f" + retrain {res['retrain_steps']} steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
              f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))"
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
@@ -935,7 +937,7 @@ def _mean_retrain(rts: list) -> dict:
 
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
 #: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config.
-REUSE_KEYS = ("retrain_steps", "reward_at", "reward_mean_of")
+REUSE_KEYS = ("retrain_steps", "reward_at", "reward_mean_of", "ensemble", "ensemble_groups")
 REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval")
 
 
@@ -1022,6 +1024,38 @@ def _mean_of_points(points, at, src: dict) -> Optional[list]:
     return pts
 
 
+def _ensemble_groups(k, seeds, args) -> Optional[list]:
+    """``rescore --ensemble K``'s groups: ``--seeds`` cut in order into groups of K (None when
+    not given).  Each group's reward is the standardised mean of its K AIRL runs' rewards, and
+    the group is named (and its PPO seeded) by its first seed.  Ours only; K >= 2 dividing the
+    number of seeds."""
+    if not k:
+        return None
+    k = int(k)
+    if k < 2:
+        raise SystemExit(f"rescore --ensemble {k}: needs two or more AIRL seeds per reward")
+    if len(seeds) % k or len(set(seeds)) != len(seeds):
+        raise SystemExit(f"rescore --ensemble {k}: --seeds {list(seeds)} are not distinct seeds in groups of {k}")
+    if "imitation" not in args.skip:
+        raise SystemExit("rescore --ensemble: ours' rewards only; add --skip imitation")
+    return [list(seeds[i:i + k]) for i in range(0, len(seeds), k)]
+
+
+def _ensemble_measured(members: list) -> dict:
+    """What the AIRL runs of one ``--ensemble`` group measured: their generators' mean return
+    (each member's kept), and the AIRL env steps and wall time of all K runs together (what the
+    group's reward cost)."""
+    out = {"ensemble_seeds": [m["seed"] for m in members]}
+    gens = [m.get("generator_true_return") for m in members]
+    if all(g is not None for g in gens):
+        out.update(generator_true_return=float(np.mean(gens)), member_generator_true_return=gens)
+    for key in ("airl_env_steps", "airl_wall_s"):
+        xs = [m.get(key) for m in members]
+        if all(x is not None for x in xs):
+            out[key] = sum(xs)
+    return out
+
+
 def rescore(args, log=print) -> int:
     """Score the rewards a finished bench run saved again under a retrain protocol
     (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
@@ -1039,6 +1073,7 @@ def rescore(args, log=print) -> int:
     at = getattr(args, "reward_at", None)
     mean_of = _mean_of_points(getattr(args, "reward_mean_of", None), at, src)
     flag = "--reward-at" if at is not None else "--reward-mean-of" if mean_of else None
+    groups = _ensemble_groups(getattr(args, "ensemble", None), args.seeds, args)
     if flag and im_name and "imitation" not in args.skip:
         raise SystemExit(f"rescore {flag}: only ours saves mid-run rewards (imitation's side "
                          "exports its final reward); add --skip imitation")
@@ -1056,6 +1091,14 @@ def rescore(args, log=print) -> int:
     if "ours_state" not in args.skip:
         rewards.update({(name, s): tuple(work / snapshot_name(s, milestone(m)) for m in mean_of)
                         if mean_of else (work / snapshot_name(s, at),) for s in args.seeds})
+    if groups:   # --ensemble: one reward per group, the mean of all its members' files, named by its first seed
+        members = {g[0]: [rewards.pop((name, s)) for s in g] for g in groups}
+        rewards.update({(name, lead): tuple(p for files in ms for p in files) for lead, ms in members.items()})
+        measured = airl_measured.get(name, {})
+        missing_runs = sorted(s for g in groups for s in g if s not in measured)
+        if missing_runs:
+            raise SystemExit(f"rescore --ensemble: seeds {missing_runs} have no run in {src_json.name}")
+        airl_measured[name] = {g[0]: _ensemble_measured([dict(measured[s], seed=s) for s in g]) for g in groups}
     if im_name and "imitation" not in args.skip:
         rewards.update({(im_name, s): (work / f"imitation_reward_seed{s}.npz",) for s in args.seeds})
     files = {(k, p) for k, paths in rewards.items() for p in paths}
@@ -1080,15 +1123,17 @@ def rescore(args, log=print) -> int:
         res.update(reward_at=at, airl_steps=at, snapshot_of_airl_steps=src["airl_steps"])
     if mean_of:   # snapshots up to the last point: that is its AIRL budget
         res.update(reward_mean_of=mean_of, airl_steps=mean_of[-1], snapshot_of_airl_steps=src["airl_steps"])
+    if groups:   # a reward per group of seeds; the table's seeds are the groups' first seeds
+        res.update(ensemble=len(groups[0]), ensemble_groups=groups, seeds=[g[0] for g in groups])
     suffix = rescore_suffix(args) + ("" if at is None else f"_at{at}") + (
-        "_mean" + "-".join(map(str, mean_of)) if mean_of else "")
+        "_mean" + "-".join(map(str, mean_of)) if mean_of else "") + (f"_ens{len(groups[0])}" if groups else "")
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
     rnd, exp = src["random_return"], src["expert_return"]
     log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
         f"{_retrain_recipe(args)} + {_retrain_ppo(args)} -> {out_path.name}")
     variants = sorted(rewards, key=lambda k: (k[0] != name, k[1]))
     variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
-                                                for s in args.seeds]
+                                                for s in res["seeds"]]
     k = max(1, int(args.retrain_seeds))
     reuse = reusable_retrains(args.reuse, res) if args.reuse else {}
     if args.reuse:
@@ -1173,6 +1218,8 @@ def plot(args, log=print) -> int:
                 if res.get("reward_at") is not None else "")
         if res.get("reward_mean_of"):
             snap = f"\nits reward: the mean of its snapshots at {'/'.join(f'{m:,}' for m in res['reward_mean_of'])}"
+        if res.get("ensemble"):
+            snap += f"\nits reward: the mean of {res['ensemble']} AIRL seeds' rewards"
         ax.set_title(f"{res['env']}: AIRL {res['airl_steps']:,} steps{snap}\nretrain {res['retrain_steps']:,} steps, "
                      f"protocol {cfg.get('retrain_recipe', 'default')}"
                      + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
@@ -1546,6 +1593,10 @@ def main(argv=None) -> int:
                      help="rescore: ours' reward as the mean of its snapshots at these --eval-at points (the "
                           "run's --airl-steps: its final reward), each standardised on the demonstrations' "
                           "states so that they weigh the same; ours only")
+    ap_.add_argument("--ensemble", type=int, default=None, metavar="K",
+                     help="rescore: cut --seeds in order into groups of K and retrain, per group, the "
+                          "standardised mean of its K AIRL runs' rewards (at --reward-at / --reward-mean-of "
+                          "or their ends); a group is named and its PPO seeded by its first seed; ours only")
     ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
                      help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
                           "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")

@@ -643,6 +643,73 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     got["progress"]({"steps": 5, "wall_s": 1.25, "true_return": 2.0})   # the worker's progress line
     assert json.loads(capsys.readouterr().out) == {"variant": "v", "seed": 0, "retrain": 0, "progress": "50%",
                                                    "steps": 5, "wall_s": 1.2, "true_return": 2.0}
+def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_path, monkeypatch, capsys):
+    import json
+
+    import bench_airl
+
+    results = tmp_path / "bench" / "results"
+    work = results / "airl_seals_Swimmer-v1_t"
+    work.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "REPO", tmp_path)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    runs = [{"seed": s, "airl_wall_s": 100.0 + s, "airl_env_steps": 1000, "generator_true_return": 10.0 * s,
+             "generator_curve": [{"env_steps": 750, "milestone": 700, "generator_true_return": 5.0 * s,
+                                  "airl_wall_s": 70.0}], "retrain": None} for s in range(4)]
+    src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0, 1, 2, 3], "n_demos": 3,
+           "demo_source": "test", "expert_return": 100.0, "random_return": 0.0, "config": {"n_eval": 1},
+           "variants": {OURS: runs}}
+    (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
+    for s in range(4):
+        for name in (f"ours_airl_seed{s}.safetensors", f"ours_airl_seed{s}_at700.safetensors"):
+            (work / name).write_bytes(b"")
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    units = []
+    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
+        "true_return": 10.0 * unit[1] + unit[3], "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
+    cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--skip", "true", "imitation",
+           "--retrain-steps", "1000"]
+    # seeds 3 0 | 2 1: groups in the order given, each named (and its PPO seeded) by its first seed
+    assert bench_airl.main(cmd + ["--seeds", "3", "0", "2", "1", "--ensemble", "2", "--reward-at", "700",
+                                  "--retrain-seeds", "2"]) == 0
+    files = {(u[1], u[3]): [Path(p).name for p in u[2]] for u in units}
+    assert files == {(3, 0): ["ours_airl_seed3_at700.safetensors", "ours_airl_seed0_at700.safetensors"],
+                     (3, 1): ["ours_airl_seed3_at700.safetensors", "ours_airl_seed0_at700.safetensors"],
+                     (2, 0): ["ours_airl_seed2_at700.safetensors", "ours_airl_seed1_at700.safetensors"],
+                     (2, 1): ["ours_airl_seed2_at700.safetensors", "ours_airl_seed1_at700.safetensors"]}
+    out = results / "airl_seals_Swimmer-v1_t_rescore_default_x2_at700_ens2_1000.json"
+    res = json.loads(out.read_text())
+    assert (res["ensemble"], res["ensemble_groups"], res["seeds"]) == (2, [[3, 0], [2, 1]], [3, 2])
+    by_seed = {r["seed"]: r for r in res["variants"][OURS]}
+    assert by_seed[3]["ensemble_seeds"] == [3, 0]
+    # the generators at the snapshot, their mean; what the group's reward cost: both runs' steps and wall
+    assert by_seed[3]["member_generator_true_return"] == [15.0, 0.0]
+    assert (by_seed[3]["generator_true_return"], by_seed[3]["airl_env_steps"], by_seed[3]["airl_wall_s"]) == (
+        7.5, 1500, 140.0)
+    assert by_seed[2]["retrain"]["per_retrain"] == [20.0, 21.0]
+    assert "standardised mean of 2 AIRL seeds' rewards, groups [[3, 0], [2, 1]]" in capsys.readouterr().out
+    # the mean of each member's snapshots: members x points, member by member
+    units.clear()
+    assert bench_airl.main(cmd + ["--seeds", "0", "1", "--ensemble", "2", "--reward-mean-of", "700", "1000"]) == 0
+    assert [[Path(p).name for p in u[2]] for u in units] == [[
+        "ours_airl_seed0_at700.safetensors", "ours_airl_seed0.safetensors",
+        "ours_airl_seed1_at700.safetensors", "ours_airl_seed1.safetensors"]]
+    # an ensemble does not pool with single-seed rewards of the same budget
+    units.clear()
+    assert bench_airl.main(cmd + ["--seeds", "0", "--reward-at", "700", "--out", str(tmp_path / "one.json")]) == 0
+    with pytest.raises(ValueError, match="ens: ensemble is 2, one has None"):
+        bench_airl.pool_results([json.loads((tmp_path / "one.json").read_text()), res], ["one", "ens"])
+    for bad, msg in ((["--seeds", "0", "1", "2", "--ensemble", "2"], "not distinct seeds in groups of 2"),
+                     (["--seeds", "0", "0", "--ensemble", "2"], "not distinct seeds in groups of 2"),
+                     (["--seeds", "0", "1", "--ensemble", "1"], "two or more AIRL seeds"),
+                     (["--seeds", "0", "5", "--ensemble", "2"], "seeds \\[5\\] have no run")):
+        with pytest.raises(SystemExit, match=msg):
+            bench_airl.main(cmd + bad)
+    with pytest.raises(SystemExit, match="--ensemble: ours' rewards only; add --skip imitation"):
+        bench_airl.main([c for c in cmd if c != "imitation"] + ["--seeds", "0", "1", "--ensemble", "2"])
+    assert units == [(OURS, 0, (str(work / "ours_airl_seed0_at700.safetensors"),), 0)]   # nothing ran for the refused
+
+
 def _rescore_with_distances(scores, distances, curve_distances=None):
     """A rescore JSON of ours' retrains: per seed (0, 1, ...) its true return and distance."""
     runs = []
