@@ -33,6 +33,7 @@ setup(
             "replay = mce_irl_ros.nodes.replay:main",
             "bag_info = mce_irl_ros.bag:info_main",
             "bag_repair = mce_irl_ros.bag:repair_main",
+            "reward_mean = mce_irl_ros.reward_mean:main",
             "mce_demo = mce_irl_ros.demo:main",
         ],
     },

@@ -42,6 +42,7 @@ CONSOLE_SCRIPTS = {
     "replay": ("mce_irl_ros.nodes.replay", "main"),
     "bag_info": ("mce_irl_ros.bag", "info_main"),
     "bag_repair": ("mce_irl_ros.bag", "repair_main"),
+    "reward_mean": ("mce_irl_ros.reward_mean", "main"),
     "mce_demo": ("mce_irl_ros.demo", "main"),
 }
 

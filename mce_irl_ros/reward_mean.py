@@ -1,0 +1,228 @@
+"""reward_mean: one reward from the nets of several learner runs, standardised on the demonstrations.
+
+An AIRL reward of one run can be exploited by a policy trained from scratch on it, and which
+runs' rewards are is a matter of their seeds (docs/benchmarks.md, "Swimmer: the mean of
+several AIRL seeds' rewards"). This tool writes the mean of several saved reward nets (the
+learner's ``net_output`` files of runs with other ``seed`` values, or their snapshots), each
+standardised by its mean and standard deviation on the demonstrations' states first, so that
+every run weighs the same whatever the scale of its g:
+
+    r(s) = 1/K  sum_k (g_k(s) - mu_k) / sd_k
+
+The result is a :class:`~mce_irl_ros.core.reward_nets.MeanRewardNet` in one safetensors file
+(members and statistics together; ``core.reward_nets.load_reward_net`` rebuilds it), the same
+class the learner publishes with ``reward_mean_of_snapshots``. The demonstrations' states are
+the ``state`` of every Transition in ``--bags`` (the bags the runs learned from); malformed
+transitions are counted and dropped, a truncated bag is read up to its last intact chunk.
+
+    reward_mean runs/s0.net.safetensors runs/s1.net.safetensors runs/s2.net.safetensors \\
+        --bags bags/swimmer -o runs/mean3.net.safetensors
+
+It prints each member's statistics and how far the members agree (Pearson correlations on the
+demonstrations' states). Exit status: 0 written, 1 a file could not be used (named), 2 usage.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+#: The message type the states are read from (what the recorder writes and the learner reads).
+TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
+
+
+class RewardMeanError(Exception):
+    """A file that cannot be used; the message names it and what was wrong."""
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.ndarray, dict]:
+    """The ``state`` of every well-formed Transition in ``bags`` as one ``(n, d)`` float64
+    array, and a report: transitions read and dropped per bag, and the bag reader's notes
+    (a truncated file, a missing one).  RewardMeanError names the bag when it cannot be read,
+    has no Transition topic (or not ``topic``), or has states of another length than the
+    bags before it."""
+    from . import conversions as conv
+    from .bag import BagError, BagReader
+
+    rows: List[np.ndarray] = []
+    report = {"bags": []}
+    dim = None
+    for path in bags:
+        kept = dropped = 0
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")   # the reader's notes are reported below instead
+                with BagReader(path) as reader:
+                    topics = [n for n, t in reader.topics.items()
+                              if t.type == TRANSITION_TYPE and (topic is None or n == topic)]
+                    if not topics:
+                        raise RewardMeanError(
+                            f"bag {path}: no {TRANSITION_TYPE} topic" + (f" named {topic!r}" if topic else "")
+                            + f" (topics: {sorted(reader.topics)})")
+                    for m in reader.messages(topics):
+                        try:
+                            n_act = len(m.msg.action)   # any task's actions: only the states matter here
+                            td = conv.transition_from_msg(m.msg, state_dim=None, action_dim=n_act if n_act > 1
+                                                          else conv.CONTINUOUS_ACTION_DIM)
+                        except conv.ConversionError:
+                            dropped += 1
+                            continue
+                        s = np.asarray(td.state, dtype=np.float64)
+                        if dim is None:
+                            dim = s.shape[0]
+                        if s.shape[0] != dim:
+                            raise RewardMeanError(
+                                f"bag {path} topic {m.topic!r}: a state of {s.shape[0]} elements, the "
+                                f"states before it have {dim} (recorded for another task?)")
+                        rows.append(s)
+                        kept += 1
+                    notes = list(reader.notes)
+        except BagError as exc:
+            raise RewardMeanError(f"cannot read bag {path}: {exc}") from None
+        report["bags"].append({"bag": str(path), "topics": topics, "transitions": kept,
+                               "dropped_malformed": dropped, "notes": notes})
+    if len(rows) < 2:
+        raise RewardMeanError(f"bags {list(bags)}: {len(rows)} usable transitions; the standardisation "
+                              "needs two or more states")
+    return np.stack(rows), report
+
+
+def load_members(paths: Sequence[str]) -> list:
+    """The reward nets saved in ``paths`` (``core.reward_nets.save_reward_net`` files, read as
+    safetensors: nothing is unpickled).  RewardMeanError names a file that is missing, not a
+    reward net, or not state-only (the mean is standardised on states alone)."""
+    from .core.reward_nets import load_reward_net
+
+    nets = []
+    for p in paths:
+        if not Path(p).is_file():
+            raise RewardMeanError(f"reward net {p}: no such file")
+        try:
+            net = load_reward_net(p).eval()
+        except Exception as exc:   # a foreign or damaged file: say which and why
+            raise RewardMeanError(f"reward net {p}: not a saved reward net ({type(exc).__name__}: {exc})") from None
+        if not getattr(net, "state_only", False):
+            raise RewardMeanError(f"reward net {p}: its reward depends on the action; the mean is "
+                                  "standardised on the demonstrations' states, so it needs state-only nets")
+        nets.append(net)
+    return nets
+
+
+def build_mean(paths: Sequence[str], states: np.ndarray):
+    """``(MeanRewardNet, member functions)`` of the nets in ``paths`` standardised on ``states``.
+    RewardMeanError names a member whose input size is not the states' or that is constant on them."""
+    from .core.reward_nets import MeanRewardNet, numpy_reward_test
+
+    nets = load_members(paths)
+    fns = []
+    for p, net in zip(paths, nets):
+        fn = numpy_reward_test(net)
+        try:
+            g = np.asarray(fn(states[:2]), dtype=np.float64).reshape(-1)
+        except (RuntimeError, ValueError, IndexError) as exc:
+            raise RewardMeanError(f"reward net {p}: cannot evaluate it on the bags' {states.shape[1]}-element "
+                                  f"states ({exc})") from None
+        if g.shape != (2,):
+            raise RewardMeanError(f"reward net {p}: {g.shape[0]} rewards for 2 states")
+        fns.append(fn)
+    try:
+        mean = MeanRewardNet.standardised(nets, states)
+    except ValueError as exc:
+        msg = str(exc)
+        for k, p in enumerate(paths):   # name the file, not the index
+            msg = msg.replace(f"reward {k} is", f"reward net {p} is")
+        raise RewardMeanError(msg) from None
+    return mean, fns
+
+
+def agreement(fns: Sequence, states: np.ndarray) -> np.ndarray:
+    """Pearson correlations of the members' rewards on ``states`` (K x K)."""
+    g = np.stack([np.asarray(fn(states), dtype=np.float64).reshape(-1) for fn in fns])
+    return np.atleast_2d(np.corrcoef(g))
+
+
+def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: Optional[str] = None,
+               force: bool = False, log=print) -> dict:
+    """Build the mean of ``paths`` on ``bags``' states and save it to ``out`` (atomically:
+    a crash leaves no half-written file).  Returns what was done (the CLI prints it)."""
+    from .core.reward_nets import save_reward_net
+
+    paths = [str(p) for p in paths]
+    if len(paths) < 2:
+        raise RewardMeanError(f"{len(paths)} reward net given; a mean needs two or more")
+    resolved = [Path(p).resolve() for p in paths]
+    if len(set(resolved)) != len(resolved):
+        raise RewardMeanError(f"a reward net is given twice: {paths}")
+    out_p = Path(out)
+    if out_p.resolve() in resolved:
+        raise RewardMeanError(f"output {out} is one of the input nets; write the mean to a new file")
+    if out_p.exists() and not force:
+        raise RewardMeanError(f"output {out} exists (--force replaces it)")
+    states, report = read_states(bags, topic)
+    for b in report["bags"]:
+        log(f"{b['bag']}: {b['transitions']} transitions on {b['topics']}"
+            + (f", {b['dropped_malformed']} malformed dropped" if b["dropped_malformed"] else "")
+            + "".join(f"; {n}" for n in b["notes"]))
+    mean, fns = build_mean(paths, states)
+    corr = agreement(fns, states)
+    shift, scale = mean.shift.tolist(), mean.scale.tolist()
+    meta = {"reward": "the mean of the members' reward_test, each standardised by its mean / std on "
+                      "the demonstrations' states (mce_irl_ros reward_mean)",
+            "members": json.dumps([{"file": p, "sha256": _sha256(Path(p))} for p in paths]),
+            "bags": json.dumps([str(b) for b in bags]), "n_states": str(states.shape[0]),
+            "shift": json.dumps(shift), "scale": json.dumps(scale)}
+    out_p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_p.with_name(out_p.name + ".tmp")
+    save_reward_net(tmp, mean, metadata=meta)
+    os.replace(tmp, out_p)
+    off = corr[~np.eye(len(paths), dtype=bool)]
+    for p, mu, sd in zip(paths, shift, scale):
+        log(f"member {p}: mean {mu:.4g}, std {sd:.4g} on the {states.shape[0]} demonstration states")
+    log(f"members' agreement on those states: Pearson r {off.min():.2f} to {off.max():.2f} "
+        f"(mean {off.mean():.2f})")
+    log(f"wrote {out} (the standardised mean of {len(paths)} reward nets)")
+    return {"out": str(out_p), "n_states": int(states.shape[0]), "shift": shift, "scale": scale,
+            "correlation": corr.tolist(), "bags": report["bags"]}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="reward_mean", description=(
+        "Write the mean of several saved reward nets (learner net_output files), each standardised on "
+        "the demonstrations' states, as one reward net file."))
+    ap.add_argument("nets", nargs="+", help="reward net files (safetensors, core.reward_nets.save_reward_net)")
+    ap.add_argument("--bags", nargs="+", required=True, help="the demonstration bags the runs learned from")
+    ap.add_argument("-o", "--output", required=True, help="where to write the mean (safetensors)")
+    ap.add_argument("--topic", default=None, help=f"the {TRANSITION_TYPE} topic (default: every one)")
+    ap.add_argument("--force", action="store_true", help="replace an existing output file")
+    ap.add_argument("--json", action="store_true", help="also print the summary as JSON")
+    args = ap.parse_args(argv)
+    try:
+        done = write_mean(args.nets, args.bags, args.output, topic=args.topic, force=args.force)
+    except RewardMeanError as exc:
+        print(f"reward_mean: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"reward_mean: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(done, indent=1))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
