@@ -666,6 +666,8 @@ def pool_results(results: list, names: Sequence[str] = ()) -> dict:
                 runs.append(r)
         out["variants"][vname] = sorted(runs, key=lambda r: r["seed"])
     out["seeds"] = sorted({r["seed"] for runs in out["variants"].values() for r in runs})
+    if first.get("ensemble_groups"):   # rescore --ensemble: every file's groups
+        out["ensemble_groups"] = sorted(g for res in results for g in res.get("ensemble_groups", []))
     return out
 
 

@@ -699,6 +699,8 @@ def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_p
     assert bench_airl.main(cmd + ["--seeds", "0", "--reward-at", "700", "--out", str(tmp_path / "one.json")]) == 0
     with pytest.raises(ValueError, match="ens: ensemble is 2, one has None"):
         bench_airl.pool_results([json.loads((tmp_path / "one.json").read_text()), res], ["one", "ens"])
+    other = dict(res, ensemble_groups=[[5, 4]], variants={OURS: [dict(by_seed[3], seed=5)]})
+    assert bench_airl.pool_results([res, other], ["ens", "other"])["ensemble_groups"] == [[2, 1], [3, 0], [5, 4]]
     for bad, msg in ((["--seeds", "0", "1", "2", "--ensemble", "2"], "not distinct seeds in groups of 2"),
                      (["--seeds", "0", "0", "--ensemble", "2"], "not distinct seeds in groups of 2"),
                      (["--seeds", "0", "1", "--ensemble", "1"], "two or more AIRL seeds"),
