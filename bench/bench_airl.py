@@ -811,7 +811,8 @@ def diagnose(args, log=print) -> int:
     """What the saved rewards of a bench run (``ours_airl_seed*.safetensors``) respond to:
     Pearson correlations of g(s_t) with the true step reward r_t, the x position and the
     forward velocity, on the expert's states and on a random policy's (where a fresh PPO
-    starts).  Inference only."""
+    starts), g's mean and sd on each, and how far below the expert's states g puts the random
+    policy's (``gap_below_expert_sd``, in g's sd on the expert's states).  Inference only."""
     if args.env not in X_INDICES:
         raise SystemExit(f"diagnose: seals envs only ({sorted(X_INDICES)})")
     tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
@@ -841,12 +842,15 @@ def diagnose(args, log=print) -> int:
         if not path.exists():
             raise SystemExit(f"diagnose: no saved reward {path}")
         fn, _ = _reward_from_checkpoint(path)
+        g_expert = fn(sets["expert states"])
         for name, S in sets.items():
             g = fn(S)
             row = {"seed": seed, "states": name, "corr_g_x": corr(g, S[:, ix]), "corr_g_vx": corr(g, S[:, iv]),
-                   "g_std": float(g.std())}
+                   "g_mean": float(g.mean()), "g_std": float(g.std())}
             if name.startswith("random"):
                 row["corr_g_r"] = corr(g, np.asarray(rr))
+                # how far below the expert's states g puts a random policy's, in g's sd on the expert's
+                row["gap_below_expert_sd"] = float((g_expert.mean() - g.mean()) / g_expert.std())
             rows.append(row)
             log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
     out = RESULTS / (f"airl_{tag}_diagnose.json" if at is None else f"airl_{tag}_at{at}_diagnose.json")

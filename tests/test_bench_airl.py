@@ -760,3 +760,27 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     assert bench._distinct_parts(["a.json", "b.json"]) == ["a.json", "b.json"]   # nothing would be left
     # ranks of the distances (0.1, 0.3, 0.9, 0.2, 0.2, 0.4) against the scores' (0.9, 0.5, 0.2, 0.7, 0.8, 0.9)
     assert out["spearman_distance_return"] == pytest.approx(-9 / 17)
+
+
+def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_policys(tmp_path, monkeypatch):
+    import json
+
+    import bench_airl
+
+    results = tmp_path / "bench" / "results"
+    work = results / "airl_seals_Swimmer-v1_t"
+    work.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    obs = np.random.default_rng(0).normal(loc=3.0, size=(2, 11, 10))
+    common.save_demos(work / "demos.npz", obs, np.zeros((2, 10, 2)), np.zeros(2), "seals/Swimmer-v1", "test")
+    (work / "ours_airl_seed0.safetensors").write_bytes(b"")
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: ((lambda S: S[:, 5]), None))
+    monkeypatch.setitem(common.ENVS["seals/Swimmer-v1"], "length", 20)     # 10 random episodes of 20 steps
+    assert bench_airl.main(["diagnose", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0"]) == 0
+    rows = {r["states"]: r for r in json.loads((results / "airl_seals_Swimmer-v1_t_diagnose.json").read_text())}
+    expert = obs[:, :-1].reshape(-1, 10)[:, 5]
+    assert rows["expert states"]["g_mean"] == pytest.approx(expert.mean())
+    assert rows["expert states"]["g_std"] == pytest.approx(expert.std())
+    rnd = rows["random-policy states"]
+    assert rnd["gap_below_expert_sd"] == pytest.approx((expert.mean() - rnd["g_mean"]) / expert.std())
+    assert rnd["gap_below_expert_sd"] > 1.0          # the expert's velocities here are around 3, a random policy's near 0
