@@ -213,10 +213,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = ap.parse_args(argv)
     try:
         done = write_mean(args.nets, args.bags, args.output, topic=args.topic, force=args.force)
-    except RewardMeanError as exc:
-        print(f"reward_mean: error: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
+    except (RewardMeanError, OSError) as exc:   # a file named in the message: nothing written
         print(f"reward_mean: error: {exc}", file=sys.stderr)
         return 1
     if args.json:
