@@ -842,9 +842,10 @@ def diagnose(args, log=print) -> int:
         if not path.exists():
             raise SystemExit(f"diagnose: no saved reward {path}")
         fn, _ = _reward_from_checkpoint(path)
-        g_expert = fn(sets["expert states"])
+        gs = {name: fn(S) for name, S in sets.items()}
+        g_expert = gs["expert states"]
         for name, S in sets.items():
-            g = fn(S)
+            g = gs[name]
             row = {"seed": seed, "states": name, "corr_g_x": corr(g, S[:, ix]), "corr_g_vx": corr(g, S[:, iv]),
                    "g_mean": float(g.mean()), "g_std": float(g.std())}
             if name.startswith("random"):

@@ -126,10 +126,10 @@ def load_members(paths: Sequence[str]) -> list:
 def build_mean(paths: Sequence[str], states: np.ndarray):
     """``(MeanRewardNet, member functions)`` of the nets in ``paths`` standardised on ``states``.
     RewardMeanError names a member whose input size is not the states' or that is constant on them."""
-    from .core.reward_nets import MeanRewardNet, numpy_reward_test
+    from .core.reward_nets import MeanRewardNet, numpy_reward_test, reward_standardisation
 
     nets = load_members(paths)
-    fns = []
+    fns, stats = [], []
     for p, net in zip(paths, nets):
         fn = numpy_reward_test(net)
         try:
@@ -139,14 +139,13 @@ def build_mean(paths: Sequence[str], states: np.ndarray):
                                   f"states ({exc})") from None
         if g.shape != (2,):
             raise RewardMeanError(f"reward net {p}: {g.shape[0]} rewards for 2 states")
+        try:   # one member at a time, so that the error names its file (states: >= 2 rows, read_states)
+            stats.append(reward_standardisation([fn], states)[0])
+        except ValueError as exc:
+            raise RewardMeanError(f"reward net {p} is constant or non-finite on the demonstrations' states "
+                                  f"({exc})") from None
         fns.append(fn)
-    try:
-        mean = MeanRewardNet.standardised(nets, states)
-    except ValueError as exc:
-        msg = str(exc)
-        for k, p in enumerate(paths):   # name the file, not the index
-            msg = msg.replace(f"reward {k} is", f"reward net {p} is")
-        raise RewardMeanError(msg) from None
+    mean = MeanRewardNet(nets, [m for m, _ in stats], [sd for _, sd in stats])
     return mean, fns
 
 

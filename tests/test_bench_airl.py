@@ -643,6 +643,8 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     got["progress"]({"steps": 5, "wall_s": 1.25, "true_return": 2.0})   # the worker's progress line
     assert json.loads(capsys.readouterr().out) == {"variant": "v", "seed": 0, "retrain": 0, "progress": "50%",
                                                    "steps": 5, "wall_s": 1.2, "true_return": 2.0}
+
+
 def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_path, monkeypatch, capsys):
     import json
 
