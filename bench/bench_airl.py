@@ -7,8 +7,12 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py --quick                          # 1 seed, small budget
     .venv/bin/python bench/bench_airl.py --jobs 3                         # the 3 seeds at once (3 processes)
     .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
+    .venv/bin/python bench/bench_airl.py node-check --env seals/Swimmer-v1 --demos 4 --iterations 2 \
+        --disc-steps 8 --replay-episodes 500 --expert bench/experts/seals_Swimmer-v1_ppo_mc_b32.safetensors
+                                       # the learner node with its gymnasium defaults == this bench
     .venv/bin/python bench/bench_airl.py node-check --env seals/Hopper-v1 --demos 10 \
-        --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # learner node == this bench
+        --node-params config/learner_airl_hopper.yaml --reward-input-norm --replay-episodes 500 \
+        --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # the Hopper file == this bench
     .venv/bin/python bench/bench_airl.py rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
         --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
     .venv/bin/python bench/bench_airl.py rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
@@ -378,7 +382,8 @@ def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indi
 def node_check(args, expert: Path, log=print) -> int:
     """The learner node is the bench's AIRL: record ``--demos`` expert episodes of a seals env
     through ROS, learn ``--iterations`` from the bag with the learner node as a user runs it
-    (``learner --params-file config/learner_airl_seals.yaml -p task:=<env>``, its defaults),
+    (``learner --params-file <--node-params> -p task:=<env>``: the file's values, else the node's
+    defaults),
     learn the same iterations in-process with this bench's own path (its bag reader and
     :func:`ours_config` for the flags given), and compare the two reward nets parameter for
     parameter. Exit 0 if they are identical, 1 if not."""
@@ -398,7 +403,7 @@ def node_check(args, expert: Path, log=print) -> int:
     arrays = record_seals_bag(args.env, bag, args.demos, seed=1, expert=expert, log=log)
     seed = args.seeds[0]
     cmd = [str(REPO / ".venv" / "bin" / "learner"), "--ros-args", "--params-file",
-           str(REPO / "config" / "learner_airl_seals.yaml"), "-p", f"task:={args.env}",
+           str(REPO / args.node_params), "-p", f"task:={args.env}",
            "-p", f"bags:=['{bag}']", "-p", f"iterations:={args.iterations}", "-p", f"seed:={seed}",
            "-p", "exit_after_learning:=true", "-p", "log_every:=1"]
     log("learner node: " + " ".join(cmd[1:]))
@@ -1568,6 +1573,8 @@ def main(argv=None) -> int:
                      help="ours: what the generator is improved on (imitation's is f)")
     ap_.add_argument("--steps", type=int, default=200_000, help="train-expert: environment steps")
     ap_.add_argument("--iterations", type=int, default=3, help="node-check: AIRL iterations of both runs")
+    ap_.add_argument("--node-params", default="config/learner_airl_seals.yaml", metavar="YAML",
+                     help="node-check: the learner node's --params-file (its other values: the node's defaults)")
     ap_.add_argument("--recipe", default="default", choices=("default", *RECIPES),
                      help="train-expert: PPO hyper-parameters (model-card: those of imitation's released experts)")
     ap_.add_argument("--expert", default=None,

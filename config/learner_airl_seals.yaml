@@ -1,21 +1,25 @@
 # learner node, AIRL on a gymnasium task (docs/ros_interfaces.md "Gymnasium tasks", docs/benchmarks.md).
-# `learner --ros-args --params-file config/learner_airl_seals.yaml -p bags:="['bags/hopper']"`
-# The values are the node's defaults for a gymnasium task (the seals benchmark's settings);
-# iterations 500 = 500 x 4 x 1000 = 2M generator environment steps.
+# `learner --ros-args --params-file config/learner_airl_seals.yaml -p bags:="['bags/swimmer']"`
+# The values are the node's defaults for a gymnasium task: the seals benchmark's best tested
+# Swimmer settings (8 discriminator steps, a buffer of 500 past generator episodes; a PPO
+# retrained from scratch on the reward reached 0.95 +- 0.02 of the expert, six seeds fixed in
+# advance). iterations 125 = 125 x 4 x 1000 = 500k generator environment steps, the budget
+# tested. For Hopper-like tasks (state columns of unlike scales) use config/learner_airl_hopper.yaml.
 learner:
   ros__parameters:
-    task: seals/Hopper-v1         # the simulator's task the bags were recorded in
+    task: seals/Swimmer-v1        # the simulator's task the bags were recorded in
     algorithm: airl               # airl | gcl | gan_gcl (mce / me need the point-mass grid)
     bags: []                      # bag directories of expert Transitions (recorder task:=<the same env>)
     horizon: 0                    # episode length H (0 = the task's: 1000 for seals)
-    iterations: 500               # training iterations in total (resume continues up to this)
+    iterations: 125               # training iterations in total (resume continues up to this)
     generator: ppo                # the generator's stable-baselines3 learner: ppo | sac
     gen_episodes: 4               # generator episodes sampled (and learned from) per iteration
     n_envs: 8                     # environment copies stepped in lockstep
     gen_lr: 0.0003                # generator learning rate
     normalize_obs: true           # running normalisation of the generator's observations
-    disc_steps: 4                 # discriminator Adam steps per iteration
-    replay_episodes: 0            # on-policy AIRL (the seals benchmark's setting)
+    disc_steps: 8                 # discriminator Adam steps per iteration
+    replay_episodes: 500          # past generator episodes in the negative class (0 = on-policy AIRL)
+    replay_fraction: 0.5          # the buffer's share of the negative class
     disc_batch_size: 512          # transitions per class per step (0 = all)
     disc_lr: 0.001                # reward net learning rate
     discount: 0.99                # gamma of the generator and of AIRL's shaping gamma h(s') - h(s)

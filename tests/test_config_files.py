@@ -20,12 +20,15 @@ FILES = {
     "learner.yaml": ("learner", ["learner.py"]),
     "learner_airl.yaml": ("learner", ["learner.py"]),
     "learner_airl_seals.yaml": ("learner", ["learner.py"]),
+    "learner_airl_hopper.yaml": ("learner", ["learner.py"]),
     "executor.yaml": ("executor", ["executor.py"]),
     "replay.yaml": ("replay", ["replay.py"]),
 }
 # per file: parameters whose value there is deliberately not the node default
 OVERRIDES = {"learner_airl.yaml": {"algorithm"},
              "learner_airl_seals.yaml": {"algorithm", "task", "iterations", "log_every"},
+             "learner_airl_hopper.yaml": {"algorithm", "task", "iterations", "log_every", "disc_steps",
+                                          "reward_input_norm"},
              "executor.yaml": {"executor"}}   # documented in the file: single, not events
 
 _MISSING = object()

@@ -47,9 +47,18 @@ no grid, so nothing is published on ``reward_model``: the reward *is* the net, s
 ``net_output`` (safetensors, ``core.reward_nets.load_reward_net``), and every RewardEstimate
 on ``learned_reward`` is its ``reward_test`` at the transition's observation, with the net's
 ``reward_model_id``. The defaults of the adversarial parameters are then the seals
-benchmark's (docs/benchmarks.md): 4 generator episodes per iteration, generator learning
-rate 3e-4, 4 discriminator steps, no replay buffer, g on the full observation, normalised
-generator observations.
+benchmark's best tested settings (docs/benchmarks.md): 4 generator episodes per iteration,
+generator learning rate 3e-4, 8 discriminator steps, a replay buffer of 500 past generator
+episodes, g on the full observation, normalised generator observations.
+
+Serving a saved net (``reward_net:=<file>``): the learner learns nothing and puts that net in
+use at start-up: an earlier run's ``net_output`` (or a snapshot) or ``reward_mean``'s output
+(the standardised mean of several runs' nets). The file is read as safetensors and checked
+before anything is published: it must be a reward net, state-only, of this task (its ``task``
+metadata, where it has one) and of this task's observation size, else the start is refused
+(exit 2). Estimates carry the file's own ``reward_model_id`` (a mean has none: it gets
+``mean-<UTC time>-<8 hex of the file's sha256>``). ``bags``, ``live`` and ``checkpoint`` are
+refused beside it.
 
 Bags are checked before learning: a bag recorded for another task (metadata
 ``custom_data`` ``mce_irl_ros.task``), a ``bag_topic`` of another or unknown type, a
@@ -65,6 +74,7 @@ Example::
     learner --ros-args -p bags:="['bags/expert']" -p exit_after_learning:=true
     learner --ros-args --params-file config/learner.yaml -p live:=true
     learner --ros-args -p task:=seals/Hopper-v1 -p algorithm:=airl -p bags:="['bags/hopper']"
+    learner --ros-args -p task:=seals/Swimmer-v1 -p reward_net:=runs/mean3.net.safetensors
 """
 from __future__ import annotations
 
@@ -96,11 +106,15 @@ DEFAULT_OUTPUT_NAME = "reward_model.safetensors"
 #: Action bins per axis of the 9 discrete "king moves" ({-1, 0, 1} x {-1, 0, 1}).
 ACTION_BINS_PER_AXIS = 3
 #: Defaults of the adversarial parameters that differ between the point mass and a
-#: gymnasium task (the point-mass and the seals benchmark settings, docs/benchmarks.md).
+#: gymnasium task (the point-mass and the seals benchmark settings, docs/benchmarks.md). A
+#: gymnasium task's are the best configuration the benchmark tested on seals/Swimmer-v1:
+#: 8 discriminator steps and a buffer of 500 past generator episodes (0.95 +- 0.02 of the
+#: expert for a PPO retrained on the reward, six seeds fixed in advance); Hopper's tested
+#: configuration is config/learner_airl_hopper.yaml.
 ADVERSARIAL_DEFAULTS = {
     "point_mass": {"gen_episodes": 16, "gen_lr": 1e-3, "disc_steps": 16, "replay_episodes": 1000,
                    "reward_inputs": "position", "normalize_obs": False, "reward_input_norm": False},
-    "gym": {"gen_episodes": 4, "gen_lr": 3e-4, "disc_steps": 4, "replay_episodes": 0,
+    "gym": {"gen_episodes": 4, "gen_lr": 3e-4, "disc_steps": 8, "replay_episodes": 500,
             "reward_inputs": "state", "normalize_obs": True, "reward_input_norm": False},
 }
 
@@ -214,12 +228,18 @@ class Learner(NodeBase):
             "at start-up; may be empty when live is true.")]
         self.live: bool = P("live", False, "Also learn from Transitions heard on the live "
                             "'transition' topic (re-learning every relearn_every_episodes).")
+        self.reward_net: str = P(
+            "reward_net", "", "Serve this saved reward net instead of learning: a net_output "
+            "file (or snapshot) of an earlier airl / gcl / gan_gcl run of this task, or "
+            "reward_mean's output (safetensors, nothing unpickled). Every well-formed Transition "
+            "then gets its reward_test on 'learned_reward' at once (the point mass: also the grid "
+            "RewardModel on 'reward_model'); no bags, no live learning; '' = learn.")
         algorithm = P("algorithm", "mce", "IRL algorithm: 'mce' (maximum causal entropy IRL), "
                       "'me' (maximum entropy IRL, eq. 56, for comparison), or a neural reward "
                       "learned with a stable-baselines3 generator: 'airl', 'gcl', 'gan_gcl'.")
         self.algorithm = _check_algorithm(algorithm)
         self.neural = self.algorithm in ap.ALGORITHMS
-        if self.gym and not self.neural:
+        if self.gym and not self.neural and not self.reward_net:
             raise ConfigError(f"parameter 'algorithm': {self.algorithm!r} learns a tabular reward "
                               f"on the point-mass grid; task {task!r} has continuous states: use "
                               "airl, gcl or gan_gcl")
@@ -274,11 +294,17 @@ class Learner(NodeBase):
         self._declare_neural()
         if self.resume and not self.checkpoint:
             raise ConfigError("parameter 'resume' is true but 'checkpoint' is empty")
+        if self.reward_net and (self.bags or self.live or self.checkpoint):
+            given = [k for k, v in (("bags", self.bags), ("live", self.live),
+                                    ("checkpoint", self.checkpoint)) if v]
+            raise ConfigError(f"parameter 'reward_net': serving {self.reward_net!r} learns nothing, but "
+                              f"{' and '.join(given)} asked for learning; give one or the other")
         if self.neural and self.live:
             raise ConfigError(f"algorithm {self.algorithm!r} learns from bags only (live:=true "
                               "is for mce / me); live transitions still get reward estimates")
-        if not self.bags and not self.live:
-            raise ConfigError("nothing to learn from: give bags:=[...] and/or live:=true")
+        if not self.bags and not self.live and not self.reward_net:
+            raise ConfigError("nothing to learn from: give bags:=[...] and/or live:=true "
+                              "(or reward_net:=<file> to serve a saved net)")
         for b in self.bags:
             if not os.path.exists(b):
                 raise ConfigError(f"parameter 'bags': {b!r} does not exist")
@@ -350,6 +376,10 @@ class Learner(NodeBase):
                           f"{self.model_pub.topic_name}")
 
         self._stop = threading.Event()
+        self._worker: Optional[threading.Thread] = None
+        if self.reward_net:
+            self._serve()
+            return
         self._worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
         self._worker.start()
         self._jobs.put({"kind": "start", "live": self._live.arrays() if len(self._live) else {}})
@@ -358,6 +388,32 @@ class Learner(NodeBase):
                  f"grid {list(self.bins)}, output {self.output or '(none)'}")
         self.log.info(f"learner: algorithm {self.algorithm}, bags {self.bags or '[]'}, live "
                       f"{self.live}, H {self.horizon}, {where}")
+
+    def _serve(self) -> None:
+        """reward_net: load the file, check it fits this task, and put it in use at once."""
+        try:
+            served = ap.load_served_net(self.reward_net, task=self.task.name, obs_dim=self.state_dim)
+        except ValueError as exc:
+            raise ConfigError(f"parameter 'reward_net': {exc}") from None
+        meta = {"source": "served", "net_file": self.reward_net, "file_metadata": served.metadata}
+        if self.gym:
+            self.model = ap.NetRewardModel(served.algorithm, self.task.name, self.state_dim, self.horizon,
+                                           served.reward_model_id, self.reward_net, meta)
+        else:   # the point mass: the grid model too, as a learned one is published
+            from ..tasks.grid import GridDiscretiser
+
+            disc = GridDiscretiser(self.task.arena.low, self.task.arena.high, self.bins)
+            self.model = ap.reward_model_from_net(served.net, disc, algorithm=served.algorithm,
+                                                  horizon=self.horizon, task=self.task.name, metadata=meta)
+            self.model.reward_model_id = served.reward_model_id
+            self._disc = disc
+            self.model_pub.publish(reward_model_to_msg(self.model, stamp_ns=self.now_ns()))
+        self._net = ap.reward_test_fn(served.net)
+        self._busy = False
+        where = "" if self.gym else f"; its grid RewardModel on {self.model_pub.topic_name}"
+        self.log.info(f"serving reward net {self.reward_net} ({served.algorithm}, {served.reward_model_id}) "
+                      f"for task {self.task.name}: estimates on {self.estimate_pub.topic_name}{where}; "
+                      "not learning")
 
     # ------------------------------------------------------------------ ROS thread
     def on_transition(self, msg) -> None:
@@ -927,7 +983,7 @@ class Learner(NodeBase):
             "live_dropped_episodes": self._live_dropped_episodes,
             "learn_seconds": [round(s, 3) for s in self._learn_seconds],
             "output": self.output, "checkpoints_saved": self._checkpoints,
-            "resumed": self._resumed,
+            "resumed": self._resumed, "reward_net": self.reward_net,
             **({"iterations": self._adv_iterations, "env_steps": self._adv_env_steps,
                 "net_output": self.net_output, "plot": self.plot,
                 "policy_output": self.policy_output, "snapshots": self._snapshots,
@@ -939,9 +995,10 @@ class Learner(NodeBase):
         # still inside MuJoCo / numpy while the interpreter exits can crash it (SIGSEGV seen)
         self._stop.set()
         self._jobs.put(None)
-        self._worker.join(10.0)
-        if self._worker.is_alive():
-            self.log.warning("the learning thread did not stop within 10 s")
+        if self._worker is not None:
+            self._worker.join(10.0)
+            if self._worker.is_alive():
+                self.log.warning("the learning thread did not stop within 10 s")
         super().on_shutdown(reason)
 
 
