@@ -1,8 +1,10 @@
 """Figure: seals/Swimmer-v1, PPO retrained from scratch (1M steps, vecnorm-lin) on each learned
 reward: single AIRL runs' 500k rewards, the standardised mean of 3 and of 6 runs' 500k rewards
-(``bench_airl.py rescore --ensemble``), and imitation's AIRL rewards on the same bag and
-protocol.  Reads the results JSONs in docs/results (docs/benchmarks.md, "Swimmer: the mean of
-several AIRL seeds' rewards"); writes docs/figures/airl_swimmer_ensembles.png.
+(``bench_airl.py rescore --ensemble``), the same two with a replay buffer of past generator
+episodes in AIRL's negative class (``--replay-episodes 500``), and imitation's AIRL rewards on
+the same bag and protocol.  Reads the results JSONs in docs/results (docs/benchmarks.md,
+"Swimmer: the mean of several AIRL seeds' rewards" and the buffer's sections); writes
+docs/figures/airl_swimmer_ensembles.png.
 
     .venv/bin/python bench/plot_swimmer_ensembles.py
 """
@@ -20,6 +22,13 @@ GROUPS = [
     ("ours, one run's\n500k reward", [f"{P}{t}_rescore_vecnorm-lin_at500000_1000000.json" for t in TAGS], "ours"),
     ("ours, mean of 3\nruns' 500k rewards", [f"{P}{t}_rescore_vecnorm-lin_at500000_ens3_1000000.json" for t in TAGS], "ours"),
     ("ours, mean of 6\nruns' 500k rewards", [f"{P}{t}_rescore_vecnorm-lin_x2_at500000_ens6_1000000.json" for t in TAGS], "ours"),
+    ("ours + buffer, one\nrun's 500k reward", [f"{P}mc2_500k_d8_replay_s1823_rescore_vecnorm-lin_1000000.json",
+                                               f"{P}mc2_500k_d8_replay_s2432_rescore_vecnorm-lin_1000000.json",
+                                               f"{P}mc2_500k_d8_replay_s2432_rescore_vecnorm-lin_s3032_1000000.json"],
+     "ours"),
+    ("ours + buffer, mean\nof 3 runs' rewards", [f"{P}mc2_500k_d8_replay_s2432_rescore_vecnorm-lin_ens3_1000000.json",
+                                                f"{P}mc2_500k_d8_replay_s3338_rescore_vecnorm-lin_ens3_1000000.json"],
+     "ours"),
     ("imitation,\n500k reward", [f"{P}mc2_500k_same_rescore_vecnorm-lin_1000000.json",
                                   f"{P}mc2_500k_same_s35_rescore_vecnorm-lin_1000000.json"], "imitation"),
     ("imitation,\n1M reward", [f"{P}mc2_1m_imp_rescore_vecnorm-lin_1000000.json",
@@ -47,7 +56,7 @@ def main() -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8.5, 4.4))
+    fig, ax = plt.subplots(figsize=(10.5, 4.6))
     for i, (label, files, side) in enumerate(GROUPS):
         per = scores(files, side)
         c = "tab:blue" if side == "ours" else "tab:orange"
