@@ -20,6 +20,8 @@ same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
     .venv/bin/python bench/bench_airl.py rescore ... --reward-at 500000 --skip imitation   # ours' reward
                                              # as saved at that --eval-at point of the run (a snapshot)
     .venv/bin/python bench/bench_airl.py curves --report R.json --out F.png   # the retrain curves drawn
+    .venv/bin/python bench/bench_airl.py export-net --env seals/Swimmer-v1 --tag T --seeds 24 25 26
+                          # the saved rewards as reward-net files (reward_mean, learner reward_net:=)
     .venv/bin/python bench/bench_airl.py select --report R500k.json R750k.json   # per seed, the reward
                           # whose retrained policy is closest to the demonstrations' states (no true reward)
     .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
@@ -807,6 +809,32 @@ def _reward_from_checkpoint(path: Path):
     return reward_test_fn(net), AdversarialRun.read_checkpoint_state(path)
 
 
+def export_net(args, log=print) -> int:
+    """The saved rewards of a bench run as reward-net files, which ``reward_mean`` and the
+    learner's ``reward_net:=`` take: for each of ``--seeds`` of ``--tag``, the reward net of its
+    checkpoint (at ``--reward-at``, else the run's end) written beside it as ``<checkpoint
+    stem>.net.safetensors``, with the learner's metadata (algorithm, task, horizon, a
+    ``reward_model_id``) and the checkpoint's name. Exit 0, or SystemExit naming a missing run."""
+    from mce_irl_ros.adversarial_pipeline import AdversarialRun, NetRewardModel
+    from mce_irl_ros.core.reward_nets import save_reward_net
+
+    work = RESULTS / f"airl_{args.env.replace('/', '_')}_{args.tag}"
+    at, L = getattr(args, "reward_at", None), common.ENVS[args.env]["length"]
+    cks = [work / snapshot_name(seed, at) for seed in args.seeds]
+    missing = [str(c) for c in cks if not c.exists()]
+    if missing:
+        raise SystemExit(f"export-net: no saved run {', '.join(missing)}")
+    obs_dim = int(np.prod(common.make_env_fn(args.env)().observation_space.shape))
+    for seed, ck in zip(args.seeds, cks):
+        net = AdversarialRun.reward_net_from_checkpoint(ck)
+        model = NetRewardModel.from_net(net, algorithm="airl", task=args.env, obs_dim=obs_dim, horizon=L)
+        out = ck.with_name(ck.stem + ".net.safetensors")
+        save_reward_net(out, net, metadata={"reward_model_id": model.reward_model_id, "algorithm": "airl",
+                                            "task": args.env, "horizon": str(L), "checkpoint": ck.name})
+        log(f"seed {seed}: {out} ({model.reward_model_id})")
+    return 0
+
+
 #: seals observations hold qpos then qvel, the torso's x position first: its index and that
 #: of the forward velocity (the true reward is mostly that velocity).
 X_INDICES = {"seals/Swimmer-v1": (0, 5), "seals/Hopper-v1": (0, 6), "seals/HalfCheetah-v1": (0, 9)}
@@ -1528,7 +1556,7 @@ def _overrides(items) -> dict:
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves",
-                                                            "select"))
+                                                            "select", "export-net"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -1674,6 +1702,8 @@ def main(argv=None) -> int:
         return diagnose(args, log)
     if args.command == "node-check":
         return node_check(args, expert, log)
+    if args.command == "export-net":
+        return export_net(args, log)
     if args.command == "train-expert":
         train_expert(args.env, args.steps, expert, recipe=args.recipe, overrides=_overrides(args.ppo), log=log)
         return 0

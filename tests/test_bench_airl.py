@@ -786,3 +786,38 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
     rnd = rows["random-policy states"]
     assert rnd["gap_below_expert_sd"] == pytest.approx((expert.mean() - rnd["g_mean"]) / expert.std())
     assert rnd["gap_below_expert_sd"] > 1.0          # the expert's velocities here are around 3, a random policy's near 0
+
+
+def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_path, monkeypatch):
+    import torch
+    from safetensors import safe_open
+
+    import bench_airl
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet, load_reward_net
+
+    results = tmp_path / "bench" / "results"
+    work = results / "airl_seals_Swimmer-v1_t"
+    work.mkdir(parents=True)
+    monkeypatch.setattr(bench_airl, "RESULTS", results)
+    nets = {}
+    for seed in (3, 4):
+        torch.manual_seed(seed)
+        nets[f"ours_airl_seed{seed}_at500000.safetensors"] = ShapedRewardNet(MLPStateFn(10, (8,)), MLPStateFn(10, (8,)), 0.99)
+        (work / f"ours_airl_seed{seed}_at500000.safetensors").write_bytes(b"")
+    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint", staticmethod(lambda p: nets[Path(p).name].eval()))
+    assert bench_airl.main(["export-net", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "3", "4",
+                            "--reward-at", "500000"]) == 0
+    x = torch.as_tensor(np.random.default_rng(0).normal(size=(5, 10)))
+    for seed in (3, 4):
+        out = work / f"ours_airl_seed{seed}_at500000.net.safetensors"
+        with torch.no_grad():
+            assert torch.equal(load_reward_net(out).reward_test(x), nets[out.name.replace(".net", "")].reward_test(x))
+        with safe_open(str(out), framework="pt") as fh:
+            meta = fh.metadata()
+        assert meta["task"] == "seals/Swimmer-v1" and meta["horizon"] == "1000" and meta["algorithm"] == "airl"
+        assert meta["checkpoint"] == f"ours_airl_seed{seed}_at500000.safetensors"
+        served = ap.load_served_net(out, task="seals/Swimmer-v1", obs_dim=10)   # what learner reward_net:= loads
+        assert served.reward_model_id == meta["reward_model_id"] and served.reward_model_id.startswith("airl-")
+    with pytest.raises(SystemExit, match=r"export-net: no saved run .*ours_airl_seed5\.safetensors"):
+        bench_airl.main(["export-net", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "5"])

@@ -409,6 +409,7 @@ class Learner(NodeBase):
             self._disc = disc
             self.model_pub.publish(reward_model_to_msg(self.model, stamp_ns=self.now_ns()))
         self._net = ap.reward_test_fn(served.net)
+        self.algorithm = served.algorithm   # what made the served reward (the summary's "algorithm")
         self._busy = False
         where = "" if self.gym else f"; its grid RewardModel on {self.model_pub.topic_name}"
         self.log.info(f"serving reward net {self.reward_net} ({served.algorithm}, {served.reward_model_id}) "

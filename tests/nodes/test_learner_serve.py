@@ -80,6 +80,7 @@ def test_serves_a_runs_net_and_a_reward_mean_on_a_gym_task(procs, tmp_path):
         assert not models                                   # a gymnasium task: no grid
         s = lr.summary()
         assert s["reward_net"] == str(path) and s["learns"] == 0 and s["estimates_published"] == 4, s
+        assert s["algorithm"] == ("airl" if name == "one" else "mean"), s
         ids = {e.reward_model_id for e in got}
         if name == "one":   # the run's own id, so its estimates match those made when it was learned
             assert ids == {"airl-20261218T000000Z-00000001"} == {s["reward_model_id"]}, (ids, s)
