@@ -27,6 +27,7 @@ compares a learned grid reward with it.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import logging
@@ -453,17 +454,20 @@ def grid_reward(net, discretiser, obs_dim: int = 4, fill: float = 0.0) -> np.nda
 
 
 def reward_model_from_net(net, discretiser, *, algorithm: str, horizon: int, task: str,
-                          num_actions: int = 9, metadata: Optional[dict] = None):
+                          num_actions: int = 9, metadata: Optional[dict] = None,
+                          reward_model_id: str = ""):
     """The learned reward on the grid as a :class:`~mce_irl_ros.pipeline.RewardModel` (state
     reward, the task's objective: horizon ``H``, discount 1). ``algorithm``: one of
-    :data:`ALGORITHMS`, or the label of a served net (:func:`load_served_net`)."""
+    :data:`ALGORITHMS`, or the label of a served net (:func:`load_served_net`);
+    ``reward_model_id``: '' = a new one from the grid reward (a served net keeps its own)."""
     from .pipeline import RewardModel
 
     r = grid_reward(net, discretiser)
     return RewardModel(reward=r, grid_low=discretiser.low, grid_high=discretiser.high,
                        grid_bins=discretiser.bins, num_actions=num_actions, discount=1.0,
                        horizon=int(horizon), task=task, algorithm=ALGORITHMS.get(algorithm, algorithm),
-                       metadata=json.loads(json.dumps(metadata or {}, default=_json_default)))
+                       metadata=json.loads(json.dumps(metadata or {}, default=_json_default)),
+                       reward_model_id=reward_model_id)
 
 
 @dataclass
@@ -472,22 +476,33 @@ class ServedNet:
 
     net: object            # the RewardNet, in eval mode
     algorithm: str         # the file's ``algorithm``; "mean" for reward_mean's output; else "reward"
-    reward_model_id: str   # the file's own id, else <algorithm>-<UTC time>-<8 hex of the file's sha256>
     metadata: dict         # the file's safetensors metadata (strings)
+    path: str
+
+    @functools.cached_property
+    def reward_model_id(self) -> str:
+        """The file's own id, else ``<algorithm>-<UTC time>-<8 hex of the file's sha256>``
+        (the file is hashed only when an id is asked for and it has none)."""
+        from .pipeline import stamped_reward_model_id
+
+        if self.metadata.get("reward_model_id"):
+            return self.metadata["reward_model_id"]
+        with open(self.path, "rb") as f:
+            return stamped_reward_model_id(self.algorithm, hashlib.file_digest(f, "sha256"))
 
 
-def load_served_net(path, *, task: str, obs_dim: int) -> ServedNet:
+def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] = None) -> ServedNet:
     """A reward net file to serve for ``task``: a learner's ``net_output`` (or a snapshot), or
-    ``reward_mean``'s output. Read as safetensors (nothing is unpickled). ValueError names the
-    file and what is wrong: missing, not a reward-net file, saved for another task (its
-    ``task`` metadata), dependent on the action (an estimate is made from the state alone), or
-    not a function of ``obs_dim``-element states (a net of another task's observations)."""
+    ``reward_mean``'s output (whose members are read here too). Read as safetensors (nothing is
+    unpickled). ValueError names the file and what is wrong: missing, not a reward-net file,
+    saved for another task (its ``task`` metadata; not checked without ``task``), dependent on
+    the action (a reward of states alone is wanted), or not a function of ``obs_dim``-element
+    states (a net of another task's observations; not checked without ``obs_dim``)."""
     from pathlib import Path
 
     from safetensors import safe_open
 
     from .core.reward_nets import MeanRewardNet, load_reward_net, numpy_reward_test
-    from .pipeline import stamped_reward_model_id
 
     p = Path(path)
     if not p.is_file():
@@ -499,27 +514,22 @@ def load_served_net(path, *, task: str, obs_dim: int) -> ServedNet:
     except Exception as exc:   # a foreign or damaged file: say which and why
         raise ValueError(f"reward net {path}: not a saved reward net ({type(exc).__name__}: {exc})") from None
     saved_task = meta.get("task")
-    if saved_task and saved_task != task:
+    if task is not None and saved_task and saved_task != task:
         raise ValueError(f"reward net {path} was learned for task {saved_task!r} (its metadata), not {task!r}")
     if not getattr(net, "state_only", False):
-        raise ValueError(f"reward net {path}: its reward depends on the action; a served reward is "
-                         "estimated from each transition's state alone, so it must be state-only")
-    try:
-        r = np.asarray(numpy_reward_test(net)(np.zeros((2, int(obs_dim)))), dtype=np.float64).reshape(-1)
-    except (RuntimeError, ValueError, IndexError) as exc:
-        raise ValueError(f"reward net {path}: not a reward of this task's {obs_dim}-element states "
-                         f"({exc})") from None
-    if r.shape != (2,):
-        raise ValueError(f"reward net {path}: {r.shape[0]} rewards for 2 states")
+        raise ValueError(f"reward net {path}: its reward depends on the action; a reward of states "
+                         "alone is needed (a served net is evaluated at each transition's state, a "
+                         "mean is standardised on the demonstrations' states)")
+    if obs_dim is not None:
+        try:
+            r = np.asarray(numpy_reward_test(net)(np.zeros((2, int(obs_dim)))), dtype=np.float64).reshape(-1)
+        except (RuntimeError, ValueError, IndexError) as exc:
+            raise ValueError(f"reward net {path}: not a reward of this task's {obs_dim}-element states "
+                             f"({exc})") from None
+        if r.shape != (2,):
+            raise ValueError(f"reward net {path}: {r.shape[0]} rewards for 2 states")
     algorithm = meta.get("algorithm") or ("mean" if isinstance(net, MeanRewardNet) else "reward")
-    rid = meta.get("reward_model_id")
-    if not rid:
-        h = hashlib.sha256()
-        with open(p, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        rid = stamped_reward_model_id(algorithm, h)
-    return ServedNet(net, algorithm, rid, meta)
+    return ServedNet(net, algorithm, meta, str(path))
 
 
 @dataclass

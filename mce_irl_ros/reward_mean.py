@@ -43,11 +43,8 @@ class RewardMeanError(Exception):
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.ndarray, dict]:
@@ -104,22 +101,17 @@ def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.nd
 
 def load_members(paths: Sequence[str]) -> list:
     """The reward nets saved in ``paths`` (``core.reward_nets.save_reward_net`` files, read as
-    safetensors: nothing is unpickled).  RewardMeanError names a file that is missing, not a
-    reward net, or not state-only (the mean is standardised on states alone)."""
-    from .core.reward_nets import load_reward_net
+    safetensors: nothing is unpickled), checked as the learner's ``reward_net`` is
+    (``adversarial_pipeline.load_served_net``).  RewardMeanError names a file that is missing,
+    not a reward net, or not state-only (the mean is standardised on states alone)."""
+    from .adversarial_pipeline import load_served_net
 
     nets = []
     for p in paths:
-        if not Path(p).is_file():
-            raise RewardMeanError(f"reward net {p}: no such file")
         try:
-            net = load_reward_net(p).eval()
-        except Exception as exc:   # a foreign or damaged file: say which and why
-            raise RewardMeanError(f"reward net {p}: not a saved reward net ({type(exc).__name__}: {exc})") from None
-        if not getattr(net, "state_only", False):
-            raise RewardMeanError(f"reward net {p}: its reward depends on the action; the mean is "
-                                  "standardised on the demonstrations' states, so it needs state-only nets")
-        nets.append(net)
+            nets.append(load_served_net(p).net)
+        except ValueError as exc:
+            raise RewardMeanError(str(exc)) from None
     return nets
 
 

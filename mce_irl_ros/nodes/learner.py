@@ -404,13 +404,12 @@ class Learner(NodeBase):
 
             disc = GridDiscretiser(self.task.arena.low, self.task.arena.high, self.bins)
             self.model = ap.reward_model_from_net(served.net, disc, algorithm=served.algorithm,
-                                                  horizon=self.horizon, task=self.task.name, metadata=meta)
-            self.model.reward_model_id = served.reward_model_id
+                                                  horizon=self.horizon, task=self.task.name, metadata=meta,
+                                                  reward_model_id=served.reward_model_id)
             self._disc = disc
             self.model_pub.publish(reward_model_to_msg(self.model, stamp_ns=self.now_ns()))
         self._net = ap.reward_test_fn(served.net)
         self.algorithm = served.algorithm   # what made the served reward (the summary's "algorithm")
-        self._busy = False
         where = "" if self.gym else f"; its grid RewardModel on {self.model_pub.topic_name}"
         self.log.info(f"serving reward net {self.reward_net} ({served.algorithm}, {served.reward_model_id}) "
                       f"for task {self.task.name}: estimates on {self.estimate_pub.topic_name}{where}; "
