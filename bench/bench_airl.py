@@ -824,10 +824,9 @@ def export_net(args, log=print) -> int:
     missing = [str(c) for c in cks if not c.exists()]
     if missing:
         raise SystemExit(f"export-net: no saved run {', '.join(missing)}")
-    obs_dim = int(np.prod(common.make_env_fn(args.env)().observation_space.shape))
     for seed, ck in zip(args.seeds, cks):
-        net = AdversarialRun.reward_net_from_checkpoint(ck)
-        model = NetRewardModel.from_net(net, algorithm="airl", task=args.env, obs_dim=obs_dim, horizon=L)
+        net = AdversarialRun.reward_net_from_checkpoint(ck)   # AIRL: g's input size is the task's observation's
+        model = NetRewardModel.from_net(net, algorithm="airl", task=args.env, obs_dim=net.g.obs_dim, horizon=L)
         out = ck.with_name(ck.stem + ".net.safetensors")
         save_reward_net(out, net, metadata={"reward_model_id": model.reward_model_id, "algorithm": "airl",
                                             "task": args.env, "horizon": str(L), "checkpoint": ck.name})

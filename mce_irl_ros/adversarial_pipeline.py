@@ -33,7 +33,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -491,13 +491,15 @@ class ServedNet:
             return stamped_reward_model_id(self.algorithm, hashlib.file_digest(f, "sha256"))
 
 
-def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] = None) -> ServedNet:
+def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] = None,
+                    states_of: str = "this task's") -> ServedNet:
     """A reward net file to serve for ``task``: a learner's ``net_output`` (or a snapshot), or
     ``reward_mean``'s output (whose members are read here too). Read as safetensors (nothing is
     unpickled). ValueError names the file and what is wrong: missing, not a reward-net file,
     saved for another task (its ``task`` metadata; not checked without ``task``), dependent on
     the action (a reward of states alone is wanted), or not a function of ``obs_dim``-element
-    states (a net of another task's observations; not checked without ``obs_dim``)."""
+    states (a net of another task's observations; not checked without ``obs_dim``; the message
+    calls them ``states_of`` states, e.g. "the bags'")."""
     from pathlib import Path
 
     from safetensors import safe_open
@@ -524,7 +526,7 @@ def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] 
         try:
             r = np.asarray(numpy_reward_test(net)(np.zeros((2, int(obs_dim)))), dtype=np.float64).reshape(-1)
         except (RuntimeError, ValueError, IndexError) as exc:
-            raise ValueError(f"reward net {path}: not a reward of this task's {obs_dim}-element states "
+            raise ValueError(f"reward net {path}: not a reward of {states_of} {obs_dim}-element states "
                              f"({exc})") from None
         if r.shape != (2,):
             raise ValueError(f"reward net {path}: {r.shape[0]} rewards for 2 states")
@@ -630,6 +632,7 @@ class AdversarialLearnResult:
     demos_info: dict = field(default_factory=dict)
     net: object = None             # the published reward net: run.net, or the snapshots' MeanRewardNet
     snapshot_paths: List[str] = field(default_factory=list)   # reward nets saved at ``snapshot_at``
+    member_paths: List[str] = field(default_factory=list)     # learn_adversarial_seeds: each seed's net
 
 
 def snapshot_path(net_output: str, iteration: int) -> str:
@@ -800,3 +803,106 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                      f"{run.env_steps} environment steps")
     return AdversarialLearnResult(model, run, time.perf_counter() - t0, resumed, net_output, plot_output,
                                   policy_output, dinfo, net, snaps)
+
+
+# ----------------------------------------------------------------------------- the mean of K seeds' runs
+def seed_path(path: str, seed: int) -> str:
+    """Where :func:`learn_adversarial_seeds` keeps the run of ``seed`` for an output ``path``:
+    ``<path without its extension>.seed<seed><extension>`` (``runs/s.net.safetensors`` ->
+    ``runs/s.net.seed24.safetensors``; ``''`` stays ``''``)."""
+    if not path:
+        return ""
+    for ext in (".safetensors", ".png"):
+        if path.endswith(ext):
+            return f"{path[:-len(ext)]}.seed{int(seed)}{ext}"
+    return f"{path}.seed{int(seed)}"
+
+
+def check_seeds(seeds: Sequence[int]) -> Tuple[int, ...]:
+    """``seeds`` as a tuple of two or more distinct integers >= 0 (ValueError naming the bad entry)."""
+    out = []
+    for s in seeds or ():
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or int(s) < 0:
+            raise ValueError(f"seeds: {s!r} is not a seed (an integer >= 0)")
+        out.append(int(s))
+    if len(out) < 2:
+        raise ValueError(f"seeds: {out} has {len(out)} seed; the mean of several runs needs two or more")
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds: repeated seeds in {out}")
+    return tuple(out)
+
+
+def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int], horizon: int, env_fn,
+                            config: AdversarialConfig, discretiser=None, task_name: str,
+                            checkpoint: str = "", resume: bool = False, checkpoint_every: int = 0,
+                            progress=None, should_stop=None, net_output: str = "", plot_output: str = "",
+                            policy_output: str = "", metadata: Optional[dict] = None,
+                            info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
+    """One :func:`learn_adversarial` run per seed of ``seeds`` (``config.seed`` replaced), one
+    after another, then the published reward: the
+    :class:`~mce_irl_ros.core.reward_nets.MeanRewardNet` of their final nets, each
+    standardised by its mean / std on the demonstrations' states (what the ``reward_mean`` tool
+    writes from K learner runs; docs/adversarial.md, "The mean of several seeds' rewards").
+
+    Each run keeps its own files at :func:`seed_path` of ``net_output``, ``plot_output``,
+    ``policy_output`` and ``checkpoint`` (so ``resume`` continues each run from its own
+    checkpoint, and a finished run is not trained again); ``net_output`` holds the mean.
+    ``progress(seed, iteration, last)`` is called as the runs train.  If ``should_stop`` ends a
+    run early, the result is that run's, with no mean (``net`` is None).
+    """
+    import os
+
+    from .core.reward_nets import MeanRewardNet, save_reward_net
+
+    t0 = time.perf_counter()
+    seeds = check_seeds(seeds)
+    members, results = [], []
+    for k, seed in enumerate(seeds, 1):
+        info(f"{algorithm}: run {k} of {len(seeds)} of the mean, seed {seed}")
+        res = learn_adversarial(
+            algorithm, arrays, horizon=horizon, env_fn=env_fn,
+            config=replace(config, seed=int(seed)), discretiser=discretiser, task_name=task_name,
+            checkpoint=seed_path(checkpoint, seed), resume=resume, checkpoint_every=checkpoint_every,
+            progress=None if progress is None else (lambda it, last, s=seed: progress(s, it, last)),
+            should_stop=should_stop, net_output=seed_path(net_output, seed),
+            plot_output=seed_path(plot_output, seed), policy_output=seed_path(policy_output, seed),
+            metadata=dict(metadata or {}, seed=int(seed)), info=info)
+        if res.run.iteration < config.iterations:   # stopped: no mean of unfinished runs
+            res.seconds = time.perf_counter() - t0
+            res.net = None
+            return res
+        results.append(res)
+        members.append(res.net.eval())
+    first = results[0]
+    obs_dim = int(np.prod(first.run.demos.obs.shape[2:]))
+    states = first.run.demos.obs.reshape(-1, obs_dim).detach().cpu().numpy()
+    net = MeanRewardNet.standardised(members, states)
+    files = [r.net_path for r in results]
+    meta = {"algorithm": algorithm, "config": config.to_json(), "seeds": list(seeds),
+            "reward": ("the mean of the seeds' final reward_test (AIRL: g), each standardised by its "
+                       "mean / std on the demonstrations' states"),
+            "members": [{"seed": s, "net_file": f, "iterations": r.run.iteration, "env_steps": r.run.env_steps,
+                         "reward_model_id": r.model.reward_model_id} for s, f, r in zip(seeds, files, results)],
+            "shift": net.shift.tolist(), "scale": net.scale.tolist(),
+            "iterations": sum(r.run.iteration for r in results),
+            "env_steps": sum(r.run.env_steps for r in results), "net_file": net_output or ""}
+    meta.update(metadata or {})
+    info(f"{algorithm}: the published reward is the standardised mean of {len(seeds)} runs' rewards "
+         f"(seeds {list(seeds)}; their std on the demonstrations' states "
+         f"{[round(x, 4) for x in net.scale.tolist()]})")
+    if discretiser is not None:
+        model = reward_model_from_net(net, discretiser, algorithm=algorithm, horizon=horizon,
+                                      task=task_name, metadata=meta)
+    else:
+        model = NetRewardModel.from_net(net, algorithm=algorithm, task=task_name, obs_dim=obs_dim,
+                                        horizon=horizon, net_file=net_output, metadata=meta)
+    if net_output:
+        os.makedirs(os.path.dirname(os.path.abspath(net_output)), exist_ok=True)
+        save_reward_net(net_output, net, metadata={
+            "reward_model_id": model.reward_model_id, "algorithm": algorithm, "task": task_name,
+            "horizon": str(int(horizon)), "seeds": json.dumps(list(seeds)),
+            "members": json.dumps(files), "shift": json.dumps(net.shift.tolist()),
+            "scale": json.dumps(net.scale.tolist())})
+    last = results[-1]
+    return AdversarialLearnResult(model, last.run, time.perf_counter() - t0, first.resumed_from, net_output,
+                                  "", "", first.demos_info, net, [], member_paths=files)

@@ -99,17 +99,18 @@ def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.nd
     return np.stack(rows), report
 
 
-def load_members(paths: Sequence[str]) -> list:
+def load_members(paths: Sequence[str], obs_dim: Optional[int] = None) -> list:
     """The reward nets saved in ``paths`` (``core.reward_nets.save_reward_net`` files, read as
     safetensors: nothing is unpickled), checked as the learner's ``reward_net`` is
     (``adversarial_pipeline.load_served_net``).  RewardMeanError names a file that is missing,
-    not a reward net, or not state-only (the mean is standardised on states alone)."""
+    not a reward net, not state-only (the mean is standardised on states alone), or (``obs_dim``
+    given) not a reward of the bags' ``obs_dim``-element states."""
     from .adversarial_pipeline import load_served_net
 
     nets = []
     for p in paths:
         try:
-            nets.append(load_served_net(p).net)
+            nets.append(load_served_net(p, obs_dim=obs_dim, states_of="the bags'").net)
         except ValueError as exc:
             raise RewardMeanError(str(exc)) from None
     return nets
@@ -120,17 +121,10 @@ def build_mean(paths: Sequence[str], states: np.ndarray):
     RewardMeanError names a member whose input size is not the states' or that is constant on them."""
     from .core.reward_nets import MeanRewardNet, numpy_reward_test, reward_standardisation
 
-    nets = load_members(paths)
+    nets = load_members(paths, obs_dim=states.shape[1])
     fns, stats = [], []
     for p, net in zip(paths, nets):
         fn = numpy_reward_test(net)
-        try:
-            g = np.asarray(fn(states[:2]), dtype=np.float64).reshape(-1)
-        except (RuntimeError, ValueError, IndexError) as exc:
-            raise RewardMeanError(f"reward net {p}: cannot evaluate it on the bags' {states.shape[1]}-element "
-                                  f"states ({exc})") from None
-        if g.shape != (2,):
-            raise RewardMeanError(f"reward net {p}: {g.shape[0]} rewards for 2 states")
         try:   # one member at a time, so that the error names its file (states: >= 2 rows, read_states)
             stats.append(reward_standardisation([fn], states)[0])
         except ValueError as exc:

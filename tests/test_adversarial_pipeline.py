@@ -2,6 +2,8 @@
 a NetRewardModel whose id hashes the net, and writes the net and the generator's policy."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -155,3 +157,61 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
             learn(3, net_output=str(net_file), snapshot_at=bad, reward_mean=True)
     with pytest.raises(ValueError, match="needs net_output"):
         learn(3, snapshot_at=[1])
+
+
+def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+
+    demos = _random_transitions()
+    cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
+                               normalize_obs=True)
+    kw = dict(horizon=H, env_fn=ap.gym_task_env_factory(ENV, H), config=cfg, task_name=ENV)
+    net_file, ck = tmp_path / "r.net.safetensors", tmp_path / "ck.safetensors"
+    seen = []
+    res = ap.learn_adversarial_seeds("airl", demos, seeds=[3, 5], net_output=str(net_file), checkpoint=str(ck),
+                                     policy_output=str(tmp_path / "r.policy.safetensors"),
+                                     progress=lambda s, it, last: seen.append((s, it)), **kw)
+    files = [str(tmp_path / f"r.net.seed{s}.safetensors") for s in (3, 5)]
+    assert res.member_paths == files and seen == [(3, 1), (3, 2), (5, 1), (5, 2)]
+    for s in (3, 5):   # each run keeps its own policy and checkpoint
+        assert (tmp_path / f"r.policy.seed{s}.safetensors").exists() and (tmp_path / f"ck.seed{s}.safetensors").exists()
+    assert not (tmp_path / "r.policy.safetensors").exists() and not ck.exists()
+    # a member is the run of its seed alone, bit for bit; the two seeds' rewards differ
+    alone = ap.learn_adversarial("airl", demos, **dict(kw, config=dataclasses.replace(cfg, seed=5)))
+    members = [load_reward_net(f) for f in files]
+    x = torch.as_tensor(np.random.default_rng(1).normal(size=(6, 10)))
+    with torch.no_grad():
+        np.testing.assert_array_equal(members[1].reward_test(x).numpy(), alone.run.net.reward_test(x).numpy())
+        assert not torch.allclose(members[0].reward_test(x), members[1].reward_test(x))
+    # the published net (res.net and net_output) is their mean, standardised on the demonstrations' states
+    want = MeanRewardNet.standardised(members, demos["state"])
+    published = load_reward_net(net_file)
+    assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
+    with torch.no_grad():
+        np.testing.assert_allclose(published.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+        np.testing.assert_allclose(res.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    md = res.model.metadata
+    assert md["seeds"] == [3, 5] and [m["net_file"] for m in md["members"]] == files
+    assert md["env_steps"] == 2 * (2 * 2 * H) and md["scale"] == pytest.approx(want.scale.tolist(), rel=1e-10)
+
+    # resumed: each run continues from its own checkpoint (finished: not trained again), same mean
+    seen.clear()
+    again = ap.learn_adversarial_seeds("airl", demos, seeds=[3, 5], net_output=str(net_file), checkpoint=str(ck),
+                                       resume=True, progress=lambda s, it, last: seen.append((s, it)), **kw)
+    assert again.resumed_from == 2 and seen == []
+    with torch.no_grad():
+        np.testing.assert_allclose(again.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    # stopped during the first run: that run's result, no mean, net_output untouched
+    other = tmp_path / "stopped.net.safetensors"
+    cut = ap.learn_adversarial_seeds("airl", demos, seeds=[7, 8], net_output=str(other),
+                                     should_stop=lambda: True, **kw)
+    assert cut.net is None and cut.run.iteration < 2 and not other.exists()
+    for bad, msg in (([4], "needs two or more"), ([4, 4], "repeated"), ([-1, 2], "-1 is not a seed"),
+                     ([True, 2], "True is not a seed")):
+        with pytest.raises(ValueError, match=msg):
+            ap.learn_adversarial_seeds("airl", demos, seeds=bad, **kw)
+    assert ap.seed_path("a/r.net.safetensors", 4) == "a/r.net.seed4.safetensors"
+    assert ap.seed_path("c.png", 4) == "c.seed4.png" and ap.seed_path("", 4) == ""

@@ -112,7 +112,7 @@ def test_reward_mean_refuses_what_it_cannot_use_and_names_it(runs, capsys):
          "nope.safetensors: no such file"),
         ([str(nets[0]), str(foreign), "--bags", str(bag), "-o", str(out)], "foreign.safetensors: not a saved reward net"),
         ([str(nets[0]), str(wrong_dim), "--bags", str(bag), "-o", str(out)],
-         "wrong_dim.net.safetensors: cannot evaluate it on the bags' 5-element states"),
+         "wrong_dim.net.safetensors: not a reward of the bags' 5-element states"),
         ([str(nets[0]), str(constant), "--bags", str(bag), "-o", str(out)],
          "constant.net.safetensors is constant or non-finite"),
         ([str(nets[0]), str(sa), "--bags", str(bag), "-o", str(out)], "state_action.net.safetensors: its reward depends"),

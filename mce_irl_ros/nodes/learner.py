@@ -36,8 +36,10 @@ state (reward net, discriminator and generator optimisers, iteration, history; s
 published RewardModel is the learned ``reward_test`` (AIRL's ``g``) at the grid's cell centres;
 each RewardEstimate is the net's ``reward_test`` at the transition's full state. ``snapshot_at``
 also saves the net at those iterations (and the end), and ``reward_mean_of_snapshots`` publishes
-their standardised mean (``core.reward_nets.MeanRewardNet``) instead of the final net. These
-algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
+their standardised mean (``core.reward_nets.MeanRewardNet``) instead of the final net.
+``seeds`` (two or more) runs one training per seed, one after another, each with its own
+``<file stem>.seed<N>`` files, and publishes the standardised mean of their final nets (what
+``reward_mean`` writes from K separate runs). These algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
 
 Gymnasium tasks (``task:=seals/Hopper-v1``, any env the simulator steps; airl / gcl / gan_gcl
 only): the bags' Transitions carry the env's observations and its actions normalised to
@@ -356,9 +358,11 @@ class Learner(NodeBase):
         self._adv_iterations = 0
         self._adv_env_steps = 0
         self._snapshots: List[str] = []   # reward nets saved at snapshot_at (and the end)
-        if self.neural:
-            if self.resume and os.path.exists(self.checkpoint):
-                self._check_adversarial_checkpoint()
+        self._members: List[str] = []     # seeds: each seed's run's net (the published one is their mean)
+        if self.neural and self.resume:
+            for ck in [ap.seed_path(self.checkpoint, s) for s in self.seeds] or [self.checkpoint]:
+                if os.path.exists(ck):
+                    self._check_adversarial_checkpoint(ck)
         elif self.resume and os.path.exists(self.checkpoint):
             self._load_checkpoint()
         elif self.resume:
@@ -506,7 +510,11 @@ class Learner(NodeBase):
             self._net = ap.reward_test_fn(result.net_copy)   # numpy in / out (an MLP's: numpy)
             self._adv_iterations = result.run.iteration
             self._adv_env_steps = result.run.env_steps
+            if result.member_paths:   # seeds: the runs together
+                self._adv_iterations = int(m.metadata["iterations"])
+                self._adv_env_steps = int(m.metadata["env_steps"])
             self._snapshots = list(result.snapshot_paths)
+            self._members = list(result.member_paths)
         self.model = m
         self._learns += 1
         self._learn_seconds.append(result.seconds)
@@ -842,6 +850,13 @@ class Learner(NodeBase):
                                    "snapshots\").")
         seed: int = P("seed", 0, "airl/gcl/gan_gcl: seed of the nets, the generator and its "
                       "environments.", minimum=0)
+        seeds = P("seeds", [], "airl/gcl/gan_gcl: two or more seeds (they replace 'seed'): one "
+                  "run per seed, one after another, each saving its files as <file stem>.seed<N> "
+                  "(net, policy, curves, checkpoint); the published reward, saved as net_output, "
+                  "is the mean of their final nets, each standardised by its mean / std on the "
+                  "demonstrations' states (what reward_mean writes from K runs; docs/adversarial.md); "
+                  "[] = one run with 'seed'.")
+        self.seeds: Tuple[int, ...] = ()
         self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
                                        "'checkpoint' (and the loss curves) every this many "
                                        "iterations (0 = only at the end).", minimum=0)
@@ -875,6 +890,14 @@ class Learner(NodeBase):
         if self.gym and reward_inputs == "position":
             raise ConfigError("parameter 'reward_inputs': 'position' is the point mass's (x, y); "
                               "a gymnasium task's reward net sees the whole observation ('state')")
+        if seeds:
+            try:
+                self.seeds = ap.check_seeds(seeds)
+            except ValueError as exc:
+                raise ConfigError(f"parameter 'seeds': {exc}") from None
+            if snapshot_at or self.reward_mean:
+                raise ConfigError("parameter 'seeds': the mean of several seeds' runs is not combined "
+                                  "with snapshot_at / reward_mean_of_snapshots; give one or the other")
         try:
             self.snapshot_at = ap.check_snapshot_at(snapshot_at, self.adv_iterations,
                                                     mean=self.reward_mean)
@@ -893,17 +916,22 @@ class Learner(NodeBase):
         except ValueError as exc:
             raise ConfigError(f"bad {self.algorithm} parameters: {exc}") from None
 
-    def _check_adversarial_checkpoint(self) -> None:
-        """At start-up: a checkpoint to resume must be ours and of this algorithm (exit 2)."""
+    def _check_adversarial_checkpoint(self, path: str) -> None:
+        """At start-up: a checkpoint to resume (``checkpoint``, or with ``seeds`` one seed's)
+        must be ours and of this algorithm (exit 2)."""
         try:
-            st = ap.AdversarialRun.read_checkpoint_state(self.checkpoint)
+            st = ap.AdversarialRun.read_checkpoint_state(path)
         except Exception as exc:
-            raise ConfigError(f"parameter 'checkpoint': {self.checkpoint!r} cannot be resumed: "
+            raise ConfigError(f"parameter 'checkpoint': {path!r} cannot be resumed: "
                               f"{exc}") from None
         if st.get("algorithm") != self.algorithm:
-            raise ConfigError(f"checkpoint {self.checkpoint!r} is of algorithm "
+            raise ConfigError(f"checkpoint {path!r} is of algorithm "
                               f"{st.get('algorithm')!r}, this learner runs {self.algorithm!r}")
-        self._resumed = {"iteration": int(st.get("iteration", 0))}
+        it = int(st.get("iteration", 0))
+        if self.seeds:   # the iteration each seed's run resumes at
+            self._resumed = dict(self._resumed or {}, **{path: it})
+        else:
+            self._resumed = {"iteration": it}
 
     def _learn_adversarial(self, arrays: dict, source: str) -> None:
         import copy
@@ -914,14 +942,15 @@ class Learner(NodeBase):
                                                      self.bins)
         cfg = self.adv_config
 
-        def progress(it, last):
+        def progress(it, last, seed=None):
             if it % self.log_every == 0 or it == 1 or it == cfg.iterations:
                 loss = last.get("disc_loss", last.get("loss", math.nan))
                 acc = ""
                 if "disc_acc_expert" in last:
                     acc = (f", accuracy expert {last['disc_acc_expert']:.3f} generator "
                            f"{last['disc_acc_gen']:.3f}")
-                self.log.info(f"{self.algorithm} iteration {it}/{cfg.iterations}: loss {loss:.4f}"
+                run = "" if seed is None else f" (seed {seed})"
+                self.log.info(f"{self.algorithm}{run} iteration {it}/{cfg.iterations}: loss {loss:.4f}"
                               f"{acc}, generator objective {last.get('gen_objective', math.nan):.3f}, "
                               f"entropy {last.get('gen_entropy', math.nan):.3f}, "
                               f"{int(last.get('env_steps', 0))} env steps, "
@@ -934,17 +963,23 @@ class Learner(NodeBase):
             env_fn = ap.gym_task_env_factory(self.task.name, self.horizon)
         else:
             env_fn = ap.point_mass_env_factory(self.task.model_path or None, self.horizon)
-        self.log.info(f"learning ({self.algorithm}) from {source}")
+        self.log.info(f"learning ({self.algorithm}) from {source}"
+                      + (f": the mean of {len(self.seeds)} runs, seeds {list(self.seeds)}" if self.seeds else ""))
+        common = dict(horizon=self.horizon, env_fn=env_fn, config=cfg, discretiser=disc,
+                      task_name=self.task.name, checkpoint=self.checkpoint, resume=self.resume,
+                      checkpoint_every=self.checkpoint_every, should_stop=stop,
+                      net_output=self.net_output, plot_output=self.plot,
+                      policy_output=self.policy_output,
+                      metadata={"source": source, "bags": self.bags}, info=self.log.info)
         try:
-            res = ap.learn_adversarial(
-                self.algorithm, arrays, horizon=self.horizon,
-                env_fn=env_fn, config=cfg,
-                discretiser=disc, task_name=self.task.name, checkpoint=self.checkpoint,
-                resume=self.resume, checkpoint_every=self.checkpoint_every, progress=progress,
-                should_stop=stop, net_output=self.net_output, plot_output=self.plot,
-                policy_output=self.policy_output, snapshot_at=self.snapshot_at,
-                reward_mean=self.reward_mean,
-                metadata={"source": source, "bags": self.bags}, info=self.log.info)
+            if self.seeds:
+                res = ap.learn_adversarial_seeds(
+                    self.algorithm, arrays, seeds=self.seeds,
+                    progress=lambda seed, it, last: progress(it, last, seed), **common)
+            else:
+                res = ap.learn_adversarial(self.algorithm, arrays, progress=progress,
+                                           snapshot_at=self.snapshot_at, reward_mean=self.reward_mean,
+                                           **common)
         except ValueError as exc:
             if "checkpoint" in str(exc):
                 raise _BagRefused(str(exc)) from None
@@ -953,11 +988,17 @@ class Learner(NodeBase):
             raise _Stopped()
         m, run = res.model, res.run
         h = run.history
-        self.log.info(f"learned {m.reward_model_id} in {res.seconds:.2f} s: {run.iteration} "
-                      f"iterations, {run.env_steps} environment steps"
-                      + (f" (resumed at iteration {res.resumed_from})" if res.resumed_from else "")
-                      + (f", final accuracy expert {h['disc_acc_expert'][-1]:.3f} generator "
-                         f"{h['disc_acc_gen'][-1]:.3f}" if h.get("disc_acc_expert") else ""))
+        if self.seeds:
+            self.log.info(f"learned {m.reward_model_id} in {res.seconds:.2f} s: the standardised mean of "
+                          f"{len(self.seeds)} runs' rewards (seeds {list(self.seeds)}, "
+                          f"{m.metadata['env_steps']} environment steps in all); the runs' nets: "
+                          f"{', '.join(res.member_paths)}")
+        else:
+            self.log.info(f"learned {m.reward_model_id} in {res.seconds:.2f} s: {run.iteration} "
+                          f"iterations, {run.env_steps} environment steps"
+                          + (f" (resumed at iteration {res.resumed_from})" if res.resumed_from else "")
+                          + (f", final accuracy expert {h['disc_acc_expert'][-1]:.3f} generator "
+                             f"{h['disc_acc_gen'][-1]:.3f}" if h.get("disc_acc_expert") else ""))
         if self.output:
             path = save_reward_model(m, self.output)
             self.log.info(f"saved reward model to {path}")
@@ -987,7 +1028,8 @@ class Learner(NodeBase):
             **({"iterations": self._adv_iterations, "env_steps": self._adv_env_steps,
                 "net_output": self.net_output, "plot": self.plot,
                 "policy_output": self.policy_output, "snapshots": self._snapshots,
-                "reward_mean_of_snapshots": self.reward_mean} if self.neural else {}),
+                "reward_mean_of_snapshots": self.reward_mean, "seeds": list(self.seeds),
+                "member_nets": self._members} if self.neural else {}),
         }
 
     def on_shutdown(self, reason: str) -> None:

@@ -2,7 +2,8 @@
 a bag recorded by the simulator (the same task) + demonstrator + recorder, writes the net
 (no grid model) and the generator's policy, checkpoint / resume (with reward_input_norm: the
 statistics go on from the checkpoint), reward snapshots kept across the restart and their
-standardised mean published, RewardEstimates = the published net at the full observation,
+standardised mean published, the mean of several seeds' runs (``seeds``) published and equal to
+reward_mean's of their nets, RewardEstimates = the published net at the full observation,
 live transitions of the wrong size counted and dropped, and a point-mass bag refused.
 
 Budgets are tiny (2-3 generator iterations of 2 short episodes): this checks the plumbing. What
@@ -168,3 +169,60 @@ def test_gym_task_learner_refuses_a_point_mass_bag(procs, tmp_path):
     lr = procs.start("learner", {"bags": [str(bag)], "iterations": 1, **SMALL})
     assert wait_exit(lr, 60) == 2, lr.output
     assert "recorded for task 'point_mass_risky'" in lr.output and ENV in lr.output, lr.output
+
+
+def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_path):
+    import torch
+
+    from mce_irl_ros.conversions import transition_msg
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+
+    bag = tmp_path / "swimmer"
+    _record(procs, bag)
+    out = tmp_path / "model" / "airl.safetensors"
+    lr = procs.start("learner", {"bags": [str(bag)], "iterations": 1, "output": str(out), "seeds": [4, 2],
+                                 **SMALL}, name="learner_seeds")
+    states = np.random.default_rng(3).normal(size=(2, OBS))
+    try:
+        with ros_client("gym_learner_seeds_client") as (node, ex):
+            _, estimates, pub = learner_endpoints(node)
+            assert spin_until(ex, lambda: "in use: estimates" in lr.output
+                              and pub.get_subscription_count() >= 1, 240, [lr]), lr.output
+            for k, s in enumerate(states):
+                pub.publish(transition_msg(3, k, s, [0.5, -0.5], s + 0.1, stamp_ns=10 ** 9 + k, state_dim=OBS))
+            assert spin_until(ex, lambda: len(estimates) >= 2, 30, [lr]), lr.output
+    finally:
+        lr.stop()
+    o = lr.output
+    assert "the mean of 2 runs, seeds [4, 2]" in o and "airl (seed 4) iteration 1/1" in o \
+        and "airl (seed 2) iteration 1/1" in o, o
+    assert "the published reward is the standardised mean of 2 runs' rewards (seeds [4, 2]" in o, o
+    files = [str(tmp_path / "model" / f"airl.net.seed{s}.safetensors") for s in (4, 2)]
+    s = lr.summary()
+    assert s["seeds"] == [4, 2] and s["member_nets"] == files and s["env_steps"] == 2 * H * 2, s
+    for seed in (4, 2):   # each run's own policy and curves
+        assert (tmp_path / "model" / f"airl.policy.seed{seed}.safetensors").exists()
+        assert (tmp_path / "model" / f"airl.curves.seed{seed}.png").exists()
+    mean = MeanRewardNet.standardised([load_reward_net(f) for f in files], _bag_states(bag))
+    published = load_reward_net(tmp_path / "model" / "airl.net.safetensors")
+    assert isinstance(published, MeanRewardNet)
+    with torch.no_grad():
+        want = mean.reward_test(torch.as_tensor(states)).numpy()
+        np.testing.assert_allclose(published.reward_test(torch.as_tensor(states)).numpy(), want, rtol=1e-9)
+    # ... the same reward as the K-command way: reward_mean of the runs' nets on the bag
+    from mce_irl_ros.reward_mean import write_mean
+    write_mean(files, [str(bag)], str(tmp_path / "mean2.net.safetensors"), log=lambda *_: None)
+    with torch.no_grad():
+        np.testing.assert_allclose(load_reward_net(tmp_path / "mean2.net.safetensors").reward_test(
+            torch.as_tensor(states)).numpy(), want, rtol=1e-9)
+    got = sorted(estimates, key=lambda e: e.step)
+    np.testing.assert_allclose([e.reward for e in got], want, rtol=1e-9, atol=1e-12)
+    assert all(e.reward_model_id == s["reward_model_id"] for e in got)
+
+    # bad seeds are refused at start-up, naming the parameter
+    for params, msg in (({"seeds": [2]}, "parameter 'seeds': seeds: [2] has 1 seed"),
+                        ({"seeds": [1, 1]}, "repeated seeds"),
+                        ({"seeds": [1, 2], "snapshot_at": [1]}, "not combined with snapshot_at")):
+        bad = procs.start("learner", {"bags": [str(bag)], "iterations": 2, **SMALL, **params}, name="learner_bad")
+        assert wait_exit(bad, 60) == 2, bad.output
+        assert msg in bad.output, bad.output
