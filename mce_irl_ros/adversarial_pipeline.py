@@ -678,6 +678,17 @@ def _load_snapshot(path: str, fingerprint: str, algorithm: str):
     return load_reward_net(path).eval()
 
 
+def _learned_model(net, discretiser, *, algorithm: str, task: str, obs_dim: int, horizon: int,
+                   net_file: str, metadata: dict):
+    """The published model of a learned ``net``: the grid RewardModel (``discretiser`` given: the
+    point mass) or a :class:`NetRewardModel` (a gymnasium task)."""
+    if discretiser is not None:
+        return reward_model_from_net(net, discretiser, algorithm=algorithm, horizon=horizon,
+                                     task=task, metadata=metadata)
+    return NetRewardModel.from_net(net, algorithm=algorithm, task=task, obs_dim=obs_dim,
+                                   horizon=horizon, net_file=net_file, metadata=metadata)
+
+
 def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
                       discretiser=None, task_name: str, checkpoint: str = "", resume: bool = False,
                       checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
@@ -781,13 +792,8 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
             info(f"{algorithm}: the published reward is the standardised mean of the {len(snaps)} "
                  f"snapshots (iterations {meta['snapshots']['iterations']}; their std on the "
                  f"demonstrations' states {[round(x, 4) for x in net.scale.tolist()]})")
-    if discretiser is not None:
-        model = reward_model_from_net(net, discretiser, algorithm=algorithm, horizon=horizon,
-                                      task=task_name, metadata=meta)
-    else:
-        model = NetRewardModel.from_net(net, algorithm=algorithm, task=task_name,
-                                        obs_dim=obs_dim, horizon=horizon,
-                                        net_file=net_output, metadata=meta)
+    model = _learned_model(net, discretiser, algorithm=algorithm, task=task_name, obs_dim=obs_dim,
+                           horizon=horizon, net_file=net_output, metadata=meta)
     if net_output:
         save_reward_net(net_output, net, metadata={"reward_model_id": model.reward_model_id,
                                                    "algorithm": algorithm, "task": task_name,
@@ -890,12 +896,8 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
     info(f"{algorithm}: the published reward is the standardised mean of {len(seeds)} runs' rewards "
          f"(seeds {list(seeds)}; their std on the demonstrations' states "
          f"{[round(x, 4) for x in net.scale.tolist()]})")
-    if discretiser is not None:
-        model = reward_model_from_net(net, discretiser, algorithm=algorithm, horizon=horizon,
-                                      task=task_name, metadata=meta)
-    else:
-        model = NetRewardModel.from_net(net, algorithm=algorithm, task=task_name, obs_dim=obs_dim,
-                                        horizon=horizon, net_file=net_output, metadata=meta)
+    model = _learned_model(net, discretiser, algorithm=algorithm, task=task_name, obs_dim=obs_dim,
+                           horizon=horizon, net_file=net_output, metadata=meta)
     if net_output:
         os.makedirs(os.path.dirname(os.path.abspath(net_output)), exist_ok=True)
         save_reward_net(net_output, net, metadata={

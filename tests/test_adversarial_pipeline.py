@@ -102,11 +102,27 @@ def test_reward_obs_exclude_hides_columns_from_g_not_from_h(tmp_path):
                                                          reward_obs_exclude=[10]), task_name=ENV)
 
 
+def _assert_published_mean(res, net_file, members, states, x):
+    """``res.net`` and the file ``net_file`` are the mean of ``members`` standardised on ``states``
+    (checked at ``x``); returns that mean."""
+    import torch
+
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+
+    want = MeanRewardNet.standardised(members, states)
+    published = load_reward_net(net_file)
+    assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
+    with torch.no_grad():
+        np.testing.assert_allclose(published.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+        np.testing.assert_allclose(res.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    return want
+
+
 def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_path):
     import torch
 
     from mce_irl_ros import adversarial_pipeline as ap
-    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+    from mce_irl_ros.core.reward_nets import load_reward_net
 
     def learn(iterations, **kw):
         cfg = ap.AdversarialConfig(iterations=iterations, gen_episodes=2, n_envs=2, disc_batch_size=32,
@@ -126,14 +142,9 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
         assert not torch.allclose(members[0].reward_test(x), members[1].reward_test(x))   # snapshots differ
     # the published net (res.net, and the file net_output) is their mean, standardised on the
     # demonstrations' states
-    want = MeanRewardNet.standardised(members, demos["state"])
-    published = load_reward_net(net_file)
-    assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
-    with torch.no_grad():
-        np.testing.assert_allclose(published.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
-        np.testing.assert_allclose(res.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    want = _assert_published_mean(res, net_file, members, demos["state"], x)
     assert res.model.metadata["snapshots"]["scale"] == pytest.approx(want.scale.tolist(), rel=1e-10)
-    again = ap.NetRewardModel.from_net(published, algorithm="airl", task=ENV, obs_dim=10, horizon=H)
+    again = ap.NetRewardModel.from_net(load_reward_net(net_file), algorithm="airl", task=ENV, obs_dim=10, horizon=H)
     assert again.reward_model_id.rsplit("-", 1)[1] == res.model.reward_model_id.rsplit("-", 1)[1]
 
     # resumed past its snapshots: they come from the files the first run wrote
@@ -163,7 +174,7 @@ def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
     import torch
 
     from mce_irl_ros import adversarial_pipeline as ap
-    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+    from mce_irl_ros.core.reward_nets import load_reward_net
 
     demos = _random_transitions()
     cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
@@ -187,12 +198,7 @@ def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
         np.testing.assert_array_equal(members[1].reward_test(x).numpy(), alone.run.net.reward_test(x).numpy())
         assert not torch.allclose(members[0].reward_test(x), members[1].reward_test(x))
     # the published net (res.net and net_output) is their mean, standardised on the demonstrations' states
-    want = MeanRewardNet.standardised(members, demos["state"])
-    published = load_reward_net(net_file)
-    assert isinstance(res.net, MeanRewardNet) and isinstance(published, MeanRewardNet)
-    with torch.no_grad():
-        np.testing.assert_allclose(published.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
-        np.testing.assert_allclose(res.net.reward_test(x).numpy(), want.reward_test(x).numpy(), rtol=1e-10)
+    want = _assert_published_mean(res, net_file, members, demos["state"], x)
     md = res.model.metadata
     assert md["seeds"] == [3, 5] and [m["net_file"] for m in md["members"]] == files
     assert md["env_steps"] == 2 * (2 * 2 * H) and md["scale"] == pytest.approx(want.scale.tolist(), rel=1e-10)
