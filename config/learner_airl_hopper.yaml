@@ -3,7 +3,7 @@
 # The seals benchmark's tested Hopper settings: the node's gymnasium defaults except 4
 # discriminator steps and reward_input_norm (g and h standardise their inputs); with the
 # buffer of 500 past generator episodes a PPO retrained from scratch on the reward reached
-# 1.03 +- 0.07 of the expert (five seeds fixed in advance). iterations 125 = 500k environment steps.
+# 1.00 +- 0.09 of the expert (ten seeds fixed in advance; imitation 0.89 +- 0.22). iterations 125 = 500k environment steps.
 learner:
   ros__parameters:
     task: seals/Hopper-v1         # the simulator's task the bags were recorded in
@@ -29,7 +29,7 @@ learner:
     # snapshot_at: [250, 375]     # iterations whose reward net is also saved (<net_output stem>.it<N>.safetensors; default none)
     reward_mean_of_snapshots: false   # publish the standardised mean of the snapshots and the final net (needs snapshot_at)
     seed: 0
-    # seeds: [0, 1, 2]           # one run per seed, publishing their standardised mean (replaces seed; docs/adversarial.md)
+    # seeds: [0, 1, 2]           # one run per seed, publishing their standardised mean (replaces seed; untested on Hopper; docs/adversarial.md)
     output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
     net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors
     plot: ""                      # loss curves PNG; "" = <output stem>.curves.png
