@@ -856,13 +856,11 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
     ``progress(seed, iteration, last)`` is called as the runs train.  If ``should_stop`` ends a
     run early, the result is that run's, with no mean (``net`` is None).
     """
-    import os
-
     from .core.reward_nets import MeanRewardNet, save_reward_net
 
     t0 = time.perf_counter()
     seeds = check_seeds(seeds)
-    members, results = [], []
+    results = []
     for k, seed in enumerate(seeds, 1):
         info(f"{algorithm}: run {k} of {len(seeds)} of the mean, seed {seed}")
         res = learn_adversarial(
@@ -878,11 +876,10 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
             res.net = None
             return res
         results.append(res)
-        members.append(res.net.eval())
     first = results[0]
     obs_dim = int(np.prod(first.run.demos.obs.shape[2:]))
     states = first.run.demos.obs.reshape(-1, obs_dim).detach().cpu().numpy()
-    net = MeanRewardNet.standardised(members, states)
+    net = MeanRewardNet.standardised([r.net.eval() for r in results], states)
     files = [r.net_path for r in results]
     meta = {"algorithm": algorithm, "config": config.to_json(), "seeds": list(seeds),
             "reward": ("the mean of the seeds' final reward_test (AIRL: g), each standardised by its "
@@ -898,8 +895,7 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
          f"{[round(x, 4) for x in net.scale.tolist()]})")
     model = _learned_model(net, discretiser, algorithm=algorithm, task=task_name, obs_dim=obs_dim,
                            horizon=horizon, net_file=net_output, metadata=meta)
-    if net_output:
-        os.makedirs(os.path.dirname(os.path.abspath(net_output)), exist_ok=True)
+    if net_output:   # its folder: made by the first run, whose files sit beside it (seed_path)
         save_reward_net(net_output, net, metadata={
             "reward_model_id": model.reward_model_id, "algorithm": algorithm, "task": task_name,
             "horizon": str(int(horizon)), "seeds": json.dumps(list(seeds)),

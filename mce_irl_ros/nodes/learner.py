@@ -39,7 +39,8 @@ also saves the net at those iterations (and the end), and ``reward_mean_of_snaps
 their standardised mean (``core.reward_nets.MeanRewardNet``) instead of the final net.
 ``seeds`` (two or more) runs one training per seed, one after another, each with its own
 ``<file stem>.seed<N>`` files, and publishes the standardised mean of their final nets (what
-``reward_mean`` writes from K separate runs). These algorithms learn from bags only (``live`` is refused); live transitions still get estimates.
+``reward_mean`` writes from K separate runs). These algorithms learn from bags only (``live``
+is refused); live transitions still get estimates.
 
 Gymnasium tasks (``task:=seals/Hopper-v1``, any env the simulator steps; airl / gcl / gan_gcl
 only): the bags' Transitions carry the env's observations and its actions normalised to
@@ -508,11 +509,8 @@ class Learner(NodeBase):
         self._disc = None if self.gym else m.discretiser()
         if self.neural:
             self._net = ap.reward_test_fn(result.net_copy)   # numpy in / out (an MLP's: numpy)
-            self._adv_iterations = result.run.iteration
-            self._adv_env_steps = result.run.env_steps
-            if result.member_paths:   # seeds: the runs together
-                self._adv_iterations = int(m.metadata["iterations"])
-                self._adv_env_steps = int(m.metadata["env_steps"])
+            self._adv_iterations = int(m.metadata["iterations"])   # with seeds: the runs together
+            self._adv_env_steps = int(m.metadata["env_steps"])
             self._snapshots = list(result.snapshot_paths)
             self._members = list(result.member_paths)
         self.model = m
