@@ -552,19 +552,36 @@ def normalised_scores(runs, key: str, rnd: float, exp: float) -> list:
             for r in runs]
 
 
-def permutation_p(xs, ys) -> float:
-    """One-sided exact permutation p-value of ``mean(xs) - mean(ys)`` being this large if the
-    two sets of per-seed scores were exchangeable: the share of the C(n+m, n) relabellings
-    whose difference of means is at least the observed one (ties counted)."""
+def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_000, seed: int = 0) -> float:
+    """One-sided permutation p-value of ``mean(xs) - mean(ys)`` being this large if the two sets
+    of per-seed scores were exchangeable: the share of the C(n+m, n) relabellings whose
+    difference of means is at least the observed one (ties counted).
+
+    Exact while C(n+m, n) <= ``exact_limit`` (10 vs 10 seeds: 184 756). Beyond it (20 vs 20:
+    1.4e11) it is estimated from ``samples`` random relabellings drawn with a fixed ``seed``,
+    as (hits + 1) / (samples + 1), which never reports a p below what the samples can show."""
     from itertools import combinations
+    from math import comb
 
     z = np.asarray(list(xs) + list(ys), dtype=np.float64)
-    n = len(xs)
+    n, m = len(xs), len(ys)
+    if n == 0 or m == 0:
+        raise ValueError(f"permutation_p: both sides need scores ({n} vs {m})")
     observed = z[:n].mean() - z[n:].mean()
     total = z.sum()
-    diffs = [(z[list(c)].sum() / n) - (total - z[list(c)].sum()) / (len(z) - n)
-             for c in combinations(range(len(z)), n)]
-    return float(np.mean(np.asarray(diffs) >= observed - 1e-12))
+    if comb(n + m, n) <= exact_limit:
+        diffs = [(z[list(c)].sum() / n) - (total - z[list(c)].sum()) / m
+                 for c in combinations(range(n + m), n)]
+        return float(np.mean(np.asarray(diffs) >= observed - 1e-12))
+    rng = np.random.default_rng(seed)
+    hits, done = 0, 0
+    while done < samples:   # in chunks: a (chunk, n + m) block of relabellings at a time
+        k = min(20_000, samples - done)
+        first = np.argsort(rng.random((k, n + m)), axis=1)[:, :n]
+        sums = z[first].sum(axis=1)
+        hits += int(np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12))
+        done += k
+    return (hits + 1) / (samples + 1)
 
 
 def _gap(xs, ys, unit: str = "") -> str:

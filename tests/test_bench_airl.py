@@ -97,6 +97,22 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
     assert bench_airl.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
 
 
+def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit():
+    import bench_airl
+
+    rng = np.random.default_rng(3)
+    xs, ys = rng.normal(0.3, 1.0, 8), rng.normal(0.0, 1.0, 8)   # C(16, 8) = 12 870 relabellings
+    exact = bench_airl.permutation_p(xs, ys)
+    est = bench_airl.permutation_p(xs, ys, exact_limit=1000, samples=50_000)
+    assert exact > 0.01 and abs(est - exact) < 0.01   # 50 000 samples: sd of the estimate < 0.0023
+    assert est == bench_airl.permutation_p(xs, ys, exact_limit=1000, samples=50_000)   # a fixed seed
+    # a complete separation of 20 vs 20 seeds: no relabelling of 200 000 reaches it, p = 1/200 001
+    p = bench_airl.permutation_p(np.arange(20.0) + 100, np.arange(20.0))
+    assert p == pytest.approx(1 / 200_001)
+    with pytest.raises(ValueError, match="both sides need scores"):
+        bench_airl.permutation_p([], [1.0])
+
+
 def _results(seeds, scores, **over):
     """A rescore JSON of two variants: normalised scores = true returns (random 0, expert 1)."""
     res = {"env": "seals/Hopper-v1", "airl_steps": 500000, "retrain_steps": 500000, "expert_return": 1.0,
