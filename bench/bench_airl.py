@@ -1231,6 +1231,11 @@ def rescore(args, log=print) -> int:
     return 0
 
 
+# imitation's published AIRL scores (normalised; about 10M steps, its own experts), drawn as a
+# reference line by `plot` where the env has one
+IMITATION_PUBLISHED = {"seals/Swimmer-v1": 0.970, "seals/Hopper-v1": 0.921, "seals/HalfCheetah-v1": 0.627}
+
+
 def plot(args, log=print) -> int:
     """``plot --report A.json B.json ... --out F.png``: each results JSON (a bench run or its
     rescores) as one panel column (``--pool``: one panel of the files pooled as ``--report``
@@ -1269,6 +1274,9 @@ def plot(args, log=print) -> int:
         ax.set_xticklabels([n.split(",")[0].replace(": AIRL", "") + ("\ninput norm" if n.endswith("input norm") else "")
                             if not n.startswith("reference") else "PPO, true reward" for n in names], fontsize=8)
         ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
+        if res["env"] in IMITATION_PUBLISHED:
+            ax.axhline(IMITATION_PUBLISHED[res["env"]], color="tab:orange", linewidth=0.8, linestyle="--", alpha=0.7,
+                       label="imitation's published score" if ax is axes[0][0] else None)
         ks = _retrains_per_reward(res)
         snap = (f"\nits reward at that point of a {res['snapshot_of_airl_steps']:,}-step run"
                 if res.get("reward_at") is not None else "")
@@ -1281,8 +1289,9 @@ def plot(args, log=print) -> int:
                      + (f", mean of {'/'.join(map(str, ks))} retrains" if ks and ks != [1] else ""), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("normalised return (1 = expert, 0 = random)")
-    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.05 if len(labels) <= 2 else 0.09, 1, 1))   # a second legend row below 2
     fig.savefig(args.out, dpi=110)
     log(f"wrote {args.out}")
     return 0
