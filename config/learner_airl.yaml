@@ -23,6 +23,7 @@ learner:
     reward_inputs: position       # what g / r_theta see: position (x, y) | state (x, y, vx, vy)
     reward_input_norm: false      # airl: g and h standardise their inputs (running statistics, saved with the net)
     seed: 0
+    torch_threads: 1              # 1 = the same net on every machine; 0 = one thread per core (results depend on the core count)
     output: ""                    # RewardModel file (g on the grid); "" = <first bag>/reward_model.safetensors
     net_output: ""                # reward net (safetensors); "" = <output stem>.net.safetensors
     plot: ""                      # loss curves PNG; "" = <output stem>.curves.png

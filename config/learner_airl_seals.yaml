@@ -30,6 +30,7 @@ learner:
     # snapshot_at: [250, 375]     # iterations whose reward net is also saved (<net_output stem>.it<N>.safetensors; default none)
     reward_mean_of_snapshots: false   # publish the standardised mean of the snapshots and the final net (needs snapshot_at)
     seed: 0
+    torch_threads: 1              # 1 = the same net on every machine; 0 = one thread per core (results depend on the core count)
     # seeds: [0, 1, 2]           # one run per seed, publishing their standardised mean (replaces seed; Swimmer: 1.02 +- 0.04 for the mean of three)
     output: ""                    # only names the stem of the files below ("" = <first bag>/reward_model.safetensors)
     net_output: ""                # the reward net (safetensors); "" = <output stem>.net.safetensors

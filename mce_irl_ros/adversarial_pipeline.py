@@ -824,6 +824,20 @@ def seed_path(path: str, seed: int) -> str:
     return f"{path}.seed{int(seed)}"
 
 
+def set_torch_threads(n: int) -> int:
+    """Torch's intra-op threads for training: ``n`` (>= 1), or torch's default (one per core)
+    for 0. Returns the count in use. With more than one thread torch splits its sums across
+    them, so float results, and over an adversarial run the learned net, depend on the thread
+    count: one thread gives the same net on every machine (the benchmarks' setting)."""
+    import torch
+
+    if n < 0:
+        raise ValueError(f"torch threads must be >= 0 (0 = torch's default), got {n}")
+    if n:
+        torch.set_num_threads(int(n))
+    return torch.get_num_threads()
+
+
 def check_seeds(seeds: Sequence[int]) -> Tuple[int, ...]:
     """``seeds`` as a tuple of two or more distinct integers >= 0 (ValueError naming the bad entry)."""
     out = []

@@ -221,3 +221,18 @@ def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
             ap.learn_adversarial_seeds("airl", demos, seeds=bad, **kw)
     assert ap.seed_path("a/r.net.safetensors", 4) == "a/r.net.seed4.safetensors"
     assert ap.seed_path("c.png", 4) == "c.seed4.png" and ap.seed_path("", 4) == ""
+
+
+def test_set_torch_threads_sets_the_count_and_refuses_a_negative_one():
+    import torch
+
+    from mce_irl_ros import adversarial_pipeline as ap
+
+    before = torch.get_num_threads()
+    try:
+        assert ap.set_torch_threads(1) == 1 == torch.get_num_threads()
+        assert ap.set_torch_threads(0) == 1            # 0: torch's own setting, left as it is
+        with pytest.raises(ValueError, match="torch threads must be >= 0"):
+            ap.set_torch_threads(-1)
+    finally:
+        torch.set_num_threads(before)

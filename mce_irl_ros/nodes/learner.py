@@ -855,6 +855,11 @@ class Learner(NodeBase):
                   "demonstrations' states (what reward_mean writes from K runs; docs/adversarial.md); "
                   "[] = one run with 'seed'.")
         self.seeds: Tuple[int, ...] = ()
+        self.torch_threads: int = P("torch_threads", 1, "airl/gcl/gan_gcl: torch's threads for "
+                                    "training. 1 (the benchmarks' setting) learns the same net on "
+                                    "every machine; 0 = torch's default, one per core, whose float "
+                                    "sums, and so the learned net, depend on the core count.",
+                                    minimum=0)
         self.checkpoint_every: int = P("checkpoint_every", 10, "airl/gcl/gan_gcl: save "
                                        "'checkpoint' (and the loss curves) every this many "
                                        "iterations (0 = only at the end).", minimum=0)
@@ -896,6 +901,7 @@ class Learner(NodeBase):
             if snapshot_at or self.reward_mean:
                 raise ConfigError("parameter 'seeds': the mean of several seeds' runs is not combined "
                                   "with snapshot_at / reward_mean_of_snapshots; give one or the other")
+        self.torch_threads = ap.set_torch_threads(self.torch_threads)
         try:
             self.snapshot_at = ap.check_snapshot_at(snapshot_at, self.adv_iterations,
                                                     mean=self.reward_mean)
@@ -1027,7 +1033,7 @@ class Learner(NodeBase):
                 "net_output": self.net_output, "plot": self.plot,
                 "policy_output": self.policy_output, "snapshots": self._snapshots,
                 "reward_mean_of_snapshots": self.reward_mean, "seeds": list(self.seeds),
-                "member_nets": self._members} if self.neural else {}),
+                "member_nets": self._members, "torch_threads": self.torch_threads} if self.neural else {}),
         }
 
     def on_shutdown(self, reason: str) -> None:

@@ -200,6 +200,7 @@ def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_pa
     files = [str(tmp_path / "model" / f"airl.net.seed{s}.safetensors") for s in (4, 2)]
     s = lr.summary()
     assert s["seeds"] == [4, 2] and s["member_nets"] == files and s["env_steps"] == 2 * H * 2, s
+    assert s["torch_threads"] == 1, s   # the default: the same net on every machine
     for seed in (4, 2):   # each run's own policy and curves
         assert (tmp_path / "model" / f"airl.policy.seed{seed}.safetensors").exists()
         assert (tmp_path / "model" / f"airl.curves.seed{seed}.png").exists()
@@ -222,7 +223,8 @@ def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_pa
     # bad seeds are refused at start-up, naming the parameter
     for params, msg in (({"seeds": [2]}, "parameter 'seeds': seeds: [2] has 1 seed"),
                         ({"seeds": [1, 1]}, "repeated seeds"),
-                        ({"seeds": [1, 2], "snapshot_at": [1]}, "not combined with snapshot_at")):
+                        ({"seeds": [1, 2], "snapshot_at": [1]}, "not combined with snapshot_at"),
+                        ({"torch_threads": -1}, "torch_threads")):
         bad = procs.start("learner", {"bags": [str(bag)], "iterations": 2, **SMALL, **params}, name="learner_bad")
         assert wait_exit(bad, 60) == 2, bad.output
         assert msg in bad.output, bad.output
