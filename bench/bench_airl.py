@@ -560,7 +560,7 @@ def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_00
     Exact while C(n+m, n) <= ``exact_limit`` (10 vs 10 seeds: 184 756). Beyond it (20 vs 20:
     1.4e11) it is estimated from ``samples`` random relabellings drawn with a fixed ``seed``,
     as (hits + 1) / (samples + 1), which never reports a p below what the samples can show."""
-    from itertools import combinations
+    from itertools import chain, combinations
     from math import comb
 
     z = np.asarray(list(xs) + list(ys), dtype=np.float64)
@@ -569,17 +569,21 @@ def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_00
         raise ValueError(f"permutation_p: both sides need scores ({n} vs {m})")
     observed = z[:n].mean() - z[n:].mean()
     total = z.sum()
-    if comb(n + m, n) <= exact_limit:
-        diffs = [(z[list(c)].sum() / n) - (total - z[list(c)].sum()) / m
-                 for c in combinations(range(n + m), n)]
-        return float(np.mean(np.asarray(diffs) >= observed - 1e-12))
+
+    def at_least(first) -> int:   # first: (k, n) rows of the indices relabelled as xs
+        sums = z[first].sum(axis=1)
+        return int(np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12))
+
+    count = comb(n + m, n)
+    if count <= exact_limit:
+        first = np.fromiter(chain.from_iterable(combinations(range(n + m), n)), dtype=np.intp,
+                            count=count * n).reshape(count, n)
+        return at_least(first) / count
     rng = np.random.default_rng(seed)
     hits, done = 0, 0
     while done < samples:   # in chunks: a (chunk, n + m) block of relabellings at a time
         k = min(20_000, samples - done)
-        first = np.argsort(rng.random((k, n + m)), axis=1)[:, :n]
-        sums = z[first].sum(axis=1)
-        hits += int(np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12))
+        hits += at_least(np.argsort(rng.random((k, n + m)), axis=1)[:, :n])
         done += k
     return (hits + 1) / (samples + 1)
 
