@@ -3,7 +3,8 @@
 # The seals benchmark's tested Hopper settings: the node's gymnasium defaults except 4
 # discriminator steps and reward_input_norm (g and h standardise their inputs); with the
 # buffer of 500 past generator episodes a PPO retrained from scratch on the reward reached
-# 1.00 +- 0.09 of the expert (ten seeds fixed in advance; imitation 0.89 +- 0.22). iterations 125 = 500k environment steps.
+# 0.99 +- 0.19 of the expert, median 1.03 (twenty seeds fixed in advance; imitation
+# 0.93 +- 0.21: level, p = 0.21). iterations 125 = 500k environment steps.
 learner:
   ros__parameters:
     task: seals/Hopper-v1         # the simulator's task the bags were recorded in
