@@ -826,9 +826,10 @@ def seed_path(path: str, seed: int) -> str:
 
 def set_torch_threads(n: int) -> int:
     """Torch's intra-op threads for training: ``n`` (>= 1); 0 leaves torch's setting as it is
-    (its default, one per core, unless this process set another). Returns the count in use. With more than one thread torch splits its sums across
-    them, so float results, and over an adversarial run the learned net, depend on the thread
-    count: one thread gives the same net on every machine (the benchmarks' setting)."""
+    (its default, one per core, unless this process set another). Returns the count in use.
+    With more than one thread torch splits its sums across them, so float results, and over
+    an adversarial run the learned net, depend on the thread count: one thread gives the same
+    net on every machine (the benchmarks' setting)."""
     import torch
 
     if n < 0:
