@@ -59,7 +59,8 @@ def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes:
                     states_out: Optional[list] = None):
     """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``).
     With ``state_reward``: ``(true returns, learned returns)``, the learned return being
-    ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets).
+    ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets;
+    a reward over transitions, ``takes_next_obs``: ``sum_t state_reward(s_t, s_t+1, term_t)``).
     ``states_out`` (a list): each step's ``(n, d)`` states actions are taken in are appended."""
     envs = [env_fn() for _ in range(n_episodes)]
     obs = np.stack([np.asarray(e.reset(seed=seed + i)[0], dtype=np.float64) for i, e in enumerate(envs)])
@@ -67,17 +68,28 @@ def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes:
     for _ in range(length):
         if states_out is not None:
             states_out.append(obs)
-        if state_reward is not None:
-            learned += np.asarray(state_reward(obs), dtype=np.float64).reshape(n_episodes)
         a = np.asarray(act(obs), dtype=np.float64).reshape(n_episodes, -1)
-        nxt = []
+        nxt, terms = [], []
         for i, e in enumerate(envs):
             lo, hi = e.action_space.low, e.action_space.high
             o, r, term, trunc, _ = e.step(np.clip(a[i], lo, hi).astype(e.action_space.dtype))
             ret[i] += float(r)
             nxt.append(np.asarray(o, dtype=np.float64))
-        obs = np.stack(nxt)
+            terms.append(float(term))
+        nxt = np.stack(nxt)
+        if state_reward is not None:
+            learned += learned_reward(state_reward, obs, nxt, np.asarray(terms)).reshape(n_episodes)
+        obs = nxt
     return ret if state_reward is None else (ret, learned)
+
+
+def learned_reward(reward_fn, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray) -> np.ndarray:
+    """One step's learned rewards ``(B,)``: ``reward_fn(obs)`` for a state reward, ``reward_fn(obs,
+    next_obs, terminated)`` for a reward over transitions (``reward_fn.takes_next_obs``: AIRL's
+    shaped ``f``, core.reward_nets.numpy_shaped_reward)."""
+    if getattr(reward_fn, "takes_next_obs", False):
+        return np.asarray(reward_fn(obs, next_obs, terminated), dtype=np.float64)
+    return np.asarray(reward_fn(obs), dtype=np.float64)
 
 
 def _demo_distance(visited: list, demo_states: np.ndarray) -> float:
@@ -124,7 +136,8 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
             recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10,
             demo_states: Optional[np.ndarray] = None,
             progress: Optional[Callable[[dict], None]] = None) -> Dict[str, float]:
-    """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward) for ``steps``
+    """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward; a reward over
+    transitions, ``reward_fn.takes_next_obs``: ``reward_fn(s_t, s_t+1, terminated_t)``) for ``steps``
     environment steps; returns the true return of its stochastic policy and the wall time.
 
     ``curve_at``: environment-step counts at which the policy so far is also evaluated, on
@@ -168,8 +181,9 @@ def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray
         def step(self, action):
             o, r, term, trunc, info = self.env.step(action)
             info = dict(info, true_reward=r)
-            r = float(reward_fn(self._obs[None])[0])
-            self._obs = np.asarray(o, dtype=np.float64)
+            nxt = np.asarray(o, dtype=np.float64)
+            r = float(learned_reward(reward_fn, self._obs[None], nxt[None], np.asarray([float(term)]))[0])
+            self._obs = nxt
             return o, r, term, trunc, info
 
     def make(i):

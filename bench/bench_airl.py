@@ -642,7 +642,9 @@ def label_variants(res: dict) -> dict:
 #: the retrain protocol (keys of the JSON, then of its ``config``).
 POOL_KEYS = ("env", "airl_steps", "retrain_steps", "expert_return", "random_return", "reward_at",
              "reward_mean_of", "ensemble")
-POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert")
+POOL_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "discount", "expert", "retrain_reward")
+#: the value a config key has in files written before it existed
+CONFIG_DEFAULTS = {"retrain_reward": "g"}
 
 
 def _first_difference(ref: dict, other: dict, keys: Sequence[str], config_keys: Sequence[str]):
@@ -654,7 +656,7 @@ def _first_difference(ref: dict, other: dict, keys: Sequence[str], config_keys: 
         if not (math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) and isinstance(b, float) else a == b):
             return k, a, b
     for k in config_keys:
-        a, b = ref.get("config", {}).get(k), other.get("config", {}).get(k)
+        a, b = (d.get("config", {}).get(k, CONFIG_DEFAULTS.get(k)) for d in (ref, other))
         if a != b:
             return f"config {k}", a, b
     return None
@@ -786,7 +788,9 @@ def report(res: dict) -> str:
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
              + f"; AIRL discount {cfg.get('discount', 0.99)}, retrain discount {cfg.get('retrain_gamma', 0.99)}"
              + (f", retrain recipe {cfg['retrain_recipe']} {' '.join(cfg.get('retrain_ppo') or [])}"
-                if cfg.get("retrain_recipe", "default") != "default" else ""), "",
+                if cfg.get("retrain_recipe", "default") != "default" else "")
+             + ("; ours retrained on AIRL's shaped f = g(s) + gamma h(s') - h(s), not g alone"
+                if cfg.get("retrain_reward", "g") == "shaped" else ""), "",
              "| variant | normalised return, PPO retrained on the learned reward (per seed) | its true return | "
              "normalised return of the AIRL generator | its true return | corr(g, r) on expert cells | "
              "AIRL wall s / seed | retrain wall s / seed |",
@@ -822,12 +826,39 @@ def report(res: dict) -> str:
     return "\n".join(lines)
 
 
-def _reward_from_checkpoint(path: Path):
-    """``reward_test(obs) -> (B,)`` of a saved AIRL run (AdversarialRun.save_checkpoint file)."""
+def _reward_from_checkpoint(path: Path, retrain_reward: str = "g"):
+    """``(reward, checkpoint state)`` of a saved AIRL run (AdversarialRun.save_checkpoint file):
+    ``retrain_reward`` "g": ``reward_test(obs) -> (B,)``; "shaped": AIRL's whole ``f(obs,
+    next_obs, dones) -> (B,)`` (core.reward_nets.numpy_shaped_reward). SystemExit naming the
+    file if it has no potential to shape with."""
     from mce_irl_ros.adversarial_pipeline import AdversarialRun, reward_test_fn
+    from mce_irl_ros.core.reward_nets import numpy_shaped_reward
 
     net = AdversarialRun.reward_net_from_checkpoint(path)
-    return reward_test_fn(net), AdversarialRun.read_checkpoint_state(path)
+    if retrain_reward == "shaped":
+        try:
+            fn = numpy_shaped_reward(net)
+        except ValueError as e:
+            raise SystemExit(f"--retrain-reward shaped: {path}: {e}") from None
+    elif retrain_reward == "g":
+        fn = reward_test_fn(net)
+    else:
+        raise SystemExit(f"--retrain-reward: {retrain_reward!r} is not one of {RETRAIN_REWARDS}")
+    return fn, AdversarialRun.read_checkpoint_state(path)
+
+
+def _check_retrain_reward(args, paths) -> None:
+    """``--retrain-reward shaped`` retrains one AIRL checkpoint's f: SystemExit, before any
+    retraining, for an exported g (imitation's .npz has no potential) or a mean of rewards."""
+    if getattr(args, "retrain_reward", "g") == "g":
+        return
+    npz = sorted(str(p) for p in paths if str(p).endswith(".npz"))
+    if npz:
+        raise SystemExit(f"--retrain-reward {args.retrain_reward}: {', '.join(npz)} hold(s) g alone, no potential "
+                         "h to shape with (imitation's exported reward); --skip imitation leaves them out")
+    if getattr(args, "reward_mean_of", None) or getattr(args, "ensemble", None):
+        raise SystemExit(f"--retrain-reward {args.retrain_reward} shapes one run's g by its own h: "
+                         "not with --reward-mean-of or --ensemble")
 
 
 def export_net(args, log=print) -> int:
@@ -925,7 +956,10 @@ def _retrain_unit(unit, args) -> dict:
     --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
     _, seed, path, j = unit
     paths = [] if path is None else [path] if isinstance(path, str) else list(path)
-    fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p))[0] for p in paths]
+    _check_retrain_reward(args, paths)
+    which = getattr(args, "retrain_reward", "g")
+    fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p), which)[0]
+           for p in paths]
     eval_at = list(getattr(args, "retrain_eval_at", None) or [])
     demos = Path(paths[0]).parent / "demos.npz" if paths else None
     obs = demo_states = None
@@ -970,9 +1004,11 @@ def _retrain_progress(unit, args):
 def demo_learned_return(fn, obs: np.ndarray) -> float:
     """The demonstrations' mean learned return ``sum_t g(s_t)`` (``obs``: their ``(n, L + 1, d)``
     observations; t < L, the states actions were taken in; what a retrain curve's
-    ``learned_return`` is compared with)."""
+    ``learned_return`` is compared with). A reward over transitions (``fn.takes_next_obs``):
+    ``sum_t f(s_t, s_t+1)``, none of them terminal (fixed-length episodes)."""
     n, length = obs.shape[0], obs.shape[1] - 1
-    g = np.asarray(fn(obs[:, :length].reshape(n * length, -1)), dtype=np.float64).reshape(n, length)
+    s, s_next = obs[:, :length].reshape(n * length, -1), obs[:, 1:].reshape(n * length, -1)
+    g = common.learned_reward(fn, s, s_next, np.zeros(n * length)).reshape(n, length)
     return float(g.sum(axis=1).mean())
 
 
@@ -998,7 +1034,7 @@ def _mean_retrain(rts: list) -> dict:
 #: What must match between a rescore and an earlier one whose retrains it reuses (besides the
 #: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config.
 REUSE_KEYS = ("retrain_steps", "reward_at", "reward_mean_of", "ensemble", "ensemble_groups")
-REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval")
+REUSE_CONFIG_KEYS = ("retrain_recipe", "retrain_ppo", "retrain_gamma", "n_eval", "retrain_reward")
 
 
 def reusable_retrains(paths: Sequence, res: dict) -> dict:
@@ -1041,7 +1077,8 @@ def rescore_suffix(args) -> str:
     g = args.retrain_gamma
     named_by_override = any(o.startswith("gamma=") for o in args.retrain_ppo)
     discount = f"_g{g:g}" if g is not None and g != _recipe_discount(args) and not named_by_override else ""
-    return (args.retrain_recipe + "".join("_" + o.replace("=", "") for o in args.retrain_ppo) + discount
+    shaped = "" if getattr(args, "retrain_reward", "g") == "g" else "_" + args.retrain_reward
+    return (args.retrain_recipe + shaped + "".join("_" + o.replace("=", "") for o in args.retrain_ppo) + discount
             + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
 
 
@@ -1168,16 +1205,18 @@ def rescore(args, log=print) -> int:
                          "cannot be rescored; --skip ours_state / imitation leaves a side out"
                          + (f"; {flag} needs a run whose --eval-at included each point, from 2026-12-18 on)"
                             if flag else ")"))
+    _check_retrain_reward(args, [p for _, p in files])
     for (vname, seed), path in sorted(files):   # fail now, not after hours of retraining
         if path.suffix == ".npz":
             log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
                 f"{common.load_mlp_reward(path)[1]['probe_rel_err']:.1e}")
         else:
-            _reward_from_checkpoint(path)
+            _reward_from_checkpoint(path, getattr(args, "retrain_reward", "g"))
     res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
                rescored_from=str(src_json.relative_to(REPO)),
                config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
                            retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval,
+                           retrain_reward=getattr(args, "retrain_reward", "g"),
                            retrain_eval_at=args.retrain_eval_at or []))
     if at is not None:   # the reward of the run as it was at `at` generator steps: that is its AIRL budget
         res.update(reward_at=at, airl_steps=at, snapshot_of_airl_steps=src["airl_steps"])
@@ -1539,6 +1578,8 @@ RETRAIN_VECNORM = dict(n_envs=8, episodes=2, normalize_obs=True, normalize_rewar
 #: twice longer retrain"), so the score would measure PPO's luck, not the reward.
 RETRAIN_VECNORM_LIN = dict(RETRAIN_VECNORM, learning_rate="lin_1e-3")
 RETRAIN_RECIPES = {"vecnorm": RETRAIN_VECNORM, "vecnorm-lin": RETRAIN_VECNORM_LIN}
+#: what ``rescore --retrain-reward`` retrains our AIRL rewards on (see _reward_from_checkpoint)
+RETRAIN_REWARDS = ("g", "shaped")
 
 
 def _retrain_recipe(args) -> Optional[dict]:
@@ -1612,6 +1653,11 @@ def main(argv=None) -> int:
                           "observation and reward normalisation; vecnorm-lin = vecnorm with the learning "
                           "rate decayed linearly from 1e-3 to 0 over the run; model-card = the experts' recipe (with both "
                           "normalisations)")
+    ap_.add_argument("--retrain-reward", default="g", choices=RETRAIN_REWARDS,
+                     help="rescore: what our rewards are retrained on: g = the state reward g(s) (AIRL's "
+                          "reward_test, as imitation's; default); shaped = AIRL's whole f = g(s) + gamma h(s') "
+                          "- h(s), g shaped by the potential it was learned with (ours only: imitation's saved "
+                          "reward is g alone)")
     ap_.add_argument("--retrain-ppo", nargs="*", default=[], metavar="KEY=VALUE",
                      help="override entries of the retrain PPO (e.g. batch_size=32, as the Swimmer expert)")
     ap_.add_argument("--replay-episodes", type=int, default=None,
@@ -1727,6 +1773,8 @@ def main(argv=None) -> int:
     expert = Path(args.expert) if args.expert else expert_path(args.env)
     if args.command == "rescore":
         return rescore(args, log)
+    if args.retrain_reward != "g":
+        raise SystemExit(f"--retrain-reward {args.retrain_reward} is a rescore option (a bench run retrains on g)")
     if args.command == "diagnose":
         return diagnose(args, log)
     if args.command == "node-check":

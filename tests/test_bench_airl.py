@@ -14,6 +14,8 @@
   missing ones run, and a file of another protocol or other rewards is refused.
 * `--eval-at` snapshots: ours' reward saved as it was at each point, and `rescore --reward-at`
   retrains that snapshot, carries the generator's return measured there, and writes its own file.
+* `rescore --retrain-reward shaped`: the retrain gets each step's real next state, and ours'
+  checkpoints give AIRL's whole f; a reward without a potential is refused before any retrain.
 """
 from __future__ import annotations
 
@@ -271,7 +273,7 @@ def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_pa
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
     for s in (0, 1):
         (results / "airl_seals_Swimmer-v1_t" / f"ours_airl_seed{s}.safetensors").write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
     monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: {
         "true_return": 50.0, "true_return_std": 1.0, "wall_s": 600.0, "steps": 1000})
     out = tmp_path / "r.json"
@@ -564,7 +566,7 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
     retrained = []
     def one_file_unit(unit, args):
         (path,) = unit[2]                                   # one saved reward, not a mean
@@ -602,7 +604,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
     real_unit, units = bench_airl._retrain_unit, []
     monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
         "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
@@ -641,7 +643,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     obs = np.random.default_rng(0).normal(size=(2, 6, 3))
     common.save_demos(demos / "demos.npz", obs, np.zeros((2, 5, 1)), np.zeros(2), "seals/Swimmer-v1", "test")
     fake = {"a.safetensors": lambda x: x[:, 0], "b.safetensors": lambda x: 10 * x[:, 1]}
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda p: (fake[Path(p).name], None))
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda p, *_: (fake[Path(p).name], None))
     got = {}
     monkeypatch.setattr(common, "retrain", lambda env, fn, *a, **k: got.update(
         fn=fn, demo_states=k["demo_states"], progress=k["progress"]) or {"true_return": 1.0})
@@ -681,7 +683,7 @@ def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_p
     for s in range(4):
         for name in (f"ours_airl_seed{s}.safetensors", f"ours_airl_seed{s}_at700.safetensors"):
             (work / name).write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
     units = []
     monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
         "true_return": 10.0 * unit[1] + unit[3], "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
@@ -792,7 +794,7 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
     obs = np.random.default_rng(0).normal(loc=3.0, size=(2, 11, 10))
     common.save_demos(work / "demos.npz", obs, np.zeros((2, 10, 2)), np.zeros(2), "seals/Swimmer-v1", "test")
     (work / "ours_airl_seed0.safetensors").write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path: ((lambda S: S[:, 5]), None))
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: ((lambda S: S[:, 5]), None))
     monkeypatch.setitem(common.ENVS["seals/Swimmer-v1"], "length", 20)     # 10 random episodes of 20 steps
     assert bench_airl.main(["diagnose", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0"]) == 0
     rows = {r["states"]: r for r in json.loads((results / "airl_seals_Swimmer-v1_t_diagnose.json").read_text())}
@@ -837,3 +839,103 @@ def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_pat
         assert served.reward_model_id == meta["reward_model_id"] and served.reward_model_id.startswith("airl-")
     with pytest.raises(SystemExit, match=r"export-net: no saved run .*ours_airl_seed5\.safetensors"):
         bench_airl.main(["export-net", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "5"])
+
+
+def test_retrain_hands_a_reward_over_transitions_each_steps_real_next_state():
+    """A reward over transitions (``takes_next_obs``: `rescore --retrain-reward shaped`) is
+    called with the state an action was taken in, the state it led to and the termination
+    flag, one env at a time: so each env's next state of one step is its state of the next,
+    except where an episode ends. Point mass: 8 envs, 50 steps per episode."""
+    pytest.importorskip("stable_baselines3")
+    from mce_irl_ros.core.reward_nets import TransitionRewardFn
+
+    calls = []
+
+    def fn(obs, next_obs, dones):
+        calls.append((obs.copy(), next_obs.copy(), np.asarray(dones).copy()))
+        return -np.linalg.norm(next_obs[:, :2] - 0.5, axis=1)
+    common.retrain("point_mass", TransitionRewardFn(fn), 800, 3, n_eval=2, recipe=None)
+    assert len(calls) == 800 and all(o.shape == (1, 4) == n.shape for o, n, _ in calls)
+    assert all(d.tolist() == [0.0] for _, _, d in calls)                   # the point mass never terminates
+    follow = [np.array_equal(calls[k][1], calls[k + 8][0]) for k in range(len(calls) - 8)]
+    ends = {k for k in range(len(calls) - 8) if (k // 8) % 50 == 49}         # the last step of an episode
+    assert all(f for k, f in enumerate(follow) if k not in ends)
+    assert not any(follow[k] for k in ends)                                 # a reset state follows those
+    assert not np.array_equal(calls[0][0], calls[0][1])
+
+
+def test_learned_return_of_a_reward_over_transitions_sums_it_along_each_episode():
+    """rollout_returns' learned return of ``f(s_t, s_t+1)``: the sum of next states' x minus the
+    sum of states' x is x_L - x_0, which the telescoping reward x' - x gives directly."""
+    from mce_irl_ros.core.reward_nets import TransitionRewardFn
+
+    env_fn = common.make_env_fn("point_mass")
+    nxt_x = TransitionRewardFn(lambda o, o2, d: o2[:, 0])
+    step_x = TransitionRewardFn(lambda o, o2, d: o2[:, 0] - o[:, 0])
+    true, of_next = common.random_returns(env_fn, 3, 11, 20, state_reward=nxt_x)
+    true_b, of_state = common.random_returns(env_fn, 3, 11, 20, state_reward=lambda o: o[:, 0])
+    _, telescoped = common.random_returns(env_fn, 3, 11, 20, state_reward=step_x)
+    np.testing.assert_array_equal(true, true_b)
+    np.testing.assert_allclose(of_next - of_state, telescoped, atol=1e-12)
+    assert np.all(np.abs(telescoped) > 0)
+
+
+def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_what_has_no_h(
+        tmp_path, monkeypatch):
+    """`rescore --retrain-reward shaped`: ours' checkpoints give AIRL's whole f (g shaped by
+    the run's own h), the file and its config say so, pooling it with g retrains is refused,
+    and imitation's exported g (no h) or a plain reward net is refused before any retrain."""
+    import json
+
+    import bench_airl
+    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
+
+    torch.manual_seed(0)
+    nets = {"shaped.safetensors": ShapedRewardNet(MLPStateFn(4, (6,)), MLPStateFn(4, (6,)), 0.99),
+            "basic.safetensors": BasicRewardNet(MLPStateFn(4, (6,)))}
+    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint", staticmethod(lambda p: nets[Path(p).name].eval()))
+    monkeypatch.setattr(ap.AdversarialRun, "read_checkpoint_state", staticmethod(lambda p: {}))
+    s, s2 = np.random.default_rng(0).normal(size=(2, 5, 4))
+    f, _ = bench_airl._reward_from_checkpoint(Path("shaped.safetensors"), "shaped")
+    g, _ = bench_airl._reward_from_checkpoint(Path("shaped.safetensors"))
+    net = nets["shaped.safetensors"]
+    with torch.no_grad():
+        want = net.f(torch.as_tensor(s), None, torch.as_tensor(s2)).numpy()
+        np.testing.assert_allclose(g(s), net.g(torch.as_tensor(s)).numpy(), rtol=1e-12)
+    np.testing.assert_allclose(f(s, s2), want, rtol=1e-12, atol=1e-12)
+    assert f.takes_next_obs and not getattr(g, "takes_next_obs", False)
+    with pytest.raises(SystemExit, match=r"shaped: basic.safetensors: .*ShapedRewardNet"):
+        bench_airl._reward_from_checkpoint(Path("basic.safetensors"), "shaped")
+
+    bench_airl_, results, work, out = _fake_snapshot_run(tmp_path, monkeypatch)
+    src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
+           "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
+           "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
+    (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
+    asked = []
+    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, which="g": asked.append(which))
+    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: {
+        "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
+    base = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--retrain-steps", "1000"]
+    cmd = base + ["--retrain-reward", "shaped", "--skip", "true"]
+    (work / "imitation_reward_seed0.npz").write_bytes(b"")
+    with pytest.raises(SystemExit, match=r"imitation_reward_seed0.npz hold\(s\) g alone, no potential h"):
+        bench_airl.main(cmd)
+    assert asked == []                                                      # refused before loading anything
+    with pytest.raises(SystemExit, match="not with --reward-mean-of or --ensemble"):
+        bench_airl.main(cmd + ["imitation", "--reward-mean-of", "400", "700"])
+    assert bench_airl.main(cmd + ["imitation"]) == 0
+    assert asked == ["shaped"]
+    shaped = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_shaped_1000.json").read_text())
+    assert shaped["config"]["retrain_reward"] == "shaped"
+    assert bench_airl.main(base + ["--skip", "true", "imitation"]) == 0    # g: the file name of before
+    plain = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json").read_text())
+    assert plain["config"]["retrain_reward"] == "g"
+    with pytest.raises(ValueError, match=r"shaped.json: config retrain_reward is 'shaped'"):
+        bench_airl.pool_results([plain, shaped], ["g.json", "shaped.json"])
+    old = dict(plain, config={k: v for k, v in plain["config"].items() if k != "retrain_reward"})
+    assert bench_airl.pool_results([old, dict(plain, seeds=[1], variants={
+        OURS: [dict(plain["variants"][OURS][0], seed=1)]})], ["old.json", "new.json"])["seeds"] == [0, 1]
+    with pytest.raises(SystemExit, match="is a rescore option"):
+        bench_airl.main(["--env", "seals/Swimmer-v1", "--retrain-reward", "shaped", "--quick"])

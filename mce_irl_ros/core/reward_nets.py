@@ -32,7 +32,7 @@ Parameters are float64 by default (``dtype=``), like the rest of the core.
 from __future__ import annotations
 
 import json
-from typing import Any, Dict, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -42,6 +42,7 @@ __all__ = [
     "TabularStateFn", "TabularStateActionFn", "MLPStateFn", "MLPStateActionFn", "RunningNorm",
     "RewardNet", "BasicRewardNet", "ShapedRewardNet", "MeanRewardNet",
     "reward_standardisation", "standardised_mean", "standardised_mean_reward", "numpy_reward_test",
+    "TransitionRewardFn", "numpy_shaped_reward",
     "build_module", "save_reward_net", "load_reward_net", "save_state_dict", "load_state_dict",
 ]
 
@@ -506,6 +507,58 @@ def numpy_reward_test(net: RewardNet):
         with torch.no_grad():
             return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
     return fn
+
+
+class TransitionRewardFn:
+    """A numpy reward over transitions, ``fn(obs (B, d), next_obs (B, d), dones (B,) = None) ->
+    (B,)``; ``takes_next_obs`` tells a caller (a retraining wrapper, a rollout's learned
+    return) to pass the next states as well as the states, where a state reward
+    (``fn(obs)``, :func:`numpy_reward_test`) takes the states alone."""
+
+    takes_next_obs = True
+
+    def __init__(self, fn: Callable):
+        self._fn = fn
+
+    def __call__(self, obs, next_obs, dones=None) -> np.ndarray:
+        return self._fn(obs, next_obs, dones)
+
+
+def numpy_shaped_reward(net: "ShapedRewardNet") -> TransitionRewardFn:
+    """AIRL's whole ``f(s, s') = g(s) + gamma (1 - done) h(s') - h(s)`` (eq. 129) as a numpy
+    :class:`TransitionRewardFn`, no gradients: ``g`` shaped by the potential ``h`` it was learned
+    with.  Potential shaping keeps every discounted optimal policy (Ng et al. 1999; primer
+    §4.5) at the net's own discount, and with ``h`` near the soft value it hands a learner the
+    advantage of each step rather than a sum it has to propagate.  ``g`` and ``h`` go through
+    their numpy snapshots where they are :class:`MLPStateFn` (the torch net otherwise).
+    ValueError: not a :class:`ShapedRewardNet` (no ``h`` to shape with), or ``g`` takes actions."""
+    if not isinstance(net, ShapedRewardNet):
+        raise ValueError(f"a shaped reward needs AIRL's ShapedRewardNet (g and its potential h), "
+                         f"got {type(net).__name__}")
+    if net.g.uses_actions:
+        raise ValueError("a shaped reward over states needs a state-only g; this net's g takes actions")
+
+    def numpy_fn(module):
+        if isinstance(module, MLPStateFn):
+            return module.numpy_forward()
+
+        def fn(obs):
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
+            with torch.no_grad():
+                return module(x.reshape(x.shape[0], -1)).numpy()
+        return fn
+
+    g, h, gamma = numpy_fn(net.g), numpy_fn(net.h), float(net.discount)
+
+    def shaped(obs, next_obs, dones=None):
+        obs, next_obs = np.asarray(obs, dtype=np.float64), np.asarray(next_obs, dtype=np.float64)
+        if obs.shape != next_obs.shape:
+            raise ValueError(f"shaped reward: obs {obs.shape} and next_obs {next_obs.shape} differ in shape")
+        h_next = np.asarray(h(next_obs), dtype=np.float64)
+        if dones is not None:   # s' absorbing (termination): its value is 0
+            h_next = h_next * (1.0 - np.asarray(dones, dtype=np.float64).reshape(h_next.shape))
+        return np.asarray(g(obs), dtype=np.float64) + gamma * h_next - np.asarray(h(obs), dtype=np.float64)
+    return TransitionRewardFn(shaped)
 
 
 # ----------------------------------------------------------------- (de)serialisation

@@ -9,8 +9,8 @@ import torch
 
 from mce_irl_ros.core.reward_nets import (BasicRewardNet, MeanRewardNet, MLPStateActionFn, MLPStateFn,
                                           RunningNorm, ShapedRewardNet, TabularStateActionFn, TabularStateFn,
-                                          build_module, load_reward_net, load_state_dict, save_reward_net,
-                                          save_state_dict, standardised_mean_reward)
+                                          build_module, load_reward_net, load_state_dict, numpy_shaped_reward,
+                                          save_reward_net, save_state_dict, standardised_mean_reward)
 
 torch.set_num_threads(1)
 
@@ -194,6 +194,45 @@ def test_numpy_forward_is_the_torch_forward(activation, norm, cols):
         assert not np.allclose(fn(x).numpy(), want)
     with pytest.raises(ValueError, match="4 columns, the net takes 3"):
         fast(np.zeros((2, 4)))
+
+
+def test_numpy_shaped_reward_is_the_nets_whole_f():
+    """``numpy_shaped_reward``: AIRL's f = g + gamma (1 - done) h' - h in numpy, what a PPO is
+    retrained on with ``rescore --retrain-reward shaped``; the same numbers as the torch net's
+    f with and without terminations, on input-normalised g and h."""
+    torch.manual_seed(0)
+    net = ShapedRewardNet(MLPStateFn(4, (6, 5), input_norm=True), MLPStateFn(4, (7,), input_norm=True), 0.9)
+    net.update_input_norm(torch.randn(30, 4, dtype=torch.float64) * 2 + 1)
+    rng = np.random.default_rng(1)
+    s, s2 = rng.normal(size=(9, 4)), rng.normal(size=(9, 4))
+    dones = np.arange(9) % 3 == 0
+    fn = numpy_shaped_reward(net)
+    assert fn.takes_next_obs
+    with torch.no_grad():
+        f_done = net.f(torch.as_tensor(s), None, torch.as_tensor(s2), torch.as_tensor(dones)).numpy()
+        f_open = net.f(torch.as_tensor(s), None, torch.as_tensor(s2)).numpy()
+        g, h, h2 = (m(torch.as_tensor(x)).numpy() for m, x in ((net.g, s), (net.h, s), (net.h, s2)))
+    np.testing.assert_allclose(fn(s, s2, dones), f_done, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fn(s, s2), f_open, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fn(s, s2), g + 0.9 * h2 - h, rtol=1e-12, atol=1e-12)   # not g alone
+    assert not np.allclose(fn(s, s2), g)
+    # along one path the potential terms telescope: sum_t gamma^t (f_t - g_t) = gamma^T h(s_T) - h(s_0)
+    path = rng.normal(size=(6, 4))
+    disc = 0.9 ** np.arange(5)
+    with torch.no_grad():
+        h_path, g_path = net.h(torch.as_tensor(path)).numpy(), net.g(torch.as_tensor(path[:-1])).numpy()
+    lhs = np.sum(disc * (fn(path[:-1], path[1:]) - g_path))
+    assert lhs == pytest.approx(0.9 ** 5 * h_path[-1] - h_path[0], abs=1e-12)
+
+
+def test_numpy_shaped_reward_refuses_nets_it_cannot_shape():
+    with pytest.raises(ValueError, match="ShapedRewardNet.*BasicRewardNet"):
+        numpy_shaped_reward(BasicRewardNet(MLPStateFn(4, (6,))))
+    with pytest.raises(ValueError, match="g takes actions"):
+        numpy_shaped_reward(ShapedRewardNet(MLPStateActionFn(4, act_dim=2), MLPStateFn(4, (6,)), 0.9))
+    fn = numpy_shaped_reward(ShapedRewardNet(MLPStateFn(4, (6,)), MLPStateFn(4, (6,)), 0.9))
+    with pytest.raises(ValueError, match=r"obs \(3, 4\) and next_obs \(2, 4\)"):
+        fn(np.zeros((3, 4)), np.zeros((2, 4)))
 
 
 def test_reward_test_numpy_of_each_net():
