@@ -560,7 +560,7 @@ def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_00
     Exact while C(n+m, n) <= ``exact_limit`` (10 vs 10 seeds: 184 756). Beyond it (20 vs 20:
     1.4e11) it is estimated from ``samples`` random relabellings drawn with a fixed ``seed``,
     as (hits + 1) / (samples + 1), which never reports a p below what the samples can show."""
-    from itertools import chain, combinations
+    from itertools import chain, combinations, islice
     from math import comb
 
     z = np.asarray(list(xs) + list(ys), dtype=np.float64)
@@ -575,10 +575,13 @@ def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_00
         return int(np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12))
 
     count = comb(n + m, n)
-    if count <= exact_limit:
-        first = np.fromiter(chain.from_iterable(combinations(range(n + m), n)), dtype=np.intp,
-                            count=count * n).reshape(count, n)
-        return at_least(first) / count
+    if count <= exact_limit:   # every relabelling, 100 000 at a time (memory flat in exact_limit)
+        combos, hits = combinations(range(n + m), n), 0
+        while True:
+            block = np.fromiter(chain.from_iterable(islice(combos, 100_000)), dtype=np.intp)
+            if block.size == 0:
+                return hits / count
+            hits += at_least(block.reshape(-1, n))
     rng = np.random.default_rng(seed)
     hits, done = 0, 0
     while done < samples:   # in chunks: a (chunk, n + m) block of relabellings at a time

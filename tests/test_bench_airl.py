@@ -97,6 +97,14 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
                     for c in combinations(range(6), 3)])
     assert bench_airl.permutation_p(xs, ys) == pytest.approx(want)
     assert bench_airl.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
+    # 9 vs 9 (48 620) and 10 vs 10 (184 756, counted in two blocks): the complete separation is
+    # one relabelling, and a 10 vs 10 split the same share as one brute-force count of its sums
+    assert bench_airl.permutation_p(list(range(9, 18)), list(range(9))) == pytest.approx(1 / 48620)
+    assert bench_airl.permutation_p(list(range(10, 20)), list(range(10))) == pytest.approx(1 / 184756)
+    z = np.random.default_rng(4).normal(size=20)
+    sums = np.array([z[list(c)].sum() for c in combinations(range(20), 10)])
+    obs = z[:10].mean() - z[10:].mean()
+    assert bench_airl.permutation_p(z[:10], z[10:]) == pytest.approx(np.mean(sums / 10 - (z.sum() - sums) / 10 >= obs - 1e-12))
 
 
 def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit():
