@@ -625,7 +625,8 @@ def _comparison(res: dict) -> list:
 #: (the bench names its variants the same whatever its flags: ``rescore`` finds them so).
 VARIANT_FLAGS = (("reward_input_norm", lambda v: "input norm"),
                  ("reward_obs_exclude", lambda v: "g without column" + ("s " if len(v) > 1 else " ")
-                  + " ".join(str(c) for c in v)))
+                  + " ".join(str(c) for c in v)),
+                 ("retrain_reward", lambda v: "retrained on f = g + gamma h' - h" if v == "shaped" else ""))
 
 
 def label_variants(res: dict) -> dict:
@@ -633,7 +634,7 @@ def label_variants(res: dict) -> dict:
     "ours: AIRL, g(s)" of a ``--reward-input-norm`` run is "ours: AIRL, g(s), input norm"), so
     that pooled runs with and without a flag stay apart.  Idempotent."""
     cfg = res.get("config", {})
-    suffix = "".join(f", {label(cfg[key])}" for key, label in VARIANT_FLAGS if cfg.get(key))
+    suffix = "".join(f", {label(cfg[key])}" for key, label in VARIANT_FLAGS if cfg.get(key) and label(cfg[key]))
     if not suffix:
         return res
     variants = {(n + suffix if n.startswith("ours:") and not n.endswith(suffix) else n): runs

@@ -937,9 +937,11 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     assert asked == ["shaped"]
     shaped = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_shaped_1000.json").read_text())
     assert shaped["config"]["retrain_reward"] == "shaped"
+    assert list(bench_airl.label_variants(shaped)["variants"])[0] == OURS + ", retrained on f = g + gamma h' - h"
     assert bench_airl.main(base + ["--skip", "true", "imitation"]) == 0    # g: the file name of before
     plain = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json").read_text())
     assert plain["config"]["retrain_reward"] == "g"
+    assert list(bench_airl.label_variants(plain)["variants"])[0] == OURS           # g: named as before
     with pytest.raises(ValueError, match=r"shaped.json: config retrain_reward is 'shaped'"):
         bench_airl.pool_results([plain, shaped], ["g.json", "shaped.json"])
     old = dict(plain, config={k: v for k, v in plain["config"].items() if k != "retrain_reward"})
