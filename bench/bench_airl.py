@@ -839,15 +839,12 @@ def _reward_from_checkpoint(path: Path, retrain_reward: str = "g"):
     from mce_irl_ros.core.reward_nets import numpy_shaped_reward
 
     net = AdversarialRun.reward_net_from_checkpoint(path)
-    if retrain_reward == "shaped":
-        try:
-            fn = numpy_shaped_reward(net)
-        except ValueError as e:
-            raise SystemExit(f"--retrain-reward shaped: {path}: {e}") from None
-    elif retrain_reward == "g":
-        fn = reward_test_fn(net)
-    else:
-        raise SystemExit(f"--retrain-reward: {retrain_reward!r} is not one of {RETRAIN_REWARDS}")
+    if retrain_reward != "shaped":
+        return reward_test_fn(net), AdversarialRun.read_checkpoint_state(path)
+    try:
+        fn = numpy_shaped_reward(net)
+    except ValueError as e:
+        raise SystemExit(f"--retrain-reward shaped: {path}: {e}") from None
     return fn, AdversarialRun.read_checkpoint_state(path)
 
 
@@ -960,8 +957,7 @@ def _retrain_unit(unit, args) -> dict:
     --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
     _, seed, path, j = unit
     paths = [] if path is None else [path] if isinstance(path, str) else list(path)
-    _check_retrain_reward(args, paths)
-    which = getattr(args, "retrain_reward", "g")
+    which = getattr(args, "retrain_reward", "g")   # rescore has checked these files for it
     fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p), which)[0]
            for p in paths]
     eval_at = list(getattr(args, "retrain_eval_at", None) or [])

@@ -499,13 +499,16 @@ def numpy_reward_test(net: RewardNet):
     snapshot of the weights where the net has one (:meth:`RewardNet.reward_test_numpy`,
     5-8x cheaper per call on one state at a time), the torch net otherwise."""
     fast = net.reward_test_numpy()
-    if fast is not None:
-        return fast
+    return fast if fast is not None else _through_torch(net.reward_test)
 
+
+def _through_torch(module_fn):
+    """``obs (B, ...) -> module_fn(obs as a float64 (B, d) tensor) (B,)``, numpy in / out, no
+    gradients: a torch function of the states as a numpy one."""
     def fn(obs):
         x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
         with torch.no_grad():
-            return net.reward_test(x.reshape(x.shape[0], -1)).numpy()
+            return module_fn(x.reshape(x.shape[0], -1)).numpy()
     return fn
 
 
@@ -538,17 +541,8 @@ def numpy_shaped_reward(net: "ShapedRewardNet") -> TransitionRewardFn:
     if net.g.uses_actions:
         raise ValueError("a shaped reward over states needs a state-only g; this net's g takes actions")
 
-    def numpy_fn(module):
-        if isinstance(module, MLPStateFn):
-            return module.numpy_forward()
-
-        def fn(obs):
-            x = torch.as_tensor(np.asarray(obs, dtype=np.float64))
-            with torch.no_grad():
-                return module(x.reshape(x.shape[0], -1)).numpy()
-        return fn
-
-    g, h, gamma = numpy_fn(net.g), numpy_fn(net.h), float(net.discount)
+    g, h = (m.numpy_forward() if isinstance(m, MLPStateFn) else _through_torch(m) for m in (net.g, net.h))
+    gamma = float(net.discount)
 
     def shaped(obs, next_obs, dones=None):
         obs, next_obs = np.asarray(obs, dtype=np.float64), np.asarray(next_obs, dtype=np.float64)
