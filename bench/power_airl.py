@@ -1,0 +1,201 @@
+"""How many seeds per side the bench's "ahead" test needs: a bootstrap power analysis.
+
+The AIRL benchmark calls one variant ahead of another when the one-sided permutation p of
+the difference of their mean normalised returns is below 0.05 (``bench_airl.permutation_p``,
+the rule of every pre-registered test in docs/benchmarks.md).  This script asks how often
+that test would pass with ``n`` seeds per side, if each side's seeds were drawn from the
+scores it has already shown:
+
+* each draw takes ``n`` scores with replacement from each side's observed per-seed scores
+  (so the effect it assumes is the observed one, and the spread is each side's own, tail
+  included);
+* it runs the test on the draw with ``--relabellings`` random relabellings, the p estimated
+  as (hits + 1) / (relabellings + 1) as ``permutation_p`` does;
+* the power at ``n`` is the share of ``--draws`` draws with p < ``--alpha``, with its
+  Monte-Carlo standard error.
+
+It prints, per pair of variants, the observed means, the test on the observed scores, the
+power at each ``n``, the first ``n`` of the grid at which the power reaches ``--target``, and
+the normal-approximation ``n`` for the same target as a cross-check.  ``--out F.png`` draws
+the power curves.
+
+Usage (the results JSONs are pooled as ``bench_airl.py --report`` pools them; a variant is
+named by a piece of its name that matches exactly one variant)::
+
+    .venv/bin/python bench/power_airl.py --report A.json B.json ... \\
+        --pair "true reward" imitation --pair "ours" imitation --out power.png
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from statistics import NormalDist
+from typing import Sequence
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_airl  # noqa: E402
+
+DEFAULT_N = (10, 20, 40, 80, 160, 320)
+
+
+def mc_permutation_p(xs: np.ndarray, ys: np.ndarray, relabellings: int, rng: np.random.Generator) -> np.ndarray:
+    """One-sided Monte-Carlo permutation p of ``mean(x) - mean(y)`` for each row of a batch:
+    ``xs`` (draws, n), ``ys`` (draws, m).  Every row is tested against the same
+    ``relabellings`` random relabellings of its n + m scores (each row's estimate is the one
+    ``permutation_p`` makes: (hits + 1) / (relabellings + 1), ties counted as hits)."""
+    xs, ys = np.atleast_2d(np.asarray(xs, np.float64)), np.atleast_2d(np.asarray(ys, np.float64))
+    if xs.shape[0] != ys.shape[0]:
+        raise ValueError(f"mc_permutation_p: {xs.shape[0]} rows of xs against {ys.shape[0]} of ys")
+    n, m = xs.shape[1], ys.shape[1]
+    if n == 0 or m == 0:
+        raise ValueError(f"mc_permutation_p: both sides need scores ({n} vs {m})")
+    z = np.concatenate([xs, ys], axis=1)                      # (draws, n + m)
+    total = z.sum(axis=1, keepdims=True)
+    observed = xs.mean(axis=1, keepdims=True) - ys.mean(axis=1, keepdims=True)
+    hits = np.zeros(z.shape[0], dtype=np.int64)
+    done = 0
+    while done < relabellings:   # in chunks of relabellings: (draws, chunk) at a time
+        k = min(max(1, 2_000_000 // max(1, z.shape[0] * n)), relabellings - done)
+        first = np.argsort(rng.random((k, n + m)), axis=1)[:, :n]   # (k, n): indices relabelled as x
+        sums = z[:, first].sum(axis=2)                            # (draws, k)
+        hits += np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12, axis=1)
+        done += k
+    return (hits + 1) / (relabellings + 1)
+
+
+def bootstrap_power(a: Sequence[float], b: Sequence[float], n: int, *, draws: int = 1000,
+                    relabellings: int = 2000, alpha: float = 0.05, seed: int = 0) -> tuple:
+    """The share of ``draws`` bootstrap samples (``n`` scores drawn with replacement from each
+    of ``a`` and ``b``) whose one-sided permutation test of "a is ahead" gives p < ``alpha``:
+    ``(power, its Monte-Carlo standard error)``."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.size < 2 or b.size < 2:
+        raise ValueError(f"bootstrap_power: each side needs at least 2 observed scores ({a.size} vs {b.size})")
+    if n < 2 or draws < 1 or relabellings < 1:
+        raise ValueError(f"bootstrap_power: n, draws and relabellings must be >= 2, 1, 1 "
+                         f"(got {n}, {draws}, {relabellings})")
+    rng = np.random.default_rng(seed)
+    passed = 0
+    for start in range(0, draws, 200):   # 200 draws at a time
+        k = min(200, draws - start)
+        xs, ys = rng.choice(a, size=(k, n)), rng.choice(b, size=(k, n))
+        passed += int(np.count_nonzero(mc_permutation_p(xs, ys, relabellings, rng) < alpha))
+    power = passed / draws
+    return power, float(np.sqrt(power * (1 - power) / draws))
+
+
+def normal_n(a: Sequence[float], b: Sequence[float], *, alpha: float = 0.05, target: float = 0.8) -> float:
+    """Seeds per side at which a one-sided z test of the observed difference of means reaches
+    ``target`` power, with each side's observed sd: (z_alpha + z_target)^2 (sa^2 + sb^2) / d^2.
+    Infinite where the observed difference is not positive."""
+    d = float(np.mean(a) - np.mean(b))
+    if d <= 0:
+        return float("inf")
+    z = NormalDist().inv_cdf(1 - alpha) + NormalDist().inv_cdf(target)
+    return z * z * (np.var(a, ddof=1) + np.var(b, ddof=1)) / (d * d)
+
+
+def find_variant(variants: Sequence[str], piece: str) -> str:
+    """The one variant whose name contains ``piece`` (case-insensitive); an exact name wins.
+    Refuses, naming the candidates, none or several."""
+    if piece in variants:
+        return piece
+    hits = [v for v in variants if piece.lower() in v.lower()]
+    if len(hits) != 1:
+        raise SystemExit(f"power_airl: {piece!r} matches {len(hits)} variants "
+                         f"({'; '.join(hits) if hits else 'none'}); the variants are: {'; '.join(variants)}")
+    return hits[0]
+
+
+def retrain_scores(res: dict, vname: str) -> list:
+    """The per-seed normalised retrained scores of a variant of a (pooled) results JSON."""
+    runs = res["variants"][vname]
+    if isinstance(runs, str):
+        raise SystemExit(f"power_airl: variant {vname!r} did not run ({runs})")
+    scores = bench_airl.normalised_scores(runs, "retrain", res["random_return"], res["expert_return"])
+    return [s for s in scores if s is not None]
+
+
+def analyse(a, b, ns, *, draws, relabellings, alpha, target, seed) -> dict:
+    rows = [(n, *bootstrap_power(a, b, n, draws=draws, relabellings=relabellings, alpha=alpha, seed=seed + n))
+            for n in ns]
+    reached = next((n for n, power, _ in rows if power >= target), None)
+    return {"observed_p": bench_airl.permutation_p(a, b), "rows": rows, "reached": reached,
+            "normal_n": normal_n(a, b, alpha=alpha, target=target)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--report", nargs="+", required=True, help="results JSONs, pooled as bench_airl --report pools them")
+    ap.add_argument("--pair", nargs=2, action="append", required=True, metavar=("AHEAD", "BEHIND"),
+                    help="a variant tested as ahead of another (a piece of each name); repeatable")
+    ap.add_argument("--n", nargs="+", type=int, default=list(DEFAULT_N), help="seeds per side to evaluate")
+    ap.add_argument("--draws", type=int, default=1000, help="bootstrap draws per n")
+    ap.add_argument("--relabellings", type=int, default=2000, help="permutation relabellings per draw")
+    ap.add_argument("--alpha", type=float, default=0.05)
+    ap.add_argument("--target", type=float, default=0.8, help="the power asked for")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="PNG of the power curves")
+    ap.add_argument("--json", default=None, help="write the figures as JSON too")
+    args = ap.parse_args(argv)
+
+    results = [json.loads(Path(p).read_text()) for p in args.report]
+    try:
+        res = bench_airl.pool_results(results, args.report)
+    except ValueError as exc:
+        raise SystemExit(f"power_airl: {exc}")
+    names = list(res["variants"])
+    pairs = [(find_variant(names, a), find_variant(names, b)) for a, b in args.pair]
+    print(f"env {res['env']}: AIRL {res['airl_steps']} steps + retrain {res['retrain_steps']} steps; "
+          f"one-sided permutation test at p < {args.alpha}; {args.draws} bootstrap draws per n, "
+          f"{args.relabellings} relabellings per draw")
+    out = []
+    for ahead, behind in pairs:
+        a, b = retrain_scores(res, ahead), retrain_scores(res, behind)
+        r = analyse(a, b, args.n, draws=args.draws, relabellings=args.relabellings, alpha=args.alpha,
+                    target=args.target, seed=args.seed)
+        print(f"\n{ahead}  against  {behind}")
+        print(f"  observed: {np.mean(a):.3f} ± {np.std(a, ddof=1):.3f} ({len(a)} seeds) against "
+              f"{np.mean(b):.3f} ± {np.std(b, ddof=1):.3f} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, "
+              f"p = {r['observed_p']:.3f}")
+        print("  | seeds per side | power (± MC se) |\n  |---|---|")
+        for n, power, se in r["rows"]:
+            print(f"  | {n} | {power:.3f} ± {se:.3f} |")
+        print(f"  power >= {args.target}: " + (f"first at n = {r['reached']} of the grid" if r["reached"]
+                                                 else "at no n of the grid")
+              + f"; normal approximation: n = {r['normal_n']:.0f} per side")
+        out.append({"ahead": ahead, "behind": behind, "a": a, "b": b, **r})
+    if args.json:
+        Path(args.json).write_text(json.dumps({"report": args.report, "alpha": args.alpha, "draws": args.draws,
+                                               "relabellings": args.relabellings, "pairs": out}, indent=1))
+    if args.out:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        for r in out:
+            ns, power, se = (np.array(c) for c in zip(*r["rows"]))
+            ax.errorbar(ns, power, yerr=se, marker="o", capsize=3,
+                        label=f"{r['ahead']} vs {r['behind']} ({np.mean(r['a']) - np.mean(r['b']):+.3f} observed)")
+        ax.axhline(args.target, color="grey", ls="--", lw=1)
+        ax.axhline(args.alpha, color="grey", ls=":", lw=1)
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(args.n, [str(n) for n in args.n])
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("seeds per side")
+        ax.set_ylabel(f"P(one-sided permutation p < {args.alpha})")
+        ax.set_title(f"{res['env']}: power of the 'ahead' test (bootstrap of observed seeds)", fontsize=9)
+        ax.legend(fontsize=6, loc="upper left")
+        fig.tight_layout()
+        fig.savefig(args.out, dpi=120)
+        print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
