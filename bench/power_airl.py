@@ -159,9 +159,8 @@ def main(argv=None) -> int:
         r = analyse(a, b, args.n, draws=args.draws, relabellings=args.relabellings, alpha=args.alpha,
                     target=args.target, seed=args.seed)
         print(f"\n{ahead}  against  {behind}")
-        print(f"  observed: {np.mean(a):.3f} ± {np.std(a, ddof=1):.3f} ({len(a)} seeds) against "
-              f"{np.mean(b):.3f} ± {np.std(b, ddof=1):.3f} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, "
-              f"p = {r['observed_p']:.3f}")
+        print(f"  observed (mean ± sd over seeds, as --report prints them): {bench_airl._stats(a)} ({len(a)} seeds) "
+              f"against {bench_airl._stats(b)} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, p = {r['observed_p']:.3f}")
         print("  | seeds per side | power (± MC se) |\n  |---|---|")
         for n, power, se in r["rows"]:
             print(f"  | {n} | {power:.3f} ± {se:.3f} |")
@@ -177,7 +176,7 @@ def main(argv=None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        fig, ax = plt.subplots(figsize=(6.4, 4.2 + 0.25 * len(out)))
         for r in out:
             ns, power, se = (np.array(c) for c in zip(*r["rows"]))
             ax.errorbar(ns, power, yerr=se, marker="o", capsize=3,
@@ -190,7 +189,7 @@ def main(argv=None) -> int:
         ax.set_xlabel("seeds per side")
         ax.set_ylabel(f"P(one-sided permutation p < {args.alpha})")
         ax.set_title(f"{res['env']}: power of the 'ahead' test (bootstrap of observed seeds)", fontsize=9)
-        ax.legend(fontsize=6, loc="upper left")
+        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16))   # below: the curves fill the axes
         fig.tight_layout()
         fig.savefig(args.out, dpi=120)
         print(f"\nwrote {args.out}")
