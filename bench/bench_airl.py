@@ -582,13 +582,33 @@ def permutation_p(xs, ys, *, exact_limit: int = 1_000_000, samples: int = 200_00
             if block.size == 0:
                 return hits / count
             hits += at_least(block.reshape(-1, n))
-    rng = np.random.default_rng(seed)
-    hits, done = 0, 0
-    while done < samples:   # in chunks: a (chunk, n + m) block of relabellings at a time
-        k = min(20_000, samples - done)
-        hits += at_least(np.argsort(rng.random((k, n + m)), axis=1)[:, :n])
+    return float(mc_permutation_p(z[None, :n], z[None, n:], samples, np.random.default_rng(seed))[0])
+
+
+def mc_permutation_p(xs, ys, relabellings: int, rng) -> np.ndarray:
+    """:func:`permutation_p`'s estimate from random relabellings, for each row of a batch:
+    ``xs`` (rows, n), ``ys`` (rows, m), every row tested against the same ``relabellings``
+    random relabellings of its n + m scores, p = (hits + 1) / (relabellings + 1), ties counted
+    as hits.  The relabellings come from ``rng`` in the same order whatever the batch or
+    chunk size, so one row's p is the one a call with that row alone gives."""
+    xs, ys = np.atleast_2d(np.asarray(xs, np.float64)), np.atleast_2d(np.asarray(ys, np.float64))
+    if xs.shape[0] != ys.shape[0]:
+        raise ValueError(f"mc_permutation_p: {xs.shape[0]} rows of xs against {ys.shape[0]} of ys")
+    n, m = xs.shape[1], ys.shape[1]
+    if n == 0 or m == 0:
+        raise ValueError(f"mc_permutation_p: both sides need scores ({n} vs {m})")
+    z = np.concatenate([xs, ys], axis=1)                      # (rows, n + m)
+    total = z.sum(axis=1, keepdims=True)
+    observed = xs.mean(axis=1, keepdims=True) - ys.mean(axis=1, keepdims=True)
+    hits = np.zeros(z.shape[0], dtype=np.int64)
+    done = 0
+    while done < relabellings:   # in chunks: (rows, chunk, n) gathered at a time, about 2e6 values
+        k = min(max(1, 2_000_000 // (z.shape[0] * n)), relabellings - done)
+        first = np.argsort(rng.random((k, n + m)), axis=1)[:, :n]   # (k, n): indices relabelled as xs
+        sums = z[:, first].sum(axis=2)                            # (rows, k)
+        hits += np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12, axis=1)
         done += k
-    return (hits + 1) / (samples + 1)
+    return (hits + 1) / (relabellings + 1)
 
 
 def _gap(xs, ys, unit: str = "") -> str:

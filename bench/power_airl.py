@@ -9,8 +9,9 @@ scores it has already shown:
 * each draw takes ``n`` scores with replacement from each side's observed per-seed scores
   (so the effect it assumes is the observed one, and the spread is each side's own, tail
   included);
-* it runs the test on the draw with ``--relabellings`` random relabellings, the p estimated
-  as (hits + 1) / (relabellings + 1) as ``permutation_p`` does;
+* it runs the test on the draw with ``--relabellings`` random relabellings
+  (``bench_airl.mc_permutation_p``, the estimate ``permutation_p`` makes beyond its exact
+  limit);
 * the power at ``n`` is the share of ``--draws`` draws with p < ``--alpha``, with its
   Monte-Carlo standard error.
 
@@ -42,31 +43,6 @@ import bench_airl  # noqa: E402
 DEFAULT_N = (10, 20, 40, 80, 160, 320)
 
 
-def mc_permutation_p(xs: np.ndarray, ys: np.ndarray, relabellings: int, rng: np.random.Generator) -> np.ndarray:
-    """One-sided Monte-Carlo permutation p of ``mean(x) - mean(y)`` for each row of a batch:
-    ``xs`` (draws, n), ``ys`` (draws, m).  Every row is tested against the same
-    ``relabellings`` random relabellings of its n + m scores (each row's estimate is the one
-    ``permutation_p`` makes: (hits + 1) / (relabellings + 1), ties counted as hits)."""
-    xs, ys = np.atleast_2d(np.asarray(xs, np.float64)), np.atleast_2d(np.asarray(ys, np.float64))
-    if xs.shape[0] != ys.shape[0]:
-        raise ValueError(f"mc_permutation_p: {xs.shape[0]} rows of xs against {ys.shape[0]} of ys")
-    n, m = xs.shape[1], ys.shape[1]
-    if n == 0 or m == 0:
-        raise ValueError(f"mc_permutation_p: both sides need scores ({n} vs {m})")
-    z = np.concatenate([xs, ys], axis=1)                      # (draws, n + m)
-    total = z.sum(axis=1, keepdims=True)
-    observed = xs.mean(axis=1, keepdims=True) - ys.mean(axis=1, keepdims=True)
-    hits = np.zeros(z.shape[0], dtype=np.int64)
-    done = 0
-    while done < relabellings:   # in chunks of relabellings: (draws, chunk) at a time
-        k = min(max(1, 2_000_000 // max(1, z.shape[0] * n)), relabellings - done)
-        first = np.argsort(rng.random((k, n + m)), axis=1)[:, :n]   # (k, n): indices relabelled as x
-        sums = z[:, first].sum(axis=2)                            # (draws, k)
-        hits += np.count_nonzero(sums / n - (total - sums) / m >= observed - 1e-12, axis=1)
-        done += k
-    return (hits + 1) / (relabellings + 1)
-
-
 def bootstrap_power(a: Sequence[float], b: Sequence[float], n: int, *, draws: int = 1000,
                     relabellings: int = 2000, alpha: float = 0.05, seed: int = 0) -> tuple:
     """The share of ``draws`` bootstrap samples (``n`` scores drawn with replacement from each
@@ -83,7 +59,7 @@ def bootstrap_power(a: Sequence[float], b: Sequence[float], n: int, *, draws: in
     for start in range(0, draws, 200):   # 200 draws at a time
         k = min(200, draws - start)
         xs, ys = rng.choice(a, size=(k, n)), rng.choice(b, size=(k, n))
-        passed += int(np.count_nonzero(mc_permutation_p(xs, ys, relabellings, rng) < alpha))
+        passed += int(np.count_nonzero(bench_airl.mc_permutation_p(xs, ys, relabellings, rng) < alpha))
     power = passed / draws
     return power, float(np.sqrt(power * (1 - power) / draws))
 

@@ -4,7 +4,8 @@
   venv for `bench_airl.py rescore`): the reloaded net computes what torch computes with the
   same weights, and a file whose probe outputs disagree, or that names an unknown layer or
   misses an array, is refused with its name in the error.
-* The permutation p-value of the report's ours-vs-imitation line.
+* The permutation p-value of the report's ours-vs-imitation line, and its Monte-Carlo
+  estimate batched over rows (what bench/power_airl.py tests each bootstrap draw with).
 * `--report A.json B.json`: other seeds' runs pooled into one table (and refused when the env,
   budgets, normalisation or retrain protocol differ, or a seed is in both); the line of a
   reward's K retrains.
@@ -121,6 +122,28 @@ def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit
     assert p == pytest.approx(1 / 200_001)
     with pytest.raises(ValueError, match="both sides need scores"):
         bench_airl.permutation_p([], [1.0])
+
+
+def test_batched_monte_carlo_p_is_the_exact_permutation_p_of_each_row():
+    import bench_airl
+
+    rng = np.random.default_rng(0)
+    xs, ys = rng.normal(0.5, 1.0, (4, 5)), rng.normal(0.0, 1.0, (4, 6))   # C(11, 5) = 462 relabellings
+    est = bench_airl.mc_permutation_p(xs, ys, 40_000, np.random.default_rng(1))
+    exact = [bench_airl.permutation_p(x, y) for x, y in zip(xs, ys)]
+    assert est.shape == (4,)
+    assert np.max(np.abs(est - exact)) < 0.012   # sd of each estimate <= 0.0025
+    assert len({round(p, 3) for p in exact}) > 1   # the rows are different tests
+    # a complete separation: no relabelling but itself reaches it
+    sep = bench_airl.mc_permutation_p([[10.0, 11, 12]], [[0.0, 1, 2]], 20_000, np.random.default_rng(2))
+    assert sep[0] == pytest.approx(1 / 20, abs=0.006)
+    # one row alone: the very estimate permutation_p makes beyond its exact limit (its seed's relabellings)
+    assert bench_airl.mc_permutation_p(xs[:1], ys[:1], 5000, np.random.default_rng(0))[0] == \
+        bench_airl.permutation_p(xs[0], ys[0], exact_limit=10, samples=5000, seed=0)
+    with pytest.raises(ValueError, match="rows"):
+        bench_airl.mc_permutation_p(np.zeros((2, 3)), np.zeros((3, 3)), 10, rng)
+    with pytest.raises(ValueError, match="both sides need scores"):
+        bench_airl.mc_permutation_p(np.zeros((2, 0)), np.zeros((2, 3)), 10, rng)
 
 
 def _results(seeds, scores, **over):

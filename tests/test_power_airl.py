@@ -1,6 +1,5 @@
 """bench/power_airl.py: the bootstrap power of the benchmark's "ahead" test.
 
-* The batched Monte-Carlo permutation p agrees with bench_airl's exact count, row by row.
 * The power is about alpha when both sides draw from the same scores, near 1 for a clear
   separation, and grows with the seeds per side for a moderate one.
 * The normal-approximation n is the textbook formula, infinite for no positive difference.
@@ -19,23 +18,6 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import bench_airl  # noqa: E402
 import power_airl  # noqa: E402
-
-
-def test_batched_p_is_the_exact_permutation_p_of_each_row():
-    rng = np.random.default_rng(0)
-    xs, ys = rng.normal(0.5, 1.0, (4, 5)), rng.normal(0.0, 1.0, (4, 6))   # C(11, 5) = 462 relabellings
-    est = power_airl.mc_permutation_p(xs, ys, 40_000, np.random.default_rng(1))
-    exact = [bench_airl.permutation_p(x, y) for x, y in zip(xs, ys)]
-    assert est.shape == (4,)
-    assert np.max(np.abs(est - exact)) < 0.012   # sd of each estimate <= 0.0025
-    assert len({round(p, 3) for p in exact}) > 1   # the rows are different tests
-    # a complete separation: no relabelling but itself reaches it
-    sep = power_airl.mc_permutation_p([[10.0, 11, 12]], [[0.0, 1, 2]], 20_000, np.random.default_rng(2))
-    assert sep[0] == pytest.approx(1 / 20, abs=0.006)
-    with pytest.raises(ValueError, match="rows"):
-        power_airl.mc_permutation_p(np.zeros((2, 3)), np.zeros((3, 3)), 10, rng)
-    with pytest.raises(ValueError, match="both sides need scores"):
-        power_airl.mc_permutation_p(np.zeros((2, 0)), np.zeros((2, 3)), 10, rng)
 
 
 def test_power_is_alpha_without_a_difference_and_grows_with_seeds():
