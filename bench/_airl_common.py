@@ -19,7 +19,7 @@ import os
 import random
 import sys
 import time
-from typing import Callable, Dict, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -55,8 +55,8 @@ def make_env_fn(name: str) -> Callable[[], object]:
 
 
 def rollout_returns(act: Callable[[np.ndarray], np.ndarray], env_fn, n_episodes: int, seed: int,
-                    length: int, state_reward: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                    states_out: Optional[list] = None):
+                    length: int, state_reward: Callable[[np.ndarray], np.ndarray] | None = None,
+                    states_out: list | None = None):
     """Undiscounted true returns of ``n`` fixed-length episodes (``act(obs (B, d)) -> (B, k)``).
     With ``state_reward``: ``(true returns, learned returns)``, the learned return being
     ``sum_t state_reward(s_t)`` over the states actions are taken in (what retrain's PPO gets;
@@ -131,11 +131,11 @@ def sb3_act(model, deterministic: bool = False):
     return lambda obs: model.predict(obs.astype(np.float32), deterministic=deterministic)[0]
 
 
-def retrain(env_name: str, reward_fn: Optional[Callable[[np.ndarray], np.ndarray]], steps: int, seed: int,
-            *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: Optional[dict] = None,
-            recipe: Optional[dict] = None, curve_at: Sequence[int] = (), n_curve: int = 10,
-            demo_states: Optional[np.ndarray] = None,
-            progress: Optional[Callable[[dict], None]] = None) -> Dict[str, float]:
+def retrain(env_name: str, reward_fn: Callable[[np.ndarray], np.ndarray] | None, steps: int, seed: int,
+            *, n_envs: int = 8, n_eval: int = 50, ppo_kwargs: dict | None = None,
+            recipe: dict | None = None, curve_at: Sequence[int] = (), n_curve: int = 10,
+            demo_states: np.ndarray | None = None,
+            progress: Callable[[dict], None] | None = None) -> dict[str, float]:
     """A fresh SB3 PPO trained on ``reward_fn(s_t)`` (``None``: the true reward; a reward over
     transitions, ``reward_fn.takes_next_obs``: ``reward_fn(s_t, s_t+1, terminated_t)``) for ``steps``
     environment steps; returns the true return of its stochastic policy and the wall time.
@@ -305,7 +305,7 @@ def load_demos(path) -> dict:
 MLP_LAYER_KINDS = ("norm", "linear", "relu", "tanh", "leaky_relu", "squeeze")
 
 
-def save_mlp_reward(path, layers, arrays: Dict[str, np.ndarray], probe_x, probe_y, meta: dict) -> None:
+def save_mlp_reward(path, layers, arrays: dict[str, np.ndarray], probe_x, probe_y, meta: dict) -> None:
     """A feed-forward state reward as .npz (no pickle), so that a reward learned in one venv is
     evaluated in another by the same retraining code.  ``layers``: a list of dicts with
     ``kind`` in MLP_LAYER_KINDS (``norm`` also ``eps``: ``(x - mean) / sqrt(var + eps)``;

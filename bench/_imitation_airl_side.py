@@ -30,10 +30,8 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import numpy as np  # noqa: E402
-
 import _airl_common as common  # noqa: E402
-
+import numpy as np  # noqa: E402
 
 #: imitation's tuned AIRL configuration for the seals envs, as its benchmarking/
 #: airl_seals_{swimmer,hopper}_best_hp_eval.json files list it (10M steps there): PPO settings,
@@ -194,10 +192,10 @@ def run_seed(job: dict, seed: int, demos: dict) -> dict:
 def main(path: str) -> int:
     with open(path) as fh:
         job = json.load(fh)
-    import imitation
-    import stable_baselines3
     import gymnasium
+    import imitation
     import mujoco
+    import stable_baselines3
 
     demos = common.load_demos(job["demos"])
     results = {"versions": {"imitation": imitation.__version__, "stable_baselines3": stable_baselines3.__version__,

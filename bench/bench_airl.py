@@ -45,10 +45,10 @@ Demonstrations come from an RL expert trained on the true reward (SB3 PPO throug
 core.generators_sb3, saved with save_policy; ``train-expert``):
 
 * point mass: recorded through ROS -- simulator + demonstrator (``policy: sb3``) + recorder
-  processes -> an MCAP bag -> read back with mce_irl_ros.bag, as the learner node does;
+  processes -> an MCAP bag -> read back with mce_irl_ros.io.bag, as the learner node does;
 * seals MuJoCo envs: recorded through ROS the same way, with the simulator's gymnasium task
   (``task: <env>``, ``--demo-source ros``, the default), or the same rollouts written straight
-  into a bag with mce_irl_ros.bag.BagWriter (``--demo-source bagwriter``; bit-identical
+  into a bag with mce_irl_ros.io.bag.BagWriter (``--demo-source bagwriter``; bit-identical
   transitions). Either bag is labelled with the env (custom_data ``mce_irl_ros.task``), so the
   learner node (``task: <env>``) learns from it too.
 
@@ -68,9 +68,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Optional, Sequence
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -144,7 +144,7 @@ def _recipe(env: str, recipe: str) -> dict:
 
 
 def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "default",
-                 overrides: Optional[dict] = None, log=print) -> dict:
+                 overrides: dict | None = None, log=print) -> dict:
     """SB3 PPO (tanh-squashed, core.generators_sb3) on the TRUE reward, saved with save_policy.
 
     ``recipe``: ``"default"`` (8 envs x 1 episode per update, batch 256, gamma 0.999) or
@@ -152,7 +152,7 @@ def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "
     ``"zoo"`` (ZOO_PPO); ``overrides`` replace entries of a recipe (``--ppo batch_size=32``)."""
     import torch
 
-    from mce_irl_ros.core.generators_sb3 import SB3Generator, save_policy
+    from mce_irl_ros.learning.generators_sb3 import SB3Generator, save_policy
 
     torch.set_num_threads(1)
     L = common.ENVS[env]["length"]
@@ -191,8 +191,8 @@ def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "
 
 # ----------------------------------------------------------------------------- demonstrations
 def _read_transition_bag(path: Path, state_dim=None) -> dict:
-    """Transitions of a bag (mce_irl_ros.bag), checked for finiteness."""
-    from mce_irl_ros.bag import BagReader
+    """Transitions of a bag (mce_irl_ros.io.bag), checked for finiteness."""
+    from mce_irl_ros.io.bag import BagReader
 
     cols = {k: [] for k in ("state", "action", "next_state", "episode_id", "step")}
     with BagReader(path) as r:
@@ -210,7 +210,7 @@ def _read_transition_bag(path: Path, state_dim=None) -> dict:
 
 def record_point_mass_bag(bag: Path, episodes: int, seed: int, log=print) -> dict:
     """simulator + demonstrator(policy sb3) + recorder as ROS processes, to completion."""
-    from mce_irl_ros.launcher import ProcessGroup, ros_env
+    from mce_irl_ros.cli.launcher import ProcessGroup, ros_env
 
     env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
     t0 = time.perf_counter()
@@ -232,13 +232,13 @@ def record_point_mass_bag(bag: Path, episodes: int, seed: int, log=print) -> dic
     return _read_transition_bag(bag)
 
 
-def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Optional[Path] = None,
+def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Path | None = None,
                      log=print) -> dict:
     """simulator (``task: <env>``) + demonstrator (``policy: sb3``, the expert) + recorder as ROS
     processes, to completion: the seals demonstrations recorded the way a user records them.
     Episode e is reset with seed 10_000 + e and the expert samples with ``seed``, as in
     :func:`write_seals_bag` (which gives the same transitions without ROS)."""
-    from mce_irl_ros.launcher import ProcessGroup, ros_env
+    from mce_irl_ros.cli.launcher import ProcessGroup, ros_env
 
     expert = expert or expert_path(env_name)
     env = ros_env(log_dir=tempfile.mkdtemp(prefix="bench_airl_ros_"))
@@ -263,14 +263,14 @@ def record_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert:
     return _read_transition_bag(bag)
 
 
-def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Optional[Path] = None,
+def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: Path | None = None,
                     log=print) -> dict:
     """The expert's rollouts straight into a bag (BagWriter, Transition messages), read back
     like any bag: ``--demo-source bagwriter``, the same transitions as :func:`record_seals_bag`
     without ROS."""
-    from mce_irl_ros.bag import BagWriter
-    from mce_irl_ros.conversions import transition_msg
-    from mce_irl_ros.core.generators_sb3 import load_policy
+    from mce_irl_ros.io.bag import BagWriter
+    from mce_irl_ros.learning.generators_sb3 import load_policy
+    from mce_irl_ros.ros.conversions import transition_msg
 
     expert = load_policy(expert or expert_path(env_name), seed=seed)
     env = common.make_env_fn(env_name)()
@@ -292,7 +292,7 @@ def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: 
 
 
 def demos_from_arrays(arrays: dict, env_name: str, L: int):
-    from mce_irl_ros.adversarial_pipeline import rollouts_from_transitions
+    from mce_irl_ros.learning.adversarial_pipeline import rollouts_from_transitions
 
     roll, info = rollouts_from_transitions(arrays["state"], arrays["action"], arrays["next_state"],
                                            arrays["episode_id"], arrays["step"], L)
@@ -368,7 +368,7 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
 # ----------------------------------------------------------------------------- our side
 def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indices=None):
     """Our AdversarialConfig for the bench's flags (one place: run_ours and node-check)."""
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     return ap.AdversarialConfig(iterations=iterations, gen_episodes=args.gen_episodes, n_envs=args.n_envs,
                                 disc_steps=args.disc_steps, disc_batch_size=args.demo_batch_size,
@@ -391,9 +391,9 @@ def node_check(args, expert: Path, log=print) -> int:
     parameter. Exit 0 if they are identical, 1 if not."""
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.cli.launcher import ros_env
     from mce_irl_ros.core.reward_nets import load_reward_net
-    from mce_irl_ros.launcher import ros_env
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     if args.env == "point_mass":
         raise SystemExit("node-check: give a seals env (--env seals/Hopper-v1); the point mass's learner "
@@ -445,7 +445,7 @@ def snapshot_name(seed: int, milestone: int | None = None) -> str:
 def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     torch.set_num_threads(1)
     L = common.ENVS[env_name]["length"]
@@ -855,8 +855,8 @@ def _reward_from_checkpoint(path: Path, retrain_reward: str = "g"):
     ``retrain_reward`` "g": ``reward_test(obs) -> (B,)``; "shaped": AIRL's whole ``f(obs,
     next_obs, dones) -> (B,)`` (core.reward_nets.numpy_shaped_reward). SystemExit naming the
     file if it has no potential to shape with."""
-    from mce_irl_ros.adversarial_pipeline import AdversarialRun, reward_test_fn
     from mce_irl_ros.core.reward_nets import numpy_shaped_reward
+    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun, reward_test_fn
 
     net = AdversarialRun.reward_net_from_checkpoint(path)
     if retrain_reward != "shaped":
@@ -888,8 +888,8 @@ def export_net(args, log=print) -> int:
     checkpoint (at ``--reward-at``, else the run's end) written beside it as ``<checkpoint
     stem>.net.safetensors``, with the learner's metadata (algorithm, task, horizon, a
     ``reward_model_id``) and the checkpoint's name. Exit 0, or SystemExit naming a missing run."""
-    from mce_irl_ros.adversarial_pipeline import AdversarialRun, NetRewardModel
     from mce_irl_ros.core.reward_nets import save_reward_net
+    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun, NetRewardModel
 
     work = RESULTS / f"airl_{args.env.replace('/', '_')}_{args.tag}"
     at, L = getattr(args, "reward_at", None), common.ENVS[args.env]["length"]
@@ -1107,7 +1107,7 @@ def rescore_suffix(args) -> str:
 _AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
 
 
-def _airl_measured_at(run: dict, at, src_json, flag: Optional[str]) -> dict:
+def _airl_measured_at(run: dict, at, src_json, flag: str | None) -> dict:
     """What the AIRL run of one seed measured, to carry into a rescore of its reward: at the
     run's end, or (``at``: ``rescore --reward-at``) at the snapshot its generator curve recorded
     there: the generator's return, the env steps and the wall time up to that point (``flag``: the
@@ -1123,7 +1123,7 @@ def _airl_measured_at(run: dict, at, src_json, flag: Optional[str]) -> dict:
             "airl_wall_s": point["airl_wall_s"]}
 
 
-def _mean_of_points(points, at, src: dict) -> Optional[list]:
+def _mean_of_points(points, at, src: dict) -> list | None:
     """``rescore --reward-mean-of``'s points, checked and sorted (None when not given): at least
     two distinct points, none past the run's end (its end: the final reward), not with --reward-at."""
     if not points:
@@ -1141,7 +1141,7 @@ def _mean_of_points(points, at, src: dict) -> Optional[list]:
     return pts
 
 
-def _ensemble_groups(k, seeds, args) -> Optional[list]:
+def _ensemble_groups(k, seeds, args) -> list | None:
     """``rescore --ensemble K``'s groups: ``--seeds`` cut in order into groups of K (None when
     not given).  Each group's reward is the standardised mean of its K AIRL runs' rewards, and
     the group is named (and its PPO seeded) by its first seed.  Ours only; K >= 2 dividing the
@@ -1388,7 +1388,7 @@ def retrain_curves(res: dict) -> list:
     return out
 
 
-def _distance_at(rt: dict, at: Optional[int]) -> Optional[float]:
+def _distance_at(rt: dict, at: int | None) -> float | None:
     """A retrain record's ``demo_energy_distance``: its final policy's (``at`` None), or its
     curve point's at ``at`` steps; the mean over the K retrains of a ``_mean_retrain`` record."""
     recs = rt.get("retrains") or [rt]
@@ -1404,7 +1404,7 @@ def _distance_at(rt: dict, at: Optional[int]) -> Optional[float]:
     return float(np.mean(xs))
 
 
-def select_rewards(results: Sequence[dict], names: Sequence[str], at: Optional[int] = None) -> dict:
+def select_rewards(results: Sequence[dict], names: Sequence[str], at: int | None = None) -> dict:
     """``select``: of several rescores of one run's rewards (its snapshots, say), take for each
     seed the reward whose retrained policy's states are closest to the demonstrations'
     (smallest ``demo_energy_distance``, of the final policy or of its curve point at ``at``
@@ -1602,7 +1602,7 @@ RETRAIN_RECIPES = {"vecnorm": RETRAIN_VECNORM, "vecnorm-lin": RETRAIN_VECNORM_LI
 RETRAIN_REWARDS = ("g", "shaped")
 
 
-def _retrain_recipe(args) -> Optional[dict]:
+def _retrain_recipe(args) -> dict | None:
     """The retrain PPO recipe (None: _airl_common.retrain's fixed default protocol)."""
     name = getattr(args, "retrain_recipe", "default")
     if name in RETRAIN_RECIPES:
@@ -1808,7 +1808,7 @@ def main(argv=None) -> int:
     if args.retrain_steps <= 0:   # the generators only, and the saved rewards for `rescore`
         args.skip = sorted(set(args.skip) | {"true"})
     if args.reward_obs_exclude:      # a bad column is refused now, not after the demonstrations
-        from mce_irl_ros import adversarial_pipeline as ap
+        from mce_irl_ros.learning import adversarial_pipeline as ap
         env = common.make_env_fn(args.env)()
         try:
             ap.reward_columns(ours_config(args.env, args, 1, 0), int(np.prod(env.observation_space.shape)))
@@ -1866,7 +1866,7 @@ def main(argv=None) -> int:
     env_fn = common.make_env_fn(args.env)
     ret = true_returns(demos, args.env)
     if ret is None:   # seals: the expert's true returns from fresh rollouts of the same policy
-        from mce_irl_ros.core.generators_sb3 import load_policy
+        from mce_irl_ros.learning.generators_sb3 import load_policy
         ex = load_policy(expert, seed=1)
         ret = common.rollout_returns(lambda o: ex.act(o), env_fn, min(args.demos, 20), 10_000, L)
     common.save_demos(npz, obs_full, demos.acts.numpy(), ret, args.env, source)
@@ -1896,7 +1896,7 @@ def main(argv=None) -> int:
     def add_corr(runs):
         if grid is None:
             return
-        from mce_irl_ros.adversarial_pipeline import grid_correlation
+        from mce_irl_ros.learning.adversarial_pipeline import grid_correlation
         for r in runs:
             if "grid_g" in r:
                 r["grid_corr"] = grid_correlation(np.asarray(r["grid_g"]), r_true, visited)

@@ -232,7 +232,7 @@ def machine_summary(rep: Report, imit: Imitation, args):
 
     rows = [
         ["command", " ".join([Path(sys.executable).name, *sys.argv])],
-        ["date (UTC)", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M")],
+        ["date (UTC)", datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M")],
         ["CPU", f"{cpu}; {os.cpu_count()} logical CPUs, affinity {len(os.sched_getaffinity(0))}; "
                 f"load avg {' '.join(f'{x:.2f}' for x in os.getloadavg())}"],
         ["memory", f"{mem:.1f} GiB"],

@@ -35,11 +35,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mce_irl_ros.launcher import node_executable, ros_env  # noqa: E402
+from mce_irl_ros.cli.launcher import node_executable, ros_env  # noqa: E402
 
 
 def _summary(text: str, node: str) -> dict:
-    from mce_irl_ros.nodes._common import parse_summary
+    from mce_irl_ros.ros.runtime import parse_summary
 
     return parse_summary(text, node) or {}
 
@@ -78,10 +78,10 @@ def bench_physics(seconds: float) -> dict:
 def _pingpong_role(role: str, kind: str, n: int, out: str, busy_s: float = 0.0) -> None:
     """One side of the ping-pong (run as a subprocess)."""
     import rclpy
+    from mce_irl_interfaces.msg import Action, Observation
     from rclpy.task import Future
 
-    from mce_irl_interfaces.msg import Action, Observation
-    from mce_irl_ros.nodes._common import QOS_DATA, make_executor
+    from mce_irl_ros.ros.runtime import QOS_DATA, make_executor
 
     rclpy.init()
     node = rclpy.create_node(f"bench_{role}")

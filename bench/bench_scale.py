@@ -46,14 +46,14 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mce_irl_ros.launcher import node_executable, ros_args, ros_env  # noqa: E402
+from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env  # noqa: E402
 
 DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
                "evaluation/true_reward")
 
 
 def _summary(text: str, node: str) -> dict:
-    from mce_irl_ros.nodes._common import parse_summary
+    from mce_irl_ros.ros.runtime import parse_summary
 
     return parse_summary(text, node) or {}
 
@@ -121,7 +121,7 @@ def _cpu_between(samples: list, t0: float, t1: float) -> float:
 
 def run_n(n: int, episodes: int, logdir: str, *, learn: bool, executor: str,
           timeout_s: float, keep_logs: str = "") -> dict:
-    from mce_irl_ros.bag import BagReader
+    from mce_irl_ros.io.bag import BagReader
 
     env = ros_env(random.randint(150, 230), logdir)
     bag = tempfile.mkdtemp(prefix=f"scale_{n}_", dir=logdir)

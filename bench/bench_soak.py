@@ -31,7 +31,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mce_irl_ros.launcher import node_executable, ros_args, ros_env  # noqa: E402
+from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env  # noqa: E402
 
 
 def rss_mib(pid: int) -> float:
@@ -127,8 +127,8 @@ def main(argv=None) -> int:
         for fh in logs.values():
             fh.close()
 
-    from mce_irl_ros import bag
-    from mce_irl_ros.nodes._common import parse_summary
+    from mce_irl_ros.io import bag
+    from mce_irl_ros.ros.runtime import parse_summary
 
     summ = {n: parse_summary((work / f"{n}.log").read_text(), n) or {} for n in procs}
     sim, rec = summ["simulator"], summ["recorder"]

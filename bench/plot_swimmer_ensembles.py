@@ -61,7 +61,7 @@ def main() -> int:
         per = scores(files, side)
         c = "tab:blue" if side == "ours" else "tab:orange"
         rng = np.random.default_rng(i)
-        for k, xs in enumerate(per):
+        for _k, xs in enumerate(per):
             jitter = rng.uniform(-0.12, 0.12)
             ax.scatter([i + jitter] * len(xs), xs, s=26, color=c, zorder=3, alpha=0.85)
             if len(xs) > 1:   # the retrains of one reward, joined

@@ -6,12 +6,12 @@ Starts simulator + demonstrator + recorder (-> bag) and a learner that learns fr
 `transition` topic and publishes `learned_reward` / `reward_model`.  On a wheels-only machine
 (no `launch` package) `mce_demo` runs the same nodes as processes instead.
 """
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
-from launch.substitutions import PathJoinSubstitution
+
+from launch import LaunchDescription
 
 PKG = "mce_irl_ros"
 NODES = ("simulator", "demonstrator", "recorder", "learner")

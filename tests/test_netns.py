@@ -258,7 +258,7 @@ def _wait(proc: Proc, timeout: float, nodes: _Nodes) -> int:
 
 
 def _payload_bytes(bag_dir: Path) -> dict:
-    from mce_irl_ros.bag import BagReader
+    from mce_irl_ros.io.bag import BagReader
 
     out: dict = {}
     with BagReader(bag_dir) as r:
@@ -267,7 +267,7 @@ def _payload_bytes(bag_dir: Path) -> dict:
     return out
 
 
-def _start_sniffer(nodes: "_Nodes", pair: NetnsPair, out: Path) -> Proc:
+def _start_sniffer(nodes: _Nodes, pair: NetnsPair, out: Path) -> Proc:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     p = nodes.start("sniffer", pair.exec_cmd(pair.ns_b, [sys.executable, "-c", SNIFFER,
                                                           pair.if_b, str(out)]), env)
@@ -305,8 +305,8 @@ def _check_recording(sim: dict, rec: dict, demo: dict, n: int) -> None:
 
 
 def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_path):
-    from mce_irl_ros import bag
-    from mce_irl_ros.reward_model_io import load_reward_model
+    from mce_irl_ros.io import bag
+    from mce_irl_ros.io.reward_model import load_reward_model
 
     pair = netns_pair
     _check_only_lo_and_veth(pair)

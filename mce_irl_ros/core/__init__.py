@@ -2,15 +2,20 @@
 measures, MCE / ME IRL, reward shaping checks and reward metrics.  Imports
 numpy, scipy and (lazily, for non-linear rewards) torch only — never rclpy.
 """
-from .mdp import MDPValidationError, TabularMDP
-from .soft_vi import SoftVIResult, soft_value_iteration
-from .occupancy import Occupancy, occupancy_measures
-from .demonstrations import expert_visitation, feature_expectations
-from .mce_irl import IRLResult, mce_irl
-from .me_irl import me_irl, me_partition
-from .shaping import is_decomposable, linked_components, potential_shaping
-from .metrics import epic_distance, normalised_return, optimal_policy_return, policy_return
-from .trajectories import Trajectories, empirical_occupancy, sample_trajectories
+from mce_irl_ros.core.demonstrations import expert_visitation, feature_expectations
+from mce_irl_ros.core.mce_irl import IRLResult, mce_irl
+from mce_irl_ros.core.mdp import MDPValidationError, TabularMDP
+from mce_irl_ros.core.me_irl import me_irl, me_partition
+from mce_irl_ros.core.metrics import (
+    epic_distance,
+    normalised_return,
+    optimal_policy_return,
+    policy_return,
+)
+from mce_irl_ros.core.occupancy import Occupancy, occupancy_measures
+from mce_irl_ros.core.shaping import is_decomposable, linked_components, potential_shaping
+from mce_irl_ros.core.soft_vi import SoftVIResult, soft_value_iteration
+from mce_irl_ros.core.trajectories import Trajectories, empirical_occupancy, sample_trajectories
 
 __all__ = [
     "TabularMDP", "MDPValidationError", "soft_value_iteration", "SoftVIResult",

@@ -41,14 +41,21 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Union
 
 import torch
 import torch.nn.functional as F
 
-from .generators import LOG_PROB_FLOOR, Generator, GeneratorReward, Rollouts, TabularBCPolicy, Transitions
-from .reward_nets import RewardNet, ShapedRewardNet
+from mce_irl_ros.core.generators import (
+    LOG_PROB_FLOOR,
+    Generator,
+    GeneratorReward,
+    Rollouts,
+    TabularBCPolicy,
+    Transitions,
+)
+from mce_irl_ros.core.reward_nets import RewardNet, ShapedRewardNet
 
 __all__ = ["AdversarialResult", "AIRL", "GCL", "GANGCL", "GENERATOR_REWARDS"]
 
@@ -64,11 +71,11 @@ class AdversarialResult:
 
     reward_net: RewardNet
     generator: Generator
-    history: Dict[str, List[float]]
+    history: dict[str, list[float]]
     iterations: int
     wall_time: float
-    log_z: Optional[float] = None          # GAN-GCL's learned log Z
-    info: Dict[str, object] = field(default_factory=dict)
+    log_z: float | None = None          # GAN-GCL's learned log Z
+    info: dict[str, object] = field(default_factory=dict)
 
 
 class _Trainer:
@@ -77,7 +84,7 @@ class _Trainer:
     keys: tuple = ()
 
     def __init__(self, demonstrations: Rollouts, generator: Generator, reward_net: RewardNet, *,
-                 lr: float, weight_decay: float, n_gen_episodes: Optional[int], seed: int,
+                 lr: float, weight_decay: float, n_gen_episodes: int | None, seed: int,
                  extra_params=()):
         if demonstrations.n_episodes == 0:
             raise ValueError("no demonstrations")
@@ -91,19 +98,19 @@ class _Trainer:
         self.torch_gen = torch.Generator().manual_seed(int(seed))
         params = list(reward_net.parameters()) + list(extra_params)
         self.optimizer = torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
-        self.history: Dict[str, List[float]] = {k: [] for k in self.keys}
+        self.history: dict[str, list[float]] = {k: [] for k in self.keys}
         self.iteration = 0
 
-    def _record(self, stats: Dict[str, float]) -> None:
+    def _record(self, stats: dict[str, float]) -> None:
         for k, v in stats.items():
             self.history.setdefault(k, []).append(float(v))
 
-    def _minibatch(self, n: int, batch_size: Optional[int]) -> Optional[torch.Tensor]:
+    def _minibatch(self, n: int, batch_size: int | None) -> torch.Tensor | None:
         if batch_size is None or batch_size >= n:
             return None
         return torch.randint(0, n, (int(batch_size),), generator=self.torch_gen)
 
-    def _loop(self, n_iterations: int, step: Callable[[], Dict[str, float]], callback, log_every: int,
+    def _loop(self, n_iterations: int, step: Callable[[], dict[str, float]], callback, log_every: int,
               name: str) -> int:
         t0 = time.perf_counter()
         for _ in range(int(n_iterations)):
@@ -118,7 +125,7 @@ class _Trainer:
                 break
         return self.iteration
 
-    def _improve(self, reward: GeneratorReward, rollouts: Rollouts) -> Dict[str, float]:
+    def _improve(self, reward: GeneratorReward, rollouts: Rollouts) -> dict[str, float]:
         """The generator's objective and entropy on ``rollouts``, then one improvement step on
         ``reward`` (its statistics prefixed ``gen_``)."""
         stats = _generator_stats(self.generator, rollouts, reward)
@@ -126,14 +133,14 @@ class _Trainer:
         return stats
 
 
-def _mean(x: torch.Tensor, weights: Optional[torch.Tensor]) -> torch.Tensor:
+def _mean(x: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
     if weights is None:
         return x.mean()
     w = weights.to(x.dtype)
     return (x * w).sum() / w.sum()
 
 
-def _generator_stats(gen: Generator, rollouts: Rollouts, reward: GeneratorReward) -> Dict[str, float]:
+def _generator_stats(gen: Generator, rollouts: Rollouts, reward: GeneratorReward) -> dict[str, float]:
     """The generator's objective (mean episode return of ``r_hat``) and entropy on its samples."""
     r_hat = reward.on_rollouts(rollouts)
     lp = rollouts.log_probs
@@ -209,9 +216,9 @@ class AIRL(_Trainer):
 
     def __init__(self, demonstrations: Rollouts, generator: Generator, reward_net: ShapedRewardNet, *,
                  generator_reward: str = "f_minus_log_pi", disc_steps: int = 10, lr: float = 0.05,
-                 batch_size: Optional[int] = None, n_gen_episodes: Optional[int] = None,
-                 weight_decay: float = 0.0, deduplicate: Optional[bool] = None, seed: int = 0,
-                 replay_episodes: int = 0, replay_fraction: Optional[float] = None,
+                 batch_size: int | None = None, n_gen_episodes: int | None = None,
+                 weight_decay: float = 0.0, deduplicate: bool | None = None, seed: int = 0,
+                 replay_episodes: int = 0, replay_fraction: float | None = None,
                  potential_penalty: float = 0.0):
         if generator_reward not in GENERATOR_REWARDS:
             raise ValueError(f"generator_reward must be one of {GENERATOR_REWARDS}, got {generator_reward!r}")
@@ -248,7 +255,7 @@ class AIRL(_Trainer):
         #: every discriminator step, expert and generator, added to its statistics first
         self._input_norm = reward_net.has_input_norm
         #: past generator episodes, oldest first (``log_probs`` dropped: recomputed when used)
-        self.replay: Optional[Rollouts] = None
+        self.replay: Rollouts | None = None
 
     def generator_reward(self) -> GeneratorReward:
         """``f`` with ``log_pi_coef`` 1 (``"f_minus_log_pi"``) or 0 (``"f"``)."""
@@ -264,7 +271,7 @@ class AIRL(_Trainer):
         return h(t.obs) ** 2 + h(t.next_obs) ** 2
 
     def _disc_step(self, expert: Transitions, gen: Transitions,
-                   replay: Optional[Transitions] = None) -> Dict[str, float]:
+                   replay: Transitions | None = None) -> dict[str, float]:
         stats = {}
         rho = self.replay_fraction if replay is not None and len(replay) else 0.0
         for _ in range(self.disc_steps):
@@ -293,7 +300,7 @@ class AIRL(_Trainer):
                      "disc_acc_gen": float(_mean((lg < 0).double(), g.weights))}
         return stats
 
-    def _step(self) -> Dict[str, float]:
+    def _step(self) -> dict[str, float]:
         rollouts = self.generator.sample(self.n_gen_episodes)
         expert = self._expert
         expert.log_probs = self.generator.log_prob(self.demos).reshape(-1)  # current pi on expert (s, a)
@@ -310,7 +317,7 @@ class AIRL(_Trainer):
         stats.update(self._improve(reward, rollouts))
         return stats
 
-    def _replay_transitions(self) -> Optional[Transitions]:
+    def _replay_transitions(self) -> Transitions | None:
         """The buffer's transitions with the current policy's ``log pi`` (None when empty)."""
         if self.replay_fraction <= 0 or self.replay is None or self.replay.n_episodes == 0:
             return None
@@ -330,7 +337,7 @@ class AIRL(_Trainer):
             new = _concat(self.replay, new)
         self.replay = new[max(0, new.n_episodes - self.replay_episodes):]
 
-    def replay_tensors(self, prefix: str = "replay.") -> Dict[str, torch.Tensor]:
+    def replay_tensors(self, prefix: str = "replay.") -> dict[str, torch.Tensor]:
         """The buffer as tensors (checkpoints; empty when there is none)."""
         if self.replay is None or self.replay.n_episodes == 0:
             return {}
@@ -394,8 +401,8 @@ class GCL(_Trainer):
 
     def __init__(self, demonstrations: Rollouts, generator: Generator, reward_net: RewardNet, *,
                  demo_policy=None, reward_steps: int = 10, lr: float = 0.05,
-                 n_gen_episodes: Optional[int] = None, n_demo_samples: Optional[int] = None,
-                 demo_batch_size: Optional[int] = None, weight_decay: float = 0.0, seed: int = 0):
+                 n_gen_episodes: int | None = None, n_demo_samples: int | None = None,
+                 demo_batch_size: int | None = None, weight_decay: float = 0.0, seed: int = 0):
         super().__init__(demonstrations, generator, reward_net, lr=lr, weight_decay=weight_decay,
                          n_gen_episodes=n_gen_episodes, seed=seed)
         self.demo_policy = demo_policy if demo_policy is not None else _default_demo_policy(demonstrations, generator)
@@ -429,7 +436,7 @@ class GCL(_Trainer):
         """``log (1/M) sum_j exp(R_theta(tau_j) - log mu(tau_j))`` (differentiable; eq. 79)."""
         return torch.logsumexp(self.returns(pool) - log_mu, dim=0) - math.log(pool.n_episodes)
 
-    def _step(self) -> Dict[str, float]:
+    def _step(self) -> dict[str, float]:
         q, pool, log_mu = self.sample_pool()
         for _ in range(self.reward_steps):
             ib = self._minibatch(self.demos.n_episodes, self.demo_batch_size)
@@ -473,8 +480,8 @@ class GANGCL(_Trainer):
     keys = ("disc_loss", "disc_acc_expert", "disc_acc_gen", "log_z", "gen_objective", "gen_entropy")
 
     def __init__(self, demonstrations: Rollouts, generator: Generator, reward_net: RewardNet, *,
-                 disc_steps: int = 10, lr: float = 0.05, n_gen_episodes: Optional[int] = None,
-                 batch_size: Optional[int] = None, init_log_z: Union[str, float] = "importance",
+                 disc_steps: int = 10, lr: float = 0.05, n_gen_episodes: int | None = None,
+                 batch_size: int | None = None, init_log_z: str | float = "importance",
                  weight_decay: float = 0.0, seed: int = 0):
         dtype = next(reward_net.parameters()).dtype
         self.log_z = torch.nn.Parameter(torch.zeros((), dtype=dtype))
@@ -496,7 +503,7 @@ class GANGCL(_Trainer):
         """``R_theta(tau) - log Z - log q(tau)`` per episode."""
         return self.returns(rollouts) - self.log_z - log_q
 
-    def _step(self) -> Dict[str, float]:
+    def _step(self) -> dict[str, float]:
         q = self.generator.sample(self.n_gen_episodes)
         log_q_gen = q.log_probs.clamp_min(LOG_PROB_FLOOR).sum(dim=1)
         log_q_demo = self.generator.log_prob(self.demos).clamp_min(LOG_PROB_FLOOR).sum(dim=1)

@@ -9,13 +9,13 @@ the accepted demonstration formats into that array.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .mdp import TabularMDP
-from .occupancy import Occupancy
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.occupancy import Occupancy
 
 __all__ = ["ExpertVisitation", "expert_visitation", "feature_expectations", "as_state_action_features"]
 
@@ -25,12 +25,12 @@ class ExpertVisitation:
     """Discounted expert visitation: ``sa`` (S, A) if actions are known, ``s`` (S,) always."""
 
     s: np.ndarray
-    sa: Optional[np.ndarray]
-    initial: Optional[np.ndarray]   # empirical initial distribution (trajectories only)
-    n_trajectories: Optional[int] = None
+    sa: np.ndarray | None
+    initial: np.ndarray | None   # empirical initial distribution (trajectories only)
+    n_trajectories: int | None = None
 
 
-def _trajectory_arrays(demos) -> Tuple[np.ndarray, np.ndarray]:
+def _trajectory_arrays(demos) -> tuple[np.ndarray, np.ndarray]:
     if hasattr(demos, "states") and hasattr(demos, "actions"):
         return np.asarray(demos.states), np.asarray(demos.actions)
     if isinstance(demos, Sequence) and len(demos) > 0 and isinstance(demos[0], (tuple, list)):
@@ -80,7 +80,7 @@ def expert_visitation(mdp: TabularMDP, demos) -> ExpertVisitation:
     return ExpertVisitation(s=sa.sum(axis=1), sa=sa, initial=init, n_trajectories=n)
 
 
-def as_state_action_features(mdp: TabularMDP, features: np.ndarray) -> Tuple[np.ndarray, bool]:
+def as_state_action_features(mdp: TabularMDP, features: np.ndarray) -> tuple[np.ndarray, bool]:
     """Normalise features to (S, d) state-only or (S, A, d); returns (phi, state_only).
 
     (S, A, S, d) transition features are reduced to E_{s'}[phi(s, a, s')], which
@@ -101,7 +101,7 @@ def as_state_action_features(mdp: TabularMDP, features: np.ndarray) -> Tuple[np.
                      f"with S={S}, A={A}")
 
 
-def feature_expectations(visitation_s: np.ndarray, visitation_sa: Optional[np.ndarray],
+def feature_expectations(visitation_s: np.ndarray, visitation_sa: np.ndarray | None,
                          phi: np.ndarray, state_only: bool) -> np.ndarray:
     if state_only:
         return visitation_s @ phi

@@ -15,13 +15,14 @@ Conventions
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Sequence, Union
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from .mdp import TabularMDP
+from mce_irl_ros.core.mdp import TabularMDP
 
 __all__ = [
     "TabularTask",
@@ -59,9 +60,9 @@ class TabularTask:
 
     mdp: TabularMDP
     reward: np.ndarray
-    features: Optional[np.ndarray]
+    features: np.ndarray | None
     name: str
-    info: Dict[str, Any] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_states(self) -> int:
@@ -72,7 +73,7 @@ class TabularTask:
         return self.mdp.n_actions
 
 
-def _want_sparse(sparse: Optional[bool], S: int, A: int) -> bool:
+def _want_sparse(sparse: bool | None, S: int, A: int) -> bool:
     if sparse is None:
         return S * A * S > _DENSE_LIMIT
     return bool(sparse)
@@ -101,7 +102,7 @@ def _one_hot(i: int, n: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------- RiskyPath
-def risky_path(horizon: Optional[int] = 5, discount: float = 1.0) -> TabularTask:
+def risky_path(horizon: int | None = 5, discount: float = 1.0) -> TabularTask:
     """RiskyPath (primer Figure 1; seals ``RiskyPath-v0``).
 
     States ``s0..s3``, actions ``0`` (safe) and ``1`` (risky), start in ``s0``:
@@ -178,14 +179,14 @@ def gridworld(
     height: int = 5,
     stay_action: bool = True,
     slip: float = 0.0,
-    reward: Optional[np.ndarray] = None,
+    reward: np.ndarray | None = None,
     *,
-    goal: Optional[Union[int, Sequence[int]]] = None,
-    start: Optional[Union[int, Sequence[int]]] = 0,
-    horizon: Optional[int] = None,
+    goal: int | Sequence[int] | None = None,
+    start: int | Sequence[int] | None = 0,
+    horizon: int | None = None,
     discount: float = 0.9,
     boundary: str = "clip",
-    sparse: Optional[bool] = None,
+    sparse: bool | None = None,
 ) -> TabularTask:
     """A ``width x height`` grid with moves up/right/down/left (and ``stay``).
 
@@ -250,9 +251,9 @@ def windy_cliff(
     rew_default: float = -1.0,
     rew_goal: float = 10.0,
     rew_cliff: float = -100.0,
-    horizon: Optional[int] = 20,
+    horizon: int | None = 20,
     discount: float = 0.95,
-    sparse: Optional[bool] = None,
+    sparse: bool | None = None,
 ) -> TabularTask:
     """Cliff walking with wind blowing towards the cliff.
 
@@ -323,12 +324,12 @@ def random_mdp(
     n_actions: int = 3,
     branching: int = 2,
     seed: int = 0,
-    horizon: Optional[int] = None,
+    horizon: int | None = None,
     discount: float = 0.9,
-    sparse: Optional[bool] = None,
+    sparse: bool | None = None,
     reward_kind: str = "state",
     *,
-    n_features: Optional[int] = None,
+    n_features: int | None = None,
     dirichlet_alpha: float = 1.0,
     initial: str = "random",
 ) -> TabularTask:
@@ -374,7 +375,7 @@ def random_mdp(
         raise ValueError(f"initial must be 'random', 'uniform' or 'first', got {initial!r}")
 
     shape = (S,) if reward_kind == "state" else (S, A)
-    info: Dict[str, Any] = {"seed": seed, "branching": k, "reward_kind": reward_kind}
+    info: dict[str, Any] = {"seed": seed, "branching": k, "reward_kind": reward_kind}
     if n_features:
         features = rng.standard_normal(shape + (int(n_features),))
         theta = rng.standard_normal(int(n_features))
@@ -391,7 +392,7 @@ def random_mdp(
 
 
 # ----------------------------------------------------------------- tiny MDPs
-def two_state_cycle(self_loops: bool = False, horizon: Optional[int] = None,
+def two_state_cycle(self_loops: bool = False, horizon: int | None = None,
                     discount: float = 0.9) -> TabularTask:
     """Two states that swap each step (primer §4.5.5, not decomposable).
 
@@ -412,7 +413,7 @@ def two_state_cycle(self_loops: bool = False, horizon: Optional[int] = None,
                        {"theta": reward.copy()})
 
 
-def single_state(rewards: Sequence[float] = (0.0, 1.0), horizon: Optional[int] = None,
+def single_state(rewards: Sequence[float] = (0.0, 1.0), horizon: int | None = None,
                  discount: float = 0.9) -> TabularTask:
     """One state, ``len(rewards)`` actions that all loop back (primer Remark 4.1).
 

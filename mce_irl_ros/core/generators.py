@@ -33,17 +33,18 @@ the entropy-regularised objective), optionally a partial step; sampling uses
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Optional, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.sparse as sp
 import torch
 
-from .mdp import TabularMDP
-from .metrics import hard_value_iteration
-from .soft_vi import soft_value_iteration
-from .trajectories import Trajectories, sample_trajectories
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.metrics import hard_value_iteration
+from mce_irl_ros.core.soft_vi import soft_value_iteration
+from mce_irl_ros.core.trajectories import Trajectories, sample_trajectories
 
 __all__ = [
     "Rollouts", "Transitions", "GeneratorReward", "Generator", "TabularSoftGenerator",
@@ -67,14 +68,14 @@ class Transitions:
     acts: torch.Tensor
     next_obs: torch.Tensor
     dones: torch.Tensor
-    log_probs: Optional[torch.Tensor]
+    log_probs: torch.Tensor | None
     timesteps: torch.Tensor
-    weights: Optional[torch.Tensor] = None
+    weights: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.acts.shape[0])
 
-    def __getitem__(self, idx) -> "Transitions":
+    def __getitem__(self, idx) -> Transitions:
         pick = lambda x: None if x is None else x[idx]  # noqa: E731
         return Transitions(self.obs[idx], self.acts[idx], self.next_obs[idx], self.dones[idx],
                            pick(self.log_probs), self.timesteps[idx], pick(self.weights))
@@ -84,7 +85,7 @@ class Transitions:
         """Integer observations and actions (tabular ids): :meth:`unique` pays off."""
         return not (self.obs.dtype.is_floating_point or self.acts.dtype.is_floating_point)
 
-    def unique(self) -> "Transitions":
+    def unique(self) -> Transitions:
         """Identical rows ``(s, a, s', done, log pi)`` merged into one with summed ``weights``.
 
         Any per-row mean (a loss) is unchanged when taken as the weighted mean; for
@@ -125,9 +126,9 @@ class Rollouts:
     acts: torch.Tensor
     next_obs: torch.Tensor
     dones: torch.Tensor
-    log_probs: Optional[torch.Tensor] = None
-    states: Optional[torch.Tensor] = None
-    info: Dict[str, Any] = field(default_factory=dict)
+    log_probs: torch.Tensor | None = None
+    states: torch.Tensor | None = None
+    info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         N, L = self.acts.shape[:2]
@@ -149,7 +150,7 @@ class Rollouts:
     def __len__(self) -> int:
         return self.n_episodes
 
-    def __getitem__(self, idx) -> "Rollouts":
+    def __getitem__(self, idx) -> Rollouts:
         """Episodes ``idx`` (int array, slice or tensor)."""
         if isinstance(idx, int):
             idx = [idx]
@@ -218,17 +219,17 @@ class Generator(Protocol):
 
     def log_prob(self, rollouts: Rollouts) -> torch.Tensor: ...
 
-    def improve(self, reward: GeneratorReward) -> Dict[str, float]: ...
+    def improve(self, reward: GeneratorReward) -> dict[str, float]: ...
 
 
 # ----------------------------------------------------------------- tabular helpers
-def _encode(states: np.ndarray, features: Optional[torch.Tensor]) -> torch.Tensor:
+def _encode(states: np.ndarray, features: torch.Tensor | None) -> torch.Tensor:
     idx = torch.as_tensor(np.asarray(states), dtype=torch.long)
     return idx if features is None else features[idx]
 
 
-def rollouts_from_trajectories(trajs: Trajectories, features: Optional[np.ndarray] = None,
-                               log_probs: Optional[np.ndarray] = None) -> Rollouts:
+def rollouts_from_trajectories(trajs: Trajectories, features: np.ndarray | None = None,
+                               log_probs: np.ndarray | None = None) -> Rollouts:
     """:class:`Rollouts` from sampled tabular :class:`~mce_irl_ros.core.trajectories.Trajectories`.
 
     Observations are the integer state ids, or ``features[s]`` (float64) when a
@@ -263,7 +264,7 @@ class TabularBCPolicy:
         self.n_states, self.n_actions, self.smoothing = int(n_states), int(n_actions), float(smoothing)
         self.policy = np.full((self.n_states, self.n_actions), 1.0 / self.n_actions)
 
-    def fit(self, demonstrations: Rollouts) -> "TabularBCPolicy":
+    def fit(self, demonstrations: Rollouts) -> TabularBCPolicy:
         s = _require_states(demonstrations)[:, :-1].reshape(-1)
         a = demonstrations.acts.numpy().reshape(-1)
         counts = np.bincount(s * self.n_actions + a, minlength=self.n_states * self.n_actions)
@@ -302,9 +303,9 @@ class TabularSoftGenerator:
     seed: seed or Generator for sampling.
     """
 
-    def __init__(self, mdp: TabularMDP, *, episode_length: Optional[int] = None,
-                 features: Optional[np.ndarray] = None, entropy_coef: float = 0.0,
-                 step_size: float = 1.0, policy: Optional[np.ndarray] = None, seed=None):
+    def __init__(self, mdp: TabularMDP, *, episode_length: int | None = None,
+                 features: np.ndarray | None = None, entropy_coef: float = 0.0,
+                 step_size: float = 1.0, policy: np.ndarray | None = None, seed=None):
         self.mdp = mdp
         S, A = mdp.n_states, mdp.n_actions
         if mdp.horizon is None:
@@ -386,7 +387,7 @@ class TabularSoftGenerator:
             out = lp[np.arange(s.shape[1])[None, :], s, a]
         return torch.as_tensor(out, dtype=torch.float64)
 
-    def improve(self, reward: GeneratorReward) -> Dict[str, float]:
+    def improve(self, reward: GeneratorReward) -> dict[str, float]:
         r = self.expected_reward(reward)
         tau = float(reward.log_pi_coef) + self.entropy_coef
         if tau < 0:

@@ -19,19 +19,23 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize as so
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .demonstrations import (ExpertVisitation, as_state_action_features, expert_visitation,
-                             feature_expectations)
-from .mdp import TabularMDP
-from .occupancy import Occupancy, occupancy_measures, policy_transition_matrix
-from .soft_vi import SoftVIResult, soft_value_iteration
+from mce_irl_ros.core.demonstrations import (
+    ExpertVisitation,
+    as_state_action_features,
+    expert_visitation,
+    feature_expectations,
+)
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.occupancy import Occupancy, occupancy_measures, policy_transition_matrix
+from mce_irl_ros.core.soft_vi import SoftVIResult, soft_value_iteration
 
 __all__ = ["IRLResult", "mce_irl", "LinearIRLObjective"]
 
@@ -52,13 +56,13 @@ class IRLResult:
 
     reward: np.ndarray
     policy: np.ndarray
-    theta: Optional[np.ndarray]
-    history: Dict[str, List[float]]
+    theta: np.ndarray | None
+    history: dict[str, list[float]]
     converged: bool
     iterations: int
     message: str
-    soft_vi: Optional[SoftVIResult] = None
-    occupancy: Optional[Occupancy] = None
+    soft_vi: SoftVIResult | None = None
+    occupancy: Occupancy | None = None
     reward_net: object = None
     wall_time: float = 0.0
 
@@ -67,7 +71,7 @@ class IRLResult:
         return self.history["feature_gap"][-1] if self.history["feature_gap"] else float("nan")
 
 
-def _new_history() -> Dict[str, List[float]]:
+def _new_history() -> dict[str, list[float]]:
     return {"log_likelihood": [], "feature_gap": [], "grad_norm": [], "planning_passes": []}
 
 
@@ -79,7 +83,7 @@ class LinearIRLObjective:
     """
 
     def __init__(self, mdp: TabularMDP, features, expert: ExpertVisitation, *, backup="logsumexp",
-                 l2: float = 0.0, initial: Optional[np.ndarray] = None):
+                 l2: float = 0.0, initial: np.ndarray | None = None):
         self.mdp = mdp
         self.phi, self.state_only = as_state_action_features(mdp, features)
         self.expert = expert
@@ -300,14 +304,14 @@ def mce_irl(
     *,
     method: str = "newton",
     reward_net=None,
-    theta0: Optional[np.ndarray] = None,
-    lr: Optional[float] = None,
-    max_iter: Optional[int] = None,
+    theta0: np.ndarray | None = None,
+    lr: float | None = None,
+    max_iter: int | None = None,
     gap_tol: float = 1e-6,
     l2: float = 0.0,
     backup: str = "logsumexp",
     verbose: bool = False,
-    callback: Optional[Callable] = None,
+    callback: Callable | None = None,
     seed: int = 0,
 ) -> IRLResult:
     """Learn a reward from demonstrations by MCE IRL.
@@ -334,7 +338,7 @@ def mce_irl(
     t0 = time.perf_counter()
     expert = expert_visitation(mdp, demonstrations)
     if reward_net is not None:
-        from .mce_irl_torch import train_reward_net
+        from mce_irl_ros.core.mce_irl_torch import train_reward_net
         return train_reward_net(mdp, features, expert, reward_net, lr=lr or 1e-2,
                                 max_iter=max_iter or 500, gap_tol=gap_tol, backup=backup,
                                 verbose=verbose, callback=callback, seed=seed, t0=t0)

@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from .demonstrations import ExpertVisitation
-from .mdp import TabularMDP
-from .occupancy import occupancy_measures
-from .soft_vi import soft_value_iteration
+from mce_irl_ros.core.demonstrations import ExpertVisitation
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.occupancy import occupancy_measures
+from mce_irl_ros.core.soft_vi import soft_value_iteration
 
 log = logging.getLogger(__name__)
 
@@ -26,7 +26,7 @@ def train_reward_net(mdp: TabularMDP, inputs, expert: ExpertVisitation, net, *, 
                      weight_decay=0.0):
     import torch
 
-    from .mce_irl import IRLResult, _new_history
+    from mce_irl_ros.core.mce_irl import IRLResult, _new_history
 
     torch.manual_seed(seed)
     t0 = time.perf_counter() if t0 is None else t0

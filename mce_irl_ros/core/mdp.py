@@ -14,7 +14,7 @@ No ``(S, A, S)`` tensor is ever created from sparse input.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Union
+from typing import Union
 
 import numpy as np
 import scipy.sparse as sp
@@ -63,10 +63,10 @@ class TabularMDP:
         self,
         transitions: ArrayLike,
         initial: np.ndarray,
-        horizon: Optional[int] = None,
+        horizon: int | None = None,
         discount: float = 1.0,
         *,
-        n_actions: Optional[int] = None,
+        n_actions: int | None = None,
         validate: bool = True,
         atol: float = 1e-8,
         dtype=np.float64,
@@ -241,7 +241,7 @@ class TabularMDP:
             f"reward has shape {r.shape}; expected ({S},), ({S}, {A}) or ({S}, {A}, {S})")
 
     # --------------------------------------------------------------- utilities
-    def with_(self, **changes) -> "TabularMDP":
+    def with_(self, **changes) -> TabularMDP:
         """A copy with ``horizon``, ``discount`` or ``initial`` replaced (shares T)."""
         kw = dict(transitions=self._P if self.is_sparse else self._dense, initial=self.initial,
                   horizon=self.horizon, discount=self.discount, n_actions=self.n_actions)

@@ -22,16 +22,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
 
-from .demonstrations import expert_visitation, feature_expectations
-from .mce_irl import IRLResult, LinearIRLObjective, optimise_linear
-from .mdp import TabularMDP
-from .occupancy import Occupancy
-from .soft_vi import logsumexp_rows
+from mce_irl_ros.core.demonstrations import expert_visitation, feature_expectations
+from mce_irl_ros.core.mce_irl import IRLResult, LinearIRLObjective, optimise_linear
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.occupancy import Occupancy
+from mce_irl_ros.core.soft_vi import logsumexp_rows
 
 __all__ = ["me_irl", "me_partition", "MEPartition"]
 
@@ -112,9 +111,9 @@ def me_irl(
     *,
     variant: str = "auto",
     method: str = "lbfgs",
-    theta0: Optional[np.ndarray] = None,
-    lr: Optional[float] = None,
-    max_iter: Optional[int] = None,
+    theta0: np.ndarray | None = None,
+    lr: float | None = None,
+    max_iter: int | None = None,
     gap_tol: float = 1e-6,
     l2: float = 0.0,
     verbose: bool = False,

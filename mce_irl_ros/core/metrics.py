@@ -22,13 +22,12 @@ the product coverage and are O(nnz) sums under the transition coverage.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Union
 
 import numpy as np
 import scipy.sparse as sp
 
-from .mdp import TabularMDP
-from .shaping import RewardTerms, as_reward_terms
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.shaping import RewardTerms, as_reward_terms
 
 __all__ = [
     "canonicalize_reward",
@@ -57,7 +56,7 @@ def _dist(x, n: int, name: str) -> np.ndarray:
     return x / x.sum()
 
 
-def _infer_sizes(rewards, mdp: Optional[TabularMDP]):
+def _infer_sizes(rewards, mdp: TabularMDP | None):
     if mdp is not None:
         return mdp.n_states, mdp.n_actions
     S = A = None
@@ -89,8 +88,8 @@ def _nxt(t: RewardTerms) -> np.ndarray:
     return np.zeros(t.n_states) if t.next_state is None else np.asarray(t.next_state, dtype=np.float64)
 
 
-def canonicalize_reward(reward, discount: float, *, n_states: Optional[int] = None,
-                        n_actions: Optional[int] = None, state_dist=None,
+def canonicalize_reward(reward, discount: float, *, n_states: int | None = None,
+                        n_actions: int | None = None, state_dist=None,
                         action_dist=None) -> RewardTerms:
     """EPIC's canonically shaped reward ``C(R)`` as :class:`RewardTerms` (exact).
 
@@ -115,7 +114,7 @@ def canonicalize_reward(reward, discount: float, *, n_states: Optional[int] = No
 
 def _product_moments(X: RewardTerms, Y: RewardTerms, w_sa: np.ndarray, p: np.ndarray):
     """Weighted covariance and variances of X and Y under w_sa(s,a) * p(s')."""
-    S, A = X.n_states, X.n_actions
+    _S, _A = X.n_states, X.n_actions
     F1, G1, R1 = _sa(X).reshape(-1), _nxt(X), X.triple_matrix()
     F2, G2, R2 = _sa(Y).reshape(-1), _nxt(Y), Y.triple_matrix()
 
@@ -190,16 +189,16 @@ def pearson_distance(cov: float, var1: float, var2: float, *, rtol: float = 1e-1
 def epic_distance(
     r1,
     r2,
-    mdp: Optional[TabularMDP] = None,
+    mdp: TabularMDP | None = None,
     coverage_states=None,
     coverage_actions=None,
-    discount: Optional[float] = None,
+    discount: float | None = None,
     *,
-    coverage: Union[str, np.ndarray, sp.spmatrix] = "uniform",
+    coverage: str | np.ndarray | sp.spmatrix = "uniform",
     canon_states=None,
     canon_actions=None,
-    n_samples: Optional[int] = None,
-    rng: Optional[Union[int, np.random.Generator]] = None,
+    n_samples: int | None = None,
+    rng: int | np.random.Generator | None = None,
 ) -> float:
     """EPIC pseudometric between two tabular rewards (0 = equivalent, 1 = opposite).
 
@@ -341,7 +340,7 @@ def policy_return(mdp: TabularMDP, policy: np.ndarray, reward) -> float:
     Computed as ``<discounted state-action occupancy, E_{s'} r>``; ``policy`` is
     ``(H, S, A)`` or stationary ``(S, A)``.
     """
-    from .occupancy import occupancy_measures
+    from mce_irl_ros.core.occupancy import occupancy_measures
 
     pi = _time_policy(mdp, policy)
     occ = occupancy_measures(mdp, pi)
@@ -393,7 +392,7 @@ def optimal_policy_return(mdp: TabularMDP, learned_reward, true_reward, soft: bo
     """
     r_learned = expected_reward(mdp, learned_reward)
     if soft:
-        from .soft_vi import soft_value_iteration
+        from mce_irl_ros.core.soft_vi import soft_value_iteration
 
         policy = soft_value_iteration(mdp, r_learned, backup=backup).policy
     else:
@@ -411,7 +410,7 @@ def expected_kl(mdp: TabularMDP, expert_policy: np.ndarray, policy: np.ndarray, 
     occupancy mass (an average per-step KL).  ``inf`` if the learner gives zero
     probability to an action the expert takes in a visited state.
     """
-    from .occupancy import occupancy_measures
+    from mce_irl_ros.core.occupancy import occupancy_measures
 
     piE = _time_policy(mdp, expert_policy)
     pi = _time_policy(mdp, policy)
@@ -460,14 +459,14 @@ def expected_features(features: np.ndarray, occupancy) -> np.ndarray:
     raise ValueError(f"features must be (S, d) or (S, A, d), got {phi.shape}")
 
 
-def feature_gap(features: np.ndarray, expert, learner, mdp: Optional[TabularMDP] = None) -> FeatureGap:
+def feature_gap(features: np.ndarray, expert, learner, mdp: TabularMDP | None = None) -> FeatureGap:
     """``||mu_expert - mu_learner||_inf`` and ``||.||_2``.
 
     Without ``mdp``, ``expert`` and ``learner`` are occupancies (``(S, A)`` arrays,
     occupancy results, or empirical occupancies); with ``mdp`` they are policies.
     """
     if mdp is not None:
-        from .occupancy import occupancy_measures
+        from mce_irl_ros.core.occupancy import occupancy_measures
 
         expert = occupancy_measures(mdp, _time_policy(mdp, expert))
         learner = occupancy_measures(mdp, _time_policy(mdp, learner))

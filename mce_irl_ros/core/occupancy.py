@@ -17,14 +17,13 @@ mass is 1 / (1 - gamma).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .mdp import TabularMDP
-from .soft_vi import _transition_ops
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.soft_vi import _transition_ops
 
 __all__ = ["Occupancy", "occupancy_measures", "policy_transition_matrix"]
 
@@ -33,8 +32,8 @@ __all__ = ["Occupancy", "occupancy_measures", "policy_transition_matrix"]
 class Occupancy:
     discounted: np.ndarray          # (S,)
     discounted_sa: np.ndarray       # (S, A)
-    per_time: Optional[np.ndarray] = None     # (H+1, S) finite horizon only
-    per_time_sa: Optional[np.ndarray] = None  # (H, S, A) when requested
+    per_time: np.ndarray | None = None     # (H+1, S) finite horizon only
+    per_time_sa: np.ndarray | None = None  # (H, S, A) when requested
 
     @property
     def total_mass(self) -> float:
@@ -56,7 +55,7 @@ def policy_transition_matrix(mdp: TabularMDP, policy: np.ndarray):
 def occupancy_measures(
     mdp: TabularMDP,
     policy: np.ndarray,
-    initial: Optional[np.ndarray] = None,
+    initial: np.ndarray | None = None,
     *,
     per_time_sa: bool = False,
     tol: float = 1e-12,

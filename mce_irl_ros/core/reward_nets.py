@@ -32,7 +32,8 @@ Parameters are float64 by default (``dtype=``), like the rest of the core.
 from __future__ import annotations
 
 import json
-from typing import Any, Callable, Dict, Mapping, Optional, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -74,7 +75,7 @@ class _ScalarFn(nn.Module):
     def update_input_norm(self, obs: torch.Tensor) -> None:
         """Add ``obs`` to the input statistics (only :class:`MLPStateFn` with ``input_norm``)."""
 
-    def config(self) -> Dict[str, Any]:  # pragma: no cover - abstract
+    def config(self) -> dict[str, Any]:  # pragma: no cover - abstract
         raise NotImplementedError
 
 
@@ -86,7 +87,7 @@ class TabularStateFn(_ScalarFn):
         self.n_states = int(n_states)
         self.table = nn.Parameter(torch.full((self.n_states,), float(init), dtype=dtype))
 
-    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, acts: torch.Tensor | None = None) -> torch.Tensor:
         return self.table[_as_index(obs, self.n_states, "obs")]
 
     def config(self):
@@ -104,7 +105,7 @@ class TabularStateActionFn(_ScalarFn):
         self.n_states, self.n_actions = int(n_states), int(n_actions)
         self.table = nn.Parameter(torch.full((self.n_states, self.n_actions), float(init), dtype=dtype))
 
-    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, acts: torch.Tensor | None = None) -> torch.Tensor:
         if acts is None:
             raise ValueError("TabularStateActionFn needs actions")
         return self.table[_as_index(obs, self.n_states, "obs"), _as_index(acts, self.n_actions, "acts")]
@@ -172,7 +173,7 @@ class MLPStateFn(_ScalarFn):
     """
 
     def __init__(self, obs_dim: int, hidden: Sequence[int] = (32, 32), *, activation: str = "relu",
-                 dtype=torch.float64, obs_indices: Optional[Sequence[int]] = None,
+                 dtype=torch.float64, obs_indices: Sequence[int] | None = None,
                  input_norm: bool = False):
         super().__init__()
         self.obs_dim, self.hidden, self.activation = int(obs_dim), tuple(int(h) for h in hidden), activation
@@ -195,7 +196,7 @@ class MLPStateFn(_ScalarFn):
         if self.norm is not None:
             self.norm.update(self._columns(obs))
 
-    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, acts: torch.Tensor | None = None) -> torch.Tensor:
         x = self._columns(obs)
         if self.norm is not None:
             x = self.norm(x)
@@ -250,7 +251,7 @@ class MLPStateActionFn(_ScalarFn):
 
     uses_actions = True
 
-    def __init__(self, obs_dim: int, *, n_actions: Optional[int] = None, act_dim: Optional[int] = None,
+    def __init__(self, obs_dim: int, *, n_actions: int | None = None, act_dim: int | None = None,
                  hidden: Sequence[int] = (32, 32), activation: str = "relu", dtype=torch.float64):
         super().__init__()
         if (n_actions is None) == (act_dim is None):
@@ -262,7 +263,7 @@ class MLPStateActionFn(_ScalarFn):
         a_in = self.n_actions if self.n_actions is not None else self.act_dim
         self.net = _mlp(self.obs_dim + a_in, self.hidden, activation, dtype)
 
-    def forward(self, obs: torch.Tensor, acts: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, acts: torch.Tensor | None = None) -> torch.Tensor:
         if acts is None:
             raise ValueError("MLPStateActionFn needs actions")
         dtype = self.net[0].weight.dtype
@@ -304,7 +305,7 @@ class RewardNet(nn.Module):
     def has_input_norm(self) -> bool:
         return any(isinstance(m, RunningNorm) for m in self.modules())
 
-    def _test_fn(self) -> Optional[_ScalarFn]:
+    def _test_fn(self) -> _ScalarFn | None:
         """The scalar function ``reward_test`` evaluates (None: not a single one)."""
         return None
 
@@ -320,7 +321,7 @@ class RewardNet(nn.Module):
         """True when ``reward_test`` depends on the state alone."""
         raise NotImplementedError  # pragma: no cover
 
-    def config(self) -> Dict[str, Any]:  # pragma: no cover - abstract
+    def config(self) -> dict[str, Any]:  # pragma: no cover - abstract
         raise NotImplementedError
 
 
@@ -464,7 +465,7 @@ class MeanRewardNet(RewardNet):
         self.register_buffer("scale", sc)
 
     @classmethod
-    def standardised(cls, members: Sequence[RewardNet], states) -> "MeanRewardNet":
+    def standardised(cls, members: Sequence[RewardNet], states) -> MeanRewardNet:
         """The mean of ``members`` standardised on ``states`` ((n, d) array)."""
         from_fns = [numpy_reward_test(m) for m in members]
         stats = reward_standardisation(from_fns, states)
@@ -527,7 +528,7 @@ class TransitionRewardFn:
         return self._fn(obs, next_obs, dones)
 
 
-def numpy_shaped_reward(net: "ShapedRewardNet") -> TransitionRewardFn:
+def numpy_shaped_reward(net: ShapedRewardNet) -> TransitionRewardFn:
     """AIRL's whole ``f(s, s') = g(s) + gamma (1 - done) h(s') - h(s)`` (eq. 129) as a numpy
     :class:`TransitionRewardFn`, no gradients: ``g`` shaped by the potential ``h`` it was learned
     with.  Potential shaping keeps every discounted optimal policy (Ng et al. 1999; primer
@@ -584,11 +585,11 @@ def build_module(config: Mapping[str, Any]) -> nn.Module:
     raise ValueError(f"unknown reward-net class in config: {name!r}")
 
 
-def _tensors(module: nn.Module) -> Dict[str, torch.Tensor]:
+def _tensors(module: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
 
 
-def save_state_dict(path, module: nn.Module, metadata: Optional[Mapping[str, str]] = None) -> None:
+def save_state_dict(path, module: nn.Module, metadata: Mapping[str, str] | None = None) -> None:
     """Write ``module.state_dict()`` to a safetensors file (string ``metadata`` optional)."""
     from safetensors.torch import save_file
 
@@ -604,7 +605,7 @@ def load_state_dict(path, module: nn.Module, *, strict: bool = True) -> nn.Modul
     return module
 
 
-def save_reward_net(path, net: nn.Module, metadata: Optional[Mapping[str, str]] = None) -> None:
+def save_reward_net(path, net: nn.Module, metadata: Mapping[str, str] | None = None) -> None:
     """Save a reward net's parameters and its JSON ``config`` (for :func:`load_reward_net`)."""
     meta = dict(metadata or {})
     if CONFIG_KEY in meta:
@@ -613,7 +614,7 @@ def save_reward_net(path, net: nn.Module, metadata: Optional[Mapping[str, str]] 
     save_state_dict(path, net, meta)
 
 
-def load_reward_net(path, net: Optional[nn.Module] = None, *, strict: bool = True) -> nn.Module:
+def load_reward_net(path, net: nn.Module | None = None, *, strict: bool = True) -> nn.Module:
     """Load a file written by :func:`save_reward_net`.
 
     With ``net`` the parameters are loaded into it (its config must match the

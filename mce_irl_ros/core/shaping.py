@@ -30,13 +30,12 @@ The linked relation is computed as connected components of the bipartite graph
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Union
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .mdp import TabularMDP
+from mce_irl_ros.core.mdp import TabularMDP
 
 __all__ = ["RewardTerms", "as_reward_terms", "potential_shaping", "linked_components",
            "is_decomposable"]
@@ -51,12 +50,12 @@ class RewardTerms:
 
     n_states: int
     n_actions: int
-    sa: Optional[np.ndarray] = None
-    next_state: Optional[np.ndarray] = None
-    triple: Optional[Union[np.ndarray, sp.spmatrix]] = None
+    sa: np.ndarray | None = None
+    next_state: np.ndarray | None = None
+    triple: np.ndarray | sp.spmatrix | None = None
 
     # Linear-space operations (a positively rescaled or negated reward, a sum).
-    def __mul__(self, c) -> "RewardTerms":
+    def __mul__(self, c) -> RewardTerms:
         c = float(c)
         return RewardTerms(self.n_states, self.n_actions,
                            None if self.sa is None else c * np.asarray(self.sa),
@@ -65,10 +64,10 @@ class RewardTerms:
 
     __rmul__ = __mul__
 
-    def __neg__(self) -> "RewardTerms":
+    def __neg__(self) -> RewardTerms:
         return self * -1.0
 
-    def __add__(self, other) -> "RewardTerms":
+    def __add__(self, other) -> RewardTerms:
         if not isinstance(other, RewardTerms):
             return NotImplemented
         if (other.n_states, other.n_actions) != (self.n_states, self.n_actions):
@@ -160,8 +159,8 @@ class RewardTerms:
         return out
 
 
-def as_reward_terms(reward, n_states: Optional[int] = None,
-                    n_actions: Optional[int] = None) -> RewardTerms:
+def as_reward_terms(reward, n_states: int | None = None,
+                    n_actions: int | None = None) -> RewardTerms:
     """Wrap any supported reward layout as :class:`RewardTerms` (no copy of large parts)."""
     if isinstance(reward, RewardTerms):
         return reward
@@ -188,7 +187,7 @@ def as_reward_terms(reward, n_states: Optional[int] = None,
 
 
 def potential_shaping(mdp: TabularMDP, reward, potential: np.ndarray, *,
-                      discount: Optional[float] = None, output: str = "auto"):
+                      discount: float | None = None, output: str = "auto"):
     """``r'(s, a, s') = r(s, a, s') + gamma * phi(s') - phi(s)`` (primer eq. 90 with lambda = 1).
 
     Parameters

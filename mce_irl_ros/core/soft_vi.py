@@ -22,12 +22,11 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
 
-from .mdp import TabularMDP
+from mce_irl_ros.core.mdp import TabularMDP
 
 try:  # scipy's compiled kernels: y += A @ x without temporaries (scipy is pinned).
     from scipy.sparse import _sparsetools as _spt
@@ -90,7 +89,7 @@ class _TransitionOps:
             self._csr = None
 
     def backup_into(self, V: np.ndarray, gamma: float, r: np.ndarray, out: np.ndarray,
-                    work: Optional[np.ndarray] = None) -> np.ndarray:
+                    work: np.ndarray | None = None) -> np.ndarray:
         S, A = self.S, self.A
         dt = self.P.dtype
         if self._csr is not None and out.flags.c_contiguous and V.dtype == out.dtype == dt:
@@ -133,7 +132,7 @@ def _assign(out, value):
     return out
 
 
-_OPS_CACHE: "weakref.WeakKeyDictionary[TabularMDP, _TransitionOps]" = weakref.WeakKeyDictionary()
+_OPS_CACHE: weakref.WeakKeyDictionary[TabularMDP, _TransitionOps] = weakref.WeakKeyDictionary()
 
 
 def _transition_ops(mdp: TabularMDP) -> _TransitionOps:
@@ -187,7 +186,7 @@ def _logsumexp_rowwise(q, prob, v, m):
     return v, prob
 
 
-def _logsumexp_into(q: np.ndarray, prob: np.ndarray, v: np.ndarray, m: Optional[np.ndarray] = None):
+def _logsumexp_into(q: np.ndarray, prob: np.ndarray, v: np.ndarray, m: np.ndarray | None = None):
     """Shifted row log-sum-exp of ``q`` (S, A) into ``v`` (S,), softmax into ``prob``.
 
     All rows are shifted by one scalar ``c`` (no per-row broadcast): ``c = max(q)``,
@@ -232,7 +231,7 @@ def _logsumexp_into(q: np.ndarray, prob: np.ndarray, v: np.ndarray, m: Optional[
     return v, prob
 
 
-def logsumexp_rows(q: np.ndarray, out_prob: Optional[np.ndarray] = None):
+def logsumexp_rows(q: np.ndarray, out_prob: np.ndarray | None = None):
     """Row-wise shifted log-sum-exp of a ``(S, A)`` array (see :func:`_logsumexp_into`).
 
     Returns ``(v, prob)`` with ``v[s] = log sum_a exp q[s, a]`` and
@@ -301,7 +300,7 @@ def soft_value_iteration(
     *,
     tol: float = 1e-10,
     max_iter: int = 100_000,
-    init_V: Optional[np.ndarray] = None,
+    init_V: np.ndarray | None = None,
     store_q: bool = True,
 ) -> SoftVIResult:
     """Soft (Boltzmann-rational) planning for ``reward`` on ``mdp``.

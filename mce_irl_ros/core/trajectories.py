@@ -12,12 +12,11 @@ Occupancy convention (same as :func:`~mce_irl_ros.core.occupancy.occupancy_measu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Union
 
 import numpy as np
 import scipy.sparse as sp
 
-from .mdp import TabularMDP
+from mce_irl_ros.core.mdp import TabularMDP
 
 __all__ = ["Trajectories", "EmpiricalOccupancy", "sample_trajectories", "empirical_occupancy"]
 
@@ -52,7 +51,7 @@ class Trajectories:
     def __len__(self) -> int:
         return self.n
 
-    def __getitem__(self, idx) -> "Trajectories":
+    def __getitem__(self, idx) -> Trajectories:
         idx = np.atleast_1d(np.arange(self.n)[idx])
         return Trajectories(self.states[idx], self.actions[idx])
 
@@ -111,10 +110,10 @@ def sample_trajectories(
     mdp: TabularMDP,
     policy: np.ndarray,
     n: int,
-    rng: Optional[Union[int, np.random.Generator]] = None,
+    rng: int | np.random.Generator | None = None,
     *,
-    length: Optional[int] = None,
-    initial: Optional[np.ndarray] = None,
+    length: int | None = None,
+    initial: np.ndarray | None = None,
 ) -> Trajectories:
     """Sample ``n`` trajectories of ``policy`` in ``mdp``.
 
@@ -166,7 +165,7 @@ def sample_trajectories(
 
 
 def empirical_occupancy(trajs: Trajectories, mdp: TabularMDP,
-                        discount: Optional[float] = None) -> EmpiricalOccupancy:
+                        discount: float | None = None) -> EmpiricalOccupancy:
     """Discounted visitation of sampled trajectories (averaged over trajectories).
 
     ``discounted_sa[s, a] = mean_i sum_{t<L} gamma^t 1[s_t = s, a_t = a]``,

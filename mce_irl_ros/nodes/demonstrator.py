@@ -19,13 +19,21 @@ again (its action timed out): it is answered again with the same action
 from __future__ import annotations
 
 import time
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from .. import conversions as conv
-from ._common import (QOS_DATA, ConfigError, DropCounter, NodeBase, make_task, run,
-                      wait_matched)
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.runtime import (
+    QOS_DATA,
+    ConfigError,
+    DropCounter,
+    NodeBase,
+    make_task,
+    run,
+    wait_matched,
+)
 
 
 class Demonstrator(NodeBase):
@@ -63,7 +71,7 @@ class Demonstrator(NodeBase):
                               "reward_scale * r (larger = closer to optimal).", minimum=0.0,
                               exclusive_minimum=True)
 
-        from ..tasks.gym_task import is_gym_task
+        from mce_irl_ros.tasks.gym_task import is_gym_task
 
         if is_gym_task(self.task_name) and self.policy_kind == "expert":
             raise ConfigError(f"policy 'expert' plans on the point-mass grid; for task "
@@ -100,8 +108,12 @@ class Demonstrator(NodeBase):
                                   f" ({'greedy' if self.greedy else 'sampled'})"))
 
     def _build_expert(self) -> None:
-        from ..core import soft_value_iteration
-        from ..tasks.grid import GridDiscretiser, estimate_transitions, true_reward_on_grid
+        from mce_irl_ros.core import soft_value_iteration
+        from mce_irl_ros.tasks.grid import (
+            GridDiscretiser,
+            estimate_transitions,
+            true_reward_on_grid,
+        )
 
         for name, v in (("grid_bins", self.grid_bins), ("grid_low", self.grid_low),
                         ("grid_high", self.grid_high)):
@@ -132,7 +144,7 @@ class Demonstrator(NodeBase):
     def _load_sb3(self) -> None:
         if not self.sb3_policy:
             raise ConfigError("policy 'sb3' needs the parameter 'sb3_policy' (a policy file)")
-        from ..core.generators_sb3 import load_policy
+        from mce_irl_ros.learning.generators_sb3 import load_policy
 
         try:
             self.sb3 = load_policy(self.sb3_policy, seed=None if self.seed < 0 else self.seed)
@@ -207,7 +219,7 @@ class Demonstrator(NodeBase):
             self.action_counts[a] += 1
 
     def summary(self) -> dict:
-        from ..tasks.point_mass import ACTION_NAMES
+        from mce_irl_ros.tasks.point_mass import ACTION_NAMES
 
         return {"node": "demonstrator", "policy": self.policy_kind, "greedy": self.greedy,
                 "observations": self.observations, "actions_published": self.actions_published,
@@ -217,7 +229,7 @@ class Demonstrator(NodeBase):
                                      for i, c in enumerate(self.action_counts) if c}}
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry: ``demonstrator [--ros-args -p name:=value --params-file FILE]``."""
     return run(lambda ctx, argv: Demonstrator(context=ctx), args, prog="demonstrator")
 

@@ -34,23 +34,31 @@ import json
 import math
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 
-from .. import conversions as conv
-from .. import pipeline as pl
-from ..reward_model_io import RewardModelFileError, load_reward_model
-from ._common import (QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase,
-                      check_model_file, run)
+from mce_irl_ros.io.reward_model import RewardModelFileError, load_reward_model
+from mce_irl_ros.learning import pipeline as pl
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.runtime import (
+    QOS_DATA,
+    QOS_LATCHED,
+    ConfigError,
+    DropCounter,
+    NodeBase,
+    check_model_file,
+    run,
+)
 
 #: Episodes remembered for the per-episode bookkeeping (bounded memory in long runs).
 _EPISODES_KEPT = 1024
 
 
 def reward_model_from_msg(msg: Any, *, max_elements: int = 1 << 20) -> pl.RewardModel:
-    """A :class:`~mce_irl_ros.pipeline.RewardModel` from a RewardModel message (ValueError if bad)."""
+    """A :class:`~mce_irl_ros.learning.pipeline.RewardModel` from a RewardModel message (ValueError if bad)."""
     d = conv.reward_model_from_msg(msg, max_elements=max_elements)
     if d.reward.ndim not in (1, 2):
         raise ValueError(f"reward of shape {list(d.reward.shape)} is not supported (need [S] or "
@@ -86,7 +94,7 @@ class Executor(NodeBase):
                                      "accepted on 'reward_model' (values; larger models are "
                                      "counted and dropped).", minimum=1)
 
-        from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+        from mce_irl_ros.tasks.point_mass import ModelFileError, PointMassRiskyTask
 
         if model_path:
             check_model_file(model_path)
@@ -96,17 +104,17 @@ class Executor(NodeBase):
             raise ConfigError(str(exc)) from None
         self.rng = np.random.default_rng(None if self.seed < 0 else self.seed)
         self.log = self.get_logger()
-        self.policy: Optional[pl.GridPolicy] = None
-        self._problem: Optional[pl.Problem] = None
+        self.policy: pl.GridPolicy | None = None
+        self._problem: pl.Problem | None = None
         self._pending = None                      # latest observation before a policy existed
-        self._last_action: Dict[Tuple[int, int], int] = {}
-        self._acted: Dict[int, str] = {}          # episode id -> reward_model_id it started with
-        self._counted: Dict[int, None] = {}       # episode ids whose END/TRUNCATED was used
+        self._last_action: dict[tuple[int, int], int] = {}
+        self._acted: dict[int, str] = {}          # episode id -> reward_model_id it started with
+        self._counted: dict[int, None] = {}       # episode ids whose END/TRUNCATED was used
         self.obs_guard = conv.SequenceGuard("observation", restart_on_step0=True)
         self.event_guard = conv.SequenceGuard("episode_event", restart_on_step0=True)
         self.observations_repeated = 0
-        self.returns: List[float] = []
-        self.episode_models: List[str] = []
+        self.returns: list[float] = []
+        self.episode_models: list[str] = []
         self.truncated = 0
         self.actions_published = 0
         self.models_received = 0
@@ -275,7 +283,7 @@ class Executor(NodeBase):
                 "other_dropped": self.other_drops.as_dict()}
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry: ``executor [--ros-args -p name:=value --params-file FILE]``."""
     return run(lambda ctx, argv: Executor(context=ctx), args, prog="executor")
 

@@ -15,7 +15,7 @@ the transition's state / action cell, header stamp copied; ``NaN`` with an empty
 ``reward_model_id`` before the first model exists). Malformed transitions are counted, logged
 (rate-limited) and dropped. The learner never subscribes to ``evaluation/true_reward`` and
 never reads ``Transition.reward``. Live transitions are also checked for order
-(:class:`~mce_irl_ros.conversions.SequenceGuard`): a repeated (episode_id, step), an older
+(:class:`~mce_irl_ros.ros.conversions.SequenceGuard`): a repeated (episode_id, step), an older
 stamp, a step > 0 of a forgotten older episode are counted and dropped (no estimate).
 
 Checkpoints (docs/reliability.md): with ``checkpoint`` set, the learner's state -- the last
@@ -28,7 +28,7 @@ one it starts fresh, so the same command line serves the first start and every r
 Neural rewards (``algorithm`` ``airl``, ``gcl`` or ``gan_gcl``; docs/adversarial.md): the
 recorded continuous transitions become fixed-length demonstrations and the reward is learned
 by AIRL / GCL / GAN-GCL against a stable-baselines3 generator acting in the task's gymnasium
-environment (the simulator's MJCF physics; :mod:`mce_irl_ros.adversarial_pipeline`). Progress
+environment (the simulator's MJCF physics; :mod:`mce_irl_ros.learning.adversarial_pipeline`). Progress
 lines every ``log_every`` iterations, the loss curves as a PNG (``plot``, rewritten at every
 checkpoint), the net as safetensors (``net_output``). ``checkpoint`` then holds the training
 state (reward net, discriminator and generator optimisers, iteration, history; safetensors) every
@@ -88,21 +88,37 @@ import threading
 import time
 import traceback
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .. import adversarial_pipeline as ap
-from .. import conversions as conv
-from .. import pipeline as pl
-from ..conversions import (ConversionError, reward_estimate_msg, reward_model_msg,
-                           transition_from_msg)
-from ..reward_model_io import (LearnerCheckpoint, RewardModelFileError, empty_live_columns,
-                               load_learner_checkpoint, save_learner_checkpoint,
-                               save_reward_model)
-from ..tasks.gym_task import is_gym_task
-from ._common import (QOS_DATA, QOS_LATCHED, TASK_KEY, ConfigError, DropCounter, NodeBase,
-                      make_task, run)
+from mce_irl_ros.io.reward_model import (
+    LearnerCheckpoint,
+    RewardModelFileError,
+    empty_live_columns,
+    load_learner_checkpoint,
+    save_learner_checkpoint,
+    save_reward_model,
+)
+from mce_irl_ros.learning import adversarial_pipeline as ap
+from mce_irl_ros.learning import pipeline as pl
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.conversions import (
+    ConversionError,
+    reward_estimate_msg,
+    reward_model_msg,
+    transition_from_msg,
+)
+from mce_irl_ros.ros.runtime import (
+    QOS_DATA,
+    QOS_LATCHED,
+    TASK_KEY,
+    ConfigError,
+    DropCounter,
+    NodeBase,
+    make_task,
+    run,
+)
+from mce_irl_ros.tasks.gym_task import is_gym_task
 
 TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
 DEFAULT_OUTPUT_NAME = "reward_model.safetensors"
@@ -122,8 +138,8 @@ ADVERSARIAL_DEFAULTS = {
 }
 
 
-def reward_model_to_msg(model: pl.RewardModel, stamp_ns: Optional[int] = None):
-    """mce_irl_interfaces/RewardModel for a :class:`~mce_irl_ros.pipeline.RewardModel`."""
+def reward_model_to_msg(model: pl.RewardModel, stamp_ns: int | None = None):
+    """mce_irl_interfaces/RewardModel for a :class:`~mce_irl_ros.learning.pipeline.RewardModel`."""
     return reward_model_msg(
         model.reward, reward_model_id=model.reward_model_id, algorithm=model.algorithm,
         task=model.task, num_states=model.n_states, num_actions=model.num_actions,
@@ -136,9 +152,9 @@ class _Transitions:
     """Columns of well-formed transitions; episodes are keyed by (source, topic, episode_id)."""
 
     def __init__(self):
-        self.keys: Dict[Tuple[str, str, int], int] = {}
+        self.keys: dict[tuple[str, str, int], int] = {}
         self._next_key = 0
-        self.cols: Dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key",
+        self.cols: dict[str, list] = {k: [] for k in ("state", "action", "next_state", "key",
                                                       "step", "episode_id", "stamp_ns",
                                                       "raw_action")}
 
@@ -154,13 +170,13 @@ class _Transitions:
             self.cols[k].append(v)
         return key
 
-    def drop_oldest(self, keep: int) -> Tuple[list, int]:
+    def drop_oldest(self, keep: int) -> tuple[list, int]:
         """Forget whole episodes, oldest first, until at most ``keep`` transitions remain;
         returns (the dropped episode keys, transitions dropped)."""
         n = len(self)
         if n <= keep:
             return [], 0
-        counts: Dict[int, int] = {}
+        counts: dict[int, int] = {}
         for k in self.cols["key"]:
             counts[k] = counts.get(k, 0) + 1
         dropped, left = set(), n
@@ -226,7 +242,7 @@ class Learner(NodeBase):
                  "env id with a Box action space (e.g. seals/Hopper-v1; airl / gcl / gan_gcl "
                  "only: the reward is a net on the full observation, no grid).")
         self.gym = is_gym_task(task)
-        self.bags: List[str] = [str(b) for b in P(
+        self.bags: list[str] = [str(b) for b in P(
             "bags", [], "Bag directories (rosbag2 layout, MCAP) whose Transitions are learned from "
             "at start-up; may be empty when live is true.")]
         self.live: bool = P("live", False, "Also learn from Transitions heard on the live "
@@ -334,32 +350,32 @@ class Learner(NodeBase):
             self._check_bag(b)
 
         # --- state shared with the worker (guarded by the GIL + the queue hand-over)
-        self.model: Optional[pl.RewardModel] = None
+        self.model: pl.RewardModel | None = None
         self._disc = None
         self._live = _Transitions()
-        self._live_steps: Dict[int, set] = {}
+        self._live_steps: dict[int, set] = {}
         self._complete_live = 0
         self._live_dropped = 0            # live transitions forgotten (max_live_transitions)
         self._live_dropped_episodes = 0
         self._complete_at_last_learn = 0
-        self._jobs: "queue.Queue[Optional[dict]]" = queue.Queue()
-        self._results: "queue.Queue[tuple]" = queue.Queue()
+        self._jobs: queue.Queue[dict | None] = queue.Queue()
+        self._results: queue.Queue[tuple] = queue.Queue()
         self._busy = True              # the start-up job is queued below
         self._learns = 0
         self._transitions_heard = 0
         self._estimates = 0
-        self._learn_seconds: List[float] = []
+        self._learn_seconds: list[float] = []
         self.drops = DropCounter(self, "transition")
         self.guard = conv.SequenceGuard("transition")
         self._saved_len = 0            # live transitions in the last checkpoint
         self._saved_model = None
         self._checkpoints = 0
-        self._resumed: Optional[dict] = None
+        self._resumed: dict | None = None
         self._net = None               # neural: the published net's reward_test (numpy; ROS thread only)
         self._adv_iterations = 0
         self._adv_env_steps = 0
-        self._snapshots: List[str] = []   # reward nets saved at snapshot_at (and the end)
-        self._members: List[str] = []     # seeds: each seed's run's net (the published one is their mean)
+        self._snapshots: list[str] = []   # reward nets saved at snapshot_at (and the end)
+        self._members: list[str] = []     # seeds: each seed's run's net (the published one is their mean)
         if self.neural and self.resume:
             for ck in [ap.seed_path(self.checkpoint, s) for s in self.seeds] or [self.checkpoint]:
                 if os.path.exists(ck):
@@ -381,7 +397,7 @@ class Learner(NodeBase):
                           f"{self.model_pub.topic_name}")
 
         self._stop = threading.Event()
-        self._worker: Optional[threading.Thread] = None
+        self._worker: threading.Thread | None = None
         if self.reward_net:
             self._serve()
             return
@@ -405,7 +421,7 @@ class Learner(NodeBase):
             self.model = ap.NetRewardModel(served.algorithm, self.task.name, self.state_dim, self.horizon,
                                            served.reward_model_id, self.reward_net, meta)
         else:   # the point mass: the grid model too, as a learned one is published
-            from ..tasks.grid import GridDiscretiser
+            from mce_irl_ros.tasks.grid import GridDiscretiser
 
             disc = GridDiscretiser(self.task.arena.low, self.task.arena.high, self.bins)
             self.model = ap.reward_model_from_net(served.net, disc, algorithm=served.algorithm,
@@ -586,7 +602,7 @@ class Learner(NodeBase):
     def _check_bag(self, path: str) -> None:
         """Start-up checks of a bag (ConfigError naming the bag): readable, recorded for this
         task, the selected topics are Transitions of the installed definition."""
-        from ..bag import BagError, BagReader, type_description_hash
+        from mce_irl_ros.io.bag import BagError, BagReader, type_description_hash
 
         try:
             with BagReader(path, warn=False) as reader:
@@ -623,7 +639,7 @@ class Learner(NodeBase):
                                   f"installed one is {want})")
 
     def _read_bags(self) -> dict:
-        from ..bag import BagError, BagReader
+        from mce_irl_ros.io.bag import BagError, BagReader
 
         store = _Transitions()
         malformed = 0
@@ -640,7 +656,7 @@ class Learner(NodeBase):
                             f"bag {path!r} has no {TRANSITION_TYPE} topic"
                             + (f" named {self.bag_topic!r}" if self.bag_topic else "")
                             + f" (topics: {sorted(reader.topics)})")
-                    counts: Dict[str, int] = {}
+                    counts: dict[str, int] = {}
                     for m in reader.messages(topics):
                         i = counts[m.topic] = counts.get(m.topic, 0) + 1
                         try:
@@ -667,7 +683,7 @@ class Learner(NodeBase):
             self.log.warning(f"{malformed} malformed transitions in the bags were skipped")
         return store.arrays()
 
-    def _learn(self, problem: Optional[pl.Problem], arrays: dict, source: str) -> None:
+    def _learn(self, problem: pl.Problem | None, arrays: dict, source: str) -> None:
         if self.neural:
             return self._learn_adversarial(arrays, source)
         demos = pl.build_demonstrations(arrays["state"], arrays["action"], arrays["next_state"],
@@ -854,7 +870,7 @@ class Learner(NodeBase):
                   "is the mean of their final nets, each standardised by its mean / std on the "
                   "demonstrations' states (what reward_mean writes from K runs; docs/adversarial.md); "
                   "[] = one run with 'seed'.")
-        self.seeds: Tuple[int, ...] = ()
+        self.seeds: tuple[int, ...] = ()
         self.torch_threads: int = P("torch_threads", 1, "airl/gcl/gan_gcl: torch's threads for "
                                     "training. 1 (the benchmarks' setting) learns the same net on "
                                     "every machine; 0 = torch's default, one per core, whose float "
@@ -940,7 +956,7 @@ class Learner(NodeBase):
     def _learn_adversarial(self, arrays: dict, source: str) -> None:
         import copy
 
-        from ..tasks.grid import GridDiscretiser
+        from mce_irl_ros.tasks.grid import GridDiscretiser
 
         disc = None if self.gym else GridDiscretiser(self.task.arena.low, self.task.arena.high,
                                                      self.bins)

@@ -1,12 +1,12 @@
-"""recorder: writes what it hears into an MCAP bag in rosbag2 layout (mce_irl_ros.bag).
+"""recorder: writes what it hears into an MCAP bag in rosbag2 layout (mce_irl_ros.io.bag).
 
 Subscribes with ``raw=True`` (serialised CDR bytes, written as they are) and RELIABLE +
 KEEP_ALL QoS, so unread samples are never overwritten on the reader side. A message over
 ``max_message_bytes`` is dropped before it is decoded. Messages of the data types
 ``Transition``, ``Action``, ``Observation``, ``EpisodeEvent``, ``RewardEstimate`` and
-``JointState`` are deserialised and validated (:mod:`mce_irl_ros.conversions`: expected
+``JointState`` are deserialised and validated (:mod:`mce_irl_ros.ros.conversions`: expected
 lengths, finite values, valid action, size limits) and checked for order
-(:class:`~mce_irl_ros.conversions.SequenceGuard` per topic: a repeated (episode_id, step), a
+(:class:`~mce_irl_ros.ros.conversions.SequenceGuard` per topic: a repeated (episode_id, step), a
 stamp older than the last one of the episode, a step > 0 of a forgotten older episode);
 malformed, duplicate and out-of-order ones are counted, logged (throttled) and dropped, never
 recorded.
@@ -27,15 +27,29 @@ import math
 import os
 import socket
 import time
+from collections.abc import Callable, Sequence
 from datetime import datetime
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any
 
 from rclpy.qos import HistoryPolicy, QoSProfile
 
-from .. import conversions as conv
-from ._common import (DATA_TOPICS, LATCHED_TOPICS, QOS_DATA, QOS_LATCHED, QOS_RECORD, TASK_KEY,
-                      TOPIC_TYPES, ConfigError, DropCounter, NodeBase, import_message_type,
-                      make_task, qos_for_topic, run)
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.runtime import (
+    DATA_TOPICS,
+    LATCHED_TOPICS,
+    QOS_DATA,
+    QOS_LATCHED,
+    QOS_RECORD,
+    TASK_KEY,
+    TOPIC_TYPES,
+    ConfigError,
+    DropCounter,
+    NodeBase,
+    import_message_type,
+    make_task,
+    qos_for_topic,
+    run,
+)
 
 #: Types whose messages are validated (malformed ones dropped).
 VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",
@@ -48,7 +62,7 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 def make_validator(msgtype: str, *, state_dim: int = conv.STATE_DIM,
                    n_actions: int = conv.NUM_DISCRETE_ACTIONS,
                    validate: bool = True,
-                   action_dim: int = conv.CONTINUOUS_ACTION_DIM) -> Optional[Callable[[Any], Tuple[Any, Any]]]:
+                   action_dim: int = conv.CONTINUOUS_ACTION_DIM) -> Callable[[Any], tuple[Any, Any]] | None:
     """The recorder's check of one decoded message of ``msgtype``: a function returning
     ``(record, (episode_id, step, stamp_ns) or None)`` or raising ConversionError; None for
     types that are recorded unchecked. (Used by the node and by the fuzz tests.)"""
@@ -162,7 +176,7 @@ class Recorder(NodeBase):
         if not self.topics:
             raise ConfigError("parameter 'topics' is empty: nothing to record")
 
-        from ..bag import BagError, BagWriter
+        from mce_irl_ros.io.bag import BagError, BagWriter
 
         # appending to a bag that has files already: a predecessor (maybe killed) wrote it
         self._continues = self.append and os.path.isdir(self.output) and \
@@ -187,22 +201,22 @@ class Recorder(NodeBase):
         # ---- acknowledgements (recorder/ack) and re-sent messages (recorder/resend)
         self.session = f"{socket.gethostname()}:{os.getpid()}:{time.time_ns()}"
         self.bag_id = f"{socket.gethostname()}:{os.path.abspath(self.output)}"
-        self._written: Dict[str, int] = {}      # topic -> newest header stamp written
-        self._first_live: Dict[str, int] = {}   # topic -> first stamp recorded live
+        self._written: dict[str, int] = {}      # topic -> newest header stamp written
+        self._first_live: dict[str, int] = {}   # topic -> first stamp recorded live
         # topic -> stamps written from re-sent batches / live ones older than the first live
         # (DDS orders nothing across the two subscriptions: each copy is written once)
-        self._resent_stamps: Dict[str, set] = {}
-        self._early_live: Dict[str, set] = {}
+        self._resent_stamps: dict[str, set] = {}
+        self._early_live: dict[str, set] = {}
         self.live_after_resend = 0
-        self._tail: Dict[str, int] = {}         # topic -> newest stamp the bag had at start
-        self._classes: Dict[str, Tuple[str, type, Any]] = {}
+        self._tail: dict[str, int] = {}         # topic -> newest stamp the bag had at start
+        self._classes: dict[str, tuple[str, type, Any]] = {}
         self.resent_recorded = 0
         self.resent_skipped = 0
         self.resend_batches = 0
-        self._trimmers: Dict[type, Callable[[bytes], bytes]] = {}
-        self.recorded: Dict[str, int] = {}
-        self.drops: Dict[str, DropCounter] = {}
-        self.seq_guards: Dict[str, conv.SequenceGuard] = {}
+        self._trimmers: dict[type, Callable[[bytes], bytes]] = {}
+        self.recorded: dict[str, int] = {}
+        self.drops: dict[str, DropCounter] = {}
+        self.seq_guards: dict[str, conv.SequenceGuard] = {}
         self.subs = []
         for rel, abs_name, msgtype, cls in self.topics:
             try:
@@ -224,8 +238,8 @@ class Recorder(NodeBase):
 
         # episode bookkeeping (stop_after_episodes)
         self.episodes_ended = 0
-        self._per_episode: Dict[int, Dict[str, int]] = {}
-        self._stop_target: Optional[Tuple[int, int]] = None
+        self._per_episode: dict[int, dict[str, int]] = {}
+        self._stop_target: tuple[int, int] | None = None
         self._stop_deadline = 0.0
         self._stopping = False
         self._closed = False
@@ -233,8 +247,8 @@ class Recorder(NodeBase):
         self._flush_timer = self.create_timer(self.flush_interval_s, self._on_flush)
         self._stop_timer = None
         self.pub_ack = None
-        self._acked: Dict[str, int] = {}        # topic -> newest stamp safe at the last flush
-        self._resend_after: Optional[Dict[str, int]] = None
+        self._acked: dict[str, int] = {}        # topic -> newest stamp safe at the last flush
+        self._resend_after: dict[str, int] | None = None
         if self.acknowledge:
             from mce_irl_interfaces.msg import RecorderAck, ResendBatch
 
@@ -244,7 +258,7 @@ class Recorder(NodeBase):
             self.sub_resend = self.create_subscription(ResendBatch, "recorder/resend",
                                                        self._on_resend, QOS_DATA)
             self.pub_ack = self.create_publisher(RecorderAck, "recorder/ack", QOS_LATCHED)
-            self._last_pub_counts: Dict[str, int] = {}
+            self._last_pub_counts: dict[str, int] = {}
             # continuing a bag: ask (on every ack) for what is newer than the bag's end
             self._resend_after = {t: self._tail.get(t, -1) for t in self._durable()} \
                 if self._continues else None
@@ -263,7 +277,7 @@ class Recorder(NodeBase):
         to read its spaces; the point mass for '' or its own name)."""
         if self.state_dim and self.action_dim:
             return
-        from ..tasks.gym_task import is_gym_task
+        from mce_irl_ros.tasks.gym_task import is_gym_task
 
         if is_gym_task(self.task_name):
             task = make_task(self.task_name, "", 0)
@@ -274,7 +288,7 @@ class Recorder(NodeBase):
         self.state_dim = self.state_dim or dims[0]
         self.action_dim = self.action_dim or dims[1]
 
-    def _parse_topics(self, topics: Sequence[Any]) -> List[Tuple[str, str, str, type]]:
+    def _parse_topics(self, topics: Sequence[Any]) -> list[tuple[str, str, str, type]]:
         out = []
         seen = set()
         for item in topics:
@@ -385,12 +399,12 @@ class Recorder(NodeBase):
         return callback
 
     # ------------------------------------------------------------------ ack / resend
-    def _bag_tail(self) -> Dict[str, int]:
+    def _bag_tail(self) -> dict[str, int]:
         """Header stamp of the newest message of each recorded topic already in the bag
         (append mode): what a re-sending publisher need not send again."""
-        from ..bag import BagError, BagReader
+        from mce_irl_ros.io.bag import BagError, BagReader
 
-        out: Dict[str, int] = {}
+        out: dict[str, int] = {}
         try:
             with BagReader(self.output, skip_corrupt=True, warn=False,
                            missing_ok=True) as reader:
@@ -429,7 +443,7 @@ class Recorder(NodeBase):
             self._acked = self._durable()
             self._publish_ack(closing=closing)
 
-    def _pub_counts(self) -> Dict[str, int]:
+    def _pub_counts(self) -> dict[str, int]:
         return {s.topic_name: s.get_publisher_count() for s in self.subs
                 if s.topic_name in self._acked}
 
@@ -439,7 +453,7 @@ class Recorder(NodeBase):
         if not self._closed and self._pub_counts() != self._last_pub_counts:
             self._publish_ack()
 
-    def _durable(self) -> Dict[str, int]:
+    def _durable(self) -> dict[str, int]:
         """Per acknowledged topic: the newest stamp written (call right after a flush)."""
         out = {t: -1 for t in self._classes if self._classes[t][2] is not None}
         out.update(self._tail)
@@ -495,7 +509,7 @@ class Recorder(NodeBase):
             done.add(stamp)
             trim = self._trimmers.get(cls)
             if trim is None:
-                from ..bag import cdr_trimmer
+                from mce_irl_ros.io.bag import cdr_trimmer
 
                 trim = self._trimmers[cls] = cdr_trimmer(cls) or (lambda b: b)
             self.writer.write(topic, trim(data), clock.now().nanoseconds)
@@ -589,7 +603,7 @@ class Recorder(NodeBase):
             self.log_summary()
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry: ``recorder [--ros-args -p output:=DIR -p topics:="[...]" ...]``."""
     return run(lambda ctx, argv: Recorder(context=ctx), args, prog="recorder")
 

@@ -1,4 +1,4 @@
-"""replay: republishes a bag (mce_irl_ros.bag) with its original timing.
+"""replay: republishes a bag (mce_irl_ros.io.bag) with its original timing.
 
 Publishers are created from the message types embedded in the bag (``pkg/msg/Type`` of each
 topic, imported from the environment) with the contract QoS of the topic, and messages are
@@ -15,10 +15,18 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
+from collections.abc import Iterator, Sequence
+from typing import Any
 
-from ._common import (ConfigError, NodeBase, import_message_type, qos_for_topic, ros_cli_args,
-                      run, wait_acked)
+from mce_irl_ros.ros.runtime import (
+    ConfigError,
+    NodeBase,
+    import_message_type,
+    qos_for_topic,
+    ros_cli_args,
+    run,
+    wait_acked,
+)
 
 _TICK_S = 0.001
 
@@ -47,7 +55,7 @@ class Replay(NodeBase):
         if not self.bag_path:
             raise ConfigError("no bag given: replay BAG or --ros-args -p bag:=BAG")
 
-        from ..bag import BagError, BagReader
+        from mce_irl_ros.io.bag import BagError, BagReader
 
         try:
             self.reader = BagReader(self.bag_path, skip_corrupt=True, warn=False)
@@ -64,8 +72,8 @@ class Replay(NodeBase):
             raise ConfigError(f"topics {unknown} are not in {self.bag_path} (it has "
                               f"{sorted(self.reader.topics)})")
         selected = [t for t in (want or sorted(available)) if t in available]
-        self.publishers_by_topic: Dict[str, Any] = {}
-        self.skipped: Dict[str, str] = {}
+        self.publishers_by_topic: dict[str, Any] = {}
+        self.skipped: dict[str, str] = {}
         for name in selected:
             msgtype = available[name].type
             try:
@@ -80,13 +88,13 @@ class Replay(NodeBase):
                               + (f" (skipped: {self.skipped})" if self.skipped else ""))
         self.topics = list(self.publishers_by_topic)
         self._wait_targets = self._parse_wait(self.wait_spec)
-        self.published: Dict[str, int] = {t: 0 for t in self.topics}
+        self.published: dict[str, int] = {t: 0 for t in self.topics}
         self.loops_done = 0
         self.max_late_s = 0.0
-        self._it: Optional[Iterator[Any]] = None
-        self._pending: Optional[Any] = None
-        self._bag_t0: Optional[int] = None
-        self._bag_last: Optional[int] = None
+        self._it: Iterator[Any] | None = None
+        self._pending: Any | None = None
+        self._bag_t0: int | None = None
+        self._bag_last: int | None = None
         self._offset_ns = 0
         self._per_loop = 0
         self._wall_t0 = 0.0
@@ -112,7 +120,7 @@ class Replay(NodeBase):
             return spec
         if isinstance(spec, str):
             spec = spec.replace(",", " ").split()
-        targets: List[Tuple[str, int]] = []
+        targets: list[tuple[str, int]] = []
         for item in spec:
             name, _, n = str(item).partition(":")
             name = "/" + name.strip().lstrip("/")
@@ -126,7 +134,7 @@ class Replay(NodeBase):
                                   f"{item!r}") from None
         return targets
 
-    def _ready(self) -> Tuple[bool, str]:
+    def _ready(self) -> tuple[bool, str]:
         spec = self._wait_targets
         if isinstance(spec, int):
             if spec == 0:
@@ -232,7 +240,7 @@ class Replay(NodeBase):
             self.log_summary()
 
 
-def _cli_overrides(argv: Sequence[str]) -> List[Any]:
+def _cli_overrides(argv: Sequence[str]) -> list[Any]:
     from rclpy.parameter import Parameter
 
     ap = argparse.ArgumentParser(prog="replay", description="Republish a bag with its original "
@@ -259,7 +267,7 @@ def _cli_overrides(argv: Sequence[str]) -> List[Any]:
     return out
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry: ``replay [BAG] [--rate R] [--loop] [--topics T ...] [--ros-args ...]``."""
     import sys
 

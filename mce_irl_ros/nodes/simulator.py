@@ -40,14 +40,23 @@ from __future__ import annotations
 import json
 import math
 import time
-from typing import Any, List, Optional, Sequence, Tuple
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from .. import conversions as conv
-from ..resend import ResendBuffer
-from ._common import (QOS_DATA, QOS_LATCHED, ConfigError, DropCounter, NodeBase, make_task,
-                      run, wait_acked)
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.resend import ResendBuffer
+from mce_irl_ros.ros.runtime import (
+    QOS_DATA,
+    QOS_LATCHED,
+    ConfigError,
+    DropCounter,
+    NodeBase,
+    make_task,
+    run,
+    wait_acked,
+)
 
 _U32_MAX = 2 ** 32 - 1
 _OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",
@@ -154,8 +163,13 @@ class Simulator(NodeBase):
         self._wait_targets = self._parse_wait_spec(self.wait_spec)
 
         # ---- graph
-        from mce_irl_interfaces.msg import (Action, EpisodeEvent, Observation, RewardEstimate,
-                                            Transition)
+        from mce_irl_interfaces.msg import (
+            Action,
+            EpisodeEvent,
+            Observation,
+            RewardEstimate,
+            Transition,
+        )
         from mce_irl_interfaces.srv import Reset
         from sensor_msgs.msg import JointState
 
@@ -182,7 +196,7 @@ class Simulator(NodeBase):
         # ---- resend buffer (recorder/ack, recorder/resend)
         from rclpy.serialization import serialize_message
 
-        from ..bag import cdr_trimmer
+        from mce_irl_ros.io.bag import cdr_trimmer
 
         self._ser = serialize_message
         self._trim = {cls: (cdr_trimmer(cls) or (lambda b: b))
@@ -192,7 +206,7 @@ class Simulator(NodeBase):
         self._topic["action"] = self.sub_action.topic_name
         self.resend = ResendBuffer(self.resend_buffer)
         self._resend_timer = None
-        self._await_since: Optional[float] = None
+        self._await_since: float | None = None
         self.ack_drops = DropCounter(self, "recorder ack")
 
         # ---- episode state
@@ -214,8 +228,8 @@ class Simulator(NodeBase):
         self.observations_republished = 0
         self.pauses = 0
         self.paused_s = 0.0
-        self._held: Optional[Any] = None       # the action of a paused step
-        self._paused_since: Optional[float] = None
+        self._held: Any | None = None       # the action of a paused step
+        self._paused_since: float | None = None
         self._last_action_stamp = -1
         self.actions_received = 0
         self.actions_used = 0
@@ -224,11 +238,11 @@ class Simulator(NodeBase):
         self.ack_timeouts = 0
         self.drops = DropCounter(self, "action")
         self._last_obs_time = time.monotonic()
-        self._run_t0: Optional[float] = None
-        self._run_t1: Optional[float] = None
-        self._latest_action: Optional[Tuple[Any, np.ndarray, float]] = None
+        self._run_t0: float | None = None
+        self._run_t1: float | None = None
+        self._latest_action: tuple[Any, np.ndarray, float] | None = None
         self._last_wait_log = time.monotonic()
-        self._soft_since: Optional[float] = None
+        self._soft_since: float | None = None
 
         if self.mode == "realtime":
             period = 1.0 / (self.control_rate * self.real_time_factor)
@@ -245,8 +259,8 @@ class Simulator(NodeBase):
                if self.mode == "realtime" else ""))
 
     # ------------------------------------------------------------------ start condition
-    def _parse_wait_spec(self, spec: Any) -> List[Tuple[str, int]]:
-        targets: List[Tuple[str, int]] = []
+    def _parse_wait_spec(self, spec: Any) -> list[tuple[str, int]]:
+        targets: list[tuple[str, int]] = []
         if isinstance(spec, bool) or spec is None:
             raise ConfigError("parameter 'wait_for_subscribers' must be an int or a list of "
                               f"topics, got {spec!r}")
@@ -289,7 +303,7 @@ class Simulator(NodeBase):
             return self.count_publishers("action")
         return self.count_subscribers(topic)
 
-    def _missing(self) -> Tuple[List[str], List[str]]:
+    def _missing(self) -> tuple[list[str], list[str]]:
         """(unmet start conditions, discovered endpoints that are not matched yet)."""
         hard = []
         for topic, n in self._wait_targets:
@@ -355,7 +369,7 @@ class Simulator(NodeBase):
             return self.seed + self._episode_index
         return int(self._seed_rng.integers(0, 2 ** 63))
 
-    def _start_episode(self, seed: Optional[int] = None) -> None:
+    def _start_episode(self, seed: int | None = None) -> None:
         if self._held is not None:  # a reset while paused: the held action is void
             self._held = None
             self._pause_timer.cancel()
@@ -584,7 +598,7 @@ class Simulator(NodeBase):
                                f"{a.session}: {json.dumps(per_topic, sort_keys=True)}")
 
     # ------------------------------------------------------------------ pausing (lockstep)
-    def _unmet(self) -> List[str]:
+    def _unmet(self) -> list[str]:
         return [f"{t}: {self._matched(t)}/{n}" for t, n in self._wait_targets
                 if self._matched(t) < n]
 
@@ -727,7 +741,7 @@ class Simulator(NodeBase):
         self.log_summary()
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry: ``simulator [--ros-args -p name:=value --params-file FILE]``."""
     return run(lambda ctx, argv: Simulator(context=ctx), args, prog="simulator")
 

@@ -17,14 +17,14 @@ import time
 
 import numpy as np
 
-from .grid import default_discretiser, estimate_transitions, true_reward_on_grid
-from .point_mass import default_task
+from mce_irl_ros.tasks.grid import default_discretiser, estimate_transitions, true_reward_on_grid
+from mce_irl_ros.tasks.point_mass import default_task
 
 
 def optimistic_policy(mdp, reward):
     """ME IRL's optimistic backup V_t = logsumexp_a [r + log E exp V_{t+1}] -> policy (H, S, A):
     the action marginals of the core's ME trajectory model (core.me_irl.me_partition, eq. 56)."""
-    from ..core.me_irl import me_partition
+    from mce_irl_ros.core.me_irl import me_partition
 
     return me_partition(mdp, reward).policy
 
@@ -100,7 +100,7 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=12)
     args = ap.parse_args(argv)
     os.makedirs(args.outdir, exist_ok=True)
-    from ..core.soft_vi import soft_value_iteration
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
 
     task, disc = default_task(seed=0), default_discretiser()
     t0 = time.perf_counter()

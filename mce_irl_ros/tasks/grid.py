@@ -11,14 +11,14 @@ destination cells.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..core.mdp import TabularMDP
-from .point_mass import ACTION_NAMES, PointMassRiskyTask, default_task
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.tasks.point_mass import ACTION_NAMES, PointMassRiskyTask, default_task
 
 __all__ = [
     "GridDiscretiser", "TransitionEstimate", "estimate_transitions", "true_reward_on_grid",
@@ -34,7 +34,7 @@ class GridDiscretiser:
     Positions outside the rectangle are clipped to the border cells.
     """
 
-    def __init__(self, low: Sequence[float], high: Sequence[float], bins: Union[int, Sequence[int]]):
+    def __init__(self, low: Sequence[float], high: Sequence[float], bins: int | Sequence[int]):
         self.low = np.asarray(low, dtype=np.float64).reshape(2)
         self.high = np.asarray(high, dtype=np.float64).reshape(2)
         b = np.broadcast_to(np.asarray(bins), (2,))
@@ -59,7 +59,7 @@ class GridDiscretiser:
     def ravel(self, ix, iy) -> np.ndarray:
         return np.asarray(iy) * self.nx + np.asarray(ix)
 
-    def unravel(self, s) -> Tuple[np.ndarray, np.ndarray]:
+    def unravel(self, s) -> tuple[np.ndarray, np.ndarray]:
         s = np.asarray(s)
         return s % self.nx, s // self.nx
 
@@ -80,7 +80,7 @@ class GridDiscretiser:
         ix, iy = self.unravel(s)
         return self.low + (np.stack([ix, iy], axis=-1) + 0.5) * self.cell_size
 
-    def bounds(self, s) -> Tuple[np.ndarray, np.ndarray]:
+    def bounds(self, s) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` corners of cell(s) ``s``."""
         ix, iy = self.unravel(s)
         lo = self.low + np.stack([ix, iy], axis=-1) * self.cell_size
@@ -130,12 +130,12 @@ def _sample_free_in_cell(task, disc, s: int, n: int, rng, max_tries: int = 64):
 
 
 def estimate_transitions(
-    task: Optional[PointMassRiskyTask] = None,
-    discretiser: Optional[GridDiscretiser] = None,
+    task: PointMassRiskyTask | None = None,
+    discretiser: GridDiscretiser | None = None,
     *,
     samples_per_pair: int = 32,
-    seed: Optional[int] = 0,
-    horizon: Optional[int] = None,
+    seed: int | None = 0,
+    horizon: int | None = None,
     discount: float = 1.0,
     initial_velocity: str = "previous_action",
     n_initial_samples: int = 4096,
@@ -231,16 +231,16 @@ def estimate_transitions(
     return mdp, info
 
 
-def true_reward_on_grid(task: Optional[PointMassRiskyTask] = None,
-                        discretiser: Optional[GridDiscretiser] = None) -> np.ndarray:
+def true_reward_on_grid(task: PointMassRiskyTask | None = None,
+                        discretiser: GridDiscretiser | None = None) -> np.ndarray:
     """``(S,)`` true reward of each cell (the task's reward at the cell centre)."""
     task = default_task() if task is None else task
     disc = default_discretiser() if discretiser is None else discretiser
     return task.reward_at(disc.centres())
 
 
-def task_spec(task: Optional[PointMassRiskyTask] = None,
-              discretiser: Optional[GridDiscretiser] = None) -> dict:
+def task_spec(task: PointMassRiskyTask | None = None,
+              discretiser: GridDiscretiser | None = None) -> dict:
     """JSON-serialisable tag for bags and reward models (task name, grid, actions)."""
     task = default_task() if task is None else task
     disc = default_discretiser() if discretiser is None else discretiser

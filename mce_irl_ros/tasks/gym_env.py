@@ -10,13 +10,11 @@ import time; call :func:`register_envs` to get the ids
 """
 from __future__ import annotations
 
-from typing import Optional
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .point_mass import PointMassRiskyTask, default_task
+from mce_irl_ros.tasks.point_mass import PointMassRiskyTask, default_task
 
 __all__ = ["PointMassRiskyEnv", "register_envs", "ENV_IDS"]
 
@@ -36,8 +34,8 @@ class PointMassRiskyEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, continuous: bool = False, task: Optional[PointMassRiskyTask] = None,
-                 render_mode: Optional[str] = None, **task_kwargs):
+    def __init__(self, continuous: bool = False, task: PointMassRiskyTask | None = None,
+                 render_mode: str | None = None, **task_kwargs):
         if task is not None and task_kwargs:
             raise ValueError("pass either a task or task keyword arguments, not both")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -63,7 +61,7 @@ class PointMassRiskyEnv(gym.Env):
     def _obs(self, obs) -> np.ndarray:
         return np.asarray(obs, dtype=np.float32)
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.task.rng = self.np_random
         obs = self.task.reset()

@@ -21,12 +21,10 @@ practises in is exactly what the simulator recorded the demonstrations in.
 """
 from __future__ import annotations
 
-from typing import Optional
-
 import gymnasium as gym
 import numpy as np
 
-from .point_mass import JointStateData
+from mce_irl_ros.tasks.point_mass import JointStateData
 
 __all__ = ["GymTask", "GymTaskEnv", "GymTaskError", "is_gym_task"]
 
@@ -103,7 +101,7 @@ class GymTask:
         self._joints = self._joint_table()
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, seed: Optional[int] = None) -> np.ndarray:
+    def reset(self, seed: int | None = None) -> np.ndarray:
         obs, _ = self.env.reset(seed=None if seed is None else int(seed))
         self._obs = np.asarray(obs, dtype=np.float64)
         self.t = 0
@@ -194,7 +192,7 @@ class GymTaskEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_dim,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.task.obs_dim,), dtype=np.float64)
 
-    def reset(self, *, seed: Optional[int] = None, options=None):
+    def reset(self, *, seed: int | None = None, options=None):
         super().reset(seed=seed)
         return self.task.reset(seed), {}
 

@@ -33,8 +33,9 @@ Pure python + mujoco; no rclpy.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Dict, NamedTuple, Optional, Sequence, Tuple, Union
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,7 +53,7 @@ ASSET_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 DEFAULT_MODEL_PATH = os.path.join(ASSET_DIR, "point_mass.xml")
 
 #: Discrete action set: index -> unit velocity direction per axis ("king moves").
-ACTION_NAMES: Tuple[str, ...] = ("stay", "E", "NE", "N", "NW", "W", "SW", "S", "SE")
+ACTION_NAMES: tuple[str, ...] = ("stay", "E", "NE", "N", "NW", "W", "SW", "S", "SE")
 ACTION_DIRECTIONS = np.array(
     [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.float64)
 ACTION_DIRECTIONS.setflags(write=False)
@@ -68,11 +69,11 @@ class ModelFileError(ValueError):
 class Box2D:
     """Axis-aligned rectangle ``[low, high]`` in the xy plane."""
 
-    low: Tuple[float, float]
-    high: Tuple[float, float]
+    low: tuple[float, float]
+    high: tuple[float, float]
 
     @classmethod
-    def from_centre(cls, centre, half) -> "Box2D":
+    def from_centre(cls, centre, half) -> Box2D:
         c, h = np.asarray(centre, float)[:2], np.asarray(half, float)[:2]
         return cls(tuple((c - h).tolist()), tuple((c + h).tolist()))
 
@@ -99,15 +100,15 @@ class Box2D:
 
 
 class JointStateData(NamedTuple):
-    """Fields of a sensor_msgs/JointState (converted by mce_irl_ros.conversions)."""
+    """Fields of a sensor_msgs/JointState (converted by mce_irl_ros.ros.conversions)."""
 
-    name: Tuple[str, ...]
+    name: tuple[str, ...]
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
 
 
-def load_model(path: str) -> "mujoco.MjModel":
+def load_model(path: str) -> mujoco.MjModel:
     """Load an MJCF file with clear errors for a missing or non-MJCF file."""
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -146,20 +147,20 @@ class PointMassRiskyTask:
 
     def __init__(
         self,
-        model_path: Optional[str] = None,
+        model_path: str | None = None,
         *,
         episode_length: int = 50,
         n_substeps: int = 20,
-        max_speed: Optional[float] = None,
+        max_speed: float | None = None,
         push_prob: float = 0.5,
-        push_speed: Optional[float] = None,
+        push_speed: float | None = None,
         push_axis: Sequence[float] = (0.0, 1.0),
         goal_reward: float = 2.0,
         pit_reward: float = -10.0,
         step_reward: float = -0.5,
         arena_low: Sequence[float] = (-1.0, -1.0),
         arena_high: Sequence[float] = (1.0, 1.0),
-        seed: Optional[int] = None,
+        seed: int | None = None,
     ):
         self.model_path = os.path.abspath(model_path or DEFAULT_MODEL_PATH)
         self.model = load_model(self.model_path)
@@ -203,7 +204,7 @@ class PointMassRiskyTask:
             self._ctrl_high[:] = np.inf
 
         # --- layout from the MJCF -----------------------------------------------
-        self.regions: Dict[str, Box2D] = {}
+        self.regions: dict[str, Box2D] = {}
         for name in REQUIRED_SITES:
             try:
                 site = m.site(name)
@@ -212,7 +213,7 @@ class PointMassRiskyTask:
             if m.site_type[site.id] != mujoco.mjtGeom.mjGEOM_BOX:
                 raise ModelFileError(f"site {name!r} must be a box (pos = centre, size = half extents)")
             self.regions[name] = Box2D.from_centre(m.site_pos[site.id], m.site_size[site.id])
-        self.walls: Dict[str, Box2D] = {}
+        self.walls: dict[str, Box2D] = {}
         for g in range(m.ngeom):
             gname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
             if gname.startswith("wall_"):
@@ -313,13 +314,13 @@ class PointMassRiskyTask:
         return ok
 
     # ---------------------------------------------------------------- episode
-    def sample_start(self, n: int, rng: Optional[np.random.Generator] = None) -> np.ndarray:
+    def sample_start(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """``n`` start positions, uniform in the ``start`` site."""
         rng = self.rng if rng is None else rng
         box = self.regions["start"]
         return rng.uniform(box.low, box.high, size=(n, 2))
 
-    def reset(self, seed: Optional[int] = None) -> np.ndarray:
+    def reset(self, seed: int | None = None) -> np.ndarray:
         """Start a new episode; ``seed`` re-seeds the task's Generator."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
@@ -461,6 +462,6 @@ class PointMassRiskyTask:
                 f"pit {self.pit_reward:g}, step {self.step_reward:g}))")
 
 
-def default_task(seed: Optional[int] = None, **overrides) -> PointMassRiskyTask:
+def default_task(seed: int | None = None, **overrides) -> PointMassRiskyTask:
     """The project's built-in task with its chosen numbers (see docs/task_point_mass.md)."""
     return PointMassRiskyTask(seed=seed, **overrides)

@@ -23,11 +23,21 @@ import torch
 from mce_irl_ros.core import epic_distance, is_decomposable, policy_return, soft_value_iteration
 from mce_irl_ros.core.adversarial import AIRL
 from mce_irl_ros.core.envs import gridworld
-from mce_irl_ros.core.generators import (Generator, GeneratorReward, Rollouts, TabularSoftGenerator,
-                                         rollouts_from_trajectories)
+from mce_irl_ros.core.generators import (
+    Generator,
+    GeneratorReward,
+    Rollouts,
+    TabularSoftGenerator,
+    rollouts_from_trajectories,
+)
 from mce_irl_ros.core.metrics import hard_value_iteration, optimal_policy_return
-from mce_irl_ros.core.reward_nets import (ShapedRewardNet, TabularStateActionFn, TabularStateFn,
-                                          load_reward_net, save_reward_net)
+from mce_irl_ros.core.reward_nets import (
+    ShapedRewardNet,
+    TabularStateActionFn,
+    TabularStateFn,
+    load_reward_net,
+    save_reward_net,
+)
 from mce_irl_ros.core.trajectories import sample_trajectories
 
 torch.set_num_threads(1)
@@ -74,7 +84,7 @@ def _train(decomposable, seed=0, iterations=100, h_shift=0.0, generator_reward="
     return task, expert, trajs, gen, net, res
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _run(decomposable, h_shift=0.0):
     return _train(decomposable, h_shift=h_shift)
 

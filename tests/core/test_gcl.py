@@ -61,7 +61,7 @@ def _normalised(task, expert, reward):
     return (optimal_policy_return(task.mdp, reward, task.reward) - ret_u) / (ret_e - ret_u)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _train(kind, decomposable, iterations=100, lr=0.05):
     task, expert, demos, gen = _setup(decomposable)
     net = BasicRewardNet(TabularStateFn(S))

@@ -2,10 +2,9 @@ import numpy as np
 import pytest
 
 from mce_irl_ros.core import mce_irl, occupancy_measures, soft_value_iteration
-from mce_irl_ros.core.mce_irl import LinearIRLObjective
 from mce_irl_ros.core.demonstrations import expert_visitation
-
-from ._util import dense_random_mdp, sparse_random_mdp
+from mce_irl_ros.core.mce_irl import LinearIRLObjective
+from tests.core._util import dense_random_mdp, sparse_random_mdp
 
 
 def _expert(mdp, reward):

@@ -3,8 +3,7 @@ import pytest
 import scipy.sparse as sp
 
 from mce_irl_ros.core import MDPValidationError, TabularMDP
-
-from ._util import dense_random_mdp, sparse_random_mdp
+from tests.core._util import dense_random_mdp, sparse_random_mdp
 
 
 def test_dense_and_sparse_operators_agree():

@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
 
-from mce_irl_ros.core import mce_irl, occupancy_measures, soft_value_iteration, TabularMDP
+from mce_irl_ros.core import TabularMDP, mce_irl, occupancy_measures, soft_value_iteration
 from mce_irl_ros.core.envs import risky_path
 from mce_irl_ros.core.me_irl import me_irl, me_partition
-
-from ._util import dense_random_mdp
+from tests.core._util import dense_random_mdp
 
 
 def _deterministic_mdp(S=20, A=3, H=10, seed=0):

@@ -4,9 +4,17 @@ import pytest
 import scipy.sparse as sp
 
 from mce_irl_ros.core import envs
-from mce_irl_ros.core.metrics import (canonicalize_reward, epic_distance, expected_features,
-                                      expected_kl, feature_gap, hard_value_iteration,
-                                      normalised_return, optimal_policy_return, policy_return)
+from mce_irl_ros.core.metrics import (
+    canonicalize_reward,
+    epic_distance,
+    expected_features,
+    expected_kl,
+    feature_gap,
+    hard_value_iteration,
+    normalised_return,
+    optimal_policy_return,
+    policy_return,
+)
 from mce_irl_ros.core.occupancy import occupancy_measures
 from mce_irl_ros.core.shaping import as_reward_terms, potential_shaping
 from mce_irl_ros.core.soft_vi import soft_value_iteration

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 
 from mce_irl_ros.core import occupancy_measures, soft_value_iteration
-
-from ._util import dense_random_mdp, sparse_random_mdp
+from tests.core._util import dense_random_mdp, sparse_random_mdp
 
 
 @pytest.mark.parametrize("gamma", [1.0, 0.9])

@@ -3,14 +3,26 @@ AIRL shaping f = g + gamma (1 - done) h' - h (eq. 129), and safetensors checkpoi
 import json
 
 import numpy as np
-
 import pytest
 import torch
 
-from mce_irl_ros.core.reward_nets import (BasicRewardNet, MeanRewardNet, MLPStateActionFn, MLPStateFn,
-                                          RunningNorm, ShapedRewardNet, TabularStateActionFn, TabularStateFn,
-                                          build_module, load_reward_net, load_state_dict, numpy_shaped_reward,
-                                          save_reward_net, save_state_dict, standardised_mean_reward)
+from mce_irl_ros.core.reward_nets import (
+    BasicRewardNet,
+    MeanRewardNet,
+    MLPStateActionFn,
+    MLPStateFn,
+    RunningNorm,
+    ShapedRewardNet,
+    TabularStateActionFn,
+    TabularStateFn,
+    build_module,
+    load_reward_net,
+    load_state_dict,
+    numpy_shaped_reward,
+    save_reward_net,
+    save_state_dict,
+    standardised_mean_reward,
+)
 
 torch.set_num_threads(1)
 
@@ -236,7 +248,7 @@ def test_numpy_shaped_reward_refuses_nets_it_cannot_shape():
 
 
 def test_reward_test_numpy_of_each_net():
-    from mce_irl_ros.adversarial_pipeline import reward_test_fn
+    from mce_irl_ros.learning.adversarial_pipeline import reward_test_fn
 
     torch.manual_seed(0)
     g, h = MLPStateFn(4, (6,), input_norm=True), MLPStateFn(4, (6,), input_norm=True)

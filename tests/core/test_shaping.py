@@ -6,8 +6,13 @@ import scipy.sparse as sp
 from mce_irl_ros.core import envs
 from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.core.metrics import hard_value_iteration
-from mce_irl_ros.core.shaping import (RewardTerms, as_reward_terms, is_decomposable,
-                                      linked_components, potential_shaping)
+from mce_irl_ros.core.shaping import (
+    RewardTerms,
+    as_reward_terms,
+    is_decomposable,
+    linked_components,
+    potential_shaping,
+)
 from mce_irl_ros.core.soft_vi import soft_value_iteration
 
 TOL = 1e-9

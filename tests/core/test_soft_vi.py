@@ -1,11 +1,9 @@
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from mce_irl_ros.core import TabularMDP, soft_value_iteration
-
-from ._util import dense_random_mdp, sparse_random_mdp
+from tests.core._util import dense_random_mdp, sparse_random_mdp
 
 
 def naive_finite(T, r_sa, H, gamma, mellow=False):

@@ -18,11 +18,10 @@ import numpy as np
 import pytest
 import yaml
 
-from mce_irl_ros import conversions as conv
-from mce_irl_ros.bag import BagWriter
-from mce_irl_ros.nodes._common import MAX_MODEL_BYTES, TASK_KEY, ConfigError, check_model_file
-
-from ..nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
+from mce_irl_ros.io.bag import BagWriter
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.runtime import MAX_MODEL_BYTES, TASK_KEY, ConfigError, check_model_file
+from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
 
 PACKAGED = Path(__file__).resolve().parents[2] / "mce_irl_ros" / "tasks" / "assets" / \
     "point_mass.xml"
@@ -140,8 +139,11 @@ def _bag_cases(tmp: Path) -> dict:
 
 
 def test_startup_refusals_exit_2_with_one_line(procs, tmp_path):
-    from mce_irl_ros.reward_model_io import LearnerCheckpoint, save_learner_checkpoint
-    from mce_irl_ros.reward_model_io import empty_live_columns
+    from mce_irl_ros.io.reward_model import (
+        LearnerCheckpoint,
+        empty_live_columns,
+        save_learner_checkpoint,
+    )
 
     m = _mjcf_cases(tmp_path)
     pk = tmp_path / "pickled.ckpt"

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
-from typing import Dict, List
 
 PKG = Path(__file__).resolve().parents[2] / "mce_irl_ros"
 
@@ -33,8 +32,8 @@ IMPORT_MODULE_ALLOWED = {("bag.py", "_import_message"), ("nodes/_common.py", "im
                          ("core/__init__.py", "__getattr__")}
 
 
-def _dotted(node: ast.AST, aliases: Dict[str, str]) -> str:
-    parts: List[str] = []
+def _dotted(node: ast.AST, aliases: dict[str, str]) -> str:
+    parts: list[str] = []
     while isinstance(node, ast.Attribute):
         parts.append(node.attr)
         node = node.value
@@ -55,11 +54,11 @@ def _is_const(node, value) -> bool:
     return isinstance(node, ast.Constant) and node.value is value
 
 
-def problems_in(path: Path, root: Path = PKG) -> List[str]:
+def problems_in(path: Path, root: Path = PKG) -> list[str]:
     rel = path.relative_to(root).as_posix()
     tree = ast.parse(path.read_text(), filename=str(path))
-    aliases: Dict[str, str] = {}
-    out: List[str] = []
+    aliases: dict[str, str] = {}
+    out: list[str] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for a in node.names:
@@ -72,7 +71,7 @@ def problems_in(path: Path, root: Path = PKG) -> List[str]:
                 out.append(f"{rel}:{node.lineno}: imports from {node.module}")
             for a in node.names:
                 aliases[a.asname or a.name] = f"{node.module}.{a.name}"
-    funcs: Dict[int, str] = {}
+    funcs: dict[int, str] = {}
     for f in ast.walk(tree):
         if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
             for n in ast.walk(f):

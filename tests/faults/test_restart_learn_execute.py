@@ -20,12 +20,11 @@ import os
 import re
 import signal
 
-from mce_irl_ros.nodes._common import QOS_DATA, QOS_LATCHED, QOS_RECORD
-from mce_irl_ros.reward_model_io import load_learner_checkpoint
-
-from ..nodes._irl_util import write_expert_bag
-from ..nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
-from .test_restart_record import _kill, report
+from mce_irl_ros.io.reward_model import load_learner_checkpoint
+from mce_irl_ros.ros.runtime import QOS_DATA, QOS_LATCHED, QOS_RECORD
+from tests.faults.test_restart_record import _kill, report
+from tests.nodes._irl_util import write_expert_bag
+from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 SIM = {"num_episodes": 0, "seed": 3, "action_timeout_s": 0.3, "first_episode_id": -1}
 EXE = {"num_episodes": 0, "samples_per_pair": 4, "seed": 1}

@@ -21,16 +21,15 @@ real processes; the test only listens to ``episode_event`` to see the run progre
 from __future__ import annotations
 
 import json
-from collections import Counter
 import os
 import re
 import signal
+from collections import Counter
 from pathlib import Path
 
-from mce_irl_ros import bag
-from mce_irl_ros.nodes._common import QOS_DATA
-
-from ..nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from mce_irl_ros.io import bag
+from mce_irl_ros.ros.runtime import QOS_DATA
+from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 H = 20
 SIM = {"num_episodes": 0, "episode_length": H, "seed": 1, "wait_for_recorder": True,

@@ -3,7 +3,7 @@ node spun by hand, and a small bag of expert Transitions recorded from the MuJoC
 
 The test-side ROS code uses nothing but rclpy and mce_irl_interfaces (the issue asks for a
 subscriber written with only those); the node processes are started through
-mce_irl_ros.launcher (plain subprocess, what `ros2 run` would execute).
+mce_irl_ros.cli.launcher (plain subprocess, what `ros2 run` would execute).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 @pytest.fixture
 def ros_env(tmp_path, monkeypatch):
     """Environment of an isolated local ROS graph, also applied to this test process."""
-    from mce_irl_ros.launcher import ros_env as make_env
+    from mce_irl_ros.cli.launcher import ros_env as make_env
 
     env = make_env(log_dir=str(tmp_path / "ros_log"), extra={"HOME": str(tmp_path)})
     for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR", "AMENT_PREFIX_PATH"):
@@ -25,8 +25,8 @@ def ros_env(tmp_path, monkeypatch):
 
 
 # The test-side rclpy node and the spin loop are the node tests' shared helpers.
-from ._ros_helpers import ros_client as client_node  # noqa: E402,F401
-from ._ros_helpers import spin_until  # noqa: E402,F401
+from tests.nodes._ros_helpers import ros_client as client_node  # noqa: E402,F401
+from tests.nodes._ros_helpers import spin_until  # noqa: E402,F401
 
 
 def write_expert_bag(path: Path, n_episodes: int, *, seed: int = 3, topic: str = "/transition"):
@@ -34,10 +34,10 @@ def write_expert_bag(path: Path, n_episodes: int, *, seed: int = 3, topic: str =
 
     Returns the transition arrays (see ``pipeline.rollout_policy``).
     """
-    from mce_irl_ros import pipeline as pl
-    from mce_irl_ros.bag import BagWriter
-    from mce_irl_ros.conversions import transition_msg
     from mce_irl_ros.core import soft_value_iteration
+    from mce_irl_ros.io.bag import BagWriter
+    from mce_irl_ros.learning import pipeline as pl
+    from mce_irl_ros.ros.conversions import transition_msg
     from mce_irl_ros.tasks import default_task, true_reward_on_grid
 
     prob = pl.make_problem(default_task(seed=0), samples_per_pair=8, seed=0)

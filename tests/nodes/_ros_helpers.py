@@ -19,12 +19,12 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Callable, Dict, Iterable, List, Optional, Sequence
 
 import pytest
 
-from mce_irl_ros.nodes._common import configure_dds, parse_summary
+from mce_irl_ros.ros.runtime import configure_dds, parse_summary
 
 # The nodes' Fast DDS profile (50 ms writer heartbeat) for this process's test nodes too: a
 # reader that matches a writer a moment late gets the samples it missed on the next heartbeat
@@ -33,7 +33,7 @@ configure_dds()
 
 _counter = itertools.count()
 _LOCK_DIR = Path(tempfile.gettempdir()) / f"mce_irl_ros_domains_{os.getuid()}"
-_held: Dict[int, object] = {}
+_held: dict[int, object] = {}
 
 
 def _domain_id() -> int:
@@ -63,7 +63,7 @@ def _release_domain(dom: int) -> None:
 
 
 @pytest.fixture
-def ros_domain(tmp_path, monkeypatch) -> Dict[str, str]:
+def ros_domain(tmp_path, monkeypatch) -> dict[str, str]:
     """Environment (dict) of an isolated ROS graph; also set in this process."""
     dom = _domain_id()
     env = dict(os.environ)
@@ -88,12 +88,12 @@ def ros_domain(tmp_path, monkeypatch) -> Dict[str, str]:
 
 
 # The command line of a node process is built exactly as the demo builds it.
-from mce_irl_ros.launcher import node_executable as console_script  # noqa: E402
-from mce_irl_ros.launcher import ros_args  # noqa: E402
+from mce_irl_ros.cli.launcher import node_executable as console_script  # noqa: E402
+from mce_irl_ros.cli.launcher import ros_args  # noqa: E402
 
 
 class Proc:
-    def __init__(self, name: str, cmd: Sequence[str], env: Dict[str, str], log: Path):
+    def __init__(self, name: str, cmd: Sequence[str], env: dict[str, str], log: Path):
         self.name = name
         self.cmd = list(cmd)
         self.log = log
@@ -116,7 +116,7 @@ class Proc:
         if self.alive():
             self.popen.send_signal(sig)
 
-    def wait_output(self, pattern: str, timeout: float) -> Optional[re.Match]:
+    def wait_output(self, pattern: str, timeout: float) -> re.Match | None:
         deadline = time.monotonic() + timeout
         rx = re.compile(pattern)
         while time.monotonic() < deadline:
@@ -128,10 +128,10 @@ class Proc:
             time.sleep(0.02)
         return None
 
-    def summary(self) -> Optional[dict]:
+    def summary(self) -> dict | None:
         return parse_summary(self.output)
 
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> Optional[int]:
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> int | None:
         if self.alive():
             self.send(sig)
             try:
@@ -158,14 +158,14 @@ class Proc:
 class Procs:
     """Node processes of one test; ``close()`` (in a finally / fixture) kills them all."""
 
-    def __init__(self, env: Dict[str, str], logdir: Path):
+    def __init__(self, env: dict[str, str], logdir: Path):
         self.env = env
         self.logdir = logdir
-        self.procs: List[Proc] = []
+        self.procs: list[Proc] = []
 
-    def start(self, node: str, params: Optional[Dict[str, object]] = None,
-              args: Sequence[str] = (), name: Optional[str] = None,
-              env: Optional[Dict[str, str]] = None) -> Proc:
+    def start(self, node: str, params: dict[str, object] | None = None,
+              args: Sequence[str] = (), name: str | None = None,
+              env: dict[str, str] | None = None) -> Proc:
         name = name or node
         cmd = console_script(node) + list(args) + ros_args(params or {})
         p = Proc(name, cmd, env or self.env, self.logdir / f"{name}.log")

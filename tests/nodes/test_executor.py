@@ -11,13 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from mce_irl_ros import pipeline as pl
+from mce_irl_ros.cli.launcher import NodeProcess
 from mce_irl_ros.core.metrics import policy_return
-from mce_irl_ros.launcher import NodeProcess
-from mce_irl_ros.reward_model_io import load_reward_model, save_reward_model
+from mce_irl_ros.io.reward_model import load_reward_model, save_reward_model
+from mce_irl_ros.learning import pipeline as pl
 from mce_irl_ros.tasks import default_task, true_reward_on_grid
-
-from ._irl_util import client_node, ros_env, spin_until, write_expert_bag  # noqa: F401
+from tests.nodes._irl_util import client_node, ros_env, spin_until, write_expert_bag  # noqa: F401
 
 
 @pytest.fixture(scope="module")

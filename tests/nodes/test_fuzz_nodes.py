@@ -13,16 +13,30 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mce_irl_ros import bag, conversions as conv
-from mce_irl_ros.nodes._common import QOS_DATA, QOS_LATCHED
-
-from ._ros_helpers import (probe_round_trip, procs, ros_client, ros_domain,  # noqa: F401
-                           spin_until, wait_exit)
-from .test_fuzz_validation import (bad_action, bad_estimate, bad_event, bad_joint_state,
-                                   bad_observation, bad_transition,
-                                   valid_action, valid_estimate, valid_event,
-                                   valid_joint_state, valid_observation, valid_reward_model,
-                                   valid_transition)
+from mce_irl_ros.io import bag
+from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.runtime import QOS_DATA, QOS_LATCHED
+from tests.nodes._ros_helpers import (
+    probe_round_trip,
+    ros_client,
+    spin_until,
+    wait_exit,
+)
+from tests.nodes.test_fuzz_validation import (
+    bad_action,
+    bad_estimate,
+    bad_event,
+    bad_joint_state,
+    bad_observation,
+    bad_transition,
+    valid_action,
+    valid_estimate,
+    valid_event,
+    valid_joint_state,
+    valid_observation,
+    valid_reward_model,
+    valid_transition,
+)
 
 BATCH = settings(max_examples=3, deadline=None, database=None,
                  suppress_health_check=list(HealthCheck))
@@ -187,8 +201,7 @@ def test_executor_process_drops_bad_input(procs):
 
 
 def test_recorder_process_records_only_valid(procs, tmp_path):
-    from mce_irl_interfaces.msg import Action, EpisodeEvent, Observation, RewardEstimate, \
-        Transition
+    from mce_irl_interfaces.msg import Action, EpisodeEvent, Observation, RewardEstimate, Transition
     from sensor_msgs.msg import JointState
 
     out = tmp_path / "bag"

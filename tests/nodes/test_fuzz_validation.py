@@ -17,16 +17,14 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Tuple
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mce_irl_ros import conversions as conv
-
-from ._ros_helpers import node_in_process as _node, ros_ctx, ros_domain  # noqa: F401
+from mce_irl_ros.ros import conversions as conv
+from tests.nodes._ros_helpers import node_in_process as _node  # noqa: F401
 
 msgs = pytest.importorskip("mce_irl_interfaces.msg")
 
@@ -102,7 +100,7 @@ def valid_action(episode=0, step=0, stamp_ns=1, a=1):
 
 
 @st.composite
-def bad_action_values(draw) -> Tuple[list, str]:
+def bad_action_values(draw) -> tuple[list, str]:
     kind = draw(st.sampled_from(["wrong_length", "non_finite", "huge", "out_of_range",
                                  "not_integer", "continuous_range"]))
     if kind == "wrong_length":
@@ -484,8 +482,8 @@ def test_demonstrator_observation_callback(ros_ctx):
 
 @pytest.fixture(scope="module")
 def small_model_file(tmp_path_factory):
-    from mce_irl_ros import pipeline as pl
-    from mce_irl_ros.reward_model_io import save_reward_model
+    from mce_irl_ros.io.reward_model import save_reward_model
+    from mce_irl_ros.learning import pipeline as pl
 
     bins = (4, 4)
     m = pl.RewardModel(np.linspace(-1, 1, 16), (-1.0, -1.0), (1.0, 1.0), bins, 9, 1.0, 10,
@@ -559,7 +557,7 @@ def test_executor_callbacks(ros_ctx, small_model_file):
 def test_recorder_callbacks_record_only_the_valid(ros_ctx, tmp_path):
     from rclpy.serialization import serialize_message
 
-    from mce_irl_ros import bag
+    from mce_irl_ros.io import bag
     from mce_irl_ros.nodes.recorder import Recorder
 
     out = tmp_path / "bag"
@@ -774,7 +772,7 @@ def bad_resend_item(draw, topics):
 def test_recorder_resend_callback_records_only_the_valid(ros_ctx, tmp_path):
     from rclpy.serialization import serialize_message
 
-    from mce_irl_ros import bag
+    from mce_irl_ros.io import bag
     from mce_irl_ros.nodes.recorder import Recorder
 
     out = tmp_path / "bag"

@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("seals")
 pytest.importorskip("stable_baselines3")
 
-from ._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
+from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
 
 ENV = "seals/Swimmer-v1"
 EXPERT = Path(__file__).resolve().parents[2] / "bench" / "experts" / "seals_Swimmer-v1_ppo_mc_b32.safetensors"
@@ -23,7 +23,7 @@ EPISODES, H, SEED0 = 2, 40, 10_000
 def _direct_rollouts():
     import gymnasium as gym
 
-    from mce_irl_ros.core.generators_sb3 import load_policy
+    from mce_irl_ros.learning.generators_sb3 import load_policy
 
     expert = load_policy(EXPERT, seed=1)
     env = gym.make(ENV)
@@ -39,7 +39,7 @@ def _direct_rollouts():
 
 
 def test_swimmer_demonstrations_through_ros_equal_direct_rollouts(procs, tmp_path):
-    from mce_irl_ros.bag import BagReader
+    from mce_irl_ros.io.bag import BagReader
 
     bag = tmp_path / "swimmer"
     rec = procs.start("recorder", {"output": str(bag), "stop_after_episodes": EPISODES,
@@ -68,7 +68,7 @@ def test_swimmer_demonstrations_through_ros_equal_direct_rollouts(procs, tmp_pat
         true_r = [m.msg for m in r.messages(["/evaluation/true_reward"])]
         joints = [m.msg for m in r.messages(["/joint_states"])]
     assert len(tr) == len(want) == EPISODES * H
-    for m, (e, t, o, a, o2, rew) in zip(tr, want):
+    for m, (e, t, o, a, o2, _rew) in zip(tr, want):
         assert (m.episode_id, m.step) == (e, t)
         np.testing.assert_array_equal(np.asarray(m.state), o)
         np.testing.assert_array_equal(np.asarray(m.action), a)
@@ -84,7 +84,7 @@ def test_gym_simulator_drops_actions_of_the_wrong_length(procs):
     by reason, and the simulator, still waiting for a valid one, re-publishes its observation."""
     from mce_irl_interfaces.msg import Action, Observation
 
-    from ._ros_helpers import ros_client, spin_until
+    from tests.nodes._ros_helpers import ros_client, spin_until
 
     sim = procs.start("simulator", {"task": "seals/Hopper-v1", "num_episodes": 1,
                                     "wait_for_subscribers": 1, "action_timeout_s": 0.5,
@@ -95,7 +95,7 @@ def test_gym_simulator_drops_actions_of_the_wrong_length(procs):
         node.create_subscription(Observation, "observation", lambda m: seen.append(m), 10)
         assert spin_until(ex, lambda: seen and pub.get_subscription_count() > 0, 60), procs.outputs()
         assert len(seen[0].observation) == 12   # Hopper's observation
-        for k in range(3):
+        for _k in range(3):
             a = Action()
             a.episode_id, a.step = seen[0].episode_id, 0
             a.action = [0.0, 0.0]

@@ -4,15 +4,12 @@ The live test's ROS side (publisher of Transitions, subscriber of learned_reward
 reward_model) is written with nothing but rclpy and mce_irl_interfaces.
 """
 import math
-import subprocess
-import sys
 
 import pytest
 
-from mce_irl_ros.launcher import NodeProcess
-
-from ._irl_util import client_node, ros_env, spin_until, write_expert_bag  # noqa: F401
-from ._ros_helpers import probe_round_trip
+from mce_irl_ros.cli.launcher import NodeProcess
+from tests.nodes._irl_util import client_node, ros_env, spin_until, write_expert_bag  # noqa: F401
+from tests.nodes._ros_helpers import probe_round_trip
 
 H = 5  # live test horizon: one "episode" is 5 transitions
 
@@ -32,9 +29,8 @@ def _transition(Transition, episode, step, x, stamp_s, *, bad=False):
 
 
 def test_live_transitions_get_one_estimate_each(ros_env):
-    import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     learner = NodeProcess("learner", {"live": True, "relearn_every_episodes": 1, "horizon": H,
                                       "samples_per_pair": 4, "executor": "single"}, env=ros_env)
@@ -92,7 +88,7 @@ def test_live_transitions_get_one_estimate_each(ros_env):
 
 
 def test_learns_from_a_bag_and_saves_the_model(ros_env, tmp_path):
-    from mce_irl_ros.reward_model_io import load_reward_model
+    from mce_irl_ros.io.reward_model import load_reward_model
 
     bag = tmp_path / "expert"
     write_expert_bag(bag, 10)

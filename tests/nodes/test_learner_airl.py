@@ -16,8 +16,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # noqa: F401
-                           spin_until, wait_exit)
+from tests.nodes._ros_helpers import learner_endpoints, ros_client, spin_until, wait_exit
 
 EXPERT = Path(__file__).resolve().parents[1] / "data" / "point_mass_expert_ppo.safetensors"
 EPISODES = 4
@@ -46,10 +45,10 @@ def _record(procs, out: Path):
 def test_airl_learner_from_recorded_bag_checkpoint_resume_estimates(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.adversarial_pipeline import AdversarialRun
-    from mce_irl_ros.conversions import transition_msg
     from mce_irl_ros.core.reward_nets import load_reward_net
-    from mce_irl_ros.reward_model_io import load_reward_model
+    from mce_irl_ros.io.reward_model import load_reward_model
+    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun
+    from mce_irl_ros.ros.conversions import transition_msg
 
     bag = tmp_path / "expert"
     s_sim = _record(procs, bag)
@@ -111,8 +110,8 @@ def test_airl_learner_from_recorded_bag_checkpoint_resume_estimates(procs, tmp_p
 
 
 def test_neural_learner_refusals(procs, tmp_path):
-    from mce_irl_ros.bag import BagWriter
-    from mce_irl_ros.conversions import transition_msg
+    from mce_irl_ros.io.bag import BagWriter
+    from mce_irl_ros.ros.conversions import transition_msg
 
     bag = tmp_path / "b"
     with BagWriter(bag) as w:

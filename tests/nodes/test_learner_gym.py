@@ -20,8 +20,7 @@ import pytest
 pytest.importorskip("seals")
 pytest.importorskip("stable_baselines3")
 
-from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # noqa: F401
-                           spin_until, wait_exit)
+from tests.nodes._ros_helpers import learner_endpoints, ros_client, spin_until, wait_exit
 
 ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
 SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,
@@ -50,8 +49,8 @@ def _record(procs, out, task=ENV):
 
 def _bag_states(bag):
     """The states of every Transition in ``bag`` (what the learner's demonstrations start from)."""
-    from mce_irl_ros.bag import BagReader
-    from mce_irl_ros.conversions import transition_from_msg
+    from mce_irl_ros.io.bag import BagReader
+    from mce_irl_ros.ros.conversions import transition_from_msg
 
     with BagReader(bag) as reader:
         return np.array([transition_from_msg(m.msg, state_dim=OBS, action_dim=ACT).state
@@ -61,9 +60,9 @@ def _bag_states(bag):
 def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.adversarial_pipeline import AdversarialRun
-    from mce_irl_ros.conversions import transition_msg
     from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun
+    from mce_irl_ros.ros.conversions import transition_msg
 
     bag = tmp_path / "swimmer"
     _record(procs, bag)
@@ -90,7 +89,9 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
         assert not torch.equal(load_reward_net(snap[0]).reward_test(x), load_reward_net(snap[1]).reward_test(x))
     st = AdversarialRun.read_checkpoint_state(ck)
     assert st["iteration"] == 2 and st["algorithm"] == "airl"
-    from mce_irl_ros.core.generators_sb3 import load_policy   # what demonstrator policy:=sb3 loads
+    from mce_irl_ros.learning.generators_sb3 import (
+        load_policy,  # what demonstrator policy:=sb3 loads
+    )
     actor = load_policy(tmp_path / "model" / "airl.policy.safetensors", seed=0)
     a = actor.act(np.zeros((5, OBS)))
     assert a.shape == (5, ACT) and np.all(np.abs(a) <= 1.0)
@@ -174,8 +175,8 @@ def test_gym_task_learner_refuses_a_point_mass_bag(procs, tmp_path):
 def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.conversions import transition_msg
     from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+    from mce_irl_ros.ros.conversions import transition_msg
 
     bag = tmp_path / "swimmer"
     _record(procs, bag)
@@ -211,7 +212,7 @@ def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_pa
         want = mean.reward_test(torch.as_tensor(states)).numpy()
         np.testing.assert_allclose(published.reward_test(torch.as_tensor(states)).numpy(), want, rtol=1e-9)
     # ... the same reward as the K-command way: reward_mean of the runs' nets on the bag
-    from mce_irl_ros.reward_mean import write_mean
+    from mce_irl_ros.cli.reward_mean import write_mean
     write_mean(files, [str(bag)], str(tmp_path / "mean2.net.safetensors"), log=lambda *_: None)
     with torch.no_grad():
         np.testing.assert_allclose(load_reward_net(tmp_path / "mean2.net.safetensors").reward_test(

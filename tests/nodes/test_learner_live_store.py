@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mce_irl_ros import conversions as conv
-
-from ._ros_helpers import node_in_process, ros_ctx, ros_domain  # noqa: F401
+from mce_irl_ros.ros import conversions as conv
+from tests.nodes._ros_helpers import node_in_process, ros_ctx, ros_domain  # noqa: F401
 
 pytest.importorskip("mce_irl_interfaces.msg")
 

@@ -12,13 +12,22 @@ import torch
 
 pytest.importorskip("seals")
 
-from mce_irl_ros import conversions as conv
-from mce_irl_ros.bag import BagWriter
-from mce_irl_ros.core.reward_nets import (BasicRewardNet, MLPStateActionFn, MLPStateFn, ShapedRewardNet,
-                                          load_reward_net, save_reward_net)
-
-from ._ros_helpers import (learner_endpoints, procs, ros_client, ros_domain,  # noqa: F401
-                           spin_until, wait_exit)
+from mce_irl_ros.core.reward_nets import (
+    BasicRewardNet,
+    MLPStateActionFn,
+    MLPStateFn,
+    ShapedRewardNet,
+    load_reward_net,
+    save_reward_net,
+)
+from mce_irl_ros.io.bag import BagWriter
+from mce_irl_ros.ros import conversions as conv
+from tests.nodes._ros_helpers import (
+    learner_endpoints,
+    ros_client,
+    spin_until,
+    wait_exit,
+)
 
 ENV, OBS = "seals/Swimmer-v1", 10
 
@@ -54,7 +63,7 @@ def _g(path, states):
 
 
 def test_serves_a_runs_net_and_a_reward_mean_on_a_gym_task(procs, tmp_path):
-    from mce_irl_ros import reward_mean as rm
+    from mce_irl_ros.cli import reward_mean as rm
 
     rng = np.random.default_rng(1)
     runs = [_save(tmp_path / f"s{k}.net.safetensors", _net(k), reward_model_id=f"airl-20261218T000000Z-0000000{k}",
@@ -92,7 +101,7 @@ def test_serves_a_runs_net_and_a_reward_mean_on_a_gym_task(procs, tmp_path):
 
 
 def test_serves_a_net_on_the_point_mass_grid_and_estimates(procs, tmp_path):
-    from mce_irl_ros.adversarial_pipeline import grid_reward
+    from mce_irl_ros.learning.adversarial_pipeline import grid_reward
     from mce_irl_ros.tasks.grid import default_discretiser
 
     path = _save(tmp_path / "pm.net.safetensors", _net(4, dim=conv.STATE_DIM), algorithm="airl",

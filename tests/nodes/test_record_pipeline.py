@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mce_irl_ros import bag
-
-from ._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
+from mce_irl_ros.io import bag
+from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
 
 EPISODES = 3
 H = 20

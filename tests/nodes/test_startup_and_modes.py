@@ -6,10 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from mce_irl_ros import bag
-from mce_irl_ros.nodes._common import QOS_DATA
-
-from ._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from mce_irl_ros.io import bag
+from mce_irl_ros.ros.runtime import QOS_DATA
+from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 
 def _error_lines(text):

@@ -12,7 +12,7 @@ import textwrap
 import threading
 import time
 
-from mce_irl_ros.nodes._common import TeardownWatchdog
+from mce_irl_ros.ros.runtime import TeardownWatchdog
 
 
 def test_watchdog_reports_the_stuck_stage_and_exits_with_the_nodes_code():
@@ -37,7 +37,7 @@ def test_watchdog_stays_quiet_when_the_teardown_finishes():
 
 
 def _run(body: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    code = "from mce_irl_ros.nodes._common import TeardownWatchdog\n" + textwrap.dedent(body)
+    code = "from mce_irl_ros.ros.runtime import TeardownWatchdog\n" + textwrap.dedent(body)
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=timeout)
 

@@ -6,8 +6,13 @@ import pytest
 import scipy.sparse as sp
 
 from mce_irl_ros.core.mdp import TabularMDP
-from mce_irl_ros.tasks import (GridDiscretiser, default_discretiser, default_task, estimate_transitions,
-                               task_spec, true_reward_on_grid)
+from mce_irl_ros.tasks import (
+    GridDiscretiser,
+    default_discretiser,
+    estimate_transitions,
+    task_spec,
+    true_reward_on_grid,
+)
 
 
 def test_discretiser_index_centre_roundtrip():

@@ -91,7 +91,7 @@ def test_gym_task_env_is_the_env_as_the_simulator_steps_it():
     """GymTaskEnv (the learner's generator env) equals gymnasium.make of the seals env step for
     step over a whole episode (a unit action box: the actions pass unchanged), truncates at the
     fixed length and never terminates."""
-    from mce_irl_ros.adversarial_pipeline import gym_task_env_factory
+    from mce_irl_ros.learning.adversarial_pipeline import gym_task_env_factory
     from mce_irl_ros.tasks.gym_task import GymTaskEnv
 
     ours, ref = gym_task_env_factory("seals/Swimmer-v1")(), gym.make("seals/Swimmer-v1")

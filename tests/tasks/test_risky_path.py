@@ -13,8 +13,8 @@ import pytest
 
 soft_vi = pytest.importorskip("mce_irl_ros.core.soft_vi")
 
-from mce_irl_ros.tasks import true_reward_on_grid  # noqa: E402
 from mce_irl_ros.core.me_irl import me_partition  # noqa: E402
+from mce_irl_ros.tasks import true_reward_on_grid  # noqa: E402
 
 N_EPISODES = 50
 
@@ -54,7 +54,7 @@ def planned(estimated):
 
 def reach_probability(mdp, policy, cells):
     """P(the chain under `policy` ever visits `cells`) on the estimated MDP."""
-    S, A = mdp.n_states, mdp.n_actions
+    _S, _A = mdp.n_states, mdp.n_actions
     d = mdp.initial.copy()
     hit = 0.0
     for t in range(mdp.horizon):

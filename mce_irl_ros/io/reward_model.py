@@ -1,4 +1,4 @@
-"""Save and load :class:`~mce_irl_ros.pipeline.RewardModel` files (safetensors + JSON, no pickle).
+"""Save and load :class:`~mce_irl_ros.learning.pipeline.RewardModel` files (safetensors + JSON, no pickle).
 
 File layout (a plain `safetensors <https://github.com/huggingface/safetensors>`_ file):
 
@@ -24,15 +24,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import secrets
+import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Optional, Union
+from typing import Union
 
 import numpy as np
 
-from .pipeline import RewardModel
+from mce_irl_ros.learning.pipeline import RewardModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "MAX_FILE_BYTES", "RewardModelFileError",
            "save_reward_model", "load_reward_model", "reward_model_to_bytes",
@@ -261,15 +261,15 @@ class LearnerCheckpoint:
 
     config: dict
     counters: dict
-    live: Dict[str, np.ndarray]
-    model: Optional[RewardModel] = None
+    live: dict[str, np.ndarray]
+    model: RewardModel | None = None
 
     @property
     def n_transitions(self) -> int:
         return int(self.live["step"].shape[0])
 
 
-def empty_live_columns(state_dim: int = 4) -> Dict[str, np.ndarray]:
+def empty_live_columns(state_dim: int = 4) -> dict[str, np.ndarray]:
     return {"state": np.zeros((0, state_dim)), "next_state": np.zeros((0, state_dim)),
             "action": np.zeros(0, np.int64), "episode_id": np.zeros(0, np.uint64),
             "step": np.zeros(0, np.int64), "stamp_ns": np.zeros(0, np.int64)}

@@ -1,4 +1,4 @@
-"""mce_irl_ros.conversions: round trips through real messages (and CDR), validation errors
+"""mce_irl_ros.ros.conversions: round trips through real messages (and CDR), validation errors
 that name the field and the problem."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mce_irl_ros import conversions as conv
+from mce_irl_ros.ros import conversions as conv
 
 msg = pytest.importorskip("mce_irl_interfaces.msg")
 

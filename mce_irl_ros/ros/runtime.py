@@ -37,15 +37,18 @@ import tempfile
 import threading
 import time
 import traceback
-from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+
+from mce_irl_ros.ros.params import Param, ParamError, ParamSpec
 
 __all__ = [
     "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
@@ -72,7 +75,7 @@ QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                         durability=DurabilityPolicy.VOLATILE)
 
 #: Topic (relative name) -> message type, from docs/ros_interfaces.md.
-TOPIC_TYPES: Dict[str, str] = {
+TOPIC_TYPES: dict[str, str] = {
     "joint_states": "sensor_msgs/msg/JointState",
     "observation": "mce_irl_interfaces/msg/Observation",
     "action": "mce_irl_interfaces/msg/Action",
@@ -222,8 +225,8 @@ def make_task(task: str, model_path: str, episode_length: int):
     parameter: the point mass (``task`` 'point_mass', ``model_path`` its MJCF, '' = packaged;
     ``episode_length`` 0 = 50) or a gymnasium env (tasks.gym_task.GymTask; ``episode_length``
     0 = its TimeLimit)."""
-    from ..tasks.gym_task import GymTask, GymTaskError, is_gym_task
-    from ..tasks.point_mass import ModelFileError, PointMassRiskyTask
+    from mce_irl_ros.tasks.gym_task import GymTask, GymTaskError, is_gym_task
+    from mce_irl_ros.tasks.point_mass import ModelFileError, PointMassRiskyTask
 
     if is_gym_task(task):
         if model_path:
@@ -243,22 +246,16 @@ def make_task(task: str, model_path: str, episode_length: int):
         raise ConfigError(f"cannot build the task: {exc}") from None
 
 
-def _type_name(default: Any) -> str:
-    if isinstance(default, bool):
-        return "a bool (true/false)"
-    if isinstance(default, int):
-        return "an integer"
-    if isinstance(default, float):
-        return "a number"
-    if isinstance(default, str):
-        return "a string"
-    if isinstance(default, (list, tuple)) and default:
-        return f"a list of {_type_name(default[0]).split(' ', 1)[1]}s"
-    return "a list"
-
-
 class NodeBase(Node):
-    """rclpy Node with parameter helpers, an exit future and a summary line."""
+    """rclpy Node with typed parameters (:mod:`mce_irl_ros.ros.params`), an exit future and
+    a summary line."""
+
+    #: parameters every node has (declared by ``NodeBase.__init__``).
+    BASE_PARAMS = ParamSpec("node", [
+        Param("executor", "events", "Executor that spins this node: 'events' "
+              "(rclpy.experimental.EventsExecutor, faster) or 'single' "
+              "(SingleThreadedExecutor).", choices=("events", "single")),
+    ])
 
     def __init__(self, node_name: str, **kwargs: Any):
         super().__init__(node_name, **kwargs)
@@ -266,82 +263,36 @@ class NodeBase(Node):
         self.exit_code = 0
         self.exit_reason = ""
         self.started_at = time.monotonic()
-        self.executor_kind = self.param(
-            "executor", "events", "Executor that spins this node: 'events' "
-            "(rclpy.experimental.EventsExecutor, faster) or 'single' (SingleThreadedExecutor).",
-            choices=("events", "single"))
+        self._specs: list[ParamSpec] = []
+        self.executor_kind = self.declare_params(self.BASE_PARAMS).executor
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # ---- parameters
-    def param(self, name: str, default: Any, description: str, *,
-              choices: Optional[Sequence[Any]] = None, minimum: Optional[float] = None,
-              maximum: Optional[float] = None, exclusive_minimum: bool = False,
-              read_only: bool = True, dynamic_typing: bool = False,
-              constraints: str = "") -> Any:
-        """Declare a parameter (with description) and return its validated value.
-
-        Integer parameters accept integer values only; float parameters also accept integers
-        (``-p rate:=2``).  Range / choice violations raise :class:`ConfigError`.
-        """
-        from rcl_interfaces.msg import ParameterDescriptor
-        from rclpy.exceptions import (InvalidParameterTypeException,
-                                      InvalidParameterValueException)
-
-        parts = [constraints] if constraints else []
-        if choices is not None:
-            parts.append("one of " + ", ".join(repr(c) for c in choices))
-        if minimum is not None:
-            parts.append(f"{'>' if exclusive_minimum else '>='} {minimum:g}")
-        if maximum is not None:
-            parts.append(f"<= {maximum:g}")
-        # float params get dynamic typing so that integer overrides (rate:=2) are accepted
-        dyn = dynamic_typing or isinstance(default, float) or (
-            isinstance(default, (list, tuple)) and len(default) == 0)
-        desc = ParameterDescriptor(description=description, read_only=read_only,
-                                   additional_constraints="; ".join(parts),
-                                   dynamic_typing=dyn)
-        value_default = list(default) if isinstance(default, tuple) else default
+    def declare_params(self, spec: ParamSpec) -> Any:
+        """Declare the parameters of ``spec`` (descriptions, ranges, read-only flags) and
+        return their checked values as attributes.  A bad value raises :class:`ConfigError`
+        naming the parameter (exit 2 from :func:`run`)."""
         try:
-            p = self.declare_parameter(name, value_default, desc)
-        except InvalidParameterTypeException:
-            given = self._parameter_overrides.get(name)
-            got = f"{given.value!r} ({given.type_.name.lower()})" if given is not None else "?"
-            want = _type_name(default)
-            raise ConfigError(f"parameter {name!r} must be {want}, got {got}") from None
-        except InvalidParameterValueException as exc:
-            raise ConfigError(f"parameter {name!r}: {exc}") from None
-        value = p.value
-        if dynamic_typing:
-            return value
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(f"parameter {name!r} must be a bool (true/false), got {value!r}")
-        elif isinstance(default, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"parameter {name!r} must be a number, got {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ConfigError(f"parameter {name!r} must be finite, got {value!r}")
-        elif isinstance(default, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"parameter {name!r} must be an integer, got {value!r}")
-        elif isinstance(default, str):
-            if not isinstance(value, str):
-                raise ConfigError(f"parameter {name!r} must be a string, got {value!r}")
-        elif isinstance(default, (list, tuple)):
-            if value is None or (isinstance(value, (bytes, bytearray)) and not value):
-                value = []
-            value = list(value)
-        if choices is not None and value not in choices:
-            raise ConfigError(f"parameter {name!r} must be one of "
-                              f"{', '.join(repr(c) for c in choices)}; got {value!r}")
-        if minimum is not None and isinstance(value, (int, float)):
-            if value < minimum or (exclusive_minimum and value == minimum):
-                raise ConfigError(f"parameter {name!r} must be "
-                                  f"{'>' if exclusive_minimum else '>='} {minimum:g}, "
-                                  f"got {value!r}")
-        if maximum is not None and isinstance(value, (int, float)) and value > maximum:
-            raise ConfigError(f"parameter {name!r} must be <= {maximum:g}, got {value!r}")
-        return value
+            values = spec.declare(self)
+        except ParamError as exc:
+            raise ConfigError(str(exc)) from None
+        self._specs.append(spec)
+        return values
+
+    def param(self, name: str, default: Any, description: str, **kw: Any) -> Any:
+        """Declare one parameter (a one-row :class:`ParamSpec`) and return its value."""
+        return getattr(self.declare_params(ParamSpec(self.get_name(),
+                                                     [Param(name, default, description, **kw)])),
+                       name)
+
+    def _on_set_parameters(self, parameters: list) -> Any:
+        from rcl_interfaces.msg import SetParametersResult
+
+        for spec in self._specs:
+            reason = spec.check_update(parameters)
+            if reason is not None:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
 
     # ---- lifecycle
     def request_exit(self, code: int = 0, reason: str = "") -> None:
@@ -360,7 +311,7 @@ class NodeBase(Node):
         still valid). The default logs the summary line."""
         self.log_summary()
 
-    def summary(self) -> Dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
         return {"node": self.get_name()}
 
     def log_summary(self) -> None:
@@ -374,7 +325,7 @@ class NodeBase(Node):
 SUMMARY_PREFIX = "summary "
 
 
-def parse_summary(text: str, node: Optional[str] = None) -> Optional[dict]:
+def parse_summary(text: str, node: str | None = None) -> dict | None:
     """The last ``summary {...}`` JSON object logged in ``text`` (optionally for ``node``)."""
     found = None
     for line in text.splitlines():
@@ -396,7 +347,7 @@ class DropCounter:
     def __init__(self, node: Node, what: str, *, throttle_s: float = 1.0):
         self._logger = node.get_logger()
         self.what = what
-        self.counts: Dict[str, int] = {}
+        self.counts: dict[str, int] = {}
         self.total = 0
         self._throttle = throttle_s
         self._last_log = -math.inf
@@ -416,7 +367,7 @@ class DropCounter:
         else:
             self._suppressed += 1
 
-    def as_dict(self) -> Dict[str, int]:
+    def as_dict(self) -> dict[str, int]:
         return dict(sorted(self.counts.items()))
 
 
@@ -435,8 +386,8 @@ def make_executor(kind: str, context: Context):
 
 class _Signals:
     def __init__(self) -> None:
-        self.signum: Optional[int] = None
-        self._previous: Dict[int, Any] = {}
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
 
     def _handler(self, signum: int, frame: Any) -> None:
         self.signum = signum
@@ -455,8 +406,11 @@ class _Signals:
 
 
 def _config_exceptions() -> tuple:
-    from rclpy.exceptions import (InvalidParameterTypeException,
-                                  InvalidParameterValueException, ParameterException)
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterException,
+    )
 
     return (ConfigError, InvalidParameterTypeException, InvalidParameterValueException,
             ParameterException)
@@ -472,7 +426,7 @@ def _config_exceptions() -> tuple:
 #: 20 s: a lockstep simulator with ``pause_when_unmatched`` stops publishing to a dead
 #: recorder that much sooner (see docs/reliability.md).
 FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by mce_irl_ros.nodes._common (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
+<!-- written by mce_irl_ros.ros.runtime (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="mce_irl_ros_default_participant" is_default_profile="true">
     <rtps>
@@ -493,7 +447,7 @@ FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
-def configure_dds() -> Optional[str]:
+def configure_dds() -> str | None:
     """Point Fast DDS at :data:`FASTDDS_PROFILE_XML` unless the user set a profile file, another
     RMW is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
     Returns the profile path used (None if untouched)."""
@@ -535,7 +489,7 @@ def wait_matched(node: Node, publisher: Any, timeout_s: float) -> bool:
     return True
 
 
-def wait_acked(node: Node, publishers: Dict[str, Any], timeout_s: float) -> List[str]:
+def wait_acked(node: Node, publishers: dict[str, Any], timeout_s: float) -> list[str]:
     """Wait (up to ``timeout_s`` in all) until every matched subscriber of each publisher has
     acknowledged all samples; returns the topics that timed out."""
     from rclpy.duration import Duration
@@ -551,8 +505,8 @@ def wait_acked(node: Node, publishers: Dict[str, Any], timeout_s: float) -> List
     return late
 
 
-def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequence[str]] = None,
-        *, prog: str, console: Optional[bool] = None) -> int:
+def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] | None = None,
+        *, prog: str, console: bool | None = None) -> int:
     """Create the node with ``factory(context, argv)`` and spin it until it asks to exit or a
     SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring).
     ``console`` (default: ``args is None``, a console script's ``main()``): the process is
@@ -572,7 +526,7 @@ def run(factory: Callable[[Context, List[str]], NodeBase], args: Optional[Sequen
               file=sys.stderr)
         sigs.restore()
         return 2
-    node: Optional[NodeBase] = None
+    node: NodeBase | None = None
     executor = None
     reason = "exit requested"
     code = 0
@@ -648,8 +602,8 @@ class TeardownWatchdog:
     armed through interpreter exit and is only used where the process is ours to end."""
 
     def __init__(self, prog: str, *, code_of: Callable[[], int] = lambda: 0,
-                 timeout_s: Optional[float] = None, backstop: bool = False,
-                 backstop_s: float = 20.0, exit_fn: Optional[Callable[[int], Any]] = None,
+                 timeout_s: float | None = None, backstop: bool = False,
+                 backstop_s: float = 20.0, exit_fn: Callable[[int], Any] | None = None,
                  stream=None) -> None:
         self.prog = prog
         self.code_of = code_of
@@ -663,7 +617,7 @@ class TeardownWatchdog:
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="teardown-watchdog", daemon=True)
 
-    def __enter__(self) -> "TeardownWatchdog":
+    def __enter__(self) -> TeardownWatchdog:
         if self.backstop:
             faulthandler.dump_traceback_later(self.timeout_s + self.backstop_s, exit=True,
                                               file=self.stream or sys.__stderr__)
@@ -691,7 +645,7 @@ class TeardownWatchdog:
             self.exit_fn(code)
 
 
-def _teardown(node: Optional[NodeBase], executor: Any, ctx: Context,
+def _teardown(node: NodeBase | None, executor: Any, ctx: Context,
               wd: TeardownWatchdog) -> None:
     """Destroy the node, the executor and the context, each step named in ``wd.stage``."""
     steps = []
@@ -730,7 +684,7 @@ def _flush_and_exit(code: int) -> None:
     os._exit(int(code))
 
 
-def ros_cli_args(argv: Iterable[str]) -> List[str]:
+def ros_cli_args(argv: Iterable[str]) -> list[str]:
     """The non-ROS arguments of ``argv`` (``--ros-args ... [--]`` removed), without argv[0]."""
     from rclpy.utilities import remove_ros_args
 

@@ -1,4 +1,4 @@
-"""Tests for mce_irl_ros.bag: rosbag2-layout MCAP bags (write, read, info, repair)."""
+"""Tests for mce_irl_ros.io.bag: rosbag2-layout MCAP bags (write, read, info, repair)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,11 @@ from hypothesis import strategies as st
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
-from mce_irl_ros import bag  # noqa: E402
-from mce_irl_ros.bag import (  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from mce_irl_ros.io import bag
+from mce_irl_ros.io.bag import (  # noqa: E402
     BagCorruptError,
     BagError,
     BagExistsError,
@@ -35,8 +38,6 @@ from mce_irl_ros.bag import (  # noqa: E402
     MessageTooLargeError,
     UnknownMessageTypeError,
 )
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
 
 try:
     from mce_irl_interfaces.msg import EpisodeEvent, Transition
@@ -52,7 +53,7 @@ needs_ifaces = pytest.mark.skipif(
 )
 
 T0 = 1_700_000_000_000_000_000
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def js(i: int) -> JointState:
@@ -182,7 +183,7 @@ def test_metadata_fields_and_counts(tmp_path):
     assert m["duration"]["nanoseconds"] == 1004
     assert m["compression_format"] == "" and m["compression_mode"] == ""
     assert m["ros_distro"] == "jazzy"
-    assert m["custom_data"] == {bag.STATUS_KEY: "complete", bag.WRITER_KEY: "mce_irl_ros.bag",
+    assert m["custom_data"] == {bag.STATUS_KEY: "complete", bag.WRITER_KEY: "mce_irl_ros.io.bag",
                                 "task": "grid"}
     topics = {t["topic_metadata"]["name"]: t for t in m["topics_with_message_count"]}
     assert topics["/joint_states"]["message_count"] == 25
@@ -385,7 +386,7 @@ def test_custom_interfaces_round_trip_and_independent_readers(tmp_path):
 _KILL_SCRIPT = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {repo!r})
-    from mce_irl_ros.bag import BagWriter
+    from mce_irl_ros.io.bag import BagWriter
     from sensor_msgs.msg import JointState
     w = BagWriter({path!r}, chunk_size=16 * 1024, flush_interval_s=0.02)
     w.add_topic("/joint_states", JointState)
@@ -901,7 +902,7 @@ def test_console_entry_runs_as_module(tmp_path):
     p = write_js_bag(tmp_path / "mod", 3)
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    res = subprocess.run([sys.executable, "-m", "mce_irl_ros.bag", "info", str(p)], cwd=REPO,
+    res = subprocess.run([sys.executable, "-m", "mce_irl_ros.io.bag", "info", str(p)], cwd=REPO,
                          env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "Messages:   3" in res.stdout

@@ -1,9 +1,9 @@
-"""mce_irl_ros.resend.ResendBuffer (ROS-free): sessions, trimming, pending requests, what a
+"""mce_irl_ros.ros.resend.ResendBuffer (ROS-free): sessions, trimming, pending requests, what a
 request gets, the cap. The node around it: tests/nodes/test_resend.py."""
 from __future__ import annotations
 
-from mce_irl_ros.conversions import RecorderAckData
-from mce_irl_ros.resend import ResendBuffer
+from mce_irl_ros.ros.conversions import RecorderAckData
+from mce_irl_ros.ros.resend import ResendBuffer
 
 
 def ack(session, stamps, resend=None, closing=False, bag="host:/bags/run", publishers=None):

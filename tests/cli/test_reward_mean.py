@@ -8,12 +8,20 @@ import numpy as np
 import pytest
 import torch
 
-from mce_irl_ros import conversions as conv
-from mce_irl_ros import reward_mean as rm
-from mce_irl_ros.bag import BagWriter
-from mce_irl_ros.core.reward_nets import (BasicRewardNet, MeanRewardNet, MLPStateActionFn, MLPStateFn,
-                                          ShapedRewardNet, load_reward_net, numpy_reward_test, save_reward_net,
-                                          standardised_mean_reward)
+from mce_irl_ros.cli import reward_mean as rm
+from mce_irl_ros.core.reward_nets import (
+    BasicRewardNet,
+    MeanRewardNet,
+    MLPStateActionFn,
+    MLPStateFn,
+    ShapedRewardNet,
+    load_reward_net,
+    numpy_reward_test,
+    save_reward_net,
+    standardised_mean_reward,
+)
+from mce_irl_ros.io.bag import BagWriter
+from mce_irl_ros.ros import conversions as conv
 
 DIM = 5
 
@@ -80,7 +88,7 @@ def test_reward_mean_writes_the_standardised_mean_of_the_nets_on_the_bags_states
 
 
 def test_reward_mean_is_a_console_script():
-    proc = subprocess.run([sys.executable, "-m", "mce_irl_ros.reward_mean", "--help"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "mce_irl_ros.cli.reward_mean", "--help"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0 and "standardised on the demonstrations' states" in proc.stdout
 

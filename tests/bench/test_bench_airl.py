@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import _airl_common as common  # noqa: E402
 
 torch = pytest.importorskip("torch")
@@ -568,7 +568,8 @@ def _fake_snapshot_run(tmp_path, monkeypatch):
     from argparse import Namespace
 
     import bench_airl
-    from mce_irl_ros import adversarial_pipeline
+
+    from mce_irl_ros.learning import adversarial_pipeline
 
     results = tmp_path / "bench" / "results"
     work = results / "airl_seals_Swimmer-v1_t"
@@ -838,12 +839,12 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
 
 
 def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_path, monkeypatch):
+    import bench_airl
     import torch
     from safetensors import safe_open
 
-    import bench_airl
-    from mce_irl_ros import adversarial_pipeline as ap
     from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet, load_reward_net
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     results = tmp_path / "bench" / "results"
     work = results / "airl_seals_Swimmer-v1_t"
@@ -919,8 +920,9 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     import json
 
     import bench_airl
-    from mce_irl_ros import adversarial_pipeline as ap
+
     from mce_irl_ros.core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     torch.manual_seed(0)
     nets = {"shaped.safetensors": ShapedRewardNet(MLPStateFn(4, (6,)), MLPStateFn(4, (6,)), 0.99),

@@ -48,12 +48,13 @@ from __future__ import annotations
 import json
 import math
 import time
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Union
 
 import numpy as np
 import torch
 
-from .generators import GeneratorReward, Rollouts
+from mce_irl_ros.core.generators import GeneratorReward, Rollouts
 
 __all__ = [
     "SB3Generator", "GaussianBCPolicy", "SquashedActorCriticPolicy", "RelabelReplayBuffer",
@@ -112,7 +113,7 @@ class RunningNormalizer:
     """Running mean / variance of observations (the policy's input only; SB3 convention:
     ``clip((x - mean) / sqrt(var + eps), -clip, clip)``)."""
 
-    def __init__(self, shape: Tuple[int, ...], clip: float = 10.0, eps: float = 1e-8):
+    def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8):
         self.mean = np.zeros(shape, dtype=np.float64)
         self.var = np.ones(shape, dtype=np.float64)
         self.count = 1e-4
@@ -130,7 +131,7 @@ class RunningNormalizer:
         return np.clip((np.asarray(x, dtype=np.float64) - self.mean) / np.sqrt(self.var + self.eps),
                        -self.clip, self.clip)
 
-    def tensors(self, prefix: str) -> Dict[str, torch.Tensor]:
+    def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
         return {f"{prefix}mean": torch.as_tensor(self.mean), f"{prefix}var": torch.as_tensor(self.var),
                 f"{prefix}count": torch.tensor([self.count], dtype=torch.float64)}
 
@@ -147,9 +148,9 @@ def _replay_buffer_class():
         """ReplayBuffer whose sampled rewards are recomputed by ``relabel`` (the current
         ``fn``) and whose observations are normalised at sampling time (stored raw)."""
 
-        relabel: Optional[Callable] = None
-        normalizer: Optional[RunningNormalizer] = None
-        to_env_action: Optional[Callable] = None
+        relabel: Callable | None = None
+        normalizer: RunningNormalizer | None = None
+        to_env_action: Callable | None = None
 
         def sample(self, batch_size, env=None):
             data = super().sample(batch_size, env=env)
@@ -210,7 +211,7 @@ def _null_logger():
 
 
 # ----------------------------------------------------------------- optimiser state <-> tensors
-def optimizer_tensors(opt: torch.optim.Optimizer, prefix: str) -> Tuple[Dict[str, torch.Tensor], dict]:
+def optimizer_tensors(opt: torch.optim.Optimizer, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
     """An optimiser's ``state_dict`` as flat tensors plus JSON (``param_groups`` and the
     non-tensor per-parameter entries)."""
     sd = opt.state_dict()
@@ -228,7 +229,7 @@ def optimizer_tensors(opt: torch.optim.Optimizer, prefix: str) -> Tuple[Dict[str
 def load_optimizer_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, torch.Tensor], meta: dict,
                            prefix: str) -> None:
     """Inverse of :func:`optimizer_tensors` (in place)."""
-    state: Dict[int, dict] = {int(p): {} for p in meta["state_ids"]}
+    state: dict[int, dict] = {int(p): {} for p in meta["state_ids"]}
     for key, v in tensors.items():
         if key.startswith(prefix):
             pid, _, name = key[len(prefix):].partition(".")
@@ -257,7 +258,7 @@ def _json_safe(x):
 EnvFactory = Union[str, Callable[[], Any]]
 
 
-def _make_env_fn(env: EnvFactory, env_kwargs: Optional[dict]) -> Callable[[], Any]:
+def _make_env_fn(env: EnvFactory, env_kwargs: dict | None) -> Callable[[], Any]:
     if callable(env):
         return env
     import gymnasium as gym
@@ -265,7 +266,7 @@ def _make_env_fn(env: EnvFactory, env_kwargs: Optional[dict]) -> Callable[[], An
     if isinstance(env, str) and env.startswith("seals/"):
         import seals  # noqa: F401  (registers the seals/* ids)
     if isinstance(env, str) and env.startswith("mce_irl_ros/"):
-        from ..tasks.gym_env import register_envs
+        from mce_irl_ros.tasks.gym_env import register_envs
         register_envs()
     return lambda: gym.make(env, **(env_kwargs or {}))
 
@@ -296,9 +297,9 @@ class SB3Generator:
     seed: seeds SB3 (global torch / numpy RNGs, as SB3 does) and the environments.
     """
 
-    def __init__(self, env: EnvFactory, *, algo: str = "ppo", length: Optional[int] = None,
-                 discount: float = 0.99, n_envs: int = 8, algo_kwargs: Optional[dict] = None,
-                 env_kwargs: Optional[dict] = None, episodes_per_improve: Optional[int] = None,
+    def __init__(self, env: EnvFactory, *, algo: str = "ppo", length: int | None = None,
+                 discount: float = 0.99, n_envs: int = 8, algo_kwargs: dict | None = None,
+                 env_kwargs: dict | None = None, episodes_per_improve: int | None = None,
                  gradient_steps_per_env_step: float = 1.0, normalize_obs: bool = False,
                  normalize_reward: bool = False, seed: int = 0, dtype=torch.float64):
         algo = str(algo).lower()
@@ -348,10 +349,10 @@ class SB3Generator:
         self.env_steps = 0
         self.improvements = 0
         self._version = 0
-        self._pending: Optional[dict] = None
+        self._pending: dict | None = None
         self._since_improve = 0
         self._seeded = [False] * self.n_envs
-        self._norm_pending: List[np.ndarray] = []   # observations for the normaliser (at improve)
+        self._norm_pending: list[np.ndarray] = []   # observations for the normaliser (at improve)
 
     # -------------------------------------------------------------- construction
     def _build_model(self):
@@ -482,7 +483,7 @@ class SB3Generator:
         return {"obs": O, "next_obs": NO, "u": U, "log_prob_u": LP, "values": V, "env_reward": R,
                 "policy_obs": PO}
 
-    def _rollouts(self, parts: List[dict]) -> Tuple[Rollouts, dict]:
+    def _rollouts(self, parts: list[dict]) -> tuple[Rollouts, dict]:
         cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         N, L = cat["u"].shape[:2]
         t = lambda x: torch.as_tensor(x, dtype=self.dtype)  # noqa: E731
@@ -492,7 +493,7 @@ class SB3Generator:
                         info={"env_reward": cat["env_reward"]})
         return roll, cat
 
-    def _collect(self, n_episodes: int, *, record_values: bool, deterministic: bool = False) -> Tuple[Rollouts, dict]:
+    def _collect(self, n_episodes: int, *, record_values: bool, deterministic: bool = False) -> tuple[Rollouts, dict]:
         parts, left = [], int(n_episodes)
         if left < 1:
             raise ValueError("n_episodes must be >= 1")
@@ -530,7 +531,7 @@ class SB3Generator:
             lp = self._dist(torch.as_tensor(self.policy_obs(obs))).log_prob(u)
         return (lp.double() - self.log_jacobian).reshape(N, L).to(self.dtype)
 
-    def improve(self, reward: Optional[GeneratorReward]) -> Dict[str, float]:
+    def improve(self, reward: GeneratorReward | None) -> dict[str, float]:
         """One improvement step on ``reward.fn - reward.log_pi_coef * log pi`` (see the module
         docstring); returns the learner's statistics.  ``reward=None`` trains on the
         environment's own reward with the learner's own entropy settings (an RL expert)."""
@@ -550,7 +551,7 @@ class SB3Generator:
         return stats
 
     # -------------------------------------------------------------- PPO
-    def _improve_ppo(self, reward: GeneratorReward) -> Dict[str, float]:
+    def _improve_ppo(self, reward: GeneratorReward) -> dict[str, float]:
         from stable_baselines3.common.buffers import RolloutBuffer
 
         p = self._pending
@@ -616,7 +617,7 @@ class SB3Generator:
         rb.pos = int((rb.pos + n) % rb.buffer_size)
         self._since_improve += n
 
-    def _improve_sac(self, reward: GeneratorReward) -> Dict[str, float]:
+    def _improve_sac(self, reward: GeneratorReward) -> dict[str, float]:
         model = self.model
         rb = model.replay_buffer
         if self._since_improve == 0:
@@ -648,7 +649,7 @@ class SB3Generator:
 
     # -------------------------------------------------------------- evaluation
     def evaluate(self, n_episodes: int, *, deterministic: bool = False,
-                 reward_fn: Optional[Callable] = None) -> Dict[str, float]:
+                 reward_fn: Callable | None = None) -> dict[str, float]:
         """Mean (undiscounted) return of the environment's reward -- or of ``reward_fn(obs,
         acts, next_obs, dones)`` -- over ``n_episodes`` fresh episodes (counted in ``env_steps``)."""
         steps = self.env_steps
@@ -662,7 +663,7 @@ class SB3Generator:
         return {"mean": float(np.mean(ret)), "std": float(np.std(ret)), "n": int(len(ret))}
 
     # -------------------------------------------------------------- state (safetensors)
-    def _modules(self) -> Dict[str, torch.nn.Module]:
+    def _modules(self) -> dict[str, torch.nn.Module]:
         if self.algo == "ppo":
             return {"policy": self.policy}
         mods = {"policy": self.policy}
@@ -678,11 +679,11 @@ class SB3Generator:
                                            if isinstance(v, (int, float, str, bool, list, dict, type(None)))},
                            "policy_kwargs": _policy_kwargs_json(self.policy)})
 
-    def state_tensors(self, prefix: str = "gen.") -> Tuple[Dict[str, torch.Tensor], dict]:
+    def state_tensors(self, prefix: str = "gen.") -> tuple[dict[str, torch.Tensor], dict]:
         """Everything needed to continue training: parameters, optimiser states, the SAC
         replay buffer and entropy temperature, normalisers, counters."""
-        tensors: Dict[str, torch.Tensor] = {}
-        meta: Dict[str, Any] = {"config": self.config(), "env_steps": self.env_steps,
+        tensors: dict[str, torch.Tensor] = {}
+        meta: dict[str, Any] = {"config": self.config(), "env_steps": self.env_steps,
                                 "improvements": self.improvements, "version": self._version,
                                 "n_updates": int(getattr(self.model, "_n_updates", 0)),
                                 "seeded": list(self._seeded)}
@@ -763,7 +764,7 @@ class SB3Generator:
         if f"{prefix}torch_rng" in tensors:
             torch.set_rng_state(tensors[f"{prefix}torch_rng"].clone())
 
-    def save(self, path, metadata: Optional[Mapping[str, str]] = None) -> None:
+    def save(self, path, metadata: Mapping[str, str] | None = None) -> None:
         """The whole generator state (for :meth:`load`) in one safetensors file."""
         from safetensors.torch import save_file
 
@@ -772,7 +773,7 @@ class SB3Generator:
         md.update({str(k): str(v) for k, v in (metadata or {}).items()})
         save_file(tensors, str(path), metadata=md)
 
-    def load(self, path) -> "SB3Generator":
+    def load(self, path) -> SB3Generator:
         from safetensors import safe_open
         from safetensors.torch import load_file
 
@@ -784,7 +785,7 @@ class SB3Generator:
         return self
 
 
-def _env_rng_state(env) -> Optional[dict]:
+def _env_rng_state(env) -> dict | None:
     try:
         return env.unwrapped.np_random.bit_generator.state
     except Exception:  # pragma: no cover - envs without np_random
@@ -818,7 +819,7 @@ def _policy_kwargs_json(policy) -> dict:
 
 
 # ----------------------------------------------------------------- policy files (for the demonstrator)
-def save_policy(path, gen: SB3Generator, metadata: Optional[Mapping[str, Any]] = None) -> None:
+def save_policy(path, gen: SB3Generator, metadata: Mapping[str, Any] | None = None) -> None:
     """The acting part of a generator (SB3 policy parameters + normaliser + action map) as a
     safetensors file that :func:`load_policy` turns back into an actor (no pickle)."""
     from safetensors.torch import save_file
@@ -836,7 +837,7 @@ def save_policy(path, gen: SB3Generator, metadata: Optional[Mapping[str, Any]] =
 class PolicyActor:
     """An SB3 policy rebuilt from a :func:`save_policy` file: ``act(obs, deterministic)``."""
 
-    def __init__(self, policy, cfg: dict, normalizer: Optional[RunningNormalizer], seed: Optional[int] = None):
+    def __init__(self, policy, cfg: dict, normalizer: RunningNormalizer | None, seed: int | None = None):
         self.policy, self.cfg, self.normalizer = policy, cfg, normalizer
         self.algo = cfg["algo"]
         low, high = np.asarray(cfg["act_low"]), np.asarray(cfg["act_high"])
@@ -877,7 +878,7 @@ class PolicyActor:
         return lp.double().numpy() - float(np.sum(np.log(self._scale)))
 
 
-def load_policy(path, seed: Optional[int] = None) -> PolicyActor:
+def load_policy(path, seed: int | None = None) -> PolicyActor:
     """Rebuild the actor saved by :func:`save_policy` (SB3 imported here; no pickle)."""
     import gymnasium as gym
     from safetensors import safe_open
@@ -942,7 +943,7 @@ class GaussianBCPolicy(torch.nn.Module):
         return lp - torch.log(1 - u ** 2 + 1e-6).sum(-1) - torch.log(scale).sum()
 
     def fit(self, demonstrations: Rollouts, *, epochs: int = 200, lr: float = 3e-3, weight_decay: float = 1e-4,
-            seed: int = 0) -> "GaussianBCPolicy":
+            seed: int = 0) -> GaussianBCPolicy:
         t = demonstrations.transitions()
         torch.manual_seed(seed)
         opt = torch.optim.Adam(self.parameters(), lr=lr, weight_decay=weight_decay)

@@ -23,7 +23,8 @@ from __future__ import annotations
 import array
 import json
 import math
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -105,10 +106,10 @@ def _buffer_view(values: Any) -> np.ndarray:
         raise TypeError(str(exc)) from None
 
 
-def as_vector(values: Any, field: str, *, length: Optional[int] = None,
-              lengths: Optional[Sequence[int]] = None, max_len: int = MAX_ARRAY_LEN,
-              max_abs: Optional[float] = MAX_ABS_VALUE, low: Optional[float] = None,
-              high: Optional[float] = None, allow_nan: bool = False,
+def as_vector(values: Any, field: str, *, length: int | None = None,
+              lengths: Sequence[int] | None = None, max_len: int = MAX_ARRAY_LEN,
+              max_abs: float | None = MAX_ABS_VALUE, low: float | None = None,
+              high: float | None = None, allow_nan: bool = False,
               copy: bool = True) -> np.ndarray:
     """Validate ``values`` as a 1-D float vector and return it as float64 ndarray.
 
@@ -173,9 +174,9 @@ _SMALL = 32
 _INF = math.inf
 
 
-def _as_small_vector(values: array.array, field: str, length: Optional[int],
-                     lengths: Optional[Sequence[int]], max_len: Optional[int],
-                     max_abs: Optional[float], low: Optional[float], high: Optional[float],
+def _as_small_vector(values: array.array, field: str, length: int | None,
+                     lengths: Sequence[int] | None, max_len: int | None,
+                     max_abs: float | None, low: float | None, high: float | None,
                      allow_nan: bool) -> np.ndarray:
     """as_vector for a short array.array('d') (a message field): the same checks in the same
     order with python floats, ~5x faster than the numpy path for a handful of values."""
@@ -282,7 +283,7 @@ def header_ns(msg: Any, what: str) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def set_stamp(msg: Any, stamp_ns: Optional[int], frame_id: Optional[str] = None) -> None:
+def set_stamp(msg: Any, stamp_ns: int | None, frame_id: str | None = None) -> None:
     """Fill ``msg.header`` (stamp from ns, optional frame_id)."""
     if stamp_ns is not None:
         ns_to_time(stamp_ns, msg.header.stamp)
@@ -305,7 +306,7 @@ class ActionData(NamedTuple):
 
     episode_id: int
     step: int
-    action: Union[int, np.ndarray]
+    action: int | np.ndarray
     values: np.ndarray
     stamp_ns: int
 
@@ -348,7 +349,7 @@ class RewardEstimateData(NamedTuple):
 
 
 class JointStateData(NamedTuple):
-    name: Tuple[str, ...]
+    name: tuple[str, ...]
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
@@ -366,7 +367,7 @@ class RewardModelData(NamedTuple):
     num_actions: int
     grid_low: np.ndarray
     grid_high: np.ndarray
-    grid_bins: Tuple[int, ...]
+    grid_bins: tuple[int, ...]
     num_action_bins: int
     discount: float
     horizon: int
@@ -378,8 +379,8 @@ class RewardModelData(NamedTuple):
 
 
 def observation_msg(observation: Any, episode_id: int, step: int, *,
-                    stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None,
-                    validate: bool = True, dim: Optional[int] = OBSERVATION_DIM) -> Any:
+                    stamp_ns: int | None = None, frame_id: str = "", msg: Any = None,
+                    validate: bool = True, dim: int | None = OBSERVATION_DIM) -> Any:
     """mce_irl_interfaces/Observation; ``msg`` is reused when given."""
     if msg is None:
         from mce_irl_interfaces.msg import Observation
@@ -396,8 +397,8 @@ def observation_msg(observation: Any, episode_id: int, step: int, *,
     return msg
 
 
-def observation_from_msg(msg: Any, *, dim: Optional[int] = OBSERVATION_DIM,
-                         max_abs: Optional[float] = MAX_ABS_VALUE) -> ObservationData:
+def observation_from_msg(msg: Any, *, dim: int | None = OBSERVATION_DIM,
+                         max_abs: float | None = MAX_ABS_VALUE) -> ObservationData:
     obs = as_vector(msg.observation, "observation", length=dim, max_abs=max_abs)
     return ObservationData(int(msg.episode_id), int(msg.step), obs,
                            header_ns(msg, "observation"))
@@ -426,7 +427,7 @@ def action_values(action: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
     return as_vector(action, "action", length=_check_action_dim(action_dim), low=-1.0, high=1.0)
 
 
-def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: Optional[int] = None,
+def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: int | None = None,
                frame_id: str = "", msg: Any = None,
                n_actions: int = NUM_DISCRETE_ACTIONS,
                action_dim: int = CONTINUOUS_ACTION_DIM) -> Any:
@@ -446,7 +447,7 @@ def action_msg(action: Any, episode_id: int, step: int, *, stamp_ns: Optional[in
 
 def _decode_action(values: np.ndarray, n_actions: int, allow_continuous: bool,
                    field: str = "action",
-                   action_dim: int = CONTINUOUS_ACTION_DIM) -> Union[int, np.ndarray]:
+                   action_dim: int = CONTINUOUS_ACTION_DIM) -> int | np.ndarray:
     n = values.shape[0]
     lengths = (1, _check_action_dim(action_dim)) if allow_continuous else (1,)
     if n not in lengths:
@@ -484,8 +485,8 @@ def action_from_msg(msg: Any, *, n_actions: int = NUM_DISCRETE_ACTIONS,
 
 def transition_msg(episode_id: int, step: int, state: Any, action: Any, next_state: Any, *,
                    reward: float = math.nan, done: bool = False, truncated: bool = False,
-                   stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None,
-                   validate: bool = True, state_dim: Optional[int] = STATE_DIM) -> Any:
+                   stamp_ns: int | None = None, frame_id: str = "", msg: Any = None,
+                   validate: bool = True, state_dim: int | None = STATE_DIM) -> Any:
     """mce_irl_interfaces/Transition. ``action`` may be an index or a float vector."""
     if msg is None:
         from mce_irl_interfaces.msg import Transition
@@ -512,9 +513,9 @@ def transition_msg(episode_id: int, step: int, state: Any, action: Any, next_sta
     return msg
 
 
-def transition_from_msg(msg: Any, *, state_dim: Optional[int] = STATE_DIM,
+def transition_from_msg(msg: Any, *, state_dim: int | None = STATE_DIM,
                         n_actions: int = NUM_DISCRETE_ACTIONS, allow_continuous: bool = True,
-                        max_abs: Optional[float] = MAX_ABS_VALUE,
+                        max_abs: float | None = MAX_ABS_VALUE,
                         action_dim: int = CONTINUOUS_ACTION_DIM) -> TransitionData:
     """Validate a Transition (state / next_state length and finiteness, a valid action:
     an index or ``action_dim`` values in ``[-1, 1]``, reward finite or NaN)."""
@@ -537,7 +538,7 @@ def transition_from_msg(msg: Any, *, state_dim: Optional[int] = STATE_DIM,
 
 def episode_event_msg(event: int, episode_id: int, steps: int, *,
                       episode_return: float = math.nan, seed: int = 0,
-                      stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None) -> Any:
+                      stamp_ns: int | None = None, frame_id: str = "", msg: Any = None) -> Any:
     if msg is None:
         from mce_irl_interfaces.msg import EpisodeEvent
 
@@ -571,7 +572,7 @@ def episode_event_from_msg(msg: Any) -> EpisodeEventData:
 
 
 def reward_estimate_msg(episode_id: int, step: int, reward: float, reward_model_id: str, *,
-                        stamp_ns: Optional[int] = None, frame_id: str = "",
+                        stamp_ns: int | None = None, frame_id: str = "",
                         msg: Any = None) -> Any:
     if msg is None:
         from mce_irl_interfaces.msg import RewardEstimate
@@ -600,7 +601,7 @@ def reward_estimate_from_msg(msg: Any, *, allow_nan: bool = False) -> RewardEsti
 
 
 def joint_state_msg(name: Any, position: Any = (), velocity: Any = (), effort: Any = (), *,
-                    stamp_ns: Optional[int] = None, frame_id: str = "", msg: Any = None) -> Any:
+                    stamp_ns: int | None = None, frame_id: str = "", msg: Any = None) -> Any:
     """sensor_msgs/JointState. Also accepts a ``tasks.point_mass.JointStateData`` as ``name``
     (``joint_state_msg(task.joint_state(), stamp_ns=...)``)."""
     if msg is None:
@@ -645,11 +646,11 @@ def joint_state_from_msg(msg: Any) -> JointStateData:
 
 
 def reward_model_msg(reward: Any, *, reward_model_id: str, algorithm: str = "", task: str = "",
-                     num_states: Optional[int] = None, num_actions: Optional[int] = None,
+                     num_states: int | None = None, num_actions: int | None = None,
                      grid_low: Sequence[float] = (), grid_high: Sequence[float] = (),
                      grid_bins: Sequence[int] = (), num_action_bins: int = 0,
                      discount: float = 1.0, horizon: int = 0,
-                     metadata: Union[None, str, dict] = None, stamp_ns: Optional[int] = None,
+                     metadata: None | str | dict = None, stamp_ns: int | None = None,
                      frame_id: str = "", msg: Any = None) -> Any:
     """mce_irl_interfaces/RewardModel from a reward array of shape (S,), (S, A) or (S, A, S).
 
@@ -700,7 +701,7 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
 
 
-def _check_reward_shape(shape: Tuple[int, ...], S: int, A: int) -> None:
+def _check_reward_shape(shape: tuple[int, ...], S: int, A: int) -> None:
     expected = {1: (S,), 2: (S, A), 3: (S, A, S)}.get(len(shape))
     if expected is None or tuple(shape) != expected:
         raise ConversionError("reward_model.shape", "inconsistent",
@@ -773,16 +774,16 @@ class RecorderAckData(NamedTuple):
     bag: str
     session: str
     closing: bool
-    stamps: Dict[str, int]     # absolute topic -> newest header stamp safely in the bag (-1)
-    resend: Optional[Dict[str, Tuple[int, int]]]   # a resend request: topic -> (after, before)
-    publishers: Dict[str, int]  # topic -> publishers the recorder has matched (may be empty)
+    stamps: dict[str, int]     # absolute topic -> newest header stamp safely in the bag (-1)
+    resend: dict[str, tuple[int, int]] | None   # a resend request: topic -> (after, before)
+    publishers: dict[str, int]  # topic -> publishers the recorder has matched (may be empty)
     stamp_ns: int
 
 
-def recorder_ack_msg(bag: str, session: str, stamps: Dict[str, int], *, closing: bool = False,
-                     resend: Optional[Dict[str, Tuple[int, int]]] = None,
-                     publishers: Optional[Dict[str, int]] = None,
-                     stamp_ns: Optional[int] = None, msg: Any = None) -> Any:
+def recorder_ack_msg(bag: str, session: str, stamps: dict[str, int], *, closing: bool = False,
+                     resend: dict[str, tuple[int, int]] | None = None,
+                     publishers: dict[str, int] | None = None,
+                     stamp_ns: int | None = None, msg: Any = None) -> Any:
     """A RecorderAck: ``stamps`` maps absolute topic names to the header stamp of the newest
     message of that topic safely in the bag (-1 = none yet); ``resend`` (same topics) is a
     resend request: per topic ``(after, before)``, what is newer than ``after`` and older than
@@ -827,8 +828,8 @@ def recorder_ack_from_msg(msg: Any) -> RecorderAckData:
     if len(topics) > MAX_ACK_TOPICS:
         raise ConversionError("recorder_ack.topics", "too_large",
                               f"{len(topics)} topics, at most {MAX_ACK_TOPICS}")
-    out: Dict[str, int] = {}
-    req: Optional[Dict[str, Tuple[int, int]]] = {} if after else None
+    out: dict[str, int] = {}
+    req: dict[str, tuple[int, int]] | None = {} if after else None
     for i, (t, v) in enumerate(zip(topics, stamps)):
         t = _check_str(t, "recorder_ack.topics")
         if not t.startswith("/"):
@@ -848,8 +849,8 @@ def recorder_ack_from_msg(msg: Any) -> RecorderAckData:
                            {t: int(p) for t, p in zip(out, pubs)}, stamp)
 
 
-def resend_batch_msg(session: str, items: Sequence[Tuple[str, bytes]], *,
-                     stamp_ns: Optional[int] = None) -> Any:
+def resend_batch_msg(session: str, items: Sequence[tuple[str, bytes]], *,
+                     stamp_ns: int | None = None) -> Any:
     """A ResendBatch for ``session`` carrying ``(absolute topic, CDR bytes)`` items."""
     from mce_irl_interfaces.msg import RecordedMessage, ResendBatch
 
@@ -869,7 +870,7 @@ def resend_batch_msg(session: str, items: Sequence[Tuple[str, bytes]], *,
     return msg
 
 
-def resend_items_from_msg(msg: Any) -> Tuple[str, List[Tuple[str, bytes]]]:
+def resend_items_from_msg(msg: Any) -> tuple[str, list[tuple[str, bytes]]]:
     """``(session, [(topic, bytes)])`` of a ResendBatch (sizes checked; contents are decoded by
     the receiver as the topic's own type, never executed)."""
     header_ns(msg, "resend_batch")
@@ -947,8 +948,8 @@ class SequenceGuard:
         self.window = max(1, int(window))
         self.max_steps = int(max_steps)
         self.restart_on_step0 = restart_on_step0
-        self._eps: "dict[int, _EpisodeSeen]" = {}
-        self.latest: Optional[int] = None
+        self._eps: dict[int, _EpisodeSeen] = {}
+        self.latest: int | None = None
 
     def _new(self, episode_id: int) -> _EpisodeSeen:
         e = self._eps[episode_id] = _EpisodeSeen()

@@ -7,10 +7,15 @@ import struct
 import numpy as np
 import pytest
 
-from mce_irl_ros.pipeline import RewardModel
-from mce_irl_ros.reward_model_io import (FORMAT, RewardModelFileError, load_reward_model,
-                                         reward_model_from_bytes, reward_model_to_bytes,
-                                         save_reward_model)
+from mce_irl_ros.io.reward_model import (
+    FORMAT,
+    RewardModelFileError,
+    load_reward_model,
+    reward_model_from_bytes,
+    reward_model_to_bytes,
+    save_reward_model,
+)
+from mce_irl_ros.learning.pipeline import RewardModel
 
 
 def _model(reward=None, **kw):

@@ -1,11 +1,11 @@
-"""mce_irl_ros.pipeline on synthetic transitions generated from the MuJoCo task (no ROS)."""
+"""mce_irl_ros.learning.pipeline on synthetic transitions generated from the MuJoCo task (no ROS)."""
 import time
 
 import numpy as np
 import pytest
 
-from mce_irl_ros import pipeline as pl
 from mce_irl_ros.core import soft_value_iteration
+from mce_irl_ros.learning import pipeline as pl
 from mce_irl_ros.tasks import default_task, true_reward_on_grid
 
 N_DEMOS = 50

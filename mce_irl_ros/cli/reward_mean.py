@@ -29,8 +29,8 @@ import json
 import os
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -47,16 +47,16 @@ def _sha256(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
-def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.ndarray, dict]:
+def read_states(bags: Sequence[str], topic: str | None = None) -> tuple[np.ndarray, dict]:
     """The ``state`` of every well-formed Transition in ``bags`` as one ``(n, d)`` float64
     array, and a report: transitions read and dropped per bag, and the bag reader's notes
     (a truncated file, a missing one).  RewardMeanError names the bag when it cannot be read,
     has no Transition topic (or not ``topic``), or has states of another length than the
     bags before it."""
-    from . import conversions as conv
-    from .bag import BagError, BagReader
+    from mce_irl_ros.io.bag import BagError, BagReader
+    from mce_irl_ros.ros import conversions as conv
 
-    rows: List[np.ndarray] = []
+    rows: list[np.ndarray] = []
     report = {"bags": []}
     dim = None
     for path in bags:
@@ -99,13 +99,13 @@ def read_states(bags: Sequence[str], topic: Optional[str] = None) -> Tuple[np.nd
     return np.stack(rows), report
 
 
-def load_members(paths: Sequence[str], obs_dim: Optional[int] = None) -> list:
+def load_members(paths: Sequence[str], obs_dim: int | None = None) -> list:
     """The reward nets saved in ``paths`` (``core.reward_nets.save_reward_net`` files, read as
     safetensors: nothing is unpickled), checked as the learner's ``reward_net`` is
     (``adversarial_pipeline.load_served_net``).  RewardMeanError names a file that is missing,
     not a reward net, not state-only (the mean is standardised on states alone), or (``obs_dim``
     given) not a reward of the bags' ``obs_dim``-element states."""
-    from .adversarial_pipeline import load_served_net
+    from mce_irl_ros.learning.adversarial_pipeline import load_served_net
 
     nets = []
     for p in paths:
@@ -119,7 +119,11 @@ def load_members(paths: Sequence[str], obs_dim: Optional[int] = None) -> list:
 def build_mean(paths: Sequence[str], states: np.ndarray):
     """``(MeanRewardNet, member functions)`` of the nets in ``paths`` standardised on ``states``.
     RewardMeanError names a member whose input size is not the states' or that is constant on them."""
-    from .core.reward_nets import MeanRewardNet, numpy_reward_test, reward_standardisation
+    from mce_irl_ros.core.reward_nets import (
+        MeanRewardNet,
+        numpy_reward_test,
+        reward_standardisation,
+    )
 
     nets = load_members(paths, obs_dim=states.shape[1])
     fns, stats = [], []
@@ -141,11 +145,11 @@ def agreement(fns: Sequence, states: np.ndarray) -> np.ndarray:
     return np.atleast_2d(np.corrcoef(g))
 
 
-def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: Optional[str] = None,
+def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: str | None = None,
                force: bool = False, log=print) -> dict:
     """Build the mean of ``paths`` on ``bags``' states and save it to ``out`` (atomically:
     a crash leaves no half-written file).  Returns what was done (the CLI prints it)."""
-    from .core.reward_nets import save_reward_net
+    from mce_irl_ros.core.reward_nets import save_reward_net
 
     paths = [str(p) for p in paths]
     if len(paths) < 2:
@@ -185,7 +189,7 @@ def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: Op
             "correlation": corr.tolist(), "bags": report["bags"]}
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="reward_mean", description=(
         "Write the mean of several saved reward nets (learner net_output files), each standardised on "
         "the demonstrations' states, as one reward net file."))

@@ -1,7 +1,7 @@
 """From recorded continuous transitions to a neural reward by AIRL / GCL / GAN-GCL (no rclpy).
 
 The learner node's ``algorithm:=airl|gcl|gan_gcl`` path; the tabular path (MCE / ME IRL)
-is :mod:`mce_irl_ros.pipeline`.  Pieces:
+is :mod:`mce_irl_ros.learning.pipeline`.  Pieces:
 
 1. :func:`rollouts_from_transitions` groups transitions ``(state, action, next_state,
    episode_id, step)`` -- from bags or a live topic -- into fixed-length
@@ -9,7 +9,7 @@ is :mod:`mce_irl_ros.pipeline`.  Pieces:
    actions (episodes need every step ``0 .. H-1``; truncation is never a termination).
 2. :class:`AdversarialConfig` + :class:`AdversarialRun`: the reward net (AIRL: a
    :class:`~mce_irl_ros.core.reward_nets.ShapedRewardNet` ``f = g + gamma h' - h``;
-   GCL / GAN-GCL: ``r_theta(s)``), an :class:`~mce_irl_ros.core.generators_sb3.SB3Generator`
+   GCL / GAN-GCL: ``r_theta(s)``), an :class:`~mce_irl_ros.learning.generators_sb3.SB3Generator`
    (stable-baselines3 PPO or SAC) on the task's gymnasium environment, and the algorithm
    of :mod:`mce_irl_ros.core.adversarial`.  ``train`` runs iterations with a progress
    callback and periodic checkpoints; :meth:`AdversarialRun.save_checkpoint` /
@@ -17,7 +17,7 @@ is :mod:`mce_irl_ros.pipeline`.  Pieces:
    discriminator optimiser, generator with its optimisers / replay buffer, RNG states,
    iteration, history; no pickle) so a resumed run continues where it stopped.
 3. :func:`grid_reward` / :func:`reward_model_from_net`: the learned ``reward_test`` (AIRL's
-   ``g``) on the point-mass position grid as a :class:`~mce_irl_ros.pipeline.RewardModel`
+   ``g``) on the point-mass position grid as a :class:`~mce_irl_ros.learning.pipeline.RewardModel`
    (what the learner publishes and the executor plans with); a gymnasium task has no grid,
    and its reward is the net itself, described by a :class:`NetRewardModel`;
    :func:`plot_history` draws the loss curves.
@@ -31,10 +31,9 @@ import functools
 import hashlib
 import json
 import logging
-import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -45,7 +44,7 @@ __all__ = [
 ]
 
 #: ``algorithm`` parameter -> RewardModel.algorithm.
-ALGORITHMS: Dict[str, str] = {"airl": "airl", "gcl": "gcl", "gan_gcl": "gan_gcl"}
+ALGORITHMS: dict[str, str] = {"airl": "airl", "gcl": "gcl", "gan_gcl": "gan_gcl"}
 CHECKPOINT_FORMAT = "mce_irl_ros/adversarial_checkpoint"
 log = logging.getLogger(__name__)
 
@@ -60,7 +59,7 @@ def rollouts_from_transitions(states, actions, next_states, episode_ids, steps, 
     """
     import torch
 
-    from .core.generators import Rollouts
+    from mce_irl_ros.core.generators import Rollouts
 
     H = int(horizon)
     if H < 1:
@@ -86,7 +85,7 @@ def rollouts_from_transitions(states, actions, next_states, episode_ids, steps, 
         raise ValueError("the neural algorithms learn from continuous actions (action=[vx, vy, ...]); "
                          "these transitions carry discrete action indices")
     good = np.all(np.isfinite(S), 1) & np.all(np.isfinite(NS), 1) & np.all(np.isfinite(A), 1)
-    from .pipeline import complete_episodes
+    from mce_irl_ros.learning.pipeline import complete_episodes
 
     keep, ids, dropped, cut = complete_episodes(ep, st, good, H)
     ids = [int(i) for i in ids]
@@ -111,12 +110,12 @@ def demonstrations_fingerprint(demos) -> str:
 
 
 # ----------------------------------------------------------------------------- environments
-def point_mass_env_factory(model_path: Optional[str] = None, episode_length: Optional[int] = None,
+def point_mass_env_factory(model_path: str | None = None, episode_length: int | None = None,
                            **task_kwargs) -> Callable[[], object]:
     """Factory of the continuous point-mass gymnasium env (the simulator's physics)."""
     def make():
-        from .tasks.gym_env import PointMassRiskyEnv
-        from .tasks.point_mass import PointMassRiskyTask
+        from mce_irl_ros.tasks.gym_env import PointMassRiskyEnv
+        from mce_irl_ros.tasks.point_mass import PointMassRiskyTask
 
         kw = dict(task_kwargs)
         if episode_length is not None:
@@ -130,7 +129,7 @@ def gym_task_env_factory(env_id: str, episode_length: int = 0) -> Callable[[], o
     """Factory of a gymnasium task as the simulator steps it (tasks.gym_task.GymTaskEnv:
     actions normalised to [-1, 1], fixed length, early termination absorbed)."""
     def make():
-        from .tasks.gym_task import GymTaskEnv
+        from mce_irl_ros.tasks.gym_task import GymTaskEnv
 
         return GymTaskEnv(env_id, episode_length=episode_length)
     make.__name__ = env_id
@@ -149,26 +148,26 @@ class AdversarialConfig:
     gen_lr: float = 1e-3
     gen_epochs: int = 10                      # PPO epochs per improvement
     gen_batch_size: int = 256
-    gen_hidden: Tuple[int, ...] = (64, 64)
+    gen_hidden: tuple[int, ...] = (64, 64)
     normalize_obs: bool = False
     normalize_reward: bool = True             # PPO: scale the relabelled rewards (VecNormalize-like)
     discount: float = 0.99
     gae_lambda: float = 0.95
     disc_steps: int = 4                       # discriminator / reward steps per iteration
-    disc_batch_size: Optional[int] = 512      # per class (AIRL / GAN-GCL: None = all)
+    disc_batch_size: int | None = 512      # per class (AIRL / GAN-GCL: None = all)
     disc_lr: float = 1e-3
-    hidden: Tuple[int, ...] = (32, 32)        # reward net (g, h, r_theta) layers
-    reward_obs_indices: Optional[Tuple[int, ...]] = None   # g / r_theta input columns (None: all)
+    hidden: tuple[int, ...] = (32, 32)        # reward net (g, h, r_theta) layers
+    reward_obs_indices: tuple[int, ...] | None = None   # g / r_theta input columns (None: all)
     # or the columns g / r_theta do not see (e.g. (0,), seals/Swimmer-v1's x position; AIRL's h
     # still sees them); resolved against the observations' width by reward_columns()
-    reward_obs_exclude: Optional[Tuple[int, ...]] = None
+    reward_obs_exclude: tuple[int, ...] | None = None
     generator_reward: str = "f_minus_log_pi"  # AIRL: "f_minus_log_pi" | "f"
     weight_decay: float = 0.0
     seed: int = 0
     # AIRL: a buffer of past generator episodes in the discriminator's negative class
     # (core.adversarial.AIRL replay_episodes / replay_fraction; 0 = on-policy AIRL)
     replay_episodes: int = 0
-    replay_fraction: Optional[float] = None   # None: 0.5 when replay_episodes > 0
+    replay_fraction: float | None = None   # None: 0.5 when replay_episodes > 0
     potential_penalty: float = 0.0            # AIRL: lambda * mean(h^2) in the discriminator loss
     reward_input_norm: bool = False           # AIRL: g and h standardise their inputs (RunningNorm)
 
@@ -198,12 +197,12 @@ class AdversarialConfig:
         return json.loads(json.dumps(d))
 
     @classmethod
-    def from_json(cls, d: dict) -> "AdversarialConfig":
+    def from_json(cls, d: dict) -> AdversarialConfig:
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
 
-def reward_columns(config: AdversarialConfig, obs_dim: int) -> Optional[Tuple[int, ...]]:
+def reward_columns(config: AdversarialConfig, obs_dim: int) -> tuple[int, ...] | None:
     """The observation columns of ``obs_dim`` that g / r_theta see under ``config``
     (``reward_obs_indices``, or all but ``reward_obs_exclude``; None: all of them).
     ValueError names a column outside the observations, or an exclusion of every column."""
@@ -224,12 +223,12 @@ class AdversarialRun:
     """One AIRL / GCL / GAN-GCL run on fixed-length continuous demonstrations."""
 
     def __init__(self, algorithm: str, demonstrations, env_fn: Callable[[], object],
-                 config: Optional[AdversarialConfig] = None, *, env_name: str = ""):
+                 config: AdversarialConfig | None = None, *, env_name: str = ""):
         import torch
 
-        from .core.adversarial import AIRL, GANGCL, GCL
-        from .core.generators_sb3 import GaussianBCPolicy, SB3Generator
-        from .core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
+        from mce_irl_ros.core.adversarial import AIRL, GANGCL, GCL
+        from mce_irl_ros.core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
+        from mce_irl_ros.learning.generators_sb3 import GaussianBCPolicy, SB3Generator
 
         algo = str(algorithm).lower()
         if algo not in ALGORITHMS:
@@ -293,7 +292,7 @@ class AdversarialRun:
         return int(self.trainer.iteration)
 
     @property
-    def history(self) -> Dict[str, List[float]]:
+    def history(self) -> dict[str, list[float]]:
         return self.trainer.history
 
     @property
@@ -301,9 +300,9 @@ class AdversarialRun:
         return int(self.generator.env_steps)
 
     # -------------------------------------------------------------- training
-    def train(self, n_iterations: Optional[int] = None, *, progress: Optional[Callable[[int, dict], None]] = None,
-              checkpoint_path: Optional[str] = None, checkpoint_every: int = 0,
-              should_stop: Optional[Callable[[], bool]] = None) -> int:
+    def train(self, n_iterations: int | None = None, *, progress: Callable[[int, dict], None] | None = None,
+              checkpoint_path: str | None = None, checkpoint_every: int = 0,
+              should_stop: Callable[[], bool] | None = None) -> int:
         """Run until ``config.iterations`` in total (or ``n_iterations`` more); ``progress(it,
         last_stats)`` after each iteration; a checkpoint every ``checkpoint_every`` iterations
         and at the end.  Returns the iteration reached."""
@@ -337,10 +336,9 @@ class AdversarialRun:
         import secrets
         from pathlib import Path
 
-        import torch
         from safetensors.torch import save_file
 
-        from .core.generators_sb3 import optimizer_tensors
+        from mce_irl_ros.learning.generators_sb3 import optimizer_tensors
 
         tensors = {f"net.{k}": v.detach().cpu().contiguous().clone() for k, v in self.net.state_dict().items()}
         t_opt, m_opt = optimizer_tensors(self.trainer.optimizer, "disc_opt.")
@@ -383,7 +381,7 @@ class AdversarialRun:
         generator: e.g. to score the reward again), in eval mode."""
         from safetensors.torch import load_file
 
-        from .core.reward_nets import build_module
+        from mce_irl_ros.core.reward_nets import build_module
 
         state = AdversarialRun.read_checkpoint_state(path)
         net = build_module(state["net_config"])
@@ -395,7 +393,7 @@ class AdversarialRun:
         import torch
         from safetensors.torch import load_file
 
-        from .core.generators_sb3 import load_optimizer_tensors
+        from mce_irl_ros.learning.generators_sb3 import load_optimizer_tensors
 
         state = self.read_checkpoint_state(path)
         if state["algorithm"] != self.algorithm:
@@ -436,7 +434,7 @@ def reward_test_fn(net):
     """``obs (B, ...) -> net.reward_test (B,)``, numpy in / out, no gradients
     (:func:`~mce_irl_ros.core.reward_nets.numpy_reward_test`: the numpy snapshot of an MLP's
     weights where the net has one, the torch net otherwise)."""
-    from .core.reward_nets import numpy_reward_test
+    from mce_irl_ros.core.reward_nets import numpy_reward_test
 
     return numpy_reward_test(net)
 
@@ -454,13 +452,13 @@ def grid_reward(net, discretiser, obs_dim: int = 4, fill: float = 0.0) -> np.nda
 
 
 def reward_model_from_net(net, discretiser, *, algorithm: str, horizon: int, task: str,
-                          num_actions: int = 9, metadata: Optional[dict] = None,
+                          num_actions: int = 9, metadata: dict | None = None,
                           reward_model_id: str = ""):
-    """The learned reward on the grid as a :class:`~mce_irl_ros.pipeline.RewardModel` (state
+    """The learned reward on the grid as a :class:`~mce_irl_ros.learning.pipeline.RewardModel` (state
     reward, the task's objective: horizon ``H``, discount 1). ``algorithm``: one of
     :data:`ALGORITHMS`, or the label of a served net (:func:`load_served_net`);
     ``reward_model_id``: '' = a new one from the grid reward (a served net keeps its own)."""
-    from .pipeline import RewardModel
+    from mce_irl_ros.learning.pipeline import RewardModel
 
     r = grid_reward(net, discretiser)
     return RewardModel(reward=r, grid_low=discretiser.low, grid_high=discretiser.high,
@@ -483,7 +481,7 @@ class ServedNet:
     def reward_model_id(self) -> str:
         """The file's own id, else ``<algorithm>-<UTC time>-<8 hex of the file's sha256>``
         (the file is hashed only when an id is asked for and it has none)."""
-        from .pipeline import stamped_reward_model_id
+        from mce_irl_ros.learning.pipeline import stamped_reward_model_id
 
         if self.metadata.get("reward_model_id"):
             return self.metadata["reward_model_id"]
@@ -491,7 +489,7 @@ class ServedNet:
             return stamped_reward_model_id(self.algorithm, hashlib.file_digest(f, "sha256"))
 
 
-def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] = None,
+def load_served_net(path, *, task: str | None = None, obs_dim: int | None = None,
                     states_of: str = "this task's") -> ServedNet:
     """A reward net file to serve for ``task``: a learner's ``net_output`` (or a snapshot), or
     ``reward_mean``'s output (whose members are read here too). Read as safetensors (nothing is
@@ -504,7 +502,7 @@ def load_served_net(path, *, task: Optional[str] = None, obs_dim: Optional[int] 
 
     from safetensors import safe_open
 
-    from .core.reward_nets import MeanRewardNet, load_reward_net, numpy_reward_test
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net, numpy_reward_test
 
     p = Path(path)
     if not p.is_file():
@@ -552,8 +550,8 @@ class NetRewardModel:
 
     @classmethod
     def from_net(cls, net, *, algorithm: str, task: str, obs_dim: int, horizon: int,
-                 net_file: str = "", metadata: Optional[dict] = None) -> "NetRewardModel":
-        from .pipeline import stamped_reward_model_id
+                 net_file: str = "", metadata: dict | None = None) -> NetRewardModel:
+        from mce_irl_ros.learning.pipeline import stamped_reward_model_id
 
         h = hashlib.sha256()
         for name, p in sorted(net.state_dict().items()):
@@ -583,7 +581,7 @@ def grid_correlation(reward: np.ndarray, true_reward: np.ndarray, mask: np.ndarr
 
 
 # ----------------------------------------------------------------------------- plots
-def plot_history(history: Dict[str, Sequence[float]], path, *, title: str = "") -> str:
+def plot_history(history: dict[str, Sequence[float]], path, *, title: str = "") -> str:
     """Loss curves (PNG): discriminator / reward loss, accuracies, generator objective and
     entropy, per iteration.  Returns the path."""
     import matplotlib
@@ -631,8 +629,8 @@ class AdversarialLearnResult:
     policy_path: str = ""
     demos_info: dict = field(default_factory=dict)
     net: object = None             # the published reward net: run.net, or the snapshots' MeanRewardNet
-    snapshot_paths: List[str] = field(default_factory=list)   # reward nets saved at ``snapshot_at``
-    member_paths: List[str] = field(default_factory=list)     # learn_adversarial_seeds: each seed's net
+    snapshot_paths: list[str] = field(default_factory=list)   # reward nets saved at ``snapshot_at``
+    member_paths: list[str] = field(default_factory=list)     # learn_adversarial_seeds: each seed's net
 
 
 def snapshot_path(net_output: str, iteration: int) -> str:
@@ -642,7 +640,7 @@ def snapshot_path(net_output: str, iteration: int) -> str:
     return f"{stem}.it{int(iteration)}.safetensors"
 
 
-def check_snapshot_at(snapshot_at: Sequence[int], iterations: int, *, mean: bool = False) -> Tuple[int, ...]:
+def check_snapshot_at(snapshot_at: Sequence[int], iterations: int, *, mean: bool = False) -> tuple[int, ...]:
     """``snapshot_at`` as a sorted tuple of iterations in ``[1, iterations)`` (ValueError naming
     the bad entry otherwise; ``mean`` needs at least one, the final net being the last member)."""
     pts = list(snapshot_at or ())
@@ -664,7 +662,7 @@ def _load_snapshot(path: str, fingerprint: str, algorithm: str):
 
     from safetensors import safe_open
 
-    from .core.reward_nets import load_reward_net
+    from mce_irl_ros.core.reward_nets import load_reward_net
 
     if not os.path.exists(path):
         raise ValueError(f"reward snapshot {path} is missing: the run passed its iteration without "
@@ -692,7 +690,7 @@ def _learned_model(net, discretiser, *, algorithm: str, task: str, obs_dim: int,
 def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, config: AdversarialConfig,
                       discretiser=None, task_name: str, checkpoint: str = "", resume: bool = False,
                       checkpoint_every: int = 0, progress=None, should_stop=None, net_output: str = "",
-                      plot_output: str = "", policy_output: str = "", metadata: Optional[dict] = None,
+                      plot_output: str = "", policy_output: str = "", metadata: dict | None = None,
                       snapshot_at: Sequence[int] = (), reward_mean: bool = False,
                       info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
     """Demonstrations from transition ``arrays`` (``state``, ``raw_action`` or ``action``,
@@ -704,7 +702,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     ``config.iterations`` (a checkpoint of another algorithm, reward net or demonstration
     set raises ValueError).  The net (safetensors, :func:`~mce_irl_ros.core.reward_nets.save_reward_net`)
     the loss curves (PNG) and the generator's policy (``policy_output``,
-    :func:`~mce_irl_ros.core.generators_sb3.save_policy`: what the demonstrator's
+    :func:`~mce_irl_ros.learning.generators_sb3.save_policy`: what the demonstrator's
     ``policy: sb3`` acts with) are written when paths are given; checkpoints go to ``checkpoint``
     every ``checkpoint_every`` iterations and at the end.
 
@@ -717,7 +715,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     """
     import os
 
-    from .core.reward_nets import MeanRewardNet, save_reward_net
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, save_reward_net
 
     t0 = time.perf_counter()
     snapshot_at = check_snapshot_at(snapshot_at, config.iterations, mean=reward_mean)
@@ -799,7 +797,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                                                    "algorithm": algorithm, "task": task_name,
                                                    "horizon": str(int(horizon))})
     if policy_output:
-        from .core.generators_sb3 import save_policy
+        from mce_irl_ros.learning.generators_sb3 import save_policy
 
         save_policy(policy_output, run.generator, metadata={
             "reward_model_id": model.reward_model_id, "algorithm": algorithm, "task": task_name,
@@ -839,7 +837,7 @@ def set_torch_threads(n: int) -> int:
     return torch.get_num_threads()
 
 
-def check_seeds(seeds: Sequence[int]) -> Tuple[int, ...]:
+def check_seeds(seeds: Sequence[int]) -> tuple[int, ...]:
     """``seeds`` as a tuple of two or more distinct integers >= 0 (ValueError naming the bad entry)."""
     out = []
     for s in seeds or ():
@@ -857,7 +855,7 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
                             config: AdversarialConfig, discretiser=None, task_name: str,
                             checkpoint: str = "", resume: bool = False, checkpoint_every: int = 0,
                             progress=None, should_stop=None, net_output: str = "", plot_output: str = "",
-                            policy_output: str = "", metadata: Optional[dict] = None,
+                            policy_output: str = "", metadata: dict | None = None,
                             info: Callable[[str], None] = log.info) -> AdversarialLearnResult:
     """One :func:`learn_adversarial` run per seed of ``seeds`` (``config.seed`` replaced), one
     after another, then the published reward: the
@@ -871,7 +869,7 @@ def learn_adversarial_seeds(algorithm: str, arrays: dict, *, seeds: Sequence[int
     ``progress(seed, iteration, last)`` is called as the runs train.  If ``should_stop`` ends a
     run early, the result is that run's, with no mean (``net`` is None).
     """
-    from .core.reward_nets import MeanRewardNet, save_reward_net
+    from mce_irl_ros.core.reward_nets import MeanRewardNet, save_reward_net
 
     t0 = time.perf_counter()
     seeds = check_seeds(seeds)

@@ -16,8 +16,8 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 gym = pytest.importorskip("gymnasium")
 
-from mce_irl_ros.core.generators import GeneratorReward, Generator  # noqa: E402
-from mce_irl_ros.core.generators_sb3 import SB3Generator, load_policy, save_policy  # noqa: E402
+from mce_irl_ros.core.generators import Generator, GeneratorReward  # noqa: E402
+from mce_irl_ros.learning.generators_sb3 import SB3Generator, load_policy, save_policy  # noqa: E402
 
 torch.set_num_threads(1)
 EXPERT = Path(__file__).resolve().parents[1] / "data" / "point_mass_expert_ppo.safetensors"
@@ -165,11 +165,11 @@ def test_saved_policy_acts_and_scores_like_the_generator(tmp_path):
 # ----------------------------------------------------------------- AIRL on the point mass
 def _expert_bag(path, n_episodes, seed=0):
     """Roll the SB3 expert (trained on the true reward) out in the point mass and write the
-    Transitions into a bag with mce_irl_ros.bag (the recorder's format)."""
+    Transitions into a bag with mce_irl_ros.io.bag (the recorder's format)."""
     pytest.importorskip("rclpy")
     pytest.importorskip("mce_irl_interfaces")
-    from mce_irl_ros.bag import BagWriter
-    from mce_irl_ros.conversions import transition_msg
+    from mce_irl_ros.io.bag import BagWriter
+    from mce_irl_ros.ros.conversions import transition_msg
     from mce_irl_ros.tasks.gym_env import PointMassRiskyEnv
 
     expert = load_policy(EXPERT, seed=seed)
@@ -192,8 +192,8 @@ def _expert_bag(path, n_episodes, seed=0):
 
 
 def _read_bag(path):
-    from mce_irl_ros.bag import BagReader
-    from mce_irl_ros.conversions import transition_from_msg
+    from mce_irl_ros.io.bag import BagReader
+    from mce_irl_ros.ros.conversions import transition_from_msg
 
     cols = {k: [] for k in ("state", "action", "next_state", "episode_id", "step")}
     with BagReader(path) as r:
@@ -214,7 +214,7 @@ def test_airl_learns_from_bagged_expert_demonstrations(tmp_path):
     reward on the cells the expert visits (Pearson 0.61-0.70).  On all free cells it does not
     (-0.2 .. 0): the expert never enters the pit, and g does not learn how bad it is.
     """
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
     from mce_irl_ros.tasks.grid import default_discretiser, true_reward_on_grid
     from mce_irl_ros.tasks.point_mass import default_task
 
@@ -243,7 +243,7 @@ def test_airl_learns_from_bagged_expert_demonstrations(tmp_path):
 
 
 def _expert_demos(n_episodes, seed=0):
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
     from mce_irl_ros.tasks.gym_env import PointMassRiskyEnv
 
     expert = load_policy(EXPERT, seed=seed)
@@ -266,7 +266,7 @@ def test_checkpoint_resume_continues_exactly(tmp_path, algorithm):
     same history and the same reward net (every RNG, optimiser and buffer state restored;
     ``airl_replay``: also AIRL's buffer of past generator episodes; ``airl_norm``: the reward
     net's input statistics)."""
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     demos = _expert_demos(3)
     extra = {}

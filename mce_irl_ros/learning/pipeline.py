@@ -28,22 +28,26 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
-from typing import Callable, Dict, Optional, Sequence, Tuple
+from datetime import UTC, datetime
 
 import numpy as np
 
-from .core.mce_irl import IRLResult, mce_irl
-from .core.mdp import TabularMDP
-from .core.occupancy import occupancy_measures
-from .core.me_irl import me_irl
-from .core.metrics import epic_distance, normalised_return, policy_return
-from .core.soft_vi import soft_value_iteration
-from .core.trajectories import Trajectories
-from .tasks.grid import (GridDiscretiser, TransitionEstimate, estimate_transitions,
-                         true_reward_on_grid)
-from .tasks.point_mass import ACTION_DIRECTIONS, PointMassRiskyTask, default_task
+from mce_irl_ros.core.mce_irl import IRLResult, mce_irl
+from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.me_irl import me_irl
+from mce_irl_ros.core.metrics import epic_distance, normalised_return, policy_return
+from mce_irl_ros.core.occupancy import occupancy_measures
+from mce_irl_ros.core.soft_vi import soft_value_iteration
+from mce_irl_ros.core.trajectories import Trajectories
+from mce_irl_ros.tasks.grid import (
+    GridDiscretiser,
+    TransitionEstimate,
+    estimate_transitions,
+    true_reward_on_grid,
+)
+from mce_irl_ros.tasks.point_mass import ACTION_DIRECTIONS, PointMassRiskyTask, default_task
 
 __all__ = [
     "ALGORITHMS", "FEATURES", "RewardModel", "Demonstrations", "Problem", "LearnResult",
@@ -53,7 +57,7 @@ __all__ = [
 ]
 
 #: ``algorithm`` parameter -> RewardModel.algorithm (the name in the message).
-ALGORITHMS: Dict[str, str] = {"mce": "mce_irl", "me": "me_irl"}
+ALGORITHMS: dict[str, str] = {"mce": "mce_irl", "me": "me_irl"}
 #: Feature maps for the linear reward (one-hot): r(s) or r(s, a).
 FEATURES = ("state", "state_action")
 
@@ -84,7 +88,7 @@ class RewardModel:
     reward: np.ndarray
     grid_low: np.ndarray
     grid_high: np.ndarray
-    grid_bins: Tuple[int, ...]
+    grid_bins: tuple[int, ...]
     num_actions: int
     discount: float
     horizon: int
@@ -172,7 +176,7 @@ class RewardModel:
         return {"low": self.grid_low.tolist(), "high": self.grid_high.tolist(),
                 "bins": list(self.grid_bins)}
 
-    def same_layout(self, other: "RewardModel") -> bool:
+    def same_layout(self, other: RewardModel) -> bool:
         return (self.grid_bins == other.grid_bins and self.num_actions == other.num_actions
                 and np.array_equal(self.grid_low, other.grid_low)
                 and np.array_equal(self.grid_high, other.grid_high))
@@ -189,7 +193,7 @@ def new_reward_model_id(model: RewardModel) -> str:
 def stamped_reward_model_id(algorithm: str, digest) -> str:
     """``<algorithm>-<UTC time>-<first 8 hex of digest>`` (``digest``: a hashlib object of
     what the model is; the one id format of grid models and reward nets)."""
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     return f"{algorithm or 'reward'}-{stamp}-{digest.hexdigest()[:8]}"
 
 
@@ -249,7 +253,7 @@ class Demonstrations:
     horizon: int
     n_transitions: int                 # transitions given
     n_malformed: int                   # transitions with bad state / action values
-    dropped_episodes: Dict[str, int]   # reason -> count
+    dropped_episodes: dict[str, int]   # reason -> count
     n_cut_to_horizon: int = 0          # episodes with steps >= H (those steps are ignored)
 
     @property
@@ -263,7 +267,7 @@ class Demonstrations:
 
 
 def complete_episodes(episode_ids: np.ndarray, steps: np.ndarray, good: np.ndarray,
-                      horizon: int) -> Tuple[list, list, dict, int]:
+                      horizon: int) -> tuple[list, list, dict, int]:
     """Group transitions into complete fixed-length episodes.
 
     Returns ``(episodes, ids, dropped, n_cut)``: per usable episode the transition indices of
@@ -348,24 +352,24 @@ class Problem:
     mdp: TabularMDP
     estimate: TransitionEstimate
     samples_per_pair: int
-    seed: Optional[int]
+    seed: int | None
 
     @property
     def valid_states(self) -> np.ndarray:
         """(S,) cells the mass can be in (not inside walls)."""
         return ~self.estimate.blocked_cells
 
-    def fits(self, model: "RewardModel") -> bool:
+    def fits(self, model: RewardModel) -> bool:
         """Whether ``model`` lives on this problem's grid and action set."""
         d = self.discretiser
         return (tuple(model.grid_bins) == tuple(d.bins) and np.allclose(model.grid_low, d.low)
                 and np.allclose(model.grid_high, d.high) and model.num_actions == self.mdp.n_actions)
 
 
-def make_problem(task: Optional[PointMassRiskyTask] = None, *, bins: Sequence[int] = (12, 12),
-                 low: Optional[Sequence[float]] = None, high: Optional[Sequence[float]] = None,
-                 samples_per_pair: int = 32, seed: Optional[int] = 0,
-                 horizon: Optional[int] = None, discount: float = 1.0) -> Problem:
+def make_problem(task: PointMassRiskyTask | None = None, *, bins: Sequence[int] = (12, 12),
+                 low: Sequence[float] | None = None, high: Sequence[float] | None = None,
+                 samples_per_pair: int = 32, seed: int | None = 0,
+                 horizon: int | None = None, discount: float = 1.0) -> Problem:
     """Grid ``bins`` over ``[low, high]`` (default: the task's arena) and ``T`` estimated by
     simulating ``samples_per_pair`` control steps per cell and action."""
     task = default_task() if task is None else task
@@ -377,8 +381,8 @@ def make_problem(task: Optional[PointMassRiskyTask] = None, *, bins: Sequence[in
     return Problem(task, disc, mdp, info, int(samples_per_pair), seed)
 
 
-def problem_for_model(model: RewardModel, task: Optional[PointMassRiskyTask] = None, *,
-                      samples_per_pair: int = 32, seed: Optional[int] = 0) -> Problem:
+def problem_for_model(model: RewardModel, task: PointMassRiskyTask | None = None, *,
+                      samples_per_pair: int = 32, seed: int | None = 0) -> Problem:
     """The problem a reward model lives on (its grid, horizon and discount) for ``task``."""
     task = default_task() if task is None else task
     if model.task and model.task != task.name:
@@ -410,11 +414,11 @@ class LearnResult:
 
 
 def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "mce",
-                 features: str = "state", method: Optional[str] = None,
-                 max_iter: Optional[int] = None, gap_tol: float = 1e-3, l2: float = 1e-2,
+                 features: str = "state", method: str | None = None,
+                 max_iter: int | None = None, gap_tol: float = 1e-3, l2: float = 1e-2,
                  initial: str = "empirical",
-                 callback: Optional[Callable[[int, np.ndarray, dict], None]] = None,
-                 metadata: Optional[dict] = None) -> LearnResult:
+                 callback: Callable[[int, np.ndarray, dict], None] | None = None,
+                 metadata: dict | None = None) -> LearnResult:
     """Learn a reward from ``demos`` on ``problem`` and wrap it as a :class:`RewardModel`.
 
     ``algorithm``: ``"mce"`` (default method Newton) or ``"me"`` (L-BFGS; the naive
@@ -536,8 +540,8 @@ class Evaluation:
         return {k: float(v) for k, v in self.__dict__.items()}
 
 
-def evaluate_model(model: RewardModel, problem: Problem, expert_policy: Optional[np.ndarray] = None,
-                   *, true_reward: Optional[np.ndarray] = None) -> Evaluation:
+def evaluate_model(model: RewardModel, problem: Problem, expert_policy: np.ndarray | None = None,
+                   *, true_reward: np.ndarray | None = None) -> Evaluation:
     """Compare a learned model with the true reward (evaluation only).
 
     ``expert_policy`` (``(H, S, A)`` or ``(S, A)``) defaults to the soft-optimal policy for

@@ -53,11 +53,12 @@ import threading
 import time
 import warnings
 import zlib
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
-from functools import lru_cache
+from datetime import UTC, datetime
+from functools import cache
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Sequence, Union
+from typing import Any, NamedTuple
 
 import yaml
 
@@ -104,7 +105,7 @@ METADATA_FILE = "metadata.yaml"
 STATUS_KEY = "mce_irl_ros.status"
 WRITER_KEY = "mce_irl_ros.writer"
 REPAIRED_KEY = "mce_irl_ros.repaired"
-_LIBRARY = "mce_irl_ros.bag"
+_LIBRARY = "mce_irl_ros.io.bag"
 
 MAGIC = b"\x89MCAP0\r\n"
 # MCAP opcodes (https://mcap.dev/spec)
@@ -136,8 +137,8 @@ _BYTES_TYPES = (bytes, bytearray, memoryview)
 class BagError(Exception):
     """Base class of every error this module raises about a bag."""
 
-    def __init__(self, message: str, *, file: Optional[Union[str, Path]] = None,
-                 offset: Optional[int] = None):
+    def __init__(self, message: str, *, file: str | Path | None = None,
+                 offset: int | None = None):
         super().__init__(message)
         self.file = str(file) if file is not None else None
         self.offset = offset
@@ -167,8 +168,8 @@ class BagTruncatedError(BagFormatError):
     """A file ends before its MCAP footer (the writer was killed or the copy is partial)."""
 
     def __init__(self, message: str, *, file=None, offset=None,
-                 last_good_chunk_offset: Optional[int] = None,
-                 last_good_chunk_end: Optional[int] = None):
+                 last_good_chunk_offset: int | None = None,
+                 last_good_chunk_end: int | None = None):
         super().__init__(message, file=file, offset=offset)
         self.last_good_chunk_offset = last_good_chunk_offset
         self.last_good_chunk_end = last_good_chunk_end
@@ -196,8 +197,8 @@ class BagWarning(UserWarning):
 
 # --------------------------------------------------------------------------- lazy ROS imports
 
-_ser: Optional[Callable[[Any], bytes]] = None
-_deser: Optional[Callable[[bytes, type], Any]] = None
+_ser: Callable[[Any], bytes] | None = None
+_deser: Callable[[bytes, type], Any] | None = None
 
 
 def _serializer() -> Callable[[Any], bytes]:
@@ -221,7 +222,7 @@ def _deserializer() -> Callable[[bytes, type], Any]:
 # --------------------------------------------------------------------------- types / schemas
 
 
-def normalize_type(msg_type: Union[str, type]) -> str:
+def normalize_type(msg_type: str | type) -> str:
     """Return ``pkg/msg/Type`` for a message class or a ``pkg/Type`` / ``pkg/msg/Type`` string."""
     if isinstance(msg_type, type):
         parts = msg_type.__module__.split(".")
@@ -249,7 +250,7 @@ def _share_dirs() -> tuple[Path, ...]:
     return tuple(out)
 
 
-def _find_interface_file(pkg: str, name: str, suffix: str) -> Optional[Path]:
+def _find_interface_file(pkg: str, name: str, suffix: str) -> Path | None:
     for share in _share_dirs():
         f = share / pkg / "msg" / f"{name}{suffix}"
         if f.is_file():
@@ -284,7 +285,7 @@ def _field_deps(text: str, pkg: str) -> list[tuple[str, str]]:
     return deps
 
 
-@lru_cache(maxsize=None)
+@cache
 def _message_definition_cached(msgtype: str, _shares: tuple[Path, ...]) -> str:
     pkg, _, name = msgtype.split("/")
     order: list[tuple[str, str]] = []
@@ -312,12 +313,12 @@ def _message_definition_cached(msgtype: str, _shares: tuple[Path, ...]) -> str:
     return "\n".join(parts) + "\n"
 
 
-def message_definition(msg_type: Union[str, type]) -> str:
+def message_definition(msg_type: str | type) -> str:
     """Full ``ros2msg`` definition: the type's .msg text plus every dependency, rosbag2-style."""
     return _message_definition_cached(normalize_type(msg_type), _share_dirs())
 
 
-def type_description_hash(msg_type: Union[str, type]) -> str:
+def type_description_hash(msg_type: str | type) -> str:
     """``RIHS01_...`` hash from the interface package's generated ``<Type>.json`` ('' if none)."""
     msgtype = normalize_type(msg_type)
     pkg, _, name = msgtype.split("/")
@@ -334,7 +335,7 @@ def type_description_hash(msg_type: Union[str, type]) -> str:
     return ""
 
 
-@lru_cache(maxsize=None)
+@cache
 def _import_message(msgtype: str) -> type:
     """Import the class for ``pkg/msg/Type`` (validated name; no arbitrary module imports)."""
     m = _TYPE_RE.match(msgtype)
@@ -414,7 +415,7 @@ def _field_plan(ftype: str, ops: list, depth: int) -> None:
         ops.extend(_msg_plan(ftype, depth + 1))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _msg_plan(ftype: str, depth: int = 0) -> tuple:
     if "wstring" in ftype or "long double" in ftype:
         raise _NoPlan(ftype)
@@ -491,7 +492,7 @@ def _walk_plan(ops: tuple, buf: bytes, pos: int, unpack: Callable = struct.unpac
     return pos
 
 
-def cdr_trimmer(cls: type) -> Optional[Callable[[bytes], bytes]]:
+def cdr_trimmer(cls: type) -> Callable[[bytes], bytes] | None:
     """A function cutting rclpy-serialised ``cls`` messages to their exact CDR length, or None
     when the type cannot be planned (wstring fields, ...; bytes are then kept as they are)."""
     try:
@@ -594,12 +595,12 @@ class _TopicMeta:
 class _FileMeta:
     name: str
     count: int = 0
-    start: Optional[int] = None
-    end: Optional[int] = None
+    start: int | None = None
+    end: int | None = None
 
 
 def _metadata_doc(files: Sequence[_FileMeta], topics: Iterable[_TopicMeta], *, complete: bool,
-                  custom: Optional[dict] = None) -> dict:
+                  custom: dict | None = None) -> dict:
     starts = [f.start for f in files if f.count and f.start is not None]
     ends = [f.end for f in files if f.count and f.end is not None]
     t0 = min(starts) if starts else 0
@@ -738,7 +739,7 @@ def _bag_marked_complete(bagdir: Path) -> bool:
 class _McapFile:
     """One MCAP file written with the ``mcap`` library (ros2 profile)."""
 
-    def __init__(self, path: Path, *, chunk_size: int, compression: Optional[str]):
+    def __init__(self, path: Path, *, chunk_size: int, compression: str | None):
         from mcap.writer import CompressionType, Writer
 
         comp = {None: CompressionType.NONE, "": CompressionType.NONE, "none": CompressionType.NONE,
@@ -807,18 +808,18 @@ class _WTopic:
     __slots__ = ("name", "type", "cls", "encode", "qos", "qos_str", "type_hash", "msgdef",
                  "count", "channel_id", "seq")
 
-    def __init__(self, name: str, msgtype: str, cls: Optional[type], qos: list,
-                 type_hash: str, msgdef: Optional[str], count: int = 0):
+    def __init__(self, name: str, msgtype: str, cls: type | None, qos: list,
+                 type_hash: str, msgdef: str | None, count: int = 0):
         self.name = name
         self.type = msgtype
         self.cls = cls
-        self.encode: Optional[Callable[[Any], bytes]] = None
+        self.encode: Callable[[Any], bytes] | None = None
         self.qos = qos
         self.qos_str = _qos_yaml(qos)
         self.type_hash = type_hash
         self.msgdef = msgdef
         self.count = count
-        self.channel_id: Optional[int] = None
+        self.channel_id: int | None = None
         self.seq = 0
 
 
@@ -839,11 +840,11 @@ class BagWriter:
     traffic may stop). metadata.yaml is rewritten on each such flush.
     """
 
-    def __init__(self, path: Union[str, Path], *, mode: str = "w", name: Optional[str] = None,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, compression: Optional[str] = None,
-                 flush_interval_s: Optional[float] = 1.0, fsync: bool = False,
+    def __init__(self, path: str | Path, *, mode: str = "w", name: str | None = None,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str | None = None,
+                 flush_interval_s: float | None = 1.0, fsync: bool = False,
                  max_message_size: int = DEFAULT_MAX_MESSAGE_SIZE,
-                 max_file_size: Optional[int] = None, custom_data: Optional[dict] = None,
+                 max_file_size: int | None = None, custom_data: dict | None = None,
                  trim_cdr: bool = True, repair_existing: bool = False):
         if mode not in ("w", "a"):
             raise ValueError("mode must be 'w' or 'a'")
@@ -860,7 +861,7 @@ class BagWriter:
         self._topics: dict[str, _WTopic] = {}
         self._files: list[_FileMeta] = []  # finished files (+ appended history)
         self._closed = False
-        self._file: Optional[_McapFile] = None
+        self._file: _McapFile | None = None
         self._ser = _serializer()
 
         if self.path.exists() and not self.path.is_dir():
@@ -884,7 +885,7 @@ class BagWriter:
 
     # ---- setup helpers
 
-    def _load_existing(self, name: Optional[str]) -> int:
+    def _load_existing(self, name: str | None) -> int:
         """Append mode: learn files/topics of the existing bag; returns the next file index."""
         mcaps = sorted(self.path.glob("*.mcap"), key=_file_sort_key)
         meta = None
@@ -999,8 +1000,8 @@ class BagWriter:
     def files(self) -> list[Path]:
         return [self.path / f.name for f in self._files] + [self.current_file]
 
-    def add_topic(self, name: str, msg_type: Union[str, type], qos: Any = None, *,
-                  msgdef: Optional[str] = None) -> str:
+    def add_topic(self, name: str, msg_type: str | type, qos: Any = None, *,
+                  msgdef: str | None = None) -> str:
         """Declare a topic. ``qos``: rclpy QoSProfile, a dict of rosbag2 QoS keys, a list of
         those (one per publisher), or None (reliable, keep_last 10, volatile). Returns the
         normalised type string. ``msgdef`` overrides the definition found under the prefix."""
@@ -1035,7 +1036,7 @@ class BagWriter:
         return msgtype
 
     def write(self, topic: str, msg: Any, log_time_ns: int,
-              publish_time_ns: Optional[int] = None) -> None:
+              publish_time_ns: int | None = None) -> None:
         """Append one message (instance or serialised CDR bytes) at ``log_time_ns``.
 
         A message instance on an undeclared topic declares it (default QoS)."""
@@ -1173,7 +1174,7 @@ class BagWriter:
     def closed(self) -> bool:
         return self._closed
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -1220,8 +1221,8 @@ class _ChunkRef:
     loose: bool = False  # top-level (unchunked) message records
     indexed_count: int = 0
     status: str = "unchecked"   # unchecked | ok | corrupt | partial
-    problem: Optional[str] = None
-    counts: Optional[dict] = None  # channel id -> messages (after parsing)
+    problem: str | None = None
+    counts: dict | None = None  # channel id -> messages (after parsing)
 
 
 def _rd_str(buf: Any, pos: int, limit: int) -> tuple[str, int]:
@@ -1286,9 +1287,9 @@ class _FileScan:
         self.chunks: list[_ChunkRef] = []
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.channels: dict[int, _Chan] = {}
-        self.stats_counts: Optional[dict[int, int]] = None
-        self.stats_total: Optional[int] = None
-        self.truncated_at: Optional[int] = None
+        self.stats_counts: dict[int, int] | None = None
+        self.stats_total: int | None = None
+        self.truncated_at: int | None = None
         self.problems: list[str] = []
         self.corrupt: list[tuple[int, str]] = []
         self.parsed = False
@@ -1309,12 +1310,12 @@ class _FileScan:
         self.problems.append(f"corrupt at byte offset {offset}: {what}")
 
     @property
-    def last_good_chunk(self) -> Optional[_ChunkRef]:
+    def last_good_chunk(self) -> _ChunkRef | None:
         good = [c for c in self.chunks if not c.partial and not c.loose
                 and c.status in ("ok", "unchecked")]
         return good[-1] if good else None
 
-    def _footer(self) -> Optional[tuple[int, int, int]]:
+    def _footer(self) -> tuple[int, int, int] | None:
         s = self.size
         if s < 8 + _FOOTER_LEN + 8 or self.mm[s - 8:s] != MAGIC:
             return None
@@ -1339,7 +1340,7 @@ class _FileScan:
                                  offset=0)
         footer = self._footer()
         self.has_footer = footer is not None
-        loose: Optional[_ChunkRef] = None
+        loose: _ChunkRef | None = None
         pos = 8
         unpack = struct.unpack_from
         while True:
@@ -1441,7 +1442,7 @@ class _FileScan:
         self.chunks.append(_ChunkRef(pos, size, st, en, usize, crc, comp, p + 8,
                                      size - (p + 8), partial=True))
 
-    def _recover_from_summary(self, bad_pos: int, footer: Optional[tuple]) -> None:
+    def _recover_from_summary(self, bad_pos: int, footer: tuple | None) -> None:
         """The data section is damaged at ``bad_pos`` but the footer is intact: locate the
         remaining chunks through the summary's chunk indexes."""
         if footer is None:
@@ -1628,12 +1629,12 @@ class _FileScan:
                 and (c.counts is None or sum(c.counts.values()))]
 
     @property
-    def start_time(self) -> Optional[int]:
+    def start_time(self) -> int | None:
         g = self._good_chunks()
         return min(c.start_time for c in g) if g and self.message_count else None
 
     @property
-    def end_time(self) -> Optional[int]:
+    def end_time(self) -> int | None:
         g = self._good_chunks()
         return max(c.end_time for c in g) if g and self.message_count else None
 
@@ -1690,7 +1691,7 @@ class BagReader:
     is skipped with a warning). ``verify=True`` checks every chunk when opening.
     """
 
-    def __init__(self, path: Union[str, Path], *, strict: bool = False,
+    def __init__(self, path: str | Path, *, strict: bool = False,
                  skip_corrupt: bool = False, verify: bool = False,
                  max_message_size: int = DEFAULT_MAX_MESSAGE_SIZE,
                  max_chunk_size: int = DEFAULT_MAX_CHUNK_SIZE, warn: bool = True,
@@ -1700,8 +1701,8 @@ class BagReader:
         self.skip_corrupt = skip_corrupt
         self.max_message_size = int(max_message_size)
         self.warn = warn
-        self.metadata: Optional[dict] = None
-        self.metadata_problem: Optional[str] = None
+        self.metadata: dict | None = None
+        self.metadata_problem: str | None = None
         self.missing_files: list[str] = []
         self.notes: list[str] = []
         self._scans: list[_FileScan] = []
@@ -1835,7 +1836,7 @@ class BagReader:
     def __iter__(self) -> Iterator[RawMessage]:
         return self.raw_messages()
 
-    def _chunk(self, scan: _FileScan, c: _ChunkRef) -> Optional[tuple[bytes, list]]:
+    def _chunk(self, scan: _FileScan, c: _ChunkRef) -> tuple[bytes, list] | None:
         """One chunk's ``(data, records)``; a damaged one raises, or with ``skip_corrupt`` is
         marked, noted and skipped (None)."""
         try:
@@ -1847,9 +1848,9 @@ class BagReader:
             self._note(f"{exc}; skipping it")
             return None
 
-    def raw_messages(self, topics: Optional[Iterable[str]] = None, *,
-                     start_ns: Optional[int] = None,
-                     end_ns: Optional[int] = None) -> Iterator[RawMessage]:
+    def raw_messages(self, topics: Iterable[str] | None = None, *,
+                     start_ns: int | None = None,
+                     end_ns: int | None = None) -> Iterator[RawMessage]:
         """Yield ``RawMessage(topic, msgtype, log_time_ns, data)`` in log-time order across all
         files (ties: file order, then write order). ``start_ns`` inclusive, ``end_ns``
         exclusive."""
@@ -1872,7 +1873,7 @@ class BagReader:
         loaded: dict[int, tuple[_FileScan, bytes, list, dict]] = {}
         ci = 0
         seq = 0
-        type_cache: dict[tuple[int, int], Optional[tuple[str, str]]] = {}
+        type_cache: dict[tuple[int, int], tuple[str, str] | None] = {}
         while heap or ci < len(order):
             if ci < len(order) and (not heap or order[ci][0] <= heap[0][0]):
                 _, fi, _, scan, c = order[ci]
@@ -1921,9 +1922,9 @@ class BagReader:
                     offset=c.offset)
             yield RawMessage(tt[0], tt[1], lt, data[s:e])
 
-    def messages(self, topics: Optional[Iterable[str]] = None, *,
-                 start_ns: Optional[int] = None,
-                 end_ns: Optional[int] = None) -> Iterator[Message]:
+    def messages(self, topics: Iterable[str] | None = None, *,
+                 start_ns: int | None = None,
+                 end_ns: int | None = None) -> Iterator[Message]:
         """Like ``raw_messages`` but deserialised with rclpy (``Message(..., msg)``). Raises
         ``UnknownMessageTypeError`` up front if a selected topic's type cannot be imported."""
         want = {topics} if isinstance(topics, str) else (set(topics) if topics is not None
@@ -1956,7 +1957,7 @@ class BagReader:
                                       file=self.path) from None
             yield Message(m.topic, m.msgtype, m.log_time_ns, msg)
 
-    def last_messages(self, topics: Optional[Iterable[str]] = None) -> dict[str, RawMessage]:
+    def last_messages(self, topics: Iterable[str] | None = None) -> dict[str, RawMessage]:
         """The newest message (by log time; ties: the later one written) of each topic, as
         ``{topic: RawMessage}``; topics without messages are left out. Reads chunks from
         the end of the bag backwards and stops once no older chunk can hold a newer message,
@@ -2000,7 +2001,7 @@ class BagReader:
             s.close()
         self._scans_closed = True
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -2015,13 +2016,13 @@ class FileInfo:
     path: str
     size_bytes: int
     message_count: int
-    start_time_ns: Optional[int]
-    end_time_ns: Optional[int]
+    start_time_ns: int | None
+    end_time_ns: int | None
     complete: bool
     chunks: int
     problems: list[str] = field(default_factory=list)
-    last_good_chunk_offset: Optional[int] = None
-    truncated_at: Optional[int] = None
+    last_good_chunk_offset: int | None = None
+    truncated_at: int | None = None
     partial_chunk_messages: int = 0
 
 
@@ -2031,14 +2032,14 @@ class BagInfo:
     files: list[FileInfo]
     topics: list[TopicInfo]
     message_count: int
-    start_time_ns: Optional[int]
-    end_time_ns: Optional[int]
+    start_time_ns: int | None
+    end_time_ns: int | None
     duration_ns: int
-    episodes: Optional[int]
+    episodes: int | None
     complete: bool
     status: str
     problems: list[str] = field(default_factory=list)
-    metadata_message_count: Optional[int] = None
+    metadata_message_count: int | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -2047,7 +2048,7 @@ class BagInfo:
 EPISODE_EVENT_TYPE = "mce_irl_interfaces/msg/EpisodeEvent"
 
 
-def info(path: Union[str, Path], *, verify: bool = False, count_episodes: bool = True,
+def info(path: str | Path, *, verify: bool = False, count_episodes: bool = True,
          max_message_size: int = DEFAULT_MAX_MESSAGE_SIZE) -> BagInfo:
     """Summarise a bag (true counts from the files, not just metadata.yaml)."""
     with BagReader(path, strict=False, skip_corrupt=True, verify=verify, warn=False,
@@ -2079,7 +2080,7 @@ def info(path: Union[str, Path], *, verify: bool = False, count_episodes: bool =
         total = r.message_count
         if meta_count is not None and meta_count != total and r.metadata_problem is None:
             problems.append(f"metadata.yaml says {meta_count} messages, files hold {total}")
-        episodes: Optional[int] = None
+        episodes: int | None = None
         ep_topics = [t.name for t in r.topics.values() if t.type == EPISODE_EVENT_TYPE]
         if ep_topics and count_episodes:
             try:
@@ -2100,10 +2101,10 @@ def info(path: Union[str, Path], *, verify: bool = False, count_episodes: bool =
             metadata_message_count=meta_count)
 
 
-def _fmt_time(ns: Optional[int]) -> str:
+def _fmt_time(ns: int | None) -> str:
     if ns is None:
         return "-"
-    dt = datetime.fromtimestamp(ns / 1e9, tz=timezone.utc)
+    dt = datetime.fromtimestamp(ns / 1e9, tz=UTC)
     return f"{dt:%Y-%m-%d %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns / 1e9:.9f})"
 
 
@@ -2146,7 +2147,7 @@ def format_info(bi: BagInfo) -> str:
     return "\n".join(lines)
 
 
-def info_main(argv: Optional[Sequence[str]] = None) -> int:
+def info_main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bag_info",
                                  description="Summarise an MCAP bag in rosbag2 layout.")
     ap.add_argument("path", help="bag directory or .mcap file")
@@ -2181,9 +2182,9 @@ class FileRepair:
     chunks_corrupt: int = 0
     messages_lost_known: int = 0      # from message indexes of corrupt chunks
     bytes_after_last_good_chunk: int = 0
-    last_good_chunk_offset: Optional[int] = None
+    last_good_chunk_offset: int | None = None
     problems: list[str] = field(default_factory=list)
-    backup: Optional[str] = None
+    backup: str | None = None
 
 
 @dataclass
@@ -2193,7 +2194,7 @@ class RepairReport:
     files: list[FileRepair]
     message_count: int
     topics: dict
-    metadata_message_count_before: Optional[int]
+    metadata_message_count_before: int | None
     metadata_rewritten: bool
 
     @property
@@ -2240,7 +2241,7 @@ def _backup_name(p: Path) -> Path:
     return cand
 
 
-def repair(path: Union[str, Path], output: Optional[Union[str, Path]] = None, *,
+def repair(path: str | Path, output: str | Path | None = None, *,
            backup: bool = True, chunk_size: int = DEFAULT_CHUNK_SIZE,
            dry_run: bool = False) -> RepairReport:
     """Rebuild a readable bag from a truncated / killed / damaged one.
@@ -2338,7 +2339,7 @@ def repair(path: Union[str, Path], output: Optional[Union[str, Path]] = None, *,
                 rewrite_meta = True
                 if changed:
                     custom[REPAIRED_KEY] = (
-                        f"{datetime.now(timezone.utc):%Y-%m-%dT%H:%M:%SZ}: rewrote "
+                        f"{datetime.now(UTC):%Y-%m-%dT%H:%M:%SZ}: rewrote "
                         + ", ".join(Path(f.path).name for f in changed))
                 if not dry_run:
                     _write_metadata(dst, _metadata_doc(file_metas, topics, complete=True,
@@ -2360,7 +2361,7 @@ def _rewrite_file(scan: _FileScan, chunks: list[_ChunkRef], out: Path, chunk_siz
     try:
         cmap: dict[int, int] = {}
 
-        def channel(cid: int) -> Optional[int]:
+        def channel(cid: int) -> int | None:
             if cid in cmap:
                 return cmap[cid]
             ch = scan.channels.get(cid)
@@ -2401,7 +2402,7 @@ def _rewrite_file(scan: _FileScan, chunks: list[_ChunkRef], out: Path, chunk_siz
         f.close(fsync=True)
 
 
-def repair_main(argv: Optional[Sequence[str]] = None) -> int:
+def repair_main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bag_repair",
                                  description="Rebuild a readable bag from a truncated/killed one.")
     ap.add_argument("path", help="bag directory or .mcap file")
@@ -2424,11 +2425,11 @@ def repair_main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("info", "repair"):
         return (info_main if argv[0] == "info" else repair_main)(argv[1:])
-    print("usage: python -m mce_irl_ros.bag {info,repair} PATH ...", file=sys.stderr)
+    print("usage: python -m mce_irl_ros.io.bag {info,repair} PATH ...", file=sys.stderr)
     return 2
 
 

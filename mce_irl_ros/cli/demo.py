@@ -16,11 +16,10 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional
 
 import numpy as np
 
-from .launcher import ProcessGroup, ros_env
+from mce_irl_ros.cli.launcher import ProcessGroup, ros_env
 
 PHASE_TIMEOUT_S = 240.0
 
@@ -38,7 +37,7 @@ def _echo(line: str) -> bool:
 
 
 def _summary(node) -> dict:
-    from .nodes._common import parse_summary
+    from mce_irl_ros.ros.runtime import parse_summary
     return parse_summary(node.output) or {}
 
 
@@ -57,7 +56,7 @@ def _wait_all(nodes, timeout: float, what: str) -> None:
 
 
 def run_episodes(env, *, policy: str, episodes: int, seed: int, bag: Path,
-                 reward_model_file: Optional[Path] = None, summary_file: Optional[Path] = None) -> Dict:
+                 reward_model_file: Path | None = None, summary_file: Path | None = None) -> dict:
     """One simulator + one acting node (demonstrator or executor) + a recorder, to completion."""
     with ProcessGroup(env, echo=_echo) as g:
         rec = g.start("recorder", {"output": str(bag), "stop_after_episodes": episodes})
@@ -91,9 +90,9 @@ def learn(env, bag: Path, algorithm: str, output: Path) -> dict:
 
 def episodes_from_bag(bag: Path):
     """Per-episode position paths and true returns from a recorded bag."""
-    from .bag import BagReader
-    paths: Dict[int, List] = {}
-    returns: Dict[int, float] = {}
+    from mce_irl_ros.io.bag import BagReader
+    paths: dict[int, list] = {}
+    returns: dict[int, float] = {}
     for m in BagReader(bag).messages(topics=["/transition", "/episode_event"]):
         msg = m.msg
         if m.topic.endswith("transition"):
@@ -109,13 +108,13 @@ def episodes_from_bag(bag: Path):
     return out, returns
 
 
-def _plots(out_dir: Path, problem, models: Dict[str, object], expert_paths, learned_paths) -> List[Path]:
+def _plots(out_dir: Path, problem, models: dict[str, object], expert_paths, learned_paths) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    from .tasks.grid import true_reward_on_grid
+    from mce_irl_ros.tasks.grid import true_reward_on_grid
 
     task, disc = problem.task, problem.discretiser
     nx, ny = disc.nx, disc.ny
@@ -176,9 +175,9 @@ def _plots(out_dir: Path, problem, models: Dict[str, object], expert_paths, lear
 
 
 def run_pipeline(args) -> int:
-    from .bag import info as bag_info
-    from .pipeline import evaluate_model, problem_for_model
-    from .reward_model_io import load_reward_model
+    from mce_irl_ros.io.bag import info as bag_info
+    from mce_irl_ros.io.reward_model import load_reward_model
+    from mce_irl_ros.learning.pipeline import evaluate_model, problem_for_model
 
     t_start = time.perf_counter()
     stamp = time.strftime("%Y%m%d_%H%M%S")
@@ -244,7 +243,7 @@ def run_pipeline(args) -> int:
         f"   (bag: {info.message_count} messages, status {info.status})",
         f"  learner: MCE {models['mce'].metadata.get('iterations')} iterations in "
         f"{models['mce'].metadata.get('learn_seconds')} s; ME {models['me'].metadata.get('iterations')} iterations",
-        f"  plots: " + ", ".join(str(f) for f in files),
+        "  plots: " + ", ".join(str(f) for f in files),
         f"  total {time.perf_counter() - t_start:.1f} s",
     ]
     for ln in lines:
@@ -268,7 +267,7 @@ def run_pipeline(args) -> int:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "core":
-        from .demo_core import main as core_main
+        from mce_irl_ros.cli.demo_core import main as core_main
         return core_main(argv[1:])
     ap = argparse.ArgumentParser(prog="mce_demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

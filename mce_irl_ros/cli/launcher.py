@@ -16,14 +16,14 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
 
 __all__ = ["ros_env", "NodeProcess", "ProcessGroup", "node_executable", "ros_args"]
 
 
-def ros_env(domain_id: Optional[int] = None, log_dir: Optional[str] = None,
-            extra: Optional[Dict[str, str]] = None) -> Dict[str, str]:
+def ros_env(domain_id: int | None = None, log_dir: str | None = None,
+            extra: dict[str, str] | None = None) -> dict[str, str]:
     """Environment for an isolated local ROS graph."""
     env = dict(os.environ)
     prefix = sys.prefix
@@ -40,7 +40,7 @@ def ros_env(domain_id: Optional[int] = None, log_dir: Optional[str] = None,
     return env
 
 
-def node_executable(name: str) -> List[str]:
+def node_executable(name: str) -> list[str]:
     """The command that runs node ``name``: the venv console script if present."""
     exe = Path(sys.prefix) / "bin" / name
     if exe.exists():
@@ -51,9 +51,9 @@ def node_executable(name: str) -> List[str]:
     return [sys.executable, "-m", f"mce_irl_ros.nodes.{name}"]
 
 
-def ros_args(params: Dict[str, object]) -> List[str]:
+def ros_args(params: dict[str, object]) -> list[str]:
     """``--ros-args -p k:=v ...`` for a parameter dict (bools, numbers, strings, lists)."""
-    out: List[str] = []
+    out: list[str] = []
     for k, v in params.items():
         if isinstance(v, bool):
             v = "true" if v else "false"
@@ -66,12 +66,12 @@ def ros_args(params: Dict[str, object]) -> List[str]:
 class NodeProcess:
     """One node process; its merged stdout/stderr is kept and optionally echoed."""
 
-    def __init__(self, name: str, params: Optional[Dict[str, object]] = None, *, env=None,
-                 executable: Optional[str] = None, echo=None, cwd=None, extra_args: Sequence[str] = ()):
+    def __init__(self, name: str, params: dict[str, object] | None = None, *, env=None,
+                 executable: str | None = None, echo=None, cwd=None, extra_args: Sequence[str] = ()):
         self.name = name
         cmd = node_executable(executable or name) + list(extra_args) + ros_args(params or {})
         self.cmd = cmd
-        self.lines: List[str] = []
+        self.lines: list[str] = []
         self._echo = echo
         self.proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, start_new_session=True)
@@ -107,12 +107,12 @@ class NodeProcess:
             time.sleep(0.02)
         return False
 
-    def wait(self, timeout: Optional[float] = None) -> int:
+    def wait(self, timeout: float | None = None) -> int:
         rc = self.proc.wait(timeout=timeout)
         self._reader.join(timeout=5)
         return rc
 
-    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> Optional[int]:
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int | None:
         """SIGINT (then SIGTERM, then SIGKILL) the node's process group."""
         if self.proc.poll() is not None:
             self._reader.join(timeout=5)
@@ -137,9 +137,9 @@ class NodeProcess:
 class ProcessGroup:
     """Context manager that ends every node it started, whatever happens."""
 
-    def __init__(self, env: Dict[str, str], echo=None, cwd=None):
+    def __init__(self, env: dict[str, str], echo=None, cwd=None):
         self.env, self.echo, self.cwd = env, echo, cwd
-        self.nodes: List[NodeProcess] = []
+        self.nodes: list[NodeProcess] = []
 
     def start(self, name, params=None, **kw) -> NodeProcess:
         kw.setdefault("echo", self.echo)

@@ -3,7 +3,7 @@ so that a restarted recorder session gets what its bag lacks (docs/reliability.m
 nothing is lost").
 
 The node (nodes/simulator.py) feeds it each published message as serialised bytes and each
-``recorder/ack`` as :class:`~mce_irl_ros.conversions.RecorderAckData`; it asks which resend
+``recorder/ack`` as :class:`~mce_irl_ros.ros.conversions.RecorderAckData`; it asks which resend
 requests are due and which messages answer one, and publishes those on ``recorder/resend``.
 
 * A session is one recorder process. A new session of the same bag replaces its (killed)
@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, Dict, Iterable, List, Tuple
+from collections.abc import Iterable
+from typing import Any
 
 __all__ = ["ResendBuffer"]
 
@@ -30,8 +31,8 @@ __all__ = ["ResendBuffer"]
 class ResendBuffer:
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self.sessions: Dict[str, Any] = {}       # session -> latest RecorderAckData
-        self.pending: Dict[str, float] = {}      # session -> when its request was first seen
+        self.sessions: dict[str, Any] = {}       # session -> latest RecorderAckData
+        self.pending: dict[str, float] = {}      # session -> when its request was first seen
         self._buf: deque = deque()               # (topic, stamp_ns, bytes), oldest first
         self.overflow = 0
         self.peak = 0
@@ -47,7 +48,7 @@ class ResendBuffer:
     def __len__(self) -> int:
         return len(self._buf)
 
-    def stamps(self) -> List[int]:
+    def stamps(self) -> list[int]:
         return [st for _, st, _ in self._buf]
 
     # ---- messages
@@ -64,7 +65,7 @@ class ResendBuffer:
             self.peak = len(buf)
         return False
 
-    def items_for(self, ack: Any) -> List[Tuple[str, bytes]]:
+    def items_for(self, ack: Any) -> list[tuple[str, bytes]]:
         """The buffered ``(topic, bytes)`` that answer ``ack``'s resend request, oldest first."""
         req = ack.resend or {}
         out = []
@@ -103,7 +104,7 @@ class ResendBuffer:
         if not self.active:
             buf.clear()
             return
-        floor: Dict[str, int] = {}
+        floor: dict[str, int] = {}
         for d in self.sessions.values():
             held = {t: ab[0] for t, ab in d.resend.items()} \
                 if d.session in self.pending and d.resend is not None else d.stamps
@@ -115,7 +116,7 @@ class ResendBuffer:
 
     # ---- requests
     def due(self, now: float, ours: Iterable[str], wait_s: float,
-            give_up_s: float = 5.0) -> Tuple[List[Any], List[str]]:
+            give_up_s: float = 5.0) -> tuple[list[Any], list[str]]:
         """(acks whose request is due now, sessions given up on): due once the session's
         gap is known on each of ``ours`` it asks about, or after ``wait_s``; given up
         ``give_up_s`` after that (the node could not send: nothing matched)."""
@@ -156,6 +157,6 @@ class ResendBuffer:
                 return ""
         return f"recorder/ack: the recorder hears no publisher on {action_topic} yet"
 
-    def summary(self) -> Dict[str, int]:
+    def summary(self) -> dict[str, int]:
         return {"resend_requests": self.requests, "messages_resent": self.resent,
                 "resend_buffer_peak": self.peak, "resend_buffer_overflow": self.overflow}

@@ -1,22 +1,21 @@
 """The core demo: MCE vs ME IRL on RiskyPath and reward recovery on a slippery grid.
 
 ROS-free; prints a comparison table and writes PNG plots.  Run with
-``mce_demo core`` (or ``python -m mce_irl_ros.demo_core``).
+``mce_demo core`` (or ``python -m mce_irl_ros.cli.demo_core``).
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .core import mce_irl, occupancy_measures, soft_value_iteration
-from .core.envs import gridworld, risky_path
-from .core.me_irl import me_irl
-from .core.metrics import epic_distance, normalised_return, policy_return
+from mce_irl_ros.core import mce_irl, occupancy_measures, soft_value_iteration
+from mce_irl_ros.core.envs import gridworld, risky_path
+from mce_irl_ros.core.me_irl import me_irl
+from mce_irl_ros.core.metrics import epic_distance, normalised_return, policy_return
 
 
 def _p(msg: str) -> None:
@@ -59,7 +58,7 @@ def cliff_study(n_traj: int = 500, seed: int = 0):
     occ = occupancy_measures(mdp, expert.policy)
     uniform = np.full((mdp.horizon, mdp.n_states, mdp.n_actions), 1.0 / mdp.n_actions) \
         if mdp.horizon else np.full((mdp.n_states, mdp.n_actions), 1.0 / mdp.n_actions)
-    from .core.trajectories import sample_trajectories
+    from mce_irl_ros.core.trajectories import sample_trajectories
     demos = sample_trajectories(mdp, expert.policy, n_traj, np.random.default_rng(seed))
     results = {}
     S = mdp.n_states

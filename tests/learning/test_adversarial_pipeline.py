@@ -34,9 +34,9 @@ def _random_transitions(n_episodes=3):
 def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
-    from mce_irl_ros.core.generators_sb3 import load_policy
     from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.learning import adversarial_pipeline as ap
+    from mce_irl_ros.learning.generators_sb3 import load_policy
 
     cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
                                normalize_obs=True)
@@ -67,8 +67,8 @@ def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
 def test_reward_obs_exclude_hides_columns_from_g_not_from_h(tmp_path):
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
     from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     cfg = ap.AdversarialConfig(iterations=1, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
                                normalize_obs=True, reward_obs_exclude=[1, 0, 0])
@@ -121,8 +121,8 @@ def _assert_published_mean(res, net_file, members, states, x):
 def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_path):
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
     from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     def learn(iterations, **kw):
         cfg = ap.AdversarialConfig(iterations=iterations, gen_episodes=2, n_envs=2, disc_batch_size=32,
@@ -173,8 +173,8 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
 def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
     from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     demos = _random_transitions()
     cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
@@ -226,7 +226,7 @@ def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
 def test_set_torch_threads_sets_the_count_and_refuses_a_negative_one():
     import torch
 
-    from mce_irl_ros import adversarial_pipeline as ap
+    from mce_irl_ros.learning import adversarial_pipeline as ap
 
     before = torch.get_num_threads()
     try:
