@@ -1,4 +1,4 @@
-"""Save and load :class:`~mce_irl_ros.learning.pipeline.RewardModel` files (safetensors + JSON, no pickle).
+"""Save and load :class:`~mce_irl_ros.io.reward_model_types.RewardModel` files (safetensors + JSON, no pickle).
 
 File layout (a plain `safetensors <https://github.com/huggingface/safetensors>`_ file):
 
@@ -32,7 +32,7 @@ from typing import Union
 
 import numpy as np
 
-from mce_irl_ros.learning.pipeline import RewardModel
+from mce_irl_ros.io.reward_model_types import RewardModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "MAX_FILE_BYTES", "RewardModelFileError",
            "save_reward_model", "load_reward_model", "reward_model_to_bytes",

@@ -15,7 +15,7 @@ from mce_irl_ros.io.reward_model import (
     reward_model_to_bytes,
     save_reward_model,
 )
-from mce_irl_ros.learning.pipeline import RewardModel
+from mce_irl_ros.io.reward_model_types import RewardModel
 
 
 def _model(reward=None, **kw):
