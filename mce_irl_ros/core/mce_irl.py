@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize as so
@@ -33,46 +32,17 @@ from mce_irl_ros.core.demonstrations import (
     expert_visitation,
     feature_expectations,
 )
+from mce_irl_ros.core.irl_result import IRLResult, new_history
+from mce_irl_ros.core.mce_irl_torch import train_reward_net
 from mce_irl_ros.core.mdp import TabularMDP
-from mce_irl_ros.core.occupancy import Occupancy, occupancy_measures, policy_transition_matrix
-from mce_irl_ros.core.soft_vi import SoftVIResult, soft_value_iteration
+from mce_irl_ros.core.occupancy import occupancy_measures, policy_transition_matrix
+from mce_irl_ros.core.soft_vi import soft_value_iteration
 
 __all__ = ["IRLResult", "mce_irl", "LinearIRLObjective"]
 
 log = logging.getLogger(__name__)
 
 METHODS = ("newton", "lbfgs", "gradient", "adam")
-
-
-@dataclass
-class IRLResult:
-    """Learned reward, its soft-optimal policy and the optimisation history.
-
-    ``history`` holds one entry per outer iteration with keys ``log_likelihood``
-    (per demonstration, up to a theta-independent constant), ``feature_gap``
-    (sup-norm of mu_E - mu_pi; for torch rewards the L1 occupancy gap),
-    ``grad_norm`` and ``planning_passes`` (cumulative soft-VI evaluations).
-    """
-
-    reward: np.ndarray
-    policy: np.ndarray
-    theta: np.ndarray | None
-    history: dict[str, list[float]]
-    converged: bool
-    iterations: int
-    message: str
-    soft_vi: SoftVIResult | None = None
-    occupancy: Occupancy | None = None
-    reward_net: object = None
-    wall_time: float = 0.0
-
-    @property
-    def feature_gap(self) -> float:
-        return self.history["feature_gap"][-1] if self.history["feature_gap"] else float("nan")
-
-
-def _new_history() -> dict[str, list[float]]:
-    return {"log_likelihood": [], "feature_gap": [], "grad_norm": [], "planning_passes": []}
 
 
 class LinearIRLObjective:
@@ -225,7 +195,7 @@ def optimise_linear(objective: LinearIRLObjective, *, method="newton", theta0=No
     theta = np.zeros(d) if theta0 is None else np.array(theta0, dtype=float)
     if theta.shape != (d,):
         raise ValueError(f"theta0 has shape {theta.shape}, expected ({d},)")
-    hist = _new_history()
+    hist = new_history()
     t0 = time.perf_counter()
     state = {"it": 0, "done": False}
 
@@ -338,7 +308,6 @@ def mce_irl(
     t0 = time.perf_counter()
     expert = expert_visitation(mdp, demonstrations)
     if reward_net is not None:
-        from mce_irl_ros.core.mce_irl_torch import train_reward_net
         return train_reward_net(mdp, features, expert, reward_net, lr=lr or 1e-2,
                                 max_iter=max_iter or 500, gap_tol=gap_tol, backup=backup,
                                 verbose=verbose, callback=callback, seed=seed, t0=t0)

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from mce_irl_ros.core.demonstrations import ExpertVisitation
+from mce_irl_ros.core.irl_result import IRLResult, new_history
 from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.core.occupancy import occupancy_measures
 from mce_irl_ros.core.soft_vi import soft_value_iteration
@@ -26,15 +27,13 @@ def train_reward_net(mdp: TabularMDP, inputs, expert: ExpertVisitation, net, *, 
                      weight_decay=0.0):
     import torch
 
-    from mce_irl_ros.core.mce_irl import IRLResult, _new_history
-
     torch.manual_seed(seed)
     t0 = time.perf_counter() if t0 is None else t0
     S, A = mdp.n_states, mdp.n_actions
     x = inputs if isinstance(inputs, torch.Tensor) else torch.as_tensor(np.asarray(inputs), dtype=torch.float64)
     net = net.to(dtype=x.dtype)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-    hist = _new_history()
+    hist = new_history()
     converged = False
     it = 0
     res = occ = None

@@ -27,7 +27,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mce_irl_ros.core.demonstrations import expert_visitation, feature_expectations
-from mce_irl_ros.core.mce_irl import IRLResult, LinearIRLObjective, optimise_linear
+from mce_irl_ros.core.irl_result import IRLResult
+from mce_irl_ros.core.mce_irl import LinearIRLObjective, optimise_linear
 from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.core.occupancy import Occupancy
 from mce_irl_ros.core.soft_vi import logsumexp_rows
