@@ -34,7 +34,7 @@ from typing import Any
 from rclpy.qos import HistoryPolicy, QoSProfile
 
 from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros.runtime import (
+from mce_irl_ros.ros.qos import (
     DATA_TOPICS,
     LATCHED_TOPICS,
     QOS_DATA,
@@ -42,14 +42,10 @@ from mce_irl_ros.ros.runtime import (
     QOS_RECORD,
     TASK_KEY,
     TOPIC_TYPES,
-    ConfigError,
-    DropCounter,
-    NodeBase,
     import_message_type,
-    make_task,
     qos_for_topic,
-    run,
 )
+from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 
 #: Types whose messages are validated (malformed ones dropped).
 VALIDATE_TYPES = ("mce_irl_interfaces/msg/Transition", "mce_irl_interfaces/msg/Action",

@@ -18,15 +18,9 @@ import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from mce_irl_ros.ros.runtime import (
-    ConfigError,
-    NodeBase,
-    import_message_type,
-    qos_for_topic,
-    ros_cli_args,
-    run,
-    wait_acked,
-)
+from mce_irl_ros.ros.dds import wait_acked
+from mce_irl_ros.ros.qos import import_message_type, qos_for_topic
+from mce_irl_ros.ros.runtime import ConfigError, NodeBase, ros_cli_args, run
 
 _TICK_S = 0.001
 

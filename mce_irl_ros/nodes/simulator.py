@@ -46,17 +46,10 @@ from typing import Any
 import numpy as np
 
 from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.dds import wait_acked
+from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
 from mce_irl_ros.ros.resend import ResendBuffer
-from mce_irl_ros.ros.runtime import (
-    QOS_DATA,
-    QOS_LATCHED,
-    ConfigError,
-    DropCounter,
-    NodeBase,
-    make_task,
-    run,
-    wait_acked,
-)
+from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 
 _U32_MAX = 2 ** 32 - 1
 _OUTPUT_TOPICS = ("joint_states", "observation", "transition", "episode_event",

@@ -22,10 +22,16 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-__all__ = ["Param", "ParamSpec", "ParamError", "validate_params_file", "load_params_file"]
+__all__ = ["Param", "ParamSpec", "ParamError", "ConfigError", "validate_params_file",
+           "load_params_file"]
 
 _INT64_MAX = 2**63 - 1
 _INT64_MIN = -(2**63)
+
+
+class ConfigError(Exception):
+    """A start-up error (bad parameter value, missing file): one line, exit code 2 from
+    :func:`mce_irl_ros.ros.runtime.run`."""
 
 
 class ParamError(ValueError):

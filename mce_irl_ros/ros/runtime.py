@@ -1,5 +1,7 @@
-"""Helpers shared by the node shells: QoS from the topic contract, parameter declaration,
-drop counters and the run loop (context, executor, clean SIGINT/SIGTERM shutdown).
+"""The node base class and the run loop shared by the node shells: typed parameters
+(:mod:`mce_irl_ros.ros.params`), drop counters, the summary line, and the process life
+(context, executor, clean SIGINT/SIGTERM shutdown, bounded teardown).  The topic contract is
+in :mod:`mce_irl_ros.ros.qos`, the DDS profile and waits in :mod:`mce_irl_ros.ros.dds`.
 
 The run loop (:func:`run`)
 --------------------------
@@ -12,9 +14,9 @@ The run loop (:func:`run`)
   signal flag and ``node.exit_future`` are checked, so shutdown takes at most ~0.1 s.
   Everything ROS happens on that one thread: the EventsExecutor deadlocked when another
   thread used a client (``call_async``) or called ``rclpy.shutdown``.
-* Fast DDS gets a 50 ms writer heartbeat (:func:`configure_dds`), so acknowledgements and
-  the repair of samples a late-matching reader missed take milliseconds, not seconds, and a
-  3 s participant lease, so a killed peer is unmatched after ~3 s (default 20 s).
+* Fast DDS gets a 50 ms writer heartbeat (:func:`mce_irl_ros.ros.dds.configure_dds`), so
+  acknowledgements and the repair of samples a late-matching reader missed take milliseconds,
+  not seconds, and a 3 s participant lease, so a killed peer is unmatched after ~3 s (default 20 s).
 * Shutdown: ``node.on_shutdown(reason)`` (close bags, log the summary line), then the node
   is destroyed and the context shut down and destroyed, bounded by :class:`TeardownWatchdog`
   (:data:`TEARDOWN_TIMEOUT_S`; a stuck teardown is logged with its stage and thread stacks,
@@ -26,14 +28,11 @@ The run loop (:func:`run`)
 from __future__ import annotations
 
 import faulthandler
-import importlib
 import json
 import math
 import os
-import re
 import signal
 import sys
-import tempfile
 import threading
 import time
 import traceback
@@ -44,180 +43,17 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from mce_irl_ros.ros.params import Param, ParamError, ParamSpec
+from mce_irl_ros.io.files import json_dumps
+from mce_irl_ros.ros.dds import configure_dds
+from mce_irl_ros.ros.model_files import check_model_file
+from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
 
-__all__ = [
-    "QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS", "DATA_TOPICS",
-    "TASK_KEY",
-    "qos_for_topic", "import_message_type", "ConfigError", "NodeBase", "DropCounter", "run",
-    "make_executor", "SUMMARY_PREFIX", "parse_summary", "configure_dds", "wait_acked",
-    "wait_matched",
-    "ros_cli_args", "FASTDDS_PROFILE_XML", "MAX_MODEL_BYTES", "check_model_file",
-]
-
-# --------------------------------------------------------------------------- contract
-
-#: docs/ros_interfaces.md: RELIABLE, KEEP_LAST 1000 for data topics unless noted.
-QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-#: reward_model: TRANSIENT_LOCAL, depth 1 (latched).
-QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Recorder subscriptions: RELIABLE + KEEP_ALL (history is not a request/offered policy, so
-#: this matches the KEEP_LAST 1000 publishers and never overwrites unread samples).
-QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-
-#: Topic (relative name) -> message type, from docs/ros_interfaces.md.
-TOPIC_TYPES: dict[str, str] = {
-    "joint_states": "sensor_msgs/msg/JointState",
-    "observation": "mce_irl_interfaces/msg/Observation",
-    "action": "mce_irl_interfaces/msg/Action",
-    "transition": "mce_irl_interfaces/msg/Transition",
-    "episode_event": "mce_irl_interfaces/msg/EpisodeEvent",
-    "evaluation/true_reward": "mce_irl_interfaces/msg/RewardEstimate",
-    "learned_reward": "mce_irl_interfaces/msg/RewardEstimate",
-    "reward_model": "mce_irl_interfaces/msg/RewardModel",
-}
-LATCHED_TOPICS = frozenset({"reward_model"})
-#: metadata.yaml custom_data key naming the task a bag was recorded for (recorder writes it,
-#: the learner refuses a bag of another task).
-TASK_KEY = "mce_irl_ros.task"
-#: What the recorder records by default: the simulator's data topics + the action.
-DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
-               "evaluation/true_reward")
-
-
-def qos_for_topic(name: str) -> QoSProfile:
-    """Contract QoS for a relative or absolute topic name (matched on its last segments)."""
-    base = name.lstrip("/")
-    for t in LATCHED_TOPICS:
-        if base == t or base.endswith("/" + t):
-            return QOS_LATCHED
-    return QOS_DATA
-
-
-_TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$")
-
-
-def import_message_type(msgtype: str) -> type:
-    """Import the class of ``pkg/msg/Type`` (validated name, only ``<pkg>.msg`` modules)."""
-    m = _TYPE_RE.match(str(msgtype).strip())
-    if not m:
-        raise ConfigError(f"invalid message type {msgtype!r} (expected pkg/msg/Type)")
-    try:
-        cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(2))
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"message type {msgtype!r} is not installed ({exc})") from None
-    if not hasattr(cls, "get_fields_and_field_types"):
-        raise ConfigError(f"{msgtype!r} is not a ROS message type")
-    return cls
-
-
-# --------------------------------------------------------------------------- MJCF files
-
-#: Largest MJCF file (and each file it includes) a node accepts; the packaged model is ~3 KiB.
-MAX_MODEL_BYTES = 4 * 1024 * 1024
-_MAX_INCLUDES = 64
-_ASSET_TAGS = ("mesh", "texture", "hfield", "skin", "model")
-_DIR_ATTRS = {"mesh": "meshdir", "skin": "meshdir", "texture": "texturedir",
-              "hfield": "assetdir", "model": "assetdir"}
-
-
-def check_model_file(path: str, *, max_bytes: int = MAX_MODEL_BYTES) -> None:
-    """Refuse (ConfigError, one line) an MJCF path before MuJoCo sees it.
-
-    Policy (docs/reliability.md): a regular file of at most ``max_bytes``; well-formed XML
-    without a DTD or entity declarations; root element ``<mujoco>``; every ``<include
-    file=...>`` and every asset file (``mesh``/``texture``/``hfield``/``skin`` ``file=``,
-    ``compiler`` ``meshdir``/``texturedir``/``assetdir``) resolves -- symlinks followed --
-    inside the directory of the top-level model; included files obey the same rules (at
-    most 64 files in all).
-    """
-    import xml.etree.ElementTree as ET
-
-    top = os.path.realpath(os.fspath(path))
-    root_dir = os.path.dirname(top)
-    seen: set = set()
-
-    def inside(p: str) -> bool:
-        return os.path.commonpath([root_dir, p]) == root_dir
-
-    def check(fpath: str, shown: str, depth: int) -> None:
-        if fpath in seen:
-            raise ConfigError(f"MJCF model {shown!r} is included twice (include cycle?)")
-        seen.add(fpath)
-        if len(seen) > _MAX_INCLUDES:
-            raise ConfigError(f"MJCF model {path!r} includes more than {_MAX_INCLUDES} files")
-        if not os.path.exists(fpath):
-            raise ConfigError(f"MJCF model file not found: {shown!r}")
-        if os.path.isdir(fpath):
-            raise ConfigError(f"MJCF model path {shown!r} is a directory, not a file")
-        if not os.path.isfile(fpath):
-            raise ConfigError(f"MJCF model path {shown!r} is not a regular file")
-        size = os.path.getsize(fpath)
-        if size > max_bytes:
-            raise ConfigError(f"MJCF model file {shown!r} is {size} bytes, over the limit of "
-                              f"{max_bytes} bytes")
-        try:
-            with open(fpath, "rb") as fh:
-                data = fh.read(max_bytes + 1)
-        except OSError as exc:
-            raise ConfigError(f"cannot read MJCF model file {shown!r}: {exc}") from None
-        if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
-            raise ConfigError(f"MJCF model file {shown!r} has a DTD / entity declarations "
-                              "(not allowed)")
-        try:
-            root = ET.fromstring(data)
-        except ET.ParseError as exc:
-            raise ConfigError(f"{shown!r} is not an MJCF file: not well-formed XML ({exc})") \
-                from None
-        if depth == 0 and root.tag != "mujoco":
-            raise ConfigError(f"{shown!r} is XML but not an MJCF file (root element "
-                              f"<{root.tag}>, expected <mujoco>)")
-        dirs = {"meshdir": "", "texturedir": "", "assetdir": ""}
-        for el in root.iter("compiler"):
-            for k in dirs:
-                v = el.get(k)
-                if v is not None:
-                    d = os.path.realpath(os.path.join(root_dir, v))
-                    if os.path.isabs(v) or not inside(d):
-                        raise ConfigError(f"MJCF model {shown!r}: compiler {k}={v!r} points "
-                                          "outside the model's directory (not allowed)")
-                    dirs[k] = v
-        for el in root.iter():
-            tag = el.tag if isinstance(el.tag, str) else ""
-            f = el.get("file")
-            if f is None or tag not in ("include",) + _ASSET_TAGS:
-                continue
-            base = root_dir if tag == "include" else os.path.join(
-                root_dir, dirs.get(_DIR_ATTRS.get(tag, "assetdir"), "") or
-                dirs.get("assetdir", ""))
-            target = os.path.realpath(os.path.join(base, f))
-            if os.path.isabs(f) or not inside(target):
-                raise ConfigError(f"MJCF model {shown!r}: <{tag} file={f!r}> points outside "
-                                  "the model's directory (not allowed)")
-            if tag == "include":
-                check(target, f, depth + 1)
-            elif os.path.isfile(target) and os.path.getsize(target) > 64 * max_bytes:
-                raise ConfigError(f"MJCF model {shown!r}: asset {f!r} is "
-                                  f"{os.path.getsize(target)} bytes, over the limit of "
-                                  f"{64 * max_bytes} bytes")
-
-    check(top, os.fspath(path), 0)
-
-
-# --------------------------------------------------------------------------- errors/params
-
-
-class ConfigError(Exception):
-    """A start-up error (bad parameter value, missing file): one line, exit code 2."""
+__all__ = ["ConfigError", "NodeBase", "DropCounter", "run", "make_executor", "make_task",
+           "SUMMARY_PREFIX", "parse_summary", "ros_cli_args", "TeardownWatchdog",
+           "TEARDOWN_TIMEOUT_S"]
 
 
 def make_task(task: str, model_path: str, episode_length: int):
@@ -315,8 +151,8 @@ class NodeBase(Node):
         return {"node": self.get_name()}
 
     def log_summary(self) -> None:
-        self.get_logger().info(SUMMARY_PREFIX + json.dumps(self.summary(), sort_keys=True,
-                                                             default=str))
+        self.get_logger().info(SUMMARY_PREFIX + json_dumps(self.summary(), lenient=True,
+                                                             sort_keys=True))
 
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -414,95 +250,6 @@ def _config_exceptions() -> tuple:
 
     return (ConfigError, InvalidParameterTypeException, InvalidParameterValueException,
             ParameterException)
-
-
-#: Fast DDS writer profile for the node processes: a 50 ms heartbeat instead of the default
-#: 3 s. A reliable writer learns that a reader has everything (and a reader that matched the
-#: writer a moment after the writer matched it asks for what it missed) only on a heartbeat:
-#: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a recorder that was matched late by a
-#: second got the first samples only after seconds, or never if the simulator had exited.
-#: Participants announce themselves every 0.5 s with a 3 s lease (Fast DDS defaults: 3 s /
-#: 20 s), so the peers of a killed process (kill -9: no goodbye) unmatch it after ~3 s, not
-#: 20 s: a lockstep simulator with ``pause_when_unmatched`` stops publishing to a dead
-#: recorder that much sooner (see docs/reliability.md).
-FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by mce_irl_ros.ros.runtime (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="mce_irl_ros_default_participant" is_default_profile="true">
-    <rtps>
-      <builtin>
-        <discovery_config>
-          <leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>
-          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-        </discovery_config>
-      </builtin>
-    </rtps>
-  </participant>
-  <data_writer profile_name="mce_irl_ros_default_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-"""
-
-
-def configure_dds() -> str | None:
-    """Point Fast DDS at :data:`FASTDDS_PROFILE_XML` unless the user set a profile file, another
-    RMW is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
-    Returns the profile path used (None if untouched)."""
-    rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    if not rmw.startswith("rmw_fastrtps") or os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") == "0":
-        return None
-    if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
-            os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        return None
-    path = os.path.join(tempfile.gettempdir(), f"mce_irl_ros_fastdds_{os.getuid()}_v2.xml")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            current = fh.read()
-    except OSError:
-        current = None
-    if current != FASTDDS_PROFILE_XML:
-        try:
-            tmp = f"{path}.{os.getpid()}.tmp"
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write(FASTDDS_PROFILE_XML)
-            os.replace(tmp, path)
-        except OSError:
-            return None
-    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
-    return path
-
-
-def wait_matched(node: Node, publisher: Any, timeout_s: float) -> bool:
-    """Block (polling, up to ``timeout_s``) until ``publisher`` has matched every subscription
-    the graph knows on its topic. A VOLATILE writer never sends a reader what it wrote before
-    matching it, so call this before the first publish that a late-matched subscriber (e.g. a
-    recorder) must not miss. True if all matched."""
-    topic = publisher.topic_name
-    deadline = time.monotonic() + timeout_s
-    while publisher.get_subscription_count() < node.count_subscribers(topic):
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.002)
-    return True
-
-
-def wait_acked(node: Node, publishers: dict[str, Any], timeout_s: float) -> list[str]:
-    """Wait (up to ``timeout_s`` in all) until every matched subscriber of each publisher has
-    acknowledged all samples; returns the topics that timed out."""
-    from rclpy.duration import Duration
-
-    late = []
-    deadline = time.monotonic() + timeout_s
-    for name, pub in publishers.items():
-        if not pub.get_subscription_count():
-            continue
-        left = max(deadline - time.monotonic(), 0.001)
-        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-            late.append(name)
-    return late
 
 
 def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] | None = None,

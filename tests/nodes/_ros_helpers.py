@@ -24,7 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from mce_irl_ros.ros.runtime import configure_dds, parse_summary
+from mce_irl_ros.ros.dds import configure_dds
+from mce_irl_ros.ros.runtime import parse_summary
 
 # The nodes' Fast DDS profile (50 ms writer heartbeat) for this process's test nodes too: a
 # reader that matches a writer a moment late gets the samples it missed on the next heartbeat

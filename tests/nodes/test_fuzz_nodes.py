@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from mce_irl_ros.io import bag
 from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros.runtime import QOS_DATA, QOS_LATCHED
+from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
 from tests.nodes._ros_helpers import (
     probe_round_trip,
     ros_client,

@@ -8,7 +8,7 @@ import numpy as np
 
 from mce_irl_ros.io.bag import BagWriter
 from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros.runtime import QOS_DATA
+from mce_irl_ros.ros.qos import QOS_DATA
 from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 N_TR, DT_NS = 30, 40_000_000        # 30 transitions, 40 ms apart (1.16 s)

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from mce_irl_ros.io import bag
-from mce_irl_ros.ros.runtime import QOS_DATA
+from mce_irl_ros.ros.qos import QOS_DATA
 from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 
