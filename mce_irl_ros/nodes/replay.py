@@ -19,33 +19,41 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from mce_irl_ros.ros.dds import wait_acked
+from mce_irl_ros.ros.params import Param, ParamSpec
+from mce_irl_ros.ros.playback import Schedule, parse_wait, wait_status
 from mce_irl_ros.ros.qos import import_message_type, qos_for_topic
 from mce_irl_ros.ros.runtime import ConfigError, NodeBase, ros_cli_args, run
 
 _TICK_S = 0.001
+
+PARAMS = ParamSpec("replay", [
+    Param("bag", "", "Bag directory (or .mcap file) to replay."),
+    Param("rate", 1.0, "Playback speed factor (2 = twice as fast).", minimum=0.0,
+          exclusive_minimum=True, maximum=1000.0),
+    Param("loop", False, "Start over at the end (forever)."),
+    Param("topics", [], "Topics to replay (absolute names as recorded; [] = all)."),
+    Param("wait_for_subscribers", 1, "Hold the start until subscribers exist. An int N: until "
+          ">= N subscriptions on the replayed topics are known and every known one is matched "
+          "to our publishers (0 = start at once). A list of topics ('name' or 'name:N'): until "
+          "each has >= N (default 1) matched subscribers.", dynamic_typing=True,
+          constraints="an int >= 0 or a list of replayed topics"),
+    Param("wait_timeout_s", 0.0, "Start anyway after waiting this long for subscribers "
+          "(0 = wait forever).", minimum=0.0, maximum=86400.0),
+    Param("exit_when_done", True, "Exit after the last message (no loop)."),
+    Param("ack_timeout_s", 5.0, "After the last message, wait up to this long until every "
+          "subscriber has acknowledged everything (0 = exit at once).", minimum=0.0,
+          maximum=3600.0),
+])
 
 
 class Replay(NodeBase):
     def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
         super().__init__("replay", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
-        p = self.param
-        self.bag_path = p("bag", "", "Bag directory (or .mcap file) to replay.")
-        self.rate = p("rate", 1.0, "Playback speed factor (2 = twice as fast).", minimum=0.0,
-                      exclusive_minimum=True)
-        self.loop = p("loop", False, "Start over at the end (forever).")
-        topics = p("topics", [], "Topics to replay (absolute names as recorded; [] = all).")
-        self.wait_spec = p("wait_for_subscribers", 1, "Hold the start until subscribers exist. "
-                           "An int N: until >= N subscriptions on the replayed topics are known "
-                           "and every known one is matched to our publishers (0 = start at "
-                           "once). A list of topics ('name' or 'name:N'): until each has >= N "
-                           "(default 1) matched subscribers.", dynamic_typing=True)
-        self.wait_timeout_s = p("wait_timeout_s", 0.0, "Start anyway after waiting this long for "
-                                "subscribers (0 = wait forever).", minimum=0.0)
-        self.exit_when_done = p("exit_when_done", True, "Exit after the last message (no loop).")
-        self.ack_timeout_s = p("ack_timeout_s", 5.0, "After the last message, wait up to this "
-                               "long until every subscriber has acknowledged everything "
-                               "(0 = exit at once).", minimum=0.0)
+        prm = self.declare_params(PARAMS)
+        self.bag_path, self.rate, self.loop = prm.bag, prm.rate, prm.loop
+        self.wait_timeout_s, self.exit_when_done = prm.wait_timeout_s, prm.exit_when_done
+        self.ack_timeout_s = prm.ack_timeout_s
         if not self.bag_path:
             raise ConfigError("no bag given: replay BAG or --ros-args -p bag:=BAG")
 
@@ -53,25 +61,21 @@ class Replay(NodeBase):
 
         try:
             self.reader = BagReader(self.bag_path, skip_corrupt=True, warn=False)
-        except BagError as exc:
-            raise ConfigError(f"cannot open bag {self.bag_path!r}: {exc}") from None
-        except OSError as exc:
+        except (BagError, OSError) as exc:
             raise ConfigError(f"cannot open bag {self.bag_path!r}: {exc}") from None
         for note in getattr(self.reader, "notes", []):
             self.get_logger().warning(f"bag: {note}")
         available = {name: t for name, t in self.reader.topics.items() if t.message_count}
-        want = ["/" + t.lstrip("/") for t in topics]
+        want = ["/" + t.lstrip("/") for t in prm.topics]
         unknown = [t for t in want if t not in self.reader.topics]
         if unknown:
             raise ConfigError(f"topics {unknown} are not in {self.bag_path} (it has "
                               f"{sorted(self.reader.topics)})")
-        selected = [t for t in (want or sorted(available)) if t in available]
         self.publishers_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
-        for name in selected:
-            msgtype = available[name].type
+        for name in [t for t in (want or sorted(available)) if t in available]:
             try:
-                cls = import_message_type(msgtype)
+                cls = import_message_type(available[name].type)
             except ConfigError as exc:
                 self.skipped[name] = str(exc)
                 self.get_logger().warning(f"not replaying {name}: {exc}")
@@ -81,17 +85,11 @@ class Replay(NodeBase):
             raise ConfigError(f"nothing to replay from {self.bag_path}"
                               + (f" (skipped: {self.skipped})" if self.skipped else ""))
         self.topics = list(self.publishers_by_topic)
-        self._wait_targets = self._parse_wait(self.wait_spec)
+        self._wait_targets = parse_wait(prm.wait_for_subscribers, self.topics)
         self.published: dict[str, int] = {t: 0 for t in self.topics}
-        self.loops_done = 0
-        self.max_late_s = 0.0
+        self.schedule = Schedule(self.rate)
         self._it: Iterator[Any] | None = None
         self._pending: Any | None = None
-        self._bag_t0: int | None = None
-        self._bag_last: int | None = None
-        self._offset_ns = 0
-        self._per_loop = 0
-        self._wall_t0 = 0.0
         self._started = False
         self._done = False
         self._wait_since = time.monotonic()
@@ -103,48 +101,11 @@ class Replay(NodeBase):
                                f"{self.bag_path} at rate {self.rate:g}"
                                + (" (loop)" if self.loop else ""))
 
-    # ------------------------------------------------------------------ start condition
-    def _parse_wait(self, spec: Any) -> Any:
-        if isinstance(spec, bool) or spec is None:
-            raise ConfigError(f"parameter 'wait_for_subscribers' must be an int or a list of "
-                              f"topics, got {spec!r}")
-        if isinstance(spec, int):
-            if spec < 0:
-                raise ConfigError(f"parameter 'wait_for_subscribers' must be >= 0, got {spec}")
-            return spec
-        if isinstance(spec, str):
-            spec = spec.replace(",", " ").split()
-        targets: list[tuple[str, int]] = []
-        for item in spec:
-            name, _, n = str(item).partition(":")
-            name = "/" + name.strip().lstrip("/")
-            if name not in self.publishers_by_topic:
-                raise ConfigError(f"parameter 'wait_for_subscribers': {name} is not replayed "
-                                  f"(replayed: {self.topics})")
-            try:
-                targets.append((name, int(n) if n else 1))
-            except ValueError:
-                raise ConfigError(f"parameter 'wait_for_subscribers': bad count in "
-                                  f"{item!r}") from None
-        return targets
-
     def _ready(self) -> tuple[bool, str]:
-        spec = self._wait_targets
-        if isinstance(spec, int):
-            if spec == 0:
-                return True, ""
-            known = {t: self.count_subscribers(t) for t in self.topics}
-            matched = {t: self.publishers_by_topic[t].get_subscription_count()
-                       for t in self.topics}
-            total = sum(known.values())
-            unmatched = [t for t in self.topics if matched[t] < known[t]]
-            if total >= spec and not unmatched:
-                return True, ""
-            return False, (f"{total}/{spec} subscriptions known"
-                           + (f", not yet matched on {unmatched}" if unmatched else ""))
-        missing = [f"{t}: {self.publishers_by_topic[t].get_subscription_count()}/{n}"
-                   for t, n in spec if self.publishers_by_topic[t].get_subscription_count() < n]
-        return (not missing), ", ".join(missing)
+        matched = {t: self.publishers_by_topic[t].get_subscription_count() for t in self.topics}
+        known = {t: self.count_subscribers(t) for t in self.topics} \
+            if isinstance(self._wait_targets, int) and self._wait_targets else matched
+        return wait_status(self._wait_targets, known, matched)
 
     # ------------------------------------------------------------------ playback
     def _restart(self) -> None:
@@ -170,10 +131,9 @@ class Replay(NodeBase):
             if self._pending is None:
                 self._finish("the bag has no messages on the selected topics")
                 return
-            self._bag_t0 = self._pending.log_time_ns
-            self._wall_t0 = now
+            self.schedule.start(self._pending.log_time_ns, now)
             self._play_t0 = now
-        rate = self.rate
+        sched = self.schedule
         while True:
             m = self._pending
             if m is None:
@@ -181,34 +141,27 @@ class Replay(NodeBase):
                     self._play_t1 = time.monotonic()
                     self._finish("end of bag")
                     return
-                if self.loops_done == 0:
-                    self._per_loop = sum(self.published.values())
-                self.loops_done += 1
-                span = (self._bag_last or self._bag_t0) - self._bag_t0
-                # the next pass starts one mean message interval after the previous end
-                self._offset_ns += span + span // max(1, self._per_loop - 1)
+                sched.next_loop(sum(self.published.values()))
                 self._restart()
                 if self._pending is None:
                     self._finish("end of bag")
                     return
                 continue
-            due = self._wall_t0 + (m.log_time_ns - self._bag_t0 + self._offset_ns) / 1e9 / rate
+            due = sched.due(m.log_time_ns)
             now = time.monotonic()
             if due > now:
                 return
-            late = now - due
-            if late > self.max_late_s:
-                self.max_late_s = late
             self.publishers_by_topic[m.topic].publish(m.data)
             self.published[m.topic] += 1
-            self._bag_last = m.log_time_ns
+            sched.sent(m.log_time_ns, now - due)
             self._pending = next(self._it, None)
 
     def _finish(self, why: str) -> None:
         self._done = True
         self._timer.cancel()
+        loops = self.schedule.loops_done
         self.get_logger().info(f"{why}: published {sum(self.published.values())} messages"
-                               + (f" ({self.loops_done} loops)" if self.loops_done else ""))
+                               + (f" ({loops} loops)" if loops else ""))
         if self.exit_when_done:
             if self.ack_timeout_s > 0:
                 late = wait_acked(self, self.publishers_by_topic, self.ack_timeout_s)
@@ -223,9 +176,10 @@ class Replay(NodeBase):
             dur = round((self._play_t1 or time.monotonic()) - self._play_t0, 4)
         return {"node": "replay", "bag": self.bag_path, "rate": self.rate,
                 "published": dict(self.published),
-                "published_total": sum(self.published.values()), "loops": self.loops_done,
+                "published_total": sum(self.published.values()),
+                "loops": self.schedule.loops_done,
                 "skipped_topics": self.skipped, "duration_s": dur,
-                "max_late_s": round(self.max_late_s, 4)}
+                "max_late_s": round(self.schedule.max_late_s, 4)}
 
     def on_shutdown(self, reason: str) -> None:
         try:
