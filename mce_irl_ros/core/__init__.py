@@ -32,7 +32,6 @@ _LAZY = {
     "AIRL": "adversarial", "GCL": "adversarial", "GANGCL": "adversarial",
     "AdversarialResult": "adversarial",
     "ShapedRewardNet": "reward_nets", "BasicRewardNet": "reward_nets",
-    "save_reward_net": "reward_nets", "load_reward_net": "reward_nets",
     "TabularSoftGenerator": "generators", "Rollouts": "generators", "Transitions": "generators",
 }
 __all__ += list(_LAZY)

@@ -21,17 +21,15 @@ Two layers, kept apart so that the algorithms never care what the nets look like
 episodes (primer §2.1) are truncated, never terminated, so their ``dones`` are all
 ``False`` -- including the last step, whose ``h(s')`` must still count.
 
-Checkpoints are ``state_dict``s in safetensors files (no pickle):
-:func:`save_reward_net` writes the tensors plus a JSON ``config`` in the file's
-metadata, :func:`load_reward_net` loads them into a given net or rebuilds the net
-from that config; :func:`save_state_dict` / :func:`load_state_dict` do the same
-for any ``nn.Module`` given by the caller.
+Every net has a JSON-able ``config()``; :func:`build_module` rebuilds a net (fresh
+parameters) from it.  Files (safetensors ``state_dict`` plus that config, no pickle)
+are written and read by :mod:`mce_irl_ros.io.reward_nets` (``save_reward_net`` /
+``load_reward_net``), never here: the core does no file I/O.
 
 Parameters are float64 by default (``dtype=``), like the rest of the core.
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -44,7 +42,7 @@ __all__ = [
     "RewardNet", "BasicRewardNet", "ShapedRewardNet", "MeanRewardNet",
     "reward_standardisation", "standardised_mean", "standardised_mean_reward", "numpy_reward_test",
     "TransitionRewardFn", "numpy_shaped_reward",
-    "build_module", "save_reward_net", "load_reward_net", "save_state_dict", "load_state_dict",
+    "build_module",
 ]
 
 _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
@@ -54,7 +52,6 @@ _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU
 _NUMPY_ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh,
                       "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
                       "silu": lambda x: x * 0.5 * (1.0 + np.tanh(0.5 * x))}
-CONFIG_KEY = "mce_irl_ros.reward_net"
 
 
 def _as_index(x: torch.Tensor, n: int, name: str) -> torch.Tensor:
@@ -556,7 +553,7 @@ def numpy_shaped_reward(net: ShapedRewardNet) -> TransitionRewardFn:
     return TransitionRewardFn(shaped)
 
 
-# ----------------------------------------------------------------- (de)serialisation
+# ----------------------------------------------------------------- rebuilding from config()
 _FN_CLASSES = {c.__name__: c for c in (TabularStateFn, TabularStateActionFn, MLPStateFn, MLPStateActionFn)}
 
 
@@ -583,52 +580,3 @@ def build_module(config: Mapping[str, Any]) -> nn.Module:
             return cls(*args, **cfg)
         return cls(cfg.pop("obs_dim"), **cfg)
     raise ValueError(f"unknown reward-net class in config: {name!r}")
-
-
-def _tensors(module: nn.Module) -> dict[str, torch.Tensor]:
-    return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
-
-
-def save_state_dict(path, module: nn.Module, metadata: Mapping[str, str] | None = None) -> None:
-    """Write ``module.state_dict()`` to a safetensors file (string ``metadata`` optional)."""
-    from safetensors.torch import save_file
-
-    meta = None if metadata is None else {str(k): str(v) for k, v in metadata.items()}
-    save_file(_tensors(module), str(path), metadata=meta)
-
-
-def load_state_dict(path, module: nn.Module, *, strict: bool = True) -> nn.Module:
-    """Load a safetensors ``state_dict`` into ``module`` (in place; returns it)."""
-    from safetensors.torch import load_file
-
-    module.load_state_dict(load_file(str(path)), strict=strict)
-    return module
-
-
-def save_reward_net(path, net: nn.Module, metadata: Mapping[str, str] | None = None) -> None:
-    """Save a reward net's parameters and its JSON ``config`` (for :func:`load_reward_net`)."""
-    meta = dict(metadata or {})
-    if CONFIG_KEY in meta:
-        raise ValueError(f"metadata key {CONFIG_KEY!r} is reserved")
-    meta[CONFIG_KEY] = json.dumps(net.config(), sort_keys=True)
-    save_state_dict(path, net, meta)
-
-
-def load_reward_net(path, net: nn.Module | None = None, *, strict: bool = True) -> nn.Module:
-    """Load a file written by :func:`save_reward_net`.
-
-    With ``net`` the parameters are loaded into it (its config must match the
-    file's); without, the net is rebuilt from the stored config first.
-    """
-    from safetensors import safe_open
-
-    with safe_open(str(path), framework="pt") as fh:
-        meta = fh.metadata() or {}
-    if CONFIG_KEY not in meta:
-        raise ValueError(f"{path}: not a reward-net file (no {CONFIG_KEY!r} metadata)")
-    cfg = json.loads(meta[CONFIG_KEY])
-    if net is None:
-        net = build_module(cfg)
-    elif json.loads(json.dumps(net.config(), sort_keys=True)) != cfg:
-        raise ValueError(f"{path}: stored config {cfg} does not match the given net's {net.config()}")
-    return load_state_dict(path, net, strict=strict)

@@ -35,10 +35,9 @@ from mce_irl_ros.core.reward_nets import (
     ShapedRewardNet,
     TabularStateActionFn,
     TabularStateFn,
-    load_reward_net,
-    save_reward_net,
 )
 from mce_irl_ros.core.trajectories import sample_trajectories
+from mce_irl_ros.io.reward_nets import load_reward_net, save_reward_net
 
 torch.set_num_threads(1)
 

@@ -1,6 +1,6 @@
 """Reward nets of the dynamics-free algorithms (core/reward_nets.py): values, the
-AIRL shaping f = g + gamma (1 - done) h' - h (eq. 129), and safetensors checkpoints."""
-import json
+AIRL shaping f = g + gamma (1 - done) h' - h (eq. 129), and the mean net's file round trip
+(the file format itself: tests/io/test_reward_nets.py)."""
 
 import numpy as np
 import pytest
@@ -15,14 +15,10 @@ from mce_irl_ros.core.reward_nets import (
     ShapedRewardNet,
     TabularStateActionFn,
     TabularStateFn,
-    build_module,
-    load_reward_net,
-    load_state_dict,
     numpy_shaped_reward,
-    save_reward_net,
-    save_state_dict,
     standardised_mean_reward,
 )
+from mce_irl_ros.io.reward_nets import load_reward_net, save_reward_net
 
 torch.set_num_threads(1)
 
@@ -93,60 +89,6 @@ def test_shaped_net_f_g_h():
         ShapedRewardNet(TabularStateFn(3), TabularStateActionFn(3, 2), gamma)
     basic = BasicRewardNet(TabularStateActionFn(3, 2))
     assert not basic.state_only and torch.equal(basic(s, a, s2, done), basic.reward_test(s, a))
-
-
-@pytest.mark.parametrize("make", [
-    lambda: ShapedRewardNet(TabularStateActionFn(5, 2), TabularStateFn(5), 0.95),
-    lambda: ShapedRewardNet(MLPStateFn(3, (4, 4), activation="tanh"), MLPStateFn(3, (6,)), 0.5),
-    lambda: BasicRewardNet(MLPStateActionFn(3, act_dim=2, hidden=(4,))),
-    lambda: BasicRewardNet(TabularStateFn(5, dtype=torch.float32)),
-    lambda: ShapedRewardNet(MLPStateFn(3, (4,), input_norm=True, obs_indices=[0, 2]),
-                            MLPStateFn(3, (4,), input_norm=True), 0.9),
-])
-def test_safetensors_round_trip(tmp_path, make):
-    torch.manual_seed(1)
-    net = make()
-    with torch.no_grad():
-        for p in net.parameters():
-            p.add_(torch.randn_like(p))
-    net.update_input_norm(torch.randn(20, 3, dtype=torch.float64) * 3 + 1)   # statistics are saved too
-    path = tmp_path / "net.safetensors"
-    save_reward_net(path, net, metadata={"note": "test"})
-    # a plain safetensors file: 8-byte header length, JSON header with our config
-    raw = path.read_bytes()
-    header = json.loads(raw[8:8 + int.from_bytes(raw[:8], "little")])
-    assert header["__metadata__"]["note"] == "test"
-    assert json.loads(header["__metadata__"]["mce_irl_ros.reward_net"]) == json.loads(json.dumps(net.config()))
-    rebuilt = load_reward_net(path)                      # from the stored config
-    into = load_reward_net(path, make())                 # into a fresh net of the same config
-    for other in (rebuilt, into):
-        assert type(other) is type(net)
-        for (k1, v1), (k2, v2) in zip(net.state_dict().items(), other.state_dict().items()):
-            assert k1 == k2 and v1.dtype == v2.dtype and torch.equal(v1, v2)
-
-
-def test_load_rejects_mismatches(tmp_path):
-    path = tmp_path / "net.safetensors"
-    save_reward_net(path, BasicRewardNet(TabularStateFn(4)))
-    with pytest.raises(ValueError, match="does not match"):
-        load_reward_net(path, BasicRewardNet(TabularStateFn(5)))
-    with pytest.raises(ValueError, match="reserved"):
-        save_reward_net(path, BasicRewardNet(TabularStateFn(4)), metadata={"mce_irl_ros.reward_net": "x"})
-    plain = tmp_path / "plain.safetensors"
-    save_state_dict(plain, TabularStateFn(4))
-    with pytest.raises(ValueError, match="not a reward-net file"):
-        load_reward_net(plain)
-    with pytest.raises(ValueError, match="unknown reward-net class"):
-        build_module({"class": "Pickle"})
-
-
-def test_state_dict_helpers_for_any_module(tmp_path):
-    torch.manual_seed(2)
-    mod = torch.nn.Linear(3, 2, dtype=torch.float64)
-    path = tmp_path / "m.safetensors"
-    save_state_dict(path, mod, {"k": 1})
-    other = load_state_dict(path, torch.nn.Linear(3, 2, dtype=torch.float64))
-    assert torch.equal(other.weight, mod.weight) and torch.equal(other.bias, mod.bias)
 
 
 def test_running_norm_pools_batches_exactly_and_forward_never_updates():
