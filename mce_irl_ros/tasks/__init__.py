@@ -1,34 +1,41 @@
-"""MuJoCo tasks (no rclpy): the point-mass RiskyPath task, its position grid and a
-simulated estimate of T(s' | s, a).
+"""Tasks (no rclpy): the task registry (:mod:`mce_irl_ros.tasks.registry`), the MuJoCo
+point-mass RiskyPath task, its position grid and a simulated estimate of T(s' | s, a), and
+gymnasium envs behind the simulator's task interface.
 
-The gymnasium wrapper lives in :mod:`mce_irl_ros.tasks.gym_env`; importing this
-package does not touch gymnasium's registry (call ``register_envs()``).
+The names below are imported on first use (PEP 562), so ``import mce_irl_ros.tasks.registry``
+loads neither MuJoCo nor scipy; importing this package does not touch gymnasium's registry
+(call ``register_envs()``).
 """
-from mce_irl_ros.tasks.grid import (
-    GridDiscretiser,
-    TransitionEstimate,
-    default_discretiser,
-    estimate_transitions,
-    task_spec,
-    true_reward_on_grid,
-)
-from mce_irl_ros.tasks.point_mass import (
-    ACTION_DIRECTIONS,
-    ACTION_NAMES,
-    DEFAULT_MODEL_PATH,
-    Box2D,
-    JointStateData,
-    ModelFileError,
-    PointMassRiskyTask,
-    default_task,
-)
+from __future__ import annotations
 
-__all__ = [
-    "PointMassRiskyTask", "default_task", "ModelFileError", "Box2D", "JointStateData",
-    "ACTION_NAMES", "ACTION_DIRECTIONS", "DEFAULT_MODEL_PATH",
-    "GridDiscretiser", "default_discretiser", "estimate_transitions", "true_reward_on_grid",
-    "task_spec", "TransitionEstimate", "register_envs",
-]
+import importlib
+from typing import Any
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "GridDiscretiser": "grid", "TransitionEstimate": "grid", "default_discretiser": "grid",
+    "estimate_transitions": "grid", "task_spec": "grid", "true_reward_on_grid": "grid",
+    "ACTION_DIRECTIONS": "point_mass", "ACTION_NAMES": "point_mass",
+    "DEFAULT_MODEL_PATH": "point_mass", "Box2D": "point_mass", "PointMassRiskyTask": "point_mass",
+    "default_task": "point_mass",
+    "JointStateData": "definition", "ModelFileError": "definition", "TaskDefinition": "definition",
+    "TaskError": "definition",
+}
+
+__all__ = [*_EXPORTS, "register_envs"]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
 
 
 def register_envs():

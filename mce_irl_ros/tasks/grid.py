@@ -1,4 +1,4 @@
-"""Position grid for the point-mass task and a simulated estimate of T(s' | s, a).
+"""Position grid of a task and a simulated estimate of T(s' | s, a) on it.
 
 ``GridDiscretiser`` maps positions to cells (flat index ``s = iy * nx + ix``, so
 ``values.reshape(ny, nx)`` is an image with y along the rows).
@@ -7,25 +7,32 @@ by *simulating the MJCF model*: for each cell and discrete action it samples
 start positions uniformly in the free part of the cell, runs one control step of
 the real physics (noise and pit included, via ``mujoco.rollout``) and counts the
 destination cells.
+
+A task here is one with a position grid in :mod:`mce_irl_ros.tasks.registry` (the point mass):
+it has ``n_actions``, ``discrete_velocities``, ``free_space``, ``in_region``,
+``sample_start``, ``simulate_batch``, ``reward_at`` and ``spec``. The ``task`` /
+``discretiser`` arguments default to the registry's default task and its default grid.
 """
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from mce_irl_ros.core.mdp import TabularMDP
-from mce_irl_ros.tasks.point_mass import ACTION_NAMES, PointMassRiskyTask, default_task
+from mce_irl_ros.tasks import registry
 
 __all__ = [
     "GridDiscretiser", "TransitionEstimate", "estimate_transitions", "true_reward_on_grid",
     "default_discretiser", "task_spec", "DEFAULT_BINS",
 ]
 
-DEFAULT_BINS = (12, 12)
+#: The default task's grid bins.
+DEFAULT_BINS = registry.default().grid.bins
 
 
 class GridDiscretiser:
@@ -94,8 +101,13 @@ class GridDiscretiser:
 
 
 def default_discretiser() -> GridDiscretiser:
-    """12 x 12 cells over [-1, 1]^2 (cell 1/6: the default layout is aligned with it)."""
-    return GridDiscretiser((-1.0, -1.0), (1.0, 1.0), DEFAULT_BINS)
+    """The default task's default grid (the point mass: 12 x 12 cells over [-1, 1]^2, cell 1/6:
+    its layout is aligned with it)."""
+    return registry.default().make_discretiser()
+
+
+def _default_task() -> Any:
+    return registry.default().make()
 
 
 @dataclass
@@ -130,7 +142,7 @@ def _sample_free_in_cell(task, disc, s: int, n: int, rng, max_tries: int = 64):
 
 
 def estimate_transitions(
-    task: PointMassRiskyTask | None = None,
+    task: Any = None,
     discretiser: GridDiscretiser | None = None,
     *,
     samples_per_pair: int = 32,
@@ -162,7 +174,7 @@ def estimate_transitions(
     length; ``initial`` is the start-cell distribution of ``task.reset``), or
     ``(mdp, TransitionEstimate)`` with ``return_info=True``.
     """
-    task = default_task() if task is None else task
+    task = _default_task() if task is None else task
     disc = default_discretiser() if discretiser is None else discretiser
     if samples_per_pair < 1:
         raise ValueError(f"samples_per_pair must be >= 1, got {samples_per_pair}")
@@ -231,29 +243,17 @@ def estimate_transitions(
     return mdp, info
 
 
-def true_reward_on_grid(task: PointMassRiskyTask | None = None,
+def true_reward_on_grid(task: Any = None,
                         discretiser: GridDiscretiser | None = None) -> np.ndarray:
     """``(S,)`` true reward of each cell (the task's reward at the cell centre)."""
-    task = default_task() if task is None else task
+    task = _default_task() if task is None else task
     disc = default_discretiser() if discretiser is None else discretiser
     return task.reward_at(disc.centres())
 
 
-def task_spec(task: PointMassRiskyTask | None = None,
+def task_spec(task: Any = None,
               discretiser: GridDiscretiser | None = None) -> dict:
     """JSON-serialisable tag for bags and reward models (task name, grid, actions)."""
-    task = default_task() if task is None else task
+    task = _default_task() if task is None else task
     disc = default_discretiser() if discretiser is None else discretiser
-    spec = {
-        "name": task.name,
-        "version": 1,
-        "model": task.model_path.rsplit("/", 1)[-1],
-        **disc.spec(),
-        "actions": list(ACTION_NAMES),
-        "action_velocities": task.discrete_velocities.tolist(),
-        "episode_length": task.episode_length,
-        "control_dt": task.control_dt,
-        "rewards": {"goal": task.goal_reward, "pit": task.pit_reward, "step": task.step_reward},
-        "push_prob": task.push_prob,
-    }
-    return spec
+    return task.spec(disc)

@@ -45,14 +45,13 @@ class PointMassRiskyEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.task.control_dt)))
         if self.continuous:
-            self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(self.task.action_dim,),
+                                           dtype=np.float32)
         else:
             self.action_space = spaces.Discrete(self.task.n_actions)
-        # Velocities are bounded by the servo commands (|ctrl| <= ctrlrange); 2x margin.
-        vmax = 2.0 * float(np.max(np.abs(self.task.model.actuator_ctrlrange)))
-        lo = np.array([*self.task.arena.low, -vmax, -vmax], dtype=np.float32)
-        hi = np.array([*self.task.arena.high, vmax, vmax], dtype=np.float32)
-        self.observation_space = spaces.Box(lo, hi, dtype=np.float32)
+        lo, hi = self.task.observation_bounds()
+        self.observation_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32),
+                                            dtype=np.float32)
 
     @property
     def episode_length(self) -> int:
@@ -69,7 +68,7 @@ class PointMassRiskyEnv(gym.Env):
 
     def step(self, action):
         if self.continuous:
-            a = np.asarray(action, dtype=np.float64).reshape(2)
+            a = np.asarray(action, dtype=np.float64).reshape(self.task.action_dim)
         else:
             a = int(np.asarray(action).item())
         obs, reward, info = self.task.step(a)

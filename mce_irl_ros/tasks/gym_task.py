@@ -24,7 +24,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from mce_irl_ros.tasks.point_mass import JointStateData
+from mce_irl_ros.tasks import registry
+from mce_irl_ros.tasks.definition import JointStateData
 
 __all__ = ["GymTask", "GymTaskEnv", "GymTaskError", "is_gym_task"]
 
@@ -36,15 +37,11 @@ class GymTaskError(ValueError):
     """The env cannot be made, or is not one the simulator can step (named in the message)."""
 
 
-#: Names of the built-in point mass: the ``task`` parameter's and the bags' (its ``name``).
-POINT_MASS_NAMES = ("point_mass", "point_mass_risky")
-
-
 def is_gym_task(name: str) -> bool:
-    """True for a gymnasium env id (``seals/Hopper-v1``, ``Pendulum-v1``), False for the
-    built-in point mass (``point_mass``, ``point_mass_risky`` -- the name its bags carry --
-    or ``''``)."""
-    return bool(name) and name not in POINT_MASS_NAMES
+    """True for a gymnasium env id (``seals/Hopper-v1``, ``Pendulum-v1``), False for a
+    built-in task (any of its names: the ``task`` parameter's, the one its bags carry) or
+    ``''``; :func:`mce_irl_ros.tasks.registry.is_gym_task`."""
+    return registry.is_gym_task(name)
 
 
 class GymTask:
@@ -64,7 +61,7 @@ class GymTask:
             raise GymTaskError(f"task {env_id!r}: gymnasium.make failed: "
                                f"{type(exc).__name__}: {exc}") from None
         self.env_id = env_id
-        self.name = env_id          # the bag's task (recorder custom_data), as PointMassRiskyTask.name
+        self.name = env_id          # the bag's task (recorder custom_data), as a built-in task's
         act, obs = self.env.action_space, self.env.observation_space
         if not isinstance(act, gym.spaces.Box) or len(act.shape) != 1:
             raise GymTaskError(f"task {env_id!r}: the simulator needs a 1-D Box action space, "

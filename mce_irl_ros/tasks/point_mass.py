@@ -32,21 +32,33 @@ Pure python + mujoco; no rclpy.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-try:  # mujoco is a hard dependency of the tasks package, import it eagerly
+from mce_irl_ros.tasks.definition import (
+    GridDefaults,
+    JointStateData,
+    ModelFileError,
+    TaskDefinition,
+)
+
+if importlib.util.find_spec("mujoco") is None:  # pragma: no cover - only without mujoco
+    raise ImportError("mce_irl_ros.tasks needs the 'mujoco' python package")
+if TYPE_CHECKING:
     import mujoco
-except ImportError as exc:  # pragma: no cover - exercised only without mujoco
-    raise ImportError("mce_irl_ros.tasks needs the 'mujoco' python package") from exc
+# mujoco itself is imported where the physics runs: the task's definition (its dimensions,
+# used by the message conversions and the registry) is readable without loading MuJoCo.
 
 __all__ = [
     "ASSET_DIR", "DEFAULT_MODEL_PATH", "ACTION_NAMES", "ACTION_DIRECTIONS",
     "Box2D", "JointStateData", "PointMassRiskyTask", "ModelFileError", "default_task",
+    "NAME", "BAG_NAME", "OBS_DIM", "ACTION_DIM", "N_ACTIONS", "ACTION_BINS_PER_AXIS",
+    "JOINT_NAMES", "DEFAULT_EPISODE_LENGTH", "DEFAULT_GRID", "DEFINITION", "action_index",
 ]
 
 ASSET_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
@@ -57,12 +69,23 @@ ACTION_NAMES: tuple[str, ...] = ("stay", "E", "NE", "N", "NW", "W", "SW", "S", "
 ACTION_DIRECTIONS = np.array(
     [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.float64)
 ACTION_DIRECTIONS.setflags(write=False)
+#: Discrete actions, continuous command dimensions ([vx_cmd, vy_cmd] in [-1, 1]^2), and the
+#: action bins per axis of the discrete set ({-1, 0, 1} x {-1, 0, 1}).
+N_ACTIONS = len(ACTION_NAMES)
+ACTION_DIM = 2
+ACTION_BINS_PER_AXIS = 3
+#: Observation (= Transition state): [x, y, vx, vy].
+OBS_DIM = 4
+#: The slide joints of the MJCF, in observation order.
+JOINT_NAMES = ("x", "y")
+#: The ``task`` parameter's name, and the name its bags and reward models carry.
+NAME = "point_mass"
+BAG_NAME = "point_mass_risky"
+DEFAULT_EPISODE_LENGTH = 50
+#: The position grid the learner / demonstrator / executor discretise on by default.
+DEFAULT_GRID = GridDefaults(bins=(12, 12), low=(-1.0, -1.0), high=(1.0, 1.0))
 
 REQUIRED_SITES = ("start", "goal", "pit", "noisy")
-
-
-class ModelFileError(ValueError):
-    """The MJCF file is missing, unreadable, not MJCF, or lacks a required element."""
 
 
 @dataclass(frozen=True)
@@ -99,17 +122,10 @@ class Box2D:
         return np.sqrt((d * d).sum(axis=-1))
 
 
-class JointStateData(NamedTuple):
-    """Fields of a sensor_msgs/JointState (converted by mce_irl_ros.ros.conversions)."""
-
-    name: tuple[str, ...]
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
-
-
 def load_model(path: str) -> mujoco.MjModel:
     """Load an MJCF file with clear errors for a missing or non-MJCF file."""
+    import mujoco
+
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ModelFileError(f"MJCF model file not found: {path!r}")
@@ -143,13 +159,15 @@ class PointMassRiskyTask:
     seed: seed of the numpy Generator used for pushes and start states.
     """
 
-    name = "point_mass_risky"
+    name = BAG_NAME
+    obs_dim = OBS_DIM
+    action_dim = ACTION_DIM
 
     def __init__(
         self,
         model_path: str | None = None,
         *,
-        episode_length: int = 50,
+        episode_length: int = DEFAULT_EPISODE_LENGTH,
         n_substeps: int = 20,
         max_speed: float | None = None,
         push_prob: float = 0.5,
@@ -162,6 +180,8 @@ class PointMassRiskyTask:
         arena_high: Sequence[float] = (1.0, 1.0),
         seed: int | None = None,
     ):
+        import mujoco
+
         self.model_path = os.path.abspath(model_path or DEFAULT_MODEL_PATH)
         self.model = load_model(self.model_path)
         self.data = mujoco.MjData(self.model)
@@ -248,8 +268,9 @@ class PointMassRiskyTask:
         self.reset(seed)
 
     # ---------------------------------------------------------------- actions
-    n_actions = len(ACTION_NAMES)
+    n_actions = N_ACTIONS
     action_names = ACTION_NAMES
+    action_bins_per_axis = ACTION_BINS_PER_AXIS
     action_low = (-1.0, -1.0)
     action_high = (1.0, 1.0)
 
@@ -322,6 +343,8 @@ class PointMassRiskyTask:
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start a new episode; ``seed`` re-seeds the task's Generator."""
+        import mujoco
+
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
@@ -332,6 +355,8 @@ class PointMassRiskyTask:
 
     def set_state(self, position, velocity=(0.0, 0.0)) -> None:
         """Place the mass (does not touch the episode clock or the pit flag)."""
+        import mujoco
+
         self.data.qpos[self._qadr] = np.asarray(position, dtype=np.float64)
         self.data.qvel[self._vadr] = np.asarray(velocity, dtype=np.float64)
         mujoco.mj_forward(self.model, self.data)
@@ -349,6 +374,13 @@ class PointMassRiskyTask:
         """``(x, y, vx, vy)``."""
         return np.concatenate([self.position, self.velocity])
 
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` of the observation: the arena, and velocities bounded by the servo
+        commands (``|ctrl| <= ctrlrange``) with a 2x margin."""
+        vmax = 2.0 * float(np.max(np.abs(self.model.actuator_ctrlrange)))
+        return (np.array([*self.arena.low, -vmax, -vmax]),
+                np.array([*self.arena.high, vmax, vmax]))
+
     @property
     def done(self) -> bool:
         return self.t >= self.episode_length
@@ -364,6 +396,8 @@ class PointMassRiskyTask:
         ``reward`` is ``r(s_t)`` of the state the action was taken in.  Raises
         ``RuntimeError`` after ``episode_length`` steps (fixed-length episodes).
         """
+        import mujoco
+
         if self.done:
             raise RuntimeError(f"episode is over after {self.episode_length} steps; call reset()")
         pos0 = self.position
@@ -410,6 +444,7 @@ class PointMassRiskyTask:
         fell (N,) bool, pushed (N,))``; a sample that fell ends where it entered
         the pit.  Samples starting inside the pit stay put.
         """
+        import mujoco
         from mujoco import rollout
 
         pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -449,12 +484,30 @@ class PointMassRiskyTask:
     # --------------------------------------------------------------- rendering
     def render(self, width: int = 480, height: int = 480, camera: str = "top") -> np.ndarray:
         """RGB top-down image (needs an OpenGL backend, e.g. ``MUJOCO_GL=egl``)."""
+        import mujoco
+
         renderer = mujoco.Renderer(self.model, height, width)
         try:
             renderer.update_scene(self.data, camera=camera)
             return renderer.render()
         finally:
             renderer.close()
+
+    def spec(self, discretiser) -> dict:
+        """JSON-serialisable tag for bags and reward models (task name, grid, actions)."""
+        return {
+            "name": self.name,
+            "version": 1,
+            "model": self.model_path.rsplit("/", 1)[-1],
+            **discretiser.spec(),
+            "actions": list(ACTION_NAMES),
+            "action_velocities": self.discrete_velocities.tolist(),
+            "episode_length": self.episode_length,
+            "control_dt": self.control_dt,
+            "rewards": {"goal": self.goal_reward, "pit": self.pit_reward,
+                        "step": self.step_reward},
+            "push_prob": self.push_prob,
+        }
 
     def __repr__(self) -> str:
         return (f"PointMassRiskyTask(H={self.episode_length}, control_dt={self.control_dt:g}, "
@@ -465,3 +518,39 @@ class PointMassRiskyTask:
 def default_task(seed: int | None = None, **overrides) -> PointMassRiskyTask:
     """The project's built-in task with its chosen numbers (see docs/task_point_mass.md)."""
     return PointMassRiskyTask(seed=seed, **overrides)
+
+
+# ----------------------------------------------------------------------------- the definition
+# Nearest king move of a continuous command: each axis rounded to {-1, 0, 1};
+# _DIRECTION_INDEX[dx + 1, dy + 1] is the action index of direction (dx, dy).
+_DIRECTION_INDEX = np.empty((3, 3), dtype=np.int64)
+_DIRECTION_INDEX[ACTION_DIRECTIONS[:, 0].astype(int) + 1,
+                 ACTION_DIRECTIONS[:, 1].astype(int) + 1] = np.arange(N_ACTIONS)
+
+
+def action_index(commands) -> np.ndarray:
+    """Discrete action index of each continuous command ``(N, 2)`` (finite; clipped to
+    ``[-1, 1]``, then each axis rounded to ``{-1, 0, 1}``: the nearest king move)."""
+    c = np.asarray(commands, dtype=np.float64).reshape(-1, ACTION_DIM)
+    r = np.round(np.clip(c, -1.0, 1.0)).astype(np.int64)
+    return _DIRECTION_INDEX[r[:, 0] + 1, r[:, 1] + 1]
+
+
+def _build(model_path: str | None, episode_length: int) -> PointMassRiskyTask:
+    return PointMassRiskyTask(model_path, episode_length=episode_length or DEFAULT_EPISODE_LENGTH)
+
+
+def _build_discretiser(low, high, bins):
+    from mce_irl_ros.tasks.grid import GridDiscretiser
+
+    return GridDiscretiser(low, high, bins)
+
+
+#: The point mass as the registry (mce_irl_ros.tasks.registry) knows it.
+DEFINITION = TaskDefinition(
+    name=NAME, bag_name=BAG_NAME, kind="builtin", build=_build,
+    description="MuJoCo point mass, RiskyPath layout (sure long path vs risky shortcut)",
+    obs_dim=OBS_DIM, state_dim=OBS_DIM, action_dim=ACTION_DIM, n_actions=N_ACTIONS,
+    action_names=ACTION_NAMES, action_bins_per_axis=ACTION_BINS_PER_AXIS,
+    joint_names=JOINT_NAMES, episode_length=DEFAULT_EPISODE_LENGTH, grid=DEFAULT_GRID,
+    uses_model_file=True, build_discretiser=_build_discretiser, discretise_actions=action_index)
