@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Build the mce_irl_interfaces ROS 2 interface package (msg_specs/mce_irl_interfaces)
-# with plain CMake and install it into the project's venv (ROS 2 Jazzy from PyPI wheels).
+# Build a ROS 2 interface package (default: msg_specs/mce_irl_interfaces; also
+# composition_interfaces for the launch stack, scripts/install_ros_tools.sh) with plain CMake and
+# install it into the project's venv (ROS 2 Jazzy from PyPI wheels).
 #
 # Applies the workarounds from shared/notes/ros2-jazzy-from-pypi.md:
 #   1. AMENT_PREFIX_PATH=$VENV (else "No 'rosidl_typesupport_c' found").
@@ -8,7 +9,9 @@
 #      (/opt/python/cp311-cp311/...): rewrite them to this venv's Python and numpy include dirs.
 #   3. Build with plain cmake, install prefix = the venv.
 #
-# Usage: scripts/build_interfaces.sh [VENV_DIR]      (default: <repo>/.venv)
+# Usage: scripts/build_interfaces.sh [VENV_DIR [PACKAGE_DIR]]
+#        (defaults: <repo>/.venv, <repo>/msg_specs/mce_irl_interfaces; PACKAGE_DIR holds the
+#        package's CMakeLists.txt, package.xml and msg/ srv/ action/ files)
 # Env:   FORCE=1 rebuild even if the installed build matches the sources.
 #        JOBS=N  parallel build jobs (default 2).
 # Idempotent: re-running is safe; it is a no-op when sources have not changed.
@@ -20,8 +23,11 @@ log() { echo "build_interfaces.sh: $*"; }
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${1:-${VENV:-$REPO/.venv}}"
 VENV="$(cd "$VENV" 2>/dev/null && pwd)" || die "venv '$VENV' not found (create it with 'make venv')"
-PKG="$REPO/msg_specs/mce_irl_interfaces"
-BUILD="$REPO/build/mce_irl_interfaces"
+PKG="${2:-$REPO/msg_specs/mce_irl_interfaces}"
+PKG="$(cd "$PKG" 2>/dev/null && pwd)" || die "interface package '${2:-}' not found"
+NAME="$(sed -n 's:.*<name>\([^<]*\)</name>.*:\1:p' "$PKG/package.xml" 2>/dev/null | head -1)"
+[ -n "$NAME" ] || die "no <name> in $PKG/package.xml"
+BUILD="$REPO/build/$NAME"
 JOBS="${JOBS:-2}"
 PY="$VENV/bin/python"
 
@@ -63,12 +69,18 @@ else
 fi
 
 # --- skip if the installed build matches the sources ---
-SRC_HASH="$( (cd "$PKG" && find . -type f \( -name '*.msg' -o -name '*.srv' -o -name 'CMakeLists.txt' -o -name 'package.xml' \) -print0 \
+SRC_HASH="$( (cd "$PKG" && find . -type f \( -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -name 'CMakeLists.txt' -o -name 'package.xml' \) -print0 \
              | sort -z | xargs -0 sha256sum; echo "$VENV") | sha256sum | cut -d' ' -f1)"
-STAMP="$VENV/share/mce_irl_interfaces/.mce_irl_build_hash"
-if [ "${FORCE:-0}" != 1 ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$SRC_HASH" ] \
-   && "$PY" -c 'from mce_irl_interfaces.msg import Transition; from mce_irl_interfaces.srv import Reset' >/dev/null 2>&1; then
-  log "mce_irl_interfaces is up to date in $VENV (FORCE=1 to rebuild)"
+STAMP="$VENV/share/$NAME/.mce_irl_build_hash"
+# The interface kinds the package defines (msg srv action), each must import after the build.
+KINDS="$(for k in msg srv action; do if [ -d "$PKG/$k" ]; then printf '%s ' "$k"; fi; done)"
+imports_ok() {
+  "$PY" -c 'import importlib, sys
+for k in sys.argv[2:]:
+    importlib.import_module(sys.argv[1] + "." + k)' "$NAME" $KINDS >/dev/null 2>&1
+}
+if [ "${FORCE:-0}" != 1 ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$SRC_HASH" ] && imports_ok; then
+  log "$NAME is up to date in $VENV (FORCE=1 to rebuild)"
   exit 0
 fi
 
@@ -89,7 +101,9 @@ log "installing into $VENV"
 cmake --install "$BUILD" > "$BUILD.install.log" 2>&1 \
   || { tail -40 "$BUILD.install.log" >&2; die "cmake install failed (full log: $BUILD.install.log)"; }
 
-# --- check that the messages import (this also exercises the compiled typesupport) ---
+# --- check that the interfaces import (this also exercises the compiled typesupport) ---
+imports_ok || die "$NAME was installed but its $KINDS modules do not import"
+if [ "$NAME" = mce_irl_interfaces ]; then
 "$PY" - <<'PYEOF' || die "mce_irl_interfaces was installed but does not import (see above)"
 from mce_irl_interfaces.msg import Action, EpisodeEvent, Observation, RewardEstimate, RewardModel, Transition
 from mce_irl_interfaces.srv import Reset
@@ -98,5 +112,6 @@ t = Transition(state=[1.0, 2.0], action=[0.5], next_state=[1.5, 2.0], reward=flo
 assert deserialize_message(serialize_message(t), Transition).state.tolist() == [1.0, 2.0]
 assert EpisodeEvent.TRUNCATED == 2
 PYEOF
+fi
 echo "$SRC_HASH" > "$STAMP"
-log "OK: mce_irl_interfaces installed into $VENV"
+log "OK: $NAME installed into $VENV"
