@@ -28,7 +28,6 @@ import secrets
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
 
 import numpy as np
 
@@ -55,7 +54,7 @@ class RewardModelFileError(ValueError):
     """A reward model file is missing, too large, truncated, not ours, or inconsistent."""
 
 
-PathLike = Union[str, os.PathLike]
+PathLike = str | os.PathLike
 
 
 # ----------------------------------------------------------------------------- save

@@ -22,6 +22,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+from mce_irl_ros.cli import bag_tools
 from mce_irl_ros.io import bag
 from mce_irl_ros.io.bag import (  # noqa: E402
     BagCorruptError,
@@ -874,35 +875,35 @@ def test_lone_mcap_file(tmp_path):
 
 def test_info_main_and_repair_main(tmp_path, capsys):
     p = write_js_bag(tmp_path / "cli", 10)
-    assert bag.info_main([str(p)]) == 0
+    assert bag_tools.info_main([str(p)]) == 0
     out = capsys.readouterr().out
     assert "complete" in out and "/joint_states" in out and "sensor_msgs/msg/JointState" in out
-    assert bag.info_main([str(p), "--json"]) == 0
+    assert bag_tools.info_main([str(p), "--json"]) == 0
     assert '"message_count": 10' in capsys.readouterr().out
-    assert bag.info_main([str(tmp_path / "nothing")]) == 1
+    assert bag_tools.info_main([str(tmp_path / "nothing")]) == 1
     assert "bag not found" in capsys.readouterr().err
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"garbage!" * 10)
-    assert bag.info_main([str(bad)]) == 1
+    assert bag_tools.info_main([str(bad)]) == 1
     assert "bad magic" in capsys.readouterr().err
 
     with open(mcap_file(p), "r+b") as fh:
         fh.truncate(mcap_file(p).stat().st_size - 100)
-    assert bag.info_main([str(p), "--strict"]) == 2
+    assert bag_tools.info_main([str(p), "--strict"]) == 2
     assert "INCOMPLETE" in capsys.readouterr().out
-    assert bag.repair_main([str(p), "--dry-run"]) == 0
+    assert bag_tools.repair_main([str(p), "--dry-run"]) == 0
     assert "rewritten" in capsys.readouterr().out
-    assert bag.repair_main([str(p)]) == 0
+    assert bag_tools.repair_main([str(p)]) == 0
     assert "10 messages salvaged" in capsys.readouterr().out
-    assert bag.info_main([str(p), "--strict", "--verify"]) == 0
-    assert bag.repair_main([str(tmp_path / "nothing")]) == 1
+    assert bag_tools.info_main([str(p), "--strict", "--verify"]) == 0
+    assert bag_tools.repair_main([str(tmp_path / "nothing")]) == 1
 
 
 def test_console_entry_runs_as_module(tmp_path):
     p = write_js_bag(tmp_path / "mod", 3)
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    res = subprocess.run([sys.executable, "-m", "mce_irl_ros.io.bag", "info", str(p)], cwd=REPO,
+    res = subprocess.run([sys.executable, "-m", "mce_irl_ros.cli.bag_tools", "info", str(p)], cwd=REPO,
                          env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "Messages:   3" in res.stdout
