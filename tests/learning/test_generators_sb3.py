@@ -162,6 +162,38 @@ def test_saved_policy_acts_and_scores_like_the_generator(tmp_path):
     assert a.shape == (15, 2) and np.all(np.abs(a) <= 2.0)
 
 
+def test_files_are_written_atomically_and_the_split_modules_are_one_api(tmp_path, monkeypatch):
+    """Generator and policy files go through io.files (a failed rename leaves the old file and no
+    temporary); the names importable from generators_sb3 are those of the modules it was split into."""
+    import os
+
+    from mce_irl_ros.learning import bc_policy, optimizer_state, sb3_policy, sb3_support
+    from mce_irl_ros.learning import generators_sb3 as gs
+
+    assert gs.GaussianBCPolicy is bc_policy.GaussianBCPolicy
+    assert gs.optimizer_tensors is optimizer_state.optimizer_tensors
+    assert gs.save_policy is sb3_policy.save_policy and gs.PolicyActor is sb3_policy.PolicyActor
+    assert gs.RunningNormalizer is sb3_support.RunningNormalizer and gs.ALGOS == ("ppo", "sac")
+    gen = _toy(seed=0)
+    gen.sample(4)
+    gen.save(tmp_path / "gen.safetensors")
+    save_policy(tmp_path / "p.safetensors", gen)
+    before = {f: (tmp_path / f).read_bytes() for f in ("gen.safetensors", "p.safetensors")}
+    gen.improve(GeneratorReward(_target_reward, 1.0))
+
+    def boom(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        gen.save(tmp_path / "gen.safetensors")
+    with pytest.raises(OSError, match="disk full"):
+        save_policy(tmp_path / "p.safetensors", gen)
+    monkeypatch.undo()
+    assert sorted(os.listdir(tmp_path)) == ["gen.safetensors", "p.safetensors"]
+    assert {f: (tmp_path / f).read_bytes() for f in before} == before
+
+
 # ----------------------------------------------------------------- AIRL on the point mass
 def _expert_bag(path, n_episodes, seed=0):
     """Roll the SB3 expert (trained on the true reward) out in the point mass and write the
