@@ -14,12 +14,11 @@ No ``(S, A, S)`` tensor is ever created from sparse input.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 import scipy.sparse as sp
 
-ArrayLike = Union[np.ndarray, sp.spmatrix, sp.sparray]
+ArrayLike = np.ndarray | sp.spmatrix | sp.sparray
 
 __all__ = ["TabularMDP", "MDPValidationError"]
 
@@ -30,6 +29,38 @@ class MDPValidationError(ValueError):
 
 def _is_sparse(x) -> bool:
     return sp.issparse(x)
+
+
+def _check_csr_structure(P) -> None:
+    """indptr monotone from 0 to nnz and every column index in [0, S): name the first bad row."""
+    n_rows, n_cols = P.shape
+    indptr, indices = np.asarray(P.indptr), np.asarray(P.indices)
+    if indptr.shape != (n_rows + 1,) or indptr[0] != 0 or indptr[-1] > len(indices):
+        raise MDPValidationError(
+            f"CSR indptr is malformed: shape {indptr.shape} for {n_rows} rows, "
+            f"first {indptr[:1].tolist()}, last {indptr[-1:].tolist()} with {len(indices)} indices")
+    steps = np.diff(indptr)
+    if (steps < 0).any():
+        row = int(np.flatnonzero(steps < 0)[0])
+        raise MDPValidationError(f"CSR indptr decreases at row {row} ({indptr[row]} -> {indptr[row + 1]})")
+    nnz = int(indptr[-1])
+    idx = indices[:nnz]
+    if nnz and (int(idx.min()) < 0 or int(idx.max()) >= n_cols):
+        k = int(np.flatnonzero((idx < 0) | (idx >= n_cols))[0])
+        row = int(np.searchsorted(indptr, k, side="right") - 1)
+        raise MDPValidationError(
+            f"transition column index {int(idx[k])} out of range [0, {n_cols}) in row {row} "
+            f"(entry {k} of the CSR arrays)")
+
+
+def _compact_index(P):
+    """int32 CSR index arrays when they fit (12 instead of 16 bytes per non-zero to stream)."""
+    if P.indices.dtype == np.int32 and P.indptr.dtype == np.int32:
+        return P
+    if max(P.nnz, P.shape[0] + 1, P.shape[1]) < 2**31 - 1:
+        P.indices = P.indices.astype(np.int32)
+        P.indptr = P.indptr.astype(np.int32)
+    return P
 
 
 @dataclass(frozen=True)
@@ -72,11 +103,20 @@ class TabularMDP:
         dtype=np.float64,
     ):
         self.dtype = np.dtype(dtype)
+        in_dtype = getattr(transitions, "dtype", None)
+        # Rounding of the table as given: float32 rows sum to 1 only within ~n * 6e-8.
+        eps_in = float(np.finfo(in_dtype).eps) if (
+            in_dtype is not None and np.dtype(in_dtype).kind == "f") else 0.0
+        self._input_eps = max(eps_in, float(np.finfo(self.dtype).eps))
         if _is_sparse(transitions):
+            if getattr(transitions, "ndim", 2) != 2:
+                raise MDPValidationError(f"sparse transitions must be 2-D (S*A, S), got ndim={transitions.ndim}")
+            if transitions.format == "csr":
+                _check_csr_structure(transitions)          # before scipy touches bad indices
             P = sp.csr_matrix(transitions, dtype=self.dtype, copy=True)  # never reorder the caller's arrays
+            _check_csr_structure(P)
+            P = _compact_index(P)
             P.eliminate_zeros()
-            if P.ndim != 2:
-                raise MDPValidationError(f"sparse transitions must be 2-D (S*A, S), got ndim={P.ndim}")
             n_rows, S = P.shape
             if n_actions is None:
                 if n_rows % S != 0:
@@ -106,7 +146,7 @@ class TabularMDP:
         self.n_states = int(S)
         self.n_actions = int(n_actions)
         self._P = P
-        self._PT = P.T.tocsr() if _is_sparse(P) else np.ascontiguousarray(P.T)
+        self._PT_cache = None       # transposed copy, built on the first push_forward
 
         init = np.asarray(initial, dtype=self.dtype).reshape(-1)
         if init.shape != (S,):
@@ -128,7 +168,25 @@ class TabularMDP:
         if validate:
             self.validate(atol=atol)
 
+    @property
+    def _PT(self):
+        if self._PT_cache is None:
+            P = self._P
+            self._PT_cache = P.T.tocsr() if _is_sparse(P) else np.ascontiguousarray(P.T)
+        return self._PT_cache
+
     # ------------------------------------------------------------------ checks
+    def row_tolerance(self, atol: float = 1e-8) -> np.ndarray | float:
+        """Per-row tolerance on ``|sum_j T(j|s,a) - 1|``: ``max(atol, 4 eps n)``.
+
+        ``eps`` is the machine epsilon of the table as given (float32: 1.2e-7) and
+        ``n`` the row's number of non-zeros, the rounding a normalised row of that
+        dtype can carry; for float64 input this is ``atol`` (1e-8) for any n < 1e7.
+        """
+        P = self._P
+        n = np.diff(P.indptr) if _is_sparse(P) else np.count_nonzero(P, axis=1)
+        return np.maximum(atol, 4.0 * self._input_eps * np.maximum(n, 1))
+
     def validate(self, atol: float = 1e-8) -> None:
         """Raise MDPValidationError naming the first offending (s, a) row or state."""
         S, A = self.n_states, self.n_actions
@@ -141,16 +199,22 @@ class TabularMDP:
             bad = self._first_bad_row(lambda rows: (rows < 0).any(axis=1))
             raise MDPValidationError(
                 f"transitions contain negative probabilities at (s={bad // A}, a={bad % A})")
-        sums = np.asarray(P.sum(axis=1)).reshape(-1)
-        off = np.abs(sums - 1.0) > atol
+        sums = np.asarray(P.sum(axis=1, dtype=np.float64)).reshape(-1)
+        tol = self.row_tolerance(atol)
+        off = np.abs(sums - 1.0) > tol
         if off.any():
             i = int(np.argmax(off))
             raise MDPValidationError(
-                f"transition row T(.|s={i // A}, a={i % A}) sums to {sums[i]:.12g}, not 1 "
-                f"({int(off.sum())} of {S * A} rows are off by more than {atol})")
+                f"transition row T(.|s={i // A}, a={i % A}) (row {i}) sums to {sums[i]:.12g}, not 1 "
+                f"({int(off.sum())} of {S * A} rows are off by more than their tolerance; this row's is "
+                f"{tol[i]:.3g} = max(atol={atol}, 4 eps n) for eps={self._input_eps:.3g})")
         if not np.all(np.isfinite(self.initial)) or (self.initial < 0).any():
-            raise MDPValidationError("initial distribution has negative or non-finite entries")
-        if abs(self.initial.sum() - 1.0) > atol:
+            bad = int(np.flatnonzero(~np.isfinite(self.initial) | (self.initial < 0))[0])
+            raise MDPValidationError(
+                f"initial distribution has negative or non-finite entries (first at s={bad}: "
+                f"{self.initial[bad]})")
+        init_tol = max(atol, 4.0 * float(np.finfo(self.initial.dtype).eps) * np.sqrt(S))
+        if abs(self.initial.sum(dtype=np.float64) - 1.0) > init_tol:
             raise MDPValidationError(f"initial distribution sums to {self.initial.sum():.12g}, not 1")
 
     def _first_bad_row(self, pred) -> int:
@@ -244,12 +308,14 @@ class TabularMDP:
     def with_(self, **changes) -> TabularMDP:
         """A copy with ``horizon``, ``discount`` or ``initial`` replaced (shares T)."""
         kw = dict(transitions=self._P if self.is_sparse else self._dense, initial=self.initial,
-                  horizon=self.horizon, discount=self.discount, n_actions=self.n_actions)
+                  horizon=self.horizon, discount=self.discount, n_actions=self.n_actions,
+                  dtype=self.dtype)
         kw.update(changes)
         mdp = TabularMDP(validate=False, **kw)
         if "initial" in changes:
             init = mdp.initial
-            if not np.all(np.isfinite(init)) or (init < 0).any() or abs(init.sum() - 1.0) > 1e-8:
+            tol = max(1e-8, 4.0 * float(np.finfo(init.dtype).eps) * np.sqrt(mdp.n_states))
+            if not np.all(np.isfinite(init)) or (init < 0).any() or abs(init.sum(dtype=np.float64) - 1.0) > tol:
                 raise MDPValidationError("initial distribution must be non-negative and sum to 1")
         return mdp
 

@@ -22,8 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mce_irl_ros.core.kernels import check_memory, csr_kernel, resolve_engine
 from mce_irl_ros.core.mdp import TabularMDP
-from mce_irl_ros.core.soft_vi import _transition_ops
+from mce_irl_ros.core.soft_vi import LazyTable, _transition_ops
 
 __all__ = ["Occupancy", "occupancy_measures", "policy_transition_matrix"]
 
@@ -54,39 +55,59 @@ def policy_transition_matrix(mdp: TabularMDP, policy: np.ndarray):
 
 def occupancy_measures(
     mdp: TabularMDP,
-    policy: np.ndarray,
+    policy,
     initial: np.ndarray | None = None,
     *,
     per_time_sa: bool = False,
     tol: float = 1e-12,
+    engine: str | None = None,
+    threads: int | None = None,
 ) -> Occupancy:
     """Visitation frequencies of ``policy`` on ``mdp``.
 
     ``policy`` is (H, S, A) for a finite horizon (a stationary (S, A) policy is
     broadcast over time) and (S, A) for an infinite horizon.  ``initial``
-    overrides the MDP's initial distribution.
+    overrides the MDP's initial distribution.  A lazy policy
+    (:class:`~mce_irl_ros.core.soft_vi.LazyTable`, ``soft_value_iteration(...,
+    store="lazy")``) is evaluated one time step at a time; with the numba engine
+    the policy is recomputed inside the fused forward kernel (one pass over T per
+    step, no (S, A) policy slice in memory).  ``engine`` / ``threads``: see
+    :mod:`mce_irl_ros.core.kernels`.
     """
     S, A = mdp.n_states, mdp.n_actions
     d0 = mdp.initial if initial is None else np.asarray(initial, dtype=mdp.dtype)
+    if d0.shape != (S,):
+        raise ValueError(f"initial distribution has shape {d0.shape}, expected ({S},)")
     gamma = mdp.discount
-    policy = np.asarray(policy)
+    lazy = isinstance(policy, LazyTable)
+    if not lazy:
+        policy = np.asarray(policy)
     if mdp.horizon is not None:
         H = mdp.horizon
-        if policy.shape == (S, A):
+        if not lazy and policy.shape == (S, A):
             policy = np.broadcast_to(policy, (H, S, A))
         if policy.shape != (H, S, A):
             raise ValueError(f"policy has shape {policy.shape}, expected ({H}, {S}, {A}) or ({S}, {A})")
-        ops = _transition_ops(mdp)
+        item = mdp.dtype.itemsize
+        check_memory(((H + 1) * S + 3 * S * A + (H * S * A if per_time_sa else 0)) * item,
+                     f"occupancy measures (S={S}, A={A}, H={H})")
+        eng = resolve_engine(engine, mdp, float(mdp.nnz) * H)
         per_time = np.empty((H + 1, S), dtype=mdp.dtype)
         per_time[0] = d0
         disc_sa = np.zeros((S, A), dtype=mdp.dtype)
         pts = np.empty((H, S, A), dtype=mdp.dtype) if per_time_sa else None
+        if eng == "numba" and not per_time_sa:
+            _forward_numba(mdp, policy, per_time, disc_sa, threads)
+            return Occupancy(discounted=disc_sa.sum(axis=1), discounted_sa=disc_sa, per_time=per_time)
+        ops = _transition_ops(mdp)
         sa_buf = None if per_time_sa else np.empty((S, A), dtype=mdp.dtype)
+        pol_buf = np.empty((S, A), dtype=mdp.dtype) if lazy else None
         tmp = None
         g = 1.0
         for t in range(H):
             sa = pts[t] if pts is not None else sa_buf
-            np.multiply(policy[t], per_time[t][:, None], out=sa)
+            pol_t = policy.at(t, out=pol_buf) if lazy else policy[t]
+            np.multiply(pol_t, per_time[t][:, None], out=sa)
             if g == 1.0:
                 disc_sa += sa
             else:
@@ -99,6 +120,8 @@ def occupancy_measures(
         return Occupancy(discounted=disc_sa.sum(axis=1), discounted_sa=disc_sa,
                          per_time=per_time, per_time_sa=pts)
 
+    if lazy:
+        policy = np.asarray(policy)
     if policy.shape != (S, A):
         raise ValueError(f"an infinite-horizon policy must be stationary with shape ({S}, {A}), got {policy.shape}")
     P_pi = policy_transition_matrix(mdp, policy)
@@ -114,3 +137,29 @@ def occupancy_measures(
         D = np.linalg.solve(np.eye(S) - gamma * P_pi.T, d0)
     D = np.maximum(np.asarray(D).reshape(-1), 0.0)
     return Occupancy(discounted=D, discounted_sa=D[:, None] * policy)
+
+
+def _forward_numba(mdp, policy, per_time, disc_sa, threads):
+    """The finite-horizon forward recursion with the compiled kernel (see core.kernels)."""
+    kern = csr_kernel(mdp)
+    H = per_time.shape[0] - 1
+    gamma = mdp.discount
+    fused = isinstance(policy, LazyTable) and policy.kind == "policy" and policy._mdp is mdp \
+        and policy._full is None
+    if fused:
+        V, r = policy._V, np.ascontiguousarray(policy._r, dtype=mdp.dtype)
+        c = np.log(mdp.n_actions) if policy._backup == "mellowmax" else 0.0
+    else:
+        pol_buf = np.empty((mdp.n_states, mdp.n_actions), dtype=mdp.dtype)
+    g = 1.0
+    for t in range(H):
+        if fused:
+            kern.forward_step(r, gamma, V[t + 1] if t + 1 < H else None, V[t], c, per_time[t],
+                              per_time[t + 1], disc_sa, g, threads=threads)
+        else:
+            pol_t = policy.at(t, out=pol_buf) if isinstance(policy, LazyTable) else policy[t]
+            pol_t = np.ascontiguousarray(pol_t, dtype=mdp.dtype)
+            # r is only read for its shape when the policy is given: pass pol_t.
+            kern.forward_step(pol_t, gamma, None, None, 0.0, per_time[t], per_time[t + 1], disc_sa, g,
+                              pol=pol_t, threads=threads)
+        g *= gamma

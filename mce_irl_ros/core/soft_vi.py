@@ -35,7 +35,7 @@ try:  # scipy's compiled kernels: y += A @ x without temporaries (scipy is pinne
 except (ImportError, AttributeError):  # pragma: no cover - other scipy builds
     _csr_matvec = _csc_matvec = None
 
-__all__ = ["SoftVIResult", "soft_value_iteration", "soft_backup", "logsumexp_rows"]
+__all__ = ["SoftVIResult", "LazyTable", "soft_value_iteration", "soft_backup", "logsumexp_rows"]
 
 BACKUPS = ("logsumexp", "mellowmax")
 
@@ -245,37 +245,172 @@ def logsumexp_rows(q: np.ndarray, out_prob: np.ndarray | None = None):
     return _logsumexp_into(q, prob, v)
 
 
+
+# Finite-horizon Q / policy tables up to this many bytes (together) are stored by
+# ``store="auto"``; above it they are evaluated lazily per time step from V.
+DENSE_AUTO_BYTES = 256 * 2**20
+STORES = ("auto", "dense", "lazy")
+
+
+class LazyTable(np.lib.mixins.NDArrayOperatorsMixin):
+    """A finite-horizon ``(H, S, A)`` policy or Q table evaluated per time step from V.
+
+    ``table[t]`` (or ``table.at(t)``) recomputes the ``(S, A)`` slice at time ``t``
+    from ``V[t + 1]`` and ``V[t]`` with one pass over T (no ``(H, S, A)`` array);
+    ``table[t, s]`` etc. index that slice.  Anything else (``np.asarray(table)``,
+    arithmetic, ``table.sum(...)``, fancy indexing over time) materialises the full
+    array once (memory checked first) and works on it, so the object stands in for
+    the array that ``store="dense"`` returns.
+    """
+
+    __array_priority__ = 20
+
+    def __init__(self, mdp: TabularMDP, r: np.ndarray, V: np.ndarray, backup: str, kind: str,
+                 engine: str, threads: int | None):
+        self._mdp, self._r, self._V, self._backup = mdp, r, V, backup
+        self._kind, self._engine, self._threads = kind, engine, threads
+        self._full = None
+
+    # array-like metadata without evaluation
+    @property
+    def shape(self):
+        return (self._V.shape[0], self._mdp.n_states, self._mdp.n_actions)
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    @property
+    def dtype(self):
+        return self._V.dtype
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    @property
+    def kind(self) -> str:
+        return self._kind
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __iter__(self):
+        for t in range(self.shape[0]):
+            yield self.at(t)
+
+    def __repr__(self) -> str:
+        return f"LazyTable({self._kind}, shape={self.shape}, dtype={self.dtype}, engine={self._engine})"
+
+    def at(self, t: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The ``(S, A)`` slice at time ``t`` (a new array unless ``out`` is given)."""
+        H = self.shape[0]
+        t = int(t)
+        if t < 0:
+            t += H
+        if not 0 <= t < H:
+            raise IndexError(f"time index {t} out of range for horizon {H}")
+        if self._full is not None:
+            return self._full[t] if out is None else _assign(out, self._full[t])
+        mdp, V = self._mdp, self._V
+        S, A = mdp.n_states, mdp.n_actions
+        out = np.empty((S, A), dtype=V.dtype) if out is None else out
+        V_next = V[t + 1] if t + 1 < H else None
+        v = np.empty(S, dtype=V.dtype)
+        if self._engine == "numba":
+            kern = _kernels().csr_kernel(mdp)
+            c = math.log(A) if self._backup == "mellowmax" else 0.0
+            if self._kind == "q":
+                kern.backward_step(self._r, mdp.discount, V_next, c, v, Q_out=out, threads=self._threads)
+            else:
+                kern.backward_step(self._r, mdp.discount, V_next, c, v, P_out=out, threads=self._threads)
+            return out
+        q = out if self._kind == "q" else np.empty((S, A), dtype=V.dtype)
+        if V_next is None:
+            np.copyto(q, self._r)
+        else:
+            _transition_ops(mdp).backup_into(V_next, mdp.discount, self._r, q, np.empty(S, dtype=V.dtype))
+        if self._kind == "policy":
+            _backup_into(q, out, v, self._backup, np.empty(S, dtype=V.dtype))
+        return out
+
+    def materialize(self) -> np.ndarray:
+        """The full ``(H, S, A)`` array (computed once, then kept)."""
+        if self._full is None:
+            from mce_irl_ros.core.kernels import check_memory
+            nbytes = self.size * self.dtype.itemsize
+            check_memory(nbytes, f"materialising the {self._kind} table {self.shape}")
+            full = np.empty(self.shape, dtype=self.dtype)
+            for t in range(self.shape[0]):
+                self.at(t, out=full[t])
+            self._full = full
+        return self._full
+
+    def __array__(self, dtype=None, copy=None):
+        a = self.materialize()
+        if dtype is not None and np.dtype(dtype) != a.dtype:
+            return a.astype(dtype)
+        return a.copy() if copy else a
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        inputs = tuple(x.materialize() if isinstance(x, LazyTable) else x for x in inputs)
+        return getattr(ufunc, method)(*inputs, **kwargs)
+
+    def __getitem__(self, key):
+        if isinstance(key, (int, np.integer)):
+            return self.at(key)
+        if isinstance(key, tuple) and key and isinstance(key[0], (int, np.integer)):
+            return self.at(key[0])[key[1:]]
+        return self.materialize()[key]
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.materialize(), name)
+
+
+def _kernels():
+    from mce_irl_ros.core import kernels
+    return kernels
+
+
 @dataclass
 class SoftVIResult:
     """Output of :func:`soft_value_iteration`.
 
-    Finite horizon: ``V`` (H, S), ``Q`` and ``policy`` (H, S, A).
+    Finite horizon: ``V`` (H, S), ``Q`` and ``policy`` (H, S, A) (arrays, or
+    :class:`LazyTable` objects with ``store="lazy"``).
     Infinite horizon: ``V`` (S,), ``Q`` and ``policy`` (S, A).
     """
 
     V: np.ndarray
-    Q: np.ndarray
-    policy: np.ndarray
+    Q: np.ndarray | LazyTable | None
+    policy: np.ndarray | LazyTable
     backup: str
     converged: bool = True
     iterations: int = 0
     residual: float = 0.0
+    engine: str = "numpy"
 
     @property
     def advantage(self) -> np.ndarray:
         """Soft advantage A(s, a) = Q(s, a) - V(s) (= log pi for the log-sum-exp backup)."""
-        return self.Q - self.V[..., None]
+        return np.asarray(self.Q) - self.V[..., None]
 
     @property
     def log_policy(self) -> np.ndarray:
         if self.backup == "logsumexp":
             return self.advantage
         with np.errstate(divide="ignore"):
-            return np.log(self.policy)
+            return np.log(np.asarray(self.policy))
 
     @property
     def is_finite_horizon(self) -> bool:
-        return self.Q.ndim == 3
+        return self.V.ndim == 2
+
+    @property
+    def is_lazy(self) -> bool:
+        return isinstance(self.policy, LazyTable)
 
 
 def soft_backup(q: np.ndarray, backup: str = "logsumexp", out_prob=None):
@@ -302,6 +437,9 @@ def soft_value_iteration(
     max_iter: int = 100_000,
     init_V: np.ndarray | None = None,
     store_q: bool = True,
+    store: str = "auto",
+    engine: str | None = None,
+    threads: int | None = None,
 ) -> SoftVIResult:
     """Soft (Boltzmann-rational) planning for ``reward`` on ``mdp``.
 
@@ -315,29 +453,65 @@ def soft_value_iteration(
     init_V: infinite horizon only; warm start.
     store_q: finite horizon only; ``False`` skips keeping Q (H, S, A) to save
         memory (``.Q`` is then ``None`` and ``.advantage`` unavailable).
+    store: finite horizon only; ``"dense"`` keeps the (H, S, A) policy (and Q)
+        arrays, ``"lazy"`` keeps only V (H, S) and returns :class:`LazyTable`
+        objects that recompute a time slice from V when indexed (what
+        :func:`~mce_irl_ros.core.occupancy.occupancy_measures` and MCE IRL use,
+        without any (H, S, A) table); ``"auto"`` is dense up to
+        ``DENSE_AUTO_BYTES`` (256 MiB) of tables, lazy above.
+    engine: ``"numpy"`` (reference), ``"numba"`` (compiled fused kernel) or
+        ``"auto"``; ``None`` = the default of :func:`mce_irl_ros.core.kernels.set_defaults`.
+    threads: numba threads (``None`` = all); ignored by the numpy engine.
     """
     if backup not in BACKUPS:
         raise ValueError(f"backup must be one of {BACKUPS}, got {backup!r}")
+    if store not in STORES:
+        raise ValueError(f"store must be one of {STORES}, got {store!r}")
+    kernels = _kernels()
     r = mdp.expected_reward(reward)
     S, A = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
-    ops = _transition_ops(mdp)
+    steps = mdp.horizon if mdp.horizon is not None else 50
+    eng = kernels.resolve_engine(engine, mdp, float(mdp.nnz) * steps)
+    if eng == "numba":
+        r = np.ascontiguousarray(r, dtype=mdp.dtype)
+    c = math.log(A) if backup == "mellowmax" else 0.0
+    item = mdp.dtype.itemsize
     m = np.empty(S, dtype=mdp.dtype)            # (S,) scratch of the backup
     work = np.empty(S, dtype=mdp.dtype)         # (S,) scratch: gamma * V
     if mdp.horizon is not None:
         H = mdp.horizon
+        table_bytes = H * S * A * item * (2 if store_q else 1)
+        lazy = store == "lazy" or (store == "auto" and table_bytes > DENSE_AUTO_BYTES)
+        kernels.check_memory(H * S * item + (0 if lazy else table_bytes) + 3 * S * A * item,
+                             f"soft value iteration (S={S}, A={A}, H={H}, store={'lazy' if lazy else 'dense'})")
         V = np.empty((H, S), dtype=mdp.dtype)
-        policy = np.empty((H, S, A), dtype=mdp.dtype)
-        Q = np.empty((H, S, A), dtype=mdp.dtype) if store_q else None
-        scratch = None if store_q else np.empty((S, A), dtype=mdp.dtype)
-        for t in range(H - 1, -1, -1):
-            q = Q[t] if store_q else scratch
-            if t == H - 1:
-                np.copyto(q, r)
-            else:
-                ops.backup_into(V[t + 1], gamma, r, q, work)
-            _backup_into(q, policy[t], V[t], backup, m)
-        return SoftVIResult(V=V, Q=Q, policy=policy, backup=backup, converged=True, iterations=H)
+        if eng == "numba":
+            kern = kernels.csr_kernel(mdp)
+            policy = None if lazy else np.empty((H, S, A), dtype=mdp.dtype)
+            Q = np.empty((H, S, A), dtype=mdp.dtype) if (store_q and not lazy) else None
+            for t in range(H - 1, -1, -1):
+                kern.backward_step(r, gamma, V[t + 1] if t < H - 1 else None, c, V[t],
+                                   Q_out=None if Q is None else Q[t],
+                                   P_out=None if policy is None else policy[t], threads=threads)
+        else:
+            ops = _transition_ops(mdp)
+            policy = None if lazy else np.empty((H, S, A), dtype=mdp.dtype)
+            Q = np.empty((H, S, A), dtype=mdp.dtype) if (store_q and not lazy) else None
+            scratch = np.empty((S, A), dtype=mdp.dtype) if Q is None else None
+            pscratch = np.empty((S, A), dtype=mdp.dtype) if lazy else None
+            for t in range(H - 1, -1, -1):
+                q = Q[t] if Q is not None else scratch
+                if t == H - 1:
+                    np.copyto(q, r)
+                else:
+                    ops.backup_into(V[t + 1], gamma, r, q, work)
+                _backup_into(q, pscratch if lazy else policy[t], V[t], backup, m)
+        if lazy:
+            policy = LazyTable(mdp, r, V, backup, "policy", eng, threads)
+            Q = LazyTable(mdp, r, V, backup, "q", eng, threads) if store_q else None
+        return SoftVIResult(V=V, Q=Q, policy=policy, backup=backup, converged=True, iterations=H,
+                            engine=eng)
 
     # Infinite horizon: successive approximation to the fixed point.
     if gamma >= 1.0:
@@ -350,7 +524,22 @@ def soft_value_iteration(
     residual = np.inf
     converged = False
     it = 0
-    for it in range(1, max_iter + 1):
+    if eng == "numba":
+        kern = kernels.csr_kernel(mdp)
+        for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
+            kern.backward_step(r, gamma, V, c, V_new, threads=threads)
+            residual = kern.max_abs_diff(V_new, V, threads=threads)
+            V, V_new = V_new, V
+            if residual <= tol:
+                converged = True
+                break
+            if not np.isfinite(residual):
+                break
+        kern.backward_step(r, gamma, V, c, V_new, Q_out=q, P_out=prob, threads=threads)
+        return SoftVIResult(V=V_new, Q=q, policy=prob, backup=backup, converged=converged,
+                            iterations=it, residual=residual, engine=eng)
+    ops = _transition_ops(mdp)
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
         ops.backup_into(V, gamma, r, q, work)
         _backup_into(q, prob, V_new, backup, m)
         np.subtract(V_new, V, out=diff)
@@ -366,4 +555,4 @@ def soft_value_iteration(
     ops.backup_into(V, gamma, r, q, work)
     v_final = _backup_into(q, prob, V_new, backup, m)
     return SoftVIResult(V=v_final, Q=q, policy=prob, backup=backup, converged=converged,
-                        iterations=it, residual=residual)
+                        iterations=it, residual=residual, engine=eng)

@@ -1,0 +1,238 @@
+"""Compiled (numba) kernels for soft value iteration and occupancy at scale.
+
+One option selects the implementation everywhere: ``engine``
+
+* ``"numpy"``: the reference path (numpy + scipy's compiled CSR products), always available;
+* ``"numba"``: fused CSR kernels (:mod:`._numba_impl`): the backward step streams T
+  once, the forward step streams T once and recomputes the policy from ``V`` (no
+  ``(H, S, A)`` table); multi-threaded over blocks of states;
+* ``"auto"`` (default): ``"numba"`` when numba imports, T is sparse and one pass is big
+  enough (``nnz * H >= AUTO_MIN_WORK``) for the kernel to beat its call overhead, else
+  ``"numpy"``.  Small problems therefore never trigger a JIT compile.
+
+The process-wide default is :func:`set_defaults` (or the environment variables
+``MCE_IRL_ENGINE`` / ``MCE_IRL_THREADS`` read at import).  numba is imported lazily, on
+the first kernel call; compiled code is cached on disk (``cache=True``), so only the
+first process that uses a dtype pays the compile (a few seconds).
+
+``threads``: ``None`` (default) = all of numba's threads (``NUMBA_NUM_THREADS``,
+normally the core count), an int = that many.  The backward step is bit-identical for
+any thread count; the forward step sums per-thread partial occupancies in a fixed
+order (differences to one thread: summation order only, <= 1e-12 relative).
+"""
+from __future__ import annotations
+
+import math
+import os
+import weakref
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["ENGINES", "numba_available", "resolve_engine", "resolve_threads", "set_defaults",
+           "get_defaults", "CSRKernel", "csr_kernel", "check_memory", "available_memory"]
+
+ENGINES = ("auto", "numba", "numpy")
+AUTO_MIN_WORK = 2_000_000
+_DEFAULTS = {"engine": os.environ.get("MCE_IRL_ENGINE", "auto") or "auto",
+             "threads": int(os.environ["MCE_IRL_THREADS"]) if os.environ.get("MCE_IRL_THREADS") else None}
+_IMPL = None
+_IMPL_ERR: Exception | None = None
+
+
+def set_defaults(*, engine: str | None = None, threads: int | None | str = "keep") -> dict:
+    """Set the process-wide default ``engine`` and/or ``threads``; returns the previous ones."""
+    old = dict(_DEFAULTS)
+    if engine is not None:
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        _DEFAULTS["engine"] = engine
+    if threads != "keep":
+        _DEFAULTS["threads"] = None if threads is None else int(threads)
+    return old
+
+
+def get_defaults() -> dict:
+    return dict(_DEFAULTS)
+
+
+def _impl():
+    """The jitted module, imported on first use (None if numba is missing)."""
+    global _IMPL, _IMPL_ERR
+    if _IMPL is None and _IMPL_ERR is None:
+        try:
+            from mce_irl_ros.core.kernels import _numba_impl
+            _IMPL = _numba_impl
+        except ImportError as e:  # pragma: no cover - numba is in requirements.txt
+            _IMPL_ERR = e
+    return _IMPL
+
+
+def numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # pragma: no cover
+        return False
+    return True
+
+
+def resolve_engine(engine: str | None, mdp, work: float) -> str:
+    """``"numba"`` or ``"numpy"`` for ``engine`` on ``mdp``; ``work`` = nnz * steps."""
+    engine = _DEFAULTS["engine"] if engine is None else engine
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "numpy":
+        return "numpy"
+    if engine == "numba":
+        if _impl() is None:
+            raise ImportError(f"engine='numba' needs numba: {_IMPL_ERR}")
+        return "numba"
+    if mdp.is_sparse and work >= AUTO_MIN_WORK and numba_available() and _impl() is not None:
+        return "numba"
+    return "numpy"
+
+
+def resolve_threads(threads: int | None) -> int:
+    threads = _DEFAULTS["threads"] if threads is None else threads
+    import numba
+    n = numba.config.NUMBA_NUM_THREADS
+    if threads is None:
+        return int(n)
+    threads = int(threads)
+    if threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    return min(threads, int(n))
+
+
+def available_memory() -> int | None:
+    """Bytes the kernel may still allocate (MemAvailable, or the cgroup limit if lower)."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for ln in f:
+                if ln.startswith("MemAvailable:"):
+                    avail = int(ln.split()[1]) * 1024
+                    break
+    except OSError:
+        return None
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            with open(path) as f:
+                lim = f.read().strip()
+            if lim.isdigit():
+                used = 0
+                for upath in ("/sys/fs/cgroup/memory.current", "/sys/fs/cgroup/memory/memory.usage_in_bytes"):
+                    try:
+                        with open(upath) as g:
+                            used = int(g.read().strip())
+                        break
+                    except OSError:
+                        continue
+                free = int(lim) - used
+                if free < (avail or free + 1):
+                    avail = free
+            break
+        except OSError:
+            continue
+    return avail
+
+
+def check_memory(nbytes: int, what: str) -> None:
+    """Refuse (MemoryError with the estimate) an allocation that would not fit in memory."""
+    avail = available_memory()
+    if avail is not None and nbytes > avail:
+        raise MemoryError(
+            f"{what} needs {nbytes / 2**30:.2f} GiB but only {avail / 2**30:.2f} GiB of memory is "
+            f"available; use store='lazy' / fewer states, or free memory")
+
+
+class CSRKernel:
+    """The CSR arrays of one MDP in the compute dtype, and the kernel calls on them."""
+
+    __slots__ = ("S", "A", "indptr", "indices", "data", "dtype", "_acc", "__weakref__")
+
+    def __init__(self, mdp):
+        self.S, self.A = mdp.n_states, mdp.n_actions
+        self.dtype = mdp.dtype
+        P = mdp.transition_matrix
+        if not sp.issparse(P):
+            P = sp.csr_matrix(P)
+        P = P.tocsr()
+        if not P.has_canonical_format:
+            P = P.copy()
+            P.sum_duplicates()
+        idx = np.int32 if max(P.nnz, P.shape[0] + 1, P.shape[1]) < 2**31 - 1 else np.int64
+        self.indptr = np.ascontiguousarray(P.indptr, dtype=idx)
+        self.indices = np.ascontiguousarray(P.indices, dtype=idx)
+        self.data = np.ascontiguousarray(P.data, dtype=self.dtype)
+        self._acc = None
+
+    @property
+    def nbytes(self) -> int:
+        return self.indptr.nbytes + self.indices.nbytes + self.data.nbytes
+
+    def _dummy(self, ndim=2):
+        return np.zeros((1,) * ndim, dtype=self.dtype)
+
+    def backward_step(self, r, gamma, V_next, c, V_out, Q_out=None, P_out=None, threads=None):
+        """``V_out = backup(r + gamma T V_next)`` (``V_next=None``: ``Q = r``); optional Q, pi."""
+        impl = _impl()
+        n = _set_threads(threads)
+        has_next = V_next is not None
+        d2 = self._dummy(2)
+        impl.backward_step(self.indptr, self.indices, self.data, r, float(gamma),
+                           V_next if has_next else self._dummy(1), has_next, float(c), V_out,
+                           d2 if Q_out is None else Q_out, d2 if P_out is None else P_out,
+                           Q_out is not None, P_out is not None, _chunks(self.S, n))
+        return V_out
+
+    def forward_step(self, r, gamma, V_next, V_t, c, d_t, d_next, disc_sa, g, pol=None, threads=None):
+        """``d_next = sum_{s,a} d_t(s) pi_t(a|s) T(.|s,a)``; ``disc_sa += g d_t pi_t``.
+
+        ``pol`` (S, A) given: use it; else pi_t = exp(Q_t - V_t - c) recomputed from
+        ``V_next`` (``None`` at the last step: Q = r) and ``V_t``.
+        """
+        impl = _impl()
+        n = _set_threads(threads)
+        nch = _chunks(self.S, n)
+        if nch > 1:
+            if self._acc is None or self._acc.shape != (nch, self.S):
+                self._acc = np.empty((nch, self.S), dtype=self.dtype)
+            acc = self._acc
+        else:
+            acc = self._dummy(2)
+        has_next = V_next is not None
+        impl.forward_step(self.indptr, self.indices, self.data, r, float(gamma),
+                          V_next if has_next else self._dummy(1), has_next,
+                          V_t if V_t is not None else self._dummy(1), float(c),
+                          pol if pol is not None else self._dummy(2), pol is not None,
+                          d_t, d_next, disc_sa, float(g), acc, nch)
+        return d_next
+
+    def max_abs_diff(self, x, y, threads=None):
+        n = _set_threads(threads)
+        return float(_impl().max_abs_diff(x, y, _chunks(x.shape[0], n)))
+
+
+def _chunks(S: int, threads: int) -> int:
+    """Blocks of states: one per thread, none smaller than 256 states."""
+    return max(1, min(threads, math.ceil(S / 256)))
+
+
+def _set_threads(threads) -> int:
+    import numba
+    n = resolve_threads(threads)
+    numba.set_num_threads(n)
+    return n
+
+
+_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def csr_kernel(mdp) -> CSRKernel:
+    """Cached :class:`CSRKernel` of ``mdp`` (built on first use, freed with the MDP)."""
+    k = _KERNELS.get(mdp)
+    if k is None:
+        k = CSRKernel(mdp)
+        _KERNELS[mdp] = k
+    return k

@@ -1,0 +1,218 @@
+"""The numba kernel against the numpy/scipy reference (issue #34), lazy tables, float32,
+threads, and the input checks.  Small MDPs only: every test runs in well under a second
+once the kernels are compiled (cache=True; the first run compiles for a few seconds)."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import mce_irl_ros.core.soft_vi as sv
+from mce_irl_ros.core import MDPValidationError, TabularMDP, mce_irl
+from mce_irl_ros.core import kernels as kn
+from mce_irl_ros.core.occupancy import occupancy_measures
+from mce_irl_ros.core.soft_vi import LazyTable, soft_value_iteration
+
+pytest.importorskip("numba")
+
+
+def kernel_mdp(S=300, A=4, k=5, horizon=20, discount=0.97, seed=0, n_absorbing=10, dtype=np.float64,
+               table_dtype=np.float64):
+    """Random sparse MDP with ``n_absorbing`` absorbing states (every action a self-loop)."""
+    rng = np.random.default_rng(seed)
+    cols = np.stack([rng.choice(S, size=k, replace=False) for _ in range(S * A)])
+    vals = rng.dirichlet(np.full(k, 0.5), size=S * A)
+    absorbing = rng.choice(S, size=n_absorbing, replace=False)
+    for s in absorbing:
+        rows = s * A + np.arange(A)
+        cols[rows] = np.arange(k)[None, :] + (s - k if s >= k else 0)
+        cols[rows, 0] = s
+        cols[rows] = np.sort(cols[rows], axis=1)
+        vals[rows] = 0.0
+        vals[rows, np.flatnonzero(cols[rows[0]] == s)[0]] = 1.0
+    P = sp.csr_matrix((vals.ravel().astype(table_dtype), cols.ravel(), np.arange(0, S * A * k + 1, k)),
+                      shape=(S * A, S))
+    d0 = rng.dirichlet(np.ones(S))
+    mdp = TabularMDP(P, d0, horizon=horizon, discount=discount, dtype=dtype)
+    r = rng.normal(size=(S, A))
+    r[rng.choice(S, size=S // 5, replace=False)] = 0.0          # zero-reward states
+    r[absorbing] = 0.0
+    return mdp, r
+
+
+@pytest.mark.parametrize("backup", ["logsumexp", "mellowmax"])
+@pytest.mark.parametrize("gamma", [1.0, 0.93])
+def test_finite_horizon_kernel_matches_reference(backup, gamma):
+    mdp, r = kernel_mdp(discount=gamma)
+    a = soft_value_iteration(mdp, r, backup=backup, engine="numba", store="dense")
+    b = soft_value_iteration(mdp, r, backup=backup, engine="numpy", store="dense")
+    assert a.engine == "numba" and b.engine == "numpy"
+    assert np.abs(a.V - b.V).max() <= 1e-10
+    assert np.abs(a.Q - b.Q).max() <= 1e-10
+    assert np.abs(a.policy - b.policy).max() <= 1e-10
+    oa = occupancy_measures(mdp, a.policy, engine="numba")
+    ob = occupancy_measures(mdp, b.policy, engine="numpy")
+    assert np.abs(oa.per_time - ob.per_time).max() <= 1e-10
+    assert np.abs(oa.discounted_sa - ob.discounted_sa).max() <= 1e-10
+    np.testing.assert_allclose(oa.per_time.sum(axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("backup", ["logsumexp", "mellowmax"])
+def test_lazy_tables_match_dense_and_fused_occupancy(engine, backup):
+    mdp, r = kernel_mdp(seed=1, horizon=15)
+    dense = soft_value_iteration(mdp, r, backup=backup, engine="numpy", store="dense")
+    lazy = soft_value_iteration(mdp, r, backup=backup, engine=engine, store="lazy")
+    assert isinstance(lazy.policy, LazyTable) and isinstance(lazy.Q, LazyTable) and lazy.is_lazy
+    assert lazy.policy.shape == dense.policy.shape and len(lazy.policy) == 15
+    assert np.abs(lazy.policy[3] - dense.policy[3]).max() <= 1e-12
+    assert np.abs(lazy.policy[-1] - dense.policy[-1]).max() <= 1e-12
+    assert abs(lazy.policy[2, 7, 1] - dense.policy[2, 7, 1]) <= 1e-12
+    assert np.abs(np.asarray(lazy.Q) - dense.Q).max() <= 1e-10
+    assert np.abs(lazy.advantage - dense.advantage).max() <= 1e-10
+    np.testing.assert_allclose(lazy.policy.sum(axis=-1), 1.0, atol=1e-12)   # delegated to the array
+    assert np.abs((lazy.policy * 2.0) - 2 * dense.policy).max() <= 1e-12
+    lazy2 = soft_value_iteration(mdp, r, backup=backup, engine=engine, store="lazy")
+    o_lazy = occupancy_measures(mdp, lazy2.policy, engine=engine)
+    assert lazy2.policy._full is None                    # the fused pass made no (H, S, A) table
+    o_ref = occupancy_measures(mdp, dense.policy, engine="numpy")
+    assert np.abs(o_lazy.per_time - o_ref.per_time).max() <= 1e-10
+    assert np.abs(o_lazy.discounted - o_ref.discounted).max() <= 1e-10
+    o_sa = occupancy_measures(mdp, lazy2.policy, engine=engine, per_time_sa=True)
+    g = mdp.discount ** np.arange(15)
+    assert np.abs(np.tensordot(g, o_sa.per_time_sa, 1) - o_ref.discounted_sa).max() <= 1e-10
+
+
+@pytest.mark.parametrize("backup", ["logsumexp", "mellowmax"])
+def test_infinite_horizon_kernel_matches_reference(backup):
+    mdp, r = kernel_mdp(horizon=None, discount=0.9, seed=2)
+    a = soft_value_iteration(mdp, r, backup=backup, engine="numba", tol=1e-12)
+    b = soft_value_iteration(mdp, r, backup=backup, engine="numpy", tol=1e-12)
+    assert a.converged and b.converged and abs(a.iterations - b.iterations) <= 1
+    assert np.abs(a.V - b.V).max() <= 1e-10
+    assert np.abs(a.policy - b.policy).max() <= 1e-10
+    oa = occupancy_measures(mdp, a.policy, engine="numba")
+    ob = occupancy_measures(mdp, b.policy, engine="numpy")
+    assert np.abs(oa.discounted - ob.discounted).max() <= 1e-10
+
+
+def test_threads_agree_with_one_thread():
+    import numba
+    mdp, r = kernel_mdp(S=2000, A=3, k=4, horizon=12, seed=3)
+    n = numba.config.NUMBA_NUM_THREADS
+    one = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=1)
+    many = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=n)
+    assert np.array_equal(one.V, many.V)                 # per-state work: bit-identical
+    o1 = occupancy_measures(mdp, one.policy, engine="numba", threads=1)
+    on = occupancy_measures(mdp, many.policy, engine="numba", threads=n)
+    assert np.abs(o1.per_time - on.per_time).max() <= 1e-12
+    assert np.abs(o1.discounted_sa - on.discounted_sa).max() <= 1e-12
+    assert kn._chunks(2000, 4) == 4 and kn._chunks(100, 4) == 1
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_float32_mode_error_vs_float64(engine):
+    mdp64, r = kernel_mdp(S=500, horizon=40, seed=4, discount=1.0)
+    mdp32 = TabularMDP(mdp64.transition_matrix.astype(np.float32), mdp64.initial, horizon=40,
+                       discount=1.0, dtype=np.float32)
+    a = soft_value_iteration(mdp32, r, engine=engine, store="lazy")
+    b = soft_value_iteration(mdp64, r, engine="numpy", store="dense")
+    assert a.V.dtype == np.float32
+    rel = np.abs(a.V - b.V).max() / np.abs(b.V).max()
+    assert rel <= 1e-5, rel
+    oa = occupancy_measures(mdp32, a.policy, engine=engine)
+    ob = occupancy_measures(mdp64, b.policy, engine="numpy")
+    assert np.abs(oa.per_time - ob.per_time).max() <= 1e-5
+
+
+def test_float32_table_accepted_with_scaled_tolerance():
+    rng = np.random.default_rng(5)
+    S, A, k = 50, 2, 8
+    vals = rng.dirichlet(np.ones(k), size=S * A).astype(np.float32)
+    vals /= vals.sum(axis=1, keepdims=True)                  # normalised in float32
+    cols = np.stack([rng.choice(S, size=k, replace=False) for _ in range(S * A)])
+    P32 = sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, S * A * k + 1, k)), shape=(S * A, S))
+    m = TabularMDP(P32, np.full(S, 1 / S), horizon=5)          # float64 compute, float32 table
+    assert m.dtype == np.float64 and np.all(m.row_tolerance() >= 4 * np.finfo(np.float32).eps * k)
+    bad = P32.copy()
+    bad.data[3 * k + 1] += 1e-4                             # row 3 = (s=1, a=1)
+    with pytest.raises(MDPValidationError, match=r"s=1, a=1\) \(row 3\)"):
+        TabularMDP(bad, np.full(S, 1 / S), horizon=5)
+    # a float64 table keeps the 1e-8 tolerance
+    assert np.all(TabularMDP(P32.astype(np.float64), np.full(S, 1 / S), horizon=5,
+                             validate=False).row_tolerance() == 1e-8)
+
+
+def test_bad_input_named_before_computing():
+    S, A = 4, 2
+    indptr = np.arange(0, S * A + 1)
+    good = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    d0 = np.full(S, 0.25)
+    bad_idx = good.copy()
+    bad_idx[5] = 7
+    with pytest.raises(MDPValidationError, match=r"column index 7 out of range \[0, 4\) in row 5"):
+        TabularMDP(sp.csr_matrix((np.ones(8), bad_idx, indptr), shape=(S * A, S)), d0, horizon=3)
+    bad_idx[5] = -1
+    with pytest.raises(MDPValidationError, match="row 5"):
+        TabularMDP(sp.csr_matrix((np.ones(8), bad_idx, indptr), shape=(S * A, S)), d0, horizon=3)
+    data = np.ones(8)
+    data[6] = np.nan
+    with pytest.raises(MDPValidationError, match=r"non-finite values at \(s=3, a=0\)"):
+        TabularMDP(sp.csr_matrix((data, good, indptr), shape=(S * A, S)), d0, horizon=3)
+    data[6] = -1.0
+    with pytest.raises(MDPValidationError, match=r"negative probabilities at \(s=3, a=0\)"):
+        TabularMDP(sp.csr_matrix((data, good, indptr), shape=(S * A, S)), d0, horizon=3)
+    m = TabularMDP(sp.csr_matrix((np.ones(8), good, indptr), shape=(S * A, S)), d0, horizon=3)
+    with pytest.raises(MDPValidationError, match="reward has shape"):
+        soft_value_iteration(m, np.zeros((S + 1, A)), engine="numba")
+    bad_d0 = d0.copy()
+    bad_d0[2] = -0.25
+    with pytest.raises(MDPValidationError, match="first at s=2"):
+        TabularMDP(sp.csr_matrix((np.ones(8), good, indptr), shape=(S * A, S)), bad_d0, horizon=3)
+
+
+def test_refuses_a_problem_that_does_not_fit(monkeypatch):
+    mdp, r = kernel_mdp(S=100, horizon=10)
+    monkeypatch.setattr(kn, "available_memory", lambda: 10_000)
+    with pytest.raises(MemoryError, match=r"soft value iteration .* needs .* GiB but only"):
+        soft_value_iteration(mdp, r, engine="numba")
+    monkeypatch.undo()
+    res = soft_value_iteration(mdp, r, store="lazy")
+    monkeypatch.setattr(kn, "available_memory", lambda: 10_000)
+    with pytest.raises(MemoryError, match="materialising the policy table"):
+        np.asarray(res.policy)
+    with pytest.raises(MemoryError, match="occupancy measures"):
+        occupancy_measures(mdp, res.policy)
+
+
+def test_auto_engine_and_store():
+    mdp, r = kernel_mdp(S=50, horizon=5)
+    res = soft_value_iteration(mdp, r)
+    assert res.engine == "numpy" and isinstance(res.policy, np.ndarray)   # small: reference, dense
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK) == "numba"
+    old = kn.set_defaults(engine="numba")
+    try:
+        assert soft_value_iteration(mdp, r).engine == "numba"
+    finally:
+        kn.set_defaults(**{"engine": old["engine"]})
+    with pytest.raises(ValueError, match="engine must be one of"):
+        soft_value_iteration(mdp, r, engine="cuda")
+    with pytest.raises(ValueError, match="store must be one of"):
+        soft_value_iteration(mdp, r, store="disk")
+
+
+def test_mce_irl_with_lazy_tables_and_kernel(monkeypatch):
+    from mce_irl_ros.core.envs import random_mdp
+    task = random_mdp(n_states=60, n_actions=3, branching=4, horizon=12, discount=1.0, sparse=True,
+                      n_features=4, seed=6)
+    mdp = task.mdp
+    expert = soft_value_iteration(mdp, task.reward)
+    demo = occupancy_measures(mdp, expert.policy)
+    ref = mce_irl(mdp, task.features, demo, method="lbfgs", gap_tol=1e-8)
+    monkeypatch.setattr(sv, "DENSE_AUTO_BYTES", 0)          # force lazy tables
+    old = kn.set_defaults(engine="numba")
+    try:
+        fit = mce_irl(mdp, task.features, demo, method="newton", gap_tol=1e-8)
+    finally:
+        kn.set_defaults(engine=old["engine"])
+    assert isinstance(fit.policy, LazyTable)
+    assert ref.converged and fit.converged
+    np.testing.assert_allclose(fit.theta, ref.theta, atol=1e-5)
