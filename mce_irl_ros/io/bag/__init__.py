@@ -77,6 +77,19 @@ from mce_irl_ros.io.bag.info import EPISODE_EVENT_TYPE, BagInfo, FileInfo, forma
 from mce_irl_ros.io.bag.msgtypes import message_definition, normalize_type, type_description_hash
 from mce_irl_ros.io.bag.reader import BagReader, Message, RawMessage, TopicInfo
 from mce_irl_ros.io.bag.repair import FileRepair, RepairReport, repair
+from mce_irl_ros.io.bag.transitions import (
+    TRANSITION_TYPE,
+    BagReadReport,
+    EpisodeEventColumns,
+    NoTransitionTopicError,
+    TransitionColumns,
+    TransitionRecord,
+    iter_messages,
+    iter_transitions,
+    read_episode_events,
+    read_transitions,
+    select_topics,
+)
 from mce_irl_ros.io.bag.writer import BagWriter
 
 __all__ = [
@@ -90,6 +103,17 @@ __all__ = [
     "WRITER_KEY",
     "REPAIRED_KEY",
     "EPISODE_EVENT_TYPE",
+    "TRANSITION_TYPE",
+    "NoTransitionTopicError",
+    "TransitionRecord",
+    "BagReadReport",
+    "TransitionColumns",
+    "EpisodeEventColumns",
+    "select_topics",
+    "iter_messages",
+    "iter_transitions",
+    "read_transitions",
+    "read_episode_events",
     "BagError",
     "BagNotFoundError",
     "BagExistsError",
