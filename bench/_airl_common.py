@@ -15,17 +15,11 @@ the environment's true return over ``n_eval`` episodes with the stochastic polic
 """
 from __future__ import annotations
 
-import os
 import random
-import sys
 import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if REPO not in sys.path:
-    sys.path.insert(0, REPO)
 
 #: benchmark env name -> (episode length, retrain PPO n_steps per env)
 ENVS = {

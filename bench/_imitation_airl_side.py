@@ -5,7 +5,7 @@ with its ``BasicShapedRewardNet`` and a stable-baselines3 PPO generator); nothin
 copied here.  bench_airl.py talks to this script through files: a job in JSON, the
 demonstrations in .npz (np.load(allow_pickle=False)), results in JSON.  No pickle.
 
-    .venv-imitation/bin/python bench/_imitation_airl_side.py JOB.json
+    PYTHONPATH=. .venv-imitation/bin/python -m bench._imitation_airl_side JOB.json   # from the repo root
 
 Job keys: ``env`` (bench/_airl_common.ENVS), ``demos`` (.npz), ``seeds``, ``airl_steps``,
 ``retrain_steps``, ``gen_episodes`` (per round: PPO n_steps = gen_episodes * L / n_envs),
@@ -28,10 +28,9 @@ import time
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = "1"
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-import _airl_common as common  # noqa: E402
 import numpy as np  # noqa: E402
+
+from bench import _airl_common as common  # noqa: E402
 
 #: imitation's tuned AIRL configuration for the seals envs, as its benchmarking/
 #: airl_seals_{swimmer,hopper}_best_hp_eval.json files list it (10M steps there): PPO settings,

@@ -78,15 +78,16 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
+if __name__ == "__main__" and not __package__:   # `python bench/bench_airl.py`: import bench.* from the repo
+    sys.path[0] = str(REPO)
 
-import _airl_common as common  # noqa: E402
+from bench import _airl_common as common  # noqa: E402
+from bench.result_files import expand_paths, read_result  # noqa: E402
 
 RESULTS = REPO / "bench" / "results"
 IMIT_VENV = REPO / ".venv-imitation"
 IMIT_PY = IMIT_VENV / "bin" / "python"
-IMIT_SIDE = REPO / "bench" / "_imitation_airl_side.py"
+IMIT_SIDE = "bench._imitation_airl_side"   # run as a module from the repo root (PYTHONPATH=REPO)
 IMIT_PINS = (["torch==2.13.0"], ["imitation==1.0.1", "seals==0.2.1"], ["mujoco==2.3.7", "imageio==2.38.2"])
 POINT_MASS_EXPERT = REPO / "tests" / "data" / "point_mass_expert_ppo.safetensors"
 
@@ -348,8 +349,8 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
         # first) fills with imitation's progress bars and stalls the other processes
         logs = (work / f"imitation{suffix}.stdout.log", work / f"imitation{suffix}.stderr.log")
         with open(logs[0], "w") as fo, open(logs[1], "w") as fe:
-            procs.append((sub, logs, subprocess.Popen([str(IMIT_PY), str(IMIT_SIDE), str(jf)], env=env,
-                                                      stdout=fo, stderr=fe)))
+            procs.append((sub, logs, subprocess.Popen([str(IMIT_PY), "-m", IMIT_SIDE, str(jf)], env=env,
+                                                      cwd=REPO, stdout=fo, stderr=fe)))
     failed, runs, versions = [], [], {}
     for sub, logs, proc in procs:
         proc.wait()
@@ -392,7 +393,7 @@ def node_check(args, expert: Path, log=print) -> int:
     import torch
 
     from mce_irl_ros.cli.launcher import ros_env
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
 
     if args.env == "point_mass":
@@ -888,7 +889,7 @@ def export_net(args, log=print) -> int:
     checkpoint (at ``--reward-at``, else the run's end) written beside it as ``<checkpoint
     stem>.net.safetensors``, with the learner's metadata (algorithm, task, horizon, a
     ``reward_model_id``) and the checkpoint's name. Exit 0, or SystemExit naming a missing run."""
-    from mce_irl_ros.core.reward_nets import save_reward_net
+    from mce_irl_ros.io.reward_nets import save_reward_net
     from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun, NetRewardModel
 
     work = RESULTS / f"airl_{args.env.replace('/', '_')}_{args.tag}"
@@ -1066,7 +1067,7 @@ def reusable_retrains(paths: Sequence, res: dict) -> dict:
     of other rewards or another protocol is refused, naming the file and the key."""
     out: dict = {}
     for p in paths:
-        old = json.loads(Path(p).read_text())
+        old = read_result(p)
         if old.get("rescored_from") != res["rescored_from"]:
             raise SystemExit(f"rescore --reuse {p}: it rescored {old.get('rescored_from')!r}, "
                              f"this rescore {res['rescored_from']!r} (not the same saved rewards)")
@@ -1310,7 +1311,7 @@ def plot(args, log=print) -> int:
 
     if not args.report or not args.out:
         raise SystemExit("plot: --report RESULTS.json [...] and --out FILE.png are required")
-    results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
+    results = [label_variants(read_result(p)) for p in args.report]
     if args.pool:   # one panel: the files' seeds pooled (what --report prints for them)
         try:
             results = [pool_results(results, args.report)]
@@ -1462,7 +1463,7 @@ def select(args, log=print) -> int:
     if not args.report:
         raise SystemExit("select: --report RESCORE.json RESCORE.json [...] is required")
     try:
-        out = select_rewards([json.loads(Path(p).read_text()) for p in args.report], args.report,
+        out = select_rewards([read_result(p) for p in args.report], args.report,
                              getattr(args, "select_at", None))
     except ValueError as exc:
         raise SystemExit(f"select: {exc}")
@@ -1554,7 +1555,7 @@ def curves(args, log=print) -> int:
         raise SystemExit("curves: --report RESCORE.json [...] and --out FILE.png are required")
     rows = []
     for p in args.report:
-        res = label_variants(json.loads(Path(p).read_text()))
+        res = label_variants(read_result(p))
         rows += [(res["env"],) + r for r in retrain_curves(res)]
     if not rows:
         raise SystemExit(f"curves: no retrain curves in {', '.join(args.report)} "
@@ -1763,6 +1764,8 @@ def main(argv=None) -> int:
                      help="print the table of a results JSON and exit; several JSONs of the same env, budgets "
                           "and retrain protocol (other seeds) are pooled into one table (plot: the JSONs to draw)")
     args = ap_.parse_args(argv)
+    if args.report:   # a pattern no file matched: the names of docs/results' archives (bench/result_files.py)
+        args.report = expand_paths(args.report)
     if args.command == "plot":
         return plot(args)
     if args.command == "curves":
@@ -1770,7 +1773,7 @@ def main(argv=None) -> int:
     if args.command == "select":
         return select(args)
     if args.report:
-        results = [label_variants(json.loads(Path(p).read_text())) for p in args.report]
+        results = [label_variants(read_result(p)) for p in args.report]
         try:   # several: their seeds pooled into one table (same env, budgets, protocol)
             print(report(results[0] if len(results) == 1 else pool_results(results, args.report)))
         except ValueError as exc:

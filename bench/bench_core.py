@@ -54,8 +54,6 @@ import scipy  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 
 from mce_irl_ros.core import TabularMDP, mce_irl, occupancy_measures, soft_value_iteration  # noqa: E402
 from mce_irl_ros.core.demonstrations import expert_visitation  # noqa: E402

@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 IMITATION_PY = REPO / ".venv-imitation" / "bin" / "python"
 OBS, HIDDEN, CALLS, REPEATS = 12, (32, 32), 2000, 7
 

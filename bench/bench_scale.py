@@ -43,10 +43,10 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
 
-from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
+
 
 DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
                "evaluation/true_reward")

@@ -23,15 +23,14 @@ import random
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
 
-from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
+
 
 
 def rss_mib(pid: int) -> float:

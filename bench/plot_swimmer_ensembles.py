@@ -4,24 +4,29 @@ reward: single AIRL runs' 500k rewards, the standardised mean of 3 and of 6 runs
 episodes in AIRL's negative class (``--replay-episodes 500``), and imitation's AIRL rewards on
 the same bag and protocol.  Reads the results JSONs in docs/results (docs/benchmarks.md,
 "Swimmer: the mean of several AIRL seeds' rewards" and the buffer's sections); writes
-docs/figures/airl_swimmer_ensembles.png.
+docs/figures/airl_swimmer_ensembles.png (or ``--out``).
 
-    .venv/bin/python bench/plot_swimmer_ensembles.py
+    .venv/bin/python -m bench.plot_swimmer_ensembles [--out F.png]
 """
-import json
+import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from bench.result_files import read_result
 
 REPO = Path(__file__).resolve().parents[1]
 RES = REPO / "docs" / "results"
 P = "airl_seals_Swimmer-v1_"
 TAGS = ("mc2_1m_d8", "mc2_1m_d8_s611", "mc2_1m_d8_s1217")
 GROUPS = [
-    ("ours, one run's\n500k reward", [f"{P}{t}_rescore_vecnorm-lin_at500000_1000000.json" for t in TAGS], "ours"),
-    ("ours, mean of 3\nruns' 500k rewards", [f"{P}{t}_rescore_vecnorm-lin_at500000_ens3_1000000.json" for t in TAGS], "ours"),
-    ("ours, mean of 6\nruns' 500k rewards", [f"{P}{t}_rescore_vecnorm-lin_x2_at500000_ens6_1000000.json" for t in TAGS], "ours"),
+    ("ours, one run's\n500k reward", [f"{P}{t}_rescore_vecnorm-lin_at500000_1000000.json" for t in TAGS],
+     "ours"),
+    ("ours, mean of 3\nruns' 500k rewards",
+     [f"{P}{t}_rescore_vecnorm-lin_at500000_ens3_1000000.json" for t in TAGS], "ours"),
+    ("ours, mean of 6\nruns' 500k rewards",
+     [f"{P}{t}_rescore_vecnorm-lin_x2_at500000_ens6_1000000.json" for t in TAGS], "ours"),
     ("ours + buffer, one\nrun's 500k reward", [f"{P}mc2_500k_d8_replay_s1823_rescore_vecnorm-lin_1000000.json",
                                                f"{P}mc2_500k_d8_replay_s2432_rescore_vecnorm-lin_1000000.json",
                                                f"{P}mc2_500k_d8_replay_s2432_rescore_vecnorm-lin_s3032_1000000.json"],
@@ -40,7 +45,7 @@ def scores(files, side):
     """Per reward: the normalised return of each of its retrains."""
     out = []
     for f in files:
-        d = json.loads((RES / f).read_text())
+        d = read_result(RES / f)   # docs/results/<f>, or its record in docs/results/*.jsonl
         rnd, exp = d["random_return"], d["expert_return"]
         for name, runs in d["variants"].items():
             if not name.startswith(side) or isinstance(runs, str):
@@ -51,7 +56,11 @@ def scores(files, side):
     return out
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(REPO / "docs" / "figures" / "airl_swimmer_ensembles.png"),
+                    help="the PNG to write")
+    out = Path(ap.parse_args(argv).out)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -81,9 +90,8 @@ def main() -> int:
                  "joined dots: one reward retrained twice)", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    out = REPO / "docs" / "figures" / "airl_swimmer_ensembles.png"
     fig.savefig(out, dpi=110)
-    print(f"wrote {out.relative_to(REPO)}")
+    print(f"wrote {out.resolve().relative_to(REPO) if out.resolve().is_relative_to(REPO) else out}")
     return 0
 
 

@@ -37,8 +37,11 @@ from statistics import NormalDist
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench_airl  # noqa: E402
+if __name__ == "__main__" and not __package__:   # `python bench/power_airl.py`: import bench.* from the repo
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from bench import bench_airl  # noqa: E402
+from bench.result_files import expand_paths, read_result  # noqa: E402
 
 DEFAULT_N = (10, 20, 40, 80, 160, 320)
 
@@ -119,7 +122,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write the figures as JSON too")
     args = ap.parse_args(argv)
 
-    results = [json.loads(Path(p).read_text()) for p in args.report]
+    args.report = expand_paths(args.report)
+    results = [read_result(p) for p in args.report]
     try:
         res = bench_airl.pool_results(results, args.report)
     except ValueError as exc:

@@ -1,11 +1,12 @@
 #!/usr/bin/env python
 """Run every benchmark in bench/ (what `make bench` calls).
 
-    .venv/bin/python bench/run_all.py [--quick] [extra args for each bench]
+    .venv/bin/python -m bench.run_all [--quick] [extra args for each bench]   # from the repo root
     BENCH_ARGS=--quick make bench
 
-Each bench/bench_*.py is run in its own process with this interpreter, in name
-order, and must accept ``--quick``.  Arguments given here (or in BENCH_ARGS) are
+Each bench/bench_*.py is run in its own process with this interpreter, as
+``python -m bench.<name>`` from the repo root, in name order, and must accept
+``--quick``.  Arguments given here (or in BENCH_ARGS) are
 passed to every one.  Output is printed as it comes; the exit status is non-zero
 if any benchmark failed.  Benchmarks print tables; they assert nothing about time.
 """
@@ -28,9 +29,10 @@ def main(argv=None):
         return 0
     failed = []
     for script in sorted(HERE.glob("bench_*.py")):
-        print(f"==> {script.relative_to(HERE.parent)} {' '.join(args)}".rstrip(), flush=True)
+        module = f"{HERE.name}.{script.stem}"
+        print(f"==> python -m {module} {' '.join(args)}".rstrip(), flush=True)
         t0 = time.perf_counter()
-        rc = subprocess.call([sys.executable, str(script), *args], cwd=HERE.parent)
+        rc = subprocess.call([sys.executable, "-m", module, *args], cwd=HERE.parent)
         print(f"==> {script.name}: exit {rc}, {time.perf_counter() - t0:.0f} s", flush=True)
         if rc != 0:
             failed.append(script.name)

@@ -20,14 +20,12 @@
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-import _airl_common as common  # noqa: E402
+from bench import _airl_common as common
 
 torch = pytest.importorskip("torch")
 
@@ -84,7 +82,7 @@ def test_wrong_probe_outputs_unknown_layers_and_missing_arrays_are_refused(tmp_p
 
 
 def test_permutation_p_is_the_exact_share_of_relabellings():
-    import bench_airl
+    from bench import bench_airl
 
     # 3 vs 3 seeds: C(6, 3) = 20 relabellings; a complete separation is the 1 most extreme
     assert bench_airl.permutation_p([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(1 / 20)
@@ -109,7 +107,7 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
 
 
 def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit():
-    import bench_airl
+    from bench import bench_airl
 
     rng = np.random.default_rng(3)
     xs, ys = rng.normal(0.3, 1.0, 8), rng.normal(0.0, 1.0, 8)   # C(16, 8) = 12 870 relabellings
@@ -125,7 +123,7 @@ def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit
 
 
 def test_batched_monte_carlo_p_is_the_exact_permutation_p_of_each_row():
-    import bench_airl
+    from bench import bench_airl
 
     rng = np.random.default_rng(0)
     xs, ys = rng.normal(0.5, 1.0, (4, 5)), rng.normal(0.0, 1.0, (4, 6))   # C(11, 5) = 462 relabellings
@@ -161,7 +159,7 @@ OURS, IM = "ours: AIRL, g(s)", "imitation 1.0.1: AIRL, g(s), its published confi
 
 
 def test_pooled_report_has_every_seed_and_refuses_what_differs():
-    import bench_airl
+    from bench import bench_airl
 
     a = _results([0, 1], {OURS: [0.9, 0.8], IM: [0.1, 0.2]})
     b = _results([2, 3, 4], {OURS: [0.7, 0.6, 0.95], IM: [0.3, 0.4, 0.5]})
@@ -185,7 +183,7 @@ def test_pooled_report_has_every_seed_and_refuses_what_differs():
 
 
 def test_report_shows_each_rewards_retrains_when_there_are_several():
-    import bench_airl
+    from bench import bench_airl
 
     res = _results([0, 1], {OURS: [0.0, 0.0]})
     for run, per in zip(res["variants"][OURS], ([0.2, 0.4, 0.6], [0.8, 0.8, 0.8])):
@@ -198,7 +196,7 @@ def test_report_shows_each_rewards_retrains_when_there_are_several():
 
 
 def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
-    import bench_airl
+    from bench import bench_airl
 
     raw = _results([0, 1], {OURS: [0.5, 0.6], IM: [0.7, 0.8]})
     norm = _results([0, 1], {OURS: [0.9, 1.0]})
@@ -228,7 +226,7 @@ def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
 def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp_path, monkeypatch):
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     results = tmp_path / "bench" / "results"
     results.mkdir(parents=True)
@@ -290,7 +288,7 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
 def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_path, monkeypatch, capsys):
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     results = tmp_path / "bench" / "results"
     (results / "airl_seals_Swimmer-v1_t").mkdir(parents=True)
@@ -320,7 +318,7 @@ def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_pa
 def test_rescore_file_name_names_a_discount_other_than_the_recipes():
     from argparse import Namespace
 
-    import bench_airl
+    from bench import bench_airl
 
     def suffix(recipe="vecnorm-lin", ppo=(), gamma=None, k=1):
         args = Namespace(env="seals/Swimmer-v1", retrain_recipe=recipe, retrain_ppo=list(ppo), retrain_gamma=gamma,
@@ -339,7 +337,7 @@ def test_rescore_file_name_names_a_discount_other_than_the_recipes():
 def test_plot_pool_draws_the_pooled_files_in_one_panel_and_refuses_what_does_not_pool(tmp_path):
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     pytest.importorskip("matplotlib")
     raw = _results([0, 1], {OURS: [0.5, 0.6], IM: [0.7, 0.8]})
@@ -419,7 +417,7 @@ def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curv
     score appended; K > 1 retrains each give a line; a file without curves is refused."""
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     pytest.importorskip("matplotlib")
     rec = {"true_return": 80.0, "true_return_std": 1.0, "wall_s": 1.0, "steps": 300,
@@ -469,7 +467,7 @@ def test_vecnorm_lin_retrain_decays_its_learning_rate_over_the_run():
     pytest.importorskip("stable_baselines3")
     import argparse
 
-    import bench_airl
+    from bench import bench_airl
     reward = lambda obs: -np.linalg.norm(obs[:, :2] - 0.5, axis=1)  # noqa: E731
     runs = {}
     for name in ("vecnorm", "vecnorm-lin"):
@@ -495,7 +493,7 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     """The late-checkpoint score: per reward, the mean normalised return of the curve points at
     >= 75% of the run and the final policy, averaged over its retrains; a reward with a retrain
     lacking such a point is left out, and the report prints the score and ours - imitation."""
-    import bench_airl
+    from bench import bench_airl
 
     def rec(final, pts):
         return {"true_return": final, "steps": 1000, "curve": [{"steps": s, "true_return": x} for s, x in pts]}
@@ -519,7 +517,7 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
 def test_reward_obs_exclude_reaches_our_config_and_names_the_variant(tmp_path, monkeypatch):
     import argparse
 
-    import bench_airl
+    from bench import bench_airl
 
     monkeypatch.setattr(bench_airl, "RESULTS", tmp_path)
 
@@ -567,8 +565,7 @@ def _fake_snapshot_run(tmp_path, monkeypatch):
     (the bench module, the results folder, the work folder, ours' run record)."""
     from argparse import Namespace
 
-    import bench_airl
-
+    from bench import bench_airl
     from mce_irl_ros.learning import adversarial_pipeline
 
     results = tmp_path / "bench" / "results"
@@ -698,7 +695,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
 def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_path, monkeypatch, capsys):
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     results = tmp_path / "bench" / "results"
     work = results / "airl_seals_Swimmer-v1_t"
@@ -779,7 +776,7 @@ def _rescore_with_distances(scores, distances, curve_distances=None):
 def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonstrations(tmp_path, capsys):
     import json
 
-    import bench_airl as bench
+    from bench import bench_airl as bench
     a = _rescore_with_distances([9.0, 2.0, 8.0], [0.1, 0.9, 0.2], curve_distances=[0.5, 0.1, 0.5])
     b = _rescore_with_distances([5.0, 7.0, 9.0], [0.3, 0.2, 0.4], curve_distances=[0.1, 0.5, 0.1])
     out = bench.select_rewards([a, b], ["a.json", "b.json"])
@@ -817,7 +814,7 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
 def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_policys(tmp_path, monkeypatch):
     import json
 
-    import bench_airl
+    from bench import bench_airl
 
     results = tmp_path / "bench" / "results"
     work = results / "airl_seals_Swimmer-v1_t"
@@ -839,11 +836,12 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
 
 
 def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_path, monkeypatch):
-    import bench_airl
     import torch
     from safetensors import safe_open
 
-    from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet, load_reward_net
+    from bench import bench_airl
+    from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
 
     results = tmp_path / "bench" / "results"
@@ -919,8 +917,7 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     and imitation's exported g (no h) or a plain reward net is refused before any retrain."""
     import json
 
-    import bench_airl
-
+    from bench import bench_airl
     from mce_irl_ros.core.reward_nets import BasicRewardNet, MLPStateFn, ShapedRewardNet
     from mce_irl_ros.learning import adversarial_pipeline as ap
 

@@ -9,15 +9,11 @@
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-import bench_airl  # noqa: E402
-import power_airl  # noqa: E402
+from bench import bench_airl, power_airl
 
 
 def test_power_is_alpha_without_a_difference_and_grows_with_seeds():
