@@ -90,16 +90,15 @@ def learn(env, bag: Path, algorithm: str, output: Path) -> dict:
 
 def episodes_from_bag(bag: Path):
     """Per-episode position paths and true returns from a recorded bag."""
-    from mce_irl_ros.io.bag import BagReader
+    from mce_irl_ros.io.bag import read_episode_events, read_transitions
+
+    tr = read_transitions(bag, topic="/transition")
+    ev = read_episode_events(bag, topic="/episode_event")
     paths: dict[int, list] = {}
-    returns: dict[int, float] = {}
-    for m in BagReader(bag).messages(topics=["/transition", "/episode_event"]):
-        msg = m.msg
-        if m.topic.endswith("transition"):
-            paths.setdefault(int(msg.episode_id), []).append(
-                (int(msg.step), tuple(msg.state[:2]), tuple(msg.next_state[:2])))
-        elif int(msg.event) == 1:
-            returns[int(msg.episode_id)] = float(msg.episode_return)
+    for ep, step, s, s2 in zip(tr.episode_id.tolist(), tr.step.tolist(), tr.state, tr.next_state):
+        paths.setdefault(ep, []).append((step, tuple(s[:2]), tuple(s2[:2])))
+    returns = {int(ep): float(r) for e, ep, r in zip(ev.event, ev.episode_id, ev.episode_return)
+               if int(e) == 1}
     out = {}
     for ep, steps in paths.items():
         steps.sort()

@@ -25,17 +25,14 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
-import os
 import sys
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-#: The message type the states are read from (what the recorder writes and the learner reads).
-TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
+from mce_irl_ros.io.bag import TRANSITION_TYPE  # the type the states are read from
+from mce_irl_ros.io.files import json_dumps
 
 
 class RewardMeanError(Exception):
@@ -53,50 +50,39 @@ def read_states(bags: Sequence[str], topic: str | None = None) -> tuple[np.ndarr
     (a truncated file, a missing one).  RewardMeanError names the bag when it cannot be read,
     has no Transition topic (or not ``topic``), or has states of another length than the
     bags before it."""
-    from mce_irl_ros.io.bag import BagError, BagReader
+    from mce_irl_ros.io.bag import BagError, NoTransitionTopicError, read_transitions
     from mce_irl_ros.ros import conversions as conv
 
-    rows: list[np.ndarray] = []
-    report = {"bags": []}
-    dim = None
-    for path in bags:
-        kept = dropped = 0
+    dim: list[int] = []
+
+    def well_formed(rec) -> bool:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")   # the reader's notes are reported below instead
-                with BagReader(path) as reader:
-                    topics = [n for n, t in reader.topics.items()
-                              if t.type == TRANSITION_TYPE and (topic is None or n == topic)]
-                    if not topics:
-                        raise RewardMeanError(
-                            f"bag {path}: no {TRANSITION_TYPE} topic" + (f" named {topic!r}" if topic else "")
-                            + f" (topics: {sorted(reader.topics)})")
-                    for m in reader.messages(topics):
-                        try:
-                            n_act = len(m.msg.action)   # any task's actions: only the states matter here
-                            td = conv.transition_from_msg(m.msg, state_dim=None, action_dim=n_act if n_act > 1
-                                                          else conv.CONTINUOUS_ACTION_DIM)
-                        except conv.ConversionError:
-                            dropped += 1
-                            continue
-                        s = np.asarray(td.state, dtype=np.float64)
-                        if dim is None:
-                            dim = s.shape[0]
-                        if s.shape[0] != dim:
-                            raise RewardMeanError(
-                                f"bag {path} topic {m.topic!r}: a state of {s.shape[0]} elements, the "
-                                f"states before it have {dim} (recorded for another task?)")
-                        rows.append(s)
-                        kept += 1
-                    notes = list(reader.notes)
-        except BagError as exc:
-            raise RewardMeanError(f"cannot read bag {path}: {exc}") from None
-        report["bags"].append({"bag": str(path), "topics": topics, "transitions": kept,
-                               "dropped_malformed": dropped, "notes": notes})
-    if len(rows) < 2:
-        raise RewardMeanError(f"bags {list(bags)}: {len(rows)} usable transitions; the standardisation "
+            n_act = len(rec.msg.action)   # any task's actions: only the states matter here
+            td = conv.transition_from_msg(rec.msg, state_dim=None, action_dim=n_act if n_act > 1
+                                          else conv.CONTINUOUS_ACTION_DIM)
+        except conv.ConversionError:
+            return False
+        d = np.asarray(td.state).shape[0]
+        if not dim:
+            dim.append(d)
+        if d != dim[0]:
+            raise RewardMeanError(
+                f"bag {rec.bag} topic {rec.topic!r}: a state of {d} elements, the "
+                f"states before it have {dim[0]} (recorded for another task?)")
+        return True
+
+    try:
+        cols = read_transitions(list(bags), topic=topic, accept=well_formed)
+    except NoTransitionTopicError as exc:
+        raise RewardMeanError(str(exc)) from None
+    except BagError as exc:
+        raise RewardMeanError(f"cannot read bag {exc.file or list(bags)}: {exc}") from None
+    report = {"bags": [{"bag": r.bag, "topics": r.topics, "transitions": r.kept,
+                        "dropped_malformed": r.dropped, "notes": r.notes} for r in cols.reports]}
+    if len(cols) < 2:
+        raise RewardMeanError(f"bags {list(bags)}: {len(cols)} usable transitions; the standardisation "
                               "needs two or more states")
-    return np.stack(rows), report
+    return cols.state, report
 
 
 def load_members(paths: Sequence[str], obs_dim: int | None = None) -> list:
@@ -149,7 +135,7 @@ def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: st
                force: bool = False, log=print) -> dict:
     """Build the mean of ``paths`` on ``bags``' states and save it to ``out`` (atomically:
     a crash leaves no half-written file).  Returns what was done (the CLI prints it)."""
-    from mce_irl_ros.core.reward_nets import save_reward_net
+    from mce_irl_ros.io.reward_nets import save_reward_net
 
     paths = [str(p) for p in paths]
     if len(paths) < 2:
@@ -172,13 +158,10 @@ def write_mean(paths: Sequence[str], bags: Sequence[str], out: str, *, topic: st
     shift, scale = mean.shift.tolist(), mean.scale.tolist()
     meta = {"reward": "the mean of the members' reward_test, each standardised by its mean / std on "
                       "the demonstrations' states (mce_irl_ros reward_mean)",
-            "members": json.dumps([{"file": p, "sha256": _sha256(Path(p))} for p in paths]),
-            "bags": json.dumps([str(b) for b in bags]), "n_states": str(states.shape[0]),
-            "shift": json.dumps(shift), "scale": json.dumps(scale)}
-    out_p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_p.with_name(out_p.name + ".tmp")
-    save_reward_net(tmp, mean, metadata=meta)
-    os.replace(tmp, out_p)
+            "members": json_dumps([{"file": p, "sha256": _sha256(Path(p))} for p in paths]),
+            "bags": json_dumps([str(b) for b in bags]), "n_states": str(states.shape[0]),
+            "shift": json_dumps(shift), "scale": json_dumps(scale)}
+    save_reward_net(out_p, mean, metadata=meta)   # atomic (io.files): no half-written file
     off = corr[~np.eye(len(paths), dtype=bool)]
     for p, mu, sd in zip(paths, shift, scale):
         log(f"member {p}: mean {mu:.4g}, std {sd:.4g} on the {states.shape[0]} demonstration states")
@@ -206,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"reward_mean: error: {exc}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(done, indent=1))
+        print(json_dumps(done, indent=1))
     return 0
 
 
