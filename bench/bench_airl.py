@@ -192,21 +192,12 @@ def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "
 
 # ----------------------------------------------------------------------------- demonstrations
 def _read_transition_bag(path: Path, state_dim=None) -> dict:
-    """Transitions of a bag (mce_irl_ros.io.bag), checked for finiteness."""
-    from mce_irl_ros.io.bag import BagReader
+    """Transitions of a bag (every Transition topic, mce_irl_ros.io.bag.read_transitions), rows
+    whose state, action or next state is not all finite dropped."""
+    from mce_irl_ros.io.bag import read_transitions
 
-    cols = {k: [] for k in ("state", "action", "next_state", "episode_id", "step")}
-    with BagReader(path) as r:
-        topics = [n for n, t in r.topics.items() if t.type == "mce_irl_interfaces/msg/Transition"]
-        for m in r.messages(topics):
-            msg = m.msg
-            vals = (np.asarray(msg.state, dtype=np.float64), np.asarray(msg.action, dtype=np.float64),
-                    np.asarray(msg.next_state, dtype=np.float64), int(msg.episode_id), int(msg.step))
-            if not all(np.all(np.isfinite(v)) for v in vals[:3]):
-                continue
-            for k, v in zip(cols, vals):
-                cols[k].append(v)
-    return {k: np.asarray(v) for k, v in cols.items()}
+    cols = read_transitions([path], finite=True, warn=True)   # warn: a salvaged bag says so, as before
+    return cols.arrays("state", "action", "next_state", "episode_id", "step")
 
 
 def record_point_mass_bag(bag: Path, episodes: int, seed: int, log=print) -> dict:
