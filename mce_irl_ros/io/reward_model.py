@@ -24,13 +24,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import secrets
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from mce_irl_ros.io.files import atomic_write_bytes, json_dumps
 from mce_irl_ros.io.reward_model_types import RewardModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "MAX_FILE_BYTES", "RewardModelFileError",
@@ -68,7 +68,7 @@ def reward_model_to_bytes(model: RewardModel) -> bytes:
         "horizon": model.horizon, "metadata": model.metadata,
     }
     try:
-        text = json.dumps(info, allow_nan=False, sort_keys=True)
+        text = json_dumps(info, allow_nan=False, sort_keys=True)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"reward model metadata is not plain JSON: {exc}") from exc
     if len(text.encode()) > MAX_METADATA_BYTES:
@@ -87,8 +87,8 @@ def reward_model_to_bytes(model: RewardModel) -> bytes:
 def save_reward_model(model: RewardModel, path: PathLike) -> Path:
     """Write ``model`` to ``path`` atomically; returns the path.
 
-    Atomic: a temporary file in the same directory, fsync, then rename (see _atomic_write)."""
-    return _atomic_write(Path(path), reward_model_to_bytes(model))
+    Atomic: io.files.atomic_write_bytes (temporary file, fsync, rename)."""
+    return atomic_write_bytes(path, reward_model_to_bytes(model))
 
 
 # ----------------------------------------------------------------------------- load
@@ -289,30 +289,11 @@ def save_learner_checkpoint(ckpt: LearnerCheckpoint, path: PathLike) -> Path:
     tensors["reward_model"] = np.frombuffer(blob, dtype=np.uint8).copy()
     try:
         meta = {"format": CHECKPOINT_FORMAT, "format_version": str(CHECKPOINT_VERSION),
-                "config": json.dumps(ckpt.config, sort_keys=True, allow_nan=False),
-                "counters": json.dumps(ckpt.counters, sort_keys=True, allow_nan=False)}
+                "config": json_dumps(ckpt.config, sort_keys=True, allow_nan=False),
+                "counters": json_dumps(ckpt.counters, sort_keys=True, allow_nan=False)}
     except (TypeError, ValueError) as exc:
         raise ValueError(f"checkpoint config / counters are not plain JSON: {exc}") from exc
-    return _atomic_write(Path(path), save(tensors, metadata=meta))
-
-
-def _atomic_write(path: Path, data: bytes) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return atomic_write_bytes(path, save(tensors, metadata=meta))
 
 
 def load_learner_checkpoint(path: PathLike, *,

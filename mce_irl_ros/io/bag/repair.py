@@ -31,6 +31,7 @@ from mce_irl_ros.io.bag.mcap_file import _McapFile
 from mce_irl_ros.io.bag.msgtypes import message_definition, type_description_hash
 from mce_irl_ros.io.bag.reader import BagReader
 from mce_irl_ros.io.bag.scan import _ChunkRef, _FileScan
+from mce_irl_ros.io.files import atomic_path
 
 
 @dataclass
@@ -170,20 +171,15 @@ def repair(path: str | Path, output: str | Path | None = None, *,
             if dry_run:
                 continue
             if broken:
-                tmp = target.with_name(target.name + ".repairing")
-                if tmp.exists():
-                    tmp.unlink()
-                _rewrite_file(scan, good, tmp, chunk_size, r)
-                if in_place:
-                    if backup:
+                with atomic_path(target) as tmp:  # renamed over target once fully written
+                    _rewrite_file(scan, good, tmp, chunk_size, r)
+                    if in_place and backup:
                         b = _backup_name(scan.path)
-                        os.replace(scan.path, b)
+                        os.replace(scan.path, b)  # keep the original under another name
                         fr.backup = str(b)
-                    os.replace(tmp, target)
-                else:
-                    os.replace(tmp, target)
             elif not in_place:
-                shutil.copy2(scan.path, target)
+                with atomic_path(target) as tmp:
+                    shutil.copy2(scan.path, tmp)
         topics = []
         for name, t in r.topics.items():
             topics.append(_TopicMeta(name, t.type, list(t.qos), t.type_description_hash
