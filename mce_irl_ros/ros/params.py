@@ -228,6 +228,9 @@ class ParamSpec(Sequence):
                 raise ParamError(f"parameter {p.name!r} must be {p.type_words()}, "
                                  f"got {got}") from None
             except InvalidParameterValueException as exc:
+                given = node._parameter_overrides.get(p.name)
+                if given is not None:
+                    p.check(given.value)  # our words for what rclpy refused (e.g. a range)
                 raise ParamError(f"parameter {p.name!r}: {exc}") from None
             values[p.name] = p.check(declared.value)
         return SimpleNamespace(**values)

@@ -10,7 +10,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mce_irl_ros.ros.params import ConfigError
 
 __all__ = ["QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS",
-           "DATA_TOPICS", "TASK_KEY", "qos_for_topic", "import_message_type"]
+           "DATA_TOPICS", "TASK_KEY", "qos_for_topic", "record_qos", "import_message_type"]
 
 #: docs/ros_interfaces.md: RELIABLE, KEEP_LAST 1000 for data topics unless noted.
 QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -52,6 +52,17 @@ def qos_for_topic(name: str) -> QoSProfile:
         if base == t or base.endswith("/" + t):
             return QOS_LATCHED
     return QOS_DATA
+
+
+def record_qos(name: str, history: str = "keep_all", depth: int = 1000) -> QoSProfile:
+    """The recorder's subscription QoS for a topic: latched topics as published, others
+    RELIABLE with ``history`` 'keep_all' (:data:`QOS_RECORD`) or 'keep_last' of ``depth``."""
+    if qos_for_topic(name) is QOS_LATCHED or name.lstrip("/") in LATCHED_TOPICS:
+        return QOS_LATCHED
+    if history == "keep_all":
+        return QOS_RECORD
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=QOS_RECORD.reliability, durability=QOS_RECORD.durability)
 
 
 _TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$")

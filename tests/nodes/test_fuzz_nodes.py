@@ -16,9 +16,11 @@ from hypothesis import strategies as st
 from mce_irl_ros.io import bag
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
-from tests.nodes._ros_helpers import (
+from tests.nodes._ros_helpers import (  # noqa: F401 - procs, ros_domain: fixtures
     probe_round_trip,
+    procs,
     ros_client,
+    ros_domain,
     spin_until,
     wait_exit,
 )

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 
 from mce_irl_ros.ros import conversions as conv
 from tests.nodes._ros_helpers import node_in_process as _node  # noqa: F401
+from tests.nodes._ros_helpers import ros_ctx, ros_domain  # noqa: F401
 
 msgs = pytest.importorskip("mce_irl_interfaces.msg")
 
@@ -777,7 +778,7 @@ def test_recorder_resend_callback_records_only_the_valid(ros_ctx, tmp_path):
 
     out = tmp_path / "bag"
     rec = _node(Recorder, ros_ctx, output=str(out), max_message_bytes=100_000)
-    topics = set(rec._classes)
+    topics = set(rec.recording.classes)
     counter = {"stamp": 1000, "written": 0}
     try:
         @NODE
@@ -794,7 +795,7 @@ def test_recorder_resend_callback_records_only_the_valid(ros_ctx, tmp_path):
             got = Counter(rec.resend_drops.counts)
             got.subtract(before)
             assert +got == want, (got, want)
-            assert rec.resent_recorded == counter["written"]
+            assert rec.ledger.resent_recorded == counter["written"]
 
         prop()
         from mce_irl_interfaces.msg import RecordedMessage, ResendBatch

@@ -11,6 +11,7 @@ import pytest
 from mce_irl_ros.io import bag
 from mce_irl_ros.ros import conversions as conv
 from tests.nodes._ros_helpers import node_in_process as _node  # noqa: F401
+from tests.nodes._ros_helpers import ros_ctx, ros_domain  # noqa: F401
 
 msgs = pytest.importorskip("mce_irl_interfaces.msg")
 
@@ -79,18 +80,18 @@ def test_recorder_asks_for_the_gap_and_writes_each_message_once(ros_ctx, tmp_pat
     _existing_bag(out, [1000, 2000, 3000, 4000, 5000])   # steps 0..4 are in the bag
     rec = _node(Recorder, ros_ctx, output=str(out), append=True)
     try:
-        assert rec._tail == {"/transition": 5000}
+        assert rec.ledger.tail == {"/transition": 5000}
         ack = conv.recorder_ack_from_msg(conv.recorder_ack_msg(
-            rec.bag_id, rec.session, rec._durable(),
-            resend={t: (a, rec._first_live.get(t, -1)) for t, a in rec._resend_after.items()}))
+            rec.bag_id, rec.session, rec.ledger.durable(),
+            resend={t: (a, rec.ledger.first_live.get(t, -1)) for t, a in rec.ledger.resend_after.items()}))
         assert ack.resend["/transition"] == (5000, -1)       # newer than the bag, no upper end
         assert ack.resend["/observation"] == (-1, -1) and ack.stamps["/transition"] == 5000
 
         live = _live(rec, "/transition")
         live(_cdr(_transition(8, 9000)))                      # live data starts at step 8
         ack = conv.recorder_ack_from_msg(conv.recorder_ack_msg(
-            rec.bag_id, rec.session, rec._durable(),
-            resend={t: (a, rec._first_live.get(t, -1)) for t, a in rec._resend_after.items()}))
+            rec.bag_id, rec.session, rec.ledger.durable(),
+            resend={t: (a, rec.ledger.first_live.get(t, -1)) for t, a in rec.ledger.resend_after.items()}))
         assert ack.resend["/transition"] == (5000, 9000) and ack.stamps["/transition"] == 9000
 
         items = [("/transition", _cdr(_transition(k, 1000 * (k + 1)))) for k in range(2, 10)]
@@ -98,13 +99,13 @@ def test_recorder_asks_for_the_gap_and_writes_each_message_once(ros_ctx, tmp_pat
         batch = conv.resend_batch_msg(rec.session, items, stamp_ns=1)
         other = conv.resend_batch_msg("someone-else", items[:3], stamp_ns=1)
         rec._on_resend(other)                                  # another session's: ignored
-        assert rec.resent_recorded == 0 and rec.resend_batches == 0
+        assert rec.ledger.resent_recorded == 0 and rec.recording.resend_batches == 0
         rec._on_resend(batch)
         # steps 5, 6, 7 fill the gap; 2-4 are in the bag, 8 was live, 9 is newer than live
-        assert rec.resent_recorded == 3 and rec.resent_skipped == 5, rec.summary()
+        assert rec.ledger.resent_recorded == 3 and rec.ledger.resent_skipped == 5, rec.summary()
         assert rec.resend_drops.counts == {"unknown_topic": 1}
         rec._on_resend(batch)                                  # the same batch again
-        assert rec.resent_recorded == 3 and rec.resent_skipped == 13
+        assert rec.ledger.resent_recorded == 3 and rec.ledger.resent_skipped == 13
         live(_cdr(_transition(9, 10000)))
     finally:
         rec.close()
@@ -123,11 +124,11 @@ def test_recorder_resend_before_live_copy(ros_ctx, tmp_path):
         rec._on_resend(conv.resend_batch_msg(
             rec.session, [("/transition", _cdr(_transition(k, 1000 * (k + 1))))
                           for k in range(1, 4)], stamp_ns=1))
-        assert rec.resent_recorded == 3
+        assert rec.ledger.resent_recorded == 3
         live = _live(rec, "/transition")
         live(_cdr(_transition(3, 4000)))      # the live copy of the last re-sent one
         live(_cdr(_transition(4, 5000)))
-        assert rec.live_after_resend == 1 and rec.recorded["/transition"] == 4
+        assert rec.ledger.live_after_resend == 1 and rec.recorded["/transition"] == 4
     finally:
         rec.close()
     assert _bag_stamps(out) == [1000, 2000, 3000, 4000, 5000]
@@ -138,8 +139,8 @@ def test_fresh_bag_asks_for_nothing(ros_ctx, tmp_path):
 
     rec = _node(Recorder, ros_ctx, output=str(tmp_path / "new"), append=True)
     try:
-        assert rec._resend_after is None and rec._tail == {}
-        assert set(rec._durable()) >= {"/transition", "/observation", "/action"}
+        assert rec.ledger.resend_after is None and rec.ledger.tail == {}
+        assert set(rec.ledger.durable()) >= {"/transition", "/observation", "/action"}
     finally:
         rec.close()
 

@@ -159,8 +159,8 @@ def test_declare_on_a_node_descriptor_and_refused_set():
         bad = NodeBase("params_test2", context=ctx,
                        parameter_overrides=[Parameter("iterations", value=0)])
         try:
-            with pytest.raises(ConfigError, match="iterations"):
-                bad.declare_params(SPEC)
+            with pytest.raises(ConfigError, match="parameter 'iterations' must be >= 1, got 0"):
+                bad.declare_params(SPEC)   # rclpy refuses it (range): the reason in our words
         finally:
             bad.destroy_node()
     finally:
