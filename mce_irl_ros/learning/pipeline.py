@@ -28,22 +28,23 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from mce_irl_ros.core.mce_irl import IRLResult, mce_irl
+from mce_irl_ros.core.mce_irl import IRLResult
 from mce_irl_ros.core.mdp import TabularMDP
-from mce_irl_ros.core.me_irl import me_irl
 from mce_irl_ros.core.metrics import epic_distance, normalised_return, policy_return
 from mce_irl_ros.core.occupancy import occupancy_measures
 from mce_irl_ros.core.soft_vi import soft_value_iteration
 from mce_irl_ros.core.trajectories import Trajectories
+from mce_irl_ros.io.files import json_dumps
 from mce_irl_ros.io.reward_model_types import (  # re-exported: the one RewardModel type
     RewardModel,
     new_reward_model_id,
     stamped_reward_model_id,
 )
+from mce_irl_ros.learning import registry
 from mce_irl_ros.tasks.grid import (
     GridDiscretiser,
     TransitionEstimate,
@@ -53,28 +54,40 @@ from mce_irl_ros.tasks.grid import (
 from mce_irl_ros.tasks.point_mass import ACTION_DIRECTIONS, PointMassRiskyTask, default_task
 
 __all__ = [
-    "ALGORITHMS", "FEATURES", "RewardModel", "Demonstrations", "Problem", "LearnResult",
+    "FEATURES", "TabularConfig", "RewardModel", "Demonstrations", "Problem", "LearnResult",
     "Evaluation", "check_algorithm", "action_indices", "build_demonstrations", "make_problem",
     "problem_for_model", "state_features", "learn_reward", "soft_policy", "evaluate_model",
     "rollout_policy", "new_reward_model_id", "stamped_reward_model_id", "GridPolicy",
 ]
 
-#: ``algorithm`` parameter -> RewardModel.algorithm (the name in the message).
-ALGORITHMS: dict[str, str] = {"mce": "mce_irl", "me": "me_irl"}
 #: Feature maps for the linear reward (one-hot): r(s) or r(s, a).
 FEATURES = ("state", "state_action")
 
 
 def check_algorithm(name: str) -> str:
-    """Canonical algorithm name for the ``algorithm`` parameter; ValueError if unknown."""
-    key = str(name).strip().lower()
-    if key in ALGORITHMS:
-        return key
-    for short, long in ALGORITHMS.items():
-        if key == long:
-            return short
-    raise ValueError(f"unknown IRL algorithm {name!r}: supported are {sorted(ALGORITHMS)} "
-                     "('mce' = maximum causal entropy IRL, 'me' = maximum entropy IRL, eq. 56)")
+    """Canonical name of a tabular algorithm of the registry (its name or its label, any
+    case; :mod:`mce_irl_ros.learning.registry`); ValueError if unknown."""
+    return registry.get(name, registry.TABULAR).name
+
+
+@dataclass(frozen=True)
+class TabularConfig:
+    """Settings of a tabular learn (the registry's config of 'mce' / 'me'): the keyword
+    arguments of :func:`learn_reward`.  ``method`` None = the algorithm's default optimiser."""
+
+    features: str = "state"
+    method: str | None = None
+    max_iter: int | None = None
+    gap_tol: float = 1e-3
+    l2: float = 1e-2
+    initial: str = "empirical"
+
+    def __post_init__(self):
+        if self.features not in FEATURES:
+            raise ValueError(f"features must be one of {FEATURES}, got {self.features!r}")
+
+    def as_kwargs(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 # ----------------------------------------------------------------------------- demonstrations
@@ -232,7 +245,12 @@ class Problem:
     mdp: TabularMDP
     estimate: TransitionEstimate
     samples_per_pair: int
-    seed: int | None
+    transition_seed: int | None        # seed of the T(s'|s,a) estimate
+
+    @property
+    def seed(self) -> int | None:
+        """The old name of :attr:`transition_seed`."""
+        return self.transition_seed
 
     @property
     def valid_states(self) -> np.ndarray:
@@ -311,7 +329,8 @@ def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "m
     visited cells to large magnitudes (EPIC on the expert's cells 0.66 vs 0.12 with
     ``l2=1e-2``, 50 demonstrations, equal returns) and needs ~10x more iterations.
     """
-    algo = check_algorithm(algorithm)
+    algo = registry.get(algorithm, registry.TABULAR)
+    method = method or algo.default_method
     mdp = problem.mdp
     if mdp.horizon != demos.horizon:
         mdp = mdp.with_(horizon=demos.horizon)
@@ -322,22 +341,18 @@ def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "m
         raise ValueError(f"initial must be 'empirical' or 'task', got {initial!r}")
     phi = state_features(mdp.n_states, mdp.n_actions, features)
     t0 = time.perf_counter()
-    if algo == "mce":
-        res = mce_irl(mdp, phi, demos.trajectories, method=method or "newton", max_iter=max_iter,
-                      gap_tol=gap_tol, l2=l2, callback=callback)
-    else:
-        res = me_irl(mdp, phi, demos.trajectories, method=method or "lbfgs", max_iter=max_iter,
-                     gap_tol=gap_tol, l2=l2, callback=callback)
+    res = algo.trainer(mdp, phi, demos.trajectories, method=method, max_iter=max_iter,
+                       gap_tol=gap_tol, l2=l2, callback=callback)
     seconds = time.perf_counter() - t0
     reward = res.reward
     meta = {
-        "features": features, "method": method or ("newton" if algo == "mce" else "lbfgs"),
+        "features": features, "method": method,
         "gap_tol": gap_tol, "l2": l2, "max_iter": max_iter, "initial": initial,
         "converged": bool(res.converged), "iterations": int(res.iterations), "message": res.message,
         "feature_gap": float(res.feature_gap), "learn_seconds": round(seconds, 4),
         "n_demonstrations": demos.n, "n_transitions": demos.n_transitions,
         "n_malformed": demos.n_malformed, "dropped_episodes": dict(demos.dropped_episodes),
-        "samples_per_pair": problem.samples_per_pair, "transition_seed": problem.seed,
+        "samples_per_pair": problem.samples_per_pair, "transition_seed": problem.transition_seed,
         "task_episode_length": problem.task.episode_length,
         "history": {k: [float(x) for x in v] for k, v in res.history.items()
                     if k in ("feature_gap", "log_likelihood")},
@@ -346,17 +361,9 @@ def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "m
     model = RewardModel(
         reward=reward, grid_low=problem.discretiser.low, grid_high=problem.discretiser.high,
         grid_bins=problem.discretiser.bins, num_actions=mdp.n_actions, discount=mdp.discount,
-        horizon=mdp.horizon or 0, task=problem.task.name, algorithm=ALGORITHMS[algo],
-        metadata=json.loads(json.dumps(meta, default=_json_default)))
+        horizon=mdp.horizon or 0, task=problem.task.name, algorithm=algo.label,
+        metadata=json.loads(json_dumps(meta, lenient=True)))
     return LearnResult(model, res, seconds)
-
-
-def _json_default(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)
 
 
 # ----------------------------------------------------------------------------- evaluation / planning

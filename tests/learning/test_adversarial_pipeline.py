@@ -34,7 +34,7 @@ def _random_transitions(n_episodes=3):
 def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
     from mce_irl_ros.learning.generators_sb3 import load_policy
 
@@ -67,7 +67,7 @@ def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
 def test_reward_obs_exclude_hides_columns_from_g_not_from_h(tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
 
     cfg = ap.AdversarialConfig(iterations=1, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
@@ -107,7 +107,8 @@ def _assert_published_mean(res, net_file, members, states, x):
     (checked at ``x``); returns that mean."""
     import torch
 
-    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+    from mce_irl_ros.core.reward_nets import MeanRewardNet
+    from mce_irl_ros.io.reward_nets import load_reward_net
 
     want = MeanRewardNet.standardised(members, states)
     published = load_reward_net(net_file)
@@ -121,7 +122,7 @@ def _assert_published_mean(res, net_file, members, states, x):
 def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
 
     def learn(iterations, **kw):
@@ -173,7 +174,7 @@ def test_snapshots_and_their_standardised_mean_become_the_published_reward(tmp_p
 def test_the_mean_of_several_seeds_runs_becomes_the_published_reward(tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
 
     demos = _random_transitions()

@@ -45,8 +45,8 @@ def _record(procs, out: Path):
 def test_airl_learner_from_recorded_bag_checkpoint_resume_estimates(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
     from mce_irl_ros.io.reward_model import load_reward_model
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun
     from mce_irl_ros.ros.conversions import transition_msg
 

@@ -60,7 +60,7 @@ def _bag_states(bag):
 def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import load_reward_net
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun
     from mce_irl_ros.ros.conversions import transition_msg
 
@@ -175,7 +175,8 @@ def test_gym_task_learner_refuses_a_point_mass_bag(procs, tmp_path):
 def test_gym_task_learner_publishes_the_mean_of_several_seeds_runs(procs, tmp_path):
     import torch
 
-    from mce_irl_ros.core.reward_nets import MeanRewardNet, load_reward_net
+    from mce_irl_ros.core.reward_nets import MeanRewardNet
+    from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.ros.conversions import transition_msg
 
     bag = tmp_path / "swimmer"

@@ -39,7 +39,7 @@ def test_live_store_keeps_a_window_of_whole_recent_episodes(ros_ctx):
         assert s["live_dropped_transitions"] + len(ln._live) == 8 * H
         assert s["live_dropped_episodes"] == 8 - len(kept)
         assert s["complete_live_episodes"] == 8                   # counted, not forgotten
-        assert set(ln._live_steps) == set(ln._live.keys.values())
+        assert set(ln._live.steps) == set(ln._live.store.keys.values())
     finally:
         ln.on_shutdown("test")
         ln._worker.join(30)

@@ -17,10 +17,9 @@ from mce_irl_ros.core.reward_nets import (
     MLPStateActionFn,
     MLPStateFn,
     ShapedRewardNet,
-    load_reward_net,
-    save_reward_net,
 )
 from mce_irl_ros.io.bag import BagWriter
+from mce_irl_ros.io.reward_nets import load_reward_net, save_reward_net
 from mce_irl_ros.ros import conversions as conv
 from tests.nodes._ros_helpers import (
     learner_endpoints,

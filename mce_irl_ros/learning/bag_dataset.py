@@ -1,0 +1,115 @@
+"""Recorded Transitions -> the learner's dataset (no rclpy).
+
+:func:`check_bag` is the learner's start-up check of a bag (readable, recorded for this
+task, the selected topics are Transitions of the installed definition); :func:`read_bags`
+reads the Transitions of every bag into a
+:class:`~mce_irl_ros.learning.live_store.TransitionStore` and returns its arrays.  Messages are
+decoded by the ``decode`` callable the caller gives (the ROS layer's ``transition_from_msg``
+for this task); a decode error is a ``ValueError`` with ``reason`` / ``field`` attributes
+(``ros.conversions.ConversionError``).  Both raise :class:`BagRefused` with a message naming the
+bag (and topic, message) when a bag cannot be used.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from mce_irl_ros.io.bag import BagError, BagReader, type_description_hash
+from mce_irl_ros.learning.live_store import TransitionStore
+
+__all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags"]
+
+TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
+
+
+class BagRefused(ValueError):
+    """An input bag cannot be used (another task, unreadable): the learner exits 2."""
+
+
+def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "") -> None:
+    """Start-up checks of a bag (:class:`BagRefused` naming the bag): readable, recorded for
+    ``task`` (the metadata's custom_data ``task_key``, where it has one), the selected topics
+    (``bag_topic``, '' = every Transition topic) are Transitions of the installed definition."""
+    try:
+        with BagReader(path, warn=False) as reader:
+            custom = (reader.metadata or {}).get("custom_data") or {}
+            topics = dict(reader.topics.items())
+    except BagError as exc:
+        raise BagRefused(f"parameter 'bags': cannot read bag {path!r}: {exc}") from None
+    recorded = custom.get(task_key) if isinstance(custom, dict) else None
+    if recorded and str(recorded) != task:
+        raise BagRefused(f"bag {path!r} was recorded for task {str(recorded)!r} (metadata.yaml "
+                         f"custom_data {task_key}), not this learner's task {task!r}")
+    listing = ", ".join(f"{n} ({t.type})" for n, t in sorted(topics.items())) or "none"
+    if bag_topic:
+        t = topics.get(bag_topic)
+        if t is None:
+            raise BagRefused(f"bag {path!r} has no topic {bag_topic!r} (bag_topic; "
+                             f"topics: {listing})")
+        if t.type != TRANSITION_TYPE:
+            raise BagRefused(f"bag {path!r} topic {bag_topic!r} has type {t.type!r}, "
+                             f"not {TRANSITION_TYPE} (bag_topic)")
+        selected = [bag_topic]
+    else:
+        selected = [n for n, t in topics.items() if t.type == TRANSITION_TYPE]
+        if not selected:
+            raise BagRefused(f"bag {path!r} has no {TRANSITION_TYPE} topic (topics: {listing})")
+    want = type_description_hash(TRANSITION_TYPE)
+    for name in selected:
+        have = topics[name].type_description_hash
+        if have and want and have != want:
+            raise BagRefused(f"bag {path!r} topic {name!r} was recorded with another "
+                             f"definition of {TRANSITION_TYPE} (type hash {have}, the "
+                             f"installed one is {want})")
+
+
+def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
+              action_index: Callable[[Any], int], task: str, state_dim: int,
+              bag_topic: str = "", log: Any = None) -> dict:
+    """The Transitions of every bag in ``paths`` as learning arrays
+    (:meth:`TransitionStore.arrays`).  ``action_index(td)`` is the discrete action of a decoded
+    transition (< 0: unusable, skipped as malformed).  A state of the wrong length refuses the
+    bag (recorded for another task?); other malformed messages are counted and skipped."""
+    store = TransitionStore(state_dim)
+    malformed = 0
+    for path in paths:
+        t0 = time.perf_counter()
+        n0 = len(store)
+        try:
+            with BagReader(path) as reader:
+                topics = sorted(name for name, t in reader.topics.items()
+                                if t.type == TRANSITION_TYPE
+                                and (not bag_topic or name == bag_topic))
+                if not topics:
+                    raise BagRefused(
+                        f"bag {path!r} has no {TRANSITION_TYPE} topic"
+                        + (f" named {bag_topic!r}" if bag_topic else "")
+                        + f" (topics: {sorted(reader.topics)})")
+                counts: dict[str, int] = {}
+                for m in reader.messages(topics):
+                    i = counts[m.topic] = counts.get(m.topic, 0) + 1
+                    try:
+                        td = decode(m.msg)
+                    except ValueError as exc:
+                        if getattr(exc, "reason", "") == "wrong_length" and \
+                                "state" in getattr(exc, "field", ""):
+                            raise BagRefused(
+                                f"bag {path!r} topic {m.topic!r} message {i} (log time "
+                                f"{m.log_time_ns} ns): {exc} -- recorded for another task? "
+                                f"(task {task!r} has {state_dim}-element states)") from None
+                        malformed += 1
+                        continue
+                    a = action_index(td)
+                    if a < 0:
+                        malformed += 1
+                        continue
+                    store.add(path, m.topic, td, a)
+        except BagError as exc:
+            raise BagRefused(f"cannot read bag {path!r}: {exc}") from None
+        if log is not None:
+            log.info(f"read {len(store) - n0} transitions on {topics} from {path} in "
+                     f"{time.perf_counter() - t0:.2f} s")
+    if malformed and log is not None:
+        log.warning(f"{malformed} malformed transitions in the bags were skipped")
+    return store.arrays()
