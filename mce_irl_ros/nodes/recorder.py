@@ -45,6 +45,7 @@ from mce_irl_ros.ros.recording import (
     task_dims,
 )
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
+from mce_irl_ros.tasks import registry
 
 __all__ = ["PARAMS", "Recorder", "main", "make_validator"]
 
@@ -59,7 +60,7 @@ PARAMS = ParamSpec("recorder", [
     Param("state_dim", 0, "Expected length of observations and transition states (0 = the "
           "task's: the point mass 4, a gymnasium task its observation's, e.g. "
           "seals/Hopper-v1 12).", minimum=0, maximum=conv.MAX_ARRAY_LEN),
-    Param("num_actions", conv.NUM_DISCRETE_ACTIONS, "Number of discrete actions (valid "
+    Param("num_actions", registry.default().n_actions, "Number of discrete actions (valid "
           "indices 0..num_actions-1).", minimum=1, maximum=1_000_000),
     Param("action_dim", 0, "Length of a continuous action (values in [-1, 1]; 0 = the task's: "
           "the point mass 2, a gymnasium task its action's, e.g. seals/Hopper-v1 3; 1 is not "
@@ -91,7 +92,7 @@ PARAMS = ParamSpec("recorder", [
           "at start, after every flush, at close) and write what a publisher re-sends on "
           "recorder/resend for this session (the lockstep simulator fills the gap a killed "
           "recorder left; docs/reliability.md)."),
-    Param("task", "point_mass_risky", "Task the bag is recorded for (stored as custom_data "
+    Param("task", registry.default().bag_name, "Task the bag is recorded for (stored as custom_data "
           f"{TASK_KEY!r} in metadata.yaml; the learner refuses bags of another task). '' = do "
           "not record it."),
 ])
@@ -118,9 +119,8 @@ class Recorder(NodeBase):
 
         from mce_irl_ros.io.bag import cdr_trimmer
 
-        custom = {"mce_irl_ros.recorder": "recorder node"}
-        if self.task_name:
-            custom[TASK_KEY] = self.task_name
+        custom = {"mce_irl_ros.recorder": "recorder node",
+                  **({TASK_KEY: self.task_name} if self.task_name else {})}
         self.writer, continues = open_bag(
             self.output, self.topics, append=prm.append, repair=prm.repair_on_append,
             flush_interval_s=prm.flush_interval_s, max_file_bytes=prm.max_file_bytes,

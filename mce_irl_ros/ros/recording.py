@@ -26,6 +26,7 @@ from typing import Any
 
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.params import ConfigError
+from mce_irl_ros.tasks import registry
 
 __all__ = ["make_validator", "default_output", "parse_topics", "task_dims", "read_bag_tail",
            "open_bag",
@@ -37,12 +38,16 @@ EVENT_TYPE = "mce_irl_interfaces/msg/EpisodeEvent"
 Validator = Callable[[Any], tuple[Any, Any]]
 
 
-def make_validator(msgtype: str, *, state_dim: int = conv.STATE_DIM,
-                   n_actions: int = conv.NUM_DISCRETE_ACTIONS, validate: bool = True,
-                   action_dim: int = conv.CONTINUOUS_ACTION_DIM) -> Validator | None:
+def make_validator(msgtype: str, *, state_dim: int | None = None, n_actions: int | None = None,
+                   validate: bool = True, action_dim: int | None = None) -> Validator | None:
     """The recorder's check of one decoded message of ``msgtype``: a function returning
     ``(record, (episode_id, step, stamp_ns) or None)`` or raising ConversionError; None for
-    types that are recorded unchecked. (Used by the node and by the fuzz tests.)"""
+    types that are recorded unchecked. Dimensions left None: the default task's. (Used by the
+    node and by the fuzz tests.)"""
+    d = registry.default()
+    state_dim = d.state_dim if state_dim is None else state_dim
+    n_actions = d.n_actions if n_actions is None else n_actions
+    action_dim = d.action_dim if action_dim is None else action_dim
     def seq(m, rec, step=None):
         return rec, (int(m.episode_id), int(m.step if step is None else step), rec.stamp_ns)
 
@@ -124,18 +129,17 @@ def parse_topics(topics: Sequence[Any], known_types: Mapping[str, str],
 
 def task_dims(task: str, state_dim: int, action_dim: int,
               make_task: Callable[[str, str, int], Any]) -> tuple[int, int]:
-    """state_dim / action_dim left at 0: the recorded task's (a gymnasium env is made once
-    with ``make_task`` to read its spaces; the point mass for '' or its own name)."""
+    """state_dim / action_dim left at 0: the recorded task's (tasks.registry; a gymnasium env
+    is made once with ``make_task`` to read its spaces)."""
     if state_dim and action_dim:
         return state_dim, action_dim
-    from mce_irl_ros.tasks.gym_task import is_gym_task
-
-    if is_gym_task(task):
+    d = registry.get(task)
+    if d.is_gym:
         env = make_task(task, "", 0)
         dims = (env.obs_dim, env.action_dim)
         env.close()
     else:
-        dims = (conv.STATE_DIM, conv.CONTINUOUS_ACTION_DIM)
+        dims = (d.state_dim, d.action_dim)
     return state_dim or dims[0], action_dim or dims[1]
 
 

@@ -57,29 +57,20 @@ __all__ = ["ConfigError", "NodeBase", "DropCounter", "run", "make_executor", "ma
 
 
 def make_task(task: str, model_path: str, episode_length: int):
-    """The task a simulator / demonstrator steps or acts in, or a ConfigError naming the
-    parameter: the point mass (``task`` 'point_mass', ``model_path`` its MJCF, '' = packaged;
-    ``episode_length`` 0 = 50) or a gymnasium env (tasks.gym_task.GymTask; ``episode_length``
-    0 = its TimeLimit)."""
-    from mce_irl_ros.tasks.gym_task import GymTask, GymTaskError, is_gym_task
-    from mce_irl_ros.tasks.point_mass import ModelFileError, PointMassRiskyTask
+    """The task a simulator / demonstrator steps or acts in (tasks.registry: ``model_path``
+    '' = packaged, ``episode_length`` 0 = the task's own), or a ConfigError naming the
+    parameter. A model file is checked (:func:`~mce_irl_ros.ros.model_files.check_model_file`)
+    before MuJoCo sees it."""
+    from mce_irl_ros.tasks import registry
 
-    if is_gym_task(task):
-        if model_path:
-            raise ConfigError(f"parameter 'model_path' is for the point-mass task; task "
-                              f"{task!r} brings its own model")
-        try:
-            return GymTask(task, episode_length=episode_length)
-        except GymTaskError as exc:
-            raise ConfigError(f"parameter 'task': {exc}") from None
-    if model_path:
-        check_model_file(model_path)
     try:
-        return PointMassRiskyTask(model_path or None, episode_length=episode_length or 50)
-    except ModelFileError as exc:
-        raise ConfigError(str(exc)) from None
-    except (ValueError, OSError) as exc:
-        raise ConfigError(f"cannot build the task: {exc}") from None
+        d = registry.get(task)
+        if model_path and d.uses_model_file:
+            check_model_file(model_path)
+        return registry.make_task(task, model_path, episode_length)
+    except registry.TaskError as exc:
+        raise ConfigError(f"parameter {exc.param!r}: {exc}" if exc.param else str(exc)) \
+            from None
 
 
 class NodeBase(Node):
