@@ -2,6 +2,7 @@
 executor:
   ros__parameters:
     reward_model_file: ""         # learned model file; "" = take it from the latched 'reward_model' topic
+    task: point_mass              # the reward model's task (a registry task with a position grid; the simulator's)
     num_episodes: 10              # episodes to act in and average the true return over (0 = forever)
     exit_when_done: true
     summary_file: ""              # JSON result file ("" = log only)

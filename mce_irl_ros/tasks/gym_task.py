@@ -48,6 +48,7 @@ class GymTask:
     """``gymnasium.make(env_id)`` stepped one control step at a time by the simulator node."""
 
     n_actions = 0   # no discrete actions: every action is a continuous vector
+    action_names: tuple[str, ...] = ()
 
     def __init__(self, env_id: str, episode_length: int = 0):
         if env_id.startswith("seals/"):

@@ -55,8 +55,8 @@ def test_policy_from_a_model_file_earns_the_predicted_return(true_model_file):
 
 
 def test_reward_model_message_round_trip(true_model_file):
-    from mce_irl_ros.nodes.executor import reward_model_from_msg
-    from mce_irl_ros.nodes.learner import reward_model_to_msg
+    from mce_irl_ros.ros.conversions import msg_to_reward_model as reward_model_from_msg
+    from mce_irl_ros.ros.conversions import reward_model_to_msg
 
     m = load_reward_model(true_model_file[0])
     m2 = reward_model_from_msg(reward_model_to_msg(m, stamp_ns=123))
@@ -150,3 +150,84 @@ def test_bad_model_file_exits_2(ros_env, tmp_path):
     p = NodeProcess("executor", {"reward_model_file": str(bad)}, env=ros_env)
     assert p.wait(timeout=30) == 2
     assert "Python pickle" in p.output and "refusing" in p.output
+
+
+# ------------------------------------------------------------------ ROS-free: the node's logic
+
+
+def test_reward_model_msg_action_bins_come_from_the_task_registry(true_model_file):
+    from mce_irl_ros.ros import conversions as conv
+    from mce_irl_ros.tasks import registry
+
+    m = load_reward_model(true_model_file[0])
+    msg = conv.reward_model_to_msg(m)
+    assert msg.num_action_bins == registry.get(m.task).action_bins_per_axis == 3
+    assert conv.reward_model_to_msg(m, num_action_bins=0).num_action_bins == 0
+
+
+def test_return_tally_counts_each_acted_episode_once():
+    from mce_irl_ros.learning import execution as ex
+
+    START, END, TRUNC = 0, 1, 2
+    t = ex.ReturnTally(2)
+    kw = {"start": START, "truncated": TRUNC}
+    assert t.on_event(END, 7, 1.0, restarted=False, **kw) == ex.UNKNOWN_EPISODE
+    t.acted(7, "m1")
+    t.acted(8, "m2")
+    t.acted(9, "m2")
+    assert t.on_event(START, 7, math.nan, restarted=False, **kw) == ex.START
+    assert t.on_event(END, 7, 1.5, restarted=False, **kw) == ex.COUNTED
+    assert t.on_event(END, 7, 1.5, restarted=False, **kw) == ex.DUPLICATE
+    assert t.on_event(START, 7, math.nan, restarted=True, **kw) == ex.RESTART
+    assert t.on_event(TRUNC, 8, math.nan, restarted=False, **kw) == ex.TRUNCATED
+    assert t.on_event(END, 7, 2.5, restarted=False, **kw) == ex.FINISHED and t.done
+    t.acted(10, "m3")
+    assert t.on_event(END, 10, 9.0, restarted=False, **kw) == ex.IGNORED
+    res = t.result(None, greedy=True, actions_published=5)
+    assert res["episodes"] == 2 and res["mean_return"] == 2.0 and res["episodes_truncated"] == 1
+    assert res["episode_reward_model_ids"] == ["m1"] and res["policy"] == "greedy"
+    bounded = ex.ReturnTally(0, kept=3)
+    for e in range(10):
+        bounded.acted(e, "m")
+    assert bounded.on_event(END, 0, 1.0, restarted=False, **kw) == ex.UNKNOWN_EPISODE
+    assert bounded.on_event(END, 9, 1.0, restarted=False, **kw) == ex.COUNTED
+
+
+def test_answer_cache_is_bounded_and_forgets_an_episode():
+    from mce_irl_ros.learning.execution import AnswerCache
+
+    c = AnswerCache(3)
+    c.put((1, 0), 4)
+    c.put((1, 1), 5)
+    c.put((2, 0), 6)
+    c.forget_episode(1)
+    assert c.get((1, 0)) is None and c.get((2, 0)) == 6 and len(c) == 1
+    for s in range(3):
+        c.put((3, s), s)
+    assert len(c) == 1 and c.get((3, 2)) == 2      # cleared when full
+
+
+def test_write_json_is_atomic_and_allows_nan(tmp_path):
+    from mce_irl_ros.learning.execution import write_json
+
+    p = write_json(tmp_path / "d" / "r.json", {"b": math.nan, "a": np.float64(1.0)})
+    assert json.loads(p.read_text().replace("NaN", "null")) == {"a": 1.0, "b": None}
+    assert [f.name for f in p.parent.iterdir()] == ["r.json"]
+
+
+@pytest.mark.parametrize("module", ["executor", "demonstrator"])
+def test_node_params_have_descriptions_and_ranges(module):
+    import importlib
+
+    spec = importlib.import_module(f"mce_irl_ros.nodes.{module}").PARAMS
+    assert spec.node == module and len(spec) > 8
+    for p in spec:
+        assert p.description, p.name
+        if p.kind in ("int", "float"):
+            assert p.minimum is not None and p.maximum is not None, p.name
+
+
+def test_executor_refuses_a_task_without_a_grid(ros_env):
+    p = NodeProcess("executor", {"task": "Pendulum-v1"}, env=ros_env)
+    assert p.wait(timeout=30) == 2
+    assert "parameter 'task'" in p.output and "no position grid" in p.output
