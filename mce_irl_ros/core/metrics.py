@@ -27,7 +27,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from mce_irl_ros.core.mdp import TabularMDP
+from mce_irl_ros.core.occupancy import occupancy_measures
 from mce_irl_ros.core.shaping import RewardTerms, as_reward_terms
+from mce_irl_ros.core.soft_vi import soft_value_iteration
 
 __all__ = [
     "canonicalize_reward",
@@ -340,8 +342,6 @@ def policy_return(mdp: TabularMDP, policy: np.ndarray, reward) -> float:
     Computed as ``<discounted state-action occupancy, E_{s'} r>``; ``policy`` is
     ``(H, S, A)`` or stationary ``(S, A)``.
     """
-    from mce_irl_ros.core.occupancy import occupancy_measures
-
     pi = _time_policy(mdp, policy)
     occ = occupancy_measures(mdp, pi)
     return float(np.sum(occ.discounted_sa * expected_reward(mdp, reward)))
@@ -392,8 +392,6 @@ def optimal_policy_return(mdp: TabularMDP, learned_reward, true_reward, soft: bo
     """
     r_learned = expected_reward(mdp, learned_reward)
     if soft:
-        from mce_irl_ros.core.soft_vi import soft_value_iteration
-
         policy = soft_value_iteration(mdp, r_learned, backup=backup).policy
     else:
         _, policy = hard_value_iteration(mdp, r_learned)
@@ -410,8 +408,6 @@ def expected_kl(mdp: TabularMDP, expert_policy: np.ndarray, policy: np.ndarray, 
     occupancy mass (an average per-step KL).  ``inf`` if the learner gives zero
     probability to an action the expert takes in a visited state.
     """
-    from mce_irl_ros.core.occupancy import occupancy_measures
-
     piE = _time_policy(mdp, expert_policy)
     pi = _time_policy(mdp, policy)
     occ = occupancy_measures(mdp, piE)
@@ -466,8 +462,6 @@ def feature_gap(features: np.ndarray, expert, learner, mdp: TabularMDP | None = 
     occupancy results, or empirical occupancies); with ``mdp`` they are policies.
     """
     if mdp is not None:
-        from mce_irl_ros.core.occupancy import occupancy_measures
-
         expert = occupancy_measures(mdp, _time_policy(mdp, expert))
         learner = occupancy_measures(mdp, _time_policy(mdp, learner))
     muE = expected_features(features, expert)
