@@ -78,8 +78,9 @@ class BagWriter:
     ``mode="a"`` with ``repair_existing=True`` first runs ``repair()`` on a bag whose previous
     writer did not close it.
 
-    ``write()`` accepts a message instance (serialised with rclpy, then cut to its exact CDR
-    length unless ``trim_cdr=False``) or already-serialised CDR bytes (stored as given).
+    ``write()`` accepts a message instance (serialised without rclpy, at its exact CDR length
+    with zero padding; ``trim_cdr`` is accepted for compatibility and changes nothing) or
+    already-serialised CDR bytes (stored as given).
     Chunks are closed when they reach ``chunk_size`` bytes or ``flush_interval_s``
     seconds after the last flush (checked on each write; call ``flush()`` from a timer when
     traffic may stop). metadata.yaml is rewritten on each such flush.
