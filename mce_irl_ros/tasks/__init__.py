@@ -15,7 +15,7 @@ from typing import Any
 _EXPORTS = {
     "GridDiscretiser": "grid", "TransitionEstimate": "grid", "default_discretiser": "grid",
     "estimate_transitions": "grid", "task_spec": "grid", "true_reward_on_grid": "grid",
-    "ACTION_DIRECTIONS": "point_mass", "ACTION_NAMES": "point_mass",
+    # the built-in task (its constants: mce_irl_ros.tasks.point_mass / the registry)
     "DEFAULT_MODEL_PATH": "point_mass", "Box2D": "point_mass", "PointMassRiskyTask": "point_mass",
     "default_task": "point_mass",
     "JointStateData": "definition", "ModelFileError": "definition", "TaskDefinition": "definition",

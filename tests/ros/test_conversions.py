@@ -232,3 +232,47 @@ def test_fast_path_for_message_arrays_matches_numpy_path(values, kwargs):
     a = outcome(array.array("d", values))
     b = outcome(np.array(values, dtype=np.float64))
     assert repr(a) == repr(b)
+
+
+# --------------------------------------------------------------------------- the package
+
+
+def test_every_public_name_is_one_module_of_the_package():
+    import importlib
+
+    mods = ("validation", "project", "standard", "reward_model", "recorder", "sequence")
+    owner = {}
+    for name in mods:
+        mod = importlib.import_module(f"mce_irl_ros.ros.conversions.{name}")
+        for n in mod.__all__:
+            assert n not in owner, f"{n} in {owner.get(n)} and {name}"
+            owner[n] = name
+            assert getattr(conv, n) is getattr(mod, n)
+    assert set(conv.__all__) == set(owner) | {"validate_message", "VALIDATED_TYPES"}
+
+
+def test_default_dims_are_the_default_tasks():
+    from mce_irl_ros.tasks import registry
+
+    d = registry.default()
+    assert (conv.OBSERVATION_DIM, conv.STATE_DIM, conv.CONTINUOUS_ACTION_DIM,
+            conv.NUM_DISCRETE_ACTIONS) == (d.obs_dim, d.state_dim, d.action_dim, d.n_actions)
+
+
+def test_msg_to_reward_model_needs_a_grid_reward():
+    m = conv.reward_model_msg(np.zeros((4, 2, 4)), reward_model_id="sas", grid_low=[0, 0],
+                              grid_high=[1, 1], grid_bins=[2, 2], horizon=3)
+    with pytest.raises(ValueError, match=r"\[4, 2, 4\] is not supported"):
+        conv.msg_to_reward_model(m)
+    m = conv.reward_model_msg(np.arange(4.0), reward_model_id="s", num_actions=2, grid_low=[0, 0],
+                              grid_high=[1, 1], grid_bins=[2, 2], horizon=3,
+                              metadata={"x": np.arange(2)})
+    rm = conv.msg_to_reward_model(_cdr_roundtrip(m))
+    assert rm.reward.tolist() == [0, 1, 2, 3] and rm.metadata == {"x": [0, 1]}
+    from mce_irl_ros.tasks import registry
+
+    back = conv.reward_model_to_msg(rm, stamp_ns=5)     # task '' = the default task
+    assert conv.time_to_ns(back.header.stamp) == 5
+    assert back.num_action_bins == registry.default().action_bins_per_axis
+    rm.task = "seals/Swimmer-v1"                        # a gym task: no action bins
+    assert conv.reward_model_to_msg(rm).num_action_bins == 0

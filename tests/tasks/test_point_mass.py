@@ -5,14 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mce_irl_ros.tasks import (
-    ACTION_DIRECTIONS,
-    ACTION_NAMES,
-    DEFAULT_MODEL_PATH,
-    ModelFileError,
-    PointMassRiskyTask,
-    default_task,
-)
+from mce_irl_ros.tasks import DEFAULT_MODEL_PATH, ModelFileError, PointMassRiskyTask, default_task
+from mce_irl_ros.tasks.point_mass import ACTION_DIRECTIONS, ACTION_NAMES
 
 CELL = 1.0 / 6.0
 OPEN = np.array([-0.6, 0.5])          # open floor, far from walls / regions
