@@ -15,12 +15,11 @@ from mce_irl_ros.core.reward_nets import (
     MLPStateActionFn,
     MLPStateFn,
     ShapedRewardNet,
-    load_reward_net,
     numpy_reward_test,
-    save_reward_net,
     standardised_mean_reward,
 )
 from mce_irl_ros.io.bag import BagWriter
+from mce_irl_ros.io.reward_nets import load_reward_net, save_reward_net
 from mce_irl_ros.ros import conversions as conv
 
 DIM = 5
