@@ -404,32 +404,32 @@ def test_simulator_action_callback(ros_ctx):
         @NODE
         @given(st.lists(bad_action(), min_size=1, max_size=8), st.data())
         def prop(batch, data):
-            before, t0 = Counter(sim.drops.counts), sim.t
-            ep = sim.episode_id
+            before, t0 = Counter(sim.drops.counts), sim.ep.t
+            ep = sim.ep.id
             want = Counter()
             for m, reason in batch:
-                m.episode_id, m.step = ep, sim.t
+                m.episode_id, m.step = ep, sim.ep.t
                 if m.header.stamp.nanosec < 10 ** 9:
                     conv.ns_to_time(stamp[0], m.header.stamp)
                 sim._on_action(m)
                 want[reason] += 1
-            sim._on_action(valid_action(ep, sim.t + data.draw(st.integers(1, 5)), stamp[0]))
-            sim._on_action(valid_action(ep + data.draw(st.integers(1, 10 ** 6)), sim.t,
+            sim._on_action(valid_action(ep, sim.ep.t + data.draw(st.integers(1, 5)), stamp[0]))
+            sim._on_action(valid_action(ep + data.draw(st.integers(1, 10 ** 6)), sim.ep.t,
                                         stamp[0]))
             want.update({"stale_step": 1, "stale_episode": 1})
-            assert sim.t == t0                      # nothing above stepped
+            assert sim.ep.t == t0                      # nothing above stepped
             stamp[0] += 10
-            sim._on_action(valid_action(ep, sim.t, stamp[0]))
-            assert sim.t == t0 + 1 and sim.steps == t0 + 1
-            sim._on_action(valid_action(ep, sim.t, stamp[0] - 5))   # older than the last
+            sim._on_action(valid_action(ep, sim.ep.t, stamp[0]))
+            assert sim.ep.t == t0 + 1 and sim.stats.steps == t0 + 1
+            sim._on_action(valid_action(ep, sim.ep.t, stamp[0] - 5))   # older than the last
             want["out_of_order"] += 1
-            assert sim.t == t0 + 1
+            assert sim.ep.t == t0 + 1
             got = Counter(sim.drops.counts)
             got.subtract(before)
             assert +got == want, (got, want)
 
         prop()
-        assert sim.actions_used == sim.t
+        assert sim.stats.actions_used == sim.ep.t
     finally:
         sim.destroy_node()
 
@@ -726,19 +726,19 @@ def test_simulator_ack_callback(ros_ctx):
         @NODE
         @given(st.lists(bad_ack(), max_size=6))
         def prop(batch):
-            before = Counter(sim.ack_drops.counts)
+            before = Counter(sim.io.ack_drops.counts)
             want = Counter()
             for m, reason in batch:
-                sim._on_ack(m)
+                sim.io.on_ack(m)
                 want[reason] += 1
-            got = Counter(sim.ack_drops.counts)
+            got = Counter(sim.io.ack_drops.counts)
             got.subtract(before)
             assert +got == want, (got, want)
             assert not sim.resend.sessions and not sim.resend.active
 
         prop()
         good = conv.recorder_ack_msg("host:/b", "s1", {"/transition": 5})
-        sim._on_ack(good)
+        sim.io.on_ack(good)
         assert list(sim.resend.sessions) == ["s1"] and sim.resend.active
     finally:
         sim.destroy_node()

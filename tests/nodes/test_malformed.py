@@ -84,7 +84,7 @@ def test_malformed_messages_counted_and_dropped(procs, tmp_path):
         assert resp.success and resp.episode_id == 1 and len(resp.observation) == 4, resp
         # --- play episode 1 to its END
         for t in range(H):
-            assert spin_until(ex, lambda: last_obs().episode_id == 1 and last_obs().step == t,
+            assert spin_until(ex, lambda t=t: last_obs().episode_id == 1 and last_obs().step == t,
                               10, [sim]), procs.outputs()
             pub_a.publish(_action(Action, 1, t, [0.0]))
         assert wait_exit(sim, 20) == 0, procs.outputs()

@@ -160,28 +160,27 @@ def test_simulator_buffers_what_it_publishes_and_resends(ros_ctx):
 
     sim = _node(Simulator, ros_ctx, resend_buffer=10, action_timeout_s=0.0)
     try:
-        tr = sim._m_tr
-        sim._publish("transition", _transition(0, 1), 1)
+        tr = sim.io.m_tr
+        sim.io.publish("transition", _transition(0, 1), 1)
         assert not sim.resend.active and not len(sim.resend)   # no session: nothing kept
-        sim._on_ack(_ack("s1", {"/transition": -1}))
+        sim.io.on_ack(_ack("s1", {"/transition": -1}))
         assert sim.resend.active
         for k in range(1, 6):
             conv.transition_msg(EP, k, np.zeros(4), np.array([1.0]), np.ones(4), stamp_ns=k,
                                 msg=tr)
-            sim._publish("transition", tr, k)
-        sim.episode_id = 0
-        sim._publish_observation(6, again=True)                # a re-publish is not kept
+            sim.io.publish("transition", tr, k)
+        sim.io.observation(np.zeros(4), 0, 0, 6, again=True)    # a re-publish is not kept
         assert sim.resend.stamps() == [1, 2, 3, 4, 5]
         got = conv.transition_from_msg(deserialize_message(sim.resend._buf[-1][2], type(tr)))
         assert got.step == 5 and got.stamp_ns == 5
-        sim._on_ack(_ack("s2", {"/transition": 2}, resend={"/transition": (2, 5)}))
-        assert sim.resend.pending and sim._resend_timer is not None
-        ready, _ = sim.resend.due(0.0, sim._topic.values(), sim.resend_wait_s)
-        sim._resend(ready[0])
+        sim.io.on_ack(_ack("s2", {"/transition": 2}, resend={"/transition": (2, 5)}))
+        assert sim.resend.pending and sim.io.resend_timer is not None
+        ready, _ = sim.resend.due(0.0, sim.io.topics.values(), sim.io.resend_wait_s)
+        sim.io.resend_to(ready[0])
         s = sim.summary()
         assert s["messages_resent"] == 2 and s["resend_requests"] == 1      # stamps 3, 4
         for k in range(10, 40):
-            sim._publish("transition", tr, k)
+            sim.io.publish("transition", tr, k)
         assert len(sim.resend) == 10 and sim.summary()["resend_buffer_overflow"] > 0
     finally:
         sim.destroy_node()
@@ -198,15 +197,15 @@ def test_malformed_acks_are_counted_and_dropped(ros_ctx):
         bad.session = "s"
         bad.topics = ["/transition", "/observation"]
         bad.stamps_ns = [1]                                     # one stamp for two topics
-        sim._on_ack(bad)
+        sim.io.on_ack(bad)
         rel = RecorderAck()
         rel.session = "s"
         rel.topics = ["transition"]                             # not an absolute name
         rel.stamps_ns = [1]
-        sim._on_ack(rel)
+        sim.io.on_ack(rel)
         empty = RecorderAck()                                   # no session id
-        sim._on_ack(empty)
-        assert sim.ack_drops.counts == {"inconsistent": 1, "out_of_range": 1,
+        sim.io.on_ack(empty)
+        assert sim.io.ack_drops.counts == {"inconsistent": 1, "out_of_range": 1,
                                         "wrong_length": 1}
         assert not sim.resend.sessions and not sim.resend.active
     finally:
@@ -220,15 +219,15 @@ def test_simulator_waits_until_the_recorder_hears_the_controller(ros_ctx):
 
     sim = _node(Simulator, ros_ctx, wait_for_recorder=True, action_timeout_s=0.0)
     try:
-        assert "no recorder session" in sim._recorder_unheard()
-        assert any("recorder/ack" in m for m in sim._missing()[1])
+        assert "no recorder session" in sim.io.unheard()
+        assert any("recorder/ack" in m for m in sim.io.missing(sim._wait_targets, True)[1])
         stamps = {"/transition": -1, "/action": -1}
-        sim._on_ack(conv.recorder_ack_msg(
+        sim.io.on_ack(conv.recorder_ack_msg(
             "host:/b", "s1", stamps, publishers={"/transition": 1, "/action": 0}))
-        assert "hears no publisher on /action" in sim._recorder_unheard()
-        sim._on_ack(conv.recorder_ack_msg("host:/b", "s1", stamps,
+        assert "hears no publisher on /action" in sim.io.unheard()
+        sim.io.on_ack(conv.recorder_ack_msg("host:/b", "s1", stamps,
                                           publishers={"/transition": 1, "/action": 1}))
-        assert sim._recorder_unheard() == ""
-        assert not any("recorder/ack" in m for m in sim._missing()[1])
+        assert sim.io.unheard() == ""
+        assert not any("recorder/ack" in m for m in sim.io.missing(sim._wait_targets, True)[1])
     finally:
         sim.destroy_node()
