@@ -122,25 +122,25 @@ class AnswerCache:
 
     def __init__(self, max_size: int):
         self.max_size = int(max_size)
-        self._d: dict[Hashable, Any] = {}
+        self.entries: dict[Hashable, Any] = {}
 
     def get(self, key: tuple[int, int]) -> Any:
-        return self._d.get(key)
+        return self.entries.get(key)
 
     def put(self, key: tuple[int, int], action: Any) -> None:
-        if len(self._d) >= self.max_size:
-            self._d.clear()
-        self._d[key] = action
+        if len(self.entries) >= self.max_size:
+            self.entries.clear()
+        self.entries[key] = action
 
     def forget_episode(self, episode_id: int) -> None:
-        for k in [k for k in self._d if k[0] == episode_id]:
-            del self._d[k]
+        for k in [k for k in self.entries if k[0] == episode_id]:
+            del self.entries[k]
 
     def clear(self) -> None:
-        self._d.clear()
+        self.entries.clear()
 
     def __len__(self) -> int:
-        return len(self._d)
+        return len(self.entries)
 
 
 class ReturnTally:
@@ -151,7 +151,7 @@ class ReturnTally:
     def __init__(self, num_episodes: int, *, kept: int = EPISODES_KEPT):
         self.num_episodes = int(num_episodes)
         self.kept = int(kept)
-        self._acted: dict[int, str] = {}
+        self.episodes_acted: dict[int, str] = {}     # episode id -> reward_model_id it started with
         self._counted: dict[int, None] = {}
         self.returns: list[float] = []
         self.episode_models: list[str] = []
@@ -159,9 +159,9 @@ class ReturnTally:
         self.done = False
 
     def acted(self, episode_id: int, reward_model_id: str) -> None:
-        if episode_id not in self._acted:
-            self._acted[episode_id] = reward_model_id
-            _trim(self._acted, self.kept)
+        if episode_id not in self.episodes_acted:
+            self.episodes_acted[episode_id] = reward_model_id
+            _trim(self.episodes_acted, self.kept)
 
     def on_event(self, event: int, episode_id: int, episode_return: float, *,
                  restarted: bool, start: int, truncated: int) -> str:
@@ -175,7 +175,7 @@ class ReturnTally:
                 self._counted.pop(episode_id, None)
                 return RESTART
             return START
-        if episode_id not in self._acted:
+        if episode_id not in self.episodes_acted:
             return UNKNOWN_EPISODE
         if episode_id in self._counted:
             return DUPLICATE
@@ -187,7 +187,7 @@ class ReturnTally:
         if self.done:
             return IGNORED
         self.returns.append(float(episode_return))
-        self.episode_models.append(self._acted[episode_id])
+        self.episode_models.append(self.episodes_acted[episode_id])
         if self.num_episodes and len(self.returns) >= self.num_episodes:
             self.done = True
             return FINISHED

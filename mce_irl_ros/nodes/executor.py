@@ -205,6 +205,10 @@ class Executor(NodeBase):
         if self.exit_when_done:
             self.request_exit(0, f"{res['episodes']} episodes done")
 
+    # the bookkeeping as the node's attributes (tests/nodes/test_fuzz_validation.py reads them)
+    _acted = property(lambda self: self.tally.episodes_acted)
+    _last_action = property(lambda self: self.answers.entries)
+
     @property
     def done(self) -> bool:
         return self.tally.done
