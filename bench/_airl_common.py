@@ -5,7 +5,7 @@ mujoco 4) and by bench/_imitation_airl_side.py (.venv-imitation: gymnasium 0.29,
 stable-baselines3 2.2.1, mujoco 2.3.7), so it uses only APIs both versions have and imports
 nothing of imitation nor of the project's learning code.  The point-mass env is the
 project's gymnasium wrapper (mce_irl_ros.tasks.gym_env, plain gymnasium + mujoco); its
-trajectories were checked identical under mujoco 2.3.7 and 4.0.1 (docs/benchmarks.md).
+trajectories were checked identical under mujoco 2.3.7 and 4.0.1 (docs/archive/benchmarks-log-2026.md).
 
 Retraining protocol (the score of a learned reward): a fresh stable-baselines3 PPO
 ("MlpPolicy", Gaussian actions clipped to the Box; the same hyper-parameters for every
@@ -315,6 +315,10 @@ def save_mlp_reward(path, layers, arrays: dict[str, np.ndarray], probe_x, probe_
              **{f"a.{k}": np.asarray(v, dtype=np.float64) for k, v in arrays.items()})
 
 
+def _leaky_relu(slope: float):
+    return lambda x: np.where(x > 0, x, slope * x)
+
+
 def load_mlp_reward(path, tol: float = 1e-4):
     """``(reward_fn(obs (B, d)) -> (B,), meta)`` of a save_mlp_reward file.  Raises ValueError
     naming the file if a layer is unknown, an array is missing or misshaped, or the reloaded
@@ -351,7 +355,7 @@ def load_mlp_reward(path, tol: float = 1e-4):
         elif kind == "tanh":
             ops.append(np.tanh)
         elif kind == "leaky_relu":
-            ops.append(lambda x, s=float(layer.get("slope", 0.01)): np.where(x > 0, x, s * x))
+            ops.append(_leaky_relu(float(layer.get("slope", 0.01))))
         elif kind == "squeeze":
             ops.append(lambda x: x.reshape(x.shape[0]))
         else:

@@ -1,32 +1,32 @@
 """AIRL on continuous control: ours (core.adversarial.AIRL + core.generators_sb3.SB3Generator)
 side by side with imitation 1.0.1's AIRL on the same env, the same demonstrations and the
-same environment-step budget (docs/benchmarks.md, "AIRL on continuous control").
+same environment-step budget (docs/archive/benchmarks-log-2026.md, "AIRL on continuous control").
 
-    .venv/bin/python bench/bench_airl.py                                  # point mass, 3 seeds
-    .venv/bin/python bench/bench_airl.py --env seals/Swimmer-v1 --airl-steps 50000 --retrain-steps 50000
-    .venv/bin/python bench/bench_airl.py --quick                          # 1 seed, small budget
-    .venv/bin/python bench/bench_airl.py --jobs 3                         # the 3 seeds at once (3 processes)
-    .venv/bin/python bench/bench_airl.py train-expert --env seals/Swimmer-v1 --steps 300000
-    .venv/bin/python bench/bench_airl.py node-check --env seals/Swimmer-v1 --demos 4 --iterations 2 \
+    .venv/bin/python -m bench.bench_airl                                  # point mass, 3 seeds
+    .venv/bin/python -m bench.bench_airl --env seals/Swimmer-v1 --airl-steps 50000 --retrain-steps 50000
+    .venv/bin/python -m bench.bench_airl --quick                          # 1 seed, small budget
+    .venv/bin/python -m bench.bench_airl --jobs 3                         # the 3 seeds at once (3 processes)
+    .venv/bin/python -m bench.bench_airl train-expert --env seals/Swimmer-v1 --steps 300000
+    .venv/bin/python -m bench.bench_airl node-check --env seals/Swimmer-v1 --demos 4 --iterations 2 \
         --disc-steps 8 --replay-episodes 500 --expert bench/experts/seals_Swimmer-v1_ppo_mc_b32.safetensors
                                        # the learner node with its gymnasium defaults == this bench
-    .venv/bin/python bench/bench_airl.py node-check --env seals/Hopper-v1 --demos 10 \
+    .venv/bin/python -m bench.bench_airl node-check --env seals/Hopper-v1 --demos 10 \
         --node-params config/learner_airl_hopper.yaml --reward-input-norm --replay-episodes 500 \
         --expert bench/experts/seals_Hopper-v1_ppo_modelcard.safetensors   # the Hopper file == this bench
-    .venv/bin/python bench/bench_airl.py rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
+    .venv/bin/python -m bench.bench_airl rescore --env seals/Hopper-v1 --tag T --seeds 0 1 2 \
         --retrain-recipe vecnorm --retrain-seeds 3 --jobs 2        # saved rewards retrained again
-    .venv/bin/python bench/bench_airl.py rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
-    .venv/bin/python bench/bench_airl.py rescore ... --retrain-eval-at 250000 500000 750000   # + curves
-    .venv/bin/python bench/bench_airl.py rescore ... --reward-at 500000 --skip imitation   # ours' reward
+    .venv/bin/python -m bench.bench_airl rescore ... --retrain-seeds 5 --reuse R3.json   # runs only j = 3, 4
+    .venv/bin/python -m bench.bench_airl rescore ... --retrain-eval-at 250000 500000 750000   # + curves
+    .venv/bin/python -m bench.bench_airl rescore ... --reward-at 500000 --skip imitation   # ours' reward
                                              # as saved at that --eval-at point of the run (a snapshot)
-    .venv/bin/python bench/bench_airl.py curves --report R.json --out F.png   # the retrain curves drawn
-    .venv/bin/python bench/bench_airl.py export-net --env seals/Swimmer-v1 --tag T --seeds 24 25 26
+    .venv/bin/python -m bench.bench_airl curves --report R.json --out F.png   # the retrain curves drawn
+    .venv/bin/python -m bench.bench_airl export-net --env seals/Swimmer-v1 --tag T --seeds 24 25 26
                           # the saved rewards as reward-net files (reward_mean, learner reward_net:=)
-    .venv/bin/python bench/bench_airl.py select --report R500k.json R750k.json   # per seed, the reward
+    .venv/bin/python -m bench.bench_airl select --report R500k.json R750k.json   # per seed, the reward
                           # whose retrained policy is closest to the demonstrations' states (no true reward)
-    .venv/bin/python bench/bench_airl.py --report A.json [B.json ...]  # the table; several: seeds pooled
+    .venv/bin/python -m bench.bench_airl --report A.json [B.json ...]  # the table; several: seeds pooled
 
-Point-mass defaults (docs/benchmarks.md, "What changed"): 16 discriminator steps per
+Point-mass defaults (docs/archive/benchmarks-log-2026.md, "What changed"): 16 discriminator steps per
 iteration / round for both libraries (``--disc-steps``), and for ours a buffer of the whole
 run's past generator episodes in the discriminator's negative class (``--replay-episodes
 1000``, share 0.5; core.adversarial.AIRL ``replay_episodes``).  seals envs keep 4 steps and
@@ -83,6 +83,7 @@ if __name__ == "__main__" and not __package__:   # `python bench/bench_airl.py`:
 
 from bench import _airl_common as common  # noqa: E402
 from bench.result_files import expand_paths, read_result  # noqa: E402
+from mce_irl_ros.io.files import atomic_write_text, json_dumps  # noqa: E402
 
 RESULTS = REPO / "bench" / "results"
 IMIT_VENV = REPO / ".venv-imitation"
@@ -269,7 +270,8 @@ def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: 
     L = common.ENVS[env_name]["length"]
     t0 = time.perf_counter()
     k = 0
-    with BagWriter(bag, custom_data={"mce_irl_ros.task": env_name, "mce_irl_ros.source": "BagWriter (no simulator node)"}) as w:
+    custom = {"mce_irl_ros.task": env_name, "mce_irl_ros.source": "BagWriter (no simulator node)"}
+    with BagWriter(bag, custom_data=custom) as w:
         for e in range(episodes):
             o, _ = env.reset(seed=10_000 + e)
             for t in range(L):
@@ -335,7 +337,7 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
             sub["out"] = str(work / f"imitation{suffix}.json")
             sub["log_dir"] = f"{job['log_dir']}{suffix}"
         jf = work / f"imitation_job{suffix}.json"
-        jf.write_text(json.dumps(sub))
+        atomic_write_text(jf, json_dumps(sub))
         # output to files, not pipes: a pipe nobody reads yet (the first process is waited for
         # first) fills with imitation's progress bars and stalls the other processes
         logs = (work / f"imitation{suffix}.stdout.log", work / f"imitation{suffix}.stderr.log")
@@ -389,7 +391,7 @@ def node_check(args, expert: Path, log=print) -> int:
 
     if args.env == "point_mass":
         raise SystemExit("node-check: give a seals env (--env seals/Hopper-v1); the point mass's learner "
-                         "node is checked in docs/benchmarks.md, 'The learner node, end to end'")
+                         "node is checked in docs/archive/benchmarks-log-2026.md, 'The learner node, end to end'")
     torch.set_num_threads(1)
     L = common.ENVS[args.env]["length"]
     work = Path(tempfile.mkdtemp(prefix="bench_airl_node_check_"))
@@ -477,7 +479,8 @@ def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=Non
     gen_ret = run.generator.evaluate(args.n_eval)["mean"]
     end = {"env_steps": run.env_steps, "generator_true_return": gen_ret, "airl_wall_s": wall}
     if curve and curve[-1]["env_steps"] == run.env_steps:   # a milestone crossed on the last iteration:
-        end.update({k: v for k, v in curve.pop().items() if k in ("milestone", "snapshot")})   # its snapshot stays named
+        # its snapshot stays named
+        end.update({k: v for k, v in curve.pop().items() if k in ("milestone", "snapshot")})
     curve.append(end)
     if getattr(args, "save_dir", None):   # reward net + generator + history, to re-score the reward later (safetensors)
         run.save_checkpoint(Path(args.save_dir) / snapshot_name(seed))
@@ -799,7 +802,8 @@ def report(res: dict) -> str:
                 f"{res['snapshot_of_airl_steps']}-step run)" if res.get("reward_mean_of") else "")
              + (f" (ours' reward: the standardised mean of {res['ensemble']} AIRL seeds' rewards, groups "
                 f"{res['ensemble_groups']}; a group is named by its first seed)" if res.get("ensemble") else "")
-             + f" + retrain {res['retrain_steps']} steps per seed, seeds {res['seeds']}, {res['n_demos']} demonstrations ({res['demo_source']})",
+             + f" + retrain {res['retrain_steps']} steps per seed, seeds {res['seeds']}, "
+             f"{res['n_demos']} demonstrations ({res['demo_source']})",
              f"expert return {exp:.2f}, random {rnd:.2f} (normalised = (score - random) / (expert - random))"
              + (f"; expert {Path(cfg['expert']).name}" if cfg.get("expert") else "")
              + f"; AIRL discount {cfg.get('discount', 0.99)}, retrain discount {cfg.get('retrain_gamma', 0.99)}"
@@ -952,7 +956,7 @@ def diagnose(args, log=print) -> int:
             rows.append(row)
             log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
     out = RESULTS / (f"airl_{tag}_diagnose.json" if at is None else f"airl_{tag}_at{at}_diagnose.json")
-    out.write_text(json.dumps(rows, indent=1))
+    atomic_write_text(out, json_dumps(rows, indent=1))
     log(f"wrote {out}")
     return 0
 
@@ -1218,7 +1222,7 @@ def rescore(args, log=print) -> int:
                          + (f"; {flag} needs a run whose --eval-at included each point, from 2026-12-18 on)"
                             if flag else ")"))
     _check_retrain_reward(args, [p for _, p in files])
-    for (vname, seed), path in sorted(files):   # fail now, not after hours of retraining
+    for _key, path in sorted(files):   # fail now, not after hours of retraining
         if path.suffix == ".npz":
             log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
                 f"{common.load_mlp_reward(path)[1]['probe_rel_err']:.1e}")
@@ -1269,12 +1273,12 @@ def rescore(args, log=print) -> int:
             run.update(airl_measured.get(vname, {}).get(seed, {}))
         res["variants"].setdefault(vname, []).append(run)
         res["variants"][vname].sort(key=lambda r: r["seed"])
-        out_path.write_text(json.dumps(res, indent=1))
+        atomic_write_text(out_path, json_dumps(res, indent=1))
 
     for vname, seed in variants:
         if len(done.get((vname, seed), {})) == k:
             finish(vname, seed)
-    for (vname, seed, path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
+    for (vname, seed, _path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
         log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
                         "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}
                        | ({"curve_norm": {c["steps"]: round(common.normalised(c["true_return"], rnd, exp), 3)
@@ -1307,7 +1311,7 @@ def plot(args, log=print) -> int:
         try:
             results = [pool_results(results, args.report)]
         except ValueError as exc:
-            raise SystemExit(f"plot --pool: {exc}")
+            raise SystemExit(f"plot --pool: {exc}") from exc
     width = max(4.2, 1.8 * max(len(r["variants"]) for r in results))   # room for the title and labels
     fig, axes = plt.subplots(1, len(results), figsize=(width * len(results), 4.2), sharey=True, squeeze=False)
     colours = {"ours": "tab:blue", "imitation": "tab:orange", "reference": "tab:gray"}
@@ -1316,7 +1320,8 @@ def plot(args, log=print) -> int:
         cfg = res.get("config", {})
         names = [n for n, r in res["variants"].items() if not isinstance(r, str)]
         for i, name in enumerate(names):
-            c = "tab:green" if name.endswith("input norm") else colours.get(name.split(":")[0].split(" ")[0], "tab:olive")
+            c = ("tab:green" if name.endswith("input norm")
+                 else colours.get(name.split(":")[0].split(" ")[0], "tab:olive"))
             for key, filled, dx in (("retrain", True, -0.12), ("generator", False, 0.12)):
                 ys = [y for y in normalised_scores(res["variants"][name], key, rnd, exp) if y is not None]
                 if not ys:
@@ -1457,7 +1462,7 @@ def select(args, log=print) -> int:
         out = select_rewards([read_result(p) for p in args.report], args.report,
                              getattr(args, "select_at", None))
     except ValueError as exc:
-        raise SystemExit(f"select: {exc}")
+        raise SystemExit(f"select: {exc}") from exc
     short = [Path(p).name for p in args.report]
     where = "final policy" if out["select_at"] is None else f"policy at {out['select_at']} retrain steps"
     log(f"{out['env']}: per seed, the reward whose retrained {where} is closest to the demonstrations' "
@@ -1468,7 +1473,7 @@ def select(args, log=print) -> int:
     for r in out["rows"]:
         cells = " | ".join(f"{d:.3f}, {v:.3f}" for d, v in zip(r["distance"], r["normalised"]))
         log(f"{r['seed']} | {cells} | [{r['selected']}]")
-    for k, n in enumerate(short):
+    for k in range(len(short)):
         log(f"[{k}] mean {out['per_file_mean'][k]:.3f} +- {out['per_file_std'][k]:.3f}; "
             f"selected - [{k}]: {out['selected_mean'] - out['per_file_mean'][k]:+.3f} "
             f"(one-sided permutation p = {out['selected_vs_files_p'][k]:.3f})")
@@ -1477,7 +1482,7 @@ def select(args, log=print) -> int:
     log(f"Spearman correlation of distance and normalised return over every (seed, file): "
         f"{out['spearman_distance_return']:+.3f} (negative: closer policies score higher)")
     if args.out:
-        Path(args.out).write_text(json.dumps(out, indent=1))
+        atomic_write_text(args.out, json_dumps(out, indent=1))
         log(f"wrote {args.out}")
         png = Path(args.out).with_suffix(".png")
         _plot_selection(out, short, png)
@@ -1557,13 +1562,14 @@ def curves(args, log=print) -> int:
     for col, name in enumerate(names):
         top, bottom = axes[0][col], axes[1][col]
         labelled = set()
-        for env, _, seed, j, steps, true, learned in (r for r in rows if r[1] == name):
+        mine = [r for r in rows if r[1] == name]
+        for _env, _, seed, j, steps, true, learned in mine:
             c, lbl = cmap(seed % 10), f"seed {seed}" + (f", retrain {j}" if j else "")
             top.plot(steps, true, marker="o", ms=3, color=c, label=None if lbl in labelled else lbl)
             labelled.add(lbl)   # a run drawn from two files (two spans of its steps) is named once
             if learned is not None:
                 bottom.plot(*learned, marker="o", ms=3, color=c)
-        top.set_title(f"{env}\n{name.replace(' (same retrain protocol)', '')}", fontsize=9)
+        top.set_title(f"{mine[-1][0]}\n{name.replace(' (same retrain protocol)', '')}", fontsize=9)
         for ax in (top, bottom):
             ax.axhline(1.0, color="k", linewidth=0.6, linestyle=":")
             ax.grid(alpha=0.3)
@@ -1586,7 +1592,7 @@ RETRAIN_VECNORM = dict(n_envs=8, episodes=2, normalize_obs=True, normalize_rewar
                        n_epochs=10, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95, ent_coef=0.0)
 #: RETRAIN_VECNORM with the learning rate decayed linearly from 1e-3 to 0 over the run
 #: (rl-baselines3-zoo's ``lin_`` schedules): at a constant 1e-3 a policy can collapse in the
-#: last updates of a run on the very reward it is trained on (docs/benchmarks.md, "Hopper: a
+#: last updates of a run on the very reward it is trained on (docs/archive/benchmarks-log-2026.md, "Hopper: a
 #: twice longer retrain"), so the score would measure PPO's luck, not the reward.
 RETRAIN_VECNORM_LIN = dict(RETRAIN_VECNORM, learning_rate="lin_1e-3")
 RETRAIN_RECIPES = {"vecnorm": RETRAIN_VECNORM, "vecnorm-lin": RETRAIN_VECNORM_LIN}
@@ -1637,8 +1643,9 @@ def _overrides(items) -> dict:
 
 def main(argv=None) -> int:
     ap_ = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("command", nargs="?", default="bench", choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves",
-                                                            "select", "export-net"))
+    ap_.add_argument("command", nargs="?", default="bench",
+                     choices=("bench", "train-expert", "rescore", "diagnose", "node-check", "plot", "curves",
+                              "select", "export-net"))
     ap_.add_argument("--env", default="point_mass", choices=sorted(common.ENVS))
     ap_.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap_.add_argument("--airl-steps", type=int, default=48_000)
@@ -1663,8 +1670,8 @@ def main(argv=None) -> int:
                      help="PPO hyper-parameters of the retrained policy (every variant, both libraries): "
                           "default = the fixed protocol of _airl_common.retrain; vecnorm = the same plus "
                           "observation and reward normalisation; vecnorm-lin = vecnorm with the learning "
-                          "rate decayed linearly from 1e-3 to 0 over the run; model-card = the experts' recipe (with both "
-                          "normalisations)")
+                          "rate decayed linearly from 1e-3 to 0 over the run; model-card = the experts' recipe "
+                          "(with both normalisations)")
     ap_.add_argument("--retrain-reward", default="g", choices=RETRAIN_REWARDS,
                      help="rescore: what our rewards are retrained on: g = the state reward g(s) (AIRL's "
                           "reward_test, as imitation's; default); shaped = AIRL's whole f = g(s) + gamma h(s') "
@@ -1728,7 +1735,7 @@ def main(argv=None) -> int:
                           "or their ends); a group is named and its PPO seeded by its first seed; ours only")
     ap_.add_argument("--retrain-seeds", type=int, default=1, metavar="K",
                      help="rescore: retrain each saved reward K times (PPO seeds seed + 1000 j) and score "
-                          "it by the mean (the retraining's own noise is large: docs/benchmarks.md)")
+                          "it by the mean (the retraining's own noise is large: docs/archive/benchmarks-log-2026.md)")
     ap_.add_argument("--reuse", nargs="+", default=[], metavar="RESCORE.json",
                      help="rescore: take the retrains these earlier rescores of the same saved rewards and "
                           "protocol already ran (retrain j of a reward reproduces exactly) and run only the rest")
@@ -1768,7 +1775,7 @@ def main(argv=None) -> int:
         try:   # several: their seeds pooled into one table (same env, budgets, protocol)
             print(report(results[0] if len(results) == 1 else pool_results(results, args.report)))
         except ValueError as exc:
-            raise SystemExit(f"--report: {exc}")
+            raise SystemExit(f"--report: {exc}") from exc
         return 0
     L = common.ENVS[args.env]["length"]
     if args.gen_episodes is None:
@@ -1885,7 +1892,7 @@ def main(argv=None) -> int:
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}.json"
 
     def save():
-        out_path.write_text(json.dumps(res, indent=1))
+        atomic_write_text(out_path, json_dumps(res, indent=1))
 
     def add_corr(runs):
         if grid is None:
@@ -1907,8 +1914,10 @@ def main(argv=None) -> int:
             runs.sort(key=lambda x: x["seed"])
             add_corr([r])
             log(json.dumps({"variant": name, "seed": seed, "airl_wall_s": round(r["airl_wall_s"], 1),
-                            "gen_norm": round(common.normalised(r["generator_true_return"], random_ret, expert_ret), 3),
-                            "retrain_norm": round(common.normalised(r["retrain"]["true_return"], random_ret, expert_ret), 3)
+                            "gen_norm": round(common.normalised(r["generator_true_return"], random_ret,
+                                                                expert_ret), 3),
+                            "retrain_norm": round(common.normalised(r["retrain"]["true_return"], random_ret,
+                                                                    expert_ret), 3)
                             if r["retrain"] else None,
                             "corr": r.get("grid_corr")}))
             res["variants"][name] = runs
@@ -1916,13 +1925,15 @@ def main(argv=None) -> int:
 
     if not args.no_imitation and "imitation" not in args.skip:
         why = ensure_imitation(log)
-        name = "imitation 1.0.1: AIRL, g(s)" + (", its published config" if args.imitation_config == "published" else "")
+        name = "imitation 1.0.1: AIRL, g(s)" + (", its published config"
+                                                if args.imitation_config == "published" else "")
         if why:
             res["variants"][name] = f"unavailable: {why}"
         else:
             retrain_here = args.imitation_retrain_venv == "ours"
             job = {"env": args.env, "demos": str(npz), "seeds": args.seeds, "airl_steps": args.airl_steps,
-                   "retrain_steps": 0 if retrain_here else args.retrain_steps, "gen_episodes": args.gen_episodes, "n_envs": args.n_envs,
+                   "retrain_steps": 0 if retrain_here else args.retrain_steps, "gen_episodes": args.gen_episodes,
+                   "n_envs": args.n_envs,
                    "disc_steps": args.disc_steps, "demo_batch_size": args.demo_batch_size, "disc_lr": args.disc_lr,
                    "gen_lr": args.gen_lr, "hidden": args.hidden, "discount": args.discount, "n_eval": args.n_eval,
                    "retrain_gamma": _retrain_ppo(args)["gamma"], "retrain_recipe": _retrain_recipe(args),
@@ -1955,7 +1966,7 @@ def main(argv=None) -> int:
         res["variants"]["reference: PPO on the true reward (same retrain protocol)"] = runs
         save()
     text = report(res)
-    (work / "table.md").write_text(text + "\n")
+    atomic_write_text(work / "table.md", text + "\n")
     print("\n" + text)
     return 0
 

@@ -2,9 +2,9 @@
 """Issue #2: the ROS-free core (soft VI, occupancy measures, MCE IRL) side by side
 with the peer library `imitation` 1.0.1 (`imitation.algorithms.mce_irl`).
 
-    .venv/bin/python bench/bench_core.py            # full run (about 10 minutes)
-    .venv/bin/python bench/bench_core.py --quick    # smaller sizes, about 2-3 minutes
-    make bench                                      # bench/run_all.py -> this script
+    .venv/bin/python -m bench.bench_core            # full run (about 10 minutes)
+    .venv/bin/python -m bench.bench_core --quick    # smaller sizes, about 2-3 minutes
+    make bench                                      # python -m bench.run_all -> this script
 
 Prints a machine summary and one table per item:
   1. agreement of soft VI (V, Q, policy) and occupancy with imitation's
@@ -58,6 +58,7 @@ REPO = Path(__file__).resolve().parents[1]
 from mce_irl_ros.core import TabularMDP, mce_irl, occupancy_measures, soft_value_iteration  # noqa: E402
 from mce_irl_ros.core.demonstrations import expert_visitation  # noqa: E402
 from mce_irl_ros.core.mce_irl import LinearIRLObjective  # noqa: E402
+from mce_irl_ros.io.files import atomic_write_text, json_dumps  # noqa: E402
 
 IMIT_VENV = REPO / ".venv-imitation"
 IMIT_PY = IMIT_VENV / "bin" / "python"
@@ -154,11 +155,12 @@ class Imitation:
         self._n += 1
         jpath = self.workdir / f"job{self._n}_{job['task']}.json"
         job = dict(job, result=str(self.workdir / f"job{self._n}_{job['task']}.result.json"))
-        jpath.write_text(json.dumps(job))
+        atomic_write_text(jpath, json_dumps(job))
         env = dict(os.environ, BENCH_THREADS="1", PYTHONWARNINGS="ignore")
         cmd = [str(IMIT_PY), str(IMIT_SIDE), str(jpath)]
         if background:
-            return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), job["result"]
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            return proc, job["result"]
         r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
         if r.returncode != 0:
             raise RuntimeError(f"imitation job {job['task']} failed:\n{r.stderr[-2000:]}")
@@ -220,7 +222,8 @@ def machine_summary(rep: Report, imit: Imitation, args):
         try:
             import threadpoolctl  # optional
             pools = threadpoolctl.threadpool_info()
-            return "; ".join(f"{p.get('internal_api')} {p.get('version')} ({p.get('num_threads')} threads)" for p in pools)
+            return "; ".join(f"{p.get('internal_api')} {p.get('version')} ({p.get('num_threads')} threads)"
+                             for p in pools)
         except ImportError:
             try:
                 b = mod.show_config(mode="dicts")["Build Dependencies"]["blas"]
@@ -370,7 +373,8 @@ def item_speed(rep: Report, imit: Imitation, args, work: Path):
             soft_value_iteration(mdp, arr["reward"])       # first call: includes the one-time CSR copy of dense T
             first = time.perf_counter() - t0
             t_it, t_vi, t_occ = _time_ours(mdp, arr["obs"], arr["reward"], reps_ours)
-            ratio = "n/a" if not t_imit else (f"{t_imit / t_it:.0f}x" if t_imit / t_it >= 10 else f"{t_imit / t_it:.1f}x")
+            ratio = ("n/a" if not t_imit
+                     else f"{t_imit / t_it:.0f}x" if t_imit / t_it >= 10 else f"{t_imit / t_it:.1f}x")
             kind = "ours, dense (S,A,S) input" if dense else "ours, CSR (S*A,S) input"
             rows.append([label, kind, fmt_t(t_it), fmt_t(t_vi), fmt_t(t_occ), ratio, f"{reps_ours}"])
             if dense and bf != S:
@@ -380,8 +384,8 @@ def item_speed(rep: Report, imit: Imitation, args, work: Path):
             gc.collect()
         if theirs:
             notes.append(f"- imitation's T for '{label}': {theirs['dense_T_bytes'] / 1e6:.0f} MB {theirs['T_dtype']}.")
-    rep.table(title, ["MDP", "implementation", "per iteration (median)", "soft VI", "occupancy", "speed-up vs imitation",
-                      "repeats"], rows,
+    rep.table(title, ["MDP", "implementation", "per iteration (median)", "soft VI", "occupancy",
+                      "speed-up vs imitation", "repeats"], rows,
               notes + ["One iteration = soft VI + occupancy + gradient. Ours: LinearIRLObjective.value_and_grad at a "
                        "new theta (soft VI, occupancy, feature expectations, gradient). imitation: one "
                        "MCEIRL._train_step, i.e. one pass of MCEIRL.train's loop (reward net forward, "
@@ -547,7 +551,8 @@ def item_scale(rep: Report, imit: Imitation, args, work: Path):
 # -------------------------------------------------------------- 4 convergence
 def item_convergence(rep: Report, imit: Imitation, args, work: Path):
     H = 20
-    settings = [("finite H=20, gamma=1", H, 1.0), ("finite H=20, gamma=0.95", H, 0.95), ("infinite, gamma=0.9", None, 0.9)]
+    settings = [("finite H=20, gamma=1", H, 1.0), ("finite H=20, gamma=0.95", H, 0.95),
+                ("infinite, gamma=0.9", None, 0.9)]
     if args.quick:
         groups = [(50, 4, "rand8", [0], [0]), (50, 4, "onehot", [0], [0]),
                   (200, 6, "rand8", [0], [0]), (200, 6, "onehot", [0], [0])]
@@ -580,8 +585,8 @@ def item_convergence(rep: Report, imit: Imitation, args, work: Path):
     # imitation runs in the background on the other core while ours runs (iteration counts do not depend on timing)
     handle = None
     if imit.ok:
-        jobs = [{"mdp": c["path"], "gamma": g, "gap_tol": GAP_TOL, "max_iter": imit_cap, "time_cap_s": imit_tcap[c["S"]],
-                 "lr": 1e-2, "seed": c["seed"], "name": f"{c['path']}|{g}"}
+        jobs = [{"mdp": c["path"], "gamma": g, "gap_tol": GAP_TOL, "max_iter": imit_cap,
+                 "time_cap_s": imit_tcap[c["S"]], "lr": 1e-2, "seed": c["seed"], "name": f"{c['path']}|{g}"}
                 for c in cases if c["imit"] for _, h, g in settings if h is not None]
         handle = imit.run({"task": "converge", "cases": jobs}, background=True)
     ours = {}
@@ -606,7 +611,7 @@ def item_convergence(rep: Report, imit: Imitation, args, work: Path):
             imit.error = f"converge job failed: {e}"
     rows = []
     worst = {"newton": 0, "lbfgs": 0}
-    for S, A, feat, seeds, iseeds in groups:
+    for S, A, feat, _seeds, iseeds in groups:
         cs = [c for c in cases if c["S"] == S and c["feat"] == feat]
         d = 8 if feat == "rand8" else S
         for sname, h, g in settings:
@@ -617,7 +622,8 @@ def item_convergence(rep: Report, imit: Imitation, args, work: Path):
                 fails = sum(not r["ok"] for r in rs)
                 worst[method] = max(worst[method], max(its) if not fails else 10 ** 9)
                 cell[method] = (f"{int(np.median(its))} [{min(its)}-{max(its)}] / "
-                                f"{int(np.median([r['passes'] for r in rs]))}" + (f" ({fails} not reached)" if fails else ""))
+                                f"{int(np.median([r['passes'] for r in rs]))}"
+                                + (f" ({fails} not reached)" if fails else ""))
                 secs.append(fmt_t(median([r["s"] for r in rs])))
             if h is None:
                 im = "n/a (finite horizon only)"
@@ -639,7 +645,8 @@ def item_convergence(rep: Report, imit: Imitation, args, work: Path):
     verdict = "; ".join(f"{m} worst {w if w < 10 ** 9 else 'not reached'} ({'meets' if w <= 50 else 'MISSES'} <= 50)"
                         for m, w in worst.items())
     rep.table(f"4. Convergence: iterations to feature gap <= {GAP_TOL:g} (target <= 50 for ours)",
-              ["MDP (" + ("seals RandomTransitionEnv" if imit.ok else "bench generator") + ")", "setting", "seeds", "ours newton: it median [min-max] / passes",
+              ["MDP (" + ("seals RandomTransitionEnv" if imit.ok else "bench generator") + ")", "setting", "seeds",
+               "ours newton: it median [min-max] / passes",
                "ours lbfgs: it median [min-max] / passes", "ours wall newton / lbfgs",
                "imitation MCEIRL (Adam lr=1e-2): it to gap, per seed"],
               rows,
@@ -690,8 +697,8 @@ def main(argv=None):
     total = time.perf_counter() - t_start
     print(f"\nTotal wall time {total:.0f} s.")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / ("core_quick.json" if args.quick else "core.json")).write_text(
-        json.dumps({"tables": rep.tables, "wall_s": total}, indent=1))
+    atomic_write_text(RESULTS / ("core_quick.json" if args.quick else "core.json"),
+                      json_dumps({"tables": rep.tables, "wall_s": total}, indent=1))
     return 0
 
 

@@ -2,9 +2,9 @@
 gymnasium wrapper pays per environment step when PPO is retrained on the reward, and what the
 learner node pays per live transition (docs/adversarial.md, "Inference").
 
-    .venv/bin/python bench/bench_reward_inference.py            # ours; + imitation if its venv exists
-    .venv/bin/python bench/bench_reward_inference.py --no-imitation
-    .venv/bin/python bench/bench_reward_inference.py --quick    # 5 x 500 calls (make bench's --quick)
+    .venv/bin/python -m bench.bench_reward_inference            # ours; + imitation if its venv exists
+    .venv/bin/python -m bench.bench_reward_inference --no-imitation
+    .venv/bin/python -m bench.bench_reward_inference --quick    # 5 x 500 calls (make bench's --quick)
 
 Ours: a Hopper-sized AIRL ``g`` (12 inputs, MLP (32, 32), float64), raw and with
 ``input_norm``, through the torch module (``net.reward_test`` under ``no_grad``) and through
@@ -55,7 +55,7 @@ def ours(batches) -> dict:
         net = ShapedRewardNet(MLPStateFn(OBS, HIDDEN, input_norm=norm), MLPStateFn(OBS, HIDDEN, input_norm=norm), 0.99)
         net.update_input_norm(torch.as_tensor(rng.normal(size=(512, OBS)) * 3))
 
-        def torch_fn(x):
+        def torch_fn(x, net=net):
             with torch.no_grad():
                 return net.reward_test(torch.as_tensor(x)).numpy()
         fast = net.reward_test_numpy()
@@ -122,7 +122,8 @@ def main(argv=None) -> int:
     for k, v in res.items():
         print(f"{k:<42} {v:>10.1f}")
     for b in args.batches:
-        line = [f"batch {b}: torch / numpy, raw {res[f'ours torch (raw), batch {b}'] / res[f'ours numpy (raw), batch {b}']:.1f}x",
+        raw = res[f"ours torch (raw), batch {b}"] / res[f"ours numpy (raw), batch {b}"]
+        line = [f"batch {b}: torch / numpy, raw {raw:.1f}x",
                 f"norm {res[f'ours torch (norm), batch {b}'] / res[f'ours numpy (norm), batch {b}']:.1f}x"]
         key = f"imitation predict (RunningNorm), batch {b}"
         if key in res:

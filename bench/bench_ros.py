@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """ROS-side throughput of the node shells, against the limits of this machine.
 
-    .venv/bin/python bench/bench_ros.py            # about 1-2 minutes
-    .venv/bin/python bench/bench_ros.py --quick    # fewer steps and repeats
+    .venv/bin/python -m bench.bench_ros            # about 1-2 minutes
+    .venv/bin/python -m bench.bench_ros --quick    # fewer steps and repeats
 
 Measures, in one run:
   1. raw ``mujoco.mj_step`` rate of the point-mass model, and ``task.step`` (one control
@@ -14,8 +14,9 @@ Measures, in one run:
   4. simulator -> recorder: transitions/s recorded into a bag with simulator + demonstrator
      + recorder running, and whether recorded == published (lossless).
 Each item runs with ``EventsExecutor`` and ``SingleThreadedExecutor`` (and the simulator's
-``observation_first`` option with the EventsExecutor); the figure is the median of the repeats (the machine is shared and noisy). Prints a table and the ratio
-lockstep / ping-pong (target >= 20 %). Results also go to bench/results/ros.json.
+``observation_first`` option with the EventsExecutor); the figure is the median of the repeats
+(the machine is shared and noisy). Prints a table and the ratio lockstep / ping-pong (target
+>= 20 %). Results also go to bench/results/ros.json.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ import time
 from pathlib import Path
 
 from mce_irl_ros.cli.launcher import node_executable, ros_env
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -137,7 +139,7 @@ def _pingpong_role(role: str, kind: str, n: int, out: str, busy_s: float = 0.0) 
         lat.sort()
         res = {"round_trips_per_s": n / (state["t1"] - state["t0"]),
                "median_us": 1e6 * lat[len(lat) // 2], "p99_us": 1e6 * lat[int(len(lat) * 0.99)]}
-        Path(out).write_text(json.dumps(res))
+        atomic_write_text(out, json_dumps(res))
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -330,8 +332,8 @@ def main(argv=None) -> int:
             print(f"! {key}: {e}")
     outdir = REPO / "bench" / "results"
     outdir.mkdir(parents=True, exist_ok=True)
-    (outdir / ("ros_quick.json" if args.quick else "ros.json")).write_text(
-        json.dumps(results, indent=2, default=str))
+    atomic_write_text(outdir / ("ros_quick.json" if args.quick else "ros.json"),
+                      json_dumps(results, lenient=True, indent=2))
     return 0
 
 

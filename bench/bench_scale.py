@@ -2,9 +2,9 @@
 """Scale-out on one host: N namespaced simulator + demonstrator pairs feeding ONE recorder
 (and then one learner on the bag it wrote).
 
-    .venv/bin/python bench/bench_scale.py             # N = 1, 2, 4; about 2 minutes
-    .venv/bin/python bench/bench_scale.py --quick     # fewer episodes, one repeat
-    .venv/bin/python bench/bench_scale.py -n 1 2 4 8 --episodes 10 --no-learn
+    .venv/bin/python -m bench.bench_scale             # N = 1, 2, 4; about 2 minutes
+    .venv/bin/python -m bench.bench_scale --quick     # fewer episodes, one repeat
+    .venv/bin/python -m bench.bench_scale -n 1 2 4 8 --episodes 10 --no-learn
 
 For each N, in one run: the pairs run in node namespaces ``/sim1`` .. ``/simN``
 (``--ros-args -r __ns:=/simK``, the contract's relative names resolve under it); one
@@ -29,7 +29,6 @@ Results also go to bench/results/scale.json (scale_quick.json with --quick).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import random
@@ -44,6 +43,7 @@ import time
 from pathlib import Path
 
 from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -338,8 +338,8 @@ def main(argv=None) -> int:
         print("  ".join(f"{str(c):>{wi}}" for c, wi in zip(row, w)))
     outdir = REPO / "bench" / "results"
     outdir.mkdir(parents=True, exist_ok=True)
-    (outdir / ("scale_quick.json" if args.quick else "scale.json")).write_text(
-        json.dumps(results, indent=2, default=str))
+    atomic_write_text(outdir / ("scale_quick.json" if args.quick else "scale.json"),
+                      json_dumps(results, lenient=True, indent=2))
     return 0
 
 

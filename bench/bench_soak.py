@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Soak: the lockstep recording pipeline at full rate for minutes, with bounded memory?
 
-    .venv/bin/python bench/bench_soak.py                  # 10 minutes
-    .venv/bin/python bench/bench_soak.py --minutes 0.5    # a quick check (= --quick)
+    .venv/bin/python -m bench.bench_soak                  # 10 minutes
+    .venv/bin/python -m bench.bench_soak --minutes 0.5    # a quick check (= --quick)
 
 simulator (lockstep, episodes forever, wait_for_recorder) + demonstrator (expert) + recorder
 as real processes on an isolated ROS domain, unpaced. Every ``--interval`` seconds the
@@ -16,7 +16,6 @@ under a minute). Every process started here is stopped (SIGINT, then SIGKILL) at
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import random
@@ -28,6 +27,7 @@ import time
 from pathlib import Path
 
 from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
             except subprocess.TimeoutExpired:
                 pass
     finally:
-        for name, p in procs.items():
+        for p in procs.values():
             if p.poll() is None:
                 try:
                     os.killpg(p.pid, signal.SIGKILL)
@@ -164,7 +164,7 @@ def main(argv=None) -> int:
     outdir = REPO / "bench" / "results"
     outdir.mkdir(parents=True, exist_ok=True)
     name = "soak_quick.json" if minutes < 1 else "soak.json"
-    (outdir / name).write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(outdir / name, json_dumps(result, indent=2) + "\n")
     print(f"wrote bench/results/{name}")
     if args.keep:
         print(f"kept {work}")

@@ -2,7 +2,7 @@
 reward: single AIRL runs' 500k rewards, the standardised mean of 3 and of 6 runs' 500k rewards
 (``bench_airl.py rescore --ensemble``), the same two with a replay buffer of past generator
 episodes in AIRL's negative class (``--replay-episodes 500``), and imitation's AIRL rewards on
-the same bag and protocol.  Reads the results JSONs in docs/results (docs/benchmarks.md,
+the same bag and protocol.  Reads the results JSONs in docs/results (docs/archive/benchmarks-log-2026.md,
 "Swimmer: the mean of several AIRL seeds' rewards" and the buffer's sections); writes
 docs/figures/airl_swimmer_ensembles.png (or ``--out``).
 

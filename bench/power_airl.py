@@ -2,7 +2,7 @@
 
 The AIRL benchmark calls one variant ahead of another when the one-sided permutation p of
 the difference of their mean normalised returns is below 0.05 (``bench_airl.permutation_p``,
-the rule of every pre-registered test in docs/benchmarks.md).  This script asks how often
+the rule of every pre-registered test in docs/archive/benchmarks-log-2026.md).  This script asks how often
 that test would pass with ``n`` seeds per side, if each side's seeds were drawn from the
 scores it has already shown:
 
@@ -23,13 +23,12 @@ the power curves.
 Usage (the results JSONs are pooled as ``bench_airl.py --report`` pools them; a variant is
 named by a piece of its name that matches exactly one variant)::
 
-    .venv/bin/python bench/power_airl.py --report A.json B.json ... \\
+    .venv/bin/python -m bench.power_airl --report A.json B.json ... \\
         --pair "true reward" imitation --pair "ours" imitation --out power.png
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,6 +41,7 @@ if __name__ == "__main__" and not __package__:   # `python bench/power_airl.py`:
 
 from bench import bench_airl  # noqa: E402
 from bench.result_files import expand_paths, read_result  # noqa: E402
+from mce_irl_ros.io.files import atomic_write_text, json_dumps  # noqa: E402
 
 DEFAULT_N = (10, 20, 40, 80, 160, 320)
 
@@ -109,7 +109,8 @@ def analyse(a, b, ns, *, draws, relabellings, alpha, target, seed) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--report", nargs="+", required=True, help="results JSONs, pooled as bench_airl --report pools them")
+    ap.add_argument("--report", nargs="+", required=True,
+                    help="results JSONs, pooled as bench_airl --report pools them")
     ap.add_argument("--pair", nargs=2, action="append", required=True, metavar=("AHEAD", "BEHIND"),
                     help="a variant tested as ahead of another (a piece of each name); repeatable")
     ap.add_argument("--n", nargs="+", type=int, default=list(DEFAULT_N), help="seeds per side to evaluate")
@@ -127,7 +128,7 @@ def main(argv=None) -> int:
     try:
         res = bench_airl.pool_results(results, args.report)
     except ValueError as exc:
-        raise SystemExit(f"power_airl: {exc}")
+        raise SystemExit(f"power_airl: {exc}") from exc
     names = list(res["variants"])
     pairs = [(find_variant(names, a), find_variant(names, b)) for a, b in args.pair]
     print(f"env {res['env']}: AIRL {res['airl_steps']} steps + retrain {res['retrain_steps']} steps; "
@@ -140,7 +141,8 @@ def main(argv=None) -> int:
                     target=args.target, seed=args.seed)
         print(f"\n{ahead}  against  {behind}")
         print(f"  observed (mean ± sd over seeds, as --report prints them): {bench_airl._stats(a)} ({len(a)} seeds) "
-              f"against {bench_airl._stats(b)} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, p = {r['observed_p']:.3f}")
+              f"against {bench_airl._stats(b)} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, "
+              f"p = {r['observed_p']:.3f}")
         print("  | seeds per side | power (± MC se) |\n  |---|---|")
         for n, power, se in r["rows"]:
             print(f"  | {n} | {power:.3f} ± {se:.3f} |")
@@ -149,8 +151,8 @@ def main(argv=None) -> int:
               + f"; normal approximation: n = {r['normal_n']:.0f} per side")
         out.append({"ahead": ahead, "behind": behind, "a": a, "b": b, **r})
     if args.json:
-        Path(args.json).write_text(json.dumps({"report": args.report, "alpha": args.alpha, "draws": args.draws,
-                                               "relabellings": args.relabellings, "pairs": out}, indent=1))
+        atomic_write_text(args.json, json_dumps({"report": args.report, "alpha": args.alpha, "draws": args.draws,
+                                                 "relabellings": args.relabellings, "pairs": out}, indent=1))
     if args.out:
         import matplotlib
         matplotlib.use("Agg")

@@ -103,7 +103,8 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
     z = np.random.default_rng(4).normal(size=20)
     sums = np.array([z[list(c)].sum() for c in combinations(range(20), 10)])
     obs = z[:10].mean() - z[10:].mean()
-    assert bench_airl.permutation_p(z[:10], z[10:]) == pytest.approx(np.mean(sums / 10 - (z.sum() - sums) / 10 >= obs - 1e-12))
+    exact = np.mean(sums / 10 - (z.sum() - sums) / 10 >= obs - 1e-12)
+    assert bench_airl.permutation_p(z[:10], z[10:]) == pytest.approx(exact)
 
 
 def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit():
@@ -233,7 +234,8 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
     monkeypatch.setattr(bench_airl, "REPO", tmp_path)
     monkeypatch.setattr(bench_airl, "RESULTS", results)
     src = {"env": "seals/Hopper-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0, 1], "n_demos": 3,
-           "demo_source": "test", "expert_return": 100.0, "random_return": 0.0, "config": {"n_eval": 50}, "variants": {}}
+           "demo_source": "test", "expert_return": 100.0, "random_return": 0.0, "config": {"n_eval": 50},
+           "variants": {}}
     (results / "airl_seals_Hopper-v1_t.json").write_text(json.dumps(src))
     ref = "reference: PPO on the true reward (same retrain protocol)"
     calls = []
@@ -267,9 +269,11 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
     assert seed1["wall_s"] == 2.0 and res["reused_from"] == [str(k1), str(k2)]
     # all three now in one file: a K = 3 rescore reusing it runs nothing
     calls.clear()
-    assert bench_airl.main(base + ["--retrain-seeds", "3", "--reuse", str(k3), "--out", str(tmp_path / "again.json")]) == 0
+    again = ["--retrain-seeds", "3", "--reuse", str(k3), "--out", str(tmp_path / "again.json")]
+    assert bench_airl.main(base + again) == 0
     assert calls == []
-    assert json.loads((tmp_path / "again.json").read_text())["variants"][ref][0]["retrain"]["per_retrain"] == [0.0, 1.0, 2.0]
+    assert json.loads((tmp_path / "again.json").read_text())["variants"][ref][0]["retrain"]["per_retrain"] == [
+        0.0, 1.0, 2.0]
     # K = 1 from the old-format file alone: its j = 0 record has the return only, and the table still prints
     calls.clear()
     assert bench_airl.main(base + ["--seeds", "1", "--reuse", str(k2), "--out", str(tmp_path / "k1_of_old.json")]) == 0
@@ -309,7 +313,8 @@ def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_pa
     assert bench_airl.main(["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "1", "--skip", "true",
                             "imitation", "--retrain-steps", "1000", "--out", str(out)]) == 0
     (run,) = json.loads(out.read_text())["variants"][OURS]
-    assert (run["seed"], run["airl_wall_s"], run["airl_env_steps"], run["generator_true_return"]) == (1, 1801.0, 1000, 91.0)
+    assert (run["seed"], run["airl_wall_s"], run["airl_env_steps"], run["generator_true_return"]) == (
+        1, 1801.0, 1000, 91.0)
     assert run["retrain"]["true_return"] == 50.0
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {OURS} |"))
     assert row.rstrip(" |").endswith("| 1801 | 600")       # the AIRL wall column is the run's, not n/a
@@ -384,7 +389,8 @@ def test_retrain_curve_evaluates_along_the_way_without_changing_the_run():
         (800, False), (1600, False), (1600, True), (2400, False), (3200, False), (3200, True)]
     assert all(p["wall_s"] >= 0 for p in said)
     said.clear()
-    assert common.retrain("point_mass", reward, 4000, 3, progress=said.append, **kw)["true_return"] == plain["true_return"]
+    again = common.retrain("point_mass", reward, 4000, 3, progress=said.append, **kw)
+    assert again["true_return"] == plain["true_return"]
     assert [p["steps"] for p in said] == [800, 1600, 2400, 3200]
 
 
@@ -502,7 +508,8 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     res["random_return"], res["expert_return"] = 0.0, 100.0
     ours, im = res["variants"][OURS], res["variants"][IM]
     ours[0]["retrain"] = rec(10.0, [(500, 90.0), (750, 100.0), (900, 70.0)])      # (100 + 70 + 10) / 3
-    ours[1]["retrain"] = bench_airl._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])  # (0.7 + 0.3) / 2
+    # (0.7 + 0.3) / 2
+    ours[1]["retrain"] = bench_airl._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])
     im[0]["retrain"] = rec(50.0, [(900, 30.0)])
     im[1]["retrain"] = rec(50.0, [(500, 30.0)])        # no point at >= 750: left out
     late = bench_airl.late_scores(res)
@@ -589,7 +596,8 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
     assert {p.name: p.read_text() for p in work.iterdir()} == {
         "ours_airl_seed0.safetensors": "1000", "ours_airl_seed0_at400.safetensors": "500",
         "ours_airl_seed0_at700.safetensors": "750"}
-    assert [(c["env_steps"], c.get("milestone")) for c in out["generator_curve"]] == [(500, 400), (750, 700), (1000, None)]
+    assert [(c["env_steps"], c.get("milestone")) for c in out["generator_curve"]] == [
+        (500, 400), (750, 700), (1000, None)]
 
     src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
@@ -791,7 +799,8 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     k2["variants"]["ours: AIRL, g(s)"][0]["retrain"] = {"true_return": 9.0, "retrains": [
         {"true_return": 9.0, "demo_energy_distance": 0.1}, {"true_return": 9.0, "demo_energy_distance": 0.7}]}
     assert bench.select_rewards([k2, b], ["k2.json", "b.json"])["rows"][0]["selected"] == 1
-    for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"), (dict(b, config={"retrain_recipe": "vecnorm"}), "retrain_recipe"),
+    for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"),
+                     (dict(b, config={"retrain_recipe": "vecnorm"}), "retrain_recipe"),
                      (_rescore_with_distances([1.0], [None]), "seed 0 has no demo_energy")):
         with pytest.raises(ValueError, match=msg):
             bench.select_rewards([a, bad], ["a.json", "bad.json"])
@@ -801,7 +810,8 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     pa.write_text(json.dumps(a)), pb.write_text(json.dumps(b))
     assert bench.main(["select", "--report", str(pa), str(pb), "--out", str(tmp_path / "s.json")]) == 0
     printed = capsys.readouterr().out
-    assert "selected: 0.800" in printed and json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)
+    assert "selected: 0.800" in printed
+    assert json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)
     assert (tmp_path / "s.png").stat().st_size > 0
     # the picture's legend names each file by the part where they differ, cut at "_"
     assert bench._distinct_parts(["r_at500000_1000000.json", "r_mean500000-750000_1000000.json"]) == [
@@ -832,7 +842,7 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
     assert rows["expert states"]["g_std"] == pytest.approx(expert.std())
     rnd = rows["random-policy states"]
     assert rnd["gap_below_expert_sd"] == pytest.approx((expert.mean() - rnd["g_mean"]) / expert.std())
-    assert rnd["gap_below_expert_sd"] > 1.0          # the expert's velocities here are around 3, a random policy's near 0
+    assert rnd["gap_below_expert_sd"] > 1.0   # the expert's velocities here are around 3, a random policy's near 0
 
 
 def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_path, monkeypatch):
@@ -851,9 +861,11 @@ def test_export_net_writes_the_runs_rewards_as_servable_reward_net_files(tmp_pat
     nets = {}
     for seed in (3, 4):
         torch.manual_seed(seed)
-        nets[f"ours_airl_seed{seed}_at500000.safetensors"] = ShapedRewardNet(MLPStateFn(10, (8,)), MLPStateFn(10, (8,)), 0.99)
+        nets[f"ours_airl_seed{seed}_at500000.safetensors"] = ShapedRewardNet(MLPStateFn(10, (8,)),
+                                                                             MLPStateFn(10, (8,)), 0.99)
         (work / f"ours_airl_seed{seed}_at500000.safetensors").write_bytes(b"")
-    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint", staticmethod(lambda p: nets[Path(p).name].eval()))
+    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint",
+                        staticmethod(lambda p: nets[Path(p).name].eval()))
     assert bench_airl.main(["export-net", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "3", "4",
                             "--reward-at", "500000"]) == 0
     x = torch.as_tensor(np.random.default_rng(0).normal(size=(5, 10)))
@@ -924,7 +936,8 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     torch.manual_seed(0)
     nets = {"shaped.safetensors": ShapedRewardNet(MLPStateFn(4, (6,)), MLPStateFn(4, (6,)), 0.99),
             "basic.safetensors": BasicRewardNet(MLPStateFn(4, (6,)))}
-    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint", staticmethod(lambda p: nets[Path(p).name].eval()))
+    monkeypatch.setattr(ap.AdversarialRun, "reward_net_from_checkpoint",
+                        staticmethod(lambda p: nets[Path(p).name].eval()))
     monkeypatch.setattr(ap.AdversarialRun, "read_checkpoint_state", staticmethod(lambda p: {}))
     s, s2 = np.random.default_rng(0).normal(size=(2, 5, 4))
     f, _ = bench_airl._reward_from_checkpoint(Path("shaped.safetensors"), "shaped")
