@@ -188,7 +188,7 @@ class DropCounter:
             extra = f" (+{self._suppressed} more since last report)" if self._suppressed else ""
             self._logger.warning(
                 f"dropped {self.what}: {detail}{extra}; totals {self.total} "
-                f"{json.dumps(self.counts, sort_keys=True)}")
+                f"{json_dumps(self.counts, sort_keys=True)}")
             self._last_log = now
             self._suppressed = 0
         else:

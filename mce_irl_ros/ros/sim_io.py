@@ -9,11 +9,11 @@ once it is due (docs/reliability.md, "Recorder: nothing is lost").
 """
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from typing import Any
 
+from mce_irl_ros.io.files import json_dumps
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.dds import wait_acked
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
@@ -187,7 +187,7 @@ class SimulatorIO:
         for t, _ in items:
             per_topic[t] = per_topic.get(t, 0) + 1
         self.log.info(f"re-sent {len(items)} buffered messages to recorder session "
-                      f"{a.session}: {json.dumps(per_topic, sort_keys=True)}")
+                      f"{a.session}: {json_dumps(per_topic, sort_keys=True)}")
 
     def resume_held(self, now: float) -> bool:
         """Whether a paused run may resume as far as the recorder sessions go: a recorder we
