@@ -22,6 +22,7 @@ import importlib.util
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -106,9 +107,28 @@ def env(tmp_path_factory):
         yield e
     finally:
         # a verb without --no-daemon may have started the daemon of this domain: stop it
-        subprocess.run([str(ROS2), "daemon", "stop"], env=e, capture_output=True, timeout=30)
+        if _daemons(dom):
+            subprocess.run([str(ROS2), "daemon", "stop"], env=e, capture_output=True, timeout=30)
+        for pid in _daemons(dom):   # the domain is this module's (locked): its daemon is ours
+            os.kill(pid, signal.SIGTERM)
         mp.undo()
         _release_domain(dom)
+
+
+def _daemons(domain: int) -> list[int]:
+    """Pids of ``ros2 daemon`` processes of ``domain`` (this user's)."""
+    pids = []
+    for d in Path("/proc").glob("[0-9]*"):
+        try:
+            argv = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--ros-domain-id" not in argv or b"ros2-daemon" not in argv:
+            continue
+        i = argv.index(b"--ros-domain-id")
+        if argv[i + 1:i + 2] == [str(domain).encode()]:
+            pids.append(int(d.name))
+    return pids
 
 
 def ros2(env, *args, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -241,17 +261,35 @@ def test_pkg_prefix_executables_launch_and_run(env):
     assert "usage: bag_info" in ok(run)
 
 
+# `ros2 interface show` of each type, in one process: the `ros2` script's own entry point
+# (ros2cli.cli.main) once per type, so the test pays one Python start-up instead of eleven.
+_SHOW_EACH = """
+import sys
+from ros2cli.cli import main
+for name in sys.argv[1:]:
+    print("=== " + name, flush=True)
+    sys.argv = ["ros2", "interface", "show", name]
+    rc = main(argv=sys.argv[1:])
+    print("=== rc %s" % (rc or 0), flush=True)
+"""
+
+
 def test_interface_show_each_message_and_service(env):
     files = sorted(IFACES.glob("msg/*.msg")) + sorted(IFACES.glob("srv/*.srv"))
     names = [f"mce_irl_interfaces/{f.parent.name}/{f.stem}" for f in files]
-    *shows, listed = ros2_all(env, *(["interface", "show", n] for n in names),
-                              ["interface", "package", "mce_irl_interfaces"])
+    listed, one = ros2_all(env, ["interface", "package", "mce_irl_interfaces"],
+                           ["interface", "show", names[0]])
     assert set(ok(listed).split()) == set(names)
-    for f, name, r in zip(files, names, shows, strict=True):
-        lines = set(ok(r).splitlines())
+    r = subprocess.run([str(VENV / "bin" / "python"), "-c", _SHOW_EACH, *names], env=env,
+                       capture_output=True, text=True, timeout=120)
+    shown = dict(re.findall(r"^=== (\S+)\n(.*?)^=== rc 0$", ok(r), re.S | re.M))
+    assert list(shown) == names, r.stdout + r.stderr
+    assert ok(one) == shown[names[0]]          # the same as the `ros2` command prints
+    for f, name in zip(files, names, strict=True):
+        lines = set(shown[name].splitlines())
         # every line of the definition, nested types expanded below their field
         missing = [ln for ln in f.read_text().splitlines() if ln.strip() and ln.rstrip() not in lines]
-        assert not missing, f"{name}: {missing}\n{r.stdout}"
+        assert not missing, f"{name}: {missing}\n{shown[name]}"
 
 
 # ----------------------------------------------------------------------------- running nodes
