@@ -47,7 +47,7 @@ from mce_irl_ros.ros.recording import (
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 from mce_irl_ros.tasks import registry
 
-__all__ = ["PARAMS", "Recorder", "main", "make_validator"]
+__all__ = ["PARAMS", "Recorder", "main"]
 
 _GiB = 1024 ** 3
 PARAMS = ParamSpec("recorder", [

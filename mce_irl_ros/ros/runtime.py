@@ -18,8 +18,8 @@ The run loop (:func:`run`)
   acknowledgements and the repair of samples a late-matching reader missed take milliseconds,
   not seconds, and a 3 s participant lease, so a killed peer is unmatched after ~3 s (default 20 s).
 * Shutdown: ``node.on_shutdown(reason)`` (close bags, log the summary line), then the node
-  is destroyed and the context shut down and destroyed, bounded by :class:`TeardownWatchdog`
-  (:data:`TEARDOWN_TIMEOUT_S`; a stuck teardown is logged with its stage and thread stacks,
+  is destroyed and the context shut down and destroyed, bounded by :class:`~mce_irl_ros.ros.teardown.TeardownWatchdog`
+  (:data:`~mce_irl_ros.ros.teardown.TEARDOWN_TIMEOUT_S`; a stuck teardown is logged with its stage and thread stacks,
   and the process exits with the node's code).  Run as a console script the process then
   leaves through ``os._exit``: interpreter finalization is skipped.  Exit codes: 0
   normal/signal, 1 a callback raised, 2 a start-up error (bad parameter, bad model path: one
@@ -27,13 +27,10 @@ The run loop (:func:`run`)
 """
 from __future__ import annotations
 
-import faulthandler
 import json
 import math
-import os
 import signal
 import sys
-import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -50,10 +47,10 @@ from mce_irl_ros.io.files import json_dumps
 from mce_irl_ros.ros.dds import configure_dds
 from mce_irl_ros.ros.model_files import check_model_file
 from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
+from mce_irl_ros.ros.teardown import TeardownWatchdog, flush_and_exit, teardown
 
 __all__ = ["ConfigError", "NodeBase", "DropCounter", "run", "make_executor", "make_task",
-           "SUMMARY_PREFIX", "parse_summary", "ros_cli_args", "TeardownWatchdog",
-           "TEARDOWN_TIMEOUT_S"]
+           "SUMMARY_PREFIX", "parse_summary", "ros_cli_args"]
 
 
 def make_task(task: str, model_path: str, episode_length: int):
@@ -105,12 +102,6 @@ class NodeBase(Node):
             raise ConfigError(str(exc)) from None
         self._specs.append(spec)
         return values
-
-    def param(self, name: str, default: Any, description: str, **kw: Any) -> Any:
-        """Declare one parameter (a one-row :class:`ParamSpec`) and return its value."""
-        return getattr(self.declare_params(ParamSpec(self.get_name(),
-                                                     [Param(name, default, description, **kw)])),
-                       name)
 
     def _on_set_parameters(self, parameters: list) -> Any:
         from rcl_interfaces.msg import SetParametersResult
@@ -321,105 +312,9 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
         # leaves through os._exit with the node's code, skipping interpreter finalization
         # (the garbage collection of the DDS participant); in-process callers just return.
         with TeardownWatchdog(prog, code_of=lambda: code, backstop=console) as wd:
-            _teardown(node, executor, ctx, wd)
+            teardown(node, executor, ctx, wd)
         if console:
-            _flush_and_exit(code)
-
-
-#: Seconds the rclpy/DDS teardown of a finished node may take before the watchdog ends the
-#: process with the node's exit code (it normally takes milliseconds).
-TEARDOWN_TIMEOUT_S = 10.0
-
-
-class TeardownWatchdog:
-    """Bounds the teardown after a node's ``on_shutdown``: a daemon thread waits
-    ``timeout_s``; if the teardown has not finished by then it prints which ``stage`` hung and
-    every thread's Python stack to stderr, and calls ``exit_fn(code_of())`` (``os._exit``).
-    That thread needs the GIL, so with ``backstop`` a C-level faulthandler timer also dumps the
-    stacks and exits (code 1) ``backstop_s`` later, for a hang that holds the GIL; it stays
-    armed through interpreter exit and is only used where the process is ours to end."""
-
-    def __init__(self, prog: str, *, code_of: Callable[[], int] = lambda: 0,
-                 timeout_s: float | None = None, backstop: bool = False,
-                 backstop_s: float = 20.0, exit_fn: Callable[[int], Any] | None = None,
-                 stream=None) -> None:
-        self.prog = prog
-        self.code_of = code_of
-        self.timeout_s = TEARDOWN_TIMEOUT_S if timeout_s is None else float(timeout_s)
-        self.backstop = backstop
-        self.backstop_s = float(backstop_s)
-        self.exit_fn = exit_fn or _flush_and_exit
-        self.stream = stream
-        self.stage = "start"
-        self.fired = False
-        self._done = threading.Event()
-        self._thread = threading.Thread(target=self._watch, name="teardown-watchdog", daemon=True)
-
-    def __enter__(self) -> TeardownWatchdog:
-        if self.backstop:
-            faulthandler.dump_traceback_later(self.timeout_s + self.backstop_s, exit=True,
-                                              file=self.stream or sys.__stderr__)
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self._done.set()   # the faulthandler backstop stays armed until the process exits
-
-    def _watch(self) -> None:
-        if self._done.wait(self.timeout_s):
-            return
-        self.fired = True
-        out = self.stream or sys.__stderr__
-        code = self.code_of()
-        try:
-            names = {t.ident: t.name for t in threading.enumerate()}
-            stacks = "".join(f"--- thread {names.get(ident, ident)}\n" + "".join(traceback.format_stack(frame))
-                             for ident, frame in sys._current_frames().items()
-                             if ident != threading.get_ident())
-            print(f"[WARN] {self.prog}: rclpy/DDS teardown stuck for {self.timeout_s:g} s in "
-                  f"{self.stage}; on_shutdown had returned, exiting with code {code}. "
-                  f"Thread stacks:\n{stacks}", file=out, flush=True)
-        finally:
-            self.exit_fn(code)
-
-
-def _teardown(node: NodeBase | None, executor: Any, ctx: Context,
-              wd: TeardownWatchdog) -> None:
-    """Destroy the node, the executor and the context, each step named in ``wd.stage``."""
-    steps = []
-    if node is not None:
-        if executor is not None:
-            steps.append(("executor.remove_node", lambda: executor.remove_node(node)))
-        steps.append(("node.destroy_node", node.destroy_node))
-    if executor is not None:
-        steps.append(("executor.shutdown", executor.shutdown))
-    steps.append(("rclpy.try_shutdown", lambda: rclpy.try_shutdown(context=ctx)))
-    steps.append(("context.destroy", ctx.destroy))
-    for stage, step in steps:
-        wd.stage = stage
-        try:
-            step()
-        except Exception:  # noqa: BLE001 - teardown of a finished node: nothing left to save
-            pass
-    wd.stage = "done"
-
-
-def _flush_and_exit(code: int) -> None:
-    """Leave the process now with ``code``, after flushing Python's standard streams and
-    logging handlers (the node's files are closed before this is called)."""
-    import logging
-
-    for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
-        try:
-            if stream is not None:
-                stream.flush()
-        except Exception:  # noqa: BLE001
-            pass
-    try:
-        logging.shutdown()
-    except Exception:  # noqa: BLE001
-        pass
-    os._exit(int(code))
+            flush_and_exit(code)
 
 
 def ros_cli_args(argv: Iterable[str]) -> list[str]:

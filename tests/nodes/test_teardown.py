@@ -1,4 +1,4 @@
-"""nodes/_common.TeardownWatchdog: the rclpy/DDS teardown after a node's ``on_shutdown`` is
+"""ros/teardown.TeardownWatchdog: the rclpy/DDS teardown after a node's ``on_shutdown`` is
 bounded.  A stuck stage is reported by name with the thread stacks and the process exits with
 the node's own code; a hang that holds the GIL (the watchdog thread cannot run) is ended by
 the C-level faulthandler backstop with code 1.  Real processes for the exits, since
@@ -12,7 +12,7 @@ import textwrap
 import threading
 import time
 
-from mce_irl_ros.ros.runtime import TeardownWatchdog
+from mce_irl_ros.ros.teardown import TeardownWatchdog
 
 
 def test_watchdog_reports_the_stuck_stage_and_exits_with_the_nodes_code():
@@ -37,7 +37,7 @@ def test_watchdog_stays_quiet_when_the_teardown_finishes():
 
 
 def _run(body: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    code = "from mce_irl_ros.ros.runtime import TeardownWatchdog\n" + textwrap.dedent(body)
+    code = "from mce_irl_ros.ros.teardown import TeardownWatchdog\n" + textwrap.dedent(body)
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=timeout)
 
