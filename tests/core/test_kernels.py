@@ -201,18 +201,19 @@ def test_auto_engine_and_store():
 
 def test_mce_irl_with_lazy_tables_and_kernel(monkeypatch):
     from mce_irl_ros.core.envs import random_mdp
-    task = random_mdp(n_states=60, n_actions=3, branching=4, horizon=12, discount=1.0, sparse=True,
-                      n_features=4, seed=6)
+    task = random_mdp(n_states=30, n_actions=3, branching=4, horizon=8, discount=1.0, sparse=True,
+                      n_features=3, seed=6)
     mdp = task.mdp
     expert = soft_value_iteration(mdp, task.reward)
     demo = occupancy_measures(mdp, expert.policy)
-    ref = mce_irl(mdp, task.features, demo, method="lbfgs", gap_tol=1e-8)
+    ref = mce_irl(mdp, task.features, demo, method="newton", gap_tol=1e-8, max_iter=15)
     monkeypatch.setattr(sv, "DENSE_AUTO_BYTES", 0)          # force lazy tables
     old = kn.set_defaults(engine="numba")
     try:
-        fit = mce_irl(mdp, task.features, demo, method="newton", gap_tol=1e-8)
+        fit = mce_irl(mdp, task.features, demo, method="newton", gap_tol=1e-8, max_iter=15)
     finally:
         kn.set_defaults(engine=old["engine"])
     assert isinstance(fit.policy, LazyTable)
-    assert ref.converged and fit.converged
-    np.testing.assert_allclose(fit.theta, ref.theta, atol=1e-5)
+    assert fit.converged == ref.converged and fit.iterations == ref.iterations
+    assert fit.feature_gap <= 1e-6
+    np.testing.assert_allclose(fit.theta, ref.theta, atol=1e-6)

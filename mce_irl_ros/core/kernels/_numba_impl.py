@@ -45,8 +45,8 @@ def backward_step(indptr, indices, data, r, gamma, Vn, has_next, c, Vout,
                 row = s * A + a
                 acc = 0.0
                 if has_next:
-                    for k in range(indptr[row], indptr[row + 1]):
-                        acc += data[k] * Vn[indices[k]]
+                    for k in range(np.int64(indptr[row]), np.int64(indptr[row + 1])):
+                        acc += data[k] * Vn[np.uint64(indices[k])]
                 qa = r[s, a] + gamma * acc
                 q[a] = qa
                 if qa > m:
@@ -87,24 +87,24 @@ def forward_step(indptr, indices, data, r, gamma, Vn, has_next, Vt, c, pol, use_
             vt = Vt[s] + c
             for a in range(A):
                 row = s * A + a
-                k0 = indptr[row]
-                k1 = indptr[row + 1]
+                k0 = np.int64(indptr[row])
+                k1 = np.int64(indptr[row + 1])
                 if use_pol:
                     p = pol[s, a]
                 else:
                     e = 0.0
                     if has_next:
                         for k in range(k0, k1):
-                            e += data[k] * Vn[indices[k]]
+                            e += data[k] * Vn[np.uint64(indices[k])]
                     p = math.exp(r[s, a] + gamma * e - vt)
                 x = ds * p
                 disc_sa[s, a] += g * x
                 if nchunks == 1:
                     for k in range(k0, k1):
-                        d_next[indices[k]] += x * data[k]
+                        d_next[np.uint64(indices[k])] += x * data[k]
                 else:
                     for k in range(k0, k1):
-                        acc[ch, indices[k]] += x * data[k]
+                        acc[ch, np.uint64(indices[k])] += x * data[k]
     if nchunks > 1:
         for ch in prange(nchunks):
             lo = ch * step
