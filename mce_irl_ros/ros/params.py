@@ -129,6 +129,8 @@ class Param:
                 raise ParamError(f"parameter {name!r} must be {self.type_words()}, "
                                  f"got {value!r}")
             value = list(value)
+            if self.default:   # the element type of a non-empty default
+                value = [self._element(i, v) for i, v in enumerate(value)]
         if self.choices is not None and value not in self.choices:
             raise ParamError(f"parameter {name!r} must be one of "
                              f"{', '.join(repr(c) for c in self.choices)}; got {value!r}")
@@ -141,6 +143,16 @@ class Param:
             if hi is not None and value > hi:
                 raise ParamError(f"parameter {name!r} must be <= {hi:g}, got {value!r}")
         return value
+
+    def _element(self, i: int, v: Any) -> Any:
+        kind = _kind(self.default[0])
+        ok = {"bool": isinstance(v, bool), "str": isinstance(v, str),
+              "int": isinstance(v, int) and not isinstance(v, bool),
+              "float": isinstance(v, (int, float)) and not isinstance(v, bool)}.get(kind, True)
+        if not ok:
+            raise ParamError(f"parameter {self.name!r} must be {self.type_words()}, got "
+                             f"{v!r} at index {i}")
+        return float(v) if kind == "float" else v
 
     # ---- ROS descriptor
     def descriptor(self) -> Any:

@@ -17,6 +17,8 @@ SPEC = ParamSpec("demo", [
     Param("topics", ["a", "b"], "Topics."),
     Param("extra", [], "Anything list-like."),
     Param("wait", 1, "An int or a list.", dynamic_typing=True),
+    Param("bins", [12, 12], "Ints."),
+    Param("gains", [0.5], "Floats."),
 ])
 
 
@@ -26,12 +28,16 @@ def test_check_types_and_normalisation():
     assert SPEC.get("topics").check(("x",)) == ["x"]
     assert SPEC.get("extra").check(None) == [] and SPEC.get("extra").check(b"") == []
     assert SPEC.get("wait").check(["t"]) == ["t"] and SPEC.get("wait").check(3) == 3
+    assert SPEC.get("gains").check([1, 2.5]) == [1.0, 2.5]
+    assert SPEC.get("extra").check([1, "x"]) == [1, "x"]     # empty default: any elements
     for name, bad, words in [
             ("iterations", 2.5, "must be an integer"), ("iterations", True, "must be an integer"),
             ("rate", "x", "must be a number"), ("rate", True, "must be a number"),
             ("rate", math.inf, "must be finite"), ("rate", math.nan, "must be finite"),
             ("enabled", 1, "must be a bool"), ("mode", 3, "must be a string"),
-            ("topics", "a", "must be a list of strings"), ("topics", {"a": 1}, "must be a list")]:
+            ("topics", "a", "must be a list of strings"), ("topics", {"a": 1}, "must be a list"),
+            ("topics", ["a", 3], "got 3 at index 1"), ("bins", [1, 2.5], "got 2.5 at index 1"),
+            ("gains", [1.0, "x"], "got 'x' at index 1")]:
         with pytest.raises(ParamError, match=repr(name)) as ei:
             SPEC.get(name).check(bad)
         assert words in str(ei.value), (name, bad, str(ei.value))
@@ -54,10 +60,10 @@ def test_check_ranges_and_choices():
 
 
 def test_spec_table():
-    assert len(SPEC) == 7 and "rate" in SPEC and "nope" not in SPEC and SPEC.get("nope") is None
+    assert len(SPEC) == 9 and "rate" in SPEC and "nope" not in SPEC and SPEC.get("nope") is None
     assert [p.name for p in SPEC][:2] == ["iterations", "rate"]
     both = SPEC + [Param("more", 1, "One more.", minimum=0)]
-    assert both.node == "demo" and len(both) == 8 and len(SPEC) == 7
+    assert both.node == "demo" and len(both) == 10 and len(SPEC) == 9
     with pytest.raises(ValueError, match="duplicate"):
         SPEC + [Param("rate", 1.0, "Again.")]
     with pytest.raises(TypeError):
