@@ -231,3 +231,32 @@ def test_executor_refuses_a_task_without_a_grid(ros_env):
     p = NodeProcess("executor", {"task": "Pendulum-v1"}, env=ros_env)
     assert p.wait(timeout=30) == 2
     assert "parameter 'task'" in p.output and "no position grid" in p.output
+
+
+def test_expert_policy_acts_with_the_soft_optimal_policy():
+    from mce_irl_ros.core import soft_value_iteration
+    from mce_irl_ros.learning.execution import ExpertPolicy, random_action
+    from mce_irl_ros.tasks import estimate_transitions, registry
+
+    d = registry.get("point_mass")
+    task, disc = d.make(), d.make_discretiser(bins=(4, 4))
+    e = ExpertPolicy(task, disc, horizon=5, samples_per_pair=2, model_seed=0)
+    mdp = estimate_transitions(task, disc, samples_per_pair=2, seed=0, horizon=5)
+    pol = soft_value_iteration(mdp, true_reward_on_grid(task, disc), store_q=False).policy
+    obs = task.reset(3)
+    s = int(disc.index(obs[:2]))
+    rng = np.random.default_rng(0)
+    assert e.H == 5 and e.action(obs, 0, rng, True) == int(np.argmax(pol[0, s]))
+    assert e.action(obs, 99, rng, True) == int(np.argmax(pol[4, s]))     # t >= H: the last
+    counts = np.bincount([e.action(obs, 0, rng, False) for _ in range(4000)],
+                         minlength=d.n_actions) / 4000
+    assert np.abs(counts - pol[0, s]).max() < 0.05
+    assert 0 <= random_action(rng, d.n_actions, d.action_dim) < d.n_actions
+    a = random_action(rng, 0, 3)
+    assert a.shape == (3,) and np.all(np.abs(a) <= 1)
+
+
+def test_demonstrator_grid_parameters_are_checked_against_the_tasks_grid(ros_env):
+    p = NodeProcess("demonstrator", {"grid_bins": [4, 4, 4]}, env=ros_env)
+    assert p.wait(timeout=60) == 2
+    assert "parameter 'grid_bins' must have 2 entries" in p.output
