@@ -15,12 +15,17 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from mce_irl_ros.io.bag import BagError, BagReader, type_description_hash
+from mce_irl_ros.io.bag import (
+    TRANSITION_TYPE,
+    BagError,
+    BagReader,
+    iter_transitions,
+    type_description_hash,
+)
 from mce_irl_ros.learning.live_store import TransitionStore
 
 __all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags"]
 
-TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
 
 
 class BagRefused(ValueError):
@@ -67,49 +72,50 @@ def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "") -> No
 def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
               action_index: Callable[[Any], int], task: str, state_dim: int,
               bag_topic: str = "", log: Any = None) -> dict:
-    """The Transitions of every bag in ``paths`` as learning arrays
-    (:meth:`TransitionStore.arrays`).  ``action_index(td)`` is the discrete action of a decoded
-    transition (< 0: unusable, skipped as malformed).  A state of the wrong length refuses the
-    bag (recorded for another task?); other malformed messages are counted and skipped."""
+    """The Transitions of every bag in ``paths`` (:func:`~mce_irl_ros.io.bag.iter_transitions`)
+    as learning arrays (:meth:`TransitionStore.arrays`).  ``action_index(td)`` is the discrete
+    action of a decoded transition (< 0: unusable, skipped as malformed).  A state of the wrong
+    length refuses the bag (recorded for another task?); other malformed messages are counted
+    and skipped."""
     store = TransitionStore(state_dim)
     malformed = 0
-    for path in paths:
-        t0 = time.perf_counter()
-        n0 = len(store)
-        try:
-            with BagReader(path) as reader:
-                topics = sorted(name for name, t in reader.topics.items()
-                                if t.type == TRANSITION_TYPE
-                                and (not bag_topic or name == bag_topic))
-                if not topics:
+    reports: list = []
+    t0, n0, logged = time.perf_counter(), 0, [0]
+
+    def bag_done() -> None:   # one line per bag read, once its report is in
+        nonlocal t0, n0
+        while len(reports) > logged[0]:
+            r = reports[logged[0]]
+            logged[0] += 1
+            if log is not None:
+                log.info(f"read {len(store) - n0} transitions on {r.topics} from {r.bag} in "
+                         f"{time.perf_counter() - t0:.2f} s")
+                for note in r.notes:
+                    log.warning(f"bag {r.bag}: {note}")
+            t0, n0 = time.perf_counter(), len(store)
+
+    try:
+        for rec in iter_transitions(list(paths), topic=bag_topic or None, reports=reports):
+            bag_done()
+            try:
+                td = decode(rec.msg)
+            except ValueError as exc:
+                if getattr(exc, "reason", "") == "wrong_length" and \
+                        "state" in getattr(exc, "field", ""):
                     raise BagRefused(
-                        f"bag {path!r} has no {TRANSITION_TYPE} topic"
-                        + (f" named {bag_topic!r}" if bag_topic else "")
-                        + f" (topics: {sorted(reader.topics)})")
-                counts: dict[str, int] = {}
-                for m in reader.messages(topics):
-                    i = counts[m.topic] = counts.get(m.topic, 0) + 1
-                    try:
-                        td = decode(m.msg)
-                    except ValueError as exc:
-                        if getattr(exc, "reason", "") == "wrong_length" and \
-                                "state" in getattr(exc, "field", ""):
-                            raise BagRefused(
-                                f"bag {path!r} topic {m.topic!r} message {i} (log time "
-                                f"{m.log_time_ns} ns): {exc} -- recorded for another task? "
-                                f"(task {task!r} has {state_dim}-element states)") from None
-                        malformed += 1
-                        continue
-                    a = action_index(td)
-                    if a < 0:
-                        malformed += 1
-                        continue
-                    store.add(path, m.topic, td, a)
-        except BagError as exc:
-            raise BagRefused(f"cannot read bag {path!r}: {exc}") from None
-        if log is not None:
-            log.info(f"read {len(store) - n0} transitions on {topics} from {path} in "
-                     f"{time.perf_counter() - t0:.2f} s")
+                        f"bag {rec.bag!r} topic {rec.topic!r} message {rec.index} (log time "
+                        f"{rec.log_time_ns} ns): {exc} -- recorded for another task? "
+                        f"(task {task!r} has {state_dim}-element states)") from None
+                malformed += 1
+                continue
+            a = action_index(td)
+            if a < 0:
+                malformed += 1
+                continue
+            store.add(rec.bag, rec.topic, td, a)
+    except BagError as exc:
+        raise BagRefused(f"cannot read bag: {exc}") from None
+    bag_done()
     if malformed and log is not None:
         log.warning(f"{malformed} malformed transitions in the bags were skipped")
     return store.arrays()

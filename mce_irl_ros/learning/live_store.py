@@ -187,16 +187,20 @@ class LiveStore:
                 "complete_at_last_learn": self.complete_at_last_learn}
 
     def restore(self, cols: dict, counters: dict,
-                accept: Callable[[StoredTransition], Any] | None = None) -> int:
-        """Refill from checkpoint columns (``accept(td)`` sees each transition first, e.g. the
-        order guard); then the window and the counters.  Returns the transitions read."""
+                accept: Callable[[int, int, int], Any] | None = None) -> int:
+        """Refill from checkpoint columns (``accept(episode_id, step, stamp_ns)`` sees each
+        transition first, e.g. the order guard; its ValueError is ignored); then the window
+        and the counters.  Returns the transitions read."""
         n = int(cols["step"].shape[0])
         for i in range(n):
             td = StoredTransition(int(cols["episode_id"][i]), int(cols["step"][i]),
                                   cols["state"][i], None, cols["next_state"][i], math.nan,
                                   False, False, int(cols["stamp_ns"][i]))
             if accept is not None:
-                accept(td)
+                try:
+                    accept(td.episode_id, td.step, td.stamp_ns)
+                except ValueError:
+                    pass
             self.add(td, int(cols["action"][i]))
         if self.over_cap():
             self.slide()

@@ -134,7 +134,8 @@ class LearnerSession:
     # ------------------------------------------------------------------ start-up
     def resume(self, accept: Callable[[Any], Any] | None = None) -> None:
         """``resume``: reload the checkpoint if there is one (SettingsError when it cannot be
-        used); ``accept`` sees each live transition read back (the order guard)."""
+        used); ``accept(episode_id, step, stamp_ns)`` sees each live transition read back (the
+        order guard)."""
         s = self.settings
         if not s.resume:
             return
@@ -148,9 +149,16 @@ class LearnerSession:
             self.log.info(f"no checkpoint at {s.checkpoint} yet: starting fresh")
 
     def start(self) -> None:
+        """Start the worker thread on the start-up job (bags, resumed live transitions)."""
+        s, t = self.settings, self.task
+        where = (f"task {t.name} ({self.state_dim}-d observations, {t.action_dim}-d actions), "
+                 f"net {s.net_output or '(none)'}" if s.gym else
+                 f"grid {list(s.bins)}, output {s.output or '(none)'}")
         self.worker = threading.Thread(target=self._work, name="learner-worker", daemon=True)
         self.worker.start()
         self._jobs.put({"kind": "start", "live": self.live.arrays()})
+        self.log.info(f"learner: algorithm {s.algorithm}, bags {s.bags or '[]'}, live "
+                      f"{s.live}, H {self.horizon}, {where}")
 
     def serve(self):
         """``reward_net``: load and check the file (SettingsError), put it in use at once."""
@@ -338,7 +346,7 @@ class LearnerSession:
     def summary(self) -> dict:
         s = self.settings
         out = {
-            "learns": self.learns,
+            "algorithm": getattr(self, "served_algorithm", s.algorithm), "learns": self.learns,
             "reward_model_id": self.model.reward_model_id if self.model else "",
             "live_transitions": len(self.live), "complete_live_episodes": self.live.complete,
             "live_dropped_transitions": self.live.dropped,

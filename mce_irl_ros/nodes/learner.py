@@ -1,27 +1,14 @@
 """learner: learns a reward by IRL from bags and/or the live ``transition`` topic.
 
-Graph (docs/ros_interfaces.md)::
+    transition (Transition) --> learner --> learned_reward (RewardEstimate, one per transition)
+                                        --> reward_model   (RewardModel, TRANSIENT_LOCAL, depth 1)
 
-    transition (Transition)  -->  learner  -->  learned_reward (RewardEstimate, one per transition)
-                                           -->  reward_model   (RewardModel, TRANSIENT_LOCAL, depth 1)
-
-The ROS wiring only: parameters (:data:`PARAMS`), the publishers, the subscription and the
-timers.  What the learner does -- bags to a dataset, the live store, learning on a worker
-thread, checkpoints, the adversarial algorithms, serving a saved net -- is
-:class:`~mce_irl_ros.learning.session.LearnerSession` and the modules it names (no rclpy);
-the algorithms come from :mod:`mce_irl_ros.learning.registry`.  Every well-formed Transition
-heard gets a RewardEstimate on ``learned_reward`` (``NaN`` with an empty ``reward_model_id``
-before the first model); malformed or out-of-order ones are counted, logged (rate-limited) and
-dropped.  The learner never subscribes to ``evaluation/true_reward`` nor reads
-``Transition.reward``.  Start-up errors (bad parameters, bags of another task, unusable
-checkpoints or served nets) exit 2 with one line.
-
-Example::
-
-    learner --ros-args -p bags:="['bags/expert']" -p exit_after_learning:=true
-    learner --ros-args --params-file config/learner.yaml -p live:=true
-    learner --ros-args -p task:=seals/Hopper-v1 -p algorithm:=airl -p bags:="['bags/hopper']"
-    learner --ros-args -p task:=seals/Swimmer-v1 -p reward_net:=runs/mean3.net.safetensors
+ROS wiring only (docs/ros_interfaces.md): :data:`PARAMS`, publishers, subscription, timers.
+What the learner does -- bags to a dataset, the live store, learning on a worker thread,
+checkpoints, the adversarial algorithms, serving a saved net -- is
+:class:`~mce_irl_ros.learning.session.LearnerSession` (no rclpy; its docstring tells the whole
+behaviour); the algorithms are :mod:`mce_irl_ros.learning.registry`'s.  Malformed or
+out-of-order transitions are counted, logged (rate-limited) and dropped; start-up errors exit 2.
 """
 from __future__ import annotations
 
@@ -45,15 +32,16 @@ from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED, TASK_KEY
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 from mce_irl_ros.tasks import registry as tasks
 
-__all__ = ["Learner", "PARAMS", "ADVERSARIAL_DEFAULTS", "main"]
-
 _D = learner_defaults(gym=False)      # the point mass's; a gymnasium task's: _for_task()
 _A = "airl/gcl/gan_gcl: "
+_N1, _N0 = {"minimum": 1, "maximum": 10**9}, {"minimum": 0, "maximum": 10**9}   # counts
+_POS = {"minimum": 0.0, "exclusive_minimum": True}    # a float > 0
+_SEED, _LR = {"minimum": 0, "maximum": 2**62}, {**_POS, "maximum": 1.0}
 
 
 def _per_task(k: str) -> str:
-    pm, gy = ADVERSARIAL_DEFAULTS["point_mass"][k], ADVERSARIAL_DEFAULTS["gym"][k]
-    return f" (default: the point mass {pm}, a gymnasium task {gy})."
+    return " (default: the point mass {}, a gymnasium task {}).".format(
+        *(ADVERSARIAL_DEFAULTS[t][k] for t in ("point_mass", "gym")))
 
 
 PARAMS = ParamSpec("learner", [
@@ -73,31 +61,31 @@ PARAMS = ParamSpec("learner", [
     Param("algorithm", "mce", algorithm_description(),
           constraints="one of " + ", ".join(repr(n) for n in registry.names())),
     Param("relearn_every_episodes", 10, "Live mode: learn (again) after every this many new "
-          "complete live episodes.", minimum=1),
+          "complete live episodes (may be changed at run time: applies from the next complete "
+          "episode).", read_only=False, **_N1),
     Param("max_live_transitions", 1_000_000, "Live mode: keep at most this many live transitions "
           "(in memory and in the checkpoint); past it the oldest whole episodes are forgotten, so "
           "a long live run learns from a sliding window (a few hundred bytes per transition). "
-          "0 = no limit.", minimum=0),
+          "0 = no limit.", minimum=0, maximum=10**12),
     Param("output", "", f"Path of the reward model file written after each learn (default: "
           f"<first bag>/{DEFAULT_OUTPUT_NAME}; live-only runs without it save nothing)."),
     Param("grid_bins", [12, 12], "Position grid cells per axis (x, y) over the arena."),
     Param("samples_per_pair", 32, "Simulated control steps per (cell, action) to estimate "
-          "T(s'|s,a) from the MJCF model.", minimum=1),
-    Param("transition_seed", 0, "Seed of the T(s'|s,a) estimate.", minimum=0),
+          "T(s'|s,a) from the MJCF model.", **_N1),
+    Param("transition_seed", 0, "Seed of the T(s'|s,a) estimate.", **_SEED),
     Param("horizon", 0, "Demonstration horizon H in steps (0 = the task's episode length); "
-          "episodes need steps 0..H-1.", minimum=0),
+          "episodes need steps 0..H-1.", **_N0),
     Param("features", "state", "Reward features (one-hot): 'state' for r(s) or 'state_action' "
           "for r(s, a).", choices=FEATURES),
-    Param("method", "", "Optimiser ('' = newton for mce, lbfgs for me).",
+    Param("method", "", "Optimiser ('' = the algorithm's: newton for mce, lbfgs for me).",
           choices=("", "newton", "lbfgs", "gradient", "adam")),
-    Param("max_iter", 100, "Maximum IRL iterations per learn.", minimum=1),
+    Param("max_iter", 100, "Maximum IRL iterations per learn.", **_N1),
     Param("gap_tol", 1e-3, "Stop when the sup-norm feature-expectation gap (regularised "
-          "gradient when l2 > 0) is below this.", minimum=0.0, exclusive_minimum=True),
-    Param("l2", 1e-2, "Ridge penalty on the reward weights (MAP estimate).", minimum=0.0),
-    Param("exit_after_learning", False, "Exit (code 0) once the first model is learned, "
-          "published and saved (scripted runs)."),
-    Param("bag_topic", "", f"Transition topic to read from the bags ('' = every "
-          f"{TRANSITION_TYPE} topic)."),
+          "gradient when l2 > 0) is below this.", maximum=1e6, **_POS),
+    Param("l2", 1e-2, "Ridge penalty on the reward weights (MAP estimate).", minimum=0.0, maximum=1e6),
+    Param("exit_after_learning", False, "Exit (0) once the first model is learned, published "
+          "and saved."),
+    Param("bag_topic", "", f"Transition topic of the bags ('' = every {TRANSITION_TYPE} topic)."),
     Param("model_path", "", "MJCF model of the task ('' = packaged); must be the simulator's."),
     Param("checkpoint", "", "Learner state file (safetensors): the last model and the live "
           "transitions, saved after each learn and every checkpoint_interval_s; '' = no "
@@ -105,35 +93,33 @@ PARAMS = ParamSpec("learner", [
     Param("resume", False, "At start-up reload 'checkpoint' if it exists (a missing one starts "
           "fresh; a bad or mismatched one is an error)."),
     Param("checkpoint_interval_s", 5.0, "Also save the checkpoint this often while new live "
-          "transitions come in.", minimum=0.0, exclusive_minimum=True),
+          "transitions come in.", maximum=86400.0, **_POS),
     Param("iterations", _D["iterations"], _A + "training iterations in total (a resumed run "
-          "continues up to this).", minimum=1),
+          "continues up to this).", **_N1),
     Param("generator", _D["generator"], _A + "the generator's stable-baselines3 learner.",
           choices=("ppo", "sac")),
     Param("gen_episodes", _D["gen_episodes"], _A + "generator episodes sampled (and learned "
-          "from) per iteration" + _per_task("gen_episodes"), minimum=1),
-    Param("n_envs", _D["n_envs"], _A + "environment copies stepped in lockstep by the "
-          "generator.", minimum=1),
+          "from) per iteration" + _per_task("gen_episodes"), **_N1),
+    Param("n_envs", _D["n_envs"], _A + "environments stepped in lockstep by the generator.",
+          minimum=1, maximum=1024),
     Param("disc_steps", _D["disc_steps"], _A + "discriminator / reward gradient steps per "
           "iteration (the benchmarks' settings, docs/benchmarks.md)" + _per_task("disc_steps"),
-          minimum=1),
+          **_N1),
     Param("replay_episodes", _D["replay_episodes"], "airl: past generator episodes kept for the "
           "discriminator's negative class (on the point mass the early generators' falls into the "
           "pit teach g the pit; docs/benchmarks.md); 0 = on-policy AIRL"
-          + _per_task("replay_episodes"), minimum=0),
+          + _per_task("replay_episodes"), **_N0),
     Param("replay_fraction", _D["replay_fraction"], "airl: the buffer's share of the "
           "discriminator's negative class.", minimum=0.0, maximum=1.0),
     Param("disc_batch_size", _D["disc_batch_size"], _A + "discriminator minibatch of transitions "
-          "per class (0 = all).", minimum=0),
-    Param("disc_lr", _D["disc_lr"], _A + "Adam learning rate of the reward net.", minimum=0.0,
-          exclusive_minimum=True),
-    Param("gen_lr", _D["gen_lr"], _A + "the generator's learning rate" + _per_task("gen_lr"),
-          minimum=0.0, exclusive_minimum=True),
+          "per class (0 = all).", **_N0),
+    Param("disc_lr", _D["disc_lr"], _A + "Adam learning rate of the reward net.", **_LR),
+    Param("gen_lr", _D["gen_lr"], _A + "the generator's learning rate" + _per_task("gen_lr"), **_LR),
     Param("normalize_obs", _D["normalize_obs"], _A + "normalise the generator's observations "
           "(running mean / std; the reward net always sees them as recorded)"
           + _per_task("normalize_obs")),
     Param("discount", _D["discount"], _A + "gamma of the generator and of AIRL's shaping term.",
-          minimum=0.0, exclusive_minimum=True, maximum=1.0),
+          maximum=1.0, **_POS),
     Param("hidden", _D["hidden"], _A + "hidden layer widths of the reward net (g, h, r_theta)."),
     Param("reward_inputs", _D["reward_inputs"], _A + "what g / r_theta see: 'position' (the point "
           "mass's x, y; its reward is positional) or 'state' (the whole observation; the only "
@@ -154,8 +140,7 @@ PARAMS = ParamSpec("learner", [
           "snapshot_at nets and the final one, each standardised by its mean / std on the "
           "demonstrations' states, instead of the final net alone (a vote of the run's rewards: "
           "docs/adversarial.md, \"The mean of a run's snapshots\")."),
-    Param("seed", _D["seed"], _A + "seed of the nets, the generator and its environments.",
-          minimum=0),
+    Param("seed", _D["seed"], _A + "seed of the nets, the generator and its envs.", **_SEED),
     Param("seeds", _D["seeds"], _A + "two or more seeds (they replace 'seed'): one run per seed, "
           "one after another, each saving its files as <file stem>.seed<N> (net, policy, curves, "
           "checkpoint); the published reward, saved as net_output, is the mean of their final "
@@ -163,10 +148,10 @@ PARAMS = ParamSpec("learner", [
           "reward_mean writes from K runs; docs/adversarial.md); [] = one run with 'seed'."),
     Param("torch_threads", 1, _A + "torch's threads for training. 1 (the benchmarks' setting) "
           "learns the same net on every machine; 0 = torch's default, one per core, whose float "
-          "sums, and so the learned net, depend on the core count.", minimum=0),
+          "sums, and so the learned net, depend on the core count.", minimum=0, maximum=1024),
     Param("checkpoint_every", 10, _A + "save 'checkpoint' (and the loss curves) every this many "
-          "iterations (0 = only at the end).", minimum=0),
-    Param("log_every", 1, _A + "a progress line every this many iterations.", minimum=1),
+          "iterations (0 = only at the end).", **_N0),
+    Param("log_every", 1, _A + "a progress line every this many iterations.", **_N1),
     Param("net_output", "", _A + "the reward net file (safetensors; '' = <output without "
           ".safetensors>.net.safetensors)."),
     Param("plot", "", _A + "loss curves PNG ('' = <output without .safetensors>.curves.png)."),
@@ -176,8 +161,7 @@ PARAMS = ParamSpec("learner", [
 ])
 
 
-def _for_task(gym: bool) -> ParamSpec:
-    """PARAMS but ``task``, with a gymnasium task's defaults where they differ."""
+def _for_task(gym: bool) -> ParamSpec:   # PARAMS but 'task', with the task's defaults
     d = learner_defaults(gym)
     return ParamSpec("learner", [replace(p, default=d[p.name]) if p.name in ADVERSARIAL_DEFAULTS
                                  ["gym"] else p for p in PARAMS if p.name != "task"])
@@ -201,43 +185,39 @@ class Learner(NodeBase):
         self.log = self.get_logger()
         self.session = ss = LearnerSession(s, self.task, log=self.log, state_dim=self.state_dim,
                                            decode=self._decode)
+        # relearn_every_episodes may change at run time (the only writable row)
+        self.add_post_set_parameters_callback(
+            lambda ps: s.values.update({p.name: p.value for p in ps}))
         self.drops = DropCounter(self, "transition")
         self.guard = conv.SequenceGuard("transition")
+        import mce_irl_interfaces.msg as m
+
+        self.model_pub = self.create_publisher(m.RewardModel, "reward_model", QOS_LATCHED)
+        self.estimate_pub = self.create_publisher(m.RewardEstimate, "learned_reward", QOS_DATA)
         try:
             for b in s.bags:
                 check_bag(b, task=self.task.name, task_key=TASK_KEY, bag_topic=s.bag_topic)
-            ss.resume(accept=self._replayed)
+            ss.resume(accept=self.guard.accept)   # the guard learns the resumed transitions
+            served = ss.serve() if s.reward_net else None
         except (BagRefused, SettingsError) as exc:
             raise ConfigError(str(exc)) from None
-        self.model_pub = self.create_publisher(_msg("RewardModel"), "reward_model", QOS_LATCHED)
-        self.estimate_pub = self.create_publisher(_msg("RewardEstimate"), "learned_reward",
-                                                  QOS_DATA)
-        self.create_subscription(_msg("Transition"), "transition", self.on_transition, QOS_DATA)
+        self.create_subscription(m.Transition, "transition", self.on_transition, QOS_DATA)
         self.create_timer(0.05, self.on_timer)
         if s.checkpoint and not s.neural:
             self.create_timer(s.checkpoint_interval_s, ss.ck.periodic)
+        if served is not None:
+            return self._serving(served)
         if ss.model is not None:  # resumed: publish the model at once (latched)
             self._publish_grid(ss.model, "resumed reward model")
-        if s.reward_net:
-            return self._serve()
         ss.start()
-        where = (f"task {self.task.name} ({self.state_dim}-d observations, {self.action_dim}-d "
-                 f"actions), net {s.net_output or '(none)'}" if gym else
-                 f"grid {list(s.bins)}, output {s.output or '(none)'}")
-        self.log.info(f"learner: algorithm {s.algorithm}, bags {s.bags or '[]'}, live "
-                      f"{s.live}, H {ss.horizon}, {where}")
 
     # the state the in-process tests look at
     _live = property(lambda self: self.session.live)
     _estimates = property(lambda self: self.session.estimates)
     _worker = property(lambda self: self.session.worker)
 
-    def _serve(self) -> None:
-        """reward_net: the file checked and put in use at once (exit 2 if it does not fit)."""
-        try:
-            served = self.session.serve()
-        except SettingsError as exc:
-            raise ConfigError(str(exc)) from None
+    def _serving(self, served) -> None:
+        """reward_net: the checked file is in use at once."""
         where = ""
         if not self.session.settings.gym:   # the point mass: the grid model, as a learned one
             self._publish_grid(served.model, None)
@@ -247,19 +227,10 @@ class Learner(NodeBase):
                       f"task {self.task.name}: estimates on {self.estimate_pub.topic_name}{where}; "
                       "not learning")
 
-    def _replayed(self, td) -> None:
-        """A live transition read back from the checkpoint: the order guard learns it."""
-        try:
-            self.guard.accept(td.episode_id, td.step, td.stamp_ns)
-        except ConversionError:
-            pass
-
-    def _decode(self, msg):
-        """A Transition of this learner's task (its state length and action size)."""
+    def _decode(self, msg):   # a Transition of this learner's task
         return transition_from_msg(msg, state_dim=self.state_dim, n_actions=self.task.n_actions,
                                    action_dim=self.action_dim)
 
-    # ------------------------------------------------------------------ callbacks
     def on_transition(self, msg) -> None:
         ss = self.session
         ss.transitions_heard += 1
@@ -307,26 +278,16 @@ class Learner(NodeBase):
             self.log.info(f"published {what} {model.reward_model_id} on "
                           f"{self.model_pub.topic_name}")
 
-    # ------------------------------------------------------------------ shutdown
     def summary(self) -> dict:
         ss = self.session
         return {"node": self.get_name(), "transitions_heard": ss.transitions_heard,
-                "estimates_published": ss.estimates, "dropped": self.drops.as_dict(),
-                "algorithm": getattr(ss, "served_algorithm", ss.settings.algorithm),
-                **ss.summary()}
+                "estimates_published": ss.estimates, "dropped": self.drops.as_dict(), **ss.summary()}
 
     def on_shutdown(self, reason: str) -> None:
-        # stop the worker (a learn is cut at its next iteration) and wait for it: a thread
-        # still inside MuJoCo / numpy while the interpreter exits can crash it (SIGSEGV seen)
+        # wait for the worker: one inside MuJoCo / numpy at interpreter exit can crash (SIGSEGV)
         if not self.session.stop(10.0):
             self.log.warning("the learning thread did not stop within 10 s")
         super().on_shutdown(reason)
-
-
-def _msg(name: str):
-    import mce_irl_interfaces.msg as m
-
-    return getattr(m, name)
 
 
 def main(args=None) -> int:

@@ -16,7 +16,14 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from tests.nodes._ros_helpers import learner_endpoints, ros_client, spin_until, wait_exit
+from tests.nodes._ros_helpers import (  # noqa: F401 (procs, ros_domain: fixtures)
+    learner_endpoints,
+    procs,
+    ros_client,
+    ros_domain,
+    spin_until,
+    wait_exit,
+)
 
 EXPERT = Path(__file__).resolve().parents[1] / "data" / "point_mass_expert_ppo.safetensors"
 EPISODES = 4

@@ -20,7 +20,14 @@ import pytest
 pytest.importorskip("seals")
 pytest.importorskip("stable_baselines3")
 
-from tests.nodes._ros_helpers import learner_endpoints, ros_client, spin_until, wait_exit
+from tests.nodes._ros_helpers import (  # noqa: F401 (procs, ros_domain: fixtures)
+    learner_endpoints,
+    procs,
+    ros_client,
+    ros_domain,
+    spin_until,
+    wait_exit,
+)
 
 ENV, H, EPISODES, OBS, ACT = "seals/Swimmer-v1", 20, 3, 10, 2
 SMALL = {"task": ENV, "algorithm": "airl", "horizon": H, "gen_episodes": 2, "n_envs": 2,

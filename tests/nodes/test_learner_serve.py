@@ -21,9 +21,11 @@ from mce_irl_ros.core.reward_nets import (
 from mce_irl_ros.io.bag import BagWriter
 from mce_irl_ros.io.reward_nets import load_reward_net, save_reward_net
 from mce_irl_ros.ros import conversions as conv
-from tests.nodes._ros_helpers import (
+from tests.nodes._ros_helpers import (  # noqa: F401 (procs, ros_domain: fixtures)
     learner_endpoints,
+    procs,
     ros_client,
+    ros_domain,
     spin_until,
     wait_exit,
 )
