@@ -83,7 +83,8 @@ def _pingpong_role(role: str, kind: str, n: int, out: str, busy_s: float = 0.0) 
     from mce_irl_interfaces.msg import Action, Observation
     from rclpy.task import Future
 
-    from mce_irl_ros.ros.runtime import QOS_DATA, make_executor
+    from mce_irl_ros.ros.qos import QOS_DATA
+    from mce_irl_ros.ros.runtime import make_executor
 
     rclpy.init()
     node = rclpy.create_node(f"bench_{role}")

@@ -1,7 +1,7 @@
 """How many seeds per side the bench's "ahead" test needs: a bootstrap power analysis.
 
 The AIRL benchmark calls one variant ahead of another when the one-sided permutation p of
-the difference of their mean normalised returns is below 0.05 (``bench_airl.permutation_p``,
+the difference of their mean normalised returns is below 0.05 (``airl_report.permutation_p``,
 the rule of every pre-registered test in docs/archive/benchmarks-log-2026.md).  This script asks how often
 that test would pass with ``n`` seeds per side, if each side's seeds were drawn from the
 scores it has already shown:
@@ -10,7 +10,7 @@ scores it has already shown:
   (so the effect it assumes is the observed one, and the spread is each side's own, tail
   included);
 * it runs the test on the draw with ``--relabellings`` random relabellings
-  (``bench_airl.mc_permutation_p``, the estimate ``permutation_p`` makes beyond its exact
+  (``airl_report.mc_permutation_p``, the estimate ``permutation_p`` makes beyond its exact
   limit);
 * the power at ``n`` is the share of ``--draws`` draws with p < ``--alpha``, with its
   Monte-Carlo standard error.
@@ -39,7 +39,7 @@ import numpy as np
 if __name__ == "__main__" and not __package__:   # `python bench/power_airl.py`: import bench.* from the repo
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from bench import bench_airl  # noqa: E402
+from bench import airl_report  # noqa: E402
 from bench.result_files import expand_paths, read_result  # noqa: E402
 from mce_irl_ros.io.files import atomic_write_text, json_dumps  # noqa: E402
 
@@ -62,7 +62,7 @@ def bootstrap_power(a: Sequence[float], b: Sequence[float], n: int, *, draws: in
     for start in range(0, draws, 200):   # 200 draws at a time
         k = min(200, draws - start)
         xs, ys = rng.choice(a, size=(k, n)), rng.choice(b, size=(k, n))
-        passed += int(np.count_nonzero(bench_airl.mc_permutation_p(xs, ys, relabellings, rng) < alpha))
+        passed += int(np.count_nonzero(airl_report.mc_permutation_p(xs, ys, relabellings, rng) < alpha))
     power = passed / draws
     return power, float(np.sqrt(power * (1 - power) / draws))
 
@@ -95,7 +95,7 @@ def retrain_scores(res: dict, vname: str) -> list:
     runs = res["variants"][vname]
     if isinstance(runs, str):
         raise SystemExit(f"power_airl: variant {vname!r} did not run ({runs})")
-    scores = bench_airl.normalised_scores(runs, "retrain", res["random_return"], res["expert_return"])
+    scores = airl_report.normalised_scores(runs, "retrain", res["random_return"], res["expert_return"])
     return [s for s in scores if s is not None]
 
 
@@ -103,7 +103,7 @@ def analyse(a, b, ns, *, draws, relabellings, alpha, target, seed) -> dict:
     rows = [(n, *bootstrap_power(a, b, n, draws=draws, relabellings=relabellings, alpha=alpha, seed=seed + n))
             for n in ns]
     reached = next((n for n, power, _ in rows if power >= target), None)
-    return {"observed_p": bench_airl.permutation_p(a, b), "rows": rows, "reached": reached,
+    return {"observed_p": airl_report.permutation_p(a, b), "rows": rows, "reached": reached,
             "normal_n": normal_n(a, b, alpha=alpha, target=target)}
 
 
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     args.report = expand_paths(args.report)
     results = [read_result(p) for p in args.report]
     try:
-        res = bench_airl.pool_results(results, args.report)
+        res = airl_report.pool_results(results, args.report)
     except ValueError as exc:
         raise SystemExit(f"power_airl: {exc}") from exc
     names = list(res["variants"])
@@ -140,8 +140,8 @@ def main(argv=None) -> int:
         r = analyse(a, b, args.n, draws=args.draws, relabellings=args.relabellings, alpha=args.alpha,
                     target=args.target, seed=args.seed)
         print(f"\n{ahead}  against  {behind}")
-        print(f"  observed (mean ± sd over seeds, as --report prints them): {bench_airl._stats(a)} ({len(a)} seeds) "
-              f"against {bench_airl._stats(b)} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, "
+        print(f"  observed (mean ± sd over seeds, as --report prints them): {airl_report._stats(a)} ({len(a)} seeds) "
+              f"against {airl_report._stats(b)} ({len(b)} seeds): {np.mean(a) - np.mean(b):+.3f}, "
               f"p = {r['observed_p']:.3f}")
         print("  | seeds per side | power (± MC se) |\n  |---|---|")
         for n, power, se in r["rows"]:

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from bench import _airl_common as common
+from bench import airl_report
 
 torch = pytest.importorskip("torch")
 
@@ -82,11 +83,10 @@ def test_wrong_probe_outputs_unknown_layers_and_missing_arrays_are_refused(tmp_p
 
 
 def test_permutation_p_is_the_exact_share_of_relabellings():
-    from bench import bench_airl
 
     # 3 vs 3 seeds: C(6, 3) = 20 relabellings; a complete separation is the 1 most extreme
-    assert bench_airl.permutation_p([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(1 / 20)
-    assert bench_airl.permutation_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == 1.0
+    assert airl_report.permutation_p([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(1 / 20)
+    assert airl_report.permutation_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == 1.0
     # any other split: the share counted by brute force over the 20 splits
     xs, ys = [4.0, 2.0, 3.0], [5.0, 1.0, 0.5]
     from itertools import combinations
@@ -94,55 +94,53 @@ def test_permutation_p_is_the_exact_share_of_relabellings():
     obs = np.mean(xs) - np.mean(ys)
     want = np.mean([np.mean([z[i] for i in c]) - np.mean([z[i] for i in range(6) if i not in c]) >= obs - 1e-12
                     for c in combinations(range(6), 3)])
-    assert bench_airl.permutation_p(xs, ys) == pytest.approx(want)
-    assert bench_airl.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
+    assert airl_report.permutation_p(xs, ys) == pytest.approx(want)
+    assert airl_report.permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0   # ties count
     # 9 vs 9 (48 620) and 10 vs 10 (184 756, counted in two blocks): the complete separation is
     # one relabelling, and a 10 vs 10 split the same share as one brute-force count of its sums
-    assert bench_airl.permutation_p(list(range(9, 18)), list(range(9))) == pytest.approx(1 / 48620)
-    assert bench_airl.permutation_p(list(range(10, 20)), list(range(10))) == pytest.approx(1 / 184756)
+    assert airl_report.permutation_p(list(range(9, 18)), list(range(9))) == pytest.approx(1 / 48620)
+    assert airl_report.permutation_p(list(range(10, 20)), list(range(10))) == pytest.approx(1 / 184756)
     z = np.random.default_rng(4).normal(size=20)
     sums = np.array([z[list(c)].sum() for c in combinations(range(20), 10)])
     obs = z[:10].mean() - z[10:].mean()
     exact = np.mean(sums / 10 - (z.sum() - sums) / 10 >= obs - 1e-12)
-    assert bench_airl.permutation_p(z[:10], z[10:]) == pytest.approx(exact)
+    assert airl_report.permutation_p(z[:10], z[10:]) == pytest.approx(exact)
 
 
 def test_permutation_p_estimates_from_random_relabellings_beyond_the_exact_limit():
-    from bench import bench_airl
 
     rng = np.random.default_rng(3)
     xs, ys = rng.normal(0.3, 1.0, 8), rng.normal(0.0, 1.0, 8)   # C(16, 8) = 12 870 relabellings
-    exact = bench_airl.permutation_p(xs, ys)
-    est = bench_airl.permutation_p(xs, ys, exact_limit=1000, samples=50_000)
+    exact = airl_report.permutation_p(xs, ys)
+    est = airl_report.permutation_p(xs, ys, exact_limit=1000, samples=50_000)
     assert exact > 0.01 and abs(est - exact) < 0.01   # 50 000 samples: sd of the estimate < 0.0023
-    assert est == bench_airl.permutation_p(xs, ys, exact_limit=1000, samples=50_000)   # a fixed seed
+    assert est == airl_report.permutation_p(xs, ys, exact_limit=1000, samples=50_000)   # a fixed seed
     # a complete separation of 20 vs 20 seeds: no relabelling of 200 000 reaches it, p = 1/200 001
-    p = bench_airl.permutation_p(np.arange(20.0) + 100, np.arange(20.0))
+    p = airl_report.permutation_p(np.arange(20.0) + 100, np.arange(20.0))
     assert p == pytest.approx(1 / 200_001)
     with pytest.raises(ValueError, match="both sides need scores"):
-        bench_airl.permutation_p([], [1.0])
+        airl_report.permutation_p([], [1.0])
 
 
 def test_batched_monte_carlo_p_is_the_exact_permutation_p_of_each_row():
-    from bench import bench_airl
 
     rng = np.random.default_rng(0)
     xs, ys = rng.normal(0.5, 1.0, (4, 5)), rng.normal(0.0, 1.0, (4, 6))   # C(11, 5) = 462 relabellings
-    est = bench_airl.mc_permutation_p(xs, ys, 40_000, np.random.default_rng(1))
-    exact = [bench_airl.permutation_p(x, y) for x, y in zip(xs, ys)]
+    est = airl_report.mc_permutation_p(xs, ys, 40_000, np.random.default_rng(1))
+    exact = [airl_report.permutation_p(x, y) for x, y in zip(xs, ys)]
     assert est.shape == (4,)
     assert np.max(np.abs(est - exact)) < 0.012   # sd of each estimate <= 0.0025
     assert len({round(p, 3) for p in exact}) > 1   # the rows are different tests
     # a complete separation: no relabelling but itself reaches it
-    sep = bench_airl.mc_permutation_p([[10.0, 11, 12]], [[0.0, 1, 2]], 20_000, np.random.default_rng(2))
+    sep = airl_report.mc_permutation_p([[10.0, 11, 12]], [[0.0, 1, 2]], 20_000, np.random.default_rng(2))
     assert sep[0] == pytest.approx(1 / 20, abs=0.006)
     # one row alone: the very estimate permutation_p makes beyond its exact limit (its seed's relabellings)
-    assert bench_airl.mc_permutation_p(xs[:1], ys[:1], 5000, np.random.default_rng(0))[0] == \
-        bench_airl.permutation_p(xs[0], ys[0], exact_limit=10, samples=5000, seed=0)
+    assert airl_report.mc_permutation_p(xs[:1], ys[:1], 5000, np.random.default_rng(0))[0] == \
+        airl_report.permutation_p(xs[0], ys[0], exact_limit=10, samples=5000, seed=0)
     with pytest.raises(ValueError, match="rows"):
-        bench_airl.mc_permutation_p(np.zeros((2, 3)), np.zeros((3, 3)), 10, rng)
+        airl_report.mc_permutation_p(np.zeros((2, 3)), np.zeros((3, 3)), 10, rng)
     with pytest.raises(ValueError, match="both sides need scores"):
-        bench_airl.mc_permutation_p(np.zeros((2, 0)), np.zeros((2, 3)), 10, rng)
+        airl_report.mc_permutation_p(np.zeros((2, 0)), np.zeros((2, 3)), 10, rng)
 
 
 def _results(seeds, scores, **over):
@@ -160,36 +158,34 @@ OURS, IM = "ours: AIRL, g(s)", "imitation 1.0.1: AIRL, g(s), its published confi
 
 
 def test_pooled_report_has_every_seed_and_refuses_what_differs():
-    from bench import bench_airl
 
     a = _results([0, 1], {OURS: [0.9, 0.8], IM: [0.1, 0.2]})
     b = _results([2, 3, 4], {OURS: [0.7, 0.6, 0.95], IM: [0.3, 0.4, 0.5]})
-    pooled = bench_airl.pool_results([a, b], ["a.json", "b.json"])
+    pooled = airl_report.pool_results([a, b], ["a.json", "b.json"])
     assert pooled["seeds"] == [0, 1, 2, 3, 4]
     assert [r["retrain"]["true_return"] for r in pooled["variants"][OURS]] == [0.9, 0.8, 0.7, 0.6, 0.95]
-    text = bench_airl.report(pooled)
+    text = airl_report.report(pooled)
     # 5 vs 5 seeds, every one of ours above every one of imitation's: p = 1 / C(10, 5)
     assert "ours - imitation = +0.490" in text and f"p = {1 / 252:.3f}" in text, text
     with pytest.raises(ValueError, match=r"b.json: retrain_steps is 1000000"):
-        bench_airl.pool_results([a, dict(b, retrain_steps=1000000)], ["a.json", "b.json"])
+        airl_report.pool_results([a, dict(b, retrain_steps=1000000)], ["a.json", "b.json"])
     with pytest.raises(ValueError, match=r"b.json: config retrain_recipe is 'default'"):
-        bench_airl.pool_results([a, dict(b, config=dict(b["config"], retrain_recipe="default"))], ["a.json", "b.json"])
+        airl_report.pool_results([a, dict(b, config=dict(b["config"], retrain_recipe="default"))], ["a.json", "b.json"])
     with pytest.raises(ValueError, match=r"seed 1 of 'ours: AIRL, g\(s\)' is in both a.json and b.json"):
-        bench_airl.pool_results([a, _results([1], {OURS: [0.5], IM: [0.5]})], ["a.json", "b.json"])
+        airl_report.pool_results([a, _results([1], {OURS: [0.5], IM: [0.5]})], ["a.json", "b.json"])
     k3 = _results([2], {OURS: [0.5], IM: [0.5]})
     for runs in k3["variants"].values():
         runs[0]["retrain"].update(per_retrain=[0.5] * 3, n_retrains=3)
     with pytest.raises(ValueError, match=r"b.json: each reward retrained \[3\] times, a.json: \[1\]"):
-        bench_airl.pool_results([a, k3], ["a.json", "b.json"])
+        airl_report.pool_results([a, k3], ["a.json", "b.json"])
 
 
 def test_report_shows_each_rewards_retrains_when_there_are_several():
-    from bench import bench_airl
 
     res = _results([0, 1], {OURS: [0.0, 0.0]})
     for run, per in zip(res["variants"][OURS], ([0.2, 0.4, 0.6], [0.8, 0.8, 0.8])):
         run["retrain"].update(true_return=float(np.mean(per)), per_retrain=per, n_retrains=3)
-    text = bench_airl.report(res)
+    text = airl_report.report(res)
     line = next(ln for ln in text.splitlines() if "retrained 3 times" in ln)
     assert "0: 0.20 / 0.40 / 0.60; 1: 0.80 / 0.80 / 0.80" in line, line
     # within: mean of the sds (0.163, 0); across: sd of the means (0.4, 0.8) = 0.2
@@ -197,7 +193,6 @@ def test_report_shows_each_rewards_retrains_when_there_are_several():
 
 
 def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
-    from bench import bench_airl
 
     raw = _results([0, 1], {OURS: [0.5, 0.6], IM: [0.7, 0.8]})
     norm = _results([0, 1], {OURS: [0.9, 1.0]})
@@ -205,7 +200,7 @@ def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
     im_more = _results([2, 3], {IM: [0.6, 0.7]})
     norm_more = _results([2, 3], {OURS: [0.95, 0.85]})
     norm_more["config"]["reward_input_norm"] = True
-    pooled = bench_airl.pool_results([raw, norm, im_more, norm_more], ["raw", "norm", "im", "norm2"])
+    pooled = airl_report.pool_results([raw, norm, im_more, norm_more], ["raw", "norm", "im", "norm2"])
     normed = OURS + ", input norm"
     assert list(pooled["variants"]) == [OURS, IM, normed]
     ret = {n: [(r["seed"], r["retrain"]["true_return"]) for r in runs] for n, runs in pooled["variants"].items()}
@@ -213,15 +208,15 @@ def test_pool_joins_files_of_other_variants_and_keeps_input_norm_runs_apart():
     assert ret[normed] == [(0, 0.9), (1, 1.0), (2, 0.95), (3, 0.85)]
     assert ret[IM] == [(0, 0.7), (1, 0.8), (2, 0.6), (3, 0.7)]
     assert pooled["seeds"] == [0, 1, 2, 3]
-    text = bench_airl.report(pooled)
+    text = airl_report.report(pooled)
     # each of ours against imitation: 2 vs 4 seeds, and 4 vs 4 (all of the norm runs above)
     assert "PPO retrained on the learned reward: ours - imitation = -0.150 normalised (2 vs 4 seeds" in text, text
     assert ("PPO retrained on the learned reward: ours (input norm) - imitation = +0.225 normalised "
             f"(4 vs 4 seeds; one-sided permutation p = {1 / 70:.3f})") in text, text
-    assert bench_airl.label_variants(bench_airl.label_variants(norm))["variants"].keys() == {normed}
+    assert airl_report.label_variants(airl_report.label_variants(norm))["variants"].keys() == {normed}
     # the same seed of the same (labelled) variant in two files is still refused
     with pytest.raises(ValueError, match=r"seed 0 of 'ours: AIRL, g\(s\), input norm' is in both norm and n"):
-        bench_airl.pool_results([norm, norm], ["norm", "n"])
+        airl_report.pool_results([norm, norm], ["norm", "n"])
 
 
 def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp_path, monkeypatch):
@@ -439,12 +434,12 @@ def test_curves_normalise_true_and_learned_returns_and_refuse_files_without_curv
         true_rec.pop(key)
     res["variants"][ref] = [{"seed": 2, "retrain": {"true_return": 80.0, "steps": 300, "n_retrains": 2,
                                                     "retrains": [true_rec, dict(true_rec, curve=[])]}}]
-    rows = bench_airl.retrain_curves(res)
+    rows = airl_report.retrain_curves(res)
     assert rows[0][:4] == (OURS, 0, 0, [100, 200, 300])
     assert rows[0][4] == pytest.approx([0.2, 0.6, 0.8])
     assert rows[0][5] == ([100, 200], pytest.approx([0.5, 1.5]))   # (5 + 5) / 20, (25 + 5) / 20
     res["variants"][OURS][0]["retrain"]["learned_return"] = 0.0     # the final policy's, where recorded
-    assert bench_airl.retrain_curves(res)[0][5] == ([100, 200, 300], pytest.approx([0.5, 1.5, 0.25]))
+    assert airl_report.retrain_curves(res)[0][5] == ([100, 200, 300], pytest.approx([0.5, 1.5, 0.25]))
     assert len(rows) == 2 and rows[1][:3] == (ref, 2, 0) and rows[1][5] is None   # the curve-less retrain is left out
     f = tmp_path / "r.json"
     f.write_text(json.dumps(res))
@@ -512,13 +507,13 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     ours[1]["retrain"] = bench_airl._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])
     im[0]["retrain"] = rec(50.0, [(900, 30.0)])
     im[1]["retrain"] = rec(50.0, [(500, 30.0)])        # no point at >= 750: left out
-    late = bench_airl.late_scores(res)
+    late = airl_report.late_scores(res)
     assert late[OURS] == {0: pytest.approx(0.6), 1: pytest.approx(0.5)}
     assert late[IM] == {0: pytest.approx(0.4)}
-    text = bench_airl.report(res)
+    text = airl_report.report(res)
     assert "Scored by the late checkpoints" in text and "0.55 ± 0.05 (0.60, 0.50)" in text
     im[1]["retrain"] = rec(50.0, [(800, 30.0)])
-    assert "- " + OURS + " - imitation = +0.150 (2 vs 2 seeds" in bench_airl.report(res)
+    assert "- " + OURS + " - imitation = +0.150 (2 vs 2 seeds" in airl_report.report(res)
 
 
 def test_reward_obs_exclude_reaches_our_config_and_names_the_variant(tmp_path, monkeypatch):
@@ -536,10 +531,10 @@ def test_reward_obs_exclude_reaches_our_config_and_names_the_variant(tmp_path, m
     assert (cfg.reward_obs_exclude, cfg.reward_obs_indices, cfg.seed) == ((0,), None, 3)
     one = _results([0], {OURS: [0.5]})
     one["config"]["reward_obs_exclude"] = [0]
-    assert list(bench_airl.label_variants(one)["variants"]) == [OURS + ", g without column 0"]
+    assert list(airl_report.label_variants(one)["variants"]) == [OURS + ", g without column 0"]
     both = _results([0], {OURS: [0.5]})
     both["config"].update(reward_input_norm=True, reward_obs_exclude=[0, 1])
-    assert list(bench_airl.label_variants(both)["variants"]) == [OURS + ", input norm, g without columns 0 1"]
+    assert list(airl_report.label_variants(both)["variants"]) == [OURS + ", input norm, g without columns 0 1"]
     with pytest.raises(SystemExit, match=r"--reward-obs-exclude: reward_obs_exclude: column\(s\) \[10\]"):
         bench_airl.main(["--env", "seals/Swimmer-v1", "--reward-obs-exclude", "10", "--tag", "x", "--seeds", "0",
                          "--airl-steps", "4000", "--retrain-steps", "0", "--skip", "imitation"])
@@ -625,7 +620,7 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
     end = results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json"
     assert json.loads(end.read_text())["variants"][OURS][0]["generator_true_return"] == 1000.0
     with pytest.raises(ValueError, match="at700: airl_steps is 700, end has 1000"):
-        bench_airl.pool_results([json.loads(end.read_text()), res], ["end", "at700"])
+        airl_report.pool_results([json.loads(end.read_text()), res], ["end", "at700"])
     with pytest.raises(SystemExit, match="seed 0 of airl_seals_Swimmer-v1_t.json has no snapshot there"):
         bench_airl.main(cmd + ["--reward-at", "600"])
     with pytest.raises(SystemExit, match="only ours saves mid-run rewards"):
@@ -661,7 +656,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     assert bench_airl.main(cmd) == 0   # the end-of-run reward alone: the same budget, another reward
     end = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json").read_text())
     with pytest.raises(ValueError, match="mean: reward_mean_of is \\[700, 1000\\], end has None"):
-        bench_airl.pool_results([end, res], ["end", "mean"])
+        airl_report.pool_results([end, res], ["end", "mean"])
     for bad, msg in ((["--reward-mean-of", "700"], "two or more distinct"),
                      (["--reward-mean-of", "700", "700"], "two or more distinct"),
                      (["--reward-mean-of", "700", "2000"], "outside the run"),
@@ -755,9 +750,9 @@ def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_p
     units.clear()
     assert bench_airl.main(cmd + ["--seeds", "0", "--reward-at", "700", "--out", str(tmp_path / "one.json")]) == 0
     with pytest.raises(ValueError, match="ens: ensemble is 2, one has None"):
-        bench_airl.pool_results([json.loads((tmp_path / "one.json").read_text()), res], ["one", "ens"])
+        airl_report.pool_results([json.loads((tmp_path / "one.json").read_text()), res], ["one", "ens"])
     other = dict(res, ensemble_groups=[[5, 4]], variants={OURS: [dict(by_seed[3], seed=5)]})
-    assert bench_airl.pool_results([res, other], ["ens", "other"])["ensemble_groups"] == [[2, 1], [3, 0], [5, 4]]
+    assert airl_report.pool_results([res, other], ["ens", "other"])["ensemble_groups"] == [[2, 1], [3, 0], [5, 4]]
     for bad, msg in ((["--seeds", "0", "1", "2", "--ensemble", "2"], "not distinct seeds in groups of 2"),
                      (["--seeds", "0", "0", "--ensemble", "2"], "not distinct seeds in groups of 2"),
                      (["--seeds", "0", "1", "--ensemble", "1"], "two or more AIRL seeds"),
@@ -787,25 +782,25 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     from bench import bench_airl as bench
     a = _rescore_with_distances([9.0, 2.0, 8.0], [0.1, 0.9, 0.2], curve_distances=[0.5, 0.1, 0.5])
     b = _rescore_with_distances([5.0, 7.0, 9.0], [0.3, 0.2, 0.4], curve_distances=[0.1, 0.5, 0.1])
-    out = bench.select_rewards([a, b], ["a.json", "b.json"])
+    out = airl_report.select_rewards([a, b], ["a.json", "b.json"])
     assert [r["selected"] for r in out["rows"]] == [0, 1, 0]     # by distance, not by return
     assert out["selected"] == pytest.approx([0.9, 0.7, 0.8])
     assert out["per_file_mean"] == pytest.approx([19 / 30, 21 / 30])
     assert out["oracle_mean"] == pytest.approx((0.9 + 0.7 + 0.9) / 3)   # seed 2's oracle differs from the pick
-    at = bench.select_rewards([a, b], ["a.json", "b.json"], at=50)     # by the curve point's distance
+    at = airl_report.select_rewards([a, b], ["a.json", "b.json"], at=50)     # by the curve point's distance
     assert [r["selected"] for r in at["rows"]] == [1, 0, 1]
     # K retrains: the mean distance of the K
     k2 = _rescore_with_distances([9.0, 2.0, 8.0], [0.1, 0.9, 0.2])
     k2["variants"]["ours: AIRL, g(s)"][0]["retrain"] = {"true_return": 9.0, "retrains": [
         {"true_return": 9.0, "demo_energy_distance": 0.1}, {"true_return": 9.0, "demo_energy_distance": 0.7}]}
-    assert bench.select_rewards([k2, b], ["k2.json", "b.json"])["rows"][0]["selected"] == 1
+    assert airl_report.select_rewards([k2, b], ["k2.json", "b.json"])["rows"][0]["selected"] == 1
     for bad, msg in ((dict(b, env="seals/Hopper-v1"), "env"),
                      (dict(b, config={"retrain_recipe": "vecnorm"}), "retrain_recipe"),
                      (_rescore_with_distances([1.0], [None]), "seed 0 has no demo_energy")):
         with pytest.raises(ValueError, match=msg):
-            bench.select_rewards([a, bad], ["a.json", "bad.json"])
+            airl_report.select_rewards([a, bad], ["a.json", "bad.json"])
     with pytest.raises(ValueError, match="at least two"):
-        bench.select_rewards([a], ["a.json"])
+        airl_report.select_rewards([a], ["a.json"])
     pa, pb = tmp_path / "a.json", tmp_path / "b.json"
     pa.write_text(json.dumps(a)), pb.write_text(json.dumps(b))
     assert bench.main(["select", "--report", str(pa), str(pb), "--out", str(tmp_path / "s.json")]) == 0
@@ -814,9 +809,9 @@ def test_select_takes_per_seed_the_reward_whose_policy_is_closest_to_the_demonst
     assert json.loads((tmp_path / "s.json").read_text())["selected_mean"] == pytest.approx(0.8)
     assert (tmp_path / "s.png").stat().st_size > 0
     # the picture's legend names each file by the part where they differ, cut at "_"
-    assert bench._distinct_parts(["r_at500000_1000000.json", "r_mean500000-750000_1000000.json"]) == [
+    assert airl_report._distinct_parts(["r_at500000_1000000.json", "r_mean500000-750000_1000000.json"]) == [
         "at500000", "mean500000-750000"]
-    assert bench._distinct_parts(["a.json", "b.json"]) == ["a.json", "b.json"]   # nothing would be left
+    assert airl_report._distinct_parts(["a.json", "b.json"]) == ["a.json", "b.json"]   # nothing would be left
     # ranks of the distances (0.1, 0.3, 0.9, 0.2, 0.2, 0.4) against the scores' (0.9, 0.5, 0.2, 0.7, 0.8, 0.9)
     assert out["spearman_distance_return"] == pytest.approx(-9 / 17)
 
@@ -972,15 +967,15 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     assert asked == ["shaped"]
     shaped = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_shaped_1000.json").read_text())
     assert shaped["config"]["retrain_reward"] == "shaped"
-    assert list(bench_airl.label_variants(shaped)["variants"])[0] == OURS + ", retrained on f = g + gamma h' - h"
+    assert list(airl_report.label_variants(shaped)["variants"])[0] == OURS + ", retrained on f = g + gamma h' - h"
     assert bench_airl.main(base + ["--skip", "true", "imitation"]) == 0    # g: the file name of before
     plain = json.loads((results / "airl_seals_Swimmer-v1_t_rescore_default_1000.json").read_text())
     assert plain["config"]["retrain_reward"] == "g"
-    assert list(bench_airl.label_variants(plain)["variants"])[0] == OURS           # g: named as before
+    assert list(airl_report.label_variants(plain)["variants"])[0] == OURS           # g: named as before
     with pytest.raises(ValueError, match=r"shaped.json: config retrain_reward is 'shaped'"):
-        bench_airl.pool_results([plain, shaped], ["g.json", "shaped.json"])
+        airl_report.pool_results([plain, shaped], ["g.json", "shaped.json"])
     old = dict(plain, config={k: v for k, v in plain["config"].items() if k != "retrain_reward"})
-    assert bench_airl.pool_results([old, dict(plain, seeds=[1], variants={
+    assert airl_report.pool_results([old, dict(plain, seeds=[1], variants={
         OURS: [dict(plain["variants"][OURS][0], seed=1)]})], ["old.json", "new.json"])["seeds"] == [0, 1]
     with pytest.raises(SystemExit, match="is a rescore option"):
         bench_airl.main(["--env", "seals/Swimmer-v1", "--retrain-reward", "shaped", "--quick"])

@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from bench import bench_airl, power_airl
+from bench import airl_report, power_airl
 
 
 def test_power_is_alpha_without_a_difference_and_grows_with_seeds():
@@ -71,7 +71,7 @@ def test_cli_pools_files_picks_variants_and_writes_figure(tmp_path, capsys):
     saved = json.loads(out.read_text())
     assert [p["ahead"] for p in saved["pairs"]] == [true, ours]
     assert [n for n, *_ in saved["pairs"][0]["rows"]] == [4, 8]
-    assert saved["pairs"][0]["observed_p"] == pytest.approx(bench_airl.permutation_p(saved["pairs"][0]["a"],
+    assert saved["pairs"][0]["observed_p"] == pytest.approx(airl_report.permutation_p(saved["pairs"][0]["a"],
                                                                                      saved["pairs"][0]["b"]))
     with pytest.raises(SystemExit, match="'AIRL' matches 2 variants"):
         power_airl.main(["--report", f1, f2, "--pair", "AIRL", "imitation", "--draws", "5"])
