@@ -177,13 +177,18 @@ class CSRKernel:
     def backward_step(self, r, gamma, V_next, c, V_out, Q_out=None, P_out=None, threads=None):
         """``V_out = backup(r + gamma T V_next)`` (``V_next=None``: ``Q = r``); optional Q, pi."""
         impl = _impl()
-        n = _set_threads(threads)
+        nch = _chunks(self.S, resolve_threads(threads))
         has_next = V_next is not None
         d2 = self._dummy(2)
-        impl.backward_step(self.indptr, self.indices, self.data, r, float(gamma),
-                           V_next if has_next else self._dummy(1), has_next, float(c), V_out,
-                           d2 if Q_out is None else Q_out, d2 if P_out is None else P_out,
-                           Q_out is not None, P_out is not None, _chunks(self.S, n))
+        args = (self.indptr, self.indices, self.data, r, float(gamma),
+                V_next if has_next else self._dummy(1), has_next, float(c), V_out,
+                d2 if Q_out is None else Q_out, d2 if P_out is None else P_out,
+                Q_out is not None, P_out is not None)
+        if nch == 1:                      # no thread pool: one call of the serial kernel
+            impl.backward_chunk(0, self.S, *args)
+        else:
+            _set_threads(nch)
+            impl.backward_par(*args, nch)
         return V_out
 
     def forward_step(self, r, gamma, V_next, V_t, c, d_t, d_next, disc_sa, g, pol=None, threads=None):
@@ -193,25 +198,24 @@ class CSRKernel:
         ``V_next`` (``None`` at the last step: Q = r) and ``V_t``.
         """
         impl = _impl()
-        n = _set_threads(threads)
-        nch = _chunks(self.S, n)
-        if nch > 1:
-            if self._acc is None or self._acc.shape != (nch, self.S):
-                self._acc = np.empty((nch, self.S), dtype=self.dtype)
-            acc = self._acc
-        else:
-            acc = self._dummy(2)
+        nch = _chunks(self.S, resolve_threads(threads))
         has_next = V_next is not None
-        impl.forward_step(self.indptr, self.indices, self.data, r, float(gamma),
-                          V_next if has_next else self._dummy(1), has_next,
-                          V_t if V_t is not None else self._dummy(1), float(c),
-                          pol if pol is not None else self._dummy(2), pol is not None,
-                          d_t, d_next, disc_sa, float(g), acc, nch)
+        args = (self.indptr, self.indices, self.data, r, float(gamma),
+                V_next if has_next else self._dummy(1), has_next,
+                V_t if V_t is not None else self._dummy(1), float(c),
+                pol if pol is not None else self._dummy(2), pol is not None, d_t)
+        if nch == 1:
+            d_next.fill(0.0)
+            impl.forward_chunk(0, self.S, *args, d_next, disc_sa, float(g))
+        else:
+            if self._acc is None or self._acc.shape != (nch, self.S):
+                self._acc = np.zeros((nch, self.S), dtype=self.dtype)   # kept zero by the kernel
+            _set_threads(nch)
+            impl.forward_par(*args, d_next, disc_sa, float(g), self._acc, nch)
         return d_next
 
     def max_abs_diff(self, x, y, threads=None):
-        n = _set_threads(threads)
-        return float(_impl().max_abs_diff(x, y, _chunks(x.shape[0], n)))
+        return float(_impl().max_abs_diff(x, y))
 
 
 def _chunks(S: int, threads: int) -> int:
@@ -219,11 +223,9 @@ def _chunks(S: int, threads: int) -> int:
     return max(1, min(threads, math.ceil(S / 256)))
 
 
-def _set_threads(threads) -> int:
+def _set_threads(n: int) -> None:
     import numba
-    n = resolve_threads(threads)
     numba.set_num_threads(n)
-    return n
 
 
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

@@ -1,0 +1,311 @@
+#!/usr/bin/env python
+"""Soft value iteration + occupancy at scale (issue #34): the numba kernel against the
+numpy/scipy path and a plain scipy CSR reference, with the memory-bandwidth floor.
+
+    .venv/bin/python bench/bench_kernel.py                 # S = 10k, 100k, 1M (1M once), fit at 100k
+    .venv/bin/python bench/bench_kernel.py --quick         # S = 10k, 50k, one repeat, no fit
+    .venv/bin/python bench/bench_kernel.py --sizes 100000 --repeats 5 --fit 100000 1000000
+
+Problem: ``random_mdp`` with A = 8, 8 successors per (s, a), H = 100, gamma = 1, a
+Gaussian state reward.  One *pass* = one finite-horizon soft value iteration plus one
+occupancy pass (what one MCE IRL gradient costs).  Each (size, variant) runs in a fresh
+child process so that its peak RSS (VmHWM) is its own.  Variants:
+
+* ``kernel 1T`` / ``kernel allT``: ``engine="numba", store="lazy"`` with 1 / all threads:
+  V (H, S) is the only table; the forward kernel recomputes pi_t from V;
+* ``numpy``: today's reference path, ``engine="numpy"`` (``store="dense"`` where the
+  (H, S, A) policy and Q fit in memory, else ``store="lazy"``);
+* ``plain scipy``: written here: ``Q = r + P @ V`` with scipy CSR, log-sum-exp in numpy,
+  the (H, S, A) policy stored, the forward pass through a transposed CSR copy.
+
+Floor = bytes that must stream per pass / copy bandwidth measured in this run (numpy
+copyto on 512 MiB, read + write counted, best of 5, one core): T twice per step (data,
+indices, indptr) plus V written and read and the occupancy read and written, per step.
+Timings are min and median over ``--repeats`` passes after one warm-up pass (the first
+call also loads the numba cache; the compile time with an empty cache is measured
+separately at S = 10k).  The fit: ``mce_irl(method="lbfgs", gap_tol=1e-6)`` from theta = 0
+on 8 state features, the demonstrations being the exact occupancy of the soft-optimal
+policy for a random theta; it reports iterations, passes and wall time.
+
+Results go to bench/results/kernel.json (kernel_quick.json with --quick).  Timings only;
+nothing is asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+A, K, H = 8, 8, 100
+
+
+def _status(key):
+    with open("/proc/self/status") as f:
+        for ln in f:
+            if ln.startswith(key + ":"):
+                return int(ln.split()[1]) / 2**10
+    return float("nan")
+
+
+def _build(S, seed=0, n_features=None):
+    from mce_irl_ros.core.envs import random_mdp
+    task = random_mdp(n_states=S, n_actions=A, branching=K, horizon=H, discount=1.0, sparse=True,
+                      seed=seed, n_features=n_features)
+    gc.collect()
+    return task
+
+
+def bytes_floor(S, nnz, ib=4):
+    csr = (8 + ib) * nnz + ib * (S * A + 1)
+    return H * (2 * csr + 2 * 8 * S + 2 * 8 * S)
+
+
+def bytes_kernel(S, nnz, ib=4):
+    """What the fused kernels read/write per pass (V[t+1] gathers counted once per step)."""
+    csr = (8 + ib) * nnz + ib * (S * A + 1)
+    back = csr + 8 * S * A + 8 * S + 8 * S
+    fwd = csr + 8 * S * A + 3 * 8 * S + 8 * S + 16 * S * A
+    return H * (back + fwd)
+
+
+def bandwidth(nbytes=512 * 2**20):
+    a = np.ones(nbytes // 8)
+    b = np.empty_like(a)
+    np.copyto(b, a)
+    ts = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        np.copyto(b, a)
+        ts.append(time.perf_counter() - t0)
+    return 2 * a.nbytes / min(ts) / 1e9
+
+
+def plain_scipy_pass(P, PT, r, d0):
+    S = r.shape[0]
+    V = np.empty((H, S))
+    pi = np.empty((H, S, A))
+    for t in range(H - 1, -1, -1):
+        Q = r + (P @ V[t + 1]).reshape(S, A) if t < H - 1 else r.copy()
+        m = Q.max(axis=1)
+        V[t] = m + np.log(np.exp(Q - m[:, None]).sum(axis=1))
+        pi[t] = np.exp(Q - V[t][:, None])
+    d = d0.copy()
+    disc = np.zeros((S, A))
+    for t in range(H):
+        x = d[:, None] * pi[t]
+        disc += x
+        d = PT @ x.reshape(-1)
+    return V, d, disc
+
+
+def child_pass(S, variant, repeats):
+    from mce_irl_ros.core.occupancy import occupancy_measures
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
+    t0 = time.perf_counter()
+    task = _build(S)
+    mdp, r = task.mdp, np.broadcast_to(task.reward[:, None], (S, A)).copy()
+    build_s = time.perf_counter() - t0
+    out = {"S": S, "variant": variant, "nnz": mdp.nnz, "build_s": build_s,
+           "rss_after_build_MB": _status("VmRSS"), "hwm_after_build_MB": _status("VmHWM")}
+    import numba
+    nthreads = numba.config.NUMBA_NUM_THREADS
+    if variant == "plain":
+        P = mdp.transition_matrix
+        PT = P.T.tocsr()
+
+        def run():
+            return plain_scipy_pass(P, PT, r, mdp.initial)
+    else:
+        if variant == "numpy":
+            dense_bytes = 2 * H * S * A * 8
+            store = "dense" if dense_bytes < 0.3 * _avail() else "lazy"
+            kw = dict(engine="numpy", store=store)
+        else:
+            kw = dict(engine="numba", store="lazy", threads=1 if variant == "kernel1" else nthreads)
+        out["options"] = {k: v for k, v in kw.items()}
+
+        def run():
+            res = soft_value_iteration(mdp, r, **kw)
+            occ = occupancy_measures(mdp, res.policy, engine=kw["engine"], threads=kw.get("threads"))
+            return res.V, occ.per_time[-1], occ.discounted_sa
+    t0 = time.perf_counter()
+    V, dH, disc = run()                                   # warm-up (numba: cache load)
+    out["first_s"] = time.perf_counter() - t0
+    out["check"] = {"V0_mean": float(V[0].mean()), "dH_sum": float(dH.sum()),
+                    "disc_sum": float(disc.sum())}
+    np.save(os.environ["BENCH_KERNEL_OUT"], np.concatenate([V[0], dH]))
+    del V, dH, disc
+    gc.collect()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = run()
+        ts.append(time.perf_counter() - t0)
+        del res
+        gc.collect()
+    out.update(times_s=ts, min_s=min(ts), median_s=statistics.median(ts), threads=nthreads,
+               peak_rss_MB=_status("VmHWM"))
+    return out
+
+
+def child_compile():
+    """First kernel call with an empty numba cache (compile) vs a warm one, S = 10k."""
+    from mce_irl_ros.core.occupancy import occupancy_measures
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
+    task = _build(10_000)
+    t0 = time.perf_counter()
+    res = soft_value_iteration(task.mdp, task.reward, engine="numba", store="lazy")
+    occupancy_measures(task.mdp, res.policy, engine="numba")
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = soft_value_iteration(task.mdp, task.reward, engine="numba", store="lazy")
+    occupancy_measures(task.mdp, res.policy, engine="numba")
+    return {"first_call_s": first, "second_call_s": time.perf_counter() - t0}
+
+
+def child_fit(S, max_iter):
+    from mce_irl_ros.core import mce_irl
+    from mce_irl_ros.core.occupancy import occupancy_measures
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
+    t0 = time.perf_counter()
+    task = _build(S, seed=1, n_features=8)
+    mdp = task.mdp
+    expert = soft_value_iteration(mdp, task.reward, engine="numba", store="lazy")
+    demo = occupancy_measures(mdp, expert.policy, engine="numba")
+    del expert
+    setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fit = mce_irl(mdp, task.features, demo, method="lbfgs", gap_tol=1e-6, max_iter=max_iter)
+    wall = time.perf_counter() - t0
+    return {"S": S, "setup_s": setup, "fit_s": wall, "iterations": fit.iterations,
+            "passes": fit.history["planning_passes"][-1], "converged": bool(fit.converged),
+            "grad_norm": fit.history["grad_norm"][-1], "feature_gap": fit.feature_gap,
+            "message": fit.message, "peak_rss_MB": _status("VmHWM")}
+
+
+def _avail():
+    from mce_irl_ros.core.kernels import available_memory
+    return available_memory() or 8 * 2**30
+
+
+def _child(kind, env=None, **kw):
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", kind, "--child-args", json.dumps(kw)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, **(env or {})))
+    if r.returncode != 0:
+        return {"error": r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit {r.returncode}"}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _fmt(x, nd=2):
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="S = 10k, 50k, one repeat, no fit")
+    ap.add_argument("--sizes", type=int, nargs="+", default=None)
+    ap.add_argument("--repeats", type=int, default=3, help="timed passes per variant (S < 1M)")
+    ap.add_argument("--fit", type=int, nargs="*", default=None, help="sizes of the full MCE IRL fit")
+    ap.add_argument("--fit-max-iter", type=int, default=200)
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
+    args, _ = ap.parse_known_args(argv)
+    if args.child:
+        kw = json.loads(args.child_args)
+        fn = {"pass": child_pass, "compile": child_compile, "fit": child_fit}[args.child]
+        print(json.dumps(fn(**kw)))
+        return 0
+    sizes = args.sizes or ([10_000, 50_000] if args.quick else [10_000, 100_000, 1_000_000])
+    fit_sizes = args.fit if args.fit is not None else ([] if args.quick else [100_000])
+    import numba
+    info = {"machine": platform.node(), "cpus": os.cpu_count(), "numba_threads": numba.config.NUMBA_NUM_THREADS,
+            "numba": numba.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "load_avg_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
+    bw = bandwidth()
+    info["copy_GBps"] = bw
+    print(f"copy bandwidth (numpy copyto 512 MiB, best of 5): {bw:.1f} GB/s; "
+          f"{info['cpus']} CPUs, load average {info['load_avg_start'][0]:.1f}", flush=True)
+    with tempfile.TemporaryDirectory() as cache:
+        comp = _child("compile", env={"NUMBA_CACHE_DIR": cache})
+    warm = _child("compile")
+    info["compile"] = {"empty_cache": comp, "warm_cache": warm}
+    print(f"numba first call at S=10k: empty cache {_fmt(comp.get('first_call_s'))} s, warm cache "
+          f"{_fmt(warm.get('first_call_s'))} s, then {_fmt(warm.get('second_call_s'))} s", flush=True)
+    rows = []
+    tmp = tempfile.mkdtemp()
+    for S in sizes:
+        reps = 1 if (args.quick or S >= 1_000_000) else args.repeats
+        ref = None
+        for variant in ("kernel1", "kernelN", "numpy", "plain"):
+            if variant == "plain" and 2 * H * S * A * 8 > 0.5 * _avail():
+                rows.append({"S": S, "variant": variant, "skipped": "its (H, S, A) policy table does not fit"})
+                continue
+            outf = os.path.join(tmp, f"{S}_{variant}.npy")
+            r = _child("pass", env={"BENCH_KERNEL_OUT": outf}, S=S, variant=variant, repeats=reps)
+            if "error" not in r:
+                arr = np.load(outf)
+                if ref is None:
+                    ref = arr
+                r["max_abs_diff_vs_kernel1"] = float(np.abs(arr - ref).max())
+                fl = bytes_floor(S, r["nnz"]) / (bw * 1e9)
+                r["floor_s"] = fl
+                r["kernel_bytes_GB"] = bytes_kernel(S, r["nnz"]) / 1e9
+                r["floor_bytes_GB"] = bytes_floor(S, r["nnz"]) / 1e9
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    fits = [_child("fit", S=S, max_iter=args.fit_max_iter) for S in fit_sizes]
+    for f in fits:
+        print(json.dumps(f), flush=True)
+    info["load_avg_end"] = os.getloadavg()
+    names = {"kernel1": "kernel 1T", "kernelN": "kernel allT", "numpy": "numpy path", "plain": "plain scipy"}
+    lines = ["| S | variant | min s | median s | min / floor | min / plain scipy | peak RSS MB | "
+             "RSS after build MB | max abs diff vs kernel 1T |", "|---|---|---|---|---|---|---|---|---|"]
+    for S in sizes:
+        plain = next((r for r in rows if r["S"] == S and r["variant"] == "plain" and "min_s" in r), None)
+        for r in (r for r in rows if r["S"] == S):
+            name = names[r["variant"]] + (f" ({r.get('threads')})" if r["variant"] == "kernelN" else "")
+            if "min_s" not in r:
+                lines.append(f"| {S:,} | {name} | {r.get('skipped') or r.get('error')} | | | | | | |")
+                continue
+            lines.append(
+                f"| {S:,} | {name} | {_fmt(r['min_s'])} | {_fmt(r['median_s'])} | "
+                f"{_fmt(r['min_s'] / r['floor_s'])} | "
+                f"{_fmt(r['min_s'] / plain['min_s']) if plain else '-'} | {r['peak_rss_MB']:.0f} | "
+                f"{r['rss_after_build_MB']:.0f} | {r['max_abs_diff_vs_kernel1']:.1e} |")
+        fr = next((r for r in rows if r["S"] == S and "floor_s" in r), None)
+        if fr:
+            lines.append(f"| {S:,} | floor ({fr['floor_bytes_GB']:.2f} GB at {bw:.1f} GB/s; the kernel moves "
+                         f"{fr['kernel_bytes_GB']:.2f} GB) | {_fmt(fr['floor_s'])} | | 1.00 | | | | |")
+    if fits:
+        lines += ["", "| S | MCE IRL fit (lbfgs, gap_tol 1e-6) | iterations | passes | wall s | grad norm | "
+                      "converged | peak RSS MB |", "|---|---|---|---|---|---|---|---|"]
+        for f in fits:
+            if "error" in f:
+                lines.append(f"| - | {f['error']} | | | | | | |")
+                continue
+            lines.append(f"| {f['S']:,} | {f['message'][:40]} | {f['iterations']} | {f['passes']} | "
+                         f"{f['fit_s']:.0f} | {f['grad_norm']:.1e} | {f['converged']} | {f['peak_rss_MB']:.0f} |")
+    print("\n".join(lines))
+    out = REPO / "bench" / "results" / ("kernel_quick.json" if args.quick else "kernel.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from mce_irl_ros.io.files import atomic_write_text, json_dumps
+    atomic_write_text(out, json_dumps({"info": info, "rows": rows, "fits": fits, "table": lines}))
+    print(f"results: {out.relative_to(REPO)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
