@@ -20,7 +20,9 @@ import yaml
 
 from mce_irl_ros.io.bag import BagWriter
 from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros.runtime import MAX_MODEL_BYTES, TASK_KEY, ConfigError, check_model_file
+from mce_irl_ros.ros.model_files import MAX_MODEL_BYTES, check_model_file
+from mce_irl_ros.ros.qos import TASK_KEY
+from mce_irl_ros.ros.runtime import ConfigError
 from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
 
 PACKAGED = Path(__file__).resolve().parents[2] / "mce_irl_ros" / "tasks" / "assets" / \

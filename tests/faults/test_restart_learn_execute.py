@@ -21,7 +21,7 @@ import re
 import signal
 
 from mce_irl_ros.io.reward_model import load_learner_checkpoint
-from mce_irl_ros.ros.runtime import QOS_DATA, QOS_LATCHED, QOS_RECORD
+from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED, QOS_RECORD
 from tests.faults.test_restart_record import _kill, report
 from tests.nodes._irl_util import write_expert_bag
 from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401

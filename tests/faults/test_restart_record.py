@@ -28,7 +28,7 @@ from collections import Counter
 from pathlib import Path
 
 from mce_irl_ros.io import bag
-from mce_irl_ros.ros.runtime import QOS_DATA
+from mce_irl_ros.ros.qos import QOS_DATA
 from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 H = 20

@@ -103,3 +103,19 @@ def test_plain_deserializer_has_the_message_fields():
     assert p.episode_id == 2**40 + 3 and p.step == 77 and p.done and not p.truncated
     assert list(p.state) == list(t.state) and list(p.action) == [0.25, -1.0]
     assert p.state.dtype.kind == "f" and p.reward == -1.5
+
+
+def test_rclpy_bytes_with_an_empty_trailing_sequence_decode() -> None:
+    """rclpy pads an empty trailing float64 sequence (a JointState without efforts) to 8 bytes,
+    one more word than rosbags' own size check allows; such bytes (what the recorder writes as
+    it hears them) decode, and a message with real garbage after it still does not."""
+    from rosbags.serde import SerdeError
+
+    m = JointState(name=["x", "y"], position=[0.1, 0.2], velocity=[0.0, 0.0], effort=[])
+    m.header.stamp.nanosec = 50
+    data = serialize_message(m)
+    got = deserializer_for(type(m))(data)
+    assert list(got.name) == ["x", "y"] and list(got.position) == [0.1, 0.2]
+    assert len(got.effort) == 0 and got.header.stamp.nanosec == 50
+    with pytest.raises(SerdeError, match="size mismatch"):
+        deserializer_for(type(m))(data + bytes(16))

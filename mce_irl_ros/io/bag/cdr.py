@@ -318,7 +318,25 @@ def plain_deserializer(msgtype: str) -> Callable[[bytes], Any]:
     """``f(data) -> object`` with the message's fields as attributes (numpy arrays for numeric
     sequences; nested messages likewise), without building the generated class: the fast path
     of :func:`~mce_irl_ros.io.bag.transitions.iter_transitions`."""
+    from rosbags.serde import SerdeError
+
     msgtype = normalize_type(msgtype)
     store = _typestore(msgtype)
-    des = store.deserialize_cdr
-    return lambda data: des(data, msgtype)
+    msgdef = store.get_msgdef(msgtype)
+
+    def des(data: bytes) -> Any:
+        # rosbags' own deserialize_cdr allows at most 3 bytes after the message; rclpy pads an
+        # empty trailing float64 sequence to 8 bytes (JointState with no efforts: 4 more), and
+        # rclpy itself accepts such bytes, so up to 7 bytes of alignment padding are allowed.
+        if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+            raise SerdeError("Invalid or unsupported CDR encapsulation.")
+        func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+        try:
+            message, pos = func(data[4:], 0, msgdef.cls, store)
+        except (struct.error, UnicodeDecodeError, ValueError) as exc:
+            raise SerdeError(f"Could not deserialize {msgtype!r}: {exc}") from exc
+        if pos + 4 + 7 < len(data):
+            raise SerdeError(f"CDR message size mismatch for {msgtype!r}.")
+        return message
+
+    return des
