@@ -10,8 +10,9 @@ Refused anywhere in the package:
   ``allow_pickle=True`` (or not a literal False), pandas.read_pickle;
 * yaml.load / load_all without a Safe loader, yaml.unsafe_load / full_load / unsafe_load_all;
 * importlib.import_module outside the two validated ``<pkg>.msg`` imports (message types
-  named in bags / parameters are checked against ``pkg/msg/Type`` first) and core's lazy
-  import of its own submodules.
+  named in bags / parameters are checked against ``pkg/msg/Type`` first) and the lazy imports
+  of the package's own modules named in constant tables (core's and tasks' lazy names, the task
+  registry's built-in modules, the algorithm registry's ``module:attr`` references).
 """
 from __future__ import annotations
 
@@ -26,10 +27,12 @@ BANNED_CALLS = {"eval", "exec", "compile", "__import__", "os.system", "os.popen"
                 "torch.jit.load", "pandas.read_pickle", "yaml.unsafe_load", "yaml.full_load",
                 "yaml.unsafe_load_all", "yaml.full_load_all"}
 #: (file relative to the package, enclosing function) allowed to call importlib.import_module:
-#: the two ``<pkg>.msg`` imports of validated type names, and core's lazy import of its own
-#: submodules (names from a constant table)
-IMPORT_MODULE_ALLOWED = {("bag.py", "_import_message"), ("nodes/_common.py", "import_message_type"),
-                         ("core/__init__.py", "__getattr__")}
+#: the two ``<pkg>.msg`` imports of validated type names, and the lazy imports of the package's
+#: own modules (names from constant tables in the same file)
+IMPORT_MODULE_ALLOWED = {("io/bag/msgtypes.py", "_import_message"),
+                         ("ros/qos.py", "import_message_type"),
+                         ("core/__init__.py", "__getattr__"), ("tasks/__init__.py", "__getattr__"),
+                         ("tasks/registry.py", "_load"), ("learning/registry.py", "_resolve")}
 
 
 def _dotted(node: ast.AST, aliases: dict[str, str]) -> str:
