@@ -28,6 +28,8 @@ PKG="$(cd "$PKG" 2>/dev/null && pwd)" || die "interface package '${2:-}' not fou
 NAME="$(sed -n 's:.*<name>\([^<]*\)</name>.*:\1:p' "$PKG/package.xml" 2>/dev/null | head -1)"
 [ -n "$NAME" ] || die "no <name> in $PKG/package.xml"
 BUILD="$REPO/build/$NAME"
+# another venv than the checkout's own builds in its own folder (no CMake cache shared between them)
+[ "$VENV" = "$REPO/.venv" ] || BUILD="$REPO/build/venv-$(echo "$VENV" | sha256sum | cut -c1-8)/$NAME"
 JOBS="${JOBS:-2}"
 PY="$VENV/bin/python"
 
