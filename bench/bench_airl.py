@@ -26,6 +26,11 @@ same environment-step budget (docs/archive/benchmarks-log-2026.md, "AIRL on cont
                           # whose retrained policy is closest to the demonstrations' states (no true reward)
     .venv/bin/python -m bench.bench_airl --report A.json [B.json ...]  # the table; several: seeds pooled
 
+This module holds the CLI, the demonstrations and the AIRL runs of both libraries; its parts:
+bench/airl_ppo.py (the experts' PPO recipes, ``train-expert``, the retrain protocols),
+bench/airl_rescore.py (``rescore``, ``diagnose``, ``export-net``), bench/airl_report.py (the
+table, ``plot``, ``curves``, ``select``), bench/_airl_common.py (what both libraries' sides share).
+
 Point-mass defaults (docs/archive/benchmarks-log-2026.md, "What changed"): 16 discriminator steps per
 iteration / round for both libraries (``--disc-steps``), and for ours a buffer of the whole
 run's past generator episodes in the discriminator's negative class (``--replay-episodes
@@ -61,14 +66,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -81,16 +83,30 @@ if __name__ == "__main__" and not __package__:   # `python bench/bench_airl.py`:
     sys.path[0] = str(REPO)
 
 from bench import _airl_common as common  # noqa: E402
+from bench.airl_ppo import (  # noqa: E402
+    RECIPES,
+    RETRAIN_RECIPES,
+    RETRAIN_REWARDS,
+    _overrides,
+    _retrain_ppo,
+    _retrain_recipe,
+    train_expert,
+)
 from bench.airl_report import (  # noqa: E402
-    REUSE_CONFIG_KEYS,
-    _first_difference,
-    _imitation_variant,
     curves,
     label_variants,
     plot,
     pool_results,
     report,
     select,
+)
+from bench.airl_rescore import (  # noqa: E402
+    _retrain_unit,
+    diagnose,
+    export_net,
+    map_seeds,
+    rescore,
+    snapshot_name,
 )
 from bench.result_files import expand_paths, read_result  # noqa: E402
 from mce_irl_ros.io.files import atomic_write_text, json_dumps  # noqa: E402
@@ -107,98 +123,6 @@ def expert_path(env: str) -> Path:
     if env == "point_mass":
         return POINT_MASS_EXPERT
     return RESULTS / "experts" / (env.replace("/", "_") + "_ppo.safetensors")
-
-
-# ----------------------------------------------------------------------------- experts
-#: PPO hyper-parameters of the experts imitation released for its benchmarks, as their model
-#: cards list them (rl-baselines3-zoo tuned values, seals/*-v0 cards; 1M steps each).  Both
-#: cards normalise rewards (VecNormalize, norm_reward) and observations (a running-mean
-#: features extractor); here: SB3Generator(normalize_reward, normalize_obs).  One change: a
-#: rollout is two whole 1000-step episodes (2000 steps) instead of 2048 steps of one env, so
-#: every episode is complete (no variable horizon).
-MODEL_CARD_PPO = {
-    "seals/Swimmer-v1": dict(gamma=0.999, batch_size=8, clip_range=0.1, ent_coef=5.167107294612664e-08,
-                             gae_lambda=0.95, learning_rate=0.0001214437022727675, max_grad_norm=2.0,
-                             n_epochs=20, vf_coef=0.6162112311062333, activation="Tanh"),
-    "seals/Hopper-v1": dict(gamma=0.995, batch_size=512, clip_range=0.1, ent_coef=0.0010159833764878474,
-                            gae_lambda=0.98, learning_rate=0.0003904770450788824, max_grad_norm=0.9,
-                            n_epochs=20, vf_coef=0.20315938606555833, activation="ReLU"),
-}
-
-#: The rl-baselines3-zoo PPO entry for (gym) Swimmer-v3 as its model card lists it: SB3's
-#: default PPO (lr 3e-4, batch 64, 10 epochs, clip 0.2) with gamma 0.9999 and normalised
-#: observations (the card also adds a time feature; not here).  16x fewer gradient steps per
-#: sample than the seals card's batch of 8, which takes ~1.5 h per 1M steps on these cores.
-ZOO_PPO = {
-    "seals/Swimmer-v1": dict(gamma=0.9999, batch_size=64, clip_range=0.2, ent_coef=0.0, gae_lambda=0.95,
-                             learning_rate=3e-4, max_grad_norm=0.5, n_epochs=10, vf_coef=0.5, activation="Tanh",
-                             normalize_reward=False),
-}
-RECIPES = {"model-card": MODEL_CARD_PPO, "zoo": ZOO_PPO}
-
-
-
-def _recipe(env: str, recipe: str) -> dict:
-    """The PPO settings of ``recipe`` for ``env``: PPO keyword arguments plus ``gamma``,
-    ``n_envs``, ``episodes`` (per update), ``normalize_obs``, ``normalize_reward`` and
-    optionally ``activation`` (a torch.nn name; nets (64, 64) then)."""
-    if recipe == "default":
-        pm = env == "point_mass"
-        return dict(gamma=0.99 if pm else 0.999, learning_rate=1e-3 if pm else 3e-4, n_epochs=10,
-                    batch_size=256, ent_coef=0.0, n_envs=8, episodes=16 if pm else 8,
-                    normalize_obs=not pm, normalize_reward=False)
-    if recipe not in RECIPES:
-        raise SystemExit(f"unknown recipe {recipe!r} (default, {', '.join(RECIPES)})")
-    if env not in RECIPES[recipe]:
-        raise SystemExit(f"no {recipe} recipe for {env}; have {sorted(RECIPES[recipe])}")
-    # two whole episodes per update, both normalisations unless the recipe says otherwise
-    return dict(dict(n_envs=2, episodes=2, normalize_obs=True, normalize_reward=True), **RECIPES[recipe][env])
-
-
-def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "default",
-                 overrides: dict | None = None, log=print) -> dict:
-    """SB3 PPO (tanh-squashed, core.generators_sb3) on the TRUE reward, saved with save_policy.
-
-    ``recipe``: ``"default"`` (8 envs x 1 episode per update, batch 256, gamma 0.999) or
-    ``"model-card"`` (MODEL_CARD_PPO: the hyper-parameters of imitation's released experts) or
-    ``"zoo"`` (ZOO_PPO); ``overrides`` replace entries of a recipe (``--ppo batch_size=32``)."""
-    import torch
-
-    from mce_irl_ros.learning.generators_sb3 import SB3Generator, save_policy
-
-    torch.set_num_threads(1)
-    L = common.ENVS[env]["length"]
-    kw = dict(_recipe(env, recipe), **(overrides or {}))
-    n_envs, episodes, gamma = kw.pop("n_envs"), kw.pop("episodes"), kw.pop("gamma")
-    norm_obs, norm_reward = kw.pop("normalize_obs"), kw.pop("normalize_reward")
-    activation = kw.pop("activation", None)
-    if activation is not None:
-        kw["policy_kwargs"] = dict(activation_fn=getattr(torch.nn, activation),
-                                   net_arch=dict(pi=[64, 64], vf=[64, 64]))
-    gen = SB3Generator(common.make_env_fn(env), algo="ppo", length=L, n_envs=n_envs,
-                       episodes_per_improve=episodes, discount=gamma, algo_kwargs=kw, seed=seed,
-                       normalize_obs=norm_obs, normalize_reward=norm_reward)
-    t0 = time.perf_counter()
-    it = 0
-    every = max(1, 20_000 // (L * episodes))
-    best = -np.inf
-    while gen.env_steps < steps:
-        r = gen.sample(episodes)
-        gen.improve(None)
-        it += 1
-        if it % every == 0:
-            ret = float(r.info['env_reward'].sum(1).mean())
-            best = max(best, ret)
-            log(f"expert {env} ({recipe}): {gen.env_steps} steps, return {ret:.2f} (best {best:.2f}), "
-                f"{time.perf_counter() - t0:.0f} s")
-    ev = gen.evaluate(32)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    save_policy(out, gen, metadata={"trained_on": "true reward", "env_steps": gen.env_steps, "recipe": recipe,
-                                    "eval_return": ev["mean"], "seed": seed,
-                                    "train_wall_s": round(time.perf_counter() - t0, 1)})
-    log(f"expert {env}: saved {out} (return {ev['mean']:.2f} +- {ev['std']:.2f}, "
-        f"{time.perf_counter() - t0:.0f} s)")
-    return ev
 
 
 # ----------------------------------------------------------------------------- demonstrations
@@ -440,12 +364,6 @@ def node_check(args, expert: Path, log=print) -> int:
     return 0 if same else 1
 
 
-def snapshot_name(seed: int, milestone: int | None = None) -> str:
-    """The work-folder file of ours' saved AIRL run of ``seed``: at its end, or the snapshot
-    taken when its generator passed ``milestone`` env steps (an ``--eval-at`` point)."""
-    return f"ours_airl_seed{seed}" + (f"_at{milestone}" if milestone is not None else "") + ".safetensors"
-
-
 def run_ours(env_name: str, demos, seed: int, args, reward_obs_indices, grid=None) -> dict:
     import torch
 
@@ -519,515 +437,6 @@ def _ours_seed(seed: int, env_name: str, arrays: dict, args, reward_obs_indices,
 def _true_seed(seed: int, args) -> dict:
     """PPO retrained on the true reward, one seed (the reference row)."""
     return {"seed": seed, "retrain": _retrain_unit(("reference", seed, None, 0), args)}
-
-
-def map_seeds(fn, seeds, jobs: int, *fargs):
-    """Yield ``(seed, fn(seed, *fargs))`` as each seed finishes: in this process when ``jobs`` is 1,
-    else in up to ``jobs`` worker processes (spawned, so no forked torch / MuJoCo state)."""
-    if jobs <= 1 or len(seeds) <= 1:
-        for seed in seeds:
-            yield seed, fn(seed, *fargs)
-        return
-    with ProcessPoolExecutor(max_workers=min(jobs, len(seeds)),
-                             mp_context=multiprocessing.get_context("spawn")) as ex:
-        futures = {ex.submit(fn, seed, *fargs): seed for seed in seeds}
-        for fut in as_completed(futures):
-            yield futures[fut], fut.result()
-
-
-def _reward_from_checkpoint(path: Path, retrain_reward: str = "g"):
-    """``(reward, checkpoint state)`` of a saved AIRL run (AdversarialRun.save_checkpoint file):
-    ``retrain_reward`` "g": ``reward_test(obs) -> (B,)``; "shaped": AIRL's whole ``f(obs,
-    next_obs, dones) -> (B,)`` (core.reward_nets.numpy_shaped_reward). SystemExit naming the
-    file if it has no potential to shape with."""
-    from mce_irl_ros.core.reward_nets import numpy_shaped_reward
-    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun, reward_test_fn
-
-    net = AdversarialRun.reward_net_from_checkpoint(path)
-    if retrain_reward != "shaped":
-        return reward_test_fn(net), AdversarialRun.read_checkpoint_state(path)
-    try:
-        fn = numpy_shaped_reward(net)
-    except ValueError as e:
-        raise SystemExit(f"--retrain-reward shaped: {path}: {e}") from None
-    return fn, AdversarialRun.read_checkpoint_state(path)
-
-
-def _check_retrain_reward(args, paths) -> None:
-    """``--retrain-reward shaped`` retrains one AIRL checkpoint's f: SystemExit, before any
-    retraining, for an exported g (imitation's .npz has no potential) or a mean of rewards."""
-    if getattr(args, "retrain_reward", "g") == "g":
-        return
-    npz = sorted(str(p) for p in paths if str(p).endswith(".npz"))
-    if npz:
-        raise SystemExit(f"--retrain-reward {args.retrain_reward}: {', '.join(npz)} hold(s) g alone, no potential "
-                         "h to shape with (imitation's exported reward); --skip imitation leaves them out")
-    if getattr(args, "reward_mean_of", None) or getattr(args, "ensemble", None):
-        raise SystemExit(f"--retrain-reward {args.retrain_reward} shapes one run's g by its own h: "
-                         "not with --reward-mean-of or --ensemble")
-
-
-def export_net(args, log=print) -> int:
-    """The saved rewards of a bench run as reward-net files, which ``reward_mean`` and the
-    learner's ``reward_net:=`` take: for each of ``--seeds`` of ``--tag``, the reward net of its
-    checkpoint (at ``--reward-at``, else the run's end) written beside it as ``<checkpoint
-    stem>.net.safetensors``, with the learner's metadata (algorithm, task, horizon, a
-    ``reward_model_id``) and the checkpoint's name. Exit 0, or SystemExit naming a missing run."""
-    from mce_irl_ros.io.reward_nets import save_reward_net
-    from mce_irl_ros.learning.adversarial_pipeline import AdversarialRun, NetRewardModel
-
-    work = RESULTS / f"airl_{args.env.replace('/', '_')}_{args.tag}"
-    at, L = getattr(args, "reward_at", None), common.ENVS[args.env]["length"]
-    cks = [work / snapshot_name(seed, at) for seed in args.seeds]
-    missing = [str(c) for c in cks if not c.exists()]
-    if missing:
-        raise SystemExit(f"export-net: no saved run {', '.join(missing)}")
-    for seed, ck in zip(args.seeds, cks):
-        net = AdversarialRun.reward_net_from_checkpoint(ck)   # AIRL: g's input size is the task's observation's
-        model = NetRewardModel.from_net(net, algorithm="airl", task=args.env, obs_dim=net.g.obs_dim, horizon=L)
-        out = ck.with_name(ck.stem + ".net.safetensors")
-        save_reward_net(out, net, metadata={"reward_model_id": model.reward_model_id, "algorithm": "airl",
-                                            "task": args.env, "horizon": str(L), "checkpoint": ck.name})
-        log(f"seed {seed}: {out} ({model.reward_model_id})")
-    return 0
-
-
-#: seals observations hold qpos then qvel, the torso's x position first: its index and that
-#: of the forward velocity (the true reward is mostly that velocity).
-X_INDICES = {"seals/Swimmer-v1": (0, 5), "seals/Hopper-v1": (0, 6), "seals/HalfCheetah-v1": (0, 9)}
-
-
-def diagnose(args, log=print) -> int:
-    """What the saved rewards of a bench run (``ours_airl_seed*.safetensors``) respond to:
-    Pearson correlations of g(s_t) with the true step reward r_t, the x position and the
-    forward velocity, on the expert's states and on a random policy's (where a fresh PPO
-    starts), g's mean and sd on each, and how far below the expert's states g puts the random
-    policy's (``gap_below_expert_sd``, in g's sd on the expert's states).  Inference only."""
-    if args.env not in X_INDICES:
-        raise SystemExit(f"diagnose: seals envs only ({sorted(X_INDICES)})")
-    tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
-    work = RESULTS / f"airl_{tag}"
-    at = getattr(args, "reward_at", None)
-    ix, iv = X_INDICES[args.env]
-    L = common.ENVS[args.env]["length"]
-    demos = common.load_demos(work / "demos.npz")
-    env_fn = common.make_env_fn(args.env)
-    # random-policy states and their true step rewards
-    rng = np.random.default_rng(777)
-    env = env_fn()
-    rs, rr = [], []
-    for e in range(10):
-        o, _ = env.reset(seed=777 + e)
-        for _ in range(L):
-            o2, r, *_ = env.step(rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32))
-            rs.append(np.asarray(o, np.float64))
-            rr.append(float(r))
-            o = o2
-    sets = {"expert states": demos["obs"][:, :-1].reshape(-1, demos["obs"].shape[2]),
-            "random-policy states": np.stack(rs)}
-    corr = lambda a, b: float(np.corrcoef(a, b)[0, 1])  # noqa: E731
-    rows = []
-    for seed in args.seeds:
-        path = work / snapshot_name(seed, at)
-        if not path.exists():
-            raise SystemExit(f"diagnose: no saved reward {path}")
-        fn, _ = _reward_from_checkpoint(path)
-        gs = {name: fn(S) for name, S in sets.items()}
-        g_expert = gs["expert states"]
-        for name, S in sets.items():
-            g = gs[name]
-            row = {"seed": seed, "states": name, "corr_g_x": corr(g, S[:, ix]), "corr_g_vx": corr(g, S[:, iv]),
-                   "g_mean": float(g.mean()), "g_std": float(g.std())}
-            if name.startswith("random"):
-                row["corr_g_r"] = corr(g, np.asarray(rr))
-                # how far below the expert's states g puts a random policy's, in g's sd on the expert's
-                row["gap_below_expert_sd"] = float((g_expert.mean() - g.mean()) / g_expert.std())
-            rows.append(row)
-            log(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
-    out = RESULTS / (f"airl_{tag}_diagnose.json" if at is None else f"airl_{tag}_at{at}_diagnose.json")
-    atomic_write_text(out, json_dumps(rows, indent=1))
-    log(f"wrote {out}")
-    return 0
-
-
-def _retrain_unit(unit, args) -> dict:
-    """One retraining: ``unit`` = (variant, seed, saved reward file, or the files whose
-    standardised mean is the reward (``--reward-mean-of``), or None for the true reward,
-    retrain index j); PPO's seed is ``seed + 1000 * j`` (j = 0: the seed itself, as before
-    --retrain-seeds).  A ``--jobs`` worker's unit, so the reward is loaded in the worker."""
-    _, seed, path, j = unit
-    paths = [] if path is None else [path] if isinstance(path, str) else list(path)
-    which = getattr(args, "retrain_reward", "g")   # rescore has checked these files for it
-    fns = [common.load_mlp_reward(p)[0] if p.endswith(".npz") else _reward_from_checkpoint(Path(p), which)[0]
-           for p in paths]
-    eval_at = list(getattr(args, "retrain_eval_at", None) or [])
-    demos = Path(paths[0]).parent / "demos.npz" if paths else None
-    obs = demo_states = None
-    if demos is not None and demos.exists():   # how closely the retrained policy visits the demonstrators' states
-        obs = common.load_demos(demos)["obs"]
-        demo_states = obs[:, :-1].reshape(-1, obs.shape[-1])
-    if len(fns) > 1:   # rescore --reward-mean-of: the snapshots' standardised mean
-        if demo_states is None:
-            raise SystemExit(f"rescore --reward-mean-of: no demonstrations {demos} to standardise the rewards on")
-        from mce_irl_ros.core.reward_nets import standardised_mean_reward
-
-        fn = standardised_mean_reward(fns, demo_states)
-    else:
-        fn = fns[0] if fns else None
-    rt = common.retrain(args.env, fn, args.retrain_steps, seed + 1000 * j, n_eval=args.n_eval,
-                        ppo_kwargs=_retrain_ppo(args), recipe=_retrain_recipe(args),
-                        curve_at=eval_at, n_curve=getattr(args, "n_eval_curve", 20), demo_states=demo_states,
-                        progress=_retrain_progress(unit, args))
-    if eval_at and fn is not None and demo_states is not None:   # the curve's scale
-        rt["demo_learned_return"] = demo_learned_return(fn, obs)
-        rt["random_learned_return"] = float(common.random_returns(
-            common.make_env_fn(args.env), getattr(args, "n_eval_curve", 20), 70_000 + seed,
-            common.ENVS[args.env]["length"], state_reward=fn)[1].mean())
-    return rt
-
-
-def _retrain_progress(unit, args):
-    """A retrain's progress lines (one JSON line on stdout per tenth of the run and per curve
-    point; the workers share the parent's stdout, so a --jobs run's log says how far each is)."""
-    vname, seed, _, j = unit
-    total = int(args.retrain_steps)
-
-    def say(point: dict) -> None:
-        line = {"variant": vname, "seed": seed, "retrain": j, "progress": f"{point['steps'] / total:.0%}",
-                "steps": point["steps"], "wall_s": round(point["wall_s"], 1)}
-        line.update({k: round(v, 3) for k, v in point.items()
-                     if k not in ("steps", "wall_s") and isinstance(v, float)})
-        print(json.dumps(line), flush=True)
-    return say
-
-
-def demo_learned_return(fn, obs: np.ndarray) -> float:
-    """The demonstrations' mean learned return ``sum_t g(s_t)`` (``obs``: their ``(n, L + 1, d)``
-    observations; t < L, the states actions were taken in; what a retrain curve's
-    ``learned_return`` is compared with). A reward over transitions (``fn.takes_next_obs``):
-    ``sum_t f(s_t, s_t+1)``, none of them terminal (fixed-length episodes)."""
-    n, length = obs.shape[0], obs.shape[1] - 1
-    s, s_next = obs[:, :length].reshape(n * length, -1), obs[:, 1:].reshape(n * length, -1)
-    g = common.learned_reward(fn, s, s_next, np.zeros(n * length)).reshape(n, length)
-    return float(g.sum(axis=1).mean())
-
-
-def _mean_retrain(rts: list) -> dict:
-    """K retrainings of one reward (in retrain order j) as one score: the mean true return
-    (``true_return``), the spread across the K PPO runs (``retrain_std``), each run's return
-    (``per_retrain``) and whole record (``retrains``, what ``rescore --reuse`` takes back).
-    Records reused from files that kept only the returns add no evaluation sd or wall time."""
-    if len(rts) == 1:
-        return rts[0]
-    ret = np.asarray([r["true_return"] for r in rts])
-
-    def mean_of(key):
-        xs = [r[key] for r in rts if r.get(key) is not None]
-        return float(np.mean(xs)) if xs else None
-
-    return {"true_return": float(ret.mean()), "retrain_std": float(ret.std()),
-            "per_retrain": [float(x) for x in ret], "true_return_std": mean_of("true_return_std"),
-            "wall_s": mean_of("wall_s"), "steps": rts[0]["steps"], "n_retrains": len(rts), "retrains": list(rts),
-            **({"demo_energy_distance": distance} if (distance := mean_of("demo_energy_distance")) is not None else {})}
-
-
-#: What must match between a rescore and an earlier one whose retrains it reuses (besides the
-#: saved rewards themselves, ``rescored_from``): the budget, and the protocol in its config
-#: (airl_report.REUSE_CONFIG_KEYS).
-REUSE_KEYS = ("retrain_steps", "reward_at", "reward_mean_of", "ensemble", "ensemble_groups")
-
-
-def reusable_retrains(paths: Sequence, res: dict) -> dict:
-    """``rescore --reuse A.json ...``: ``(variant, seed) -> {j: retrain record}`` from earlier
-    rescores of the same saved rewards under the same protocol.  Retrain j of a reward is PPO
-    seed ``seed + 1000 j`` and reproduces exactly, so a K = 3 rescore after a K = 1 one needs
-    only j = 1, 2.  A K = 1 file gives its j = 0 record; a K > 1 file its ``retrains`` (older
-    files: only the returns, ``per_retrain``).  The first file that has a j keeps it.  A file
-    of other rewards or another protocol is refused, naming the file and the key."""
-    out: dict = {}
-    for p in paths:
-        old = read_result(p)
-        if old.get("rescored_from") != res["rescored_from"]:
-            raise SystemExit(f"rescore --reuse {p}: it rescored {old.get('rescored_from')!r}, "
-                             f"this rescore {res['rescored_from']!r} (not the same saved rewards)")
-        diff = _first_difference(res, old, REUSE_KEYS, REUSE_CONFIG_KEYS)
-        if diff:
-            raise SystemExit(f"rescore --reuse {p}: {diff[0]} is {diff[2]!r}, this rescore's {diff[1]!r}")
-        for vname, runs in old["variants"].items():
-            for run in ([] if isinstance(runs, str) else runs):
-                rt = run.get("retrain")
-                if not rt:
-                    continue
-                if "retrains" in rt:
-                    recs = rt["retrains"]
-                elif "per_retrain" in rt:
-                    recs = [{"true_return": x, "true_return_std": None, "wall_s": None, "steps": rt["steps"]}
-                            for x in rt["per_retrain"]]
-                else:
-                    recs = [rt]
-                slot = out.setdefault((vname, run["seed"]), {})
-                for j, rec in enumerate(recs):
-                    slot.setdefault(j, dict({k: v for k, v in rec.items() if k != "reused_from"}, reused_from=str(p)))
-    return out
-
-
-def rescore_suffix(args) -> str:
-    """The protocol part of a rescore's file name: the recipe, its ``--retrain-ppo`` overrides,
-    a discount other than the recipe's own (``_g0.999``: ``--retrain-gamma``) and ``_xK``."""
-    g = args.retrain_gamma
-    named_by_override = any(o.startswith("gamma=") for o in args.retrain_ppo)
-    discount = f"_g{g:g}" if g is not None and g != _recipe_discount(args) and not named_by_override else ""
-    shaped = "" if getattr(args, "retrain_reward", "g") == "g" else "_" + args.retrain_reward
-    return (args.retrain_recipe + shaped + "".join("_" + o.replace("=", "") for o in args.retrain_ppo) + discount
-            + (f"_x{args.retrain_seeds}" if args.retrain_seeds > 1 else ""))
-
-
-#: What a rescore copies from the AIRL run of each reward into its own runs (the report's generator
-#: and AIRL wall columns), beside the new retrains.
-_AIRL_RUN_KEYS = ("generator_true_return", "airl_wall_s", "airl_env_steps")
-
-
-def _airl_measured_at(run: dict, at, src_json, flag: str | None) -> dict:
-    """What the AIRL run of one seed measured, to carry into a rescore of its reward: at the
-    run's end, or (``at``: ``rescore --reward-at``) at the snapshot its generator curve recorded
-    there: the generator's return, the env steps and the wall time up to that point (``flag``: the
-    rescore option that asked for ``at``, named when the run has no snapshot there)."""
-    if at is None:
-        return {k: run[k] for k in _AIRL_RUN_KEYS if run.get(k) is not None}
-    point = next((c for c in run.get("generator_curve", []) if c.get("milestone") == at), None)
-    if point is None:
-        have = sorted(c["milestone"] for c in run.get("generator_curve", []) if "milestone" in c)
-        raise SystemExit(f"rescore {flag} {at}: seed {run['seed']} of {src_json.name} has no snapshot "
-                         f"there (its snapshots: {have or 'none'})")
-    return {"generator_true_return": point["generator_true_return"], "airl_env_steps": point["env_steps"],
-            "airl_wall_s": point["airl_wall_s"]}
-
-
-def _mean_of_points(points, at, src: dict) -> list | None:
-    """``rescore --reward-mean-of``'s points, checked and sorted (None when not given): at least
-    two distinct points, none past the run's end (its end: the final reward), not with --reward-at."""
-    if not points:
-        return None
-    if at is not None:
-        raise SystemExit("rescore: --reward-at and --reward-mean-of both given; one reward per rescore")
-    pts = sorted(set(int(p) for p in points))
-    if len(pts) < 2:
-        raise SystemExit(f"rescore --reward-mean-of {points}: needs two or more distinct points "
-                         "(one snapshot: --reward-at)")
-    late = [p for p in pts if p > src["airl_steps"] or p <= 0]
-    if late:
-        raise SystemExit(f"rescore --reward-mean-of: {late} outside the run (1 to {src['airl_steps']} "
-                         "generator steps; its end is its final reward)")
-    return pts
-
-
-def _ensemble_groups(k, seeds, args) -> list | None:
-    """``rescore --ensemble K``'s groups: ``--seeds`` cut in order into groups of K (None when
-    not given).  Each group's reward is the standardised mean of its K AIRL runs' rewards, and
-    the group is named (and its PPO seeded) by its first seed.  Ours only; K >= 2 dividing the
-    number of seeds."""
-    if not k:
-        return None
-    k = int(k)
-    if k < 2:
-        raise SystemExit(f"rescore --ensemble {k}: needs two or more AIRL seeds per reward")
-    if len(seeds) % k or len(set(seeds)) != len(seeds):
-        raise SystemExit(f"rescore --ensemble {k}: --seeds {list(seeds)} are not distinct seeds in groups of {k}")
-    if "imitation" not in args.skip:
-        raise SystemExit("rescore --ensemble: ours' rewards only; add --skip imitation")
-    return [list(seeds[i:i + k]) for i in range(0, len(seeds), k)]
-
-
-def _ensemble_measured(members: list) -> dict:
-    """What the AIRL runs of one ``--ensemble`` group measured: their generators' mean return
-    (each member's kept), and the AIRL env steps and wall time of all K runs together (what the
-    group's reward cost)."""
-    out = {"ensemble_seeds": [m["seed"] for m in members]}
-    gens = [m.get("generator_true_return") for m in members]
-    if all(g is not None for g in gens):
-        out.update(generator_true_return=float(np.mean(gens)), member_generator_true_return=gens)
-    for key in ("airl_env_steps", "airl_wall_s"):
-        xs = [m.get(key) for m in members]
-        if all(x is not None for x in xs):
-            out[key] = sum(xs)
-    return out
-
-
-def rescore(args, log=print) -> int:
-    """Score the rewards a finished bench run saved again under a retrain protocol
-    (``--retrain-recipe`` / ``--retrain-ppo`` / ``--retrain-steps``), all in this venv with the
-    same code: ours (work folder ``ours_airl_seed*.safetensors``) and imitation's where its side
-    exported them (``imitation_reward_seed*.npz``, checked against imitation's own outputs on
-    load; ``--skip imitation`` leaves them out), with PPO on the true reward under the same
-    protocol as the reference (``--skip true``).  Writes ``airl_<tag>_rescore_<recipe>_<steps>.json``
-    next to the run's own results."""
-    tag = args.env.replace("/", "_") + (f"_{args.tag}" if args.tag else "")
-    work, src_json = RESULTS / f"airl_{tag}", RESULTS / f"airl_{tag}.json"
-    if not src_json.exists():
-        raise SystemExit(f"rescore: no results {src_json} (run the bench with --tag {args.tag!r} first)")
-    src = json.loads(src_json.read_text())
-    name, im_name = "ours: AIRL, g(s)", _imitation_variant(src)
-    at = getattr(args, "reward_at", None)
-    mean_of = _mean_of_points(getattr(args, "reward_mean_of", None), at, src)
-    flag = "--reward-at" if at is not None else "--reward-mean-of" if mean_of else None
-    groups = _ensemble_groups(getattr(args, "ensemble", None), args.seeds, args)
-    if flag and im_name and "imitation" not in args.skip:
-        raise SystemExit(f"rescore {flag}: only ours saves mid-run rewards (imitation's side "
-                         "exports its final reward); add --skip imitation")
-    def milestone(m):   # a point of the run -> its snapshot's milestone (its end: the final reward, None)
-        return None if m == src["airl_steps"] else m
-
-    # the point of the run whose generator the rescore reports: --reward-at's, or the last of --reward-mean-of's
-    last = at if not mean_of else milestone(mean_of[-1])
-    airl_measured = {}   # variant -> seed -> what the AIRL run itself measured, carried into the rescore's runs
-    for vname in (name, im_name) if flag is None else (name,):   # ours only there (checked above)
-        runs = src["variants"].get(vname, []) if vname else []
-        airl_measured[vname] = {} if isinstance(runs, str) else {
-            r["seed"]: _airl_measured_at(r, last, src_json, flag) for r in runs}
-    rewards = {}   # (variant, seed) -> the saved reward files (several: the reward is their mean)
-    if "ours_state" not in args.skip:
-        rewards.update({(name, s): tuple(work / snapshot_name(s, milestone(m)) for m in mean_of)
-                        if mean_of else (work / snapshot_name(s, at),) for s in args.seeds})
-    if groups:   # --ensemble: one reward per group, the mean of all its members' files, named by its first seed
-        members = {g[0]: [rewards.pop((name, s)) for s in g] for g in groups}
-        rewards.update({(name, lead): tuple(p for files in ms for p in files) for lead, ms in members.items()})
-        measured = airl_measured.get(name, {})
-        missing_runs = sorted(s for g in groups for s in g if s not in measured)
-        if missing_runs:
-            raise SystemExit(f"rescore --ensemble: seeds {missing_runs} have no run in {src_json.name}")
-        airl_measured[name] = {g[0]: _ensemble_measured([dict(measured[s], seed=s) for s in g]) for g in groups}
-    if im_name and "imitation" not in args.skip:
-        rewards.update({(im_name, s): (work / f"imitation_reward_seed{s}.npz",) for s in args.seeds})
-    files = {(k, p) for k, paths in rewards.items() for p in paths}
-    missing = sorted(str(p) for _, p in files if not p.exists())
-    if missing:
-        raise SystemExit(f"rescore: no saved reward for {', '.join(missing)} (runs before the bench saved them "
-                         "cannot be rescored; --skip ours_state / imitation leaves a side out"
-                         + (f"; {flag} needs a run whose --eval-at included each point, from 2026-12-18 on)"
-                            if flag else ")"))
-    _check_retrain_reward(args, [p for _, p in files])
-    for _key, path in sorted(files):   # fail now, not after hours of retraining
-        if path.suffix == ".npz":
-            log(f"{path.name}: imitation's g(s) reloaded, relative error on its probe states "
-                f"{common.load_mlp_reward(path)[1]['probe_rel_err']:.1e}")
-        else:
-            _reward_from_checkpoint(path, getattr(args, "retrain_reward", "g"))
-    res = dict(src, retrain_steps=args.retrain_steps, seeds=args.seeds, variants={},
-               rescored_from=str(src_json.relative_to(REPO)),
-               config=dict(src.get("config", {}), retrain_recipe=args.retrain_recipe,
-                           retrain_ppo=args.retrain_ppo, retrain_gamma=args.retrain_gamma, n_eval=args.n_eval,
-                           retrain_reward=getattr(args, "retrain_reward", "g"),
-                           retrain_eval_at=args.retrain_eval_at or []))
-    if at is not None:   # the reward of the run as it was at `at` generator steps: that is its AIRL budget
-        res.update(reward_at=at, airl_steps=at, snapshot_of_airl_steps=src["airl_steps"])
-    if mean_of:   # snapshots up to the last point: that is its AIRL budget
-        res.update(reward_mean_of=mean_of, airl_steps=mean_of[-1], snapshot_of_airl_steps=src["airl_steps"])
-    if groups:   # a reward per group of seeds; the table's seeds are the groups' first seeds
-        res.update(ensemble=len(groups[0]), ensemble_groups=groups, seeds=[g[0] for g in groups])
-    suffix = rescore_suffix(args) + ("" if at is None else f"_at{at}") + (
-        "_mean" + "-".join(map(str, mean_of)) if mean_of else "") + (f"_ens{len(groups[0])}" if groups else "")
-    out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}_rescore_{suffix}_{args.retrain_steps}.json"
-    rnd, exp = src["random_return"], src["expert_return"]
-    log(f"rescore {src_json.name}: retrain {args.retrain_steps} steps, recipe {args.retrain_recipe} "
-        f"{_retrain_recipe(args)} + {_retrain_ppo(args)} -> {out_path.name}")
-    variants = sorted(rewards, key=lambda k: (k[0] != name, k[1]))
-    variants += [] if "true" in args.skip else [("reference: PPO on the true reward (same retrain protocol)", s)
-                                                for s in res["seeds"]]
-    k = max(1, int(args.retrain_seeds))
-    reuse = reusable_retrains(args.reuse, res) if args.reuse else {}
-    if args.reuse:
-        res["reused_from"] = [str(p) for p in args.reuse]
-    done, units = {}, []
-    for vname, seed in variants:
-        for j in range(k):
-            rec = reuse.get((vname, seed), {}).get(j)
-            if rec is not None:
-                done.setdefault((vname, seed), {})[j] = rec
-            else:
-                paths = rewards.get((vname, seed))
-                units.append((vname, seed, None if paths is None else tuple(map(str, paths)), j))
-    if args.reuse:
-        log(f"reusing {sum(len(d) for d in done.values())} of {len(variants) * k} retrains "
-            f"({', '.join(map(str, args.reuse))}); {len(units)} to run")
-
-    def finish(vname, seed):
-        rt = _mean_retrain([done[(vname, seed)][i] for i in range(k)])   # in retrain order
-        run = {"seed": seed, "retrain": rt}
-        if (vname, seed) in rewards:
-            run.update(airl_measured.get(vname, {}).get(seed, {}))
-        res["variants"].setdefault(vname, []).append(run)
-        res["variants"][vname].sort(key=lambda r: r["seed"])
-        atomic_write_text(out_path, json_dumps(res, indent=1))
-
-    for vname, seed in variants:
-        if len(done.get((vname, seed), {})) == k:
-            finish(vname, seed)
-    for (vname, seed, _path, j), rt in map_seeds(_retrain_unit, units, args.jobs, args):
-        log(json.dumps({"variant": vname, "seed": seed, "retrain": j, "retrain_wall_s": round(rt["wall_s"], 1),
-                        "retrain_norm": round(common.normalised(rt["true_return"], rnd, exp), 3)}
-                       | ({"curve_norm": {c["steps"]: round(common.normalised(c["true_return"], rnd, exp), 3)
-                                          for c in rt["curve"]}} if rt.get("curve") else {})))
-        done.setdefault((vname, seed), {})[j] = rt
-        if len(done[(vname, seed)]) == k:
-            finish(vname, seed)
-    print("\n" + report(res))
-    return 0
-
-
-#: The fixed default retrain protocol (_airl_common.retrain: 8 envs x 250 steps per update,
-#: batch 256, 10 epochs, lr 1e-3, GAE 0.95) plus VecNormalize of observations and rewards:
-#: the one change that makes a reward's scale irrelevant to the retrained PPO.
-RETRAIN_VECNORM = dict(n_envs=8, episodes=2, normalize_obs=True, normalize_reward=True, batch_size=256,
-                       n_epochs=10, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95, ent_coef=0.0)
-#: RETRAIN_VECNORM with the learning rate decayed linearly from 1e-3 to 0 over the run
-#: (rl-baselines3-zoo's ``lin_`` schedules): at a constant 1e-3 a policy can collapse in the
-#: last updates of a run on the very reward it is trained on (docs/archive/benchmarks-log-2026.md, "Hopper: a
-#: twice longer retrain"), so the score would measure PPO's luck, not the reward.
-RETRAIN_VECNORM_LIN = dict(RETRAIN_VECNORM, learning_rate="lin_1e-3")
-RETRAIN_RECIPES = {"vecnorm": RETRAIN_VECNORM, "vecnorm-lin": RETRAIN_VECNORM_LIN}
-#: what ``rescore --retrain-reward`` retrains our AIRL rewards on (see _reward_from_checkpoint)
-RETRAIN_REWARDS = ("g", "shaped")
-
-
-def _retrain_recipe(args) -> dict | None:
-    """The retrain PPO recipe (None: _airl_common.retrain's fixed default protocol)."""
-    name = getattr(args, "retrain_recipe", "default")
-    if name in RETRAIN_RECIPES:
-        rec = RETRAIN_RECIPES[name]
-        return dict(rec) if args.env != "point_mass" else dict(rec, episodes=16)
-    return None if name == "default" else _recipe(args.env, name)
-
-
-def _retrain_ppo(args) -> dict:
-    """Keyword arguments of the retrain PPO on top of its recipe: the discount
-    (``--retrain-gamma``; a recipe's own unless given) and ``--retrain-ppo`` overrides."""
-    kw = _overrides(getattr(args, "retrain_ppo", []))
-    gamma = args.retrain_gamma if args.retrain_gamma is not None else _recipe_discount(args)
-    return dict(kw, gamma=kw.get("gamma", gamma))
-
-
-def _recipe_discount(args) -> float:
-    """The retrain recipe's own discount (0.99 for the fixed default protocol)."""
-    return (_retrain_recipe(args) or {}).get("gamma", 0.99)
-
-
-def _overrides(items) -> dict:
-    """``["batch_size=32", "activation=Tanh"]`` -> ``{"batch_size": 32, "activation": "Tanh"}``
-    (numbers parsed as int / float, never evaluated)."""
-    out = {}
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--ppo {item!r}: expected KEY=VALUE")
-        for cast in (int, float):
-            try:
-                out[key] = cast(val)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key] = {"true": True, "false": False}.get(val.lower(), val)
-    return out
 
 
 def main(argv=None) -> int:
@@ -1180,6 +589,7 @@ def main(argv=None) -> int:
     log = lambda m: print(m, flush=True)  # noqa: E731
 
     args.retrain_gamma = _retrain_ppo(args)["gamma"]
+    args.results, args.repo = RESULTS, REPO   # the folders bench/airl_rescore.py reads and writes
     expert = Path(args.expert) if args.expert else expert_path(args.env)
     if args.command == "rescore":
         return rescore(args, log)
@@ -1277,7 +687,8 @@ def main(argv=None) -> int:
     res = {"env": args.env, "airl_steps": args.airl_steps, "retrain_steps": args.retrain_steps,
            "seeds": args.seeds, "n_demos": demos.n_episodes, "demo_source": source,
            "expert_return": expert_ret, "random_return": random_ret,
-           "config": {k: v for k, v in vars(args).items() if k not in ("command", "resume_runs")}, "variants": {}}
+           "config": {k: v for k, v in vars(args).items() if k not in ("command", "resume_runs", "results", "repo")},
+           "variants": {}}
     out_path = Path(args.out) if args.out else RESULTS / f"airl_{tag}.json"
 
     def save():

@@ -25,7 +25,9 @@ Timings are min and median over ``--repeats`` passes after one warm-up pass (the
 call also loads the numba cache; the compile time with an empty cache is measured
 separately at S = 10k).  The fit: ``mce_irl(method="lbfgs", gap_tol=1e-6)`` from theta = 0
 on 8 state features, the demonstrations being the exact occupancy of the soft-optimal
-policy for a random theta; it reports iterations, passes and wall time.
+policy for a random theta; it reports iterations, passes and wall time.  The float32
+mode (float32 T, V and occupancy, float64 accumulators) is timed and compared with
+float64 at the largest S below 1M.
 
 Results go to bench/results/kernel.json (kernel_quick.json with --quick).  Timings only;
 nothing is asserted.
@@ -161,6 +163,41 @@ def child_pass(S, variant, repeats):
     return out
 
 
+def child_f32(S, repeats):
+    """float32 compute mode (float32 T, V, occupancy; float64 accumulators) against float64."""
+    from mce_irl_ros.core import TabularMDP
+    from mce_irl_ros.core.occupancy import occupancy_measures
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
+    task = _build(S)
+    m64 = task.mdp
+    P32 = m64.transition_matrix.astype(np.float32)
+    m32 = TabularMDP(P32, m64.initial, horizon=H, discount=1.0, n_actions=A, dtype=np.float32)
+    del P32
+    r = np.broadcast_to(task.reward[:, None], (S, A)).copy()
+    out = {"S": S}
+    for name, mdp in (("float64", m64), ("float32", m32)):
+        def run(mdp=mdp):
+            res = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=1)
+            occ = occupancy_measures(mdp, res.policy, engine="numba", threads=1)
+            return res.V, occ
+        V, occ = run()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            run()
+            ts.append(time.perf_counter() - t0)
+        out[name] = {"min_s": min(ts), "median_s": statistics.median(ts)}
+        if name == "float64":
+            V64, occ64 = V, occ
+        else:
+            out["V_max_rel_err"] = float(np.abs(V - V64).max() / np.abs(V64).max())
+            out["V_max_rel_err_elementwise"] = float((np.abs(V - V64) / np.maximum(np.abs(V64), 1.0)).max())
+            out["d_max_abs_err"] = float(np.abs(occ.per_time - occ64.per_time).max())
+            out["disc_sa_max_rel_err"] = float(np.abs(occ.discounted_sa - occ64.discounted_sa).max()
+                                               / np.abs(occ64.discounted_sa).max())
+    return out
+
+
 def child_compile():
     """First kernel call with an empty numba cache (compile) vs a warm one, S = 10k."""
     from mce_irl_ros.core.occupancy import occupancy_measures
@@ -225,7 +262,7 @@ def main(argv=None):
     args, _ = ap.parse_known_args(argv)
     if args.child:
         kw = json.loads(args.child_args)
-        fn = {"pass": child_pass, "compile": child_compile, "fit": child_fit}[args.child]
+        fn = {"pass": child_pass, "compile": child_compile, "fit": child_fit, "f32": child_f32}[args.child]
         print(json.dumps(fn(**kw)))
         return 0
     sizes = args.sizes or ([10_000, 50_000] if args.quick else [10_000, 100_000, 1_000_000])
@@ -266,6 +303,10 @@ def main(argv=None):
                 r["floor_bytes_GB"] = bytes_floor(S, r["nnz"]) / 1e9
             rows.append(r)
             print(json.dumps(r), flush=True)
+    f32_sizes = [S for S in sizes if S < 1_000_000][-1:]
+    f32 = [_child("f32", S=S, repeats=1 if args.quick else args.repeats) for S in f32_sizes]
+    for f in f32:
+        print(json.dumps(f), flush=True)
     fits = [_child("fit", S=S, max_iter=args.fit_max_iter) for S in fit_sizes]
     for f in fits:
         print(json.dumps(f), flush=True)
@@ -289,6 +330,16 @@ def main(argv=None):
         if fr:
             lines.append(f"| {S:,} | floor ({fr['floor_bytes_GB']:.2f} GB at {bw:.1f} GB/s; the kernel moves "
                          f"{fr['kernel_bytes_GB']:.2f} GB) | {_fmt(fr['floor_s'])} | | 1.00 | | | | |")
+    for f in f32:
+        if "error" in f:
+            lines += ["", f"float32 mode: {f['error']}"]
+            continue
+        lines += ["", "| S | float32 mode (kernel, 1 thread) | float64 min s | float32 min s | speed-up | "
+                      "max rel err V | max abs err d_t | max rel err discounted_sa |",
+                  "|---|---|---|---|---|---|---|---|",
+                  f"| {f['S']:,} | float32 T, V, occupancy | {f['float64']['min_s']:.2f} | "
+                  f"{f['float32']['min_s']:.2f} | {f['float64']['min_s'] / f['float32']['min_s']:.2f}x | "
+                  f"{f['V_max_rel_err']:.1e} | {f['d_max_abs_err']:.1e} | {f['disc_sa_max_rel_err']:.1e} |"]
     if fits:
         lines += ["", "| S | MCE IRL fit (lbfgs, gap_tol 1e-6) | iterations | passes | wall s | grad norm | "
                       "converged | peak RSS MB |", "|---|---|---|---|---|---|---|---|"]
@@ -302,7 +353,8 @@ def main(argv=None):
     out = REPO / "bench" / "results" / ("kernel_quick.json" if args.quick else "kernel.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     from mce_irl_ros.io.files import atomic_write_text, json_dumps
-    atomic_write_text(out, json_dumps({"info": info, "rows": rows, "fits": fits, "table": lines}))
+    atomic_write_text(out, json_dumps({"info": info, "rows": rows, "float32": f32, "fits": fits,
+                                       "table": lines}))
     print(f"results: {out.relative_to(REPO)}")
     return 0
 

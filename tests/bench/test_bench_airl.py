@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from bench import _airl_common as common
-from bench import airl_report
+from bench import airl_ppo, airl_report, airl_rescore
 
 torch = pytest.importorskip("torch")
 
@@ -240,7 +240,7 @@ def test_rescore_reuse_takes_earlier_retrains_and_runs_only_the_missing_ones(tmp
         calls.append((seed, j))
         return {"true_return": 10.0 * seed + j, "true_return_std": 1.0, "wall_s": 2.0, "steps": 1000}
 
-    monkeypatch.setattr(bench_airl, "_retrain_unit", fake_unit)
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", fake_unit)
     base = ["rescore", "--env", "seals/Hopper-v1", "--tag", "t", "--seeds", "0", "1", "--skip", "ours_state",
             "imitation", "--retrain-recipe", "vecnorm", "--retrain-steps", "1000"]
     k1 = tmp_path / "k1.json"
@@ -301,8 +301,8 @@ def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_pa
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
     for s in (0, 1):
         (results / "airl_seals_Swimmer-v1_t" / f"ours_airl_seed{s}.safetensors").write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
-    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: {
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, *_: None)
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", lambda unit, args: {
         "true_return": 50.0, "true_return_std": 1.0, "wall_s": 600.0, "steps": 1000})
     out = tmp_path / "r.json"
     assert bench_airl.main(["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "1", "--skip", "true",
@@ -318,13 +318,12 @@ def test_rescore_keeps_what_the_airl_run_measured_beside_the_new_retrains(tmp_pa
 def test_rescore_file_name_names_a_discount_other_than_the_recipes():
     from argparse import Namespace
 
-    from bench import bench_airl
 
     def suffix(recipe="vecnorm-lin", ppo=(), gamma=None, k=1):
         args = Namespace(env="seals/Swimmer-v1", retrain_recipe=recipe, retrain_ppo=list(ppo), retrain_gamma=gamma,
                          retrain_seeds=k)
-        args.retrain_gamma = bench_airl._retrain_ppo(args)["gamma"]     # as main() resolves it
-        return bench_airl.rescore_suffix(args)
+        args.retrain_gamma = airl_ppo._retrain_ppo(args)["gamma"]     # as main() resolves it
+        return airl_rescore.rescore_suffix(args)
 
     assert suffix() == "vecnorm-lin"                                    # the recipe's own 0.99
     assert suffix(gamma=0.99) == "vecnorm-lin"
@@ -468,15 +467,14 @@ def test_vecnorm_lin_retrain_decays_its_learning_rate_over_the_run():
     pytest.importorskip("stable_baselines3")
     import argparse
 
-    from bench import bench_airl
     reward = lambda obs: -np.linalg.norm(obs[:, :2] - 0.5, axis=1)  # noqa: E731
     runs = {}
     for name in ("vecnorm", "vecnorm-lin"):
         args = argparse.Namespace(env="point_mass", retrain_recipe=name, retrain_ppo=[], retrain_gamma=None)
-        recipe = bench_airl._retrain_recipe(args)
+        recipe = airl_ppo._retrain_recipe(args)
         runs[name] = common.retrain("point_mass", reward, 4800, 3, n_eval=4, recipe=recipe,
-                                    ppo_kwargs=bench_airl._retrain_ppo(args))
-    assert bench_airl._retrain_recipe(args)["learning_rate"] == "lin_1e-3"
+                                    ppo_kwargs=airl_ppo._retrain_ppo(args))
+    assert airl_ppo._retrain_recipe(args)["learning_rate"] == "lin_1e-3"
     assert runs["vecnorm"]["last_learning_rate"] == pytest.approx(1e-3)
     assert runs["vecnorm-lin"]["last_learning_rate"] == 0.0
 
@@ -494,7 +492,6 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     """The late-checkpoint score: per reward, the mean normalised return of the curve points at
     >= 75% of the run and the final policy, averaged over its retrains; a reward with a retrain
     lacking such a point is left out, and the report prints the score and ours - imitation."""
-    from bench import bench_airl
 
     def rec(final, pts):
         return {"true_return": final, "steps": 1000, "curve": [{"steps": s, "true_return": x} for s, x in pts]}
@@ -504,7 +501,7 @@ def test_late_scores_average_the_final_policy_with_the_late_curve_points():
     ours, im = res["variants"][OURS], res["variants"][IM]
     ours[0]["retrain"] = rec(10.0, [(500, 90.0), (750, 100.0), (900, 70.0)])      # (100 + 70 + 10) / 3
     # (0.7 + 0.3) / 2
-    ours[1]["retrain"] = bench_airl._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])
+    ours[1]["retrain"] = airl_rescore._mean_retrain([rec(60.0, [(800, 80.0)]), rec(40.0, [(900, 20.0)])])
     im[0]["retrain"] = rec(50.0, [(900, 30.0)])
     im[1]["retrain"] = rec(50.0, [(500, 30.0)])        # no point at >= 750: left out
     late = airl_report.late_scores(res)
@@ -598,13 +595,13 @@ def test_ours_saves_its_reward_at_each_eval_at_point_and_rescore_reward_at_score
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, *_: None)
     retrained = []
     def one_file_unit(unit, args):
         (path,) = unit[2]                                   # one saved reward, not a mean
         retrained.append(Path(path).name)
         return {"true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000}
-    monkeypatch.setattr(bench_airl, "_retrain_unit", one_file_unit)
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", one_file_unit)
     cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--skip", "true", "imitation",
            "--retrain-steps", "1000"]
     assert bench_airl.main(cmd + ["--reward-at", "700"]) == 0
@@ -636,9 +633,9 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
            "demo_source": "test", "expert_return": 1000.0, "random_return": 0.0, "config": {"n_eval": 1},
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
-    real_unit, units = bench_airl._retrain_unit, []
-    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, *_: None)
+    real_unit, units = airl_rescore._retrain_unit, []
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", lambda unit, args: units.append(unit) or {
         "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
     cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--skip", "true", "imitation",
            "--retrain-steps", "1000"]
@@ -675,7 +672,7 @@ def test_rescore_reward_mean_of_retrains_the_mean_of_the_snapshots_and_names_it(
     obs = np.random.default_rng(0).normal(size=(2, 6, 3))
     common.save_demos(demos / "demos.npz", obs, np.zeros((2, 5, 1)), np.zeros(2), "seals/Swimmer-v1", "test")
     fake = {"a.safetensors": lambda x: x[:, 0], "b.safetensors": lambda x: 10 * x[:, 1]}
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda p, *_: (fake[Path(p).name], None))
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda p, *_: (fake[Path(p).name], None))
     got = {}
     monkeypatch.setattr(common, "retrain", lambda env, fn, *a, **k: got.update(
         fn=fn, demo_states=k["demo_states"], progress=k["progress"]) or {"true_return": 1.0})
@@ -715,9 +712,9 @@ def test_rescore_ensemble_retrains_the_mean_of_each_group_of_seeds_rewards(tmp_p
     for s in range(4):
         for name in (f"ours_airl_seed{s}.safetensors", f"ours_airl_seed{s}_at700.safetensors"):
             (work / name).write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: None)
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, *_: None)
     units = []
-    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: units.append(unit) or {
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", lambda unit, args: units.append(unit) or {
         "true_return": 10.0 * unit[1] + unit[3], "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
     cmd = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--skip", "true", "imitation",
            "--retrain-steps", "1000"]
@@ -828,7 +825,7 @@ def test_diagnose_reports_how_far_below_the_experts_states_g_puts_a_random_polic
     obs = np.random.default_rng(0).normal(loc=3.0, size=(2, 11, 10))
     common.save_demos(work / "demos.npz", obs, np.zeros((2, 10, 2)), np.zeros(2), "seals/Swimmer-v1", "test")
     (work / "ours_airl_seed0.safetensors").write_bytes(b"")
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, *_: ((lambda S: S[:, 5]), None))
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, *_: ((lambda S: S[:, 5]), None))
     monkeypatch.setitem(common.ENVS["seals/Swimmer-v1"], "length", 20)     # 10 random episodes of 20 steps
     assert bench_airl.main(["diagnose", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0"]) == 0
     rows = {r["states"]: r for r in json.loads((results / "airl_seals_Swimmer-v1_t_diagnose.json").read_text())}
@@ -935,8 +932,8 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
                         staticmethod(lambda p: nets[Path(p).name].eval()))
     monkeypatch.setattr(ap.AdversarialRun, "read_checkpoint_state", staticmethod(lambda p: {}))
     s, s2 = np.random.default_rng(0).normal(size=(2, 5, 4))
-    f, _ = bench_airl._reward_from_checkpoint(Path("shaped.safetensors"), "shaped")
-    g, _ = bench_airl._reward_from_checkpoint(Path("shaped.safetensors"))
+    f, _ = airl_rescore._reward_from_checkpoint(Path("shaped.safetensors"), "shaped")
+    g, _ = airl_rescore._reward_from_checkpoint(Path("shaped.safetensors"))
     net = nets["shaped.safetensors"]
     with torch.no_grad():
         want = net.f(torch.as_tensor(s), None, torch.as_tensor(s2)).numpy()
@@ -944,7 +941,7 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
     np.testing.assert_allclose(f(s, s2), want, rtol=1e-12, atol=1e-12)
     assert f.takes_next_obs and not getattr(g, "takes_next_obs", False)
     with pytest.raises(SystemExit, match=r"shaped: basic.safetensors: .*ShapedRewardNet"):
-        bench_airl._reward_from_checkpoint(Path("basic.safetensors"), "shaped")
+        airl_rescore._reward_from_checkpoint(Path("basic.safetensors"), "shaped")
 
     bench_airl_, results, work, out = _fake_snapshot_run(tmp_path, monkeypatch)
     src = {"env": "seals/Swimmer-v1", "airl_steps": 1000, "retrain_steps": 0, "seeds": [0], "n_demos": 3,
@@ -952,8 +949,8 @@ def test_rescore_retrain_reward_shaped_retrains_f_names_its_file_and_refuses_wha
            "variants": {OURS: [out], IM: [{"seed": 0, "generator_true_return": 5.0, "retrain": None}]}}
     (results / "airl_seals_Swimmer-v1_t.json").write_text(json.dumps(src))
     asked = []
-    monkeypatch.setattr(bench_airl, "_reward_from_checkpoint", lambda path, which="g": asked.append(which))
-    monkeypatch.setattr(bench_airl, "_retrain_unit", lambda unit, args: {
+    monkeypatch.setattr(airl_rescore, "_reward_from_checkpoint", lambda path, which="g": asked.append(which))
+    monkeypatch.setattr(airl_rescore, "_retrain_unit", lambda unit, args: {
         "true_return": 300.0, "true_return_std": 1.0, "wall_s": 60.0, "steps": 1000})
     base = ["rescore", "--env", "seals/Swimmer-v1", "--tag", "t", "--seeds", "0", "--retrain-steps", "1000"]
     cmd = base + ["--retrain-reward", "shaped", "--skip", "true"]
