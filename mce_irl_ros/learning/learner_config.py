@@ -185,7 +185,8 @@ class LearnerSettings:
                                 "the other")
         if self.neural and live:
             raise SettingsError(f"algorithm {self.algorithm!r} learns from bags only (live:=true "
-                                "is for mce / me); live transitions still get reward estimates")
+                                f"is for {' / '.join(registry.names(registry.TABULAR))}); live "
+                                "transitions still get reward estimates")
         if not bags and not live and not served:
             raise SettingsError("nothing to learn from: give bags:=[...] and/or live:=true "
                                 "(or reward_net:=<file> to serve a saved net)")

@@ -7,7 +7,7 @@ The learner and executor nodes are thin shells around this module:
    trajectories on the position grid (:class:`~mce_irl_ros.core.trajectories.Trajectories`).
    The state is ``[x, y, ...]`` (only the position is discretised); the action is a
    discrete index ``[a]`` or a continuous command ``[vx, vy]`` in ``[-1, 1]^2``, mapped to
-   the nearest of the 9 "king moves" of :data:`~mce_irl_ros.tasks.point_mass.ACTION_DIRECTIONS`.
+   the nearest of the task's discrete actions (the 9 "king moves", ``discretise_actions``).
 2. :func:`make_problem` discretises the task: the grid and ``T(s'|s,a)`` estimated by
    simulating the MJCF model (:func:`~mce_irl_ros.tasks.grid.estimate_transitions`).
 3. :func:`learn_reward` runs MCE IRL (``algorithm="mce"``, :func:`~mce_irl_ros.core.mce_irl`)
@@ -45,13 +45,14 @@ from mce_irl_ros.io.reward_model_types import (  # re-exported: the one RewardMo
     stamped_reward_model_id,
 )
 from mce_irl_ros.learning import registry
+from mce_irl_ros.tasks import registry as tasks
 from mce_irl_ros.tasks.grid import (
     GridDiscretiser,
     TransitionEstimate,
     estimate_transitions,
     true_reward_on_grid,
 )
-from mce_irl_ros.tasks.point_mass import ACTION_DIRECTIONS, PointMassRiskyTask, default_task
+from mce_irl_ros.tasks.point_mass import PointMassRiskyTask, default_task
 
 __all__ = [
     "FEATURES", "TabularConfig", "RewardModel", "Demonstrations", "Problem", "LearnResult",
@@ -91,14 +92,12 @@ class TabularConfig:
 
 
 # ----------------------------------------------------------------------------- demonstrations
-# Nearest king move of a continuous command: round each axis to {-1, 0, 1};
-# _DIRECTION_INDEX[dx + 1, dy + 1] is the action index of direction (dx, dy).
-_DIRECTION_INDEX = np.empty((3, 3), dtype=np.int64)
-_DIRECTION_INDEX[ACTION_DIRECTIONS[:, 0].astype(int) + 1,
-                 ACTION_DIRECTIONS[:, 1].astype(int) + 1] = np.arange(len(ACTION_DIRECTIONS))
+#: The task whose grid and discrete actions the tabular path uses (the task registry's default:
+#: the point mass; its discretise_actions maps a command to the nearest "king move").
+_TASK = tasks.default()
 
 
-def action_indices(actions, n_actions: int = len(ACTION_DIRECTIONS)) -> np.ndarray:
+def action_indices(actions, n_actions: int = _TASK.n_actions) -> np.ndarray:
     """Discrete action index per transition, ``-1`` where the action is malformed.
 
     ``actions`` is ``(N,)`` indices, ``(N, 1)`` indices as floats (the ``action=[float(a)]``
@@ -130,9 +129,9 @@ def _indices_fixed(arr: np.ndarray, n_actions: int) -> np.ndarray:
         v = arr[:, 0]
         ok = finite & (v == np.round(np.where(finite, v, 0))) & (v >= 0) & (v < n_actions)
         out[ok] = v[ok].astype(np.int64)
-    elif k == 2 and n_actions == len(ACTION_DIRECTIONS):
-        r = np.round(np.clip(np.where(finite[:, None], arr, 0.0), -1.0, 1.0)).astype(np.int64)
-        idx = _DIRECTION_INDEX[r[:, 0] + 1, r[:, 1] + 1]
+    elif (_TASK.discretise_actions is not None and k == _TASK.action_dim
+          and n_actions == _TASK.n_actions):
+        idx = np.asarray(_TASK.discretise_actions(np.where(finite[:, None], arr, 0.0)))
         out[finite] = idx[finite]
     return out
 
@@ -194,7 +193,7 @@ def complete_episodes(episode_ids: np.ndarray, steps: np.ndarray, good: np.ndarr
 
 def build_demonstrations(states, actions, next_states, episode_ids, steps,
                          discretiser: GridDiscretiser, horizon: int,
-                         n_actions: int = len(ACTION_DIRECTIONS)) -> Demonstrations:
+                         n_actions: int = _TASK.n_actions) -> Demonstrations:
     """Group transitions by episode and discretise them into ``(n, H+1)`` / ``(n, H)`` trajectories.
 
     An episode is used when it has every step ``0 .. H-1`` with well-formed values; steps
@@ -264,7 +263,7 @@ class Problem:
                 and np.allclose(model.grid_high, d.high) and model.num_actions == self.mdp.n_actions)
 
 
-def make_problem(task: PointMassRiskyTask | None = None, *, bins: Sequence[int] = (12, 12),
+def make_problem(task: PointMassRiskyTask | None = None, *, bins: Sequence[int] = _TASK.grid.bins,
                  low: Sequence[float] | None = None, high: Sequence[float] | None = None,
                  samples_per_pair: int = 32, seed: int | None = 0,
                  horizon: int | None = None, discount: float = 1.0) -> Problem:

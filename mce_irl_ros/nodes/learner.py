@@ -33,7 +33,7 @@ from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_tas
 from mce_irl_ros.tasks import registry as tasks
 
 _D = learner_defaults(gym=False)      # the point mass's; a gymnasium task's: _for_task()
-_A = "airl/gcl/gan_gcl: "
+_A = "/".join(registry.names(registry.ADVERSARIAL)) + ": "   # "airl/gcl/gan_gcl: "
 _N1, _N0 = {"minimum": 1, "maximum": 10**9}, {"minimum": 0, "maximum": 10**9}   # counts
 _POS = {"minimum": 0.0, "exclusive_minimum": True}    # a float > 0
 _SEED, _LR = {"minimum": 0, "maximum": 2**62}, {**_POS, "maximum": 1.0}
