@@ -131,20 +131,40 @@ def _daemons(domain: int) -> list[int]:
     return pids
 
 
+def _argv(args) -> list[str]:
+    """``ros2 <args>``; ``param`` verbs get ``--no-daemon`` and wait up to 20 s for the node
+    (their default: 1 s, short on a loaded machine)."""
+    args = list(args)
+    if args[0] == "param" and args[1] in ("set", "get", "describe"):
+        args += ["--no-daemon", "--timeout", "20"]
+    return [str(ROS2), *args]
+
+
 def ros2(env, *args, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([str(ROS2), *args], env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(_argv(args), env=env, capture_output=True, text=True, timeout=timeout)
 
 
 def ros2_all(env, *calls, timeout: float = 60) -> list[subprocess.CompletedProcess]:
     """Several independent ``ros2`` calls at once (each pays its own start-up and discovery)."""
-    ps = [subprocess.Popen([str(ROS2), *c], env=env, stdout=subprocess.PIPE,
+    ps = [subprocess.Popen(_argv(c), env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True) for c in calls]
     out = []
     for c, p in zip(calls, ps, strict=True):
         so, se = p.communicate(timeout=timeout)
         out.append(subprocess.CompletedProcess([str(ROS2), *c], p.returncode, so, se))
     return out
+
+
+def ros2_until(env, args, done, timeout: float = 40) -> subprocess.CompletedProcess:
+    """Repeat a ``--no-daemon`` graph query (``ros2 node list/info``: they look at the graph
+    for ``--spin-time`` seconds, then answer) with a longer look each time, until
+    ``done(stdout)`` or ``timeout``; the last answer."""
+    deadline, spin = time.monotonic() + timeout, 0.5
+    while True:
+        r = ros2(env, *args, "--no-daemon", "--spin-time", str(spin))
+        if done(r.stdout) or time.monotonic() > deadline:
+            return r
+        spin = min(2 * spin, 8.0)
 
 
 def ok(r: subprocess.CompletedProcess) -> str:
@@ -305,9 +325,12 @@ def _sections(text: str) -> dict[str, set[str]]:
 
 
 def test_node_info_learner(graph, env):
-    nodes, info = ros2_all(env, ["node", "list", "--no-daemon"],
-                           ["node", "info", "/learner", "--no-daemon"])
+    nodes = ros2_until(env, ["node", "list"],
+                       lambda out: {"/learner", "/simulator"} <= set(out.split()))
     assert {"/learner", "/simulator"} <= set(ok(nodes).split())
+    info = ros2_until(env, ["node", "info", "/learner"],
+                      lambda out: all(x in out for x in ("/learned_reward", "/reward_model",
+                                                         "/transition", "/learner/set_parameters")))
     s = _sections(ok(info))
     own = {k: {x for x in v if x.split(":")[0] not in STANDARD_TOPICS} for k, v in s.items()}
     assert own["Publishers"] == {"/learned_reward: mce_irl_interfaces/msg/RewardEstimate",
@@ -370,7 +393,7 @@ def _describe_block(p) -> list[str]:
 def test_param_describe_shows_descriptions_and_ranges(graph, env):
     spec = learner_spec()
     names = [RUNTIME_PARAM, READ_ONLY_PARAM, "gap_tol", "l2", "algorithm"]
-    out = ok(ros2(env, "param", "describe", "/learner", *names, "--no-daemon"))
+    out = ok(ros2(env, "param", "describe", "/learner", *names))
     for name in names:
         p = spec.get(name)
         assert p is not None, f"learner.PARAMS has no {name!r}"
@@ -391,13 +414,13 @@ def test_param_set_of_a_read_only_parameter_is_refused(graph, env):
     spec = learner_spec()
     assert spec.get(READ_ONLY_PARAM).read_only
     ro, unknown = ros2_all(
-        env, ["param", "set", "/learner", READ_ONLY_PARAM, "seals/Hopper-v1", "--no-daemon"],
-        ["param", "set", "/learner", "no_such_parameter", "1", "--no-daemon"])
+        env, ["param", "set", "/learner", READ_ONLY_PARAM, "seals/Hopper-v1"],
+        ["param", "set", "/learner", "no_such_parameter", "1"])
     text = ro.stdout + ro.stderr
     assert "Setting parameter failed" in text and "read-only" in text and READ_ONLY_PARAM in text, text
     text = unknown.stdout + unknown.stderr
     assert "Setting parameter failed" in text, text
-    got = ok(ros2(env, "param", "get", "/learner", READ_ONLY_PARAM, "--no-daemon"))
+    got = ok(ros2(env, "param", "get", "/learner", READ_ONLY_PARAM))
     assert "String value is: point_mass" in got, got     # unchanged
     assert graph.learner.alive(), graph.learner.output
 
@@ -410,7 +433,7 @@ def test_param_set_at_run_time_takes_effect(graph, env):
                      "be settable at run time and apply from the next complete episode)")
     assert p.minimum is not None, f"{RUNTIME_PARAM}: no minimum in PARAMS"
     # below its range: refused, with the reason
-    r = ros2(env, "param", "set", "/learner", RUNTIME_PARAM, str(int(p.minimum) - 1), "--no-daemon")
+    r = ros2(env, "param", "set", "/learner", RUNTIME_PARAM, str(int(p.minimum) - 1))
     text = r.stdout + r.stderr
     assert "Setting parameter failed" in text and RUNTIME_PARAM in text, text
     assert f">= {int(p.minimum)}" in text or "range" in text.lower(), text
@@ -418,10 +441,9 @@ def test_param_set_at_run_time_takes_effect(graph, env):
     graph.publish_episode()
     graph.spin_until(lambda: bool(graph.models), 1.0)
     assert not graph.models, graph.learner.output
-    out = ok(ros2(env, "param", "set", "/learner", RUNTIME_PARAM, "1", "--no-daemon"))
+    out = ok(ros2(env, "param", "set", "/learner", RUNTIME_PARAM, "1"))
     assert "Set parameter successful" in out, out
-    assert "Integer value is: 1" in ok(ros2(env, "param", "get", "/learner", RUNTIME_PARAM,
-                                            "--no-daemon"))
+    assert "Integer value is: 1" in ok(ros2(env, "param", "get", "/learner", RUNTIME_PARAM))
     # now a complete episode is enough: a model is learned and published
     graph.publish_episode()
     assert graph.spin_until(lambda: bool(graph.models), 60), graph.learner.output
@@ -432,7 +454,10 @@ def test_param_set_at_run_time_takes_effect(graph, env):
 def _own_services(env, nodes) -> dict[str, str]:
     """The services ``nodes`` serve beyond rclpy's standard ones: {name: type}."""
     found = {}
-    for r in ros2_all(env, *(["node", "info", f"/{n}", "--no-daemon"] for n in nodes)):
+    for n in nodes:
+        r = ros2_until(env, ["node", "info", f"/{n}"],
+                       lambda out, n=n: f"/{n}/set_parameters" in out
+                       and (n != "simulator" or "/simulator/reset" in out))
         for entry in _sections(ok(r)).get("Service Servers", ()):
             name, typ = (x.strip() for x in entry.split(":", 1))
             if name.rsplit("/", 1)[-1] not in STANDARD_SERVICES:
