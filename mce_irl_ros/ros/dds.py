@@ -1,74 +1,82 @@
 """DDS-level settings and waits: the Fast DDS profile the node processes use
-(:func:`configure_dds`), and waiting for publishers to match (:func:`wait_matched`) or for
-subscribers to acknowledge (:func:`wait_acked`)."""
+(:func:`configure_dds`, the package data file ``fastdds_profile.xml``), and waiting for
+publishers to match (:func:`wait_matched`) or for subscribers to acknowledge
+(:func:`wait_acked`)."""
 from __future__ import annotations
 
 import os
-import tempfile
+import stat
 import time
+from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
 
-from mce_irl_ros.io.files import atomic_write_text
-
-__all__ = ["FASTDDS_PROFILE_XML", "configure_dds", "wait_matched", "wait_acked"]
+__all__ = ["PROFILE_PATH", "configure_dds", "check_profile", "wait_matched", "wait_acked"]
 
 
-#: Fast DDS writer profile for the node processes: a 50 ms heartbeat instead of the default
-#: 3 s. A reliable writer learns that a reader has everything (and a reader that matched the
-#: writer a moment after the writer matched it asks for what it missed) only on a heartbeat:
-#: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a recorder that was matched late by a
-#: second got the first samples only after seconds, or never if the simulator had exited.
-#: Participants announce themselves every 0.5 s with a 3 s lease (Fast DDS defaults: 3 s /
-#: 20 s), so the peers of a killed process (kill -9: no goodbye) unmatch it after ~3 s, not
-#: 20 s: a lockstep simulator with ``pause_when_unmatched`` stops publishing to a dead
-#: recorder that much sooner (see docs/reliability.md).
-FASTDDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by mce_irl_ros.ros.dds (set FASTRTPS_DEFAULT_PROFILES_FILE to override) -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="mce_irl_ros_default_participant" is_default_profile="true">
-    <rtps>
-      <builtin>
-        <discovery_config>
-          <leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>
-          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-        </discovery_config>
-      </builtin>
-    </rtps>
-  </participant>
-  <data_writer profile_name="mce_irl_ros_default_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-"""
+#: The Fast DDS profile of the node processes, shipped as package data (it is static; nothing
+#: is written at run time, and nothing is read from a shared temp directory). It gives writers
+#: a 50 ms heartbeat instead of the default 3 s: a reliable writer learns that a reader has
+#: everything (and a reader that matched the writer a moment after the writer matched it asks
+#: for what it missed) only on a heartbeat: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a
+#: recorder that was matched late by a second got the first samples only after seconds, or
+#: never if the simulator had exited. Participants announce themselves every 0.5 s with a 3 s
+#: lease (Fast DDS defaults: 3 s / 20 s), so the peers of a killed process (kill -9: no
+#: goodbye) unmatch it after ~3 s, not 20 s: a lockstep simulator with
+#: ``pause_when_unmatched`` stops publishing to a dead recorder that much sooner (see
+#: docs/reliability.md).
+PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
+
+_MAX_PROFILE_BYTES = 1 << 20
 
 
-def configure_dds() -> str | None:
-    """Point Fast DDS at :data:`FASTDDS_PROFILE_XML` unless the user set a profile file, another
-    RMW is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
-    Returns the profile path used (None if untouched)."""
+def check_profile(path: str | os.PathLike) -> str | None:
+    """None if ``path`` is a readable regular file that looks like a Fast DDS profile, else
+    the reason. Opened non-blocking (a FIFO or device there is refused, never waited on) and
+    checked with fstat on the open descriptor."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        return f"cannot open {path}: {exc.strerror or exc}"
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            return f"{path} is not a regular file"
+        if st.st_size > _MAX_PROFILE_BYTES:
+            return f"{path} is larger than {_MAX_PROFILE_BYTES} bytes"
+        head = os.read(fd, 4096)
+    except OSError as exc:
+        return f"cannot read {path}: {exc.strerror or exc}"
+    finally:
+        os.close(fd)
+    if b"<profiles" not in head:
+        return f"{path} is not a Fast DDS profile (no <profiles> element)"
+    return None
+
+
+def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
+    """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
+    (:data:`PROFILE_PATH`, or ``profile``) unless the user set a profile file, another RMW is
+    selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
+
+    Returns None when the profile is in use (or left alone on purpose), else the reason it
+    cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
+    Nothing is written, and no predictable path in a shared directory is touched."""
     rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     if not rmw.startswith("rmw_fastrtps") or os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") == "0":
         return None
     if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
             os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None
-    path = os.path.join(tempfile.gettempdir(), f"mce_irl_ros_fastdds_{os.getuid()}_v2.xml")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            current = fh.read()
-    except OSError:
-        current = None
-    if current != FASTDDS_PROFILE_XML:
-        try:
-            atomic_write_text(path, FASTDDS_PROFILE_XML)
-        except OSError:
-            return None
+    path = os.fspath(PROFILE_PATH if profile is None else profile)
+    problem = check_profile(path)
+    if problem is not None:
+        return (f"Fast DDS profile not used ({problem}): running on Fast DDS defaults (3 s "
+                "writer heartbeat, 20 s participant lease); reinstall mce_irl_ros or set "
+                "FASTRTPS_DEFAULT_PROFILES_FILE")
     os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
-    return path
+    return None
 
 
 def wait_matched(node: Node, publisher: Any, timeout_s: float) -> bool:

@@ -241,7 +241,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
     ``console`` (default: ``args is None``, a console script's ``main()``): the process is
     ours to end, so it leaves through ``os._exit`` after the teardown."""
     console = args is None if console is None else bool(console)
-    configure_dds()
+    dds_problem = configure_dds()  # the reason the package's Fast DDS profile is not used
     argv = list(sys.argv if args is None else args)
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = [prog] + argv
@@ -267,6 +267,8 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
             print(f"{prog}: error: {msg}", file=sys.stderr)
             code = 2
             return code
+        if dds_problem:
+            node.get_logger().warning(dds_problem)
         if sigs.signum is not None:
             reason = f"signal {signal.Signals(sigs.signum).name} during start-up"
             return 0

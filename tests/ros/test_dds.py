@@ -1,7 +1,14 @@
-"""ros/dds.py: the Fast DDS profile is written once, atomically, and only where it applies."""
+"""ros/dds.py: the Fast DDS profile is the package's data file, never a file in a shared temp
+directory (issue #33 finding 1), it is left alone where it does not apply, and a profile that
+cannot be used is said in the node log."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import tempfile
+import textwrap
+import threading
 
 import pytest
 
@@ -9,31 +16,118 @@ pytest.importorskip("rclpy")
 
 from mce_irl_ros.ros import dds  # noqa: E402
 
+_VARS = ("RMW_IMPLEMENTATION", "MCE_IRL_ROS_FASTDDS_PROFILE", "FASTRTPS_DEFAULT_PROFILES_FILE",
+         "FASTDDS_DEFAULT_PROFILES_FILE")
+
 
 @pytest.fixture
 def env(monkeypatch, tmp_path):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    for k in ("RMW_IMPLEMENTATION", "MCE_IRL_ROS_FASTDDS_PROFILE",
-              "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+    for k in _VARS:
         monkeypatch.delenv(k, raising=False)
     return monkeypatch
 
 
-def test_profile_written_and_reused(env, tmp_path):
-    path = dds.configure_dds()
-    assert path is not None and path.startswith(str(tmp_path))
-    with open(path, encoding="utf-8") as fh:
-        assert fh.read() == dds.FASTDDS_PROFILE_XML
-    import os
+def _old_path(tmp_path) -> str:
+    """Where the profile used to be written (a guessable name in the shared temp dir)."""
+    return os.path.join(str(tmp_path), f"mce_irl_ros_fastdds_{os.getuid()}_v2.xml")
 
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == path
-    assert [p.name for p in tmp_path.iterdir()] == [os.path.basename(path)]  # no temp left
-    env.delenv("FASTRTPS_DEFAULT_PROFILES_FILE")
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("stale")
-    assert dds.configure_dds() == path
-    with open(path, encoding="utf-8") as fh:
-        assert fh.read() == dds.FASTDDS_PROFILE_XML
+
+def _configure_in_thread(timeout_s: float = 5.0):
+    out: dict = {}
+    th = threading.Thread(target=lambda: out.setdefault("r", dds.configure_dds()), daemon=True)
+    th.start()
+    th.join(timeout_s)
+    assert not th.is_alive(), "configure_dds hung"
+    return out["r"]
+
+
+def test_profile_is_package_data(env, tmp_path):
+    assert dds.PROFILE_PATH.is_file() and dds.PROFILE_PATH.parent.name == "ros"
+    text = dds.PROFILE_PATH.read_text(encoding="utf-8")
+    assert "<heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec>" in text
+    assert "<leaseDuration><sec>3</sec>" in text
+    assert dds.configure_dds() is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert not list(tmp_path.iterdir())  # (d) nothing written, no .tmp left behind
+
+
+def test_symlink_at_old_temp_path_is_never_followed(env, tmp_path):
+    # (a) an attacker's symlink at the old name pointing at a file of the victim
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    os.symlink(victim, _old_path(tmp_path))
+    assert dds.configure_dds() is None
+    assert victim.read_text() == "precious"
+    assert os.path.islink(_old_path(tmp_path))           # not replaced either
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+
+
+def test_foreign_file_at_old_temp_path_is_not_used(env, tmp_path):
+    # (b) a file someone else planted, with the expected content or not: never what Fast DDS
+    # is pointed at (CI runs as root, so "another user" is simulated by an unrelated file)
+    planted = _old_path(tmp_path)
+    with open(planted, "w", encoding="utf-8") as fh:
+        fh.write(dds.PROFILE_PATH.read_text(encoding="utf-8"))
+    if os.getuid() == 0:
+        os.chown(planted, 65534, 65534)
+    before = os.stat(planted)
+    assert dds.configure_dds() is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    after = os.stat(planted)
+    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+
+
+def test_fifo_at_old_temp_path_does_not_hang(env, tmp_path):
+    # (c) open() of a FIFO blocks until a writer comes: it used to hang every node
+    os.mkfifo(_old_path(tmp_path))
+    assert _configure_in_thread() is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+
+
+@pytest.mark.parametrize("kind", ["missing", "fifo", "directory", "not_xml"])
+def test_unusable_profile_gives_the_reason(env, tmp_path, kind):
+    # (d) a profile that cannot be used is reported (it used to be silent)
+    bad = tmp_path / "profile.xml"
+    if kind == "fifo":
+        os.mkfifo(bad)
+    elif kind == "directory":
+        bad.mkdir()
+    elif kind == "not_xml":
+        bad.write_text("hello")
+    env.setattr(dds, "PROFILE_PATH", bad)
+    out: dict = {}
+    th = threading.Thread(target=lambda: out.setdefault("r", dds.configure_dds()), daemon=True)
+    th.start()
+    th.join(5.0)
+    assert not th.is_alive()
+    why = out["r"]
+    assert why and str(bad) in why and "Fast DDS defaults" in why
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
+
+
+def test_missing_profile_is_in_the_node_log(tmp_path):
+    """runtime.run logs configure_dds' reason through the node's logger."""
+    code = textwrap.dedent(f"""
+        from pathlib import Path
+        from mce_irl_ros.ros import dds
+        dds.PROFILE_PATH = Path({str(tmp_path / 'gone.xml')!r})
+        import mce_irl_ros.ros.runtime as rt
+        rt.configure_dds = dds.configure_dds
+        class N(rt.NodeBase):
+            def __init__(self, ctx):
+                super().__init__("dds_probe", context=ctx)
+                self.request_exit(0, "probe done")
+        raise SystemExit(rt.run(lambda ctx, argv: N(ctx), ["dds_probe"], prog="dds_probe"))
+    """)
+    envv = {k: v for k, v in os.environ.items() if k not in _VARS}
+    envv.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
+    envv["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    p = subprocess.run([sys.executable, "-c", code], env=envv, capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    log = p.stdout + p.stderr
+    assert "Fast DDS profile not used" in log and "gone.xml" in log and "dds_probe" in log
 
 
 @pytest.mark.parametrize("var,value", [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp"),
@@ -42,3 +136,4 @@ def test_profile_written_and_reused(env, tmp_path):
 def test_profile_left_alone(env, tmp_path, var, value):
     env.setenv(var, value)
     assert dds.configure_dds() is None and not list(tmp_path.iterdir())
+    assert os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") is None
