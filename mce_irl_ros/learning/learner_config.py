@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +71,6 @@ class LearnerSettings:
     snapshot_at: tuple[int, ...] = ()
     tabular: TabularConfig | None = None
     adversarial: AdversarialConfig | None = None
-    extra: dict = field(default_factory=dict)
 
     # ---- the parameters the learner reads by name
     def __getattr__(self, name: str) -> Any:

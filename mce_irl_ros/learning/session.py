@@ -121,6 +121,7 @@ class LearnerSession:
         self.estimates = 0
         self.learn_seconds: list[float] = []
         self.resumed: dict | None = None
+        self.served_algorithm = ""                  # reward_net: what made the served reward
         self.adv = adv.AdversarialState()
         self.ck = CheckpointKeeper(self)
         self._jobs: queue.Queue[dict | None] = queue.Queue()
@@ -174,7 +175,7 @@ class LearnerSession:
         except ValueError as exc:
             raise SettingsError(f"parameter 'reward_net': {exc}") from None
         self.model, self.disc, self.net_fn = served.model, disc, served.reward_fn
-        self.served_algorithm = served.served.algorithm   # what made it (the summary's)
+        self.served_algorithm = served.served.algorithm
         return served
 
     # ------------------------------------------------------------------ estimates / live
@@ -346,7 +347,7 @@ class LearnerSession:
     def summary(self) -> dict:
         s = self.settings
         out = {
-            "algorithm": getattr(self, "served_algorithm", s.algorithm), "learns": self.learns,
+            "algorithm": self.served_algorithm or s.algorithm, "learns": self.learns,
             "reward_model_id": self.model.reward_model_id if self.model else "",
             "live_transitions": len(self.live), "complete_live_episodes": self.live.complete,
             "live_dropped_transitions": self.live.dropped,
