@@ -1,0 +1,120 @@
+"""mce_irl_ros.ros.visualization: the reward / visitation OccupancyGrids agree with the reward
+model (geometry of the task's grid, argmax cell, value ordering), the MarkerArrays with the
+trajectory and the policy; through CDR, no spinning."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from mce_irl_ros.io.reward_model_types import RewardModel
+from mce_irl_ros.ros import visualization as viz
+from mce_irl_ros.tasks import registry
+from mce_irl_ros.tasks.grid import GridDiscretiser
+
+
+def _model(reward, bins=(4, 3), low=(-1.0, -0.5), high=(1.0, 1.0), actions=9):
+    return RewardModel(reward=reward, grid_low=low, grid_high=high, grid_bins=bins,
+                       num_actions=actions, discount=0.99, horizon=10, task="point_mass_risky",
+                       algorithm="MCE IRL")
+
+
+def _cdr(m):
+    return deserialize_message(serialize_message(m), type(m))
+
+
+def test_reward_grid_matches_the_model_argmax_and_order():
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=12)
+    model = _model(r)
+    g = _cdr(viz.reward_grid_msg(model, stamp_ns=1_500_000_007))
+    data = np.asarray(g.data, dtype=np.int64)
+    assert g.header.frame_id == viz.FRAME_ID == "map"
+    assert (g.header.stamp.sec, g.header.stamp.nanosec) == (1, 500_000_007)
+    assert (g.info.width, g.info.height) == (4, 3) and data.shape == (12,)
+    # argmax / argmin cells agree, and the order of the values is the reward's (ties aside)
+    assert int(np.argmax(data)) == int(np.argmax(r)) and data.max() == 100
+    assert int(np.argmin(data)) == int(np.argmin(r)) and data.min() == 0
+    i, j = np.triu_indices(12, 1)
+    strict = np.abs(r[i] - r[j]) > 0.02 * np.ptp(r)   # beyond the rounding to 0..100
+    assert np.all(np.sign(data[i] - data[j])[strict] == np.sign(r[i] - r[j])[strict])
+    np.testing.assert_allclose(data, 100 * (r - r.min()) / np.ptp(r), atol=0.5)
+    # cell (ix, iy) of a position is data[iy * width + ix], the model's own state index
+    disc = GridDiscretiser(model.grid_low, model.grid_high, model.grid_bins)
+    p = np.array([0.7, 0.9])
+    ix = int((p[0] - g.info.origin.position.x) // (2.0 / 4))
+    iy = int((p[1] - g.info.origin.position.y) // (1.5 / 3))
+    assert iy * g.info.width + ix == int(disc.index(p))
+    assert (g.info.origin.position.x, g.info.origin.position.y) == (-1.0, -0.5)
+    assert g.info.origin.orientation.w == 1.0
+
+
+def test_geometry_of_the_registry_task_grid_and_non_square_cells():
+    grid = registry.default().grid
+    geo = viz.grid_geometry(grid.low, grid.high, grid.bins)
+    assert geo.square and (geo.width, geo.height) == tuple(grid.bins)
+    assert geo.resolution == pytest.approx((grid.high[0] - grid.low[0]) / grid.bins[0])
+    assert geo.origin == tuple(grid.low)
+    # non-square cells: resolution is the x cell size (documented)
+    geo = viz.grid_geometry((0.0, 0.0), (2.0, 1.0), (4, 4))
+    assert not geo.square and geo.resolution == 0.5 and geo.cell_size == (0.5, 0.25)
+    np.testing.assert_allclose(geo.centres()[5], [0.75, 0.375])   # s = 5: ix 1, iy 1
+    with pytest.raises(ValueError, match="2-D"):
+        viz.grid_geometry((0.0,), (1.0,), (3,))
+
+
+def test_constant_state_action_and_non_finite_rewards():
+    assert set(viz.reward_grid_msg(_model(np.full(12, 2.5))).data) == {50}
+    rsa = np.zeros((12, 9))
+    rsa[7, 4] = 3.0      # r(s) = max_a r(s, a)
+    g = viz.reward_grid_msg(_model(rsa))
+    assert int(np.argmax(g.data)) == 7 and g.data[7] == 100 and g.data[0] == 0
+    assert viz.reward_cells([1.0, np.nan, 3.0]).tolist() == [0, -1, 100]
+
+
+def test_visitation_grid():
+    model = _model(np.zeros(12))
+    states = np.array([[0, 1, 1, 5], [0, 1, 5, 5]])
+    visits = viz.state_visits(states, 12)
+    assert visits[[0, 1, 5]].tolist() == [2, 3, 3] and visits.sum() == 8
+    g = _cdr(viz.visitation_grid_msg(model, visits))
+    assert g.data[1] == g.data[5] == 100 and g.data[0] == 67 and g.data[2] == 0
+    assert set(viz.visitation_grid_msg(model, np.zeros(12)).data) == {0}
+    with pytest.raises(ValueError, match="non-negative"):
+        viz.visitation_cells([-1.0, 1.0])
+    with pytest.raises(ValueError, match="12 cells"):
+        viz.visitation_grid_msg(model, np.ones(11))
+    with pytest.raises(ValueError, match=r"\[0, 12\)"):
+        viz.state_visits([12], 12)
+
+
+def test_trajectory_markers():
+    from visualization_msgs.msg import Marker
+
+    pts = np.array([[0.0, 0.0, 1.0, 0.0], [0.1, 0.2, 0.0, 0.0], [0.3, 0.1, 0.0, 0.0]])
+    ma = _cdr(viz.trajectory_markers(pts, stamp_ns=5))
+    line, end = ma.markers
+    assert line.type == Marker.LINE_STRIP and line.header.frame_id == "map"
+    assert [(p.x, p.y) for p in line.points] == [(0.0, 0.0), (0.1, 0.2), (0.3, 0.1)]
+    assert end.type == Marker.SPHERE and (end.pose.position.x, end.pose.position.y) == (0.3, 0.1)
+    assert viz.trajectory_markers(np.zeros((0, 2))).markers[1].action == Marker.DELETE
+
+
+def test_policy_action_markers_point_along_the_argmax_action():
+    from visualization_msgs.msg import Marker
+
+    dirs = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1],
+                     [1, -1]], dtype=float)
+    geo = viz.grid_geometry((0.0, 0.0), (2.0, 1.0), (2, 1))
+    pi = np.full((2, 9), 0.01)
+    pi[0, 3] = 0.9   # cell 0: N
+    pi[1, 0] = 0.9   # cell 1: stay
+    ma = _cdr(viz.policy_action_markers(pi, geo, dirs))
+    clear, a0, a1 = ma.markers
+    assert clear.action == Marker.DELETEALL
+    assert a0.type == Marker.ARROW and a0.id == 0 and a0.ns == "policy"
+    (x0, y0), (x1, y1) = [(p.x, p.y) for p in a0.points]
+    assert (x0, y0) == (0.5, 0.5) and x1 == pytest.approx(0.5) and y1 > y0
+    assert a1.type == Marker.SPHERE and (a1.pose.position.x, a1.pose.position.y) == (1.5, 0.5)
+    with pytest.raises(ValueError, match="does not match"):
+        viz.policy_action_markers(pi[:, :4], geo, dirs)
