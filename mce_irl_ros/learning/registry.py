@@ -28,7 +28,7 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Algorithm", "register", "get", "names", "lookup", "describe", "UnknownAlgorithm",
+__all__ = ["Algorithm", "register", "get", "names", "lookup", "describe", "methods", "UnknownAlgorithm",
            "TABULAR", "ADVERSARIAL"]
 
 TABULAR = "tabular"
@@ -55,6 +55,7 @@ class Algorithm:
     trainer_ref: str             # "module:callable_or_object" of its trainer
     summary: str                 # a few words for the parameter description
     default_method: str = ""     # tabular: the optimiser when ``method`` is ''
+    methods: tuple[str, ...] = ()    # tabular: the optimisers its trainer takes
     options: frozenset[str] = field(default_factory=frozenset)
 
     @property
@@ -99,6 +100,14 @@ def lookup(name: str, kind: str | None = None) -> Algorithm | None:
     return None
 
 
+def methods() -> tuple[str, ...]:
+    """Every tabular optimiser of the registry, in order (the learner's ``method`` choices)."""
+    out: list[str] = []
+    for a in _REGISTRY.values():
+        out += [m for m in a.methods if m not in out]
+    return tuple(out)
+
+
 def describe(kind: str | None = None) -> str:
     """``'mce' = ..., 'me' = ...`` for messages and parameter descriptions."""
     return ", ".join(f"{a.name!r} = {a.summary}" for a in _REGISTRY.values()
@@ -121,9 +130,11 @@ _ADV = "mce_irl_ros.learning.adversarial_algorithms:"
 
 # ---------------------------------------------------------------------------- the table
 register(Algorithm("mce", "mce_irl", TABULAR, _TAB_CFG, "mce_irl_ros.core.mce_irl:mce_irl",
-                   "maximum causal entropy IRL", default_method="newton"))
+                   "maximum causal entropy IRL", default_method="newton",
+                   methods=("newton", "lbfgs", "gradient", "adam")))
 register(Algorithm("me", "me_irl", TABULAR, _TAB_CFG, "mce_irl_ros.core.me_irl:me_irl",
-                   "maximum entropy IRL, eq. 56", default_method="lbfgs"))
+                   "maximum entropy IRL, eq. 56", default_method="lbfgs",
+                   methods=("lbfgs", "gradient", "adam")))
 register(Algorithm("airl", "airl", ADVERSARIAL, _ADV_CFG, _ADV + "AIRL_SPEC",
                    "adversarial IRL", options=frozenset({"replay", "reward_input_norm"})))
 register(Algorithm("gcl", "gcl", ADVERSARIAL, _ADV_CFG, _ADV + "GCL_SPEC",

@@ -77,8 +77,9 @@ PARAMS = ParamSpec("learner", [
           "episodes need steps 0..H-1.", **_N0),
     Param("features", "state", "Reward features (one-hot): 'state' for r(s) or 'state_action' "
           "for r(s, a).", choices=FEATURES),
-    Param("method", "", "Optimiser ('' = the algorithm's: newton for mce, lbfgs for me).",
-          choices=("", "newton", "lbfgs", "gradient", "adam")),
+    Param("method", "", "Optimiser ('' = the algorithm's: " + ", ".join(
+          f"{registry.get(n).default_method} for {n}" for n in registry.names("tabular")) + ").",
+          choices=("", *registry.methods())),
     Param("max_iter", 100, "Maximum IRL iterations per learn.", **_N1),
     Param("gap_tol", 1e-3, "Stop when the sup-norm feature-expectation gap (regularised "
           "gradient when l2 > 0) is below this.", maximum=1e6, **_POS),

@@ -58,3 +58,13 @@ def test_learner_defaults_come_from_one_table():
             assert d[k] == v
         assert d["iterations"] == AdversarialConfig().iterations
         assert d["hidden"] == list(AdversarialConfig().hidden)
+
+
+def test_the_learner_reads_its_algorithm_choices_from_the_registry():
+    pytest.importorskip("rclpy")
+    from mce_irl_ros.nodes.learner import PARAMS
+
+    assert PARAMS.get("method").choices == ("", *registry.methods())
+    assert set(registry.get("me").methods) <= set(registry.methods())
+    text = PARAMS.get("algorithm").description + PARAMS.get("algorithm").constraint_text()
+    assert all(repr(n) in text for n in registry.names())
