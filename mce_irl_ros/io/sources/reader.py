@@ -1,0 +1,260 @@
+"""Reading a demonstration source: bags + spec -> :class:`~mce_irl_ros.io.bag.TransitionColumns`
+and a :class:`~mce_irl_ros.io.sources.report.SourceReport`.
+
+``read_source(spec, bags)`` is the one entry point; a ``kind: transition`` spec (the project's
+own bags, :data:`~mce_irl_ros.io.sources.spec.TRANSITION_SPEC`) is read by
+:func:`mce_irl_ros.io.bag.read_transitions`, every other spec through rosbags
+(:mod:`~mce_irl_ros.io.sources.foreign`). Rows come bag by bag, episode by episode; episode ids
+count from 0 over all bags; ``reward`` is NaN (unknown), ``done`` marks the last transition of
+an episode closed by an END / false marker, ``truncated`` that of every other episode;
+``stamp_ns`` and ``log_time_ns`` are the tick times; ``topic`` is the spec's name.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mce_irl_ros.io.bag import BagReadReport, TransitionColumns, read_transitions
+from mce_irl_ros.io.sources.episodes import (
+    intervals_by_gap,
+    intervals_by_markers,
+    marker_kind,
+    runs,
+)
+from mce_irl_ros.io.sources.fields import compile_entry, has_header, stamp_ns
+from mce_irl_ros.io.sources.foreign import ForeignBag
+from mce_irl_ros.io.sources.report import (
+    BagSourceReport,
+    SourceReport,
+    TopicStats,
+    dimension_ranges,
+)
+from mce_irl_ros.io.sources.spec import SourceSpec, load_spec
+from mce_irl_ros.io.sources.timing import Stream, make_ticks, pair
+
+__all__ = ["SourceResult", "read_source"]
+
+_COLS = ("state", "action", "next_state", "episode_id", "step", "done", "truncated", "stamp_ns")
+
+
+@dataclass
+class SourceResult:
+    columns: TransitionColumns
+    report: SourceReport
+
+
+def _paths(bags) -> list[str]:
+    if isinstance(bags, (str, os.PathLike)):
+        return [os.fspath(bags)]
+    return [os.fspath(b) for b in bags]
+
+
+def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
+                bags: str | os.PathLike | Sequence[str | os.PathLike], *,
+                horizon: int = 0) -> SourceResult:
+    """Transitions of ``bags`` made as ``spec`` says (a YAML path, ``"builtin:transition"``, a
+    mapping or a SourceSpec), with the report. ``horizon`` > 0: the report counts episodes
+    shorter than it. Raises SpecError (bad spec), SourceError (a topic / field / definition
+    the bag lacks) or BagError (a bag that cannot be opened)."""
+    spec = load_spec(spec)
+    paths = _paths(bags)
+    if spec.kind == "transition":
+        cols = read_transitions(paths, topic=spec.topic or None)
+        report = SourceReport(spec=spec.name, kind=spec.kind)
+        _transition_bag_reports(cols, report)
+    else:
+        report = SourceReport(spec=spec.name, kind=spec.kind)
+        acc: dict[str, list] = {k: [] for k in _COLS + ("bag",)}
+        next_id = 0
+        for i, path in enumerate(paths):
+            next_id = _read_bag(spec, path, i, next_id, acc, report)
+        cols = _columns(spec, acc, paths, report)
+    _summarise(spec, cols, report, horizon)
+    return SourceResult(cols, report)
+
+
+# ----------------------------------------------------------------------------- one foreign bag
+def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: dict,
+              report: SourceReport) -> int:
+    entries = list(spec.state) + list(spec.action)
+    marker = spec.episodes.marker_topic if spec.episodes.by == "marker" else ""
+    with ForeignBag(path) as fb:
+        rep = BagSourceReport(bag=path, storage=fb.storage)
+        report.bags.append(rep)
+        streams, stats, on_topic = [], [], {}
+        for k, e in enumerate(entries):
+            msgtype = fb.msgtype(e.topic, e.key)
+            get = compile_entry(fb.typestore, msgtype, e, path)
+            clock = e.clock or spec.timing.clock
+            use_header = clock == "header" and has_header(fb.typestore, msgtype)
+            streams.append(Stream(e.topic, e.width))
+            stats.append(TopicStats(e.topic, msgtype, e.key))
+            on_topic.setdefault(e.topic, []).append((k, get, use_header, clock == "header"))
+        marks: list[tuple[int, str]] = []
+        marker_stats = None
+        if marker:
+            mtype = fb.msgtype(marker, "episodes.marker_topic")
+            m_header = spec.timing.clock == "header" and has_header(fb.typestore, mtype)
+            marker_stats = TopicStats(marker, mtype, "marker")
+        for topic, msgtype, t_log, msg in fb.messages(list(dict.fromkeys(
+                [e.topic for e in entries] + ([marker] if marker else [])))):
+            if topic == marker:
+                t = stamp_ns(msg) if m_header else 0
+                marks.append((t or t_log, marker_kind(msgtype, msg)))
+                marker_stats.messages += 1
+                marker_stats.samples += 1
+            for k, get, use_header, wants_header in on_topic.get(topic, ()):
+                t = stamp_ns(msg) if use_header else 0
+                if t == 0:
+                    t = t_log
+                    streams[k].stamp_fallback += int(wants_header)
+                streams[k].add(t, get(msg))
+        rep.damage = fb.damage
+        rep.notes.extend(fb.notes)
+    for st, s in zip(stats, streams):
+        st.messages, st.samples, st.missing = s.messages, len(s.times), s.missing
+        st.backwards, st.stamp_fallback, st.nonfinite = s.backwards, s.stamp_fallback, s.nonfinite
+    rep.topics = stats + ([marker_stats] if marker_stats else [])
+    for s, e in zip(streams, entries):
+        if s.messages and not s.times:
+            rep.notes.append(f"{e.key} ({e.topic}): none of its {s.messages} messages has the "
+                             f"values the spec asks for (joint names / fields)")
+    return _cut(spec, streams, stats, marks, rep, bag_index, next_id, acc)
+
+
+def _cut(spec: SourceSpec, streams: list[Stream], stats: list[TopicStats],
+         marks: list, rep: BagSourceReport, bag_index: int, next_id: int, acc: dict) -> int:
+    arrays = [s.arrays() for s in streams]
+    driver_t = arrays[0][0]
+    n_state = len(spec.state)
+    ep = spec.episodes
+    if driver_t.shape[0] == 0:
+        rep.notes.append(f"no usable sample on {spec.state[0].topic}: no episode")
+        return next_id
+    gap_ns = int(ep.gap_s * 1e9)
+    d = np.diff(driver_t)
+    rep.gaps = {"gap_s": ep.gap_s, "count": int((d > gap_ns).sum()),
+                "largest_s": float(d.max() / 1e9) if d.size else None}
+    if ep.by == "gap":
+        intervals = intervals_by_gap(driver_t, gap_ns)
+    elif ep.by == "bag":
+        intervals = [(int(driver_t[0]), int(driver_t[-1]), "truncated")]
+    else:
+        intervals = intervals_by_markers(marks, int(driver_t[0]), int(driver_t[-1]))
+    inside = np.zeros(driver_t.shape[0], dtype=bool)
+    tol = int(spec.timing.tolerance_s * 1e9)
+    rate = spec.timing.rate_hz
+    for a, b, ending in intervals:
+        sel = (driver_t >= a) & (driver_t <= b)
+        inside |= sel
+        if not sel.any():
+            continue
+        dt = driver_t[sel]
+        ticks = make_ticks(int(dt[0]), int(dt[-1]), rate, driver_t)
+        rep.ticks += int(ticks.shape[0])
+        vals, oks = [], []
+        for k, (times, values) in enumerate(arrays):
+            exact = rate <= 0 and streams[k].topic == streams[0].topic
+            v, ok = pair(ticks, times, values, "nearest" if exact else spec.timing.pairing,
+                         0 if exact else tol)
+            ok &= np.all(np.isfinite(v), axis=1)
+            stats[k].unpaired_ticks += int((~ok).sum())
+            vals.append(v)
+            oks.append(ok)
+        S = np.concatenate(vals[:n_state], axis=1)
+        A = np.concatenate(vals[n_state:], axis=1)
+        s_ok = np.all(oks[:n_state], axis=0)
+        a_ok = np.all(oks[n_state:], axis=0)
+        valid = s_ok[:-1] & a_ok[:-1] & s_ok[1:]
+        pieces, counts = runs(valid, ep.window_steps, ep.min_steps)
+        rep.splits += counts["splits"]
+        rep.short += counts["short"]
+        rep.window_remainder += counts["window_remainder"]
+        for j, (first, n) in enumerate(pieces):
+            idx = np.arange(first, first + n)
+            last_tick = first + n == ticks.shape[0] - 1
+            done = np.zeros(n, dtype=bool)
+            done[-1] = ending == "done" and last_tick and j == len(pieces) - 1
+            acc["state"].append(S[idx])
+            acc["action"].append(A[idx])
+            acc["next_state"].append(S[idx + 1])
+            acc["episode_id"].append(np.full(n, next_id, dtype=np.int64))
+            acc["step"].append(np.arange(n, dtype=np.int64))
+            acc["done"].append(done)
+            acc["truncated"].append(np.eye(1, n, n - 1, dtype=bool)[0] & ~done)
+            acc["stamp_ns"].append(ticks[idx])
+            acc["bag"].append(np.full(n, bag_index, dtype=np.int64))
+            rep.episodes.append({"id": next_id, "steps": n, "start_s": float(ticks[first] / 1e9),
+                                 "duration_s": float((ticks[first + n] - ticks[first]) / 1e9),
+                                 "ending": "done" if done[-1] else "truncated"})
+            rep.transitions += n
+            next_id += 1
+    rep.outside_episodes = int((~inside).sum())
+    return next_id
+
+
+def _columns(spec: SourceSpec, acc: dict, paths: list[str], report: SourceReport
+             ) -> TransitionColumns:
+    def cat(k, width, dtype):
+        if not acc[k]:
+            return np.zeros((0, width) if width else (0,), dtype=dtype)
+        return np.concatenate(acc[k]).astype(dtype)
+    ds, da = spec.state_dim, spec.action_dim
+    state = cat("state", ds, np.float64)
+    n = state.shape[0]
+    stamp = cat("stamp_ns", 0, np.int64)
+    bag_reports = [BagReadReport(b.bag, [t.topic for t in b.topics],
+                                 messages=sum(t.messages for t in b.topics), kept=b.transitions,
+                                 dropped=b.splits + b.short, notes=list(b.notes)
+                                 + ([b.damage] if b.damage else [])) for b in report.bags]
+    return TransitionColumns(
+        state=state, action=cat("action", da, np.float64),
+        next_state=cat("next_state", ds, np.float64),
+        episode_id=cat("episode_id", 0, np.int64), step=cat("step", 0, np.int64),
+        reward=np.full(n, np.nan), done=cat("done", 0, bool), truncated=cat("truncated", 0, bool),
+        stamp_ns=stamp, log_time_ns=stamp.copy(), bag=cat("bag", 0, np.int64),
+        topic=np.full(n, spec.name, dtype=object), bags=paths, reports=bag_reports)
+
+
+# ----------------------------------------------------------------------------- the report
+def _transition_bag_reports(cols: TransitionColumns, report: SourceReport) -> None:
+    for i, r in enumerate(cols.reports):
+        rep = BagSourceReport(bag=r.bag, storage="mcap (project)", transitions=r.kept,
+                              notes=list(r.notes))
+        rep.topics = [TopicStats(t, "mce_irl_interfaces/msg/Transition", "transition",
+                                 messages=r.messages, samples=r.kept) for t in r.topics]
+        sel = cols.bag == i
+        for e in np.unique(cols.episode_id[sel]):
+            m = sel & (cols.episode_id == e)
+            t = cols.stamp_ns[m]
+            rep.episodes.append({"id": int(e), "steps": int(m.sum()),
+                                 "start_s": float(t.min() / 1e9),
+                                 "duration_s": float((t.max() - t.min()) / 1e9),
+                                 "ending": "done" if cols.done[m].any() else "truncated"})
+        report.bags.append(rep)
+
+
+def _summarise(spec: SourceSpec, cols: TransitionColumns, report: SourceReport,
+               horizon: int) -> None:
+    ds = cols.state.shape[1]
+    s_labels = spec.state_labels() if spec.kind != "transition" else [f"state[{j}]"
+                                                                      for j in range(ds)]
+    a_labels = spec.action_labels() if spec.kind != "transition" else [
+        f"action[{j}]" for j in range(cols.action.shape[1])]
+    report.state = dimension_ranges(cols.state, s_labels)
+    report.action = dimension_ranges(cols.action, a_labels)
+    report.horizon = int(horizon)
+    if horizon:
+        report.shorter_than_horizon = sum(1 for n in report.lengths() if n < horizon)
+    tab = spec.tabular
+    if tab is not None and ds and max(tab.dims) < ds:
+        from mce_irl_ros.io.sources.tabular import grid_bounds
+        low, high, given = grid_bounds(tab, cols)
+        pts = np.concatenate([cols.state[:, list(tab.dims)], cols.next_state[:, list(tab.dims)]])
+        out = int(np.any((pts < low) | (pts > high), axis=1).sum()) if pts.size else 0
+        report.grid = {"dims": list(tab.dims), "bins": list(tab.bins), "low": low.tolist(),
+                       "high": high.tolist(), "bounds": "given" if given else "from the data",
+                       "outside": out}

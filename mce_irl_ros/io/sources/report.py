@@ -1,0 +1,150 @@
+"""What reading a source found: per bag (topics, skips, episodes, gaps, damage) and over all
+(value ranges per state / action dimension, states outside the grid, episodes shorter than a
+horizon), as a dict (JSON) and a readable table.
+
+Skip policy (every one counted here, none guessed):
+
+* a message lacking the spec's values (a joint missing, a sequence too short): skipped;
+* a sample whose time goes backwards on its topic: skipped;
+* a header stamp of 0: the log time is used instead;
+* a tick a topic cannot be paired with, or with a NaN / inf value: no transition uses it (the
+  episode is split there);
+* an episode (run) shorter than ``episodes.min_steps`` or one window: dropped;
+* a bag damaged part-way: what was read before the damage is used, the reading stops there;
+* a topic or field the bag does not have, a type without definition: an error (SourceError).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["TopicStats", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report"]
+
+
+@dataclass
+class TopicStats:
+    topic: str
+    type: str
+    entry: str                 # the spec entry ("state[0]", "action[0]", "marker")
+    messages: int = 0
+    samples: int = 0           # messages whose values were taken
+    missing: int = 0
+    backwards: int = 0
+    stamp_fallback: int = 0
+    nonfinite: int = 0
+    unpaired_ticks: int = 0
+
+
+@dataclass
+class BagSourceReport:
+    bag: str
+    storage: str
+    topics: list[TopicStats] = field(default_factory=list)
+    ticks: int = 0
+    transitions: int = 0
+    episodes: list[dict] = field(default_factory=list)   # id, steps, start_s, duration_s, ending
+    gaps: dict = field(default_factory=dict)             # driver gaps: count > gap_s, largest_s
+    splits: int = 0
+    short: int = 0
+    window_remainder: int = 0
+    outside_episodes: int = 0    # driver samples outside every episode
+    damage: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def dimension_ranges(values: np.ndarray, labels: list[str]) -> list[dict]:
+    """min / max / mean / non-finite count per column."""
+    out = []
+    for j, lab in enumerate(labels):
+        col = values[:, j] if values.ndim == 2 and values.shape[1] > j else np.zeros(0)
+        fin = col[np.isfinite(col)]
+        out.append({"dim": j, "label": lab, "min": float(fin.min()) if fin.size else None,
+                    "max": float(fin.max()) if fin.size else None,
+                    "mean": float(fin.mean()) if fin.size else None,
+                    "nonfinite": int(col.size - fin.size)})
+    return out
+
+
+@dataclass
+class SourceReport:
+    spec: str
+    kind: str
+    bags: list[BagSourceReport] = field(default_factory=list)
+    state: list[dict] = field(default_factory=list)      # dimension_ranges of the states
+    action: list[dict] = field(default_factory=list)
+    grid: dict | None = None     # bins, low, high, dims, outside (states outside the bounds)
+    horizon: int = 0
+    shorter_than_horizon: int = 0
+    policy: str = "counted skips; errors for topics / fields / definitions the bag lacks"
+
+    @property
+    def n_episodes(self) -> int:
+        return sum(len(b.episodes) for b in self.bags)
+
+    @property
+    def n_transitions(self) -> int:
+        return sum(b.transitions for b in self.bags)
+
+    def lengths(self) -> list[int]:
+        return [e["steps"] for b in self.bags for e in b.episodes]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["n_episodes"] = self.n_episodes
+        d["n_transitions"] = self.n_transitions
+        lengths = self.lengths()
+        d["episode_lengths"] = ({"min": min(lengths), "max": max(lengths),
+                                 "mean": float(np.mean(lengths))} if lengths else None)
+        return d
+
+
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def format_report(rep: SourceReport) -> str:
+    """The report as a readable table."""
+    lines = [f"source {rep.spec!r} ({rep.kind}): {rep.n_episodes} episodes, "
+             f"{rep.n_transitions} transitions from {len(rep.bags)} bag(s)"]
+    lengths = rep.lengths()
+    if lengths:
+        lines.append(f"  episode lengths: min {min(lengths)}, max {max(lengths)}, "
+                     f"mean {np.mean(lengths):.1f}")
+    if rep.horizon:
+        lines.append(f"  episodes shorter than the horizon {rep.horizon}: "
+                     f"{rep.shorter_than_horizon}")
+    for b in rep.bags:
+        lines.append(f"bag {b.bag} [{b.storage}]: {len(b.episodes)} episodes, "
+                     f"{b.transitions} transitions, {b.ticks} ticks")
+        if b.topics:
+            lines.append(f"  {'topic':<24} {'entry':<10} {'type':<32} {'msgs':>7} {'used':>7} "
+                         f"{'missing':>7} {'backw':>6} {'nostamp':>7} {'nan/inf':>7} "
+                         f"{'unpaired':>8}")
+            for t in b.topics:
+                lines.append(f"  {t.topic:<24} {t.entry:<10} {t.type:<32} {t.messages:>7} "
+                             f"{t.samples:>7} {t.missing:>7} {t.backwards:>6} "
+                             f"{t.stamp_fallback:>7} {t.nonfinite:>7} {t.unpaired_ticks:>8}")
+        if b.gaps:
+            lines.append(f"  gaps > {b.gaps.get('gap_s', 0):g} s on the first state topic: "
+                         f"{b.gaps.get('count', 0)} (largest {_f(b.gaps.get('largest_s'))} s)")
+        cut = (f"  split at unpaired ticks: {b.splits}, dropped short: {b.short}, "
+               f"window remainder steps: {b.window_remainder}, "
+               f"samples outside episodes: {b.outside_episodes}")
+        lines.append(cut)
+        if b.damage:
+            lines.append(f"  DAMAGED: {b.damage}")
+        lines.extend(f"  note: {n}" for n in b.notes)
+    for name, dims in (("state", rep.state), ("action", rep.action)):
+        if dims:
+            lines.append(f"{name} dimensions:")
+            lines.append(f"  {'#':>3} {'label':<40} {'min':>10} {'max':>10} {'mean':>10} "
+                         f"{'nan/inf':>7}")
+            for d in dims:
+                lines.append(f"  {d['dim']:>3} {d['label']:<40} {_f(d['min']):>10} "
+                             f"{_f(d['max']):>10} {_f(d['mean']):>10} {d['nonfinite']:>7}")
+    if rep.grid:
+        g = rep.grid
+        lines.append(f"grid: bins {g['bins']} over dims {g['dims']}, low {g['low']}, "
+                     f"high {g['high']} ({g['bounds']}); states outside: {g['outside']}")
+    return "\n".join(lines)
