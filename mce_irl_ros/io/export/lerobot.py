@@ -71,8 +71,8 @@ def _stats(v: np.ndarray) -> dict:
 
 
 def _vector(pa: Any, v: np.ndarray) -> Any:
-    return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(v).reshape(-1)),
-                                             v.shape[1])
+    values = pa.array(np.ascontiguousarray(v).reshape(-1))
+    return pa.FixedSizeListArray.from_arrays(values, type=pa.list_(values.type, v.shape[1]))
 
 
 def _tasks_table(pa: Any, task: str) -> Any:
@@ -208,7 +208,8 @@ def read_lerobot(path: str | os.PathLike, *, state_key: str = STATE,
     state = ``state_key``, action = ``action_key``, next_state = ``next.observation.state``
     where present, else the next frame's state in the same episode (each episode's last frame,
     having no successor, is then dropped and the one before it marked truncated unless done);
-    episode_id = episode_index, step = frame_index, stamp_ns from timestamp, reward from
+    episode_id = episode_index, step = frame_index, stamp_ns from timestamp (to the
+    microsecond), reward from
     next.reward (NaN without it), done from next.done."""
     pa, pq, _ = arrow()
     p = Path(path)
@@ -249,8 +250,9 @@ def read_lerobot(path: str | os.PathLike, *, state_key: str = STATE,
                      "frame(s) without a successor dropped")
     stamp = None
     if "timestamp" in get:
-        stamp = np.round(get["timestamp"].astype(np.float64).reshape(-1) * 1e9).astype(np.int64)
-        stamp = stamp[keep]
+        # float32 seconds: rounded to the microsecond (0.05 s reads 50 ms, not 50.000001)
+        t = get["timestamp"].astype(np.float64).reshape(-1)[keep]
+        stamp = np.round(t * 1e6).astype(np.int64) * 1000
     reward = get["next.reward"].reshape(-1)[keep] if "next.reward" in get else None
     return make_columns(os.fspath(path), FORMAT, state=state[keep], action=action[keep],
                         next_state=next_state[keep], episode_id=ep[keep], step=fr[keep],
