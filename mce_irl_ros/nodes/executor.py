@@ -41,6 +41,7 @@ import numpy as np
 from mce_irl_ros.io.reward_model import RewardModelFileError, load_reward_model
 from mce_irl_ros.learning import execution as ex
 from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
@@ -68,6 +69,11 @@ PARAMS = ParamSpec("executor", [
     Param("model_seed", 0, "Seed of the transition estimate.", minimum=0, maximum=_SEED_MAX),
     Param("max_reward_elements", 1 << 20, "Largest reward array accepted on 'reward_model' "
           "(values; larger models are counted and dropped).", minimum=1, maximum=1 << 31),
+    Param("publish_markers", True, "Publish the executed trajectory and the policy's action per "
+          "cell (MarkerArray, latched) on 'visualization/trajectory' / "
+          "'visualization/policy_actions'."),
+    Param("trajectory_every_steps", 10, "Publish the trajectory every N actions too (0 = only "
+          "when its episode ends).", minimum=0, maximum=1_000_000),
 ])
 
 
@@ -99,7 +105,15 @@ class Executor(NodeBase):
         self.other_drops = DropCounter(self, "message")
 
         from mce_irl_interfaces.msg import Action, EpisodeEvent, Observation, RewardModel
+        from visualization_msgs.msg import MarkerArray
 
+        self.markers, self.trajectory_every = None, p.trajectory_every_steps
+        if p.publish_markers:   # before a model file is planned for: that publishes markers
+            self.markers = viz.ExecutorMarkers(self.task.discrete_velocities)
+            self.pub_trajectory = self.create_publisher(MarkerArray, viz.TRAJECTORY_TOPIC,
+                                                        QOS_LATCHED)
+            self.pub_policy_markers = self.create_publisher(MarkerArray, viz.POLICY_ACTIONS_TOPIC,
+                                                            QOS_LATCHED)
         if self.model_file:
             try:
                 model = load_reward_model(self.model_file)
@@ -124,6 +138,9 @@ class Executor(NodeBase):
     def _set_model(self, model: Any, source: str) -> None:
         info = self.planner.set_model(model)
         self.models_received += 1
+        if self.markers is not None:
+            self.pub_policy_markers.publish(self.markers.policy(model, self.policy.policy,
+                                                                self.now_ns()))
         self.log.info(f"policy for reward model {model.reward_model_id} ({model.algorithm}, from "
                       f"{source}) ready: {info}")
 
@@ -169,6 +186,10 @@ class Executor(NodeBase):
         self.pub_action.publish(self._m_action)
         self.actions_published += 1
         self.tally.acted(o.episode_id, self.policy.model.reward_model_id)
+        if self.markers is not None:
+            self.markers.add(o.episode_id, o.observation)
+            if self.trajectory_every and len(self.markers.points) % self.trajectory_every == 0:
+                self.pub_trajectory.publish(self.markers.trajectory(self.now_ns()))
 
     def _on_event(self, msg: Any) -> None:
         try:
@@ -181,6 +202,9 @@ class Executor(NodeBase):
                                    restarted=seq == conv.RESTART, start=conv.EVENT_START,
                                    truncated=conv.EVENT_TRUNCATED)
         name = conv.EVENT_NAMES[ev.event]
+        if (self.markers is not None and ev.episode_id == self.markers.episode
+                and what in (ex.TRUNCATED, ex.COUNTED, ex.FINISHED)):
+            self.pub_trajectory.publish(self.markers.trajectory(self.now_ns()))
         if what == ex.UNKNOWN_EPISODE:
             self.other_drops.drop("unknown_episode", f"episode_event {name} for episode "
                                   f"{ev.episode_id}, in which this executor did not act")

@@ -50,7 +50,7 @@ __all__ = [
     "TRAJECTORY_TOPIC", "POLICY_ACTIONS_TOPIC", "VIZ_TOPIC_TYPES", "GridGeometry",
     "grid_geometry", "model_geometry", "reward_cells", "visitation_cells", "state_reward",
     "state_visits", "occupancy_grid", "reward_grid_msg", "visitation_grid_msg",
-    "trajectory_markers", "policy_action_markers",
+    "trajectory_markers", "policy_action_markers", "ExecutorMarkers",
 ]
 
 FRAME_ID = "map"
@@ -248,3 +248,30 @@ def policy_action_markers(policy, geometry: GridGeometry, directions, *, stamp_n
             m.pose.position = _point(c[0], c[1], z)
         out.append(m)
     return MarkerArray(markers=out)
+
+
+class ExecutorMarkers:
+    """The executor's MarkerArrays: the executed trajectory of the episode it acts in (positions
+    ``observation[:2]``, restarted when another episode begins) and the current policy's most
+    likely action per cell (the step-0 slice of a time-indexed policy)."""
+
+    def __init__(self, directions, frame_id: str = FRAME_ID):
+        self.directions = np.asarray(directions, dtype=np.float64)
+        self.frame_id = frame_id
+        self.episode: int | None = None
+        self.points: list[tuple[float, float]] = []
+
+    def add(self, episode_id: int, observation) -> None:
+        if episode_id != self.episode:
+            self.episode, self.points = episode_id, []
+        o = np.asarray(observation, dtype=np.float64).reshape(-1)
+        self.points.append((float(o[0]), float(o[1])))
+
+    def trajectory(self, stamp_ns: int = 0) -> MarkerArray:
+        return trajectory_markers(np.asarray(self.points).reshape(-1, 2), stamp_ns=stamp_ns,
+                                  frame_id=self.frame_id)
+
+    def policy(self, model, policy, stamp_ns: int = 0) -> MarkerArray:
+        pi = np.asarray(policy, dtype=np.float64)
+        return policy_action_markers(pi[0] if pi.ndim == 3 else pi, model_geometry(model),
+                                     self.directions, stamp_ns=stamp_ns, frame_id=self.frame_id)

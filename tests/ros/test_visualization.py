@@ -3,6 +3,8 @@ model (geometry of the task's grid, argmax cell, value ordering), the MarkerArra
 trajectory and the policy; through CDR, no spinning."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -11,6 +13,7 @@ from mce_irl_ros.io.reward_model_types import RewardModel
 from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.tasks import registry
 from mce_irl_ros.tasks.grid import GridDiscretiser
+from tests.nodes._ros_helpers import node_in_process, ros_ctx, ros_domain  # noqa: F401
 
 
 def _model(reward, bins=(4, 3), low=(-1.0, -0.5), high=(1.0, 1.0), actions=9):
@@ -118,3 +121,58 @@ def test_policy_action_markers_point_along_the_argmax_action():
     assert a1.type == Marker.SPHERE and (a1.pose.position.x, a1.pose.position.y) == (1.5, 0.5)
     with pytest.raises(ValueError, match="does not match"):
         viz.policy_action_markers(pi[:, :4], geo, dirs)
+
+
+def test_executor_markers_follow_the_episode():
+    em = viz.ExecutorMarkers(np.eye(2))
+    em.add(1, [0.1, 0.2, 0.0, 0.0])
+    em.add(1, [0.3, 0.4, 0.0, 0.0])
+    assert [(p.x, p.y) for p in em.trajectory().markers[0].points] == [(0.1, 0.2), (0.3, 0.4)]
+    em.add(2, [0.5, 0.6])      # another episode starts a new trajectory
+    assert em.points == [(0.5, 0.6)] and em.episode == 2
+
+
+def test_the_executor_publishes_its_markers(tmp_path, ros_ctx):  # noqa: F811
+    """In process: the executor (model file, 4 x 4 grid) publishes the policy's action per cell
+    once it has planned and the trajectory of the observations it answered (latched)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from mce_irl_ros.io.reward_model import save_reward_model
+    from mce_irl_ros.nodes.executor import Executor
+    from mce_irl_ros.ros import conversions as conv
+    from mce_irl_ros.ros.qos import QOS_LATCHED
+
+    model = _model(np.arange(16.0), bins=(4, 4), low=(-1.0, -1.0), high=(1.0, 1.0))
+    path = save_reward_model(model, tmp_path / "m.safetensors")
+    node = node_in_process(Executor, ros_ctx, reward_model_file=str(path), samples_per_pair=2,
+                           trajectory_every_steps=2, executor="single", num_episodes=0)
+    client = rclpy.create_node("viz_client", context=ros_ctx)
+    got: dict[str, list] = {"policy": [], "trajectory": []}
+    for topic, key in ((viz.POLICY_ACTIONS_TOPIC, "policy"), (viz.TRAJECTORY_TOPIC, "trajectory")):
+        client.create_subscription(MarkerArray, topic, got[key].append, QOS_LATCHED)
+    ex = SingleThreadedExecutor(context=ros_ctx)
+    ex.add_node(node)
+    ex.add_node(client)
+    try:
+        for step, xy in enumerate([(0.1, 0.2), (0.3, 0.4)]):
+            node._on_observation(conv.observation_msg([*xy, 0.0, 0.0], 7, step))
+        deadline = time.monotonic() + 10.0
+        while not (got["policy"] and got["trajectory"]) and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        pol, traj = got["policy"][-1].markers, got["trajectory"][-1].markers
+    finally:
+        ex.shutdown()
+        client.destroy_node()
+        node.destroy_node()
+    assert pol[0].action == Marker.DELETEALL and len(pol) == 1 + 16
+    pi0, dirs = np.asarray(node.policy.policy)[0], node.task.discrete_velocities
+    for s in range(16):   # each arrow points along its cell's most likely action
+        m, d = pol[1 + s], dirs[int(np.argmax(pi0[s]))]
+        if np.linalg.norm(d) == 0:
+            assert m.type == Marker.SPHERE
+        else:
+            v = np.array([m.points[1].x - m.points[0].x, m.points[1].y - m.points[0].y])
+            np.testing.assert_allclose(v / np.linalg.norm(v), d / np.linalg.norm(d), atol=1e-9)
+    np.testing.assert_allclose([(p.x, p.y) for p in traj[0].points], [(0.1, 0.2), (0.3, 0.4)])
