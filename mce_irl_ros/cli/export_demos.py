@@ -3,6 +3,7 @@ to an `imitation` trajectory dataset or a LeRobot v3.0 dataset directory; argpar
 around :mod:`mce_irl_ros.io.export`.
 
     export_demos BAG_OR_DATASET... --format imitation|lerobot -o OUT [--fps N] [--task TEXT]
+    export_demos BAG... --source SPEC.yaml --format ... -o OUT   # any bag, through a source spec
 
 ``python -m mce_irl_ros.cli.export_demos ...`` runs it too. Exit status 0 written, 1 error.
 """
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 from mce_irl_ros.io.bag import BagError
 from mce_irl_ros.io.export import FORMATS, DatasetError, read_demonstrations, write_dataset
 from mce_irl_ros.io.files import json_dumps
+from mce_irl_ros.io.sources import SpecError, read_source
 
 __all__ = ["main", "build_parser"]
 
@@ -27,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("sources", nargs="+", help="bag directories / .mcap files / dataset dirs")
     ap.add_argument("-f", "--format", required=True, choices=FORMATS, help="dataset format")
     ap.add_argument("-o", "--output", required=True, help="dataset directory to write")
+    ap.add_argument("--source", default=None, metavar="SPEC",
+                    help="read the bags through this source spec (YAML, see config/sources/; "
+                         "io.sources.read_source) instead of as Transition bags")
     ap.add_argument("--topic", default=None, help="Transition topic (default: every one)")
     ap.add_argument("--finite", action="store_true",
                     help="drop transitions whose state / action / next_state is not finite")
@@ -50,14 +55,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("export_demos: error: --fps must be >= 1", file=sys.stderr)
         return 1
     try:
-        cols = read_demonstrations(args.sources, topic=args.topic, finite=args.finite)
+        if args.source:
+            cols = read_source(args.source, args.sources).columns
+        else:
+            cols = read_demonstrations(args.sources, topic=args.topic, finite=args.finite)
         options: dict = {"split_gaps": not args.no_split_gaps, "overwrite": args.overwrite}
         if args.format == "imitation":
             options["discrete"] = {"auto": None, "yes": True, "no": False}[args.discrete]
         else:
             options.update(fps=args.fps, task=args.task, robot_type=args.robot_type)
         report = write_dataset(cols, args.output, args.format, **options)
-    except (BagError, DatasetError) as exc:
+    except (BagError, DatasetError, SpecError) as exc:
         print(f"export_demos: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

@@ -66,3 +66,22 @@ def test_errors_exit_1(tmp_path, capsys):
     assert main([str(bag), "-f", "imitation", "-o", str(bag)]) == 1          # exists
     err = capsys.readouterr().err
     assert err.count("export_demos: error:") == 3 and "exists" in err
+
+
+def test_foreign_bag_through_a_source_spec(tmp_path, capsys):
+    """Any source (here a JointState + Twist bag written by rosbags, read through io.sources)
+    exports as the same TransitionColumns."""
+    yaml = pytest.importorskip("yaml")
+    from mce_irl_ros.io.sources import read_source
+    from tests.io.sources._bags import ROBOT_SPEC, write_robot_bag
+
+    bag = write_robot_bag(tmp_path / "robot", episodes=2)
+    spec = tmp_path / "arm.yaml"
+    spec.write_text(yaml.safe_dump(ROBOT_SPEC))
+    out = tmp_path / "lr"
+    assert main([str(bag), "--source", str(spec), "-f", "lerobot", "-o", str(out)]) == 0
+    assert "lerobot: 2 episodes" in capsys.readouterr().out
+    cols = read_source(spec, bag).columns
+    back = read_dataset(out)
+    assert_same(cols, back, ("state", "action", "next_state", "step", "done", "truncated"))
+    assert json.loads((out / "meta" / "info.json").read_text())["fps"] == 10
