@@ -53,6 +53,7 @@ class ForeignBag:
         self.notes: list[str] = []
         self.damage = ""
         self.messages_read = 0
+        self.undecodable = 0
         try:
             self._reader = AnyReader([p], default_typestore=_jazzy())
         except Exception as exc:  # rosbags' ReaderError / AnyReaderError / yaml errors
@@ -107,7 +108,9 @@ class ForeignBag:
 
     def _ensure_type(self, msgtype: str, topic: str) -> None:
         ts = self._reader.typestore
-        if msgtype in ts.fielddefs:
+        stored = any(c.msgtype == msgtype and c.msgdef.format.value != 0
+                     for info in self.topics.values() for c in info.connections)
+        if stored and msgtype in ts.fielddefs:
             return
         std = _jazzy()
         if msgtype not in std.fielddefs:
@@ -115,19 +118,22 @@ class ForeignBag:
                               "definition the bag does not store (and it is not a standard ROS 2 "
                               "type): record with a tool that stores message definitions "
                               "(rosbag2 >= Iron, MCAP)", file=self.path)
-        ts.register({k: v for k, v in std.fielddefs.items() if k not in ts.fielddefs})
-        self.notes.append(f"no definition stored for {msgtype} ({topic}): the standard ROS 2 "
-                          "Jazzy definition is used")
+        if msgtype not in ts.fielddefs:
+            ts.register({k: v for k, v in std.fielddefs.items() if k not in ts.fielddefs})
+        note = (f"no definition stored for {msgtype} ({topic}): the standard ROS 2 Jazzy "
+                "definition is used")
+        if note not in self.notes:
+            self.notes.append(note)
 
     def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, str, int, Any]]:
         """``(topic, msgtype, log_time_ns, decoded message)`` in log-time order. A failure
-        part-way stops the iteration and sets :attr:`damage` (kept, not raised)."""
+        part-way stops the iteration and sets :attr:`damage` (kept, not raised); a message that
+        cannot be deserialised is skipped and counted in :attr:`undecodable`."""
         conns = [c for t in topics for c in self.topics[t].connections]
         it = self._reader.messages(connections=conns)
         while True:
             try:
                 conn, t_ns, raw = next(it)
-                msg = self._reader.deserialize(raw, conn.msgtype)
             except StopIteration:
                 return
             except Exception as exc:
@@ -135,6 +141,11 @@ class ForeignBag:
                                f"{type(exc).__name__}: {exc}")
                 return
             self.messages_read += 1
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+            except Exception:
+                self.undecodable += 1      # one damaged message: skipped, counted
+                continue
             yield conn.topic, conn.msgtype, int(t_ns), msg
 
 

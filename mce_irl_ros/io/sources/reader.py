@@ -114,6 +114,8 @@ def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: di
                 streams[k].add(t, get(msg))
         rep.damage = fb.damage
         rep.notes.extend(fb.notes)
+        if fb.undecodable:
+            rep.notes.append(f"{fb.undecodable} messages could not be deserialised (skipped)")
     for st, s in zip(stats, streams):
         st.messages, st.samples, st.missing = s.messages, len(s.times), s.missing
         st.backwards, st.stamp_fallback, st.nonfinite = s.backwards, s.stamp_fallback, s.nonfinite

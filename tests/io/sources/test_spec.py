@@ -1,0 +1,67 @@
+"""The source spec: YAML loading and validation (errors name the key)."""
+import pytest
+
+from mce_irl_ros.io.sources import TRANSITION_SPEC, SpecError, load_spec, spec_from_dict
+from tests.io.sources._bags import ROBOT_SPEC, spec
+
+
+def test_the_example_spec_loads():
+    s = load_spec("config/sources/point_mass_joint_state.yaml")
+    assert s.name == "point_mass_joint_state" and s.state_dim == 4 and s.action_dim == 2
+    assert s.state[0].joints == ("x", "y") and s.action[0].scale == (0.6, 0.6)
+    assert s.timing.rate_hz == 10.0 and s.episodes.by == "gap" and s.tabular.bins == (12, 12)
+    assert s.topics() == ["/joint_states", "/cmd_vel"]
+
+
+def test_builtin_transition_spec():
+    assert load_spec("builtin:transition") is TRANSITION_SPEC
+    s = spec_from_dict({"kind": "transition", "topic": "/demo"})
+    assert s.kind == "transition" and s.topic == "/demo"
+    with pytest.raises(SpecError, match="state: not used by kind 'transition'"):
+        spec_from_dict({"kind": "transition", "state": []})
+
+
+def test_slices_expand_and_labels():
+    s = spec_from_dict(spec(action=[{"topic": "cmd", "fields": ["data[1:4]"]}]))
+    assert s.action[0].fields == ("data[1]", "data[2]", "data[3]") and s.action[0].topic == "/cmd"
+    assert s.action_labels() == ["/cmd:data[1]", "/cmd:data[2]", "/cmd:data[3]"]
+    assert s.state_labels()[:2] == ["/joint_states:position[a]", "/joint_states:position[b]"]
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"bogus": 1}, "bogus"),
+    ({"state": []}, "state"),
+    ({"state": [{"topic": "/j", "field": "position"}]}, r"state\[0\].joints"),
+    ({"state": [{"topic": "/j", "field": "speed", "joints": ["a"]}]}, r"state\[0\].field"),
+    ({"state": [{"topic": "/j", "joints": ["a", "a"]}]}, r"state\[0\].joints"),
+    ({"action": [{"fields": ["x"]}]}, r"action\[0\].topic"),
+    ({"action": [{"topic": "/c", "fields": ["x"], "colour": 1}]}, r"action\[0\].colour"),
+    ({"action": [{"topic": "/c", "fields": ["a", "b"], "scale": [1, 2, 3]}]},
+     r"action\[0\].scale"),
+    ({"action": [{"topic": "/c", "fields": ["data[:3]"]}]}, r"action\[0\].fields\[0\]"),
+    ({"timing": {"pairing": "nearest"}}, "timing.tolerance_s"),
+    ({"timing": {"rate_hz": -1}}, "timing.rate_hz"),
+    ({"timing": {"clock": "wall"}}, "timing.clock"),
+    ({"episodes": {"by": "marker"}}, "episodes.marker_topic"),
+    ({"episodes": {"window_steps": 2.5}}, "episodes.window_steps"),
+    ({"tabular": {"dims": [0, 9], "bins": [3, 3]}}, r"tabular.dims\[1\]"),
+    ({"tabular": {"bins": [3]}}, "tabular.bins"),
+    ({"tabular": {"bins": [3, 3], "low": [0, 0]}}, "tabular.high"),
+])
+def test_bad_specs_name_the_key(changes, key):
+    with pytest.raises(SpecError, match=key):
+        spec_from_dict(spec(**changes))
+
+
+def test_yaml_errors(tmp_path):
+    with pytest.raises(SpecError, match="cannot read"):
+        load_spec(tmp_path / "missing.yaml")
+    (tmp_path / "bad.yaml").write_text("state: [\n")
+    with pytest.raises(SpecError, match="not valid YAML"):
+        load_spec(tmp_path / "bad.yaml")
+    (tmp_path / "empty.yaml").write_text("")
+    with pytest.raises(SpecError, match="empty"):
+        load_spec(tmp_path / "empty.yaml")
+    import yaml
+    (tmp_path / "ok.yaml").write_text(yaml.safe_dump(ROBOT_SPEC))
+    assert load_spec(tmp_path / "ok.yaml").path == str(tmp_path / "ok.yaml")
