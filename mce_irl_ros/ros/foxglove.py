@@ -27,7 +27,7 @@ from mce_irl_ros.ros.params import ConfigError
 from mce_irl_ros.ros.qos import LATCHED_TOPICS, TOPIC_TYPES
 
 __all__ = ["SUBPROTOCOL", "DEFAULT_TOPICS", "TopicSpec", "parse_topics", "FoxgloveServer",
-           "import_foxglove"]
+           "import_foxglove", "layout", "layout_text", "write_layout"]
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 #: What the bridge serves by default: the visualization grids and markers and the learner's
@@ -154,3 +154,65 @@ class FoxgloveServer:
         for ch in list(self._channels.values()):
             ch.close()
         self.server.stop()
+
+
+def layout() -> Any:
+    """The shipped Foxglove layout (``config/foxglove/mce_irl_ros_layout.json``, written by
+    :func:`write_layout`): a top-down 3D panel in frame ``map`` with the reward grid, the executed
+    trajectory and the policy's actions; a 3D panel of the expert's (shown) and the policy's
+    (hidden; toggle it) visitation; a Plot of ``/learned_reward.reward``."""
+    import foxglove.layouts as fl
+
+    def grid(visible: bool, lo: str, hi: str) -> Any:
+        return fl.BaseRendererRosOccupancyGridTopicSettings(
+            visible=visible, color_mode="custom", min_color=lo, max_color=hi,
+            unknown_color="#80808080", invalid_color="#ff00ff", alpha=1.0, frame_locked=False)
+
+    def markers(visible: bool) -> Any:
+        return fl.BaseRendererRosMarkerTopicSettings(visible=visible)
+
+    def top_down(title: str, topics: dict) -> Any:
+        return fl.ThreeDeePanel(title=title, config=fl.ThreeDeeConfig(
+            fixed_frame=viz.FRAME_ID, follow_tf=viz.FRAME_ID, follow_mode="follow-none",
+            camera_state=fl.ThreeDeeCameraState(perspective=False, distance=3.5, phi=0.0,
+                                                target=(0.0, 0.0, 0.0)),
+            topics=topics))
+
+    t = {k: "/" + k for k in viz.VIZ_TOPIC_TYPES}
+    reward = top_down("learned reward r(s), trajectory, policy", {
+        t[viz.REWARD_GRID_TOPIC]: grid(True, "#2c7bb6ff", "#d7191cff"),
+        t[viz.TRAJECTORY_TOPIC]: markers(True), t[viz.POLICY_ACTIONS_TOPIC]: markers(True)})
+    visits = top_down("state visitation (expert; policy hidden)", {
+        t[viz.EXPERT_VISITATION_TOPIC]: grid(True, "#ffffffff", "#1a9641ff"),
+        t[viz.POLICY_VISITATION_TOPIC]: grid(False, "#ffffffff", "#7b3294ff")})
+    plot = fl.PlotPanel(title="learned_reward.reward", config=fl.PlotConfig(
+        paths=[fl.PlotSeries(value="/learned_reward.reward", timestamp_method="receiveTime")],
+        show_legend=True))
+    right = fl.SplitContainer(direction="column", items=[fl.SplitItem(content=visits),
+                                                           fl.SplitItem(content=plot)])
+    return fl.Layout(content=fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=2, content=reward), fl.SplitItem(proportion=1, content=right)]))
+
+
+def layout_text() -> str:
+    """:func:`layout` as the shipped file's text (indented JSON, keys in the SDK's order)."""
+    import json
+
+    from mce_irl_ros.io.files import json_dumps
+
+    import_foxglove()
+    return json_dumps(json.loads(layout().to_json()), indent=2) + "\n"
+
+
+def write_layout(path: str) -> str:
+    """Write :func:`layout_text` to ``path`` (atomically); ``python -m mce_irl_ros.ros.foxglove
+    PATH`` does it."""
+    from mce_irl_ros.io.files import atomic_write_text
+
+    return str(atomic_write_text(path, layout_text()))
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(write_layout(sys.argv[1] if len(sys.argv) > 1 else "config/foxglove/mce_irl_ros_layout.json"))

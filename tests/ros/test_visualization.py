@@ -3,10 +3,13 @@ model (geometry of the task's grid, argmax cell, value ordering), the MarkerArra
 trajectory and the policy; through CDR, no spinning."""
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rclpy.serialization import deserialize_message, serialize_message
 
 from mce_irl_ros.io.reward_model_types import RewardModel
@@ -176,3 +179,46 @@ def test_the_executor_publishes_its_markers(tmp_path, ros_ctx):  # noqa: F811
             v = np.array([m.points[1].x - m.points[0].x, m.points[1].y - m.points[0].y])
             np.testing.assert_allclose(v / np.linalg.norm(v), d / np.linalg.norm(d), atol=1e-9)
     np.testing.assert_allclose([(p.x, p.y) for p in traj[0].points], [(0.1, 0.2), (0.3, 0.4)])
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _panels(node):
+    """Every panel of a Foxglove layout's content tree."""
+    if node.get("type") == "panel":
+        yield node
+    for item in node.get("items", []):
+        yield from _panels(item["content"])
+
+
+def test_shipped_rviz_config_shows_the_topics():
+    doc = yaml.safe_load((ROOT / "config/rviz/mce_irl_ros.rviz").read_text())
+    vm = doc["Visualization Manager"]
+    assert vm["Global Options"]["Fixed Frame"] == viz.FRAME_ID
+    shown = {d["Topic"]["Value"]: d for d in vm["Displays"] if "Topic" in d}
+    for topic, msgtype in viz.VIZ_TOPIC_TYPES.items():
+        d = shown["/" + topic]
+        want = "rviz_default_plugins/" + ("Map" if msgtype.endswith("OccupancyGrid")
+                                          else "MarkerArray")
+        assert d["Class"] == want, topic
+        assert d["Topic"]["Durability Policy"] == "Transient Local" and d["Topic"]["Depth"] == 1
+    assert shown["/" + viz.REWARD_GRID_TOPIC]["Enabled"] is True
+
+
+def test_shipped_foxglove_layout_shows_the_grid_markers_and_reward_plot():
+    text = (ROOT / "config/foxglove/mce_irl_ros_layout.json").read_text()
+    panels = list(_panels(json.loads(text)["content"]))
+    three_d = [p for p in panels if p["panelType"] == "ThreeDee"]
+    plots = [p for p in panels if p["panelType"] == "Plot"]
+    main = three_d[0]["config"]
+    assert main["fixedFrame"] == viz.FRAME_ID
+    assert {"/" + viz.REWARD_GRID_TOPIC, "/" + viz.TRAJECTORY_TOPIC,
+            "/" + viz.POLICY_ACTIONS_TOPIC} <= set(main["topics"])
+    assert main["topics"]["/" + viz.REWARD_GRID_TOPIC]["visible"] is True
+    assert [s["value"] for p in plots for s in p["config"]["paths"]] == ["/learned_reward.reward"]
+    # the file is what the builder writes (python -m mce_irl_ros.ros.foxglove)
+    pytest.importorskip("foxglove")
+    from mce_irl_ros.ros import foxglove as fx
+
+    assert text == fx.layout_text()
