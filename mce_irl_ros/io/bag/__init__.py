@@ -28,7 +28,8 @@ The console entries ``bag_info`` / ``bag_repair`` are :mod:`mce_irl_ros.cli.bag_
 
 Modules: ``errors`` (exceptions), ``format`` (constants, QoS, metadata.yaml), ``msgtypes``
 (type names, .msg definitions, hashes, class import), ``cdr`` (exact CDR length, rclpy-free
-(de)serialisation), ``mcap_file`` (one MCAP file being written), ``writer`` (BagWriter),
+(de)serialisation), ``safe_open`` (regular files only), ``mcap_file`` (one MCAP file being
+written), ``writer`` (BagWriter),
 ``scan`` (walking one MCAP file's records), ``reader`` (BagReader), ``info``, ``repair``,
 ``transitions`` (the demonstration-reading API).
 
@@ -43,8 +44,11 @@ Messages are (de)serialised without rclpy (rosbags' CDR codec, exact CDR length:
 readers such as rosbags reject the longer buffers rclpy's ``serialize_message`` returns);
 ``cdr_trimmer`` cuts such rclpy buffers (the recorder's raw subscriptions) to their exact length.
 
-Nothing here unpickles or evaluates data: metadata is read with ``yaml.safe_load`` and message
-types are only imported when they look like ``pkg/msg/Type``.
+Hostile files (docs/security.md): nothing here unpickles or evaluates data; metadata.yaml is
+read only if it is a regular file of at most 1 MiB, with ``yaml.SafeLoader`` refusing anchors
+and aliases, and its custom_data must be short scalars; only regular files are opened
+(``safe_open``: FIFOs, devices and symlink loops refused, naming the path); unlisted copies of
+listed files are skipped; message types are only imported when they look like ``pkg/msg/Type``.
 """
 
 from mce_irl_ros.io.bag.cdr import cdr_trimmer, deserializer_for, serializer_for
@@ -77,10 +81,12 @@ from mce_irl_ros.io.bag.info import EPISODE_EVENT_TYPE, BagInfo, FileInfo, forma
 from mce_irl_ros.io.bag.msgtypes import message_definition, normalize_type, type_description_hash
 from mce_irl_ros.io.bag.reader import BagReader, Message, RawMessage, TopicInfo
 from mce_irl_ros.io.bag.repair import FileRepair, RepairReport, repair
+from mce_irl_ros.io.bag.safe_open import NotRegularFileError
 from mce_irl_ros.io.bag.transitions import (
     TRANSITION_TYPE,
     BagReadReport,
     EpisodeEventColumns,
+    NoTransitionsError,
     NoTransitionTopicError,
     TransitionColumns,
     TransitionRecord,
@@ -105,6 +111,8 @@ __all__ = [
     "EPISODE_EVENT_TYPE",
     "TRANSITION_TYPE",
     "NoTransitionTopicError",
+    "NoTransitionsError",
+    "NotRegularFileError",
     "TransitionRecord",
     "BagReadReport",
     "TransitionColumns",

@@ -4,6 +4,7 @@ file naming ``<name>_<k>.mcap``, QoS profiles as rosbag2 writes them, and metada
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -12,7 +13,8 @@ from typing import Any
 
 import yaml
 
-from mce_irl_ros.io.bag.errors import BagMetadataError
+from mce_irl_ros.io.bag.errors import BagError, BagMetadataError
+from mce_irl_ros.io.bag.safe_open import read_regular
 from mce_irl_ros.io.files import atomic_write_text
 
 DEFAULT_MAX_MESSAGE_SIZE = 64 * 1024 * 1024
@@ -24,6 +26,10 @@ METADATA_FILE = "metadata.yaml"
 STATUS_KEY = "mce_irl_ros.status"
 WRITER_KEY = "mce_irl_ros.writer"
 REPAIRED_KEY = "mce_irl_ros.repaired"
+MAX_METADATA_BYTES = 1024 * 1024        # metadata.yaml larger than this is refused
+MAX_CUSTOM_VALUE_CHARS = 4096           # custom_data values: short scalars only
+MAX_CUSTOM_KEY_CHARS = 256
+MAX_QOS_FIELD_CHARS = 64 * 1024         # offered_qos_profiles string (metadata / channel)
 _LIBRARY = "mce_irl_ros.io.bag"
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -192,11 +198,54 @@ def _write_metadata(bagdir: Path, doc: dict) -> None:
     atomic_write_text(bagdir / METADATA_FILE, text)
 
 
+class _NoAliasLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses anchors and aliases: a few hundred bytes of nested
+    aliases ("billion laughs") expand to gigabytes once a value is walked or str()-ed."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+            what = "alias" if isinstance(event, yaml.AliasEvent) else "anchor"
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML {what} '{event.anchor}' refused (anchors and aliases are "
+                "not allowed)", event.start_mark)
+        return super().compose_node(parent, index)
+
+
+def safe_yaml_load(text: str) -> Any:
+    """``yaml.safe_load`` without anchors / aliases (:class:`_NoAliasLoader`)."""
+    loader = _NoAliasLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _check_custom_data(value: Any) -> list[str]:
+    """What is wrong with a custom_data mapping (short scalars only), one line per key."""
+    if value is None:
+        return []
+    if not isinstance(value, dict):
+        return [f"custom_data is a {type(value).__name__}, not a mapping"]
+    bad = []
+    for k, v in value.items():
+        if not isinstance(k, str) or len(k) > MAX_CUSTOM_KEY_CHARS:
+            bad.append(f"custom_data key {str(k)[:60]!r} is not a short string")
+        elif v is not None and not isinstance(v, (str, int, float, bool)):
+            bad.append(f"custom_data {k!r} is a {type(v).__name__}, not a scalar")
+        elif isinstance(v, str) and len(v) > MAX_CUSTOM_VALUE_CHARS:
+            bad.append(f"custom_data {k!r} is {len(v)} characters, over "
+                       f"{MAX_CUSTOM_VALUE_CHARS}")
+    return bad
+
+
 def _parse_qos_field(value: Any) -> list:
     if value is None or value == "":
         return []
     if isinstance(value, str):
-        value = yaml.safe_load(value)
+        if len(value) > MAX_QOS_FIELD_CHARS:
+            raise ValueError(f"offered_qos_profiles is over {MAX_QOS_FIELD_CHARS} characters")
+        value = safe_yaml_load(value)
     if not isinstance(value, list):
         raise ValueError("offered_qos_profiles is not a list")
     return value
@@ -206,10 +255,19 @@ def _load_metadata(bagdir: Path) -> dict:
     """Parse and validate metadata.yaml; returns the ``rosbag2_bagfile_information`` mapping."""
     path = bagdir / METADATA_FILE
     if not path.is_file():
-        raise BagMetadataError(f"{path}: missing", file=path)
+        kind = "missing"
+        if os.path.lexists(path):
+            kind = "not a regular file (refused)"
+        raise BagMetadataError(f"{path}: {kind}", file=path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        data = read_regular(path, MAX_METADATA_BYTES, what="metadata.yaml")
+    except BagError as exc:
+        raise BagMetadataError(str(exc), file=path) from None
+    except OSError as exc:
+        raise BagMetadataError(f"{path}: cannot read ({exc.strerror or exc})", file=path) from None
+    try:
+        doc = safe_yaml_load(data.decode("utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
         mark = getattr(exc, "problem_mark", None)
         what = getattr(exc, "problem", None) or " ".join(str(exc).split())
         if mark is not None:
@@ -218,6 +276,11 @@ def _load_metadata(bagdir: Path) -> dict:
     if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
         raise BagMetadataError(f"{path}: no 'rosbag2_bagfile_information' mapping", file=path)
     meta = doc["rosbag2_bagfile_information"]
+    bad = _check_custom_data(meta.get("custom_data"))
+    if bad:
+        raise BagMetadataError(f"{path}: " + "; ".join(bad[:3])
+                               + (f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""),
+                               file=path)
 
     def need(key: str, typ: Any) -> Any:
         if key not in meta:
@@ -265,3 +328,50 @@ def _bag_marked_complete(bagdir: Path) -> bool:
     except BagMetadataError:
         return False
     return (meta.get("custom_data") or {}).get(STATUS_KEY, "complete") == "complete"
+
+
+_CUSTOM_RE = re.compile(r"^(?P<indent>\s*)custom_data:\s*(?P<rest>.*?)\s*$")
+_ITEM_RE = re.compile(r"^(?P<key>[^:#\s][^:#]*?)\s*:\s*(?P<value>.*?)\s*$")
+
+
+def salvage_custom_data(bagdir: Path) -> tuple[dict, list[str]]:
+    """The custom_data of a metadata.yaml that does not parse (or is refused), line by line:
+    ``(recovered {key: str}, what was lost)``. Each ``key: value`` line of the block is read on
+    its own (a plain or quoted scalar, same limits as a parsed custom_data: short strings,
+    numbers, bools; no aliases); anything else is reported as lost."""
+    path = bagdir / METADATA_FILE
+    try:
+        data = read_regular(path, MAX_METADATA_BYTES, what="metadata.yaml")
+    except (BagError, OSError) as exc:
+        return {}, [f"custom_data not salvaged: {exc}"]
+    lines = data.decode("utf-8", "replace").splitlines()
+    start = next((i for i, ln in enumerate(lines) if _CUSTOM_RE.match(ln)), None)
+    if start is None:
+        return {}, ["no custom_data block found in the damaged metadata.yaml"]
+    m = _CUSTOM_RE.match(lines[start])
+    base, rest = len(m.group("indent")), m.group("rest")
+    out: dict[str, str] = {}
+    lost: list[str] = []
+    if rest and rest not in ("{}", "null", "~"):
+        return {}, [f"custom_data on one line not salvaged: {rest[:80]!r}"]
+    for ln in lines[start + 1:]:
+        if not ln.strip() or ln.lstrip().startswith("#"):
+            continue
+        if len(ln) - len(ln.lstrip()) <= base:
+            break
+        item = _ITEM_RE.match(ln.strip())
+        if item is None:
+            lost.append(f"line {ln.strip()[:80]!r}")
+            continue
+        key, raw = item.group("key"), item.group("value")
+        try:
+            value = safe_yaml_load(raw) if raw else ""
+        except yaml.YAMLError as exc:
+            lost.append(f"{key} ({getattr(exc, 'problem', None) or 'not a scalar'})")
+            continue
+        problem = _check_custom_data({key: value})
+        if problem:
+            lost.append(problem[0])
+            continue
+        out[key] = "" if value is None else str(value)   # as _metadata_doc writes values
+    return out, lost

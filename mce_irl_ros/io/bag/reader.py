@@ -4,6 +4,7 @@ and time filters, salvaging truncated files and (optionally) skipping damaged ch
 from __future__ import annotations
 
 import heapq
+import os
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ from mce_irl_ros.io.bag.format import (
     _parse_qos_field,
 )
 from mce_irl_ros.io.bag.msgtypes import _import_message
+from mce_irl_ros.io.bag.safe_open import NotRegularFileError, fingerprint
 from mce_irl_ros.io.bag.scan import _Chan, _ChunkRef, _FileScan
 
 
@@ -87,6 +89,7 @@ class BagReader:
         self.metadata_problem: str | None = None
         self.missing_files: list[str] = []
         self.notes: list[str] = []
+        self.duplicates: list[tuple[str, str]] = []   # (skipped copy, the file it copies)
         self._scans: list[_FileScan] = []
         try:
             self._open(missing_ok=missing_ok, max_chunk_size=max_chunk_size, verify=verify)
@@ -99,8 +102,37 @@ class BagReader:
         if self.warn:
             warnings.warn(msg, BagWarning, stacklevel=4)
 
+    def _drop_copies(self, kept: list[Path], candidates: list[Path]) -> list[Path]:
+        """``candidates`` less the copies (same size and same first / last 64 KiB, see
+        :func:`fingerprint`) of a file in ``kept`` or of an earlier candidate; each copy
+        skipped is noted naming both files. A candidate that is not a regular file (FIFO,
+        device, symlink loop) raises :class:`NotRegularFileError` naming it."""
+        if not candidates:
+            return []
+        seen: dict[tuple[int, str], Path] = {}
+        for f in kept:
+            seen.setdefault(fingerprint(f), f)
+        out = []
+        for f in candidates:
+            try:
+                fp = fingerprint(f)
+            except FileNotFoundError:  # a dangling symlink, or removed since the listing
+                self._note(f"{f}: cannot be opened (dangling symlink?): skipped")
+                continue
+            if fp in seen:
+                self.duplicates.append((f.name, seen[fp].name))
+                self._note(f"{f}: a copy of {seen[fp]} (same size and content hash), not listed "
+                           f"in {METADATA_FILE}: skipped")
+                continue
+            seen[fp] = f
+            out.append(f)
+        return out
+
     def _open(self, *, missing_ok: bool, max_chunk_size: int, verify: bool) -> None:
         p = self.path
+        if not p.exists() and os.path.lexists(p):
+            raise NotRegularFileError(f"{p}: a symlink loop or dangling symlink (refused)",
+                                      file=p)
         if not p.exists():
             raise BagNotFoundError(f"bag not found: {p}", file=p)
         if p.is_dir():
@@ -112,7 +144,7 @@ class BagReader:
                 if not mcaps:
                     raise BagMetadataError(f"{exc}; and no .mcap files in {p}", file=p) from None
                 self._note(f"{exc}; falling back to scanning {len(mcaps)} .mcap file(s)")
-                files = mcaps
+                files = self._drop_copies([], mcaps)
             else:
                 names = [Path(r).name for r in self.metadata["relative_file_paths"]]
                 files = []
@@ -120,6 +152,9 @@ class BagReader:
                     f = p / n
                     if f.is_file():
                         files.append(f)
+                    elif os.path.lexists(f):  # a FIFO, device, directory or symlink loop
+                        raise NotRegularFileError(f"{f}: listed in {METADATA_FILE} but not a "
+                                                  "regular file (refused)", file=f)
                     else:
                         self.missing_files.append(n)
                 if self.missing_files:
@@ -127,7 +162,7 @@ class BagReader:
                     if not missing_ok:
                         raise BagFileMissingError(msg, file=p)
                     self._note(msg)
-                extra = [f for f in mcaps if f.name not in names]
+                extra = self._drop_copies(files, [f for f in mcaps if f.name not in names])
                 if extra:
                     self._note(f"{p}: .mcap files not listed in metadata.yaml are read too: "
                                f"{[f.name for f in extra]}")

@@ -13,12 +13,16 @@ from pathlib import Path
 
 from mce_irl_ros.io.bag.errors import (
     BagCorruptError,
+    BagError,
     BagExistsError,
+    BagMetadataError,
     BagNotFoundError,
     MessageDefinitionError,
 )
 from mce_irl_ros.io.bag.format import (
     DEFAULT_CHUNK_SIZE,
+    MAX_METADATA_BYTES,
+    METADATA_FILE,
     REPAIRED_KEY,
     STATUS_KEY,
     _FileMeta,
@@ -26,12 +30,14 @@ from mce_irl_ros.io.bag.format import (
     _qos_yaml,
     _TopicMeta,
     _write_metadata,
+    salvage_custom_data,
 )
 from mce_irl_ros.io.bag.mcap_file import _McapFile
 from mce_irl_ros.io.bag.msgtypes import message_definition, type_description_hash
 from mce_irl_ros.io.bag.reader import BagReader
+from mce_irl_ros.io.bag.safe_open import read_regular
 from mce_irl_ros.io.bag.scan import _ChunkRef, _FileScan
-from mce_irl_ros.io.files import atomic_path
+from mce_irl_ros.io.files import atomic_path, atomic_write_bytes
 
 
 @dataclass
@@ -58,6 +64,9 @@ class RepairReport:
     topics: dict
     metadata_message_count_before: int | None
     metadata_rewritten: bool
+    metadata_backup: str | None = None        # in place: the old metadata.yaml kept here
+    custom_data_salvaged: list[str] = field(default_factory=list)  # keys of a damaged one
+    custom_data_lost: list[str] = field(default_factory=list)      # what could not be read
 
     @property
     def changed(self) -> bool:
@@ -90,7 +99,14 @@ class RepairReport:
             lines.append(f"  metadata.yaml said {self.metadata_message_count_before} messages"
                          + (f" (at least {lost} lost)" if lost > 0 else ""))
         if self.metadata_rewritten:
-            lines.append("  metadata.yaml rewritten with true counts")
+            lines.append("  metadata.yaml rewritten with true counts"
+                         + (f"; the old one kept as {Path(self.metadata_backup).name}"
+                            if self.metadata_backup else ""))
+        if self.custom_data_salvaged:
+            lines.append("  custom_data salvaged line by line from the damaged metadata.yaml: "
+                         + ", ".join(self.custom_data_salvaged))
+        for what in self.custom_data_lost:
+            lines.append(f"      ! custom_data lost: {what}")
         return "\n".join(lines)
 
 
@@ -178,18 +194,27 @@ def repair(path: str | Path, output: str | Path | None = None, *,
                         os.replace(scan.path, b)  # keep the original under another name
                         fr.backup = str(b)
             elif not in_place:
-                with atomic_path(target) as tmp:
-                    shutil.copy2(scan.path, tmp)
+                with atomic_path(target) as tmp, open(tmp, "wb") as out:
+                    scan.fh.seek(0)  # the descriptor checked when scanning, not the path again
+                    shutil.copyfileobj(scan.fh, out)
+                shutil.copystat(scan.path, target, follow_symlinks=False)
         topics = []
         for name, t in r.topics.items():
             topics.append(_TopicMeta(name, t.type, list(t.qos), t.type_description_hash
                                      or _safe_hash(t.type), topic_counts.get(name, 0)))
         rewrite_meta = False
+        meta_backup = None
+        salvaged: list[str] = []
+        lost: list[str] = []
         if not lone:
             custom = {}
             if r.metadata is not None:
                 custom = {k: v for k, v in (r.metadata.get("custom_data") or {}).items()
                           if k != STATUS_KEY}
+            elif os.path.lexists(src / METADATA_FILE):  # there but unreadable: salvage
+                custom, lost = salvage_custom_data(src)
+                custom.pop(STATUS_KEY, None)
+                salvaged = sorted(custom)
             changed = [f for f in reports if f.action != "kept"]
             if changed or r.metadata_problem or r.metadata is None or meta_before != sum(
                     topic_counts.values()) or r.notes or not in_place:
@@ -199,10 +224,27 @@ def repair(path: str | Path, output: str | Path | None = None, *,
                         f"{datetime.now(UTC):%Y-%m-%dT%H:%M:%SZ}: rewrote "
                         + ", ".join(Path(f.path).name for f in changed))
                 if not dry_run:
+                    if in_place:
+                        meta_backup = _backup_metadata(src)
                     _write_metadata(dst, _metadata_doc(file_metas, topics, complete=True,
                                                        custom=custom))
     return RepairReport(str(src), str(dst), reports, sum(topic_counts.values()),
-                        topic_counts, meta_before, rewrite_meta)
+                        topic_counts, meta_before, rewrite_meta, meta_backup, salvaged, lost)
+
+
+def _backup_metadata(bagdir: Path) -> str | None:
+    """Keep the metadata.yaml about to be rewritten as ``metadata.yaml.bak`` (an atomic copy
+    of a regular file's bytes; replaces an older .bak). None when there is none to keep."""
+    path = bagdir / METADATA_FILE
+    if not os.path.lexists(path):
+        return None
+    try:
+        data = read_regular(path, MAX_METADATA_BYTES, what="metadata.yaml")
+    except BagError as exc:
+        raise BagMetadataError(f"{exc}; not rewriting it in place (use -o)", file=path) from None
+    bak = path.with_name(METADATA_FILE + ".bak")
+    atomic_write_bytes(bak, data)
+    return str(bak)
 
 
 def _safe_hash(msgtype: str) -> str:

@@ -27,6 +27,7 @@ from mce_irl_ros.io.bag.format import (
     OP_STATISTICS,
 )
 from mce_irl_ros.io.bag.msgtypes import normalize_type
+from mce_irl_ros.io.bag.safe_open import open_regular
 
 
 @dataclass
@@ -102,7 +103,7 @@ class _FileScan:
     def __init__(self, path: Path, *, max_chunk_size: int):
         self.path = path
         self.max_chunk_size = max_chunk_size
-        self.fh = open(path, "rb")
+        self.fh = os.fdopen(open_regular(path), "rb")  # FIFOs, devices, loops refused
         self.size = os.fstat(self.fh.fileno()).st_size
         self.mm: Any = (mmap.mmap(self.fh.fileno(), 0, access=mmap.ACCESS_READ)
                         if self.size else b"")

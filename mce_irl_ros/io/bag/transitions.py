@@ -26,8 +26,8 @@ from mce_irl_ros.io.bag.errors import BagCorruptError, BagError, MessageDefiniti
 from mce_irl_ros.io.bag.info import EPISODE_EVENT_TYPE
 from mce_irl_ros.io.bag.reader import BagReader
 
-__all__ = ["TRANSITION_TYPE", "EPISODE_EVENT_TYPE", "NoTransitionTopicError", "TransitionRecord",
-           "BagReadReport", "TransitionColumns", "EpisodeEventColumns", "select_topics",
+__all__ = ["TRANSITION_TYPE", "EPISODE_EVENT_TYPE", "NoTransitionTopicError", "NoTransitionsError",
+           "TransitionRecord", "BagReadReport", "TransitionColumns", "EpisodeEventColumns", "select_topics",
            "iter_messages", "iter_transitions", "read_transitions", "read_episode_events"]
 
 #: The message type demonstrations are recorded as.
@@ -38,6 +38,10 @@ BagPaths = str | os.PathLike | Sequence[str | os.PathLike]
 
 class NoTransitionTopicError(BagError):
     """A bag has no topic of the wanted type (or not the one named); the message lists its topics."""
+
+
+class NoTransitionsError(NoTransitionTopicError):
+    """A bag's Transition topics hold no message at all: "no transitions in bag X"."""
 
 
 @dataclass(frozen=True)
@@ -83,13 +87,14 @@ def select_topics(reader: BagReader, msgtype: str, topic: str | None = None) -> 
 
 
 def iter_messages(bags: BagPaths, msgtype: str, *, topic: str | None = None,
-                  reports: list[BagReadReport] | None = None,
+                  reports: list[BagReadReport] | None = None, require: bool = False,
                   **reader_kwargs: Any) -> Iterator[TransitionRecord]:
     """Every ``msgtype`` message of ``bags`` (every topic of that type, or only ``topic``) as a
     :class:`TransitionRecord`, decoded without rclpy. ``reports``: a list that gets one
     :class:`BagReadReport` per bag when the bag is done. ``reader_kwargs`` go to
     :class:`BagReader` (``strict``, ``skip_corrupt``, ...). Raises NoTransitionTopicError for a
-    bag without such a topic and BagError (naming the bag) for one that cannot be read."""
+    bag without such a topic and BagError (naming the bag) for one that cannot be read;
+    ``require=True``: :class:`NoTransitionsError` for a bag whose topics hold no message."""
     reader_kwargs.setdefault("warn", False)
     for path in _paths(bags):
         with BagReader(path, **reader_kwargs) as reader:
@@ -111,6 +116,10 @@ def iter_messages(bags: BagPaths, msgtype: str, *, topic: str | None = None,
                 report.messages += 1
                 yield TransitionRecord(path, m.topic, i, m.log_time_ns, msg)
             report.notes = list(reader.notes)
+            if require and not report.messages:
+                raise NoTransitionsError(
+                    f"no transitions in bag {path} (topics {', '.join(topics)} hold no "
+                    f"{msgtype} message)", file=path)
         if reports is not None:
             reports.append(report)
 
@@ -119,8 +128,10 @@ def iter_transitions(bags: BagPaths, *, topic: str | None = None,
                      reports: list[BagReadReport] | None = None,
                      **reader_kwargs: Any) -> Iterator[TransitionRecord]:
     """Every Transition of ``bags`` (see :func:`iter_messages`): the iterator the learner's,
-    the tools' and the benchmarks' bag reading builds on."""
-    return iter_messages(bags, TRANSITION_TYPE, topic=topic, reports=reports, **reader_kwargs)
+    the tools' and the benchmarks' bag reading builds on. A bag without any Transition raises
+    :class:`NoTransitionsError` ("no transitions in bag X") once it has been read."""
+    return iter_messages(bags, TRANSITION_TYPE, topic=topic, reports=reports, require=True,
+                         **reader_kwargs)
 
 
 def _stack(rows: list, what: str, bags: list[str], bag_of: list[int], width: int) -> np.ndarray:
