@@ -1,0 +1,282 @@
+#!/usr/bin/env python
+"""Reading a foreign bag through a source spec (issue #32): messages per second read and
+paired by :func:`mce_irl_ros.io.sources.read_source` against rosbags' plain deserialisation
+loop over the same bag (goal: at most 1.5x its time), and the reader's peak memory for a bag
+and one ``--mem-factor`` (10) times longer (goal: at most 1.2x apart).
+
+    .venv/bin/python -m bench.bench_sources                      # 1M messages; memory 1M vs 10M
+    .venv/bin/python -m bench.bench_sources --quick              # 100k; memory 100k vs 1M
+    .venv/bin/python -m bench.bench_sources --messages 300000 --mem-base 100000 --repeats 3
+
+The bag (rosbag2, MCAP storage) is written with rosbags' own writer: ``sensor_msgs/JointState``
+(joints x, y: position, velocity) at 100 Hz on /joint_states and ``geometry_msgs/Twist`` at
+20 Hz on /cmd_vel, episodes of ``--episode-s`` seconds separated by 1 s pauses (no markers),
+the layout of config/sources/point_mass_joint_state.yaml, which is the spec read. Messages are
+serialised by rosbags once per type and the values then written into copies of those bytes
+(checked by deserialising some back), so making a 10M-message bag takes a minute, not an hour.
+
+Each measurement runs in a fresh child process, so its time and peak RSS (VmHWM) are its own:
+``rosbags`` = ``AnyReader`` over the bag, ``reader.deserialize(raw, msgtype)`` of every
+message (nothing kept); ``read_source`` = the spec reader, bag to TransitionColumns. Times
+are the best of ``--repeats``. Results go to bench/results/sources.json
+(sources_quick.json with --quick); nothing is asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+SPEC = REPO / "config" / "sources" / "point_mass_joint_state.yaml"
+JS, TWIST = "sensor_msgs/msg/JointState", "geometry_msgs/msg/Twist"
+JS_HZ, TW_HZ, GAP_S = 100, 20, 1.0
+S = 1_000_000_000
+_MARK = (1.0e300, 2.0e300, 3.0e300, 4.0e300)   # sentinel values located in the template bytes
+
+
+def _vm_hwm_kib() -> int:
+    with open("/proc/self/status") as f:
+        for ln in f:
+            if ln.startswith("VmHWM:"):
+                return int(ln.split()[1])
+    return 0
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _offsets(data: bytes, values) -> list[int]:
+    out = [data.find(struct.pack("<d", v)) for v in values]
+    if min(out) < 0:
+        raise RuntimeError("template value not found in the serialised message")
+    return out
+
+
+def _templates(ts):
+    T = ts.types
+    hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0x1234567,
+                                                                           nanosec=0x7654321),
+                                   frame_id="")
+    import numpy as np
+    js = T[JS](header=hdr, name=["x", "y"], position=np.array(_MARK[:2]),
+               velocity=np.array(_MARK[2:]), effort=np.zeros(0))
+    js_bytes = bytes(ts.serialize_cdr(js, JS))
+    sec_at = js_bytes.find(struct.pack("<i", 0x1234567))
+    vec = T["geometry_msgs/msg/Vector3"]
+    tw = T[TWIST](linear=vec(x=_MARK[0], y=_MARK[1], z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+    tw_bytes = bytes(ts.serialize_cdr(tw, TWIST))
+    return (js_bytes, sec_at, _offsets(js_bytes, _MARK)), (tw_bytes, _offsets(tw_bytes, _MARK[:2]))
+
+
+def write_bench_bag(path: Path, n_messages: int, episode_s: float = 4.0) -> dict:
+    """A rosbag2 MCAP bag of about ``n_messages`` messages (see the module docstring)."""
+    import math
+
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = _typestore()
+    (js_b, sec_at, js_off), (tw_b, tw_off) = _templates(ts)
+    per_ep = int(episode_s * JS_HZ) + int(episode_s * TW_HZ)
+    n_ep = max(1, math.ceil(n_messages / per_ep))
+    pack_d, pack_t = struct.Struct("<d").pack_into, struct.Struct("<iI").pack_into
+    written = 0
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        cj = w.add_connection("/joint_states", JS, typestore=ts)
+        ct = w.add_connection("/cmd_vel", TWIST, typestore=ts)
+        t0 = S
+        for e in range(n_ep):
+            vx, vy = math.cos(e), math.sin(e)
+            n_js, n_tw = int(episode_s * JS_HZ), int(episode_s * TW_HZ)
+            i_tw = 0
+            for i in range(n_js):
+                t = t0 + i * (S // JS_HZ)
+                while i_tw < n_tw and t0 + i_tw * (S // TW_HZ) <= t:
+                    b = bytearray(tw_b)
+                    pack_d(b, tw_off[0], vx * 0.5)
+                    pack_d(b, tw_off[1], vy * 0.5)
+                    w.write(ct, t0 + i_tw * (S // TW_HZ), bytes(b))
+                    i_tw += 1
+                    written += 1
+                s = i / JS_HZ
+                b = bytearray(js_b)
+                pack_t(b, sec_at, t // S, t % S)
+                for off, v in zip(js_off, (vx * s * 0.1, vy * s * 0.1, vx * 0.1, vy * 0.1),
+                                  strict=True):
+                    pack_d(b, off, v)
+                w.write(cj, t, bytes(b))
+                written += 1
+            t0 += int((episode_s + GAP_S) * S)
+    return {"messages": written, "episodes": n_ep, "bytes": _du(path)}
+
+
+def _du(path: Path) -> int:
+    return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
+
+
+# ----------------------------------------------------------------------------- child processes
+def child_rosbags(path: str) -> dict:
+    from rosbags.highlevel import AnyReader
+
+    t = time.perf_counter()
+    n = 0
+    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
+        for conn, _, raw in reader.messages(connections=reader.connections):
+            reader.deserialize(raw, conn.msgtype)
+            n += 1
+    return {"seconds": time.perf_counter() - t, "messages": n}
+
+
+def child_read_source(path: str) -> dict:
+    from mce_irl_ros.io.sources import read_source
+
+    t = time.perf_counter()
+    res = read_source(SPEC, path)
+    dt = time.perf_counter() - t
+    cols = res.columns
+    return {"seconds": dt, "transitions": len(cols),
+            "episodes": int(len(set(cols.episode_id.tolist()))),
+            "messages": int(sum(getattr(b, "messages", 0) for b in cols.reports))}
+
+
+def _run_child(kind: str, path: Path) -> dict:
+    out = subprocess.run([sys.executable, "-m", "bench.bench_sources", "--child", kind, str(path)],
+                         cwd=REPO, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"{kind} child failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _measure(kind: str, path: Path, repeats: int) -> dict:
+    runs = [_run_child(kind, path) for _ in range(repeats)]
+    best = min(runs, key=lambda r: r["seconds"])
+    best["seconds_all"] = [r["seconds"] for r in runs]
+    best["peak_rss_mib"] = max(r["peak_rss_kib"] for r in runs) / 1024
+    return best
+
+
+def _check_bag(path: Path) -> None:
+    """Deserialise the first messages back: the patched bytes hold what was meant."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path], default_typestore=_typestore()) as reader:
+        for k, (conn, t, raw) in enumerate(reader.messages(connections=reader.connections)):
+            m = reader.deserialize(raw, conn.msgtype)
+            if conn.msgtype == JS:
+                ok = (m.header.stamp.sec * S + m.header.stamp.nanosec == t
+                      and list(m.name) == ["x", "y"] and len(m.position) == 2)
+            else:
+                ok = m.linear.z == 0.0 and abs(m.linear.x) <= 0.5
+            if not ok:
+                raise RuntimeError(f"bench bag message {k} on {conn.topic} is not as written")
+            if k > 500:
+                return
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--messages", type=int, default=1_000_000, help="messages of the timed bag")
+    ap.add_argument("--mem-base", type=int, default=None,
+                    help="messages of the 1x memory bag (default: --messages)")
+    ap.add_argument("--mem-factor", type=int, default=10)
+    ap.add_argument("--episode-s", type=float, default=4.0)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="100k messages, memory 100k vs 1M")
+    ap.add_argument("--workdir", default=None, help="where the bags go (default: a temp dir)")
+    ap.add_argument("--out", default=None, help="results JSON")
+    ap.add_argument("--child", nargs=2, metavar=("KIND", "BAG"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        kind, bag = args.child
+        res = {"rosbags": child_rosbags, "read_source": child_read_source}[kind](bag)
+        res["peak_rss_kib"] = _vm_hwm_kib()
+        print(json.dumps(res))
+        return 0
+    if args.quick:
+        args.messages = 100_000
+    base = args.mem_base or args.messages
+    from mce_irl_ros.io.files import atomic_write_text, json_dumps
+
+    work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_sources_"))
+    work.mkdir(parents=True, exist_ok=True)
+    results: dict = {"config": {"messages": args.messages, "mem_base": base,
+                                "mem_factor": args.mem_factor, "episode_s": args.episode_s,
+                                "repeats": args.repeats, "spec": str(SPEC.relative_to(REPO))},
+                     "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                                 "platform": platform.platform()}}
+    bags: dict[int, Path] = {}
+
+    def bag_of(n: int) -> Path:
+        if n not in bags:
+            p = work / f"bag_{n}"
+            if p.exists():
+                shutil.rmtree(p)
+            t = time.perf_counter()
+            info = write_bench_bag(p, n, args.episode_s)
+            _check_bag(p)
+            info["write_seconds"] = time.perf_counter() - t
+            results.setdefault("bags", {})[str(n)] = info
+            print(f"bag {p.name}: {info['messages']} messages, {info['episodes']} episodes, "
+                  f"{info['bytes'] / 2**20:.1f} MiB, written in {info['write_seconds']:.1f} s",
+                  flush=True)
+            bags[n] = p
+        return bags[n]
+
+    try:
+        timed = bag_of(args.messages)
+        rb = _measure("rosbags", timed, args.repeats)
+        rs = _measure("read_source", timed, args.repeats)
+        n = results["bags"][str(args.messages)]["messages"]
+        results["speed"] = {"rosbags": rb, "read_source": rs,
+                            "rosbags_msgs_per_s": n / rb["seconds"],
+                            "read_source_msgs_per_s": n / rs["seconds"],
+                            "time_ratio": rs["seconds"] / rb["seconds"], "goal_ratio": 1.5}
+        print(f"rosbags deserialise: {rb['seconds']:.2f} s ({n / rb['seconds']:,.0f} msg/s), "
+              f"read_source: {rs['seconds']:.2f} s ({n / rs['seconds']:,.0f} msg/s, "
+              f"{rs['transitions']} transitions): ratio {rs['seconds'] / rb['seconds']:.2f} "
+              f"(goal <= 1.5)", flush=True)
+        mem = {}
+        for n_msgs in (base, base * args.mem_factor):
+            p = bag_of(n_msgs)
+            r = rs if p == timed else _measure("read_source", p, 1)
+            b = rb if p == timed else _measure("rosbags", p, 1)
+            mem[str(n_msgs)] = {"read_source_peak_mib": r["peak_rss_mib"],
+                                "rosbags_peak_mib": b["peak_rss_mib"],
+                                "read_source_seconds": r["seconds"],
+                                "rosbags_seconds": b["seconds"],
+                                "transitions": r["transitions"]}
+            print(f"memory, {n_msgs} messages: read_source peak {r['peak_rss_mib']:.0f} MiB "
+                  f"({r['seconds']:.1f} s), rosbags loop peak {b['peak_rss_mib']:.0f} MiB",
+                  flush=True)
+        lo, hi = mem[str(base)], mem[str(base * args.mem_factor)]
+        results["memory"] = {"runs": mem, "goal_ratio": 1.2,
+                             "read_source_ratio": hi["read_source_peak_mib"]
+                             / lo["read_source_peak_mib"],
+                             "rosbags_ratio": hi["rosbags_peak_mib"] / lo["rosbags_peak_mib"]}
+        print(f"peak memory {args.mem_factor}x / 1x: read_source "
+              f"{results['memory']['read_source_ratio']:.2f} (goal <= 1.2), rosbags loop "
+              f"{results['memory']['rosbags_ratio']:.2f}", flush=True)
+    finally:
+        if not args.workdir:
+            shutil.rmtree(work, ignore_errors=True)
+    out = Path(args.out or REPO / "bench" / "results"
+               / ("sources_quick.json" if args.quick else "sources.json"))
+    atomic_write_text(out, json_dumps(results, indent=2))
+    print(f"results: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
