@@ -50,7 +50,7 @@ __all__ = [
     "TRAJECTORY_TOPIC", "POLICY_ACTIONS_TOPIC", "VIZ_TOPIC_TYPES", "GridGeometry",
     "grid_geometry", "model_geometry", "reward_cells", "visitation_cells", "state_reward",
     "state_visits", "occupancy_grid", "reward_grid_msg", "visitation_grid_msg",
-    "trajectory_markers", "policy_action_markers", "ExecutorMarkers",
+    "trajectory_markers", "policy_action_markers", "ExecutorMarkers", "LearnerGrids",
 ]
 
 FRAME_ID = "map"
@@ -275,3 +275,36 @@ class ExecutorMarkers:
         pi = np.asarray(policy, dtype=np.float64)
         return policy_action_markers(pi[0] if pi.ndim == 3 else pi, model_geometry(model),
                                      self.directions, stamp_ns=stamp_ns, frame_id=self.frame_id)
+
+
+class LearnerGrids:
+    """The learner's three latched OccupancyGrid publishers (created on ``node`` with ``qos``,
+    TRANSIENT_LOCAL depth 1) and what it publishes on them for a model: the reward grid always;
+    the learned policy's visitation where ``result.irl.occupancy`` exists (its ``discounted``
+    state occupancy) and the expert's where ``result.expert_visitation`` (``(S,)``) does."""
+
+    TOPICS = (REWARD_GRID_TOPIC, EXPERT_VISITATION_TOPIC, POLICY_VISITATION_TOPIC)
+
+    def __init__(self, node, qos, frame_id: str = FRAME_ID):
+        self.pubs = {t: node.create_publisher(OccupancyGrid, t, qos) for t in self.TOPICS}
+        self.frame_id = frame_id
+
+    def messages(self, model, result=None, *, stamp_ns: int = 0) -> dict[str, OccupancyGrid]:
+        if len(model.grid_bins) != 2:
+            return {}
+        kw = {"stamp_ns": stamp_ns, "frame_id": self.frame_id}
+        out = {REWARD_GRID_TOPIC: reward_grid_msg(model, **kw)}
+        occ = getattr(getattr(result, "irl", None), "occupancy", None)
+        if occ is not None and np.size(occ.discounted) == model.n_states:
+            out[POLICY_VISITATION_TOPIC] = visitation_grid_msg(model, occ.discounted, **kw)
+        visits = getattr(result, "expert_visitation", None)
+        if visits is not None and np.size(visits) == model.n_states:
+            out[EXPERT_VISITATION_TOPIC] = visitation_grid_msg(model, visits, **kw)
+        return out
+
+    def publish(self, model, result=None, *, stamp_ns: int = 0) -> list[str]:
+        """Publish the grids of ``model`` (and ``result``, a LearnResult); the topics sent."""
+        out = self.messages(model, result, stamp_ns=stamp_ns)
+        for topic, msg in out.items():
+            self.pubs[topic].publish(msg)
+        return list(out)

@@ -222,3 +222,32 @@ def test_shipped_foxglove_layout_shows_the_grid_markers_and_reward_plot():
     from mce_irl_ros.ros import foxglove as fx
 
     assert text == fx.layout_text()
+
+
+def test_learner_grids_from_a_learn_result():
+    """LearnerGrids (the learner's publishers) without DDS: a stand-in node records them."""
+    from types import SimpleNamespace
+
+    class Pub:
+        def __init__(self):
+            self.sent = []
+
+        def publish(self, m):
+            self.sent.append(m)
+
+    class FakeNode:
+        def create_publisher(self, cls, topic, qos):
+            assert qos == "latched"
+            return Pub()
+
+    g = viz.LearnerGrids(FakeNode(), "latched")
+    model = _model(np.arange(12.0))
+    assert g.publish(model) == [viz.REWARD_GRID_TOPIC]        # a resumed model: reward only
+    occ = SimpleNamespace(discounted=np.r_[np.zeros(11), 4.0])
+    result = SimpleNamespace(irl=SimpleNamespace(occupancy=occ), expert_visitation=np.ones(12))
+    sent = g.publish(model, result, stamp_ns=3)
+    assert sorted(sent) == sorted(viz.LearnerGrids.TOPICS)
+    pol = g.pubs[viz.POLICY_VISITATION_TOPIC].sent[-1]
+    assert int(np.argmax(pol.data)) == 11 and pol.data[11] == 100
+    assert set(g.pubs[viz.EXPERT_VISITATION_TOPIC].sent[-1].data) == {100}
+    assert int(np.argmax(g.pubs[viz.REWARD_GRID_TOPIC].sent[-1].data)) == 11
