@@ -20,7 +20,7 @@ from typing import Any
 
 from mce_irl_ros.ros.dds import wait_acked
 from mce_irl_ros.ros.params import Param, ParamSpec
-from mce_irl_ros.ros.playback import Schedule, parse_wait, wait_status
+from mce_irl_ros.ros.playback import DamageReport, Schedule, parse_wait, wait_status
 from mce_irl_ros.ros.qos import import_message_type, qos_for_topic
 from mce_irl_ros.ros.runtime import ConfigError, NodeBase, ros_cli_args, run
 
@@ -40,6 +40,9 @@ PARAMS = ParamSpec("replay", [
     Param("wait_timeout_s", 0.0, "Start anyway after waiting this long for subscribers "
           "(0 = wait forever).", minimum=0.0, maximum=86400.0),
     Param("exit_when_done", True, "Exit after the last message (no loop)."),
+    Param("allow_skip_corrupt", False, "Accept a bag with damaged chunks: they are skipped "
+          "and reported either way (a warning per chunk naming the file and byte offset, and "
+          "counts in the summary); false: exit 1 after replaying the rest."),
     Param("ack_timeout_s", 5.0, "After the last message, wait up to this long until every "
           "subscriber has acknowledged everything (0 = exit at once).", minimum=0.0,
           maximum=3600.0),
@@ -63,8 +66,8 @@ class Replay(NodeBase):
             self.reader = BagReader(self.bag_path, skip_corrupt=True, warn=False)
         except (BagError, OSError) as exc:
             raise ConfigError(f"cannot open bag {self.bag_path!r}: {exc}") from None
-        for note in getattr(self.reader, "notes", []):
-            self.get_logger().warning(f"bag: {note}")
+        self.damage = DamageReport(self.reader, prm.allow_skip_corrupt)
+        self._tell_damage()
         available = {name: t for name, t in self.reader.topics.items() if t.message_count}
         want = ["/" + t.lstrip("/") for t in prm.topics]
         unknown = [t for t in want if t not in self.reader.topics]
@@ -111,6 +114,7 @@ class Replay(NodeBase):
     def _restart(self) -> None:
         self._it = self.reader.raw_messages(self.topics)
         self._pending = next(self._it, None)
+        self._tell_damage()
 
     def _on_tick(self) -> None:
         if self._done:
@@ -155,20 +159,28 @@ class Replay(NodeBase):
             self.published[m.topic] += 1
             sched.sent(m.log_time_ns, now - due)
             self._pending = next(self._it, None)
+            self._tell_damage()
+
+    def _tell_damage(self) -> None:
+        """Each new note of the reader (a damaged chunk skipped, ...) as a warning, once."""
+        for note in self.damage.new_notes():
+            self.get_logger().warning(f"bag: {note}")
 
     def _finish(self, why: str) -> None:
         self._done = True
         self._timer.cancel()
         loops = self.schedule.loops_done
         self.get_logger().info(f"{why}: published {sum(self.published.values())} messages"
-                               + (f" ({loops} loops)" if loops else ""))
+                               + (f" ({loops} loops)" if loops else "") + self.damage.summary())
         if self.exit_when_done:
             if self.ack_timeout_s > 0:
                 late = wait_acked(self, self.publishers_by_topic, self.ack_timeout_s)
                 if late:
                     self.get_logger().warning(f"subscribers of {late} did not acknowledge "
                                               f"within {self.ack_timeout_s:g} s")
-            self.request_exit(0, "replay finished")
+            code = self.damage.exit_code()
+            self.request_exit(code, "replay finished" + (" with damaged chunks skipped"
+                                                         if code else ""))
 
     def summary(self) -> dict:
         dur = None
@@ -178,7 +190,8 @@ class Replay(NodeBase):
                 "published": dict(self.published),
                 "published_total": sum(self.published.values()),
                 "loops": self.schedule.loops_done,
-                "skipped_topics": self.skipped, "duration_s": dur,
+                "skipped_topics": self.skipped, "skipped_chunks": self.damage.chunks,
+                "skipped_messages": self.damage.messages, "duration_s": dur,
                 "max_late_s": round(self.schedule.max_late_s, 4)}
 
     def on_shutdown(self, reason: str) -> None:

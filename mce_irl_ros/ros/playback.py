@@ -3,6 +3,9 @@
 * :func:`parse_wait` / :func:`wait_status`: ``wait_for_subscribers`` is an int N (start once
   >= N subscriptions on the replayed topics are known and every known one is matched; 0 = at
   once) or a list of topics ``'name'`` / ``'name:N'`` (each has >= N matched subscribers).
+* :class:`DamageReport`: the damaged chunks a reader skipped (``BagReader.skipped_chunks``)
+  and its notes, reported as they come, counted for the summary, and the exit code they give
+  (1 unless ``allow_skip_corrupt``).
 * :class:`Schedule`: a bag message is due at ``t0 + (log_time - first_log_time + offset) /
   rate``; a loop's next pass starts one mean message interval after the previous pass ended.
 """
@@ -13,7 +16,7 @@ from typing import Any
 
 from mce_irl_ros.ros.params import ConfigError
 
-__all__ = ["parse_wait", "wait_status", "Schedule"]
+__all__ = ["parse_wait", "wait_status", "DamageReport", "Schedule"]
 
 WaitSpec = int | list[tuple[str, int]]
 
@@ -61,6 +64,39 @@ def wait_status(spec: WaitSpec, known: Mapping[str, int],
                        + (f", not yet matched on {unmatched}" if unmatched else ""))
     missing = [f"{t}: {matched[t]}/{n}" for t, n in spec if matched[t] < n]
     return (not missing), ", ".join(missing)
+
+
+class DamageReport:
+    """What a bag reader skipped, told once each: :meth:`new_notes` returns the reader's notes
+    not yet reported (the damaged chunks named by file and byte offset among them)."""
+
+    def __init__(self, reader: Any, allow_skip_corrupt: bool):
+        self.reader = reader
+        self.allow = bool(allow_skip_corrupt)
+        self._told = 0
+
+    def new_notes(self) -> list[str]:
+        notes = list(getattr(self.reader, "notes", []))
+        out, self._told = notes[self._told:], len(notes)
+        return out
+
+    @property
+    def chunks(self) -> int:
+        return len(getattr(self.reader, "skipped_chunks", {}))
+
+    @property
+    def messages(self) -> int:
+        """Messages in the skipped chunks (from their message indexes; a lower bound)."""
+        return sum(getattr(self.reader, "skipped_chunks", {}).values())
+
+    def exit_code(self) -> int:
+        return 1 if self.chunks and not self.allow else 0
+
+    def summary(self) -> str:
+        if not self.chunks:
+            return ""
+        return (f"; skipped {self.chunks} damaged chunk(s) (>= {self.messages} messages)"
+                + ("" if self.allow else ": exit 1 (allow_skip_corrupt:=true to accept)"))
 
 
 class Schedule:

@@ -85,3 +85,46 @@ def test_replay_loop_ros_params_and_sigint(procs, tmp_path):
     assert len(chatter) >= 2 * N_STR
     s = rp.summary()
     assert s["loops"] >= 2 and s["published"]["/transition"] >= 2 * N_TR + 1, s
+
+
+def _damaged_bag(path) -> tuple[str, int, int]:
+    """A bag of N_TR transitions in 3-message chunks with bytes flipped inside one chunk:
+    (file, the chunk's byte offset, messages left readable)."""
+    from mce_irl_ros.io.bag import BagReader
+
+    t0 = 1_700_000_000_000_000_000
+    with BagWriter(path, chunk_size=1) as w:
+        w.add_topic("/transition", "mce_irl_interfaces/msg/Transition", QOS_DATA)
+        for k in range(N_TR):
+            w.write("/transition", conv.transition_msg(0, k, [k / 10, 0.0, 0.0, 0.0], [1.0],
+                                                       [k / 10 + 0.1, 0.0, 0.0, 0.0]),
+                    t0 + k * 1_000_000)
+    with BagReader(path) as r:
+        scan = r._scans[0]
+        c = scan.chunks[len(scan.chunks) // 2]
+        f, off, lost = str(scan.path), c.offset, c.indexed_count
+    with open(f, "r+b") as fh:
+        fh.seek(c.data_off + c.data_len // 2)
+        fh.write(b"\xff\x00\xff\x00")
+    return f, off, N_TR - lost
+
+
+def test_replay_reports_damaged_chunks_and_exits_1(procs, tmp_path):
+    """Issue #33 finding 5: a damaged chunk used to be skipped silently (exit 0, fewer
+    messages, no warning). Now each is a warning naming file and offset, the summary counts
+    it, and the exit code is 1 unless allow_skip_corrupt:=true."""
+    f, off, left = _damaged_bag(tmp_path / "bag")
+    strict = procs.start("replay", {"bag": str(tmp_path / "bag"), "rate": 50.0,
+                                    "wait_for_subscribers": 0}, name="strict")
+    lax = procs.start("replay", {"bag": str(tmp_path / "bag"), "rate": 50.0,
+                                 "wait_for_subscribers": 0, "allow_skip_corrupt": True},
+                      name="lax")
+    assert wait_exit(strict, 30) == 1, procs.outputs()
+    assert wait_exit(lax, 30) == 0, procs.outputs()
+    for p in (strict, lax):
+        assert f"{f}: chunk at byte offset {off}" in p.output, p.output
+        assert "WARN" in p.output and "skipping it" in p.output, p.output
+        s = p.summary()
+        assert s["published_total"] == left < N_TR, s
+        assert s["skipped_chunks"] == 1 and s["skipped_messages"] == N_TR - left, s
+    assert "skipped 1 damaged chunk(s)" in strict.output and "exit 1" in strict.output

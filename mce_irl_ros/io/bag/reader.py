@@ -90,6 +90,9 @@ class BagReader:
         self.missing_files: list[str] = []
         self.notes: list[str] = []
         self.duplicates: list[tuple[str, str]] = []   # (skipped copy, the file it copies)
+        #: damaged chunks skipped (skip_corrupt=True): (file, byte offset) -> messages the
+        #: chunk's index says it held (0 where unknown); found when opening or while reading
+        self.skipped_chunks: dict[tuple[str, int], int] = {}
         self._scans: list[_FileScan] = []
         try:
             self._open(missing_ok=missing_ok, max_chunk_size=max_chunk_size, verify=verify)
@@ -201,6 +204,9 @@ class BagReader:
                     msg += f" (and {len(scan.corrupt) - 1} more damaged record(s))"
                 if not self.skip_corrupt:
                     raise BagCorruptError(msg, file=f, offset=off)
+                for c in scan.chunks:
+                    if c.status == "corrupt":
+                        self.skipped_chunks[(str(f), c.offset)] = c.indexed_count
                 self._note(msg + "; skipping the damaged data")
         # topics
         self.topics: dict[str, TopicInfo] = {}
@@ -262,6 +268,7 @@ class BagReader:
             c.status = "corrupt"
             if not self.skip_corrupt:
                 raise
+            self.skipped_chunks[(str(scan.path), c.offset)] = c.indexed_count
             self._note(f"{exc}; skipping it")
             return None
 
