@@ -8,7 +8,8 @@ Modules: ``common`` (DatasetError, ExportReport, trajectories: cutting columns i
 make_columns, atomic_dir: a directory written atomically through io.files), ``imitation``
 (write_imitation / read_imitation), ``lerobot`` (write_lerobot / read_lerobot), ``dataset``
 (dataset_format, read_dataset, write_dataset, read_demonstrations: bags and dataset
-directories mixed). The console entry is :mod:`mce_irl_ros.cli.export_demos`.
+directories mixed, iter_dataset_records: a dataset as iter_transitions' records). The
+console entry is :mod:`mce_irl_ros.cli.export_demos`.
 """
 from mce_irl_ros.io.export.common import DatasetError, ExportReport, trajectories
 from mce_irl_ros.io.export.dataset import (
@@ -16,6 +17,7 @@ from mce_irl_ros.io.export.dataset import (
     concat_columns,
     dataset_format,
     is_dataset_dir,
+    iter_dataset_records,
     read_dataset,
     read_demonstrations,
     write_dataset,
@@ -24,5 +26,5 @@ from mce_irl_ros.io.export.imitation import read_imitation, write_imitation
 from mce_irl_ros.io.export.lerobot import read_lerobot, write_lerobot
 
 __all__ = ["DatasetError", "ExportReport", "trajectories", "FORMATS", "concat_columns",
-           "dataset_format", "is_dataset_dir", "read_dataset", "read_demonstrations",
+           "dataset_format", "is_dataset_dir", "iter_dataset_records", "read_dataset", "read_demonstrations",
            "write_dataset", "read_imitation", "write_imitation", "read_lerobot", "write_lerobot"]

@@ -85,3 +85,24 @@ def test_foreign_bag_through_a_source_spec(tmp_path, capsys):
     back = read_dataset(out)
     assert_same(cols, back, ("state", "action", "next_state", "step", "done", "truncated"))
     assert json.loads((out / "meta" / "info.json").read_text())["fps"] == 10
+
+
+@pytest.mark.parametrize("fmt", ["imitation", "lerobot"])
+def test_dataset_records_decode_like_bag_records(tmp_path, fmt):
+    """iter_dataset_records: what the learner's read_bags decodes (ros.conversions
+    transition_from_msg) takes a dataset directory's records as it takes a bag's."""
+    from mce_irl_ros.io.bag import iter_transitions
+    from mce_irl_ros.io.export import iter_dataset_records
+    from mce_irl_ros.ros.conversions import transition_from_msg
+
+    bag = _bag(tmp_path / "bag")
+    assert main([str(bag), "-f", fmt, "-o", str(tmp_path / "ds")]) == 0
+    reports = []
+    ours = [transition_from_msg(r.msg, state_dim=2)
+            for r in iter_dataset_records(tmp_path / "ds", reports=reports)]
+    theirs = [transition_from_msg(r.msg, state_dim=2) for r in iter_transitions(bag)]
+    assert len(ours) == len(theirs) == 8 and reports[0].kept == 8
+    for a, b in zip(ours, theirs, strict=True):
+        assert np.array_equal(a.state, b.state) and np.array_equal(a.action, b.action)
+        assert np.array_equal(a.next_state, b.next_state) and a.step == b.step
+        assert (a.reward, a.done, a.truncated) == (b.reward, b.done, b.truncated)
