@@ -22,10 +22,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EPISODE_EVENT", "marker_kind", "intervals_by_gap", "intervals_by_markers", "runs"]
+__all__ = ["EPISODE_EVENT", "marker_kind", "marker_opens", "GapCutter", "MarkerCutter",
+           "intervals_by_gap", "intervals_by_markers", "runs"]
 
 EPISODE_EVENT = "mce_irl_interfaces/msg/EpisodeEvent"
 _EVENT_KIND = {0: "start", 1: "end", 2: "truncated"}
+
+
+def marker_opens(msgtype: str) -> bool:
+    """Whether markers of ``msgtype`` open episodes (else they are boundaries)."""
+    return msgtype in (EPISODE_EVENT, "std_msgs/msg/Bool")
 
 
 def marker_kind(msgtype: str, msg: Any) -> str:
@@ -37,38 +43,77 @@ def marker_kind(msgtype: str, msg: Any) -> str:
     return "boundary"
 
 
+class GapCutter:
+    """Episodes of the driver's samples, cut at gaps longer than ``gap_ns``, as they come."""
+
+    def __init__(self, gap_ns: int | None):
+        self.gap_ns = gap_ns          # None: never cut (one bag = one episode)
+        self.first: int | None = None
+        self.last: int | None = None
+
+    def feed(self, t: int) -> list[tuple[int, int, str]]:
+        out = []
+        if self.first is None:
+            self.first = t
+        elif self.gap_ns is not None and t - self.last > self.gap_ns:
+            out.append((self.first, self.last, "truncated"))
+            self.first = t
+        self.last = t
+        return out
+
+    def finish(self) -> list[tuple[int, int, str]]:
+        return [] if self.first is None else [(self.first, self.last, "truncated")]
+
+
+class MarkerCutter:
+    """Episodes from ``(time, kind)`` markers (see the module doc), as they come. ``opens``:
+    whether the marker type opens episodes (EpisodeEvent, Bool); otherwise the time line
+    before the first marker is an episode too."""
+
+    def __init__(self, opens: bool):
+        self.opens = opens
+        self.opened: int | None = None
+        self.seen = False             # a marker or the first sample seen
+
+    def first_sample(self, t: int) -> None:
+        """The driver's first sample: boundary markers open the first episode there."""
+        if not self.seen and not self.opens:
+            self.opened = t
+        self.seen = True
+
+    def feed(self, t: int, kind: str) -> list[tuple[int, int, str]]:
+        out = []
+        if kind in ("end", "truncated"):
+            if self.opened is not None:
+                out.append((self.opened, t, "done" if kind == "end" else "truncated"))
+            self.opened = None
+        else:   # start or boundary
+            if self.opened is not None:
+                out.append((self.opened, t - 1, "truncated"))
+            self.opened = t
+        self.seen = True
+        return [iv for iv in out if iv[1] >= iv[0]]
+
+    def finish(self, last: int | None) -> list[tuple[int, int, str]]:
+        if self.opened is None or last is None or last < self.opened:
+            return []
+        return [(self.opened, last, "truncated")]
+
+
 def intervals_by_gap(times: np.ndarray, gap_ns: int) -> list[tuple[int, int, str]]:
     """``(first, last, ending)`` per run of ``times`` without a gap longer than ``gap_ns``."""
-    if times.shape[0] == 0:
-        return []
-    cuts = np.flatnonzero(np.diff(times) > gap_ns)
-    starts = np.concatenate([[0], cuts + 1])
-    ends = np.concatenate([cuts, [times.shape[0] - 1]])
-    return [(int(times[a]), int(times[b]), "truncated") for a, b in zip(starts, ends)]
+    cut = GapCutter(gap_ns)
+    out = [iv for t in times.tolist() for iv in cut.feed(int(t))]
+    return out + cut.finish()
 
 
-def intervals_by_markers(marks: list[tuple[int, str]], first: int, last: int
-                         ) -> list[tuple[int, int, str]]:
-    """Episode intervals from ``(time, kind)`` markers (see the module doc); ``first`` /
-    ``last``: the bag's data span (before the first marker when no marker opens episodes)."""
-    out: list[tuple[int, int, str]] = []
-    opened: int | None = None if any(k == "start" for _, k in marks) else first
-    for t, kind in sorted(marks, key=lambda m: m[0]):
-        if kind == "start":
-            if opened is not None:
-                out.append((opened, t - 1, "truncated"))
-            opened = t
-        elif kind in ("end", "truncated"):
-            if opened is not None:
-                out.append((opened, t, "done" if kind == "end" else "truncated"))
-            opened = None
-        else:
-            if opened is not None:
-                out.append((opened, t - 1, "truncated"))
-            opened = t
-    if opened is not None and opened <= last:
-        out.append((opened, last, "truncated"))
-    return [iv for iv in out if iv[1] >= iv[0]]
+def intervals_by_markers(marks: list[tuple[int, str]], first: int, last: int, *,
+                         opens: bool | None = None) -> list[tuple[int, int, str]]:
+    """Episode intervals from ``(time, kind)`` markers; ``first`` / ``last``: the data span."""
+    cut = MarkerCutter(any(k == "start" for _, k in marks) if opens is None else opens)
+    cut.first_sample(first)
+    out = [iv for t, k in sorted(marks, key=lambda m: m[0]) for iv in cut.feed(t, k)]
+    return out + cut.finish(last)
 
 
 def runs(valid: np.ndarray, window: int, min_steps: int) -> tuple[list[tuple[int, int]], dict]:

@@ -19,9 +19,10 @@ import numpy as np
 
 from mce_irl_ros.io.bag import BagReadReport, TransitionColumns, read_transitions
 from mce_irl_ros.io.sources.episodes import (
-    intervals_by_gap,
-    intervals_by_markers,
+    GapCutter,
+    MarkerCutter,
     marker_kind,
+    marker_opens,
     runs,
 )
 from mce_irl_ros.io.sources.fields import compile_entry, has_header, stamp_ns
@@ -77,10 +78,108 @@ def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
 
 
 # ----------------------------------------------------------------------------- one foreign bag
+class _BagCut:
+    """Turns one bag's streams into episodes as the messages come: an episode is cut once
+    every topic has a sample past its end (or the bag ends), then the buffers are trimmed, so
+    what is buffered is about one episode's samples, whatever the bag's length."""
+
+    def __init__(self, spec: SourceSpec, streams: list[Stream], stats: list[TopicStats],
+                 rep: BagSourceReport, bag_index: int, next_id: int, acc: dict):
+        self.spec, self.streams, self.stats, self.rep = spec, streams, stats, rep
+        self.bag_index, self.next_id, self.acc = bag_index, next_id, acc
+        ep = spec.episodes
+        self.gap_ns = int(ep.gap_s * 1e9)
+        self.tol = int(spec.timing.tolerance_s * 1e9)
+        self.margin = self.tol if spec.timing.pairing == "nearest" else 0
+        self.pending: list[tuple[int, int, str]] = []
+        self.driver_samples = 0
+        self.inside = 0
+        self.gaps, self.largest = 0, 0
+        self.prev: int | None = None
+
+    def driver_sample(self, t: int) -> None:
+        self.driver_samples += 1
+        if self.prev is not None:
+            d = t - self.prev
+            self.gaps += int(d > self.gap_ns)
+            self.largest = max(self.largest, d)
+        self.prev = t
+
+    def ready(self, final: bool = False) -> None:
+        """Cut every pending episode all topics have passed (all of them when ``final``)."""
+        while self.pending:
+            a, b, ending = self.pending[0]
+            if not final and any(s.last <= b + self.margin for s in self.streams):
+                return
+            self.pending.pop(0)
+            self._cut(a, b, ending)
+            for s in self.streams:
+                s.trim(b)
+
+    def finish(self) -> int:
+        self.ready(final=True)
+        r = self.rep
+        r.gaps = {"gap_s": self.spec.episodes.gap_s, "count": self.gaps,
+                  "largest_s": self.largest / 1e9 if self.driver_samples > 1 else None}
+        r.outside_episodes = self.driver_samples - self.inside
+        return self.next_id
+
+    def _cut(self, a: int, b: int, ending: str) -> None:
+        spec, acc, rep = self.spec, self.acc, self.rep
+        arrays = [s.arrays() for s in self.streams]
+        driver_t = arrays[0][0]
+        dt = driver_t[(driver_t >= a) & (driver_t <= b)]
+        self.inside += int(dt.shape[0])
+        if dt.shape[0] == 0:
+            return
+        rate = spec.timing.rate_hz
+        ticks = make_ticks(int(dt[0]), int(dt[-1]), rate, driver_t)
+        rep.ticks += int(ticks.shape[0])
+        vals, oks = [], []
+        for k, (times, values) in enumerate(arrays):
+            exact = rate <= 0 and self.streams[k].topic == self.streams[0].topic
+            v, ok = pair(ticks, times, values, "nearest" if exact else spec.timing.pairing,
+                         0 if exact else self.tol)
+            ok &= np.all(np.isfinite(v), axis=1)
+            self.stats[k].unpaired_ticks += int((~ok).sum())
+            vals.append(v)
+            oks.append(ok)
+        n_state = len(spec.state)
+        S = np.concatenate(vals[:n_state], axis=1)
+        A = np.concatenate(vals[n_state:], axis=1)
+        s_ok = np.all(oks[:n_state], axis=0)
+        a_ok = np.all(oks[n_state:], axis=0)
+        valid = s_ok[:-1] & a_ok[:-1] & s_ok[1:]
+        pieces, counts = runs(valid, spec.episodes.window_steps, spec.episodes.min_steps)
+        rep.splits += counts["splits"]
+        rep.short += counts["short"]
+        rep.window_remainder += counts["window_remainder"]
+        for j, (first, n) in enumerate(pieces):
+            idx = np.arange(first, first + n)
+            done = np.zeros(n, dtype=bool)
+            done[-1] = (ending == "done" and first + n == ticks.shape[0] - 1
+                        and j == len(pieces) - 1)
+            truncated = np.zeros(n, dtype=bool)
+            truncated[-1] = not done[-1]
+            for key, v in (("state", S[idx]), ("action", A[idx]), ("next_state", S[idx + 1]),
+                           ("episode_id", np.full(n, self.next_id, dtype=np.int64)),
+                           ("step", np.arange(n, dtype=np.int64)), ("done", done),
+                           ("truncated", truncated), ("stamp_ns", ticks[idx]),
+                           ("bag", np.full(n, self.bag_index, dtype=np.int64))):
+                acc[key].append(v)
+            rep.episodes.append({"id": self.next_id, "steps": n,
+                                 "start_s": float(ticks[first] / 1e9),
+                                 "duration_s": float((ticks[first + n] - ticks[first]) / 1e9),
+                                 "ending": "done" if done[-1] else "truncated"})
+            rep.transitions += n
+            self.next_id += 1
+
+
 def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: dict,
               report: SourceReport) -> int:
     entries = list(spec.state) + list(spec.action)
-    marker = spec.episodes.marker_topic if spec.episodes.by == "marker" else ""
+    ep = spec.episodes
+    marker = ep.marker_topic if ep.by == "marker" else ""
     with ForeignBag(path) as fb:
         rep = BagSourceReport(bag=path, storage=fb.storage)
         report.bags.append(rep)
@@ -93,17 +192,20 @@ def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: di
             streams.append(Stream(e.topic, e.width))
             stats.append(TopicStats(e.topic, msgtype, e.key))
             on_topic.setdefault(e.topic, []).append((k, get, use_header, clock == "header"))
-        marks: list[tuple[int, str]] = []
-        marker_stats = None
+        marker_stats, m_header, markers = None, False, None
         if marker:
             mtype = fb.msgtype(marker, "episodes.marker_topic")
             m_header = spec.timing.clock == "header" and has_header(fb.typestore, mtype)
             marker_stats = TopicStats(marker, mtype, "marker")
-        for topic, msgtype, t_log, msg in fb.messages(list(dict.fromkeys(
-                [e.topic for e in entries] + ([marker] if marker else [])))):
+            markers = MarkerCutter(marker_opens(mtype))
+        cut = _BagCut(spec, streams, stats, rep, bag_index, next_id, acc)
+        gaps = None if marker else GapCutter(cut.gap_ns if ep.by == "gap" else None)
+        driver = streams[0]
+        topics = list(dict.fromkeys([e.topic for e in entries] + ([marker] if marker else [])))
+        for topic, msgtype, t_log, msg in fb.messages(topics):
             if topic == marker:
-                t = stamp_ns(msg) if m_header else 0
-                marks.append((t or t_log, marker_kind(msgtype, msg)))
+                t = (stamp_ns(msg) if m_header else 0) or t_log
+                cut.pending += markers.feed(t, marker_kind(msgtype, msg))
                 marker_stats.messages += 1
                 marker_stats.samples += 1
             for k, get, use_header, wants_header in on_topic.get(topic, ()):
@@ -111,90 +213,36 @@ def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: di
                 if t == 0:
                     t = t_log
                     streams[k].stamp_fallback += int(wants_header)
+                before = driver.used
                 streams[k].add(t, get(msg))
+                if k == 0 and driver.used > before:
+                    cut.driver_sample(t)
+                    if markers is not None:
+                        markers.first_sample(t)
+                    else:
+                        cut.pending += gaps.feed(t)
+            if cut.pending:
+                cut.ready()
+        if markers is not None:
+            cut.pending += markers.finish(cut.prev)
+        else:
+            cut.pending += gaps.finish()
+        next_id = cut.finish()
         rep.damage = fb.damage
         rep.notes.extend(fb.notes)
         if fb.undecodable:
             rep.notes.append(f"{fb.undecodable} messages could not be deserialised (skipped)")
     for st, s in zip(stats, streams):
-        st.messages, st.samples, st.missing = s.messages, len(s.times), s.missing
+        st.messages, st.samples, st.missing = s.messages, s.used, s.missing
         st.backwards, st.stamp_fallback, st.nonfinite = s.backwards, s.stamp_fallback, s.nonfinite
     rep.topics = stats + ([marker_stats] if marker_stats else [])
+    rep.peak_buffered = max(s.peak for s in streams)
     for s, e in zip(streams, entries):
-        if s.messages and not s.times:
+        if s.messages and not s.used:
             rep.notes.append(f"{e.key} ({e.topic}): none of its {s.messages} messages has the "
                              f"values the spec asks for (joint names / fields)")
-    return _cut(spec, streams, stats, marks, rep, bag_index, next_id, acc)
-
-
-def _cut(spec: SourceSpec, streams: list[Stream], stats: list[TopicStats],
-         marks: list, rep: BagSourceReport, bag_index: int, next_id: int, acc: dict) -> int:
-    arrays = [s.arrays() for s in streams]
-    driver_t = arrays[0][0]
-    n_state = len(spec.state)
-    ep = spec.episodes
-    if driver_t.shape[0] == 0:
+    if not driver.used:
         rep.notes.append(f"no usable sample on {spec.state[0].topic}: no episode")
-        return next_id
-    gap_ns = int(ep.gap_s * 1e9)
-    d = np.diff(driver_t)
-    rep.gaps = {"gap_s": ep.gap_s, "count": int((d > gap_ns).sum()),
-                "largest_s": float(d.max() / 1e9) if d.size else None}
-    if ep.by == "gap":
-        intervals = intervals_by_gap(driver_t, gap_ns)
-    elif ep.by == "bag":
-        intervals = [(int(driver_t[0]), int(driver_t[-1]), "truncated")]
-    else:
-        intervals = intervals_by_markers(marks, int(driver_t[0]), int(driver_t[-1]))
-    inside = np.zeros(driver_t.shape[0], dtype=bool)
-    tol = int(spec.timing.tolerance_s * 1e9)
-    rate = spec.timing.rate_hz
-    for a, b, ending in intervals:
-        sel = (driver_t >= a) & (driver_t <= b)
-        inside |= sel
-        if not sel.any():
-            continue
-        dt = driver_t[sel]
-        ticks = make_ticks(int(dt[0]), int(dt[-1]), rate, driver_t)
-        rep.ticks += int(ticks.shape[0])
-        vals, oks = [], []
-        for k, (times, values) in enumerate(arrays):
-            exact = rate <= 0 and streams[k].topic == streams[0].topic
-            v, ok = pair(ticks, times, values, "nearest" if exact else spec.timing.pairing,
-                         0 if exact else tol)
-            ok &= np.all(np.isfinite(v), axis=1)
-            stats[k].unpaired_ticks += int((~ok).sum())
-            vals.append(v)
-            oks.append(ok)
-        S = np.concatenate(vals[:n_state], axis=1)
-        A = np.concatenate(vals[n_state:], axis=1)
-        s_ok = np.all(oks[:n_state], axis=0)
-        a_ok = np.all(oks[n_state:], axis=0)
-        valid = s_ok[:-1] & a_ok[:-1] & s_ok[1:]
-        pieces, counts = runs(valid, ep.window_steps, ep.min_steps)
-        rep.splits += counts["splits"]
-        rep.short += counts["short"]
-        rep.window_remainder += counts["window_remainder"]
-        for j, (first, n) in enumerate(pieces):
-            idx = np.arange(first, first + n)
-            last_tick = first + n == ticks.shape[0] - 1
-            done = np.zeros(n, dtype=bool)
-            done[-1] = ending == "done" and last_tick and j == len(pieces) - 1
-            acc["state"].append(S[idx])
-            acc["action"].append(A[idx])
-            acc["next_state"].append(S[idx + 1])
-            acc["episode_id"].append(np.full(n, next_id, dtype=np.int64))
-            acc["step"].append(np.arange(n, dtype=np.int64))
-            acc["done"].append(done)
-            acc["truncated"].append(np.eye(1, n, n - 1, dtype=bool)[0] & ~done)
-            acc["stamp_ns"].append(ticks[idx])
-            acc["bag"].append(np.full(n, bag_index, dtype=np.int64))
-            rep.episodes.append({"id": next_id, "steps": n, "start_s": float(ticks[first] / 1e9),
-                                 "duration_s": float((ticks[first + n] - ticks[first]) / 1e9),
-                                 "ending": "done" if done[-1] else "truncated"})
-            rep.transitions += n
-            next_id += 1
-    rep.outside_episodes = int((~inside).sum())
     return next_id
 
 

@@ -49,6 +49,7 @@ class BagSourceReport:
     short: int = 0
     window_remainder: int = 0
     outside_episodes: int = 0    # driver samples outside every episode
+    peak_buffered: int = 0       # most samples of one topic held at once (memory high-water)
     damage: str = ""
     notes: list[str] = field(default_factory=list)
 

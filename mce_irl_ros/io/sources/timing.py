@@ -16,47 +16,62 @@ never filled in (an episode is split there).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 __all__ = ["Stream", "pair", "make_ticks"]
 
 
-@dataclass
 class Stream:
-    """The samples of one topic: times (ns) and value rows, plus what was skipped."""
+    """The samples of one topic: times (ns) and value rows in growable buffers that are trimmed
+    once an episode is done (:meth:`trim`), plus what was skipped."""
 
-    topic: str
-    width: int
-    times: list[int] = field(default_factory=list)
-    rows: list[np.ndarray] = field(default_factory=list)
-    messages: int = 0
-    backwards: int = 0
-    missing: int = 0            # the values were not in the message (joint missing, ...)
-    stamp_fallback: int = 0     # header stamp 0: log time used
-    nonfinite: int = 0          # samples with a NaN / inf value (kept; their ticks are dropped)
-    _last: int = -(2 ** 62)
+    def __init__(self, topic: str, width: int):
+        self.topic, self.width = topic, int(width)
+        self._t = np.empty(64, dtype=np.int64)
+        self._v = np.empty((64, self.width), dtype=np.float64)
+        self.n = 0              # samples buffered now
+        self.peak = 0           # most samples ever buffered (memory high-water mark)
+        self.used = 0           # samples taken (all time)
+        self.messages = 0
+        self.backwards = 0
+        self.missing = 0        # the values were not in the message (joint missing, ...)
+        self.stamp_fallback = 0  # header stamp 0 or no header: log time used
+        self.nonfinite = 0      # samples with a NaN / inf value (kept; their ticks are dropped)
+        self.last = -(2 ** 62)  # time of the newest sample
 
     def add(self, t_ns: int, row: np.ndarray | None) -> None:
         self.messages += 1
         if row is None:
             self.missing += 1
             return
-        if t_ns < self._last:
+        if t_ns < self.last:
             self.backwards += 1
             return
-        self._last = t_ns
+        self.last = t_ns
         if not np.all(np.isfinite(row)):
             self.nonfinite += 1
-        self.times.append(t_ns)
-        self.rows.append(row)
+        if self.n == self._t.shape[0]:
+            self._t = np.concatenate([self._t, np.empty_like(self._t)])
+            self._v = np.concatenate([self._v, np.empty_like(self._v)])
+        self._t[self.n] = t_ns
+        self._v[self.n] = row
+        self.n += 1
+        self.used += 1
+        self.peak = max(self.peak, self.n)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        t = np.asarray(self.times, dtype=np.int64)
-        v = (np.stack(self.rows).astype(np.float64) if self.rows
-             else np.zeros((0, self.width), dtype=np.float64))
-        return t, v
+        """The buffered ``(times, values)`` (views)."""
+        return self._t[:self.n], self._v[:self.n]
+
+    def trim(self, before_ns: int) -> None:
+        """Forget the samples older than the newest one at or before ``before_ns`` (that one
+        is kept: a zero-order hold may still need it)."""
+        i = int(np.searchsorted(self._t[:self.n], before_ns, side="right")) - 1
+        if i > 0:
+            k = self.n - i
+            self._t[:k] = self._t[i:self.n]
+            self._v[:k] = self._v[i:self.n]
+            self.n = k
 
 
 def make_ticks(a_ns: int, b_ns: int, rate_hz: float, driver_times: np.ndarray) -> np.ndarray:

@@ -267,3 +267,13 @@ def test_foreign_bag_info(robot_bag):
     assert t["/joint_states"]["count"] == 303 and t["/cmd_vel"]["type"] == "geometry_msgs/msg/Twist"
     assert t["/joint_states"]["definition_stored"] and info["messages"] == 366
     assert info["storage"] in ("mcap", "sqlite3", "ros1") and info["duration_s"] == pytest.approx(5.0)
+
+
+def test_buffers_hold_about_one_episode_whatever_the_bag_length(tmp_path):
+    peaks = {}
+    for n in (4, 32):
+        bag = write_robot_bag(tmp_path / f"b{n}", "mcap", episodes=n, seconds=0.5, gap_s=0.6)
+        r = read_source(spec(), bag)
+        assert r.report.n_episodes == n and r.report.lengths() == [5] * n
+        peaks[n] = r.report.bags[0].peak_buffered
+    assert peaks[32] == peaks[4] and peaks[32] < 32 * 51 / 4     # not the bag's 1,632 samples
