@@ -33,26 +33,8 @@ __all__ = ["main", "problems", "format_topics"]
 
 
 def problems(rep: SourceReport) -> list[str]:
-    """What ``--strict`` fails on, one line each (empty: nothing found)."""
-    out = []
-    if rep.n_episodes == 0:
-        out.append("no episode")
-    for b in rep.bags:
-        for t in b.topics:
-            for what, n in (("unpaired ticks", t.unpaired_ticks), ("NaN/inf samples", t.nonfinite),
-                            ("messages without the values", t.missing),
-                            ("samples going backwards", t.backwards)):
-                if n:
-                    out.append(f"{b.bag}: {t.topic} ({t.entry}): {n} {what}")
-        if b.damage:
-            out.append(f"{b.bag}: damaged: {b.damage}")
-    for part in (rep.state, rep.action):
-        out.extend(f"{d['label']}: {d['nonfinite']} NaN/inf" for d in part if d["nonfinite"])
-    if rep.grid and rep.grid["outside"]:
-        out.append(f"{rep.grid['outside']} states outside the grid")
-    if rep.shorter_than_horizon:
-        out.append(f"{rep.shorter_than_horizon} episodes shorter than the horizon {rep.horizon}")
-    return out
+    """What ``--strict`` fails on (:meth:`SourceReport.problems`)."""
+    return rep.problems()
 
 
 def format_topics(info: dict) -> str:

@@ -133,6 +133,7 @@ class _BagCut:
         if dt.shape[0] == 0:
             return
         rate = spec.timing.rate_hz
+        n_state = len(spec.state)
         ticks = make_ticks(int(dt[0]), int(dt[-1]), rate, driver_t)
         rep.ticks += int(ticks.shape[0])
         vals, oks = [], []
@@ -141,10 +142,10 @@ class _BagCut:
             v, ok = pair(ticks, times, values, "nearest" if exact else spec.timing.pairing,
                          0 if exact else self.tol)
             ok &= np.all(np.isfinite(v), axis=1)
-            self.stats[k].unpaired_ticks += int((~ok).sum())
+            # an action is not needed at the episode's last tick (its final state)
+            self.stats[k].unpaired_ticks += int((~(ok if k < n_state else ok[:-1])).sum())
             vals.append(v)
             oks.append(ok)
-        n_state = len(spec.state)
         S = np.concatenate(vals[:n_state], axis=1)
         A = np.concatenate(vals[n_state:], axis=1)
         s_ok = np.all(oks[:n_state], axis=0)

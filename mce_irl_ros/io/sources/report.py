@@ -90,6 +90,32 @@ class SourceReport:
     def lengths(self) -> list[int]:
         return [e["steps"] for b in self.bags for e in b.episodes]
 
+    def problems(self) -> list[str]:
+        """What a check flags, one line each (empty: nothing found): no episode, unpaired
+        ticks, NaN / inf, skipped messages, damage, states outside the grid, episodes shorter
+        than the horizon."""
+        out = []
+        if self.n_episodes == 0:
+            out.append("no episode")
+        for b in self.bags:
+            for t in b.topics:
+                for what, n in (("unpaired ticks", t.unpaired_ticks),
+                                ("NaN/inf samples", t.nonfinite),
+                                ("messages without the values", t.missing),
+                                ("samples going backwards", t.backwards)):
+                    if n:
+                        out.append(f"{b.bag}: {t.topic} ({t.entry}): {n} {what}")
+            if b.damage:
+                out.append(f"{b.bag}: damaged: {b.damage}")
+        for part in (self.state, self.action):
+            out.extend(f"{d['label']}: {d['nonfinite']} NaN/inf" for d in part if d["nonfinite"])
+        if self.grid and self.grid["outside"]:
+            out.append(f"{self.grid['outside']} states outside the grid")
+        if self.shorter_than_horizon:
+            out.append(f"{self.shorter_than_horizon} episodes shorter than the horizon "
+                       f"{self.horizon}")
+        return out
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["n_episodes"] = self.n_episodes

@@ -80,3 +80,26 @@ def test_epic_to_the_project_bag_reward(setup, bag):
                          coverage_states=valid / valid.sum(), discount=m_project.discount)
     print(f"\nEPIC(standard {bag}, project bag) = {epic:.3g}")
     assert epic <= 0.01
+
+
+def test_iter_source_records_are_transitions_to_the_learner(setup):
+    from mce_irl_ros.io.bag import iter_transitions
+    from mce_irl_ros.io.sources import iter_source
+    from mce_irl_ros.ros.conversions import transition_from_msg
+
+    _, tr, d = setup
+    reports, check = [], []
+    recs = list(iter_source(SPEC, [d / "mixed_rate", d / "same_rate"], reports=reports,
+                            check=check, horizon=50))
+    assert [r.bag for r in reports] == [str(d / "mixed_rate"), str(d / "same_rate")]
+    assert check[0].n_episodes == 2 * N_EPISODES and check[0].problems() == []
+    decoded = [transition_from_msg(r.msg) for r in recs]     # the learner's validation
+    own = [transition_from_msg(r.msg) for r in iter_source("", d / "project")]
+    assert len(decoded) == 2 * len(own) == 2 * len(tr["step"])
+    for a, b in zip(decoded[:len(own)], own):
+        np.testing.assert_allclose(a.state, b.state, atol=1e-12)
+        assert (a.episode_id, a.step) == (b.episode_id, b.step)
+    assert recs[0].topic == "point_mass_joint_state" and recs[0].index == 1
+    ref = list(iter_transitions(d / "project"))
+    assert [r.index for r in iter_source("builtin:transition", d / "project")] == \
+        [r.index for r in ref]
