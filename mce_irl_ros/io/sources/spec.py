@@ -365,8 +365,9 @@ def spec_from_dict(d: Any, *, path: str = "") -> SourceSpec:
 
 
 def load_spec(source: str | os.PathLike | Mapping | SourceSpec) -> SourceSpec:
-    """A spec from a YAML file path, ``"builtin:transition"`` (or ``"transition"``), a mapping
-    or a :class:`SourceSpec` (returned as is)."""
+    """A spec from a YAML file path, ``"builtin:transition"`` (or ``"transition"``, or ``""``),
+    an inline YAML / JSON mapping (``"{state: [...], action: [...]}"``), a mapping or a
+    :class:`SourceSpec` (returned as is)."""
     if isinstance(source, SourceSpec):
         return source
     if isinstance(source, Mapping):
@@ -374,6 +375,12 @@ def load_spec(source: str | os.PathLike | Mapping | SourceSpec) -> SourceSpec:
     text = os.fspath(source)
     if text in ("builtin:transition", "transition", ""):
         return TRANSITION_SPEC
+    if text.lstrip().startswith("{"):       # an inline mapping (a learner string parameter)
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise SpecError("source", f"inline spec is not valid YAML: {exc}") from None
+        return spec_from_dict(data)
     try:
         with open(text, encoding="utf-8") as f:
             data = yaml.safe_load(f)

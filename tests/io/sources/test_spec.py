@@ -65,3 +65,11 @@ def test_yaml_errors(tmp_path):
     import yaml
     (tmp_path / "ok.yaml").write_text(yaml.safe_dump(ROBOT_SPEC))
     assert load_spec(tmp_path / "ok.yaml").path == str(tmp_path / "ok.yaml")
+
+
+def test_inline_spec_string():
+    import json
+    s = load_spec(json.dumps(ROBOT_SPEC))
+    assert s.name == "arm" and s.state_dim == 4
+    with pytest.raises(SpecError, match="inline spec"):
+        load_spec("{state: [")
