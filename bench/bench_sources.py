@@ -194,6 +194,9 @@ def main(argv=None) -> int:
     ap.add_argument("--episode-s", type=float, default=4.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="100k messages, memory 100k vs 1M")
+    ap.add_argument("--memory-only", action="store_true", help="skip the timed comparison")
+    ap.add_argument("--no-baseline-memory", action="store_true",
+                    help="memory bags: read_source only (not the rosbags loop too)")
     ap.add_argument("--workdir", default=None, help="where the bags go (default: a temp dir)")
     ap.add_argument("--out", default=None, help="results JSON")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "BAG"), help=argparse.SUPPRESS)
@@ -235,39 +238,34 @@ def main(argv=None) -> int:
         return bags[n]
 
     try:
-        timed = bag_of(args.messages)
-        rb = _measure("rosbags", timed, args.repeats)
-        rs = _measure("read_source", timed, args.repeats)
-        n = results["bags"][str(args.messages)]["messages"]
-        results["speed"] = {"rosbags": rb, "read_source": rs,
-                            "rosbags_msgs_per_s": n / rb["seconds"],
-                            "read_source_msgs_per_s": n / rs["seconds"],
-                            "time_ratio": rs["seconds"] / rb["seconds"], "goal_ratio": 1.5}
-        print(f"rosbags deserialise: {rb['seconds']:.2f} s ({n / rb['seconds']:,.0f} msg/s), "
-              f"read_source: {rs['seconds']:.2f} s ({n / rs['seconds']:,.0f} msg/s, "
-              f"{rs['transitions']} transitions): ratio {rs['seconds'] / rb['seconds']:.2f} "
-              f"(goal <= 1.5)", flush=True)
+        timed, rb, rs = None, {}, {}
+        if not args.memory_only:
+            timed, rb, rs = _speed(args, bag_of, results)
         mem = {}
         for n_msgs in (base, base * args.mem_factor):
             p = bag_of(n_msgs)
             r = rs if p == timed else _measure("read_source", p, 1)
-            b = rb if p == timed else _measure("rosbags", p, 1)
+            b = rb if p == timed else ({} if args.no_baseline_memory
+                                       else _measure("rosbags", p, 1))
             mem[str(n_msgs)] = {"read_source_peak_mib": r["peak_rss_mib"],
-                                "rosbags_peak_mib": b["peak_rss_mib"],
+                                "rosbags_peak_mib": b.get("peak_rss_mib"),
                                 "read_source_seconds": r["seconds"],
-                                "rosbags_seconds": b["seconds"],
+                                "rosbags_seconds": b.get("seconds"),
                                 "transitions": r["transitions"]}
+            base_peak = f"{b['peak_rss_mib']:.0f} MiB" if b else "-"
             print(f"memory, {n_msgs} messages: read_source peak {r['peak_rss_mib']:.0f} MiB "
-                  f"({r['seconds']:.1f} s), rosbags loop peak {b['peak_rss_mib']:.0f} MiB",
-                  flush=True)
+                  f"({r['seconds']:.1f} s), rosbags loop peak {base_peak}", flush=True)
         lo, hi = mem[str(base)], mem[str(base * args.mem_factor)]
         results["memory"] = {"runs": mem, "goal_ratio": 1.2,
                              "read_source_ratio": hi["read_source_peak_mib"]
                              / lo["read_source_peak_mib"],
-                             "rosbags_ratio": hi["rosbags_peak_mib"] / lo["rosbags_peak_mib"]}
+                             "rosbags_ratio": (hi["rosbags_peak_mib"] / lo["rosbags_peak_mib"]
+                                               if hi["rosbags_peak_mib"] and
+                                               lo["rosbags_peak_mib"] else None)}
+        rr = results["memory"]["rosbags_ratio"]
         print(f"peak memory {args.mem_factor}x / 1x: read_source "
               f"{results['memory']['read_source_ratio']:.2f} (goal <= 1.2), rosbags loop "
-              f"{results['memory']['rosbags_ratio']:.2f}", flush=True)
+              f"{'-' if rr is None else f'{rr:.2f}'}", flush=True)
     finally:
         if not args.workdir:
             shutil.rmtree(work, ignore_errors=True)
@@ -276,6 +274,23 @@ def main(argv=None) -> int:
     atomic_write_text(out, json_dumps(results, indent=2))
     print(f"results: {out}")
     return 0
+
+
+def _speed(args, bag_of, results: dict):
+    """The timed comparison on the --messages bag: (bag, rosbags run, read_source run)."""
+    timed = bag_of(args.messages)
+    rb = _measure("rosbags", timed, args.repeats)
+    rs = _measure("read_source", timed, args.repeats)
+    n = results["bags"][str(args.messages)]["messages"]
+    results["speed"] = {"rosbags": rb, "read_source": rs,
+                        "rosbags_msgs_per_s": n / rb["seconds"],
+                        "read_source_msgs_per_s": n / rs["seconds"],
+                        "time_ratio": rs["seconds"] / rb["seconds"], "goal_ratio": 1.5}
+    print(f"rosbags deserialise: {rb['seconds']:.2f} s ({n / rb['seconds']:,.0f} msg/s), "
+          f"read_source: {rs['seconds']:.2f} s ({n / rs['seconds']:,.0f} msg/s, "
+          f"{rs['transitions']} transitions): ratio {rs['seconds'] / rb['seconds']:.2f} "
+          f"(goal <= 1.5)", flush=True)
+    return timed, rb, rs
 
 
 if __name__ == "__main__":
