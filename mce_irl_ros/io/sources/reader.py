@@ -32,6 +32,7 @@ from mce_irl_ros.io.sources.report import (
     SourceReport,
     TopicStats,
     dimension_ranges,
+    grid_bounds,
 )
 from mce_irl_ros.io.sources.spec import SourceSpec, load_spec
 from mce_irl_ros.io.sources.timing import Stream, make_ticks, pair
@@ -302,7 +303,6 @@ def _summarise(spec: SourceSpec, cols: TransitionColumns, report: SourceReport,
         report.shorter_than_horizon = sum(1 for n in report.lengths() if n < horizon)
     tab = spec.tabular
     if tab is not None and ds and max(tab.dims) < ds:
-        from mce_irl_ros.io.sources.tabular import grid_bounds
         low, high, given = grid_bounds(tab, cols)
         pts = np.concatenate([cols.state[:, list(tab.dims)], cols.next_state[:, list(tab.dims)]])
         out = int(np.any((pts < low) | (pts > high), axis=1).sum()) if pts.size else 0

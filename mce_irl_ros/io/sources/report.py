@@ -16,10 +16,12 @@ Skip policy (every one counted here, none guessed):
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["TopicStats", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report"]
+__all__ = ["TopicStats", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report",
+           "grid_bounds"]
 
 
 @dataclass
@@ -52,6 +54,21 @@ class BagSourceReport:
     peak_buffered: int = 0       # most samples of one topic held at once (memory high-water)
     damage: str = ""
     notes: list[str] = field(default_factory=list)
+
+
+def grid_bounds(tab: Any, cols: Any) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(low, high, given)``: the spec's bounds, or the data's range over state and next
+    state (widened by 1e-9 of the span so the extreme values fall inside)."""
+    if tab.low is not None and tab.high is not None:
+        return np.asarray(tab.low, dtype=np.float64), np.asarray(tab.high, dtype=np.float64), True
+    dims = list(tab.dims)
+    pts = np.concatenate([cols.state[:, dims], cols.next_state[:, dims]])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.shape[0] == 0:
+        raise ValueError("no finite state to take the grid bounds from")
+    low, high = pts.min(axis=0), pts.max(axis=0)
+    span = np.where(high > low, high - low, 1.0)
+    return low - 1e-9 * span, high + 1e-9 * span, False
 
 
 def dimension_ranges(values: np.ndarray, labels: list[str]) -> list[dict]:

@@ -14,26 +14,12 @@ import scipy.sparse as sp
 
 from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.io.bag import TransitionColumns
+from mce_irl_ros.io.sources.report import grid_bounds
 from mce_irl_ros.io.sources.spec import SpecError, TabularSpec
 from mce_irl_ros.tasks.grid import GridDiscretiser
 from mce_irl_ros.tasks.point_mass import N_ACTIONS, action_index
 
 __all__ = ["grid_bounds", "discretiser", "discrete_actions", "mdp_from_data"]
-
-
-def grid_bounds(tab: TabularSpec, cols: TransitionColumns) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``(low, high, given)``: the spec's bounds, or the data's range over state and next
-    state (widened by 1e-9 of the span so the extreme values fall inside)."""
-    if tab.low is not None and tab.high is not None:
-        return np.asarray(tab.low, dtype=np.float64), np.asarray(tab.high, dtype=np.float64), True
-    dims = list(tab.dims)
-    pts = np.concatenate([cols.state[:, dims], cols.next_state[:, dims]])
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    if pts.shape[0] == 0:
-        raise ValueError("no finite state to take the grid bounds from")
-    low, high = pts.min(axis=0), pts.max(axis=0)
-    span = np.where(high > low, high - low, 1.0)
-    return low - 1e-9 * span, high + 1e-9 * span, False
 
 
 def discretiser(tab: TabularSpec, cols: TransitionColumns) -> GridDiscretiser:

@@ -16,6 +16,8 @@ never filled in (an episode is split there).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["Stream", "pair", "make_ticks"]
@@ -48,7 +50,7 @@ class Stream:
             self.backwards += 1
             return
         self.last = t_ns
-        if not np.all(np.isfinite(row)):
+        if not math.isfinite(float(row.sum())) and not np.all(np.isfinite(row)):
             self.nonfinite += 1
         if self.n == self._t.shape[0]:
             self._t = np.concatenate([self._t, np.empty_like(self._t)])
