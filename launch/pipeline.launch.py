@@ -3,7 +3,9 @@
     ros2 launch mce_irl_ros pipeline.launch.py episodes:=40 output:=bags/run1
 
 Starts simulator + demonstrator + recorder (-> bag) and a learner that learns from the live
-`transition` topic and publishes `learned_reward` / `reward_model`.  On a wheels-only machine
+`transition` topic and publishes `learned_reward` / `reward_model` and the reward / visitation
+grids (`visualization/*`, latched), which the recorder keeps in the bag beside the data topics.
+On a wheels-only machine
 (no `launch` package) `mce_demo` runs the same nodes as processes instead.
 """
 from launch.actions import DeclareLaunchArgument
@@ -12,9 +14,12 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 from launch import LaunchDescription
+from mce_irl_ros.ros.qos import DATA_TOPICS, LEARNER_RECORD_TOPICS
 
 PKG = "mce_irl_ros"
 NODES = ("simulator", "demonstrator", "recorder", "learner")
+#: the demonstrations and what the live learner publishes (its model, reward and visitation grids)
+RECORDED = [*DATA_TOPICS, *LEARNER_RECORD_TOPICS]
 
 
 def generate_launch_description():
@@ -32,7 +37,8 @@ def generate_launch_description():
         Node(package=PKG, executable="demonstrator", name="demonstrator", output="screen",
              parameters=[config("demonstrator")]),
         Node(package=PKG, executable="recorder", name="recorder", output="screen",
-             parameters=[config("recorder"), {"output": output, "stop_after_episodes": episodes}]),
+             parameters=[config("recorder"), {"output": output, "stop_after_episodes": episodes,
+                                                 "topics": RECORDED}]),
         Node(package=PKG, executable="learner", name="learner", output="screen",
              parameters=[config("learner"), {"live": True}]),
     ])

@@ -1,7 +1,8 @@
 """The main job: the whole pipeline as separate ROS 2 node processes on an isolated domain.
 
 1. record:  simulator + demonstrator (soft-optimal expert) + recorder  -> bag under bags/
-2. learn:   learner reads the bag -> reward model (MCE IRL; ME IRL beside it for comparison)
+2. learn:   learner reads the bag -> reward model (MCE IRL; ME IRL beside it for comparison);
+            a recorder keeps its reward model and reward / visitation grids in learned_<algo>/
 3. execute: simulator + executor (soft VI on the learned reward) + recorder -> evaluation bag;
             the same with a uniform-random policy as the normalisation baseline
 4. summary: returns under the true reward, EPIC to the true grid reward, messages published vs
@@ -80,11 +81,23 @@ def run_episodes(env, *, policy: str, episodes: int, seed: int, bag: Path,
         return {"simulator": _summary(sim), "recorder": _summary(rec), "actor": _summary(actor)}
 
 
-def learn(env, bag: Path, algorithm: str, output: Path) -> dict:
+def learn(env, bag: Path, algorithm: str, output: Path, record: Path | None = None) -> dict:
+    """One learner on ``bag``; with ``record``, a recorder keeps its latched reward model and
+    reward / visitation grids (qos.LEARNER_RECORD_TOPICS) in that bag."""
+    from mce_irl_ros.ros.qos import LEARNER_RECORD_TOPICS
+
     with ProcessGroup(env, echo=_echo) as g:
+        rec = None
+        if record is not None:
+            rec = g.start("recorder", {"output": str(record), "topics": list(LEARNER_RECORD_TOPICS),
+                                       "executor": "single"})
+            if not rec.wait_for_line("recording", 30):
+                raise RuntimeError("recorder did not start:\n" + rec.output)
         lr = g.start("learner", {"bags": [str(bag)], "algorithm": algorithm, "output": str(output),
                                  "exit_after_learning": True, "executor": "single"})
         _wait_all([lr], PHASE_TIMEOUT_S, f"learner ({algorithm})")
+        if rec is not None:   # the learner waited for the recorder's acknowledgements
+            rec.stop()
         return _summary(lr)
 
 
@@ -154,7 +167,7 @@ def _plots(out_dir: Path, problem, models: dict[str, object], expert_paths, lear
     for name, box in task.regions.items():
         ax.add_patch(Rectangle(box.low, *box.size, color=colours.get(name, "grey"), alpha=0.6, lw=0,
                                label=name))
-    for name, box in task.walls.items():
+    for _name, box in task.walls.items():
         lo, hi = np.maximum(box.low, -1.1), np.minimum(box.high, 1.1)
         ax.add_patch(Rectangle(lo, *(hi - lo), color="silver", lw=0))
     for paths, colour, label in ((expert_paths, "tab:blue", "expert (demonstrations)"),
@@ -199,7 +212,7 @@ def run_pipeline(args) -> int:
     learn_summ = {}
     for algo in ("mce", "me"):
         out = demo_bag / f"reward_model_{algo}.safetensors"
-        learn_summ[algo] = learn(env, demo_bag, algo, out)
+        learn_summ[algo] = learn(env, demo_bag, algo, out, record=root / f"learned_{algo}")
         models[algo] = load_reward_model(out)
 
     _say(f"[3/4] executing: {args.eval_episodes} episodes each for the MCE reward, the ME reward and a "

@@ -37,7 +37,7 @@ from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.core.metrics import epic_distance, normalised_return, policy_return
 from mce_irl_ros.core.occupancy import occupancy_measures
 from mce_irl_ros.core.soft_vi import soft_value_iteration
-from mce_irl_ros.core.trajectories import Trajectories
+from mce_irl_ros.core.trajectories import Trajectories, empirical_occupancy
 from mce_irl_ros.io.files import json_dumps
 from mce_irl_ros.io.reward_model_types import (  # re-exported: the one RewardModel type
     RewardModel,
@@ -308,6 +308,7 @@ class LearnResult:
     model: RewardModel
     irl: IRLResult
     seconds: float
+    expert_visitation: np.ndarray | None = None   # (S,) discounted state visitation of the demos
 
 
 def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "mce",
@@ -362,7 +363,8 @@ def learn_reward(problem: Problem, demos: Demonstrations, *, algorithm: str = "m
         grid_bins=problem.discretiser.bins, num_actions=mdp.n_actions, discount=mdp.discount,
         horizon=mdp.horizon or 0, task=problem.task.name, algorithm=algo.label,
         metadata=json.loads(json_dumps(meta, lenient=True)))
-    return LearnResult(model, res, seconds)
+    return LearnResult(model, res, seconds,
+                       expert_visitation=empirical_occupancy(demos.trajectories, mdp).discounted)
 
 
 # ----------------------------------------------------------------------------- evaluation / planning

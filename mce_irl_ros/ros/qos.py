@@ -10,7 +10,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mce_irl_ros.ros.params import ConfigError
 
 __all__ = ["QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS",
-           "DATA_TOPICS", "TASK_KEY", "qos_for_topic", "record_qos", "import_message_type"]
+           "VIZ_TOPIC_TYPES", "DATA_TOPICS", "LEARNER_RECORD_TOPICS", "TASK_KEY", "qos_for_topic",
+           "record_qos", "import_message_type"]
 
 #: docs/ros_interfaces.md: RELIABLE, KEEP_LAST 1000 for data topics unless noted.
 QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -25,6 +26,15 @@ QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
+#: The visualization topics (docs/ros_interfaces.md "Visualization"; all latched): the
+#: learner's reward / visitation grids and the executor's markers (ros/visualization.py).
+VIZ_TOPIC_TYPES: dict[str, str] = {
+    "visualization/reward_grid": "nav_msgs/msg/OccupancyGrid",
+    "visualization/expert_visitation": "nav_msgs/msg/OccupancyGrid",
+    "visualization/policy_visitation": "nav_msgs/msg/OccupancyGrid",
+    "visualization/trajectory": "visualization_msgs/msg/MarkerArray",
+    "visualization/policy_actions": "visualization_msgs/msg/MarkerArray",
+}
 #: Topic (relative name) -> message type, from docs/ros_interfaces.md.
 TOPIC_TYPES: dict[str, str] = {
     "joint_states": "sensor_msgs/msg/JointState",
@@ -35,14 +45,18 @@ TOPIC_TYPES: dict[str, str] = {
     "evaluation/true_reward": "mce_irl_interfaces/msg/RewardEstimate",
     "learned_reward": "mce_irl_interfaces/msg/RewardEstimate",
     "reward_model": "mce_irl_interfaces/msg/RewardModel",
+    **VIZ_TOPIC_TYPES,
 }
-LATCHED_TOPICS = frozenset({"reward_model"})
+LATCHED_TOPICS = frozenset({"reward_model", *VIZ_TOPIC_TYPES})
 #: metadata.yaml custom_data key naming the task a bag was recorded for (recorder writes it,
 #: the learner refuses a bag of another task).
 TASK_KEY = "mce_irl_ros.task"
 #: What the recorder records by default: the simulator's data topics + the action.
 DATA_TOPICS = ("joint_states", "observation", "action", "transition", "episode_event",
                "evaluation/true_reward")
+#: What the main job records of a learner's run: its latched model and reward / visitation grids.
+LEARNER_RECORD_TOPICS = ("reward_model", "visualization/reward_grid",
+                         "visualization/expert_visitation", "visualization/policy_visitation")
 
 
 def qos_for_topic(name: str) -> QoSProfile:

@@ -45,6 +45,8 @@ from nav_msgs.msg import OccupancyGrid
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from mce_irl_ros.ros.qos import VIZ_TOPIC_TYPES  # the one table of the topics' types
+
 __all__ = [
     "FRAME_ID", "REWARD_GRID_TOPIC", "EXPERT_VISITATION_TOPIC", "POLICY_VISITATION_TOPIC",
     "TRAJECTORY_TOPIC", "POLICY_ACTIONS_TOPIC", "VIZ_TOPIC_TYPES", "GridGeometry",
@@ -59,14 +61,6 @@ EXPERT_VISITATION_TOPIC = "visualization/expert_visitation"
 POLICY_VISITATION_TOPIC = "visualization/policy_visitation"
 TRAJECTORY_TOPIC = "visualization/trajectory"
 POLICY_ACTIONS_TOPIC = "visualization/policy_actions"
-#: Topic (relative name) -> message type of the visualization topics (all latched).
-VIZ_TOPIC_TYPES: dict[str, str] = {
-    REWARD_GRID_TOPIC: "nav_msgs/msg/OccupancyGrid",
-    EXPERT_VISITATION_TOPIC: "nav_msgs/msg/OccupancyGrid",
-    POLICY_VISITATION_TOPIC: "nav_msgs/msg/OccupancyGrid",
-    TRAJECTORY_TOPIC: "visualization_msgs/msg/MarkerArray",
-    POLICY_ACTIONS_TOPIC: "visualization_msgs/msg/MarkerArray",
-}
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ def _transition(Transition, episode, step, x, stamp_s, *, bad=False):
 
 def test_live_transitions_get_one_estimate_each(ros_env):
     from mce_irl_interfaces.msg import RewardEstimate, RewardModel, Transition
+    from nav_msgs.msg import OccupancyGrid
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     learner = NodeProcess("learner", {"live": True, "relearn_every_episodes": 1, "horizon": H,
@@ -39,12 +40,14 @@ def test_live_transitions_get_one_estimate_each(ros_env):
             data = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            estimates, probed, models = [], [], []
+            estimates, probed, models, grids = [], [], [], []
             pub = node.create_publisher(Transition, "transition", data)
             sub = node.create_subscription(
                 RewardEstimate, "learned_reward",
                 lambda e: (probed if e.episode_id >= 1000 else estimates).append(e), data)
             node.create_subscription(RewardModel, "reward_model", models.append, latched)
+            node.create_subscription(OccupancyGrid, "visualization/reward_grid", grids.append,
+                                     latched)
             assert spin_until(ex, lambda: pub.get_subscription_count() >= 1
                               and sub.get_publisher_count() >= 1, 20, [learner]), learner.output
             # probe the round trip with single-step episodes 1000, 1001, ... (ignored below)
@@ -61,6 +64,12 @@ def test_live_transitions_get_one_estimate_each(ros_env):
             model_id = models[-1].reward_model_id
             assert model_id.startswith("mce_irl-") and models[-1].algorithm == "mce_irl"
             assert list(models[-1].grid_bins) == [12, 12] and models[-1].horizon == H
+            # issue #31: the same reward as a latched OccupancyGrid, its best cell the model's
+            assert spin_until(ex, lambda: grids, 10, [learner]), learner.output
+            cells = list(grids[-1].data)
+            assert len(cells) == 144 and all(0 <= c <= 100 for c in cells), cells
+            best = max(range(144), key=lambda i: models[-1].reward[i])
+            assert cells[best] == max(cells) == 100 and (grids[-1].info.width, grids[-1].info.height) == (12, 12)
 
             for k in range(H):
                 pub.publish(_transition(Transition, 1, k, -0.75 + k / 6.0, 200 + k))
