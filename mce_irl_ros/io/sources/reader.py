@@ -139,6 +139,10 @@ class _BagCut:
         rep.ticks += int(ticks.shape[0])
         vals, oks = [], []
         for k, (times, values) in enumerate(arrays):
+            # only this episode's samples (and those within the tolerance around it)
+            lo = np.searchsorted(times, a - self.tol, side="left")
+            hi = np.searchsorted(times, b + self.margin, side="right")
+            times, values = times[lo:hi], values[lo:hi]
             exact = rate <= 0 and self.streams[k].topic == self.streams[0].topic
             v, ok = pair(ticks, times, values, "nearest" if exact else spec.timing.pairing,
                          0 if exact else self.tol)

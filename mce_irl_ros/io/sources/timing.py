@@ -11,8 +11,10 @@ state topic (the *driver*) to its last; ``rate_hz == 0`` = the driver's own samp
 
 Pairing at a tick ``t`` (per topic): ``hold`` = the latest sample at or before ``t`` (zero-order
 hold), at most ``tolerance_s`` old when that is > 0; ``nearest`` = the nearest sample within
-``tolerance_s``. A tick some topic cannot be paired with is *unpaired*: counted per topic and
-never filled in (an episode is split there).
+``tolerance_s``. Only samples of the episode itself are used (from ``tolerance_s`` before its
+first tick to its end), never one left over from the episode before. A tick some topic cannot
+be paired with is *unpaired*: counted per topic and never filled in (an episode is split
+there).
 """
 from __future__ import annotations
 

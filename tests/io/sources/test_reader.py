@@ -277,3 +277,17 @@ def test_buffers_hold_about_one_episode_whatever_the_bag_length(tmp_path):
         assert r.report.n_episodes == n and r.report.lengths() == [5] * n
         peaks[n] = r.report.bags[0].peak_buffered
     assert peaks[32] == peaks[4] and peaks[32] < 32 * 51 / 4     # not the bag's 1,632 samples
+
+
+def test_hold_never_takes_a_sample_from_the_episode_before(tmp_path):
+    ts = msb.typestore()
+    from tests.io.sources._bags import robot_messages
+    msgs = [m for m in robot_messages(ts, episodes=2)
+            if not (m[0] == "/cmd_vel" and 2 * S <= m[1] < 3_200_000_000)]   # ep 1 starts late
+    msb.write_bag(tmp_path / "b", "mcap", {"/joint_states": "sensor_msgs/msg/JointState",
+                                          "/cmd_vel": "geometry_msgs/msg/Twist"}, msgs, ts)
+    r = read_source(spec(), tmp_path / "b")
+    c = r.columns
+    assert r.report.lengths() == [10, 8]            # ticks 0, 0.1 of episode 1: no command yet
+    assert (c.action[c.episode_id == 1, 0] == 1.0).all()
+    assert r.report.bags[0].topics[2].unpaired_ticks == 2
