@@ -291,3 +291,30 @@ def test_hold_never_takes_a_sample_from_the_episode_before(tmp_path):
     assert r.report.lengths() == [10, 8]            # ticks 0, 0.1 of episode 1: no command yet
     assert (c.action[c.episode_id == 1, 0] == 1.0).all()
     assert r.report.bags[0].topics[2].unpaired_ticks == 2
+
+
+def test_episode_event_markers_from_the_definition_in_the_bag(tmp_path):
+    from pathlib import Path
+
+    from rosbags.typesys import get_types_from_msg
+    ts = msb.typestore()
+    root = Path(__file__).resolve().parents[3]
+    text = (root / "msg_specs/mce_irl_interfaces/msg/EpisodeEvent.msg").read_text()
+    ts.register(get_types_from_msg(text, "mce_irl_interfaces/msg/EpisodeEvent"))
+    EV = ts.types["mce_irl_interfaces/msg/EpisodeEvent"]
+    from tests.io.sources._bags import robot_messages
+    msgs = robot_messages(ts, episodes=3, gap_s=0.05)
+    events = [(0, S), (1, 2 * S), (0, S + 1_050_000_000), (2, S + 1_550_000_000)]
+    for ev, t in events:
+        msgs.append(("/episode_event", t, EV(header=msb.header(ts, t), event=ev, episode_id=0,
+                                             steps=0, episode_return=math.nan, seed=0)))
+    msgs.sort(key=lambda m: m[1])
+    msb.write_bag(tmp_path / "e", "mcap", {"/joint_states": "sensor_msgs/msg/JointState",
+                                          "/cmd_vel": "geometry_msgs/msg/Twist",
+                                          "/episode_event": "mce_irl_interfaces/msg/EpisodeEvent"},
+                  msgs, ts)
+    r = read_source(spec(episodes={"by": "marker", "marker_topic": "/episode_event"}),
+                    tmp_path / "e")
+    # START 1.0 .. END 2.0 (done); START 2.05 .. TRUNCATED 2.55; the third episode has no START
+    assert r.report.lengths() == [10, 5] and r.columns.done.sum() == 1
+    assert r.report.bags[0].outside_episodes > 0
