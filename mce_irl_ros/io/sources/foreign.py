@@ -154,8 +154,8 @@ def foreign_bag_info(path: str | os.PathLike) -> dict:
     count and per topic its type, count, mean rate and whether its definition is stored."""
     with ForeignBag(path) as bag:
         r = bag._reader
-        start, end, total = (int(r.start_time), int(r.end_time), int(r.message_count)) \
-            if total_ok(r) else (0, 0, 0)
+        start, end, total = ((int(r.start_time), int(r.end_time), int(r.message_count))
+                             if _has_messages(r) else (0, 0, 0))
         span = max(end - start, 0) / 1e9
         topics = []
         for name, t in sorted(bag.topics.items()):
@@ -168,7 +168,7 @@ def foreign_bag_info(path: str | os.PathLike) -> dict:
                 "project_bag": False}
 
 
-def total_ok(reader: Any) -> bool:
+def _has_messages(reader: Any) -> bool:
     try:
         return int(reader.message_count) > 0
     except Exception:
