@@ -40,8 +40,11 @@ CONSOLE_SCRIPTS = {
     "learner": ("mce_irl_ros.nodes.learner", "main"),
     "executor": ("mce_irl_ros.nodes.executor", "main"),
     "replay": ("mce_irl_ros.nodes.replay", "main"),
+    "foxglove_bridge": ("mce_irl_ros.nodes.foxglove_bridge", "main"),
     "bag_info": ("mce_irl_ros.cli.bag_tools", "info_main"),
     "bag_repair": ("mce_irl_ros.cli.bag_tools", "repair_main"),
+    "bag_check": ("mce_irl_ros.cli.bag_check", "main"),
+    "export_demos": ("mce_irl_ros.cli.export_demos", "main"),
     "reward_mean": ("mce_irl_ros.cli.reward_mean", "main"),
     "mce_demo": ("mce_irl_ros.cli.demo", "main"),
 }
