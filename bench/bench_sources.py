@@ -122,6 +122,14 @@ def write_bench_bag(path: Path, n_messages: int, episode_s: float = 4.0) -> dict
     return {"messages": written, "episodes": n_ep, "bytes": _du(path)}
 
 
+def _git(*cmd: str) -> str:
+    try:
+        return subprocess.run(["git", *cmd], cwd=REPO, capture_output=True, text=True,
+                              timeout=30).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
 def _du(path: Path) -> int:
     return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
 
@@ -216,7 +224,13 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     results: dict = {"config": {"messages": args.messages, "mem_base": base,
                                 "mem_factor": args.mem_factor, "episode_s": args.episode_s,
-                                "repeats": args.repeats, "spec": str(SPEC.relative_to(REPO))},
+                                "repeats": args.repeats, "spec": str(SPEC.relative_to(REPO)),
+                                # the reader measured: its last commit, and whether the tree
+                                # had uncommitted changes there
+                                "sources_commit": _git("log", "-1", "--format=%h %ci", "--",
+                                                       "mce_irl_ros/io/sources"),
+                                "sources_dirty": bool(_git("status", "--porcelain", "--",
+                                                           "mce_irl_ros/io/sources"))},
                      "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                                  "platform": platform.platform()}}
     bags: dict[int, Path] = {}
