@@ -156,7 +156,9 @@ def child_read_source(path: str) -> dict:
     cols = res.columns
     return {"seconds": dt, "transitions": len(cols),
             "episodes": int(len(set(cols.episode_id.tolist()))),
-            "messages": int(sum(getattr(b, "messages", 0) for b in cols.reports))}
+            # messages as the reader's reports count them (per spec entry: a topic read for two
+            # entries counts twice)
+            "report_messages": int(sum(getattr(b, "messages", 0) for b in cols.reports))}
 
 
 def _run_child(kind: str, path: Path) -> dict:
