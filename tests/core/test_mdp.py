@@ -79,3 +79,14 @@ def test_is_deterministic():
     T[np.arange(3)[:, None], np.arange(2)[None], [[1, 2], [2, 0], [0, 1]]] = 1
     assert TabularMDP(T, [1, 0, 0], horizon=2).is_deterministic()
     assert not dense_random_mdp().is_deterministic()
+
+
+def test_sparse_index_arrays_compacted_and_transpose_built_on_demand():
+    m = sparse_random_mdp(S=20, A=3, k=4)
+    P = m.transition_matrix
+    assert P.indices.dtype == np.int32 and P.indptr.dtype == np.int32   # 12 B per non-zero to stream
+    assert m._PT_cache is None                                          # no transposed copy until needed
+    x = np.random.default_rng(0).random((20, 3))
+    np.testing.assert_allclose(m.push_forward(x), np.einsum("sa,sak->k", x, m.dense_transitions()),
+                               atol=1e-14)
+    assert m._PT_cache is not None
