@@ -5,6 +5,7 @@ import pytest
 import yaml
 
 from mce_irl_ros.cli.bag_check import main
+from mce_irl_ros.cli.bag_tools import info_main
 from tests.io.sources._bags import spec, write_robot_bag
 
 
@@ -55,3 +56,18 @@ def test_errors_are_one_line(bag, tmp_path, capsys):
     assert main(["--source", str(tmp_path / "none.yaml"), str(bag)]) == 1
     assert main(["--source", _spec_file(tmp_path), str(tmp_path / "nobag")]) == 1
     assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "ros1"])
+def test_bag_info_lists_the_topics_of_other_tools_bags(tmp_path, storage, capsys):
+    """bag_info accepts a bag the project did not write: rosbags' SQLite3 and ROS 1 bags are
+    summarised by their topics (types, counts, rates), as text and as JSON."""
+    name = "robot.bag" if storage == "ros1" else "robot_sqlite3"
+    path = write_robot_bag(tmp_path / name, storage=storage)
+    assert info_main([str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "/joint_states" in out and "sensor_msgs/msg/JointState" in out and "/cmd_vel" in out
+    assert info_main([str(path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    counts = {t["topic"]: t["count"] for t in d["topics"]}
+    assert counts["/joint_states"] > 4 * counts["/cmd_vel"] > 0   # 100 Hz against 20 Hz
