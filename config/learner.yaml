@@ -16,6 +16,7 @@ learner:
     horizon: 0                    # demonstration horizon; 0 = the task's episode length (50)
     grid_bins: [12, 12]           # position grid over the arena [-1, 1]^2
     samples_per_pair: 32          # simulated control steps per (cell, action) to estimate T(s'|s,a)
+    max_problem_bytes: 0          # refuse a grid problem whose memory estimate exceeds this; 0 = half the available memory
     transition_seed: 0
     model_path: ""                # MJCF of the task; "" = packaged (must be the simulator's)
     output: ""                    # reward model file; "" = <first bag>/reward_model.safetensors

@@ -8,6 +8,11 @@ decoded by the ``decode`` callable the caller gives (the ROS layer's ``transitio
 for this task); a decode error is a ``ValueError`` with ``reason`` / ``field`` attributes
 (``ros.conversions.ConversionError``).  Both raise :class:`BagRefused` with a message naming the
 bag (and topic, message) when a bag cannot be used.
+
+A path may also be a dataset directory (imitation / LeRobot v3.0, :mod:`mce_irl_ros.io.export`,
+what ``export_demos`` writes): its transitions are read by ``io.export.iter_dataset_records``,
+which yields the same records as a bag's, so decoding and the store are the same.  Every
+refusal is one line (a bag with no transitions: "no transitions in bag X").
 """
 from __future__ import annotations
 
@@ -19,23 +24,35 @@ from mce_irl_ros.io.bag import (
     TRANSITION_TYPE,
     BagError,
     BagReader,
+    NoTransitionsError,
     iter_transitions,
     type_description_hash,
 )
+from mce_irl_ros.io.export import DatasetError, is_dataset_dir, iter_dataset_records
 from mce_irl_ros.learning.live_store import TransitionStore
 
-__all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags"]
+__all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags", "one_line"]
 
+
+def one_line(text: object) -> str:
+    """A message on one line (a refusal is one line on stderr)."""
+    return " ".join(str(text).split())
 
 
 class BagRefused(ValueError):
     """An input bag cannot be used (another task, unreadable): the learner exits 2."""
 
+    def __init__(self, message: object):
+        super().__init__(one_line(message))
+
 
 def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "") -> None:
     """Start-up checks of a bag (:class:`BagRefused` naming the bag): readable, recorded for
     ``task`` (the metadata's custom_data ``task_key``, where it has one), the selected topics
-    (``bag_topic``, '' = every Transition topic) are Transitions of the installed definition."""
+    (``bag_topic``, '' = every Transition topic) are Transitions of the installed definition.
+    A dataset directory is checked when it is read (:func:`read_bags`)."""
+    if is_dataset_dir(path):
+        return
     try:
         with BagReader(path, warn=False) as reader:
             custom = (reader.metadata or {}).get("custom_data") or {}
@@ -95,7 +112,7 @@ def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
             t0, n0 = time.perf_counter(), len(store)
 
     try:
-        for rec in iter_transitions(list(paths), topic=bag_topic or None, reports=reports):
+        for rec in _records(paths, bag_topic, reports):
             bag_done()
             try:
                 td = decode(rec.msg)
@@ -113,9 +130,22 @@ def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
                 malformed += 1
                 continue
             store.add(rec.bag, rec.topic, td, a)
+    except NoTransitionsError as exc:   # "no transitions in bag X"
+        raise BagRefused(exc) from None
     except BagError as exc:
         raise BagRefused(f"cannot read bag: {exc}") from None
+    except DatasetError as exc:
+        raise BagRefused(f"cannot read dataset: {exc}") from None
     bag_done()
     if malformed and log is not None:
         log.warning(f"{malformed} malformed transitions in the bags were skipped")
     return store.arrays()
+
+
+def _records(paths: Sequence[str], bag_topic: str, reports: list):
+    """The records of every path in order: a bag's Transitions or a dataset directory's."""
+    for p in paths:
+        if is_dataset_dir(p):
+            yield from iter_dataset_records(p, reports=reports)
+        else:
+            yield from iter_transitions([p], topic=bag_topic or None, reports=reports)

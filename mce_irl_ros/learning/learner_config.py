@@ -190,6 +190,9 @@ class LearnerSettings:
             raise SettingsError("nothing to learn from: give bags:=[...] and/or live:=true "
                                 "(or reward_net:=<file> to serve a saved net)")
         for b in bags:
+            if os.path.islink(b) and not os.path.exists(b):
+                raise SettingsError(f"parameter 'bags': {b!r} is a symbolic link that does not "
+                                    "resolve (dangling, or a loop)")
             if not os.path.exists(b):
                 raise SettingsError(f"parameter 'bags': {b!r} does not exist")
         if not self.output and bags:

@@ -251,16 +251,17 @@ class LearnerSession:
             if job is None or self._stop.is_set():
                 return
             try:
+                if job["kind"] == "start" and s.bags:   # bags first: a refusal comes at once
+                    try:
+                        bag_arrays = self._read_bags()
+                    except BagRefused as exc:
+                        self._results.put(("refused", f"refusing the bags: {exc}"))
+                        self._results.put(("idle", None))
+                        continue
                 if problem is None and not s.neural:
                     problem = self._make_problem()
                 if job["kind"] == "start":
                     if s.bags:
-                        try:
-                            bag_arrays = self._read_bags()
-                        except BagRefused as exc:
-                            self._results.put(("refused", f"refusing the bags: {exc}"))
-                            self._results.put(("idle", None))
-                            continue
                         src = f"{len(s.bags)} bag(s)"
                         if job.get("live"):
                             src += " + the resumed live transitions"

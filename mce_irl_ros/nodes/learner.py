@@ -25,6 +25,7 @@ from mce_irl_ros.learning.learner_config import (
 )
 from mce_irl_ros.learning.pipeline import FEATURES
 from mce_irl_ros.learning.session import LearnerSession
+from mce_irl_ros.learning.startup_checks import check_startup
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.ros.conversions import ConversionError, reward_estimate_msg, transition_from_msg
@@ -75,7 +76,12 @@ PARAMS = ParamSpec("learner", [
     Param("max_iter", 100, "Maximum IRL iterations per learn.", **_N1),
     Param("gap_tol", 1e-3, "Stop when the sup-norm feature-expectation gap (regularised "
           "gradient when l2 > 0) is below this.", maximum=1e6, **_POS),
-    Param("l2", 1e-2, "Ridge penalty on the reward weights (MAP estimate).", minimum=0.0, maximum=1e6),
+    Param("l2", 1e-2, "Ridge penalty on the reward weights (MAP estimate); above 1 the reward "
+          "comes out nearly flat (a warning says so).", minimum=0.0, maximum=1e3),
+    Param("max_problem_bytes", 0, "Refuse at start-up (exit 2) a tabular problem whose memory "
+          "estimate (states x actions x samples_per_pair samples, transitions, features, horizon "
+          "x states x actions tables; learning/startup_checks.py) exceeds this many bytes; 0 = "
+          "half of the memory available at start-up.", minimum=0, maximum=2**62),
     Param("exit_after_learning", False, "Exit (0) once the first model is learned, published "
           "and saved."),
     Param("bag_topic", "", f"Transition topic of the bags ('' = every {TRANSITION_TYPE} topic)."),
@@ -128,6 +134,8 @@ class Learner(NodeBase):
         try:
             for b in s.bags:
                 check_bag(b, task=self.task.name, task_key=TASK_KEY, bag_topic=s.bag_topic)
+            for warning in check_startup(s, n_actions=self.task.n_actions, horizon=ss.horizon):
+                self.log.warning(warning)
             ss.resume(accept=self.guard.accept)   # the guard learns the resumed transitions
             served = ss.serve() if s.reward_net else None
         except (BagRefused, SettingsError) as exc:

@@ -122,3 +122,43 @@ def test_bad_parameters_exit_2_with_one_clear_line(ros_env, tmp_path):
         p = NodeProcess("learner", params, env=ros_env)
         assert p.wait(timeout=30) == 2, p.output
         assert msg in p.output, p.output
+
+
+def test_absurd_parameters_and_unusable_bags_exit_2_with_one_line(ros_env, tmp_path):
+    """Issue #33 items 6 / 7 through the console script (the checks themselves:
+    tests/learning/test_startup_checks.py): refused up front, exit 2, one error line."""
+    import mce_irl_interfaces.msg as ifaces
+
+    from mce_irl_ros.io.bag import BagWriter
+    from mce_irl_ros.ros.qos import TASK_KEY
+
+    bag, empty, loop = tmp_path / "expert", tmp_path / "empty", tmp_path / "loop"
+    write_expert_bag(bag, 2)
+    with BagWriter(empty, custom_data={TASK_KEY: "point_mass_risky"}) as w:
+        w.add_topic("/transition", ifaces.Transition)   # the topic, no message
+    loop.symlink_to(loop)
+    (tmp_path / "out_dir").mkdir()
+    live = {"live": True}
+    cases = {
+        "grid": ({**live, "grid_bins": [100000, 100000]}, "the tabular problem needs about"),
+        "samples": ({**live, "samples_per_pair": 10**9}, "transition samples"),
+        "output_dir": ({"bags": [str(bag)], "output": str(tmp_path / "out_dir")},
+                       "is an existing directory"),
+        "l2": ({**live, "l2": 1e308}, "parameter 'l2' must be <="),
+        "threads": ({"bags": [str(bag)], "algorithm": "airl", "torch_threads": 100000},
+                    "parameter 'torch_threads' must be <="),
+        "empty_bag": ({"bags": [str(empty)]}, f"no transitions in bag {empty}"),
+        "symlink_loop": ({"bags": [str(loop)]}, "symbolic link that does not resolve"),
+    }
+    started = {k: (NodeProcess("learner", {**params, "executor": "single"}, env=ros_env), msg)
+               for k, (params, msg) in cases.items()}   # all at once: start-up is slow
+    try:
+        for k, (p, msg) in started.items():
+            rc = p.wait(timeout=60)
+            out = p.output
+            lines = [ln for ln in out.splitlines() if "error" in ln.lower() and "RTPS_" not in ln]
+            assert rc == 2 and len(lines) == 1 and msg in lines[0], f"{k}: rc={rc}\n{out}"
+            assert "Traceback" not in out, out
+    finally:
+        for p, _ in started.values():
+            p.stop()
