@@ -292,6 +292,8 @@ def main(argv=None):
                 continue
             outf = os.path.join(tmp, f"{S}_{variant}.npy")
             r = _child("pass", env={"BENCH_KERNEL_OUT": outf}, S=S, variant=variant, repeats=reps)
+            r.setdefault("S", S)
+            r.setdefault("variant", variant)
             if "error" not in r:
                 arr = np.load(outf)
                 if ref is None:
@@ -304,10 +306,10 @@ def main(argv=None):
             rows.append(r)
             print(json.dumps(r), flush=True)
     f32_sizes = [S for S in sizes if S < 1_000_000][-1:]
-    f32 = [_child("f32", S=S, repeats=1 if args.quick else args.repeats) for S in f32_sizes]
+    f32 = [dict({"S": S}, **_child("f32", S=S, repeats=1 if args.quick else args.repeats)) for S in f32_sizes]
     for f in f32:
         print(json.dumps(f), flush=True)
-    fits = [_child("fit", S=S, max_iter=args.fit_max_iter) for S in fit_sizes]
+    fits = [dict({"S": S}, **_child("fit", S=S, max_iter=args.fit_max_iter)) for S in fit_sizes]
     for f in fits:
         print(json.dumps(f), flush=True)
     info["load_avg_end"] = os.getloadavg()
@@ -345,7 +347,7 @@ def main(argv=None):
                       "converged | peak RSS MB |", "|---|---|---|---|---|---|---|---|"]
         for f in fits:
             if "error" in f:
-                lines.append(f"| - | {f['error']} | | | | | | |")
+                lines.append(f"| {f['S']:,} | {f['error']} | | | | | | |")
                 continue
             lines.append(f"| {f['S']:,} | {f['message'][:40]} | {f['iterations']} | {f['passes']} | "
                          f"{f['fit_s']:.0f} | {f['grad_norm']:.1e} | {f['converged']} | {f['peak_rss_MB']:.0f} |")

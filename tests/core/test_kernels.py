@@ -94,8 +94,9 @@ def test_infinite_horizon_kernel_matches_reference(backup):
     assert np.abs(oa.discounted - ob.discounted).max() <= 1e-10
 
 
-def test_threads_agree_with_one_thread():
+def test_threads_agree_with_one_thread(monkeypatch):
     import numba
+    monkeypatch.setattr(kn, "MIN_BLOCK", 256)             # let a small MDP use every thread
     mdp, r = kernel_mdp(S=2000, A=3, k=4, horizon=12, seed=3)
     n = numba.config.NUMBA_NUM_THREADS
     one = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=1)
@@ -106,6 +107,8 @@ def test_threads_agree_with_one_thread():
     assert np.abs(o1.per_time - on.per_time).max() <= 1e-12
     assert np.abs(o1.discounted_sa - on.discounted_sa).max() <= 1e-12
     assert kn._chunks(2000, 4) == 4 and kn._chunks(100, 4) == 1
+    monkeypatch.undo()
+    assert kn._chunks(2000, 4) == 1 and kn._chunks(10**6, 4) == 4
 
 
 @pytest.mark.parametrize("engine", ["numba", "numpy"])

@@ -218,9 +218,14 @@ class CSRKernel:
         return float(_impl().max_abs_diff(x, y))
 
 
+# Smallest block of states worth a thread: below it the wake-up of a worker per step costs
+# more than the block's work (measured: 2 threads at S = 3k-10k were 3-14x slower than 1).
+MIN_BLOCK = 16_384
+
+
 def _chunks(S: int, threads: int) -> int:
-    """Blocks of states: one per thread, none smaller than 256 states."""
-    return max(1, min(threads, math.ceil(S / 256)))
+    """Blocks of states: one per thread, none smaller than ``MIN_BLOCK`` states."""
+    return max(1, min(threads, math.ceil(S / MIN_BLOCK)))
 
 
 def _set_threads(n: int) -> None:
