@@ -4,6 +4,7 @@ learner:
   ros__parameters:
     bags: []                      # bag directories to learn from at start-up (may be empty with live)
     bag_topic: ""                 # Transition topic in the bags; "" = every mce_irl_interfaces/msg/Transition topic
+    source: ""                    # "" = the project's Transition bags; or a source spec (config/sources/*.yaml) for bags of standard types
     live: false                   # also learn from the live 'transition' topic
     relearn_every_episodes: 10    # live: learn again after this many new complete episodes
     max_live_transitions: 1000000   # live: keep at most this many (oldest whole episodes forgotten); 0 = no limit

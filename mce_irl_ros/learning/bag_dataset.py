@@ -11,7 +11,10 @@ bag (and topic, message) when a bag cannot be used.
 
 A path may also be a dataset directory (imitation / LeRobot v3.0, :mod:`mce_irl_ros.io.export`,
 what ``export_demos`` writes): its transitions are read by ``io.export.iter_dataset_records``,
-which yields the same records as a bag's, so decoding and the store are the same.  Every
+which yields the same records as a bag's, so decoding and the store are the same.  With a
+``source`` spec (:mod:`mce_irl_ros.io.sources`: bags of standard message types recorded by any
+tool, e.g. JointState + Twist) the bags are read through ``io.sources.iter_source``, whose
+records are Transitions too; ``''`` / ``'builtin:transition'`` = the project's own bags.  Every
 refusal is one line (a bag with no transitions: "no transitions in bag X").
 """
 from __future__ import annotations
@@ -31,7 +34,28 @@ from mce_irl_ros.io.bag import (
 from mce_irl_ros.io.export import DatasetError, is_dataset_dir, iter_dataset_records
 from mce_irl_ros.learning.live_store import TransitionStore
 
-__all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags", "one_line"]
+__all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags", "one_line",
+           "is_spec_source", "check_source"]
+
+_BUILTIN = ("", "builtin:transition")
+
+
+def is_spec_source(source: str) -> bool:
+    """Whether the learner's ``source`` parameter names a spec (not the project's bags)."""
+    return str(source).strip() not in _BUILTIN
+
+
+def check_source(source: str) -> None:
+    """Start-up check of the ``source`` parameter (a spec YAML path or an inline mapping):
+    BagRefused naming the spec's key when it cannot be used."""
+    if not is_spec_source(source):
+        return
+    from mce_irl_ros.io.sources import SpecError, load_spec
+
+    try:
+        load_spec(source)
+    except (SpecError, OSError) as exc:
+        raise BagRefused(f"parameter 'source': {exc}") from None
 
 
 def one_line(text: object) -> str:
@@ -46,12 +70,14 @@ class BagRefused(ValueError):
         super().__init__(one_line(message))
 
 
-def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "") -> None:
+def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "",
+              source: str = "") -> None:
     """Start-up checks of a bag (:class:`BagRefused` naming the bag): readable, recorded for
     ``task`` (the metadata's custom_data ``task_key``, where it has one), the selected topics
     (``bag_topic``, '' = every Transition topic) are Transitions of the installed definition.
-    A dataset directory is checked when it is read (:func:`read_bags`)."""
-    if is_dataset_dir(path):
+    A dataset directory, and a bag read through a ``source`` spec, are checked when they are
+    read (:func:`read_bags`; the spec's reader names a missing topic or field)."""
+    if is_dataset_dir(path) or is_spec_source(source):
         return
     try:
         with BagReader(path, warn=False) as reader:
@@ -88,12 +114,14 @@ def check_bag(path: str, *, task: str, task_key: str, bag_topic: str = "") -> No
 
 def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
               action_index: Callable[[Any], int], task: str, state_dim: int,
-              bag_topic: str = "", log: Any = None) -> dict:
+              bag_topic: str = "", log: Any = None, source: str = "",
+              horizon: int = 0) -> dict:
     """The Transitions of every bag in ``paths`` (:func:`~mce_irl_ros.io.bag.iter_transitions`)
     as learning arrays (:meth:`TransitionStore.arrays`).  ``action_index(td)`` is the discrete
     action of a decoded transition (< 0: unusable, skipped as malformed).  A state of the wrong
     length refuses the bag (recorded for another task?); other malformed messages are counted
-    and skipped."""
+    and skipped.  ``source``: a spec (see the module docstring); its check report is logged
+    before the first transition (``horizon``: the episodes shorter than it are counted)."""
     store = TransitionStore(state_dim)
     malformed = 0
     reports: list = []
@@ -112,7 +140,7 @@ def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
             t0, n0 = time.perf_counter(), len(store)
 
     try:
-        for rec in _records(paths, bag_topic, reports):
+        for rec in _records(paths, bag_topic, reports, source, horizon, log):
             bag_done()
             try:
                 td = decode(rec.msg)
@@ -142,10 +170,31 @@ def read_bags(paths: Sequence[str], *, decode: Callable[[Any], Any],
     return store.arrays()
 
 
-def _records(paths: Sequence[str], bag_topic: str, reports: list):
-    """The records of every path in order: a bag's Transitions or a dataset directory's."""
+def _records(paths: Sequence[str], bag_topic: str, reports: list, source: str = "",
+             horizon: int = 0, log: Any = None):
+    """The records of every path in order: a bag's Transitions (through the ``source`` spec
+    when one is given) or a dataset directory's."""
     for p in paths:
         if is_dataset_dir(p):
             yield from iter_dataset_records(p, reports=reports)
+        elif is_spec_source(source):
+            yield from _spec_records(p, source, reports, horizon, log)
         else:
             yield from iter_transitions([p], topic=bag_topic or None, reports=reports)
+
+
+def _spec_records(path: str, source: str, reports: list, horizon: int, log: Any):
+    from mce_irl_ros.io.sources import SpecError, format_report, iter_source
+
+    check: list = []
+    try:
+        for rec in iter_source(source, [path], reports=reports, check=check, horizon=horizon):
+            if check and log is not None:   # once, before the bag's first transition
+                rep = check.pop()
+                for line in format_report(rep).splitlines():
+                    log.info(line)
+                for problem in rep.problems():
+                    log.warning(f"source check: {problem}")
+            yield rec
+    except SpecError as exc:
+        raise BagRefused(f"parameter 'source': {exc}") from None

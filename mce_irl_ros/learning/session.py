@@ -305,7 +305,7 @@ class LearnerSession:
         s = self.settings
         return read_bags(s.bags, decode=self.decode, action_index=self.action_index,
                          task=self.task.name, state_dim=self.state_dim, bag_topic=s.bag_topic,
-                         log=self.log)
+                         log=self.log, source=s.values.get("source", ""), horizon=self.horizon)
 
     def _learn(self, problem: pl.Problem | None, arrays: dict, source: str) -> None:
         s = self.settings

@@ -15,9 +15,9 @@ naming the estimate, the limit and the largest part, so ``grid_bins:=[2000,2000]
 ``samples_per_pair:=1000000000`` stop at once instead of a MemoryError after minutes.
 
 Files (:func:`check_output_paths`): every file the run will write (``output``, ``checkpoint``,
-the adversarial ``net_output`` / ``plot`` / ``policy_output``) must not be a directory and its
-parent must be an existing, writable directory, so a run does not learn for minutes and then
-fail on the rename.
+the adversarial ``net_output`` / ``plot`` / ``policy_output``) must not be a directory, and its
+nearest existing ancestor (the writers create missing directories) must be a writable
+directory, so a run does not learn for minutes and then fail on the rename.
 """
 from __future__ import annotations
 
@@ -112,9 +112,11 @@ def _check_file(param: str, path: str) -> None:
         raise SettingsError(f"parameter {param!r}: {path!r} is an existing directory, not a file "
                             "path")
     parent = p.parent if str(p.parent) else Path(".")
+    while not parent.exists() and parent != parent.parent:   # the writers make missing dirs
+        parent = parent.parent
     if not parent.is_dir():
-        raise SettingsError(f"parameter {param!r}: the directory of {path!r} ({str(parent)!r}) "
-                            "does not exist")
+        raise SettingsError(f"parameter {param!r}: {str(parent)!r} on the way to {path!r} is "
+                            "not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SettingsError(f"parameter {param!r}: cannot write to the directory of {path!r} "
                             f"({str(parent)!r})")
@@ -123,7 +125,7 @@ def _check_file(param: str, path: str) -> None:
 
 
 def check_output_paths(settings: LearnerSettings) -> None:
-    """Every file the run will write: not a directory, its parent an existing writable
+    """Every file the run will write: not a directory, its nearest existing ancestor a writable
     directory (the default ``output`` in the first bag included)."""
     files: Mapping[str, str] = {"output": settings.output, "checkpoint": settings.checkpoint}
     if settings.neural:

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 from mce_irl_ros.learning import registry
 from mce_irl_ros.learning.adversarial_config import ADVERSARIAL_DEFAULTS, learner_defaults
-from mce_irl_ros.learning.bag_dataset import TRANSITION_TYPE, BagRefused, check_bag
+from mce_irl_ros.learning.bag_dataset import TRANSITION_TYPE, BagRefused, check_bag, check_source
 from mce_irl_ros.learning.learner_config import (
     DEFAULT_OUTPUT_NAME,
     LearnerSettings,
@@ -42,8 +42,15 @@ PARAMS = ParamSpec("learner", [
           "'point_mass' (the built-in point mass; every algorithm) or a gymnasium env id with a "
           "Box action space (e.g. seals/Hopper-v1; airl / gcl / gan_gcl only: the reward is a net "
           "on the full observation, no grid)."),
-    Param("bags", [], "Bag directories (rosbag2 layout, MCAP) whose Transitions are learned from "
-          "at start-up; may be empty when live is true."),
+    Param("bags", [], "Bag directories (rosbag2 layout, MCAP; with 'source' any rosbag2 / ROS 1 "
+          "bag) or dataset directories (imitation / LeRobot v3.0, see export_demos) whose "
+          "transitions are learned from at start-up; may be empty when live is true."),
+    Param("source", "", "How the bags' messages become transitions: '' or 'builtin:transition' = "
+          f"the project's {TRANSITION_TYPE} bags; else a demonstration source spec (a YAML path, "
+          "e.g. config/sources/point_mass_joint_state.yaml, or an inline YAML mapping; "
+          "io.sources, docs of bag_check) that reads any rosbag2 MCAP / SQLite3 or ROS 1 bag of "
+          "standard message types (JointState, Twist, Odometry, ...). Dataset directories in "
+          "'bags' are read as datasets either way. Checked at start-up (exit 2 naming the key)."),
     Param("live", False, "Also learn from Transitions heard on the live 'transition' topic "
           "(re-learning every relearn_every_episodes)."),
     Param("reward_net", "", "Serve this saved reward net instead of learning: a net_output file "
@@ -132,8 +139,10 @@ class Learner(NodeBase):
         self.estimate_pub = self.create_publisher(m.RewardEstimate, "learned_reward", QOS_DATA)
         self.grids = None if s.gym else viz.LearnerGrids(self, QOS_LATCHED)
         try:
+            check_source(s.source)
             for b in s.bags:
-                check_bag(b, task=self.task.name, task_key=TASK_KEY, bag_topic=s.bag_topic)
+                check_bag(b, task=self.task.name, task_key=TASK_KEY, bag_topic=s.bag_topic,
+                          source=s.source)
             for warning in check_startup(s, n_actions=self.task.n_actions, horizon=ss.horizon):
                 self.log.warning(warning)
             ss.resume(accept=self.guard.accept)   # the guard learns the resumed transitions

@@ -67,9 +67,12 @@ def test_available_memory_is_known_here():
 
 def test_output_paths_are_checked_up_front(tmp_path):
     (tmp_path / "dir").mkdir()
+    (tmp_path / "f.txt").write_text("a file")
+    sc.check_output_paths(_settings(tmp_path, output=str(tmp_path / "new" / "sub" / "m.st")))
     for kw, words in (
             ({"output": str(tmp_path / "dir")}, ["'output'", "is an existing directory"]),
-            ({"output": str(tmp_path / "no" / "m.safetensors")}, ["'output'", "does not exist"]),
+            ({"output": str(tmp_path / "f.txt" / "m.safetensors")}, ["'output'", "f.txt",
+                                                                    "is not a directory"]),
             ({"checkpoint": str(tmp_path / "dir")}, ["'checkpoint'", "existing directory"])):
         s = _settings(tmp_path, **kw)
         msg = _refusal(lambda s=s: sc.check_output_paths(s))
@@ -92,3 +95,16 @@ def test_a_flattening_l2_is_warned(tmp_path):
     w = sc.l2_warning(_settings(tmp_path, l2=500.0))
     assert "'l2' = 500" in w and "nearly flat" in w and "\n" not in w
     assert sc.check_startup(_settings(tmp_path, l2=500.0), n_actions=9, horizon=50) == [w]
+
+
+def test_the_source_parameter_is_checked_up_front(tmp_path):
+    from mce_irl_ros.learning.bag_dataset import BagRefused, check_source, is_spec_source
+
+    assert not is_spec_source("") and not is_spec_source("builtin:transition")
+    check_source("")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("state: [{topic: /joint_states}]\ntiming: {tolerance_s: -1}\n")
+    for src in (str(tmp_path / "missing.yaml"), str(bad)):
+        with pytest.raises(BagRefused) as e:
+            check_source(src)
+        assert str(e.value).startswith("parameter 'source': source spec") and "\n" not in str(e.value)
