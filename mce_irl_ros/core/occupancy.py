@@ -91,7 +91,7 @@ def occupancy_measures(
         item = mdp.dtype.itemsize
         check_memory(((H + 1) * S + 3 * S * A + (H * S * A if per_time_sa else 0)) * item,
                      f"occupancy measures (S={S}, A={A}, H={H})")
-        eng = resolve_engine(engine, mdp, float(mdp.nnz) * H)
+        eng = resolve_engine(engine, mdp, float(mdp.nnz) * H, lazy=lazy)
         per_time = np.empty((H + 1, S), dtype=mdp.dtype)
         per_time[0] = d0
         disc_sa = np.zeros((S, A), dtype=mdp.dtype)

@@ -246,9 +246,10 @@ def logsumexp_rows(q: np.ndarray, out_prob: np.ndarray | None = None):
 
 
 
-# Finite-horizon Q / policy tables up to this many bytes (together) are stored by
-# ``store="auto"``; above it they are evaluated lazily per time step from V.
-DENSE_AUTO_BYTES = 256 * 2**20
+# ``store="auto"`` stores the finite-horizon Q / policy tables while they fit in
+# ``kernels.DENSE_MEMORY_FRACTION`` of the available memory and are at most this many bytes
+# (None: no cap of its own); above it they are evaluated lazily per time step from V.
+DENSE_AUTO_BYTES: int | None = None
 STORES = ("auto", "dense", "lazy")
 
 
@@ -457,8 +458,8 @@ def soft_value_iteration(
         arrays, ``"lazy"`` keeps only V (H, S) and returns :class:`LazyTable`
         objects that recompute a time slice from V when indexed (what
         :func:`~mce_irl_ros.core.occupancy.occupancy_measures` and MCE IRL use,
-        without any (H, S, A) table); ``"auto"`` is dense up to
-        ``DENSE_AUTO_BYTES`` (256 MiB) of tables, lazy above.
+        without any (H, S, A) table); ``"auto"`` is dense while the tables fit in a
+        quarter of the available memory (``kernels.DENSE_MEMORY_FRACTION``), lazy above.
     engine: ``"numpy"`` (reference), ``"numba"`` (compiled fused kernel) or
         ``"auto"``; ``None`` = the default of :func:`mce_irl_ros.core.kernels.set_defaults`.
     threads: numba threads (``None`` = all); ignored by the numpy engine.
@@ -472,7 +473,13 @@ def soft_value_iteration(
     S, A = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
     steps = mdp.horizon if mdp.horizon is not None else 50
-    eng = kernels.resolve_engine(engine, mdp, float(mdp.nnz) * steps)
+    lazy = False
+    if mdp.horizon is not None:
+        table_bytes = mdp.horizon * S * A * mdp.dtype.itemsize * (2 if store_q else 1)
+        lazy = store == "lazy" or (store == "auto" and (
+            not kernels.dense_tables_fit(table_bytes)
+            or (DENSE_AUTO_BYTES is not None and table_bytes > DENSE_AUTO_BYTES)))
+    eng = kernels.resolve_engine(engine, mdp, float(mdp.nnz) * steps, lazy=lazy)
     if eng == "numba":
         r = np.ascontiguousarray(r, dtype=mdp.dtype)
     c = math.log(A) if backup == "mellowmax" else 0.0
@@ -481,8 +488,6 @@ def soft_value_iteration(
     work = np.empty(S, dtype=mdp.dtype)         # (S,) scratch: gamma * V
     if mdp.horizon is not None:
         H = mdp.horizon
-        table_bytes = H * S * A * item * (2 if store_q else 1)
-        lazy = store == "lazy" or (store == "auto" and table_bytes > DENSE_AUTO_BYTES)
         kernels.check_memory(H * S * item + (0 if lazy else table_bytes) + 3 * S * A * item,
                              f"soft value iteration (S={S}, A={A}, H={H}, store={'lazy' if lazy else 'dense'})")
         V = np.empty((H, S), dtype=mdp.dtype)

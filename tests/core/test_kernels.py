@@ -190,7 +190,9 @@ def test_auto_engine_and_store():
     mdp, r = kernel_mdp(S=50, horizon=5)
     res = soft_value_iteration(mdp, r)
     assert res.engine == "numpy" and isinstance(res.policy, np.ndarray)   # small: reference, dense
-    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK) == "numba"
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK) == "numba"            # from V alone
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK, lazy=False) == "numpy"  # dense tables fit
+    assert kn.dense_tables_fit(1e6) and not kn.dense_tables_fit(1e18)
     old = kn.set_defaults(engine="numba")
     try:
         assert soft_value_iteration(mdp, r).engine == "numba"

@@ -6,9 +6,13 @@ One option selects the implementation everywhere: ``engine``
 * ``"numba"``: fused CSR kernels (:mod:`._numba_impl`): the backward step streams T
   once, the forward step streams T once and recomputes the policy from ``V`` (no
   ``(H, S, A)`` table); multi-threaded over blocks of states;
-* ``"auto"`` (default): ``"numba"`` when numba imports, T is sparse and one pass is big
-  enough (``nnz * H >= AUTO_MIN_WORK``) for the kernel to beat its call overhead, else
-  ``"numpy"``.  Small problems therefore never trigger a JIT compile.
+* ``"auto"`` (default): ``"numba"`` when the (H, S, A) policy / Q tables are not kept
+  (``store="lazy"``, which ``store="auto"`` picks only when the dense tables would not fit in
+  :data:`DENSE_MEMORY_FRACTION` of the available memory), numba imports, T is sparse and one
+  pass is big enough (``nnz * H >= AUTO_MIN_WORK``); else ``"numpy"``.  Measured on this
+  project's 2-core machine (docs/benchmarks.md, "Core at scale") the numpy path with dense
+  tables is faster where its tables fit, and the kernel is what makes S = 1M fit at all (no
+  (H, S, A) table), so "auto" spends memory on speed while memory allows.
 
 The process-wide default is :func:`set_defaults` (or the environment variables
 ``MCE_IRL_ENGINE`` / ``MCE_IRL_THREADS`` read at import).  numba is imported lazily, on
@@ -30,10 +34,14 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["ENGINES", "numba_available", "resolve_engine", "resolve_threads", "set_defaults",
-           "get_defaults", "CSRKernel", "csr_kernel", "check_memory", "available_memory"]
+           "get_defaults", "CSRKernel", "csr_kernel", "check_memory", "available_memory",
+           "dense_tables_fit", "DENSE_MEMORY_FRACTION"]
 
 ENGINES = ("auto", "numba", "numpy")
 AUTO_MIN_WORK = 2_000_000
+#: ``store="auto"`` keeps dense (H, S, A) tables while they fit in this share of the available
+#: memory (:func:`available_memory`); above it only V is kept (lazy tables, the kernel).
+DENSE_MEMORY_FRACTION = 0.25
 _DEFAULTS = {"engine": os.environ.get("MCE_IRL_ENGINE", "auto") or "auto",
              "threads": int(os.environ["MCE_IRL_THREADS"]) if os.environ.get("MCE_IRL_THREADS") else None}
 _IMPL = None
@@ -76,8 +84,17 @@ def numba_available() -> bool:
     return True
 
 
-def resolve_engine(engine: str | None, mdp, work: float) -> str:
-    """``"numba"`` or ``"numpy"`` for ``engine`` on ``mdp``; ``work`` = nnz * steps."""
+def dense_tables_fit(nbytes: float) -> bool:
+    """Whether ``nbytes`` of dense tables fit in :data:`DENSE_MEMORY_FRACTION` of the available
+    memory (True when the available memory is unknown)."""
+    avail = available_memory()
+    return avail is None or nbytes <= DENSE_MEMORY_FRACTION * avail
+
+
+def resolve_engine(engine: str | None, mdp, work: float, *, lazy: bool = True) -> str:
+    """``"numba"`` or ``"numpy"`` for ``engine`` on ``mdp``; ``work`` = nnz * steps; ``lazy``:
+    whether the pass works from V alone (no stored (H, S, A) policy), the case "auto" gives
+    the kernel."""
     engine = _DEFAULTS["engine"] if engine is None else engine
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -87,7 +104,8 @@ def resolve_engine(engine: str | None, mdp, work: float) -> str:
         if _impl() is None:
             raise ImportError(f"engine='numba' needs numba: {_IMPL_ERR}")
         return "numba"
-    if mdp.is_sparse and work >= AUTO_MIN_WORK and numba_available() and _impl() is not None:
+    if lazy and mdp.is_sparse and work >= AUTO_MIN_WORK and numba_available() and \
+            _impl() is not None:
         return "numba"
     return "numpy"
 
