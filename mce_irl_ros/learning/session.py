@@ -69,6 +69,16 @@ metadata, where it has one) and of this task's observation size, else the start 
 ``mean-<UTC time>-<8 hex of the file's sha256>``). ``bags``, ``live`` and ``checkpoint`` are
 refused beside it.
 
+After each learn on a grid task the node also publishes the reward and the expert's / learned
+policy's state visitation as latched OccupancyGrids (``LearnResult.expert_visitation``).
+
+Bags (``source``): the project's Transition bags by default; with a source spec
+(``io.sources``) any rosbag2 / ROS 1 bag of standard message types, its check report logged
+before learning; dataset directories (imitation / LeRobot, ``io.export``) are read either way.
+Bags are read before ``T`` is estimated, so an unusable one is refused at once ("no
+transitions in bag X", exit 2).  Start-up checks (``learning.startup_checks``): the problem's
+memory estimate against ``max_problem_bytes``, the output paths, a flattening ``l2`` (warned).
+
 Bags are checked before learning: a bag recorded for another task (metadata
 ``custom_data`` ``mce_irl_ros.task``), a ``bag_topic`` of another or unknown type, a
 Transition topic recorded with another message definition (type hash) or whose states have

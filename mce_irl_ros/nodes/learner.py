@@ -2,6 +2,14 @@
 
     transition (Transition) --> learner --> learned_reward (RewardEstimate, one per transition)
                                         --> reward_model   (RewardModel, TRANSIENT_LOCAL, depth 1)
+                                        --> visualization/reward_grid, .../expert_visitation,
+                                            .../policy_visitation (OccupancyGrid, latched; grid
+                                            tasks: ros/visualization.LearnerGrids)
+
+Bags may be the project's Transition bags, bags of standard types read through a ``source``
+spec (io.sources) or dataset directories (io.export).  Absurd parameter sets (a problem larger
+than ``max_problem_bytes``, an output path that is a directory) are refused at start-up
+(learning/startup_checks.py).  The adversarial parameter rows live in ros/learner_params.py.
 
 ROS wiring only (docs/ros_interfaces.md): :data:`PARAMS`, publishers, subscription, timers.
 What the learner does -- bags to a dataset, the live store, learning on a worker thread,
