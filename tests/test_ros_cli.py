@@ -334,7 +334,10 @@ def test_node_info_learner(graph, env):
     s = _sections(ok(info))
     own = {k: {x for x in v if x.split(":")[0] not in STANDARD_TOPICS} for k, v in s.items()}
     assert own["Publishers"] == {"/learned_reward: mce_irl_interfaces/msg/RewardEstimate",
-                                 "/reward_model: mce_irl_interfaces/msg/RewardModel"}, s
+                                 "/reward_model: mce_irl_interfaces/msg/RewardModel",
+                                 "/visualization/reward_grid: nav_msgs/msg/OccupancyGrid",
+                                 "/visualization/expert_visitation: nav_msgs/msg/OccupancyGrid",
+                                 "/visualization/policy_visitation: nav_msgs/msg/OccupancyGrid"}, s
     # the learner hears transitions only (never evaluation/true_reward)
     assert own["Subscribers"] == {"/transition: mce_irl_interfaces/msg/Transition"}, s
     assert {x.split(":")[0] for x in s["Service Servers"]} == \

@@ -58,8 +58,7 @@ PARAMS = ParamSpec("simulator", [
     Param("control_rate", 0.0, "Realtime mode: control steps per simulated second; 0 = 1 / "
           "control_dt of the model (10 Hz).", minimum=0.0, maximum=100000.0),
     Param("real_time_factor", 1.0, "Realtime mode: wall-clock speed-up (the timer runs at "
-          "control_rate * real_time_factor Hz).", minimum=0.0, exclusive_minimum=True,
-          maximum=1000.0),
+          "control_rate * real_time_factor Hz).", minimum=1e-3, maximum=1000.0),
     Param("exit_when_done", True, "Exit after num_episodes episodes (else stay up, idle, and "
           "keep serving simulator/reset)."),
     Param("action_timeout_s", 1.0, "Lockstep: if no valid action arrives within this time, "
