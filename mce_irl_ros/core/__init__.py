@@ -1,6 +1,7 @@
 """ROS-free core of mce_irl_ros: tabular MDPs, soft value iteration, occupancy
 measures, MCE / ME IRL, reward shaping checks and reward metrics.  Imports
-numpy, scipy and (lazily, for non-linear rewards) torch only — never rclpy.
+numpy, scipy and (lazily: for non-linear rewards, for the compiled kernels) torch and numba
+only — never rclpy.
 """
 from mce_irl_ros.core.demonstrations import expert_visitation, feature_expectations
 from mce_irl_ros.core.mce_irl import IRLResult, mce_irl
