@@ -51,7 +51,7 @@ REQUIRE = os.environ.get("MCE_IRL_ROS_REQUIRE_ROS_CLI") == "1"
 STANDARD_SERVICES = {"describe_parameters", "get_parameter_types", "get_parameters",
                      "get_type_description", "list_parameters", "set_parameters",
                      "set_parameters_atomically"}
-STANDARD_TOPICS = {"/parameter_events", "/rosout"}
+STANDARD_TOPICS = {"/parameter_events", "/rosout", "/diagnostics"}   # rclpy + NodeBase
 RUNTIME_PARAM = "relearn_every_episodes"   # learner: may change at run time, visible effect
 READ_ONLY_PARAM = "task"                    # learner: fixed at start-up
 

@@ -1,5 +1,6 @@
 """The node base class and the run loop shared by the node shells: typed parameters
-(:mod:`mce_irl_ros.ros.params`), drop counters, the summary line, and the process life
+(:mod:`mce_irl_ros.ros.params`), drop counters, the summary line, the 1 Hz status on
+``/diagnostics`` (:mod:`mce_irl_ros.ros.diagnostics`), and the process life
 (context, executor, clean SIGINT/SIGTERM shutdown, bounded teardown).  The topic contract is
 in :mod:`mce_irl_ros.ros.qos`, the DDS profile and waits in :mod:`mce_irl_ros.ros.dds`.
 
@@ -44,6 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from mce_irl_ros.io.files import json_dumps
+from mce_irl_ros.ros import diagnostics as diag
 from mce_irl_ros.ros.dds import configure_dds
 from mce_irl_ros.ros.model_files import check_model_file
 from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
@@ -79,6 +81,10 @@ class NodeBase(Node):
         Param("executor", "events", "Executor that spins this node: 'events' "
               "(rclpy.experimental.EventsExecutor, faster) or 'single' "
               "(SingleThreadedExecutor).", choices=("events", "single")),
+        Param("diagnostics_period_s", 1.0, "Period in seconds of the node's status on "
+              "/diagnostics (diagnostic_msgs/DiagnosticArray: its summary as key/values, WARN "
+              "when messages were dropped in the period); 0 = off.", minimum=0.0,
+              maximum=60.0, constraints="0 = off, else >= 0.1"),
     ])
 
     def __init__(self, node_name: str, **kwargs: Any):
@@ -88,8 +94,11 @@ class NodeBase(Node):
         self.exit_reason = ""
         self.started_at = time.monotonic()
         self._specs: list[ParamSpec] = []
-        self.executor_kind = self.declare_params(self.BASE_PARAMS).executor
+        self._drop_counters: list[DropCounter] = []
+        base = self.declare_params(self.BASE_PARAMS)
+        self.executor_kind = base.executor
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._start_diagnostics(base.diagnostics_period_s)
 
     # ---- parameters
     def declare_params(self, spec: ParamSpec) -> Any:
@@ -139,6 +148,56 @@ class NodeBase(Node):
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
+    # ---- /diagnostics (mce_irl_ros.ros.diagnostics)
+    def diagnostic_level(self) -> tuple[int, str] | None:
+        """Override: ``(level, message)`` of this node's /diagnostics status (levels in
+        :mod:`mce_irl_ros.ros.diagnostics`), or None for the default (WARN when messages were
+        dropped in the last period, else OK)."""
+        return None
+
+    def drop_counts(self) -> dict[str, int]:
+        """Every :class:`DropCounter` of this node: ``{"<what>: <reason>": count}``."""
+        out: dict[str, int] = {}
+        for c in self._drop_counters:
+            for reason, n in c.counts.items():
+                key = f"{c.what}: {reason}"
+                out[key] = out.get(key, 0) + n
+        return out
+
+    def diagnostic_status(self) -> Any:
+        """This node's :class:`~mce_irl_ros.ros.diagnostics.Status` now; the drop counts of
+        the previous call are the baseline of "dropped in the last period"."""
+        name = self.get_fully_qualified_name().lstrip("/")
+        try:
+            drops = self.drop_counts()
+            status = diag.build_status(
+                name, self.summary(), drops_before=self._diag_drops, drops_now=drops,
+                period_s=self._diag_period, uptime_s=time.monotonic() - self.started_at,
+                override=self.diagnostic_level())
+            self._diag_drops = drops
+            return status
+        except Exception as exc:  # noqa: BLE001 - a status, never a crash of the node
+            return diag.error_status(name, exc)
+
+    def publish_diagnostics(self) -> None:
+        self._diag_pub.publish(diag.to_message([self.diagnostic_status()],
+                                               self.get_clock().now().to_msg()))
+
+    def _start_diagnostics(self, period_s: float) -> None:
+        self._diag_period = period_s
+        self._diag_drops: dict[str, int] = {}
+        self._diag_pub = self._diag_timer = None
+        if period_s == 0:
+            return
+        if period_s < 0.1:
+            raise ConfigError(f"parameter 'diagnostics_period_s' must be 0 (off) or >= 0.1, "
+                              f"got {period_s!r}")
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._diag_pub = self.create_publisher(DiagnosticArray, diag.TOPIC,
+                                               diag.qos_diagnostics())
+        self._diag_timer = self.create_timer(period_s, self.publish_diagnostics)
+
 
 SUMMARY_PREFIX = "summary "
 
@@ -164,6 +223,9 @@ class DropCounter:
 
     def __init__(self, node: Node, what: str, *, throttle_s: float = 1.0):
         self._logger = node.get_logger()
+        registry = getattr(node, "_drop_counters", None)
+        if registry is not None:    # a NodeBase: its /diagnostics status counts these drops
+            registry.append(self)
         self.what = what
         self.counts: dict[str, int] = {}
         self.total = 0
