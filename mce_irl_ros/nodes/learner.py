@@ -39,7 +39,7 @@ from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.ros.conversions import ConversionError, reward_estimate_msg, transition_from_msg
 from mce_irl_ros.ros.learner_params import ADVERSARIAL_PARAMS, COUNT, COUNT0, POSITIVE, SEED
 from mce_irl_ros.ros.params import Param, ParamSpec
-from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED, TASK_KEY
+from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED, TASK_KEY, SizeGuard, transition_limit
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 from mce_irl_ros.tasks import registry as tasks
 
@@ -157,7 +157,12 @@ class Learner(NodeBase):
             served = ss.serve() if s.reward_net else None
         except (BagRefused, SettingsError) as exc:
             raise ConfigError(str(exc)) from None
-        self.create_subscription(m.Transition, "transition", self.on_transition, QOS_DATA)
+        from rclpy.serialization import deserialize_message  # raw: the size check comes first
+
+        self.transition_guard = g = SizeGuard(self.on_transition, m.Transition, transition_limit(
+            self.state_dim, self.action_dim), deserialize_message, self.drops)
+        self.create_subscription(m.Transition, "transition", g, QOS_DATA, raw=True)
+        self.create_timer(1.0, g.idle)   # the heap trim after a refused flood
         self.create_timer(0.05, self.on_timer)
         if s.checkpoint and not s.neural:
             self.create_timer(s.checkpoint_interval_s, ss.ck.periodic)

@@ -1,15 +1,12 @@
 """recorder: writes what it hears into an MCAP bag in rosbag2 layout (mce_irl_ros.io.bag).
 
-Subscribes with ``raw=True`` (CDR bytes, written as they are), RELIABLE + KEEP_ALL. Oversized,
-malformed, duplicate and out-of-order messages are counted, logged (throttled) and dropped,
-never recorded (:mod:`mce_irl_ros.ros.recording` decides what is written).
+Subscribes raw (CDR bytes, written as is), RELIABLE + KEEP_LAST qos_depth; a message over
+max_message_bytes is refused before decoding; malformed / duplicate / out-of-order ones too.
 
 ``append: true`` continues an existing bag in its next ``.mcap`` file (a restarted recorder
-uses the same command line); a bag left by a killed recorder is first repaired
-(``repair_on_append``) and the simulator is asked (``recorder/ack``) to re-send the gap
-(``recorder/resend``). Closes the bag cleanly on SIGINT/SIGTERM (metadata.yaml final); after a
-SIGKILL the bag is marked incomplete and ``bag_repair`` rebuilds it. The summary line at exit
-(``summary {...}``) has the per-topic recorded / dropped counts.
+uses the same command line); a bag left by a killed recorder is first repaired and the
+simulator asked (``recorder/ack``) to re-send the gap (``recorder/resend``). SIGINT/SIGTERM
+close the bag (a SIGKILLed one: ``bag_repair``); the exit ``summary {...}`` has the counts.
 
     recorder --ros-args -p output:=bags/run1 -p stop_after_episodes:=10
 """
@@ -25,8 +22,10 @@ from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.qos import (
     DATA_TOPICS,
+    MAX_MESSAGE_BYTES,
     QOS_DATA,
     QOS_LATCHED,
+    RECORD_DEPTH,
     TASK_KEY,
     TOPIC_TYPES,
     import_message_type,
@@ -73,9 +72,9 @@ PARAMS = ParamSpec("recorder", [
     Param("stop_grace_s", 0.05, "With stop_after_episodes: keep recording this long after the "
           "last episode is complete (stragglers on topics without episode ids, e.g. "
           "joint_states).", minimum=0.0, maximum=3600.0),
-    Param("qos_history", "keep_all", "Subscription history: 'keep_all' (never overwrite unread "
-          "samples) or 'keep_last' with qos_depth.", choices=("keep_all", "keep_last")),
-    Param("qos_depth", 10000, "Subscription depth for keep_last.", minimum=1, maximum=100000),
+    Param("qos_history", "keep_last", "Subscription history: 'keep_last' with qos_depth (bounded "
+          "memory) or 'keep_all' (unbounded).", choices=("keep_all", "keep_last")),
+    Param("qos_depth", RECORD_DEPTH, "Subscription depth for keep_last.", minimum=1, maximum=100000),
     Param("flush_interval_s", 1.0, "Close the current chunk and rewrite metadata.yaml at least "
           "this often (bounds what a SIGKILL loses).", minimum=0.0, exclusive_minimum=True,
           maximum=3600.0),
@@ -83,7 +82,7 @@ PARAMS = ParamSpec("recorder", [
           "to overwrite it (a new bag is created if there is none)."),
     Param("repair_on_append", True, "With append: first repair a bag whose previous recorder "
           "did not close it (killed), so every file ends with a proper summary."),
-    Param("max_message_bytes", 16 * 1024 * 1024, "Largest serialised message recorded; larger "
+    Param("max_message_bytes", MAX_MESSAGE_BYTES, "Largest serialised message recorded; larger "
           "ones are counted and dropped before they are decoded.", minimum=1, maximum=_GiB),
     Param("max_file_bytes", 0, "Start the bag's next .mcap file when the current one reaches "
           "this size (bounds the writer's index memory in long runs); 0 = one file per "
@@ -260,6 +259,7 @@ class Recorder(NodeBase):
         if not self.recording.closed:
             self.writer.flush()
             self._ack_flushed()
+            self.recording.release()
 
     def close(self) -> None:
         if not self.recording.closed:

@@ -2,8 +2,13 @@
 import of a message class named ``pkg/msg/Type``."""
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import importlib
 import re
+import time
+from collections.abc import Callable
+from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -11,7 +16,8 @@ from mce_irl_ros.ros.params import ConfigError
 
 __all__ = ["QOS_DATA", "QOS_LATCHED", "QOS_RECORD", "TOPIC_TYPES", "LATCHED_TOPICS",
            "VIZ_TOPIC_TYPES", "DATA_TOPICS", "LEARNER_RECORD_TOPICS", "TASK_KEY", "qos_for_topic",
-           "record_qos", "import_message_type"]
+           "record_qos", "import_message_type", "RECORD_DEPTH", "MAX_MESSAGE_BYTES", "transition_limit",
+           "SizeGuard", "bound_malloc", "release_memory"]
 
 #: docs/ros_interfaces.md: RELIABLE, KEEP_LAST 1000 for data topics unless noted.
 QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -20,7 +26,14 @@ QOS_DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Recorder subscriptions: RELIABLE + KEEP_ALL (history is not a request/offered policy, so
+#: The recorder's default subscription depth (KEEP_LAST): the publishers' own bound (QOS_DATA),
+#: so a reader that keeps up loses nothing, and depth x max_message_bytes bounds what waits.
+RECORD_DEPTH = 1000
+#: The recorder's default max_message_bytes: the largest contract message of the tasks is far
+#: below (a point-mass Transition < 1 KB, a gymnasium one with a few hundred floats < 10 KB,
+#: a RewardModel / visualization grid of the point mass < 100 KB).
+MAX_MESSAGE_BYTES = 1024 * 1024
+#: Recorder subscriptions with qos_history 'keep_all': RELIABLE + KEEP_ALL (history is not a request/offered policy, so
 #: this matches the KEEP_LAST 1000 publishers and never overwrites unread samples).
 QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -68,7 +81,7 @@ def qos_for_topic(name: str) -> QoSProfile:
     return QOS_DATA
 
 
-def record_qos(name: str, history: str = "keep_all", depth: int = 1000) -> QoSProfile:
+def record_qos(name: str, history: str = "keep_last", depth: int = RECORD_DEPTH) -> QoSProfile:
     """The recorder's subscription QoS for a topic: latched topics as published, others
     RELIABLE with ``history`` 'keep_all' (:data:`QOS_RECORD`) or 'keep_last' of ``depth``."""
     if qos_for_topic(name) is QOS_LATCHED or name.lstrip("/") in LATCHED_TOPICS:
@@ -94,3 +107,80 @@ def import_message_type(msgtype: str) -> type:
     if not hasattr(cls, "get_fields_and_field_types"):
         raise ConfigError(f"{msgtype!r} is not a ROS message type")
     return cls
+
+
+# ---------------------------------------------------------------- bounded memory under floods
+def transition_limit(state_dim: int, action_dim: int) -> int:
+    """Largest serialised Transition a subscriber of a task takes (before decoding): 16 KiB
+    plus four times the task's floats (state, next state, action), as float64 CDR."""
+    floats = 2 * max(int(state_dim), 1) + max(int(action_dim), 1)
+    return 16 * 1024 + 4 * 8 * floats
+
+
+def _libc() -> Any:
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:  # not glibc: nothing to tune
+        return None
+
+
+_LIBC = _libc()
+_M_MMAP_THRESHOLD = -3
+
+
+def bound_malloc(mmap_threshold: int = 256 * 1024) -> bool:
+    """Fix glibc's mmap threshold (it otherwise grows to the largest buffer freed, up to 32 MiB,
+    so a flood of 8 MB messages comes from the heap and stays resident): buffers above it are
+    mmapped and go back to the system when freed. True if applied (glibc only)."""
+    fn = getattr(_LIBC, "mallopt", None)
+    return bool(fn and fn(_M_MMAP_THRESHOLD, int(mmap_threshold)))
+
+
+def release_memory() -> bool:
+    """``malloc_trim(0)``: return the heap's free pages to the system (glibc only)."""
+    fn = getattr(_LIBC, "malloc_trim", None)
+    return bool(fn and fn(0))
+
+
+class SizeGuard:
+    """A raw (CDR bytes) subscription callback that refuses a message over ``limit`` bytes
+    before it is decoded (``drops.drop('too_large', ...)``), decodes the rest with
+    ``deser(data, cls)`` (undecodable ones: ``drops.drop('undecodable', ...)``) and hands them
+    to ``callback``. After refused messages the heap is trimmed (:func:`release_memory`) at
+    most every ``trim_interval_s``; call :meth:`idle` from a timer for the trailing trim."""
+
+    def __init__(self, callback: Callable[[Any], None], cls: type, limit: int,
+                 deser: Callable[[bytes, type], Any], drops: Any, *,
+                 trim_interval_s: float = 0.5, clock: Callable[[], float] = time.monotonic):
+        self.callback, self.cls, self.limit, self.deser = callback, cls, int(limit), deser
+        self.drops, self.trim_interval_s, self._clock = drops, float(trim_interval_s), clock
+        self.refused = 0
+        self.pending = False       # refused messages since the last trim
+        self.trims = 0
+        self._last_trim = -float("inf")
+        bound_malloc()   # large buffers mmapped: a refused flood goes back to the system
+
+    def __call__(self, data: bytes) -> None:
+        n = len(data)
+        if n > self.limit:
+            self.refused += 1
+            self.drops.drop("too_large", f"{n} bytes, over the limit of {self.limit} bytes")
+            del data
+            self.pending = True
+            self.idle()
+            return
+        try:
+            msg = self.deser(data, self.cls)
+        except Exception as exc:  # noqa: BLE001 - not decodable as this type
+            self.drops.drop("undecodable", f"cannot deserialise: {exc}")
+            return
+        self.callback(msg)
+
+    def idle(self, force: bool = False) -> None:
+        """Trim the heap if messages were refused since the last trim (throttled)."""
+        now = self._clock()
+        if self.pending and (force or now - self._last_trim >= self.trim_interval_s):
+            self.pending = False
+            self._last_trim = now
+            self.trims += 1
+            release_memory()

@@ -26,6 +26,7 @@ from typing import Any
 
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.params import ConfigError
+from mce_irl_ros.ros.qos import bound_malloc, release_memory
 from mce_irl_ros.tasks import registry
 
 __all__ = ["make_validator", "default_output", "parse_topics", "task_dims", "read_bag_tail",
@@ -320,6 +321,8 @@ class Recording:
         self.classes = {t: (mt, cls, validators(mt)) for t, mt, cls in topics}
         self.closed = False
         self.resend_batches = 0
+        self.refused_pending = False   # too_large drops since the last release()
+        bound_malloc()   # large buffers mmapped: a refused flood goes back to the system
 
     def live_callback(self, topic: str, msgtype: str, cls: type) -> Callable[[bytes], None]:
         """The subscription callback of ``topic`` (raw CDR bytes)."""
@@ -334,6 +337,7 @@ class Recording:
                     return
                 if len(data) > limit:
                     drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
+                    self.refused_pending = True
                     return
                 write(topic, data, now())
                 recorded[topic] += 1
@@ -344,6 +348,7 @@ class Recording:
                 return
             if len(data) > limit:
                 drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
+                self.refused_pending = True
                 return
             try:
                 msg = deser(data, cls)
@@ -373,6 +378,14 @@ class Recording:
                 self._on_event(rec)
         return callback
 
+    def release(self) -> bool:
+        """After refused (too_large) messages: return the freed heap to the system
+        (qos.release_memory; the node calls this from its flush timer). True if it trimmed."""
+        if not self.refused_pending:
+            return False
+        self.refused_pending = False
+        return release_memory()
+
     def record_resent(self, items: Sequence[tuple[str, bytes]]) -> None:
         """Write the wanted messages of one ``recorder/resend`` batch of this session."""
         self.resend_batches += 1
@@ -390,6 +403,7 @@ class Recording:
             if len(data) > self.limit:
                 drop("too_large", f"{topic}: {len(data)} bytes, over "
                      f"max_message_bytes={self.limit}")
+                self.refused_pending = True
                 continue
             try:
                 rec, _key = validator(self._deser(data, cls))
