@@ -38,7 +38,7 @@ ROS_ENV := VIRTUAL_ENV=$(VENV_ABS) PATH=$(VENV_ABS)/bin:$$PATH \
 
 PYTEST_ARGS ?=
 
-.PHONY: help venv lint test demo bench colcon clean distclean
+.PHONY: help venv lint test demo bench fuzz colcon clean distclean
 
 help:
 	@sed -n '2,11p' Makefile | sed 's/^# \{0,1\}//'
@@ -89,6 +89,15 @@ demo: venv
 bench: venv
 	@mkdir -p $(ROS_LOG_DIR)
 	$(ROS_ENV) $(VPY) -m bench.run_all
+
+# Long fuzz run (tests/fuzz/run_fuzz.py): every target FUZZ_SECONDS (default 600) with atheris
+# (coverage-guided; installed here if missing), else hypothesis (property-based). Scratch corpus
+# and crashes in build/fuzz/<target>/; one JSON line per target (executions, crashes).
+FUZZ_SECONDS ?= 600
+fuzz: venv
+	@$(VPY) -c "import atheris" 2>/dev/null || $(VPY) -m pip install -q atheris==3.0.0 || \
+	  echo "make fuzz: atheris does not install: hypothesis fallback (not coverage-guided)"
+	$(ROS_ENV) FUZZ_SECONDS=$(FUZZ_SECONDS) $(VPY) -m tests.fuzz.run_fuzz
 
 # Stages the ROS packages into a temporary colcon workspace, builds them, checks the layout.
 # COLCON_WS=<dir> keeps the workspace there instead of a deleted temp dir.

@@ -1,0 +1,127 @@
+"""The long fuzz run (``make fuzz``): each target of tests/fuzz/targets.py for FUZZ_SECONDS
+(default 600) with atheris (coverage-guided libFuzzer; the mce_irl_ros modules instrumented),
+starting from the committed seed corpus; new interesting inputs go to a scratch corpus
+(build/fuzz/<target>/corpus), crashes to build/fuzz/<target>/crash-*. Without atheris it
+falls back to hypothesis for the same time (property-based, NOT coverage-guided: said so in
+its output). Prints one JSON line per target: executions, seconds, crashes, engine.
+
+    .venv/bin/python -m tests.fuzz.run_fuzz [TARGET ...]      # all targets by default
+    .venv/bin/python -m tests.fuzz.run_fuzz --one TARGET [libFuzzer args]   (internal)
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+OUT = ROOT / "build" / "fuzz"
+
+
+def _one(name: str, args: list[str]) -> None:
+    import atheris
+
+    with atheris.instrument_imports(include=["mce_irl_ros"]):
+        import mce_irl_ros.io.bag  # noqa: F401
+        import mce_irl_ros.io.bag.format  # noqa: F401
+        import mce_irl_ros.io.bag.reader  # noqa: F401
+        import mce_irl_ros.io.bag.scan  # noqa: F401
+        import mce_irl_ros.ros.conversions  # noqa: F401
+        import mce_irl_ros.ros.params  # noqa: F401
+    from tests.fuzz import targets
+
+    if name == "params":
+        targets._specs()
+    targets._work()
+
+    def test_one(data: bytes) -> None:
+        targets.run_one(name, data)
+
+    atheris.Setup([sys.argv[0], *args], test_one)
+    atheris.Fuzz()
+
+
+def _atheris(name: str, seconds: int) -> dict:
+    from tests.fuzz.targets import CORPUS
+
+    work = OUT / name
+    shutil.rmtree(work, ignore_errors=True)
+    (work / "corpus").mkdir(parents=True)
+    t0 = time.monotonic()
+    p = subprocess.run(
+        [sys.executable, "-m", "tests.fuzz.run_fuzz", "--one", name,
+         f"-max_total_time={seconds}", "-timeout=20", "-rss_limit_mb=4096", "-print_final_stats=1",
+         f"-artifact_prefix={work}/", str(work / "corpus"), str(CORPUS / name)],
+        cwd=ROOT, capture_output=True, text=True)
+    log = p.stdout + p.stderr
+    (work / "log.txt").write_text(log)
+    runs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", log) or \
+        re.findall(r"Done (\d+) runs", log)
+    crashes = sorted(str(c) for c in work.glob("crash-*")) + \
+        sorted(str(c) for c in work.glob("timeout-*")) + sorted(str(c) for c in work.glob("oom-*"))
+    cov = re.findall(r"cov: (\d+)", log)
+    return {"target": name, "engine": "atheris (coverage-guided)", "executions":
+            int(runs[-1]) if runs else None, "seconds": round(time.monotonic() - t0, 1),
+            "coverage_edges": int(cov[-1]) if cov else None, "crashes": crashes,
+            "exit_code": p.returncode, "log": str(work / "log.txt")}
+
+
+def _hypothesis(name: str, seconds: int) -> dict:
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from tests.fuzz.targets import run_one
+
+    n = [0]
+    t0 = time.monotonic()
+    crashes: list[str] = []
+
+    @settings(max_examples=10 ** 9, deadline=None, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(st.binary(max_size=4096))
+    def prop(data):
+        n[0] += 1
+        if time.monotonic() - t0 > seconds:
+            raise _Stop
+        run_one(name, data)
+
+    class _Stop(Exception):
+        pass
+
+    try:
+        prop()
+    except _Stop:
+        pass
+    except Exception as exc:  # noqa: BLE001 - a crash: reported
+        crashes.append(repr(exc))
+    return {"target": name, "engine": "hypothesis (property-based, not coverage-guided)",
+            "executions": n[0], "seconds": round(time.monotonic() - t0, 1), "crashes": crashes}
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--one"]:
+        _one(argv[1], argv[2:])
+        return 0
+    from tests.fuzz.targets import TARGETS
+
+    seconds = int(os.environ.get("FUZZ_SECONDS", "600"))
+    try:
+        import atheris  # noqa: F401
+        run = _atheris
+    except ImportError:
+        run = _hypothesis
+    bad = 0
+    for name in argv or sorted(TARGETS):
+        r = run(name, seconds)
+        bad += bool(r["crashes"])
+        print(json.dumps(r), flush=True)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
