@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mce_irl_ros.cli.launcher import ProcessGroup, ros_env
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 PHASE_TIMEOUT_S = 240.0
 
@@ -269,7 +269,7 @@ def run_pipeline(args) -> int:
         "recorder": rec["recorder"], "simulator": rec["simulator"], "learners": learn_summ,
         "bag": str(demo_bag), "plots": [str(f) for f in files],
     }
-    (root / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    atomic_write_text(root / "summary.json", json_dumps(summary, indent=2, lenient=True))
     ok = published == topic_counts.get("/transition")
     if not ok:
         _say("ERROR: recorded transitions differ from published ones")

@@ -6,7 +6,6 @@ ROS-free; prints a comparison table and writes PNG plots.  Run with
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from mce_irl_ros.core import mce_irl, occupancy_measures, soft_value_iteration
 from mce_irl_ros.core.envs import gridworld, risky_path
 from mce_irl_ros.core.me_irl import me_irl
 from mce_irl_ros.core.metrics import epic_distance, normalised_return, policy_return
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 
 def _p(msg: str) -> None:
@@ -157,7 +157,7 @@ def main(argv=None) -> int:
     summary = {"risky_path": rows,
                "grid_recovery": {k: {kk: vv for kk, vv in v.items() if kk not in ("history", "reward")}
                                for k, v in cliff.items() if not k.startswith("_")}}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    atomic_write_text(out_dir / "summary.json", json_dumps(summary, indent=2))
     _p(f"\nplots: {out_dir / 'risky_path.png'}, {out_dir / 'grid_recovery.png'}; summary: {out_dir / 'summary.json'}")
     return 0
 
