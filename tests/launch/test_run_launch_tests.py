@@ -1,0 +1,29 @@
+"""Runs the launch_testing tests of tests/launch/ (launch_*.py) with the `launch_test` command.
+
+launch_testing's pytest plugin is switched off in the project's pytest (pytest.ini), so the
+launch_testing files run in their own process, each in its own ROS_DOMAIN_ID-isolated
+environment inherited from `make test`, and this test asserts that they passed.
+"""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+LAUNCH_TEST = Path(sys.executable).parent / "launch_test"
+FILES = sorted(HERE.glob("launch_*.py"))
+
+
+@pytest.mark.skipif(not LAUNCH_TEST.exists(), reason="launch_testing is not installed (make venv)")
+@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+def test_launch_testing_file_passes(path, tmp_path):
+    env = dict(os.environ, MCE_LAUNCH_TEST_DIR=str(tmp_path), PYTHONUNBUFFERED="1")
+    env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.executable).parent.parent))
+    env.setdefault("ROS_LOG_DIR", str(HERE.parents[1] / "log" / "ros"))
+    p = subprocess.run([str(LAUNCH_TEST), str(path), "--junit-xml", str(tmp_path / "junit.xml")],
+                       capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path)
+    text = p.stdout + p.stderr
+    assert p.returncode == 0, text[-8000:]
+    assert "FAILED" not in text and "Ran 2 tests" in text, text[-8000:]
