@@ -7,7 +7,8 @@
 * :class:`AnswerCache`: the action given to each recent ``(episode_id, step)``, so that a
   re-sent observation gets the same answer (the lockstep contract).
 * :class:`ReturnTally` (executor): which episodes it acted in, their END returns, the result.
-* :func:`random_action`, :func:`write_json`.
+* :func:`random_action`, :func:`stop_action` (what a deactivated executor sends),
+  :func:`write_json`.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from mce_irl_ros.io.files import atomic_write_text, json_dumps
 from mce_irl_ros.learning import pipeline as pl
 
 __all__ = ["ModelPolicy", "ExpertPolicy", "AnswerCache", "ReturnTally", "random_action",
+           "stop_action",
            "write_json", "EPISODES_KEPT", "START", "RESTART", "UNKNOWN_EPISODE", "DUPLICATE",
            "TRUNCATED", "COUNTED", "FINISHED", "IGNORED"]
 
@@ -115,6 +117,17 @@ def random_action(rng: np.random.Generator, n_actions: int, action_dim: int) -> 
     if not n_actions:
         return rng.uniform(-1.0, 1.0, action_dim)
     return int(rng.integers(n_actions))
+
+
+def stop_action(task: Any) -> Any:
+    """The task's stop command: the index of its zero discrete velocity, or (none) a zero
+    continuous command of ``action_dim`` values."""
+    vel = getattr(task, "discrete_velocities", None)
+    if vel is not None and len(vel):
+        zero = np.flatnonzero(np.all(np.asarray(vel) == 0.0, axis=1))
+        if zero.size:
+            return int(zero[0])
+    return np.zeros(int(task.action_dim))
 
 
 class AnswerCache:

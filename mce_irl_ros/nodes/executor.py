@@ -22,6 +22,13 @@ further is a restarted simulator reusing ids: its cached actions are forgotten),
 events that are malformed, repeated or for an episode it never acted in, reward models that
 are malformed or over ``max_reward_elements`` (the current policy is kept).
 
+A managed (lifecycle) node (:mod:`mce_irl_ros.ros.lifecycle`): *configure* makes the task
+and planner, loads ``reward_model_file`` (or subscribes to ``reward_model``) and creates the
+topics; *activate* starts answering; *deactivate* stops at once (the task's stop action for
+the last observation answered; later ones are held); *cleanup* / *shutdown* release it all. A
+bad model or task leaves it unconfigured with the reason. ``autostart`` (default) does
+configure + activate at start-up (refused: exit 2); false waits for ``ros2 lifecycle set``.
+
 The true return of every episode the executor acted in is taken from its EpisodeEvent END
 (``episode_return``). After ``num_episodes`` such episodes the mean is logged, written to
 ``summary_file`` (JSON) if set, and the node exits if ``exit_when_done``. The logic that is
@@ -42,9 +49,10 @@ from mce_irl_ros.io.reward_model import RewardModelFileError, load_reward_model
 from mce_irl_ros.learning import execution as ex
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros import visualization as viz
+from mce_irl_ros.ros.lifecycle import ManagedNode
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
-from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
+from mce_irl_ros.ros.runtime import ConfigError, DropCounter, make_task, run
 from mce_irl_ros.tasks import registry
 
 _SEED_MAX = 2**63 - 1
@@ -74,46 +82,49 @@ PARAMS = ParamSpec("executor", [
           "'visualization/policy_actions'."),
     Param("trajectory_every_steps", 10, "Publish the trajectory every N actions too (0 = only "
           "when its episode ends).", minimum=0, maximum=1_000_000),
+    Param("autostart", True, "Configure and activate at start-up; false = stay 'unconfigured' "
+          "until `ros2 lifecycle set /executor configure` (then 'activate')."),
 ])
 
 
-class Executor(NodeBase):
+class Executor(ManagedNode):
     def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
         super().__init__("executor", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
-        p = self.declare_params(PARAMS)
+        self.prm = p = self.declare_params(PARAMS)
         self.model_file, self.num_episodes = p.reward_model_file, p.num_episodes
         self.exit_when_done, self.summary_file = p.exit_when_done, p.summary_file
         self.greedy, self.seed, self.max_reward_elements = p.greedy, p.seed, p.max_reward_elements
+        self.log = self.get_logger()
+        self.tally = ex.ReturnTally(self.num_episodes)
+        self.observations_repeated = self.actions_published = self.models_received = 0
+        self.obs_drops = DropCounter(self, "observation")
+        self.other_drops = DropCounter(self, "message")
+        self.released()
+        self.start(p.autostart)
+
+    # ------------------------------------------------------------------ lifecycle
+    def configure(self) -> None:
+        p = self.prm
         if not registry.get(p.task).has_grid:
             raise ConfigError(f"parameter 'task': task {p.task!r} has no position grid; the "
                               "executor acts with the policy of a tabular reward on one")
         self.task = make_task(p.task, p.model_path, 0)
         self.rng = np.random.default_rng(None if self.seed < 0 else self.seed)
-        self.log = self.get_logger()
         self.planner = ex.ModelPolicy(self.task, samples_per_pair=p.samples_per_pair,
                                       model_seed=p.model_seed, greedy=self.greedy, rng=self.rng)
-        self._pending = None                      # latest observation before a policy existed
-        self.answers = ex.AnswerCache(4097)       # (episode, step) -> action, recent only
-        self.tally = ex.ReturnTally(self.num_episodes)
         self.obs_guard = conv.SequenceGuard("observation", restart_on_step0=True)
         self.event_guard = conv.SequenceGuard("episode_event", restart_on_step0=True)
-        self.observations_repeated = 0
-        self.actions_published = 0
-        self.models_received = 0
-        self.obs_drops = DropCounter(self, "observation")
-        self.other_drops = DropCounter(self, "message")
 
         from mce_irl_interfaces.msg import Action, EpisodeEvent, Observation, RewardModel
         from visualization_msgs.msg import MarkerArray
 
-        self.markers, self.trajectory_every = None, p.trajectory_every_steps
+        pub, sub = self.managed_publisher, self.managed_subscription
+        self.trajectory_every = p.trajectory_every_steps
         if p.publish_markers:   # before a model file is planned for: that publishes markers
             self.markers = viz.ExecutorMarkers(self.task.discrete_velocities)
-            self.pub_trajectory = self.create_publisher(MarkerArray, viz.TRAJECTORY_TOPIC,
-                                                        QOS_LATCHED)
-            self.pub_policy_markers = self.create_publisher(MarkerArray, viz.POLICY_ACTIONS_TOPIC,
-                                                            QOS_LATCHED)
+            self.pub_trajectory = pub(MarkerArray, viz.TRAJECTORY_TOPIC, QOS_LATCHED)
+            self.pub_policy_markers = pub(MarkerArray, viz.POLICY_ACTIONS_TOPIC, QOS_LATCHED)
         if self.model_file:
             try:
                 model = load_reward_model(self.model_file)
@@ -123,16 +134,34 @@ class Executor(NodeBase):
             except ValueError as exc:
                 raise ConfigError(f"reward model {self.model_file!r} cannot be used: {exc}") from None
         else:
-            self.create_subscription(RewardModel, "reward_model", self._on_reward_model, QOS_LATCHED)
+            sub(RewardModel, "reward_model", self._on_reward_model, QOS_LATCHED)
             self.log.info("waiting for a reward model on 'reward_model'")
-        self.pub_action = self.create_publisher(Action, "action", QOS_DATA)
-        self.create_subscription(Observation, "observation", self._on_observation, QOS_DATA)
-        self.create_subscription(EpisodeEvent, "episode_event", self._on_event, QOS_DATA)
+        self.pub_action = pub(Action, "action", QOS_DATA)
+        sub(Observation, "observation", self._on_observation, QOS_DATA)
+        sub(EpisodeEvent, "episode_event", self._on_event, QOS_DATA)
         self._m_action = Action()
+
+    def released(self) -> None:
+        self.planner = self.task = self.markers = self._last = self._pending = None
+        self.answers = ex.AnswerCache(4097)       # (episode, step) -> action, recent only
+
+    def activate(self) -> None:
+        if self._pending is not None and self.policy is not None:
+            o, self._pending = self._pending, None
+            self._act(o, "")
+
+    def deactivate(self) -> None:
+        if self._last is not None:   # stop now: the stop command for the last step answered
+            o, stop = self._last, ex.stop_action(self.task)
+            self.answers.put((o.episode_id, o.step), stop)
+            conv.action_msg(stop, o.episode_id, o.step, stamp_ns=self.now_ns(),
+                            msg=self._m_action, n_actions=self.task.n_actions,
+                            action_dim=self.task.action_dim)
+            self.pub_action.publish(self._m_action)
 
     @property
     def policy(self):
-        return self.planner.policy
+        return self.planner.policy if self.planner is not None else None
 
     # ------------------------------------------------------------------ model -> policy
     def _set_model(self, model: Any, source: str) -> None:
@@ -151,7 +180,7 @@ class Executor(NodeBase):
         except ValueError as exc:  # ConversionError is a ValueError
             self.other_drops.drop("reward_model", f"unusable reward model: {exc}")
             return
-        if self._pending is not None:
+        if self._pending is not None and self.lc_state == "active":
             o, self._pending = self._pending, None
             self._act(o, "")
 
@@ -167,9 +196,10 @@ class Executor(NodeBase):
             self.observations_repeated += 1
         elif seq == conv.RESTART:  # a restarted simulator reusing this id: forget its actions
             self.answers.forget_episode(o.episode_id)
-        if self.policy is None:
+        if self.policy is None or self.lc_state != "active":
             if self._pending is None:
-                self.log.info("observation received before a reward model: holding it")
+                why = "before a reward model" if self.policy is None else "while inactive"
+                self.log.info(f"observation received {why}: holding it")
             self._pending = o
             return
         self._act(o, msg.header.frame_id)
@@ -185,6 +215,7 @@ class Executor(NodeBase):
                         action_dim=self.task.action_dim)
         self.pub_action.publish(self._m_action)
         self.actions_published += 1
+        self._last = o
         self.tally.acted(o.episode_id, self.policy.model.reward_model_id)
         if self.markers is not None:
             self.markers.add(o.episode_id, o.observation)
@@ -242,7 +273,7 @@ class Executor(NodeBase):
         return self.tally.returns
 
     def result(self) -> dict:
-        return self.tally.result(self.planner.model, greedy=self.greedy,
+        return self.tally.result(self.planner and self.planner.model, greedy=self.greedy,
                                  actions_published=self.actions_published)
 
     def summary(self) -> dict:
@@ -252,7 +283,8 @@ class Executor(NodeBase):
                 "actions_published": self.actions_published,
                 "observations_repeated": self.observations_repeated,
                 "observations_dropped": self.obs_drops.total, "dropped": self.obs_drops.as_dict(),
-                "other_dropped": self.other_drops.as_dict()}
+                "other_dropped": self.other_drops.as_dict(), "lifecycle_state": self.lc_state,
+                "lifecycle_error": self.lc_error}
 
 
 def main(args: Sequence[str] | None = None) -> int:
