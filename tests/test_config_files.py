@@ -118,14 +118,14 @@ def test_the_check_can_fail(tmp_path):
     bad.write_text("simulator:\n  ros__parameters:\n"
                    "    episode_lenght: 50\n"            # typo: unknown key
                    "    seed: 'three'\n"                 # wrong type
-                   "    real_time_factor: 0.0\n"         # out of range (> 0)
+                   "    real_time_factor: 0.0\n"         # out of range (>= 0.001)
                    "    mode: fast\n"                    # not a choice
                    "    num_episodes: 10\n")             # fine
     problems = validate_params_file(bad, {"simulator": spec})
     assert len(problems) == 4, problems
     text = "\n".join(problems)
     for words in ("unknown parameter 'episode_lenght'", "'seed' must be an integer",
-                  "'real_time_factor' must be > 0", "'mode' must be one of"):
+                  "'real_time_factor' must be >= 0.001", "'mode' must be one of"):
         assert words in text, (words, text)
     other = tmp_path / "other.yaml"
     other.write_text("simulatr:\n  ros__parameters:\n    seed: 1\n")
