@@ -1,0 +1,191 @@
+#!/usr/bin/env python
+"""Flood: do the recorder and the live learner keep bounded memory under a flood of large
+messages (issue #33)?
+
+    .venv/bin/python -m bench.bench_flood                 # 400 Transitions of 10^6 floats
+    .venv/bin/python -m bench.bench_flood --count 50 --after 10   # a quick look
+
+recorder (topics: transition) + learner (live) as real processes on an isolated ROS domain;
+this process publishes ``--count`` Transitions whose state and next_state hold ``--floats``
+float64 values together (8 MB per message at 10^6: every one over both nodes' limits), RELIABLE,
+KEEP_LAST ``--pub-depth``, then a valid Transition. The resident set size (VmRSS) of each node
+is sampled every 0.05 s: idle (before the flood), peak (max sample and the kernel's VmHWM),
+and ``--after`` seconds after the last message was published. Goal (issue #33): peak <= 1.5 x
+idle + the configured limits, after within 10 % of idle. Nothing is asserted (a benchmark);
+the figures go to bench/results/flood.json (flood_quick.json with --count < 400).
+``--recorder-params '{"qos_history": "keep_all", "max_message_bytes": 16777216}'`` measures
+the old recorder defaults.
+"""
+from __future__ import annotations
+
+import argparse
+import array
+import json
+import os
+import random
+import signal
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
+from mce_irl_ros.io.files import atomic_write_text, json_dumps
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _status(pid: int, key: str) -> float:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=400)
+    ap.add_argument("--floats", type=int, default=10 ** 6)
+    ap.add_argument("--after", type=float, default=60.0)
+    ap.add_argument("--pub-depth", type=int, default=400)
+    ap.add_argument("--recorder-params", default="{}")
+    args, _unknown = ap.parse_known_args(argv)
+
+    work = Path(tempfile.mkdtemp(prefix="mce_irl_flood_"))
+    env = ros_env(random.randint(150, 230), str(work / "log"))
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "ROS_LOG_DIR") if k in env})
+    nodes = {"recorder": {"output": str(work / "bag"), "topics": ["transition"],
+                          **json.loads(args.recorder_params)},
+             "learner": {"live": True, "samples_per_pair": 2, "horizon": 3,
+                         "relearn_every_episodes": 1000}}
+    procs, logs = {}, {}
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from mce_irl_ros.ros import conversions as conv
+    from mce_irl_ros.ros.runtime import parse_summary
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    samples: list[tuple[float, dict]] = []
+    stop = threading.Event()
+    try:
+        for name, params in nodes.items():
+            logs[name] = open(work / f"{name}.log", "w")
+            procs[name] = subprocess.Popen(node_executable(name) + ros_args(params), env=env,
+                                           stdout=logs[name], stderr=subprocess.STDOUT,
+                                           start_new_session=True)
+        from mce_irl_interfaces.msg import Transition
+        node = rclpy.create_node("flood", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.pub_depth,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(Transition, "transition", qos)
+        t_wait = time.monotonic() + 120
+        while pub.get_subscription_count() < 2:
+            if time.monotonic() > t_wait or any(p.poll() is not None for p in procs.values()):
+                raise RuntimeError("the nodes did not start:\n" + "".join(
+                    (work / f"{n}.log").read_text()[-2000:] for n in procs))
+            ex.spin_once(timeout_sec=0.1)
+        for k in range(5):   # a few valid ones, then let both settle
+            pub.publish(conv.transition_msg(k, 0, [0.1] * 4, 1, [0.2] * 4, reward=0.0,
+                                            stamp_ns=1 + k))
+        t_end = time.monotonic() + 5
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        t0 = time.monotonic()
+
+        def sampler():
+            while not stop.is_set():
+                samples.append((time.monotonic() - t0,
+                                {n: _status(p.pid, "VmRSS") for n, p in procs.items()}))
+                time.sleep(0.05)
+        th = threading.Thread(target=sampler, daemon=True)
+        th.start()
+        time.sleep(1.0)
+        idle = {n: _status(p.pid, "VmRSS") for n, p in procs.items()}
+        hwm0 = {n: _status(p.pid, "VmHWM") for n, p in procs.items()}
+        big = conv.transition_msg(100, 0, [0.1] * 4, 1, [0.2] * 4, reward=0.0, stamp_ns=10)
+        big.state = big.next_state = array.array("d", bytes(8 * (args.floats // 2)))
+        t_flood = time.monotonic()
+        for k in range(args.count):
+            big.step = 1 + k
+            conv.ns_to_time(1000 + k, big.header.stamp)
+            pub.publish(big)
+            ex.spin_once(timeout_sec=0)
+        pub.publish(conv.transition_msg(200, 0, [0.1] * 4, 1, [0.2] * 4, reward=0.0,
+                                        stamp_ns=10 ** 6))
+        flood_s = time.monotonic() - t_flood
+        del big
+        t_end = time.monotonic() + args.after
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        after = {n: _status(p.pid, "VmRSS") for n, p in procs.items()}
+        hwm = {n: _status(p.pid, "VmHWM") for n, p in procs.items()}
+        stop.set()
+        th.join(2)
+        for p in procs.values():
+            p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        stop.set()
+        for p in procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except OSError:
+                    pass
+                p.wait(10)
+        for fh in logs.values():
+            fh.close()
+        rclpy.try_shutdown(context=ctx)
+    summ = {n: parse_summary((work / f"{n}.log").read_text(), n) or {} for n in procs}
+    from mce_irl_ros.ros.qos import MAX_MESSAGE_BYTES, transition_limit
+    from mce_irl_ros.tasks import registry
+    d = registry.default()
+    limits_mib = {"recorder": json.loads(args.recorder_params).get(
+        "max_message_bytes", MAX_MESSAGE_BYTES) / 2 ** 20,
+        "learner": transition_limit(d.state_dim, d.action_dim) / 2 ** 20}
+    per = {}
+    for n in procs:
+        peak = max([s[1][n] for s in samples if s[1][n] == s[1][n]] or [float("nan")])
+        goal_peak = 1.5 * idle[n] + limits_mib[n]
+        per[n] = {"idle_MiB": round(idle[n], 1), "peak_sampled_MiB": round(peak, 1),
+                  "VmHWM_before_MiB": round(hwm0[n], 1), "VmHWM_MiB": round(hwm[n], 1),
+                  f"after_{args.after:g}s_MiB": round(after[n], 1),
+                  "limit_MiB": round(limits_mib[n], 3),
+                  "goal_peak_MiB": round(goal_peak, 1), "peak_ok": peak <= goal_peak,
+                  "after_ok": after[n] <= 1.1 * idle[n],
+                  "dropped": summ[n].get("dropped"), "summary": summ[n]}
+    result = {"count": args.count, "floats": args.floats,
+              "message_MB": round(8 * args.floats / 1e6, 1), "flood_publish_s": round(flood_s, 1),
+              "after_s": args.after, "pub_depth": args.pub_depth,
+              "recorder_params": json.loads(args.recorder_params),
+              "machine": {"cores": os.cpu_count()}, "nodes": per}
+    out = REPO / "bench" / "results" / ("flood.json" if args.count >= 400 else "flood_quick.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, json_dumps(result, indent=2) + "\n")
+    for n, r in per.items():
+        print(f"{n}: idle {r['idle_MiB']} MiB, peak {r['peak_sampled_MiB']} MiB (VmHWM "
+              f"{r['VmHWM_MiB']}), after {args.after:g} s {r[f'after_{args.after:g}s_MiB']} MiB; "
+              f"goal peak <= {r['goal_peak_MiB']} ({'ok' if r['peak_ok'] else 'NOT met'}), "
+              f"after <= 1.1 x idle ({'ok' if r['after_ok'] else 'NOT met'}); "
+              f"dropped {r['dropped']}")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
