@@ -270,7 +270,10 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     {...}}``, with ``/**`` or a namespace path allowed as the node key)."""
     import yaml
 
-    text = Path(path).read_text(encoding="utf-8")
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

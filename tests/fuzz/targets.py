@@ -255,15 +255,11 @@ def allowed() -> tuple[type, ...]:
     return _documented()
 
 
-#: Crashes found and not fixed yet (in files outside this fuzzing work), per target: the
-#: error type and the saved input under tests/fuzz/known_crashes/<target>/ (a strict-xfail
-#: regression test each, tests/fuzz/test_fuzz_short.py). Tolerated by the runs so the
-#: fuzzer goes on looking for others.
-KNOWN: dict[str, tuple[type, ...]] = {
-    # ros.params.load_params_file reads the file as UTF-8 without catching the decode error:
-    # a non-UTF-8 params file raises UnicodeDecodeError, not ParamError.
-    "params": (UnicodeDecodeError,),
-}
+#: Crashes found and not fixed yet, per target: the error type to tolerate in the long runs so
+#: the fuzzer goes on looking for others (their inputs belong in tests/fuzz/regressions/<target>/
+#: once fixed, where test_fuzz_short replays them). None open: the first one found, a non-UTF-8
+#: params file raising UnicodeDecodeError, is fixed (tests/fuzz/regressions/params/).
+KNOWN: dict[str, tuple[type, ...]] = {}
 
 
 def run_one(name: str, data: bytes, *, known_ok: bool = True) -> None:

@@ -59,11 +59,3 @@ def test_hypothesis_inputs(name):
         run_one(name, data)
 
     prop()
-
-
-@pytest.mark.parametrize("name,path", [(d.name, f) for d in sorted(
-    Path(__file__).with_name("known_crashes").iterdir()) for f in _files(d)])
-@pytest.mark.xfail(strict=True, reason="known crash, not fixed yet (tests/fuzz/targets.KNOWN): "
-                   "passes once it is fixed; then move the input to regressions/")
-def test_known_crashes(name, path):
-    run_one(name, path.read_bytes(), known_ok=False)
