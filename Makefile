@@ -7,6 +7,7 @@
 #   make lint    ruff (ruff.toml) and import-linter's layer contracts (.importlinter)
 #   make demo    run the main job end to end on the default task (.venv/bin/mce_demo)
 #   make bench   run the benchmarks (python -m bench.run_all)
+#   make fuzz    long fuzz runs of tests/fuzz (FUZZ_SECONDS per target, atheris)
 #   make colcon  colcon-build the ROS packages in a temporary workspace and check the install layout
 #   make clean   remove build artefacts (keeps .venv; `make distclean` removes it too)
 
@@ -41,7 +42,7 @@ PYTEST_ARGS ?=
 .PHONY: help venv lint test demo bench fuzz colcon clean distclean
 
 help:
-	@sed -n '2,11p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,12p' Makefile | sed 's/^# \{0,1\}//'
 
 venv: $(STAMP)
 
