@@ -1,14 +1,14 @@
 """Record expert demonstrations and learn a reward live (for full ROS 2 installs).
 
-    ros2 launch mce_irl_ros pipeline.launch.py episodes:=5 output_dir:=bags/run1
+    ros2 launch mce_irl_ros pipeline.launch.py episodes:=5 output:=bags/run1
     ros2 launch mce_irl_ros pipeline.launch.py serve:=true      # keep the learner serving
     ros2 launch mce_irl_ros pipeline.launch.py --show-args      # the arguments, documented
 
-Starts simulator + demonstrator + recorder (-> the bag in output_dir) and a learner that learns
+Starts simulator + demonstrator + recorder (-> the bag in output) and a learner that learns
 from the live `transition` topic once `episodes` episodes are complete and publishes
 `learned_reward` / `reward_model` and the reward / visitation grids (`visualization/*`, latched),
 which the recorder keeps in the bag beside the data topics; the model file is
-<output_dir>/reward_model.safetensors.
+<output>/reward_model.safetensors.
 
 When the work is done (the simulator ran its episodes, the learner published and saved its
 model) the recorder is stopped (SIGINT: its bag is closed, readable) and launch exits 0 by
@@ -57,7 +57,7 @@ ARGUMENTS = [
     ("task", tasks.DEFAULT_TASK, "task of the simulator, demonstrator, recorder and learner; "
      "one of: " + ", ".join(tasks.names())),
     ("algorithm", "mce", "the learner's algorithm; one of: " + ", ".join(algorithms.names())),
-    ("output_dir", "", "bag directory to create (must not exist or be empty; the model is "
+    ("output", "", "bag directory to create (must not exist or be empty; the model is "
      f"written into it as {MODEL_FILE}); '' = bags/pipeline_<YYYYmmdd_HHMMSS>"),
     ("params_file", "", "a ROS 2 parameters YAML (<node>: ros__parameters: ...) applied to every "
      "node after the packaged config/<node>.yaml and before these arguments; '' = none"),
@@ -98,24 +98,24 @@ def check_arguments(values: dict) -> dict:
     if params_file:
         params_file = str(Path(params_file).expanduser().resolve())
         check_params_file(params_file)
-    output = values["output_dir"].strip()
+    output = values["output"].strip()
     if not output:
         output = os.path.join("bags", time.strftime("pipeline_%Y%m%d_%H%M%S"))
     out = Path(output).expanduser().resolve()
     if out.exists() and not out.is_dir():
-        raise LaunchArgumentError(f"output_dir:={output!r} exists and is not a directory")
+        raise LaunchArgumentError(f"output:={output!r} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
-        raise LaunchArgumentError(f"output_dir:={output!r} exists and is not empty (choose a "
+        raise LaunchArgumentError(f"output:={output!r} exists and is not empty (choose a "
                                   "new directory; nothing was written)")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-                raise LaunchArgumentError(f"output_dir:={output!r}: {parent} is not a writable "
+                raise LaunchArgumentError(f"output:={output!r}: {parent} is not a writable "
                                           "directory")
             break
     return {"task": task, "algorithm": algo.name, "episodes": ints["episodes"],
             "seed": ints["seed"], "serve": serve in TRUE, "params_file": params_file,
-            "output_dir": str(out)}
+            "output": str(out)}
 
 
 def check_params_file(path: str) -> None:
@@ -140,28 +140,35 @@ def _config(name: str):
     return os.path.join(FindPackageShare(PKG).find(PKG), "config", f"{name}.yaml")
 
 
-def _nodes(a: dict) -> list:
-    extra = [a["params_file"]] if a["params_file"] else []
-    task = tasks.get(a["task"])
-
-    def node(name, overrides, **kw):
-        return Node(package=PKG, executable=name, name=name, output="screen",
-                    parameters=[_config(name), *extra, overrides], **kw)
-
+def node_overrides(a: dict) -> dict:
+    """{node name: the parameters the launch sets on it} for checked arguments ``a`` (on top of
+    config/<node>.yaml and the params file; bench/bench_launch.py starts the same nodes directly
+    with them)."""
     episodes = a["episodes"]
-    return [
-        node("simulator", {"task": a["task"], "num_episodes": episodes, "seed": a["seed"],
-                           "wait_for_recorder": True}),
-        node("demonstrator", {"task": a["task"], "seed": a["seed"]}),
+    return {
+        # start stepping once the demonstrator (action / observation) and BOTH the recorder and
+        # the learner (transition:2) are matched: transitions are volatile, a learner still
+        # estimating T(s'|s,a) when the episodes run would never hear them
+        "simulator": {"task": a["task"], "num_episodes": episodes, "seed": a["seed"],
+                      "wait_for_recorder": True,
+                      "wait_for_subscribers": ["action", "observation", "transition:2"]},
+        "demonstrator": {"task": a["task"], "seed": a["seed"]},
         # stopped by the launch (SIGINT: the bag is closed) once the learner is done, so that
         # what the learner published last is in the bag too
-        node("recorder", {"output": a["output_dir"], "topics": RECORDED,
-                          "task": task.bag_name}),
-        node("learner", {"task": a["task"], "algorithm": a["algorithm"], "live": True,
-                         "relearn_every_episodes": episodes,
-                         "output": os.path.join(a["output_dir"], MODEL_FILE),
-                         "exit_after_learning": not a["serve"]}),
-    ]
+        "recorder": {"output": a["output"], "topics": RECORDED,
+                     "task": tasks.get(a["task"]).bag_name},
+        "learner": {"task": a["task"], "algorithm": a["algorithm"], "live": True,
+                    "relearn_every_episodes": episodes,
+                    "output": os.path.join(a["output"], MODEL_FILE),
+                    "exit_after_learning": not a["serve"]},
+    }
+
+
+def _nodes(a: dict) -> list:
+    extra = [a["params_file"]] if a["params_file"] else []
+    return [Node(package=PKG, executable=name, name=name, output="screen",
+                 parameters=[_config(name), *extra, overrides])
+            for name, overrides in node_overrides(a).items()]
 
 
 def _start(context, *_args, **_kw):
@@ -180,7 +187,7 @@ def _start(context, *_args, **_kw):
                                "stopping the pipeline")
         done.add(name)
         if not a["serve"] and {"simulator", "learner"} <= done:
-            return [LogInfo(msg=f"pipeline done: the model is in {a['output_dir']}; "
+            return [LogInfo(msg=f"pipeline done: the model is in {a['output']}; "
                                 "stopping the recorder and the demonstrator"),
                     EmitEvent(event=Shutdown(reason="pipeline done"))]
         return None
@@ -188,7 +195,7 @@ def _start(context, *_args, **_kw):
     handlers = [RegisterEventHandler(OnProcessExit(target_action=by_name[n], on_exit=on_exit))
                 for n in NODES]
     return [LogInfo(msg=f"pipeline: task {a['task']}, algorithm {a['algorithm']}, "
-                        f"{a['episodes']} episodes, bag {a['output_dir']}"
+                        f"{a['episodes']} episodes, bag {a['output']}"
                         + (", serving until Ctrl-C" if a["serve"] else "")),
             *handlers, *nodes]
 

@@ -69,17 +69,17 @@ def _values(**kw):
 
 @needs_launch
 def test_launch_description_builds_and_checks_its_arguments(tmp_path):
-    mod, values = _values(output_dir=str(tmp_path / "run"), params_file=str(FAST_PARAMS),
+    mod, values = _values(output=str(tmp_path / "run"), params_file=str(FAST_PARAMS),
                           serve="True", episodes="3")
     ld = mod.generate_launch_description()
     assert {a.name for a in ld.get_launch_arguments()} == {n for n, _d, _t in mod.ARGUMENTS}
     a = mod.check_arguments(values)
     assert a["serve"] is True and a["episodes"] == 3 and a["algorithm"] == "mce"
-    assert a["output_dir"] == str(tmp_path / "run")
-    assert mod.check_arguments({**values, "output_dir": ""})["output_dir"].startswith(
+    assert a["output"] == str(tmp_path / "run")
+    assert mod.check_arguments({**values, "output": ""})["output"].startswith(
         str(Path("bags").resolve() / "pipeline_"))
     (tmp_path / "empty").mkdir()   # an existing empty directory is fine (the recorder's rule)
-    mod.check_arguments({**values, "output_dir": str(tmp_path / "empty")})
+    mod.check_arguments({**values, "output": str(tmp_path / "empty")})
     bad_yaml = tmp_path / "bad.yaml"
     bad_yaml.write_text("learner: [1,\n")
     no_section = tmp_path / "no_section.yaml"
@@ -96,9 +96,9 @@ def test_launch_description_builds_and_checks_its_arguments(tmp_path):
             ("params_file", str(tmp_path / "missing.yaml"), "does not exist"),
             ("params_file", str(bad_yaml), "does not parse as YAML"),
             ("params_file", str(no_section), "node 'learner' has no 'ros__parameters'"),
-            ("output_dir", str(tmp_path / "full"), "exists and is not empty"),
-            ("output_dir", str(tmp_path / "file"), "exists and is not a directory"),
-            ("output_dir", str(tmp_path / "file" / "sub"), "is not a writable directory")]:
+            ("output", str(tmp_path / "full"), "exists and is not empty"),
+            ("output", str(tmp_path / "file"), "exists and is not a directory"),
+            ("output", str(tmp_path / "file" / "sub"), "is not a writable directory")]:
         with pytest.raises(mod.LaunchArgumentError) as err:
             mod.check_arguments({**values, key: value})
         assert needle in str(err.value), (key, value, str(err.value))
@@ -116,14 +116,14 @@ def _env():
 @pytest.mark.parametrize("arg,needle", [
     ("task:=nope", "task:='nope' is not a known task (known: point_mass)"),
     ("params_file:={bad}", "does not parse as YAML"),
-    ("output_dir:={full}", "exists and is not empty"),
+    ("output:={full}", "exists and is not empty"),
 ])
 def test_ros2_launch_refuses_bad_arguments_before_anything_starts(tmp_path, arg, needle):
     (tmp_path / "bad.yaml").write_text("learner: [1,\n")
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("keep me")
     out = tmp_path / "out"
-    args = [f"output_dir:={out}", arg.format(bad=tmp_path / "bad.yaml", full=tmp_path / "full")]
+    args = [f"output:={out}", arg.format(bad=tmp_path / "bad.yaml", full=tmp_path / "full")]
     p = subprocess.run([str(ROS2), "launch", "mce_irl_ros", "pipeline.launch.py", *args],
                        capture_output=True, text=True, timeout=60, env=_env(), cwd=tmp_path)
     text = p.stdout + p.stderr
@@ -142,9 +142,9 @@ def test_show_args_documents_every_argument(name):
                        capture_output=True, text=True, timeout=60, env=_env())
     assert p.returncode == 0, p.stderr
     arguments = _module().ARGUMENTS
-    if name.endswith(".xml"):   # the XML variant has no params_file and a fixed output_dir
-        arguments = [(n, d, t) for n, d, t in arguments if n not in ("params_file", "output_dir")]
-        assert "'output_dir':" in p.stdout, p.stdout
+    if name.endswith(".xml"):   # the XML variant has no params_file and a fixed output
+        arguments = [(n, d, t) for n, d, t in arguments if n not in ("params_file", "output")]
+        assert "'output':" in p.stdout, p.stdout
     for arg, default, _text in arguments:
         assert f"'{arg}':" in p.stdout and f"(default: '{default}')" in p.stdout, arg
 
@@ -158,7 +158,7 @@ def test_pipeline_exits_0_by_itself_when_the_model_is_published(tmp_path):
 
     bag = tmp_path / "run"
     p = subprocess.run([str(ROS2), "launch", "mce_irl_ros", "pipeline.launch.py", "episodes:=2",
-                        f"output_dir:={bag}", f"params_file:={FAST_PARAMS}"],
+                        f"output:={bag}", f"params_file:={FAST_PARAMS}"],
                        capture_output=True, text=True, timeout=150, env=_env(), cwd=tmp_path)
     text = p.stdout + p.stderr
     assert p.returncode == 0, text
@@ -187,7 +187,7 @@ def test_ctrl_c_while_recording_stops_every_node_cleanly(tmp_path):
     tty, tty_child = pty.openpty()
     with open(log, "w") as f:
         p = subprocess.Popen([str(ROS2), "launch", "mce_irl_ros", "pipeline.launch.py",
-                              "episodes:=2", f"output_dir:={bag}", f"params_file:={FAST_PARAMS}"],
+                              "episodes:=2", f"output:={bag}", f"params_file:={FAST_PARAMS}"],
                              stdin=tty_child, stdout=f, stderr=subprocess.STDOUT, env=_env(),
                              cwd=tmp_path, start_new_session=True)
     os.close(tty_child)

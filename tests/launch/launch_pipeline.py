@@ -30,7 +30,7 @@ from mce_irl_ros.ros.qos import qos_for_topic
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 EPISODES = 2
-TIMEOUT_S = float(os.environ.get("MCE_LAUNCH_TEST_TIMEOUT_S", "90"))
+TIMEOUT_S = float(os.environ.get("MCE_LAUNCH_TEST_TIMEOUT_S", "60"))
 PROBE_EPISODE = 10**9   # the episode id of the Transition the test sends to the serving learner
 WORK = Path(os.environ.get("MCE_LAUNCH_TEST_DIR") or tempfile.mkdtemp(prefix="mce_launch_test_"))
 BAG = WORK / "bag"
@@ -39,7 +39,7 @@ BAG = WORK / "bag"
 def generate_test_description():
     pipeline = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(str(ROOT / "launch" / "pipeline.launch.py")),
-        launch_arguments={"episodes": str(EPISODES), "output_dir": str(BAG),
+        launch_arguments={"episodes": str(EPISODES), "output": str(BAG),
                           "params_file": str(HERE / "fast_params.yaml"), "serve": "true"}.items())
     return LaunchDescription([pipeline, launch_testing.actions.ReadyToTest()])
 
@@ -52,9 +52,8 @@ class TestPipelinePublishes(unittest.TestCase):
         from nav_msgs.msg import OccupancyGrid
         rclpy.init()
         cls.node = rclpy.create_node("launch_test_listener")
-        cls.estimates, cls.grids, cls.transitions = [], [], []
-        cls.node.create_subscription(Transition, "transition", cls.transitions.append,
-                                     qos_for_topic("transition"))
+        cls.estimates, cls.grids, cls.Transition = [], [], Transition
+        cls.next_probe = 0.0
         cls.transition_pub = cls.node.create_publisher(Transition, "transition",
                                                        qos_for_topic("transition"))
         cls.node.create_subscription(RewardEstimate, "learned_reward", cls.estimates.append,
@@ -77,13 +76,20 @@ class TestPipelinePublishes(unittest.TestCase):
         """The live estimates of the demonstrations are NaN (no model yet while they arrive);
         once the model is published, the serving learner estimates every new Transition."""
         self._spin_until("reward model (visualization/reward_grid)", lambda: self.grids)
-        self._spin_until("Transition on transition", lambda: self.transitions)
-        probe = self.transitions[0]
-        probe.episode_id = PROBE_EPISODE
-        self.transition_pub.publish(probe)
-        self._spin_until("finite RewardEstimate on learned_reward", lambda: any(
-            m.episode_id == PROBE_EPISODE and math.isfinite(m.reward) for m in self.estimates))
-        m = next(m for m in self.estimates if m.episode_id == PROBE_EPISODE)
+        # a point-mass step (state x, y, vx, vy; a 2-D action in [-1, 1]) of a new episode
+        probe = self.Transition(episode_id=PROBE_EPISODE, step=0, state=[0.1, 0.2, 0.0, 0.0],
+                                action=[0.0, 0.0], next_state=[0.1, 0.2, 0.0, 0.0],
+                                reward=math.nan)
+
+        def estimated():   # re-sent every second: a Transition sent before the learner matched
+            if time.monotonic() >= self.next_probe:
+                self.transition_pub.publish(probe)
+                type(self).next_probe = time.monotonic() + 1.0
+            return any(m.episode_id == PROBE_EPISODE and math.isfinite(m.reward)
+                       for m in self.estimates)
+        self._spin_until("finite RewardEstimate on learned_reward", estimated)
+        m = next(m for m in self.estimates
+                 if m.episode_id == PROBE_EPISODE and math.isfinite(m.reward))
         self.assertTrue(m.reward_model_id)
 
     def test_reward_map_on_visualization_reward_grid(self):

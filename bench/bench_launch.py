@@ -1,0 +1,205 @@
+#!/usr/bin/env python
+"""Start-up cost of `ros2 launch mce_irl_ros pipeline.launch.py` (issue #31 item 7).
+
+    .venv/bin/python -m bench.bench_launch [--quick] [--repeats N] [--episodes N]
+
+For each run, from the moment the command is started: the time until each node is discoverable
+(its name in this process's ROS graph), until the first RewardEstimate on learned_reward, until
+the RewardModel on reward_model and until the command exited. Two ways of starting the same
+four nodes with the same parameters are compared:
+  launch  `ros2 launch mce_irl_ros pipeline.launch.py` (exits by itself once the model is out);
+  direct  the four console scripts as separate processes (launch's node_overrides written into
+          one params file), the demonstrator and recorder stopped with SIGINT after the learner.
+The difference is the cost of the launch stack. It also times `import` of each node module (a
+fresh interpreter), which is most of the time a node needs to become discoverable. Default task,
+default configs (--quick: 2 episodes and tests/launch/fast_params.yaml). Prints a table; asserts
+nothing about time. Needs the venv's ros2 (make venv) and a free ROS_DOMAIN_ID.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV = Path(sys.executable).parent.parent
+LAUNCH = ROOT / "launch" / "pipeline.launch.py"
+FAST = ROOT / "tests" / "launch" / "fast_params.yaml"
+EVENTS = ("simulator", "demonstrator", "recorder", "learner", "first RewardEstimate",
+          "RewardModel", "exit")
+
+
+def _launch_module():
+    spec = importlib.util.spec_from_file_location("pipeline_launch", LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _env() -> dict:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.setdefault("AMENT_PREFIX_PATH", str(VENV))
+    env.setdefault("ROS_LOG_DIR", str(ROOT / "log" / "ros"))
+    return env
+
+
+def _direct(mod, a: dict, fast: bool, work: Path) -> list[list[str]]:
+    extra = yaml.safe_load(FAST.read_text()) if fast else {}
+    cmds = []
+    for name, overrides in mod.node_overrides(a).items():
+        params = dict(extra.get(name, {}).get("ros__parameters", {}), **overrides)
+        pfile = work / f"{name}.params.yaml"
+        pfile.write_text(yaml.safe_dump({name: {"ros__parameters": params}}))
+        cmds.append([str(VENV / "lib" / "mce_irl_ros" / name), "--ros-args", "-r",
+                     f"__node:={name}", "--params-file", str(ROOT / "config" / f"{name}.yaml"),
+                     "--params-file", str(pfile)])
+    return cmds
+
+
+def run_once(observer, mode: str, episodes: int, fast: bool, timeout_s: float) -> dict:
+    import rclpy
+    from mce_irl_interfaces.msg import RewardEstimate, RewardModel
+
+    from mce_irl_ros.ros.qos import qos_for_topic
+    mod = _launch_module()
+    work = Path(tempfile.mkdtemp(prefix=f"bench_launch_{mode}_"))
+    bag = work / "bag"
+    seen: dict[str, float] = {}
+    t0 = time.monotonic()
+
+    def mark(key):
+        seen.setdefault(key, time.monotonic() - t0)
+
+    subs = [observer.create_subscription(RewardEstimate, "learned_reward",
+                                         lambda m: mark("first RewardEstimate"),
+                                         qos_for_topic("learned_reward")),
+            observer.create_subscription(RewardModel, "reward_model",
+                                         lambda m: mark("RewardModel"),
+                                         qos_for_topic("reward_model"))]
+    log = open(work / "out.log", "w")
+    if mode == "launch":
+        args = [f"episodes:={episodes}", f"output:={bag}"]
+        if fast:
+            args.append(f"params_file:={FAST}")
+        t0 = time.monotonic()
+        procs = {"launch": subprocess.Popen([str(VENV / "bin" / "ros2"), "launch", "mce_irl_ros",
+                                             "pipeline.launch.py", *args], stdout=log,
+                                            stderr=subprocess.STDOUT, env=_env(), cwd=work)}
+    else:
+        values = {name: default for name, default, _t in mod.ARGUMENTS}
+        values.update(episodes=str(episodes), output=str(bag))
+        cmds = _direct(mod, mod.check_arguments(values), fast, work)
+        t0 = time.monotonic()
+        procs = {c[3].split(":=")[1]: subprocess.Popen(c, stdout=log, stderr=subprocess.STDOUT,
+                                                        env=_env(), cwd=work) for c in cmds}
+    deadline = t0 + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            rclpy.spin_once(observer, timeout_sec=0.02)
+            for name in set(observer.get_node_names()) & set(mod.NODES):
+                mark(name)
+            if mode == "launch" and procs["launch"].poll() is not None:
+                break
+            if mode == "direct" and procs["learner"].poll() is not None:
+                for name in ("simulator", "recorder", "demonstrator"):
+                    if name == "simulator":
+                        procs[name].wait(timeout=30)
+                    elif procs[name].poll() is None:
+                        procs[name].send_signal(signal.SIGINT)
+                for p in procs.values():
+                    p.wait(timeout=30)
+                break
+        mark("exit")
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log.close()
+        for s in subs:
+            observer.destroy_subscription(s)
+    rcs = {n: p.returncode for n, p in procs.items()}
+    return {"mode": mode, "rc": rcs, "t": seen, "ok": all(rc == 0 for rc in rcs.values())
+            and "RewardModel" in seen and seen.get("exit", math.inf) < timeout_s,
+            "log": str(work / "out.log")}
+
+
+def import_times(repeats: int) -> dict[str, float]:
+    out = {}
+    for name in ("simulator", "demonstrator", "recorder", "learner"):
+        ts = []
+        for _ in range(repeats):
+            t = time.monotonic()
+            subprocess.run([sys.executable, "-c", f"import mce_irl_ros.nodes.{name}"], check=True)
+            ts.append(time.monotonic() - t)
+        out[name] = statistics.median(ts)
+    t = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import rclpy"], check=True)
+    out["(rclpy alone)"] = time.monotonic() - t
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="2 episodes, fast params, 1 repeat")
+    ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--episodes", type=int, default=None)
+    ap.add_argument("--timeout", type=float, default=300.0)
+    args = ap.parse_args(argv)
+    repeats = args.repeats or (1 if args.quick else 3)
+    episodes = args.episodes or (2 if args.quick else 5)
+    if not (VENV / "bin" / "ros2").exists():
+        print("bench_launch: skipped (no ros2 in the venv: make venv)")
+        return 0
+    import rclpy
+    rclpy.init()
+    observer = rclpy.create_node("bench_launch_observer")
+    print(f"bench_launch: {episodes} episodes, {'fast params' if args.quick else 'default configs'}"
+          f", {repeats} repeat(s), ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, "
+          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", flush=True)
+    results = {"launch": [], "direct": []}
+    try:
+        for _ in range(repeats):
+            for mode in ("launch", "direct"):
+                r = run_once(observer, mode, episodes, args.quick, args.timeout)
+                results[mode].append(r)
+                print(f"  {mode}: ok={r['ok']} rc={r['rc']} "
+                      + ", ".join(f"{k} {v:.2f}s" for k, v in r["t"].items()), flush=True)
+    finally:
+        observer.destroy_node()
+        rclpy.shutdown()
+    imports = import_times(repeats)
+    print("\nseconds from the start command (median of the runs; launch - direct = launch stack)")
+    print("| event | launch | direct | launch - direct |")
+    print("|---|---|---|---|")
+    for ev in EVENTS:
+        med = {}
+        for mode in results:
+            ts = [r["t"][ev] for r in results[mode] if ev in r["t"]]
+            med[mode] = statistics.median(ts) if ts else math.nan
+        label = f"{ev} discoverable" if ev in imports else ev
+        print(f"| {label} | {med['launch']:.2f} | {med['direct']:.2f} | "
+              f"{med['launch'] - med['direct']:+.2f} |")
+    print("\nimport of the node module in a fresh interpreter (median, s)")
+    print("| module | import s |")
+    print("|---|---|")
+    for name, t in imports.items():
+        print(f"| {name} | {t:.2f} |")
+    bad = [r for rs in results.values() for r in rs if not r["ok"]]
+    for r in bad:
+        print(f"run not ok: {r['mode']} rc={r['rc']} log {r['log']}", file=sys.stderr)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
