@@ -17,7 +17,7 @@ setup(
         ("share/" + package_name + "/config/sources", sorted(glob("config/sources/*.yaml"))),
         ("share/" + package_name + "/config/rviz", sorted(glob("config/rviz/*.rviz"))),
         ("share/" + package_name + "/config/foxglove", sorted(glob("config/foxglove/*.json"))),
-        ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
+        ("share/" + package_name + "/launch", sorted(glob("launch/*.py") + glob("launch/*.xml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
