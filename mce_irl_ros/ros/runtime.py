@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -265,12 +266,29 @@ def make_executor(kind: str, context: Context):
 
 
 class _Signals:
+    """SIGINT / SIGTERM set a flag.  Once shutdown has begun (:meth:`shutting_down`), one more
+    signal is tolerated (``ros2 launch`` without a terminal forwards a second SIGINT, which
+    must not interrupt the closing of a bag); a third one kills the process the default way."""
+
+    #: signals tolerated after shutdown began before the default action is restored.
+    TOLERATED = 1
+
     def __init__(self) -> None:
         self.signum: int | None = None
         self._previous: dict[int, Any] = {}
+        self._late = -1  # signals seen since shutdown began; -1: not shutting down
 
     def _handler(self, signum: int, frame: Any) -> None:
-        self.signum = signum
+        if self._late < 0:
+            self.signum = signum
+            return
+        self._late += 1
+        if self._late > self.TOLERATED:
+            self.restore()
+            os.kill(os.getpid(), signum)
+
+    def shutting_down(self) -> None:
+        self._late = 0
 
     def install(self) -> None:
         for s in (signal.SIGINT, signal.SIGTERM):
@@ -362,7 +380,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
         code = exc.code if isinstance(exc, SystemExit) and isinstance(exc.code, int) else 1
         raise
     finally:
-        sigs.restore()  # a second Ctrl-C kills the process the default way
+        sigs.shutting_down()  # a repeated signal no longer interrupts the bag's close
         if node is not None:
             try:
                 node.get_logger().info(f"shutting down ({reason})")
@@ -377,6 +395,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
         # (the garbage collection of the DDS participant); in-process callers just return.
         with TeardownWatchdog(prog, code_of=lambda: code, backstop=console) as wd:
             teardown(node, executor, ctx, wd)
+        sigs.restore()
         if console:
             flush_and_exit(code)
 

@@ -89,6 +89,22 @@ def test_signal_shutdown_closes_bag(procs, tmp_path, sig):
     assert bi.complete and bi.message_count == 0, bi
 
 
+def test_a_repeated_sigint_does_not_interrupt_the_shutdown(procs, tmp_path):
+    """ros2 launch without a terminal forwards a second SIGINT: the recorder still closes its
+    bag, exits 0 and prints no traceback (a second signal used to raise KeyboardInterrupt in
+    the middle of on_shutdown)."""
+    out = tmp_path / "bag"
+    rec = procs.start("recorder", {"output": str(out)})
+    assert rec.wait_output(r"recording 6 topics", 30), procs.outputs()
+    rec.send(signal.SIGINT)
+    assert rec.wait_output(r"shutting down", 10), rec.output
+    rec.send(signal.SIGINT)  # lands while the bag is being closed / rclpy torn down
+    assert wait_exit(rec, 10) == 0, procs.outputs()
+    assert "Traceback" not in rec.output and "KeyboardInterrupt" not in rec.output, rec.output
+    assert rec.summary() is not None, rec.output
+    assert bag.info(out).complete
+
+
 def test_realtime_mode_steps_on_its_own(procs):
     """Realtime mode, also started with the packaged --params-file plus -p overrides."""
     from mce_irl_interfaces.msg import EpisodeEvent, Transition
