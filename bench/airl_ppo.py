@@ -66,7 +66,7 @@ def train_expert(env: str, steps: int, out: Path, seed: int = 0, recipe: str = "
     ``"zoo"`` (ZOO_PPO); ``overrides`` replace entries of a recipe (``--ppo batch_size=32``)."""
     import torch
 
-    from mce_irl_ros.learning.generators_sb3 import SB3Generator, save_policy
+    from mce_irl_ros.learning.sb3.generator import SB3Generator, save_policy
 
     torch.set_num_threads(1)
     L = common.ENVS[env]["length"]

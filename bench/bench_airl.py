@@ -196,7 +196,7 @@ def write_seals_bag(env_name: str, bag: Path, episodes: int, seed: int, expert: 
     like any bag: ``--demo-source bagwriter``, the same transitions as :func:`record_seals_bag`
     without ROS."""
     from mce_irl_ros.io.bag import BagWriter
-    from mce_irl_ros.learning.generators_sb3 import load_policy
+    from mce_irl_ros.learning.sb3.generator import load_policy
     from mce_irl_ros.ros.conversions import transition_msg
 
     expert = load_policy(expert or expert_path(env_name), seed=seed)
@@ -666,7 +666,7 @@ def main(argv=None) -> int:
     env_fn = common.make_env_fn(args.env)
     ret = true_returns(demos, args.env)
     if ret is None:   # seals: the expert's true returns from fresh rollouts of the same policy
-        from mce_irl_ros.learning.generators_sb3 import load_policy
+        from mce_irl_ros.learning.sb3.generator import load_policy
         ex = load_policy(expert, seed=1)
         ret = common.rollout_returns(lambda o: ex.act(o), env_fn, min(args.demos, 20), 10_000, L)
     common.save_demos(npz, obs_full, demos.acts.numpy(), ret, args.env, source)

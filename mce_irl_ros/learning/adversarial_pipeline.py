@@ -4,25 +4,25 @@ The learner node's ``algorithm:=airl|gcl|gan_gcl`` path; the tabular path (MCE /
 is :mod:`mce_irl_ros.learning.pipeline`.  This module only gathers the public names of the
 modules that implement it, one concern each:
 
-* :mod:`~mce_irl_ros.learning.adversarial_config` -- :class:`AdversarialConfig`, the
+* :mod:`~mce_irl_ros.learning.adversarial.config` -- :class:`AdversarialConfig`, the
   learner's per-task defaults, the ``seeds`` / ``snapshot_at`` checks and file names;
-* :mod:`~mce_irl_ros.learning.adversarial_data` -- demonstrations from transitions, the
+* :mod:`~mce_irl_ros.learning.adversarial.data` -- demonstrations from transitions, the
   generator's environments;
-* :mod:`~mce_irl_ros.learning.adversarial_algorithms` -- what AIRL, GCL and GAN-GCL build and
+* :mod:`~mce_irl_ros.learning.adversarial.algorithms` -- what AIRL, GCL and GAN-GCL build and
   checkpoint (the registry's trainers, :mod:`~mce_irl_ros.learning.registry`);
-* :mod:`~mce_irl_ros.learning.adversarial_run` -- :class:`AdversarialRun`: train, checkpoints;
-* :mod:`~mce_irl_ros.learning.adversarial_learn` -- :func:`learn_adversarial`, one learn with
-  snapshots and their mean; :mod:`~mce_irl_ros.learning.ensembles` -- the mean of K seeds;
-* :mod:`~mce_irl_ros.learning.net_reward` -- the net as the published model (grid or
-  :class:`NetRewardModel`); :mod:`~mce_irl_ros.learning.serving` -- serving a saved net;
-  :mod:`~mce_irl_ros.learning.plots` -- the loss curves.
+* :mod:`~mce_irl_ros.learning.adversarial.run` -- :class:`AdversarialRun`: train, checkpoints;
+* :mod:`~mce_irl_ros.learning.adversarial.learn` -- :func:`learn_adversarial`, one learn with
+  snapshots and their mean; :mod:`~mce_irl_ros.learning.adversarial.ensembles` -- the mean of K seeds;
+* :mod:`~mce_irl_ros.learning.adversarial.net_reward` -- the net as the published model (grid or
+  :class:`NetRewardModel`); :mod:`~mce_irl_ros.learning.adversarial.serving` -- serving a saved net;
+  :mod:`~mce_irl_ros.learning.adversarial.plots` -- the loss curves.
 
 The true reward is never used for learning; :func:`grid_correlation` (evaluation only)
 compares a learned grid reward with it.
 """
 from __future__ import annotations
 
-from mce_irl_ros.learning.adversarial_config import (
+from mce_irl_ros.learning.adversarial.config import (
     ADVERSARIAL_DEFAULTS,
     AdversarialConfig,
     check_seeds,
@@ -33,24 +33,24 @@ from mce_irl_ros.learning.adversarial_config import (
     set_torch_threads,
     snapshot_path,
 )
-from mce_irl_ros.learning.adversarial_data import (
+from mce_irl_ros.learning.adversarial.data import (
     demonstrations_fingerprint,
     gym_task_env_factory,
     point_mass_env_factory,
     rollouts_from_transitions,
 )
-from mce_irl_ros.learning.adversarial_learn import AdversarialLearnResult, learn_adversarial
-from mce_irl_ros.learning.adversarial_run import CHECKPOINT_FORMAT, AdversarialRun, reward_test_fn
-from mce_irl_ros.learning.ensembles import learn_adversarial_seeds
-from mce_irl_ros.learning.net_reward import (
+from mce_irl_ros.learning.adversarial.ensembles import learn_adversarial_seeds
+from mce_irl_ros.learning.adversarial.learn import AdversarialLearnResult, learn_adversarial
+from mce_irl_ros.learning.adversarial.net_reward import (
     NetRewardModel,
     grid_correlation,
     grid_reward,
     learned_model,
     reward_model_from_net,
 )
-from mce_irl_ros.learning.plots import plot_history
-from mce_irl_ros.learning.serving import ServedNet, load_served_net
+from mce_irl_ros.learning.adversarial.plots import plot_history
+from mce_irl_ros.learning.adversarial.run import CHECKPOINT_FORMAT, AdversarialRun, reward_test_fn
+from mce_irl_ros.learning.adversarial.serving import ServedNet, load_served_net
 
 __all__ = [
     "ADVERSARIAL_DEFAULTS", "AdversarialConfig", "AdversarialLearnResult",

@@ -4,7 +4,7 @@ Every algorithm the project learns with is registered here once, by one :func:`r
 line: its ``algorithm`` parameter name, the label a learned model carries
 (``RewardModel.algorithm``), its kind (``"tabular"``: a linear reward on the point-mass grid,
 :mod:`mce_irl_ros.learning.pipeline`; ``"adversarial"``: a reward net against a
-stable-baselines3 generator, :mod:`mce_irl_ros.learning.adversarial_run`), its config
+stable-baselines3 generator, :mod:`mce_irl_ros.learning.adversarial.run`), its config
 dataclass and its trainer.  Config and trainer are ``"module:attribute"`` references,
 imported when first used, so reading the table imports neither torch nor the algorithms.
 
@@ -13,7 +13,7 @@ imported when first used, so reading the table imports neither torch nor the alg
   ``default_method`` is its optimiser when none is asked for;
 * an adversarial trainer is an object with ``build(run)`` (makes ``run.net`` and
   ``run.trainer``), ``save_extra(run) -> (tensors, state)`` and ``load_extra(run, tensors)``
-  (:mod:`mce_irl_ros.learning.adversarial_algorithms`).
+  (:mod:`mce_irl_ros.learning.adversarial.algorithms`).
 
 ``options`` names the algorithm-specific settings it accepts (``"replay"``: a replay buffer of
 past generator episodes; ``"reward_input_norm"``: running input normalisation of its nets).
@@ -125,8 +125,8 @@ def get(name: str, kind: str | None = None) -> Algorithm:
 
 
 _TAB_CFG = "mce_irl_ros.learning.pipeline:TabularConfig"
-_ADV_CFG = "mce_irl_ros.learning.adversarial_config:AdversarialConfig"
-_ADV = "mce_irl_ros.learning.adversarial_algorithms:"
+_ADV_CFG = "mce_irl_ros.learning.adversarial.config:AdversarialConfig"
+_ADV = "mce_irl_ros.learning.adversarial.algorithms:"
 
 # ---------------------------------------------------------------------------- the table
 register(Algorithm("mce", "mce_irl", TABULAR, _TAB_CFG, "mce_irl_ros.core.mce_irl:mce_irl",

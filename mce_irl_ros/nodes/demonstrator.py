@@ -45,7 +45,7 @@ PARAMS = ParamSpec("demonstrator", [
     Param("greedy", False, "Expert: take argmax_a pi_t(a|s) instead of sampling (sb3: the "
           "policy's deterministic action)."),
     Param("sb3_policy", "", "policy 'sb3': the policy file (safetensors, written by "
-          "learning.generators_sb3.save_policy; e.g. an RL expert trained on the true reward)."),
+          "learning.sb3.policy.save_policy; e.g. an RL expert trained on the true reward)."),
     Param("seed", 0, "Seed of the action sampler (-1 = OS entropy).", minimum=-1,
           maximum=_SEED_MAX),
     Param("model_path", "", "MJCF model of the task ('' = packaged); must be the simulator's."),
@@ -130,7 +130,7 @@ class Demonstrator(NodeBase):
     def _load_sb3(self) -> None:
         if not self.sb3_policy:
             raise ConfigError("policy 'sb3' needs the parameter 'sb3_policy' (a policy file)")
-        from mce_irl_ros.learning.generators_sb3 import load_policy
+        from mce_irl_ros.learning.sb3.generator import load_policy
 
         try:
             self.sb3 = load_policy(self.sb3_policy, seed=None if self.seed < 0 else self.seed)

@@ -9,12 +9,12 @@
 Bags may be the project's Transition bags, bags of standard types read through a ``source``
 spec (io.sources) or dataset directories (io.export).  Absurd parameter sets (a problem larger
 than ``max_problem_bytes``, an output path that is a directory) are refused at start-up
-(learning/startup_checks.py).  The adversarial parameter rows live in ros/learner_params.py.
+(learning/learner/startup_checks.py).  The adversarial parameter rows live in ros/learner_params.py.
 
 ROS wiring only (docs/ros_interfaces.md): :data:`PARAMS`, publishers, subscription, timers.
 What the learner does -- bags to a dataset, the live store, learning on a worker thread,
 checkpoints, the adversarial algorithms, serving a saved net -- is
-:class:`~mce_irl_ros.learning.session.LearnerSession` (no rclpy; its docstring tells the whole
+:class:`~mce_irl_ros.learning.learner.session.LearnerSession` (no rclpy; its docstring tells the whole
 behaviour); the algorithms are :mod:`mce_irl_ros.learning.registry`'s.  Malformed or
 out-of-order transitions are counted, logged (rate-limited) and dropped; start-up errors exit 2.
 """
@@ -23,17 +23,22 @@ from __future__ import annotations
 from dataclasses import replace
 
 from mce_irl_ros.learning import registry
-from mce_irl_ros.learning.adversarial_config import ADVERSARIAL_DEFAULTS, learner_defaults
-from mce_irl_ros.learning.bag_dataset import TRANSITION_TYPE, BagRefused, check_bag, check_source
-from mce_irl_ros.learning.learner_config import (
+from mce_irl_ros.learning.adversarial.config import ADVERSARIAL_DEFAULTS, learner_defaults
+from mce_irl_ros.learning.learner.bag_dataset import (
+    TRANSITION_TYPE,
+    BagRefused,
+    check_bag,
+    check_source,
+)
+from mce_irl_ros.learning.learner.config import (
     DEFAULT_OUTPUT_NAME,
     LearnerSettings,
     SettingsError,
     algorithm_description,
 )
+from mce_irl_ros.learning.learner.session import LearnerSession
+from mce_irl_ros.learning.learner.startup_checks import check_startup
 from mce_irl_ros.learning.pipeline import FEATURES
-from mce_irl_ros.learning.session import LearnerSession
-from mce_irl_ros.learning.startup_checks import check_startup
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.ros.conversions import ConversionError, reward_estimate_msg, transition_from_msg
@@ -95,7 +100,7 @@ PARAMS = ParamSpec("learner", [
           "comes out nearly flat (a warning says so).", minimum=0.0, maximum=1e3),
     Param("max_problem_bytes", 0, "Refuse at start-up (exit 2) a tabular problem whose memory "
           "estimate (states x actions x samples_per_pair samples, transitions, features, horizon "
-          "x states x actions tables; learning/startup_checks.py) exceeds this many bytes; 0 = "
+          "x states x actions tables; learning/learner/startup_checks.py) exceeds this many bytes; 0 = "
           "half of the memory available at start-up.", minimum=0, maximum=2**62),
     Param("exit_after_learning", False, "Exit (0) once the first model is learned, published "
           "and saved."),

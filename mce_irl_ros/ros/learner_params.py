@@ -2,12 +2,12 @@
 generator, the discriminator, the reward net, seeds and output files), a part of
 ``nodes/learner.py``'s :data:`~mce_irl_ros.nodes.learner.PARAMS` kept here so the node file
 holds its ROS wiring (issue #30: node files <= 300 lines).  Defaults are the point mass's; the
-node swaps in a gymnasium task's (``learning.adversarial_config.learner_defaults``).
+node swaps in a gymnasium task's (``learning.adversarial.config.learner_defaults``).
 """
 from __future__ import annotations
 
 from mce_irl_ros.learning import registry
-from mce_irl_ros.learning.adversarial_config import ADVERSARIAL_DEFAULTS, learner_defaults
+from mce_irl_ros.learning.adversarial.config import ADVERSARIAL_DEFAULTS, learner_defaults
 from mce_irl_ros.ros.params import Param
 
 __all__ = ["ADVERSARIAL_PARAMS", "COUNT", "COUNT0", "POSITIVE", "SEED"]

@@ -223,7 +223,7 @@ def test_bag_without_transitions_is_refused(tmp_path):
     bag = _bag(tmp_path / "empty", transitions=False)
     with pytest.raises(NoTransitionsError, match=f"^no transitions in bag {re.escape(str(bag))}"):
         read_transitions(bag)
-    from mce_irl_ros.learning.bag_dataset import BagRefused, read_bags
+    from mce_irl_ros.learning.learner.bag_dataset import BagRefused, read_bags
 
     with pytest.raises(BagRefused, match="no transitions in bag"):
         read_bags([str(bag)], decode=lambda m: m, action_index=lambda td: 0, task="point_mass",

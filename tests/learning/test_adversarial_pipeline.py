@@ -36,7 +36,7 @@ def test_gym_task_learn_gives_the_net_as_the_reward(algorithm, tmp_path):
 
     from mce_irl_ros.io.reward_nets import load_reward_net
     from mce_irl_ros.learning import adversarial_pipeline as ap
-    from mce_irl_ros.learning.generators_sb3 import load_policy
+    from mce_irl_ros.learning.sb3.generator import load_policy
 
     cfg = ap.AdversarialConfig(iterations=2, gen_episodes=2, n_envs=2, disc_batch_size=32, seed=0,
                                normalize_obs=True)

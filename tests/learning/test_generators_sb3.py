@@ -17,7 +17,7 @@ pytest.importorskip("stable_baselines3")
 gym = pytest.importorskip("gymnasium")
 
 from mce_irl_ros.core.generators import Generator, GeneratorReward  # noqa: E402
-from mce_irl_ros.learning.generators_sb3 import SB3Generator, load_policy, save_policy  # noqa: E402
+from mce_irl_ros.learning.sb3.generator import SB3Generator, load_policy, save_policy  # noqa: E402
 
 torch.set_num_threads(1)
 EXPERT = Path(__file__).resolve().parents[1] / "data" / "point_mass_expert_ppo.safetensors"
@@ -167,8 +167,10 @@ def test_files_are_written_atomically_and_the_split_modules_are_one_api(tmp_path
     temporary); the names importable from generators_sb3 are those of the modules it was split into."""
     import os
 
-    from mce_irl_ros.learning import bc_policy, optimizer_state, sb3_policy, sb3_support
-    from mce_irl_ros.learning import generators_sb3 as gs
+    from mce_irl_ros.learning.sb3 import bc_policy, optimizer_state
+    from mce_irl_ros.learning.sb3 import generator as gs
+    from mce_irl_ros.learning.sb3 import policy as sb3_policy
+    from mce_irl_ros.learning.sb3 import support as sb3_support
 
     assert gs.GaussianBCPolicy is bc_policy.GaussianBCPolicy
     assert gs.optimizer_tensors is optimizer_state.optimizer_tensors

@@ -8,7 +8,7 @@ import pytest
 
 from mce_irl_ros.learning import pipeline as pl
 from mce_irl_ros.learning import registry
-from mce_irl_ros.learning.adversarial_config import AdversarialConfig
+from mce_irl_ros.learning.adversarial.config import AdversarialConfig
 
 
 def test_every_algorithm_is_registered_once_with_a_config_and_a_trainer():
@@ -43,14 +43,14 @@ def test_lookup_by_name_or_label_any_case_and_clear_errors():
 
 
 def test_an_adversarial_run_refuses_a_tabular_name():
-    from mce_irl_ros.learning.adversarial_run import AdversarialRun
+    from mce_irl_ros.learning.adversarial.run import AdversarialRun
 
     with pytest.raises(ValueError, match="unknown adversarial algorithm 'mce'"):
         AdversarialRun("mce", None, lambda: None)
 
 
 def test_learner_defaults_come_from_one_table():
-    from mce_irl_ros.learning.adversarial_config import TASK_DEFAULTS, learner_defaults
+    from mce_irl_ros.learning.adversarial.config import TASK_DEFAULTS, learner_defaults
 
     for gym in (False, True):
         d = learner_defaults(gym)

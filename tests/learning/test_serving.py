@@ -1,4 +1,4 @@
-"""Serving a saved reward net without the node (learning/serving.py): the grid model on the
+"""Serving a saved reward net without the node (learning/adversarial/serving.py): the grid model on the
 point mass, a NetRewardModel on a gymnasium-sized observation, refusals naming the file."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ torch = pytest.importorskip("torch")
 
 from mce_irl_ros.core.reward_nets import MLPStateFn, ShapedRewardNet  # noqa: E402
 from mce_irl_ros.io.reward_nets import save_reward_net  # noqa: E402
-from mce_irl_ros.learning.net_reward import NetRewardModel  # noqa: E402
-from mce_irl_ros.learning.serving import serve  # noqa: E402
+from mce_irl_ros.learning.adversarial.net_reward import NetRewardModel  # noqa: E402
+from mce_irl_ros.learning.adversarial.serving import serve  # noqa: E402
 from mce_irl_ros.tasks.grid import GridDiscretiser  # noqa: E402
 
 

@@ -8,12 +8,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mce_irl_ros.learning.learner_config import LearnerSettings, SettingsError
-from mce_irl_ros.learning.live_store import LiveStore, StoredTransition, concat_arrays
+from mce_irl_ros.learning.learner.config import LearnerSettings, SettingsError
+from mce_irl_ros.learning.learner.live_store import LiveStore, StoredTransition, concat_arrays
 
 
 def _params(**kw):
-    from mce_irl_ros.learning.adversarial_config import learner_defaults
+    from mce_irl_ros.learning.adversarial.config import learner_defaults
 
     d = {"task": "point_mass", "bags": [], "live": False, "reward_net": "", "algorithm": "mce",
          "relearn_every_episodes": 10, "max_live_transitions": 1_000_000, "output": "",
@@ -102,7 +102,7 @@ def test_live_store_window_counts_and_restore():
 def test_tabular_session_learns_from_a_bag_estimates_and_resumes(tmp_path):
     """A whole tabular learn (bags -> model -> estimates -> checkpoint -> resume), no rclpy."""
     pytest.importorskip("mujoco")
-    from mce_irl_ros.learning.session import LearnerSession
+    from mce_irl_ros.learning.learner.session import LearnerSession
     from mce_irl_ros.tasks.point_mass import PointMassRiskyTask
     from tests.nodes._irl_util import write_expert_bag
 

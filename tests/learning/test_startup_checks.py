@@ -7,8 +7,8 @@ import os
 
 import pytest
 
-from mce_irl_ros.learning import startup_checks as sc
-from mce_irl_ros.learning.learner_config import LearnerSettings, SettingsError
+from mce_irl_ros.learning.learner import startup_checks as sc
+from mce_irl_ros.learning.learner.config import LearnerSettings, SettingsError
 from tests.learning.test_session import _params
 
 GIB = 1024 ** 3
@@ -98,7 +98,7 @@ def test_a_flattening_l2_is_warned(tmp_path):
 
 
 def test_the_source_parameter_is_checked_up_front(tmp_path):
-    from mce_irl_ros.learning.bag_dataset import BagRefused, check_source, is_spec_source
+    from mce_irl_ros.learning.learner.bag_dataset import BagRefused, check_source, is_spec_source
 
     assert not is_spec_source("") and not is_spec_source("builtin:transition")
     check_source("")

@@ -23,7 +23,7 @@ EPISODES, H, SEED0 = 2, 40, 10_000
 def _direct_rollouts():
     import gymnasium as gym
 
-    from mce_irl_ros.learning.generators_sb3 import load_policy
+    from mce_irl_ros.learning.sb3.generator import load_policy
 
     expert = load_policy(EXPERT, seed=1)
     env = gym.make(ENV)

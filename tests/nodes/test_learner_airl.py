@@ -3,7 +3,7 @@ simulator + demonstrator (an SB3 expert, ``policy: sb3``) + recorder, checkpoint
 continues training, RewardEstimates = the net's g(s), and the start-up refusals.
 
 Budgets are tiny (a few generator iterations): this checks the plumbing; learning itself is
-checked in tests/core/test_generators_sb3.py.
+checked in tests/learning/test_generators_sb3.py.
 """
 from __future__ import annotations
 

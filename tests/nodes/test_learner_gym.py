@@ -96,7 +96,7 @@ def test_gym_task_learner_net_checkpoint_resume_estimates(procs, tmp_path):
         assert not torch.equal(load_reward_net(snap[0]).reward_test(x), load_reward_net(snap[1]).reward_test(x))
     st = AdversarialRun.read_checkpoint_state(ck)
     assert st["iteration"] == 2 and st["algorithm"] == "airl"
-    from mce_irl_ros.learning.generators_sb3 import (
+    from mce_irl_ros.learning.sb3.generator import (
         load_policy,  # what demonstrator policy:=sb3 loads
     )
     actor = load_policy(tmp_path / "model" / "airl.policy.safetensors", seed=0)

@@ -1,7 +1,7 @@
 """The adversarial algorithms' trainers: what differs between AIRL, GCL and GAN-GCL in a run.
 
 Each is a registry trainer (:mod:`mce_irl_ros.learning.registry`) used by
-:class:`~mce_irl_ros.learning.adversarial_run.AdversarialRun`:
+:class:`~mce_irl_ros.learning.adversarial.run.AdversarialRun`:
 
 * ``build(run, g, obs_dim, common)`` makes ``run.net`` (AIRL: a
   :class:`~mce_irl_ros.core.reward_nets.ShapedRewardNet` ``f = g + gamma h' - h``; GCL /
@@ -51,7 +51,7 @@ class GCLTrainer:
     def build(self, run, g, obs_dim: int, common: dict) -> None:
         from mce_irl_ros.core.adversarial import GCL
         from mce_irl_ros.core.reward_nets import BasicRewardNet
-        from mce_irl_ros.learning.generators_sb3 import GaussianBCPolicy
+        from mce_irl_ros.learning.sb3.generator import GaussianBCPolicy
 
         cfg, gen = run.cfg, run.generator
         run.net = BasicRewardNet(g)

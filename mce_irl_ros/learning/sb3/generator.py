@@ -41,11 +41,11 @@ What the generator does, and why (docs/adversarial.md, "Continuous control"):
   JSON in the metadata.  SB3's own ``.zip`` (cloudpickle) is never used.
 
 One concern per module: this one is the generator (acting, sampling, improving);
-:mod:`~mce_irl_ros.learning.sb3_support` holds the SB3 building blocks (squashed policy, relabelling
-replay buffer, observation normaliser), :mod:`~mce_irl_ros.learning.sb3_checkpoint` the generator's
-checkpoints, :mod:`~mce_irl_ros.learning.sb3_policy` the policy files (:func:`save_policy`,
-:func:`load_policy`, :class:`PolicyActor`), :mod:`~mce_irl_ros.learning.optimizer_state` optimiser
-state <-> tensors and :mod:`~mce_irl_ros.learning.bc_policy` :class:`GaussianBCPolicy`, the
+:mod:`~mce_irl_ros.learning.sb3.support` holds the SB3 building blocks (squashed policy, relabelling
+replay buffer, observation normaliser), :mod:`~mce_irl_ros.learning.sb3.checkpoint` the generator's
+checkpoints, :mod:`~mce_irl_ros.learning.sb3.policy` the policy files (:func:`save_policy`,
+:func:`load_policy`, :class:`PolicyActor`), :mod:`~mce_irl_ros.learning.sb3.optimizer_state` optimiser
+state <-> tensors and :mod:`~mce_irl_ros.learning.sb3.bc_policy` :class:`GaussianBCPolicy`, the
 behavioural-cloning density ``p~`` for GCL on continuous actions.  Their public names are
 importable from here too.
 """
@@ -60,16 +60,16 @@ import numpy as np
 import torch
 
 from mce_irl_ros.core.generators import GeneratorReward, Rollouts
-from mce_irl_ros.learning.bc_policy import GaussianBCPolicy
-from mce_irl_ros.learning.optimizer_state import load_optimizer_tensors, optimizer_tensors
-from mce_irl_ros.learning.sb3_checkpoint import (
+from mce_irl_ros.learning.sb3.bc_policy import GaussianBCPolicy
+from mce_irl_ros.learning.sb3.checkpoint import (
     generator_state_tensors,
     load_generator,
     load_generator_state_tensors,
     save_generator,
 )
-from mce_irl_ros.learning.sb3_policy import PolicyActor, load_policy, save_policy
-from mce_irl_ros.learning.sb3_support import (
+from mce_irl_ros.learning.sb3.optimizer_state import load_optimizer_tensors, optimizer_tensors
+from mce_irl_ros.learning.sb3.policy import PolicyActor, load_policy, save_policy
+from mce_irl_ros.learning.sb3.support import (
     ACT_EPS,
     ALGOS,
     RelabelReplayBuffer,
@@ -519,7 +519,7 @@ class SB3Generator:
     def state_tensors(self, prefix: str = "gen.") -> tuple[dict[str, torch.Tensor], dict]:
         """Everything needed to continue training: parameters, optimiser states, the SAC
         replay buffer and entropy temperature, normalisers, counters
-        (:func:`~mce_irl_ros.learning.sb3_checkpoint.generator_state_tensors`)."""
+        (:func:`~mce_irl_ros.learning.sb3.checkpoint.generator_state_tensors`)."""
         return generator_state_tensors(self, prefix)
 
     def load_state_tensors(self, tensors: Mapping[str, torch.Tensor], meta: dict, prefix: str = "gen.") -> None:

@@ -141,7 +141,7 @@ def learner_defaults(gym: bool) -> dict:
 
 
 def snapshot_path(net_output: str, iteration: int) -> str:
-    """Where :func:`~mce_irl_ros.learning.adversarial_learn.learn_adversarial` saves the reward
+    """Where :func:`~mce_irl_ros.learning.adversarial.learn.learn_adversarial` saves the reward
     net of ``iteration``: ``<net_output without .safetensors>.it<iteration>.safetensors``."""
     stem = net_output[:-len(".safetensors")] if net_output.endswith(".safetensors") else net_output
     return f"{stem}.it{int(iteration)}.safetensors"

@@ -1,4 +1,4 @@
-"""Checkpoints of an :class:`~mce_irl_ros.learning.generators_sb3.SB3Generator`: everything needed
+"""Checkpoints of an :class:`~mce_irl_ros.learning.sb3.generator.SB3Generator`: everything needed
 to continue training as safetensors tensors plus JSON (no pickle; SB3's cloudpickle ``.zip`` is never
 used).
 
@@ -20,11 +20,11 @@ import numpy as np
 import torch
 
 from mce_irl_ros.io.files import atomic_write_bytes
-from mce_irl_ros.learning.optimizer_state import load_optimizer_tensors, optimizer_tensors
-from mce_irl_ros.learning.sb3_support import json_safe
+from mce_irl_ros.learning.sb3.optimizer_state import load_optimizer_tensors, optimizer_tensors
+from mce_irl_ros.learning.sb3.support import json_safe
 
 if TYPE_CHECKING:
-    from mce_irl_ros.learning.generators_sb3 import SB3Generator
+    from mce_irl_ros.learning.sb3.generator import SB3Generator
 
 __all__ = ["GENERATOR_FORMAT", "generator_state_tensors", "load_generator_state_tensors",
            "save_generator", "load_generator", "env_rng_state", "set_env_rng_state"]

@@ -3,7 +3,7 @@
 :func:`check_bag` is the learner's start-up check of a bag (readable, recorded for this
 task, the selected topics are Transitions of the installed definition); :func:`read_bags`
 reads the Transitions of every bag into a
-:class:`~mce_irl_ros.learning.live_store.TransitionStore` and returns its arrays.  Messages are
+:class:`~mce_irl_ros.learning.learner.live_store.TransitionStore` and returns its arrays.  Messages are
 decoded by the ``decode`` callable the caller gives (the ROS layer's ``transition_from_msg``
 for this task); a decode error is a ``ValueError`` with ``reason`` / ``field`` attributes
 (``ros.conversions.ConversionError``).  Both raise :class:`BagRefused` with a message naming the
@@ -32,7 +32,7 @@ from mce_irl_ros.io.bag import (
     type_description_hash,
 )
 from mce_irl_ros.io.export import DatasetError, is_dataset_dir, iter_dataset_records
-from mce_irl_ros.learning.live_store import TransitionStore
+from mce_irl_ros.learning.learner.live_store import TransitionStore
 
 __all__ = ["TRANSITION_TYPE", "BagRefused", "check_bag", "read_bags", "one_line",
            "is_spec_source", "check_source"]

@@ -1,7 +1,7 @@
 """The learner's work, apart from ROS: learn from bags and live transitions on a worker
 thread, hold the model in use, estimate rewards, checkpoint (no rclpy).
 
-A :class:`LearnerSession` is made from the checked :class:`~mce_irl_ros.learning.learner_config.LearnerSettings`
+A :class:`LearnerSession` is made from the checked :class:`~mce_irl_ros.learning.learner.config.LearnerSettings`
 and the task.  The node feeds it decoded transitions (:meth:`estimate`, :meth:`take_live`) and
 drains its results on the ROS thread (:meth:`results`): ``("model", result)`` to publish
 (after :meth:`adopt`), ``("fatal", text)`` (exit 1), ``("refused", text)`` (exit 2).  The worker
@@ -102,11 +102,11 @@ from typing import Any
 import numpy as np
 
 from mce_irl_ros.learning import pipeline as pl
-from mce_irl_ros.learning import session_adversarial as adv
-from mce_irl_ros.learning.bag_dataset import BagRefused, read_bags
-from mce_irl_ros.learning.learner_config import LearnerSettings, SettingsError
-from mce_irl_ros.learning.live_store import LiveStore, concat_arrays
-from mce_irl_ros.learning.session_checkpoint import CheckpointKeeper
+from mce_irl_ros.learning.learner import adversarial as adv
+from mce_irl_ros.learning.learner.bag_dataset import BagRefused, read_bags
+from mce_irl_ros.learning.learner.checkpoint import CheckpointKeeper
+from mce_irl_ros.learning.learner.config import LearnerSettings, SettingsError
+from mce_irl_ros.learning.learner.live_store import LiveStore, concat_arrays
 
 __all__ = ["LearnerSession", "Stopped"]
 
@@ -173,7 +173,7 @@ class LearnerSession:
 
     def serve(self):
         """``reward_net``: load and check the file (SettingsError), put it in use at once."""
-        from mce_irl_ros.learning.serving import serve
+        from mce_irl_ros.learning.adversarial.serving import serve
         from mce_irl_ros.tasks.grid import GridDiscretiser
 
         s = self.settings

@@ -1,11 +1,11 @@
 """One adversarial learn, the learner's job: transitions -> demonstrations -> a trained run ->
 the published model and its files (no rclpy).
 
-:func:`learn_adversarial` builds the demonstrations (:mod:`~mce_irl_ros.learning.adversarial_data`),
-trains an :class:`~mce_irl_ros.learning.adversarial_run.AdversarialRun` (resuming its
+:func:`learn_adversarial` builds the demonstrations (:mod:`~mce_irl_ros.learning.adversarial.data`),
+trains an :class:`~mce_irl_ros.learning.adversarial.run.AdversarialRun` (resuming its
 checkpoint when asked), saves reward-net snapshots, optionally publishes their standardised
 mean, and writes the net, the generator's policy and the loss curves.  The mean of several
-seeds' runs is :mod:`mce_irl_ros.learning.ensembles`.
+seeds' runs is :mod:`mce_irl_ros.learning.adversarial.ensembles`.
 """
 from __future__ import annotations
 
@@ -17,18 +17,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mce_irl_ros.learning.adversarial_config import (
+from mce_irl_ros.learning.adversarial.config import (
     AdversarialConfig,
     check_snapshot_at,
     snapshot_path,
 )
-from mce_irl_ros.learning.adversarial_data import (
+from mce_irl_ros.learning.adversarial.data import (
     demonstrations_fingerprint,
     rollouts_from_transitions,
 )
-from mce_irl_ros.learning.adversarial_run import AdversarialRun
-from mce_irl_ros.learning.net_reward import learned_model
-from mce_irl_ros.learning.plots import plot_history
+from mce_irl_ros.learning.adversarial.net_reward import learned_model
+from mce_irl_ros.learning.adversarial.plots import plot_history
+from mce_irl_ros.learning.adversarial.run import AdversarialRun
 
 __all__ = ["AdversarialLearnResult", "learn_adversarial"]
 
@@ -88,7 +88,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
     ``config.iterations`` (a checkpoint of another algorithm, reward net or demonstration
     set raises ValueError).  The net (safetensors, :func:`~mce_irl_ros.core.reward_nets.save_reward_net`)
     the loss curves (PNG) and the generator's policy (``policy_output``,
-    :func:`~mce_irl_ros.learning.generators_sb3.save_policy`: what the demonstrator's
+    :func:`~mce_irl_ros.learning.sb3.generator.save_policy`: what the demonstrator's
     ``policy: sb3`` acts with) are written when paths are given; checkpoints go to ``checkpoint``
     every ``checkpoint_every`` iterations and at the end.
 
@@ -182,7 +182,7 @@ def learn_adversarial(algorithm: str, arrays: dict, *, horizon: int, env_fn, con
                                                    "algorithm": algorithm, "task": task_name,
                                                    "horizon": str(int(horizon))})
     if policy_output:
-        from mce_irl_ros.learning.generators_sb3 import save_policy
+        from mce_irl_ros.learning.sb3.generator import save_policy
 
         save_policy(policy_output, run.generator, metadata={
             "reward_model_id": model.reward_model_id, "algorithm": algorithm, "task": task_name,

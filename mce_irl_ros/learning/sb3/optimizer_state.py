@@ -3,7 +3,7 @@
 :func:`optimizer_tensors` splits ``opt.state_dict()`` into its per-parameter tensors (keys
 ``<prefix><param id>.<name>``) and a JSON part (``param_groups``, non-tensor entries);
 :func:`load_optimizer_tensors` puts them back.  Used by the generator checkpoints
-(:mod:`mce_irl_ros.learning.sb3_checkpoint`) and the adversarial runs' discriminator optimiser.
+(:mod:`mce_irl_ros.learning.sb3.checkpoint`) and the adversarial runs' discriminator optimiser.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The learner's start-up checks of what its parameters imply, made before anything is
 allocated or learned (no rclpy; issue #33 item 7): the memory of the tabular problem and the
 files it will write.  Each refusal is a one-line
-:class:`~mce_irl_ros.learning.learner_config.SettingsError` (the node exits 2).
+:class:`~mce_irl_ros.learning.learner.config.SettingsError` (the node exits 2).
 
 Memory (:func:`problem_bytes`): a tabular learn holds, at its peak, the ``T(s'|s,a)``
 estimate's samples (``S x A x samples_per_pair`` simulated control steps, about
@@ -25,7 +25,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
-from mce_irl_ros.learning.learner_config import LearnerSettings, SettingsError
+from mce_irl_ros.learning.learner.config import LearnerSettings, SettingsError
 
 __all__ = ["BYTES_PER_SAMPLE", "TABLES_PER_STEP", "L2_FLAT", "available_memory_bytes",
            "problem_bytes", "check_problem_size", "check_output_paths", "l2_warning",

@@ -1,7 +1,7 @@
 """The tabular learner's checkpoint: the last model and every live transition, with the
 counters and the configuration a resume must agree on (safetensors, atomic; no rclpy).
 
-:class:`CheckpointKeeper` saves a :class:`~mce_irl_ros.learning.session.LearnerSession`'s state
+:class:`CheckpointKeeper` saves a :class:`~mce_irl_ros.learning.learner.session.LearnerSession`'s state
 to ``checkpoint`` (after each learn, and periodically while new transitions come in) and
 reloads it at start-up (``resume``), refusing one of another configuration.
 """
@@ -16,7 +16,7 @@ from mce_irl_ros.io.reward_model import (
     load_learner_checkpoint,
     save_learner_checkpoint,
 )
-from mce_irl_ros.learning.learner_config import SettingsError
+from mce_irl_ros.learning.learner.config import SettingsError
 
 __all__ = ["CheckpointKeeper"]
 

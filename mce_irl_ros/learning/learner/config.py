@@ -5,7 +5,7 @@ The node declares its parameters (types and ranges, ``nodes/learner.py``'s ``PAR
 hands the values to :meth:`LearnerSettings.from_params`, which makes the checks that involve
 the algorithm, the task or several parameters at once and derives the rest: the registry
 entry of ``algorithm``, the tabular :class:`~mce_irl_ros.learning.pipeline.TabularConfig` or
-the :class:`~mce_irl_ros.learning.adversarial_config.AdversarialConfig`, the output file names.
+the :class:`~mce_irl_ros.learning.adversarial.config.AdversarialConfig`, the output file names.
 A refused combination is a :class:`SettingsError` naming the parameter (the node exits 2).
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from mce_irl_ros.learning import registry
-from mce_irl_ros.learning.adversarial_config import (
+from mce_irl_ros.learning.adversarial.config import (
     AdversarialConfig,
     check_seeds,
     check_snapshot_at,

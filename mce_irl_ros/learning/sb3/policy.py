@@ -1,4 +1,4 @@
-"""Policy files: the acting part of an :class:`~mce_irl_ros.learning.generators_sb3.SB3Generator`
+"""Policy files: the acting part of an :class:`~mce_irl_ros.learning.sb3.generator.SB3Generator`
 (SB3 policy parameters, observation normaliser, action map) in a safetensors file, and the
 :class:`PolicyActor` rebuilt from one (what ``demonstrator policy:=sb3`` and the benchmarks' experts
 load).  No pickle: weights are tensors, the config is JSON in the metadata (``format``
@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from mce_irl_ros.io.files import atomic_write_bytes
-from mce_irl_ros.learning.sb3_support import (
+from mce_irl_ros.learning.sb3.support import (
     ACT_EPS,
     RunningNormalizer,
     import_sb3,
@@ -24,7 +24,7 @@ from mce_irl_ros.learning.sb3_support import (
 )
 
 if TYPE_CHECKING:
-    from mce_irl_ros.learning.generators_sb3 import SB3Generator
+    from mce_irl_ros.learning.sb3.generator import SB3Generator
 
 __all__ = ["POLICY_FORMAT", "save_policy", "load_policy", "PolicyActor"]
 

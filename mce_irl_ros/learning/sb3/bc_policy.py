@@ -1,6 +1,6 @@
 """Behavioural cloning ``p~(a|s)`` on continuous actions: GCL's demonstrator density (eq. 60),
 a tanh-squashed Gaussian MLP in the same action-space convention as
-:class:`~mce_irl_ros.learning.generators_sb3.SB3Generator` (densities in the environment's action
+:class:`~mce_irl_ros.learning.sb3.generator.SB3Generator` (densities in the environment's action
 space).  Pure torch; stable-baselines3 is not needed.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from mce_irl_ros.core.generators import Rollouts
-from mce_irl_ros.learning.sb3_support import ACT_EPS
+from mce_irl_ros.learning.sb3.support import ACT_EPS
 
 __all__ = ["GaussianBCPolicy"]
 

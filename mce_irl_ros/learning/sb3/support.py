@@ -1,5 +1,5 @@
-"""stable-baselines3 building blocks of :class:`~mce_irl_ros.learning.generators_sb3.SB3Generator`
-and of the policy files (:mod:`mce_irl_ros.learning.sb3_policy`).
+"""stable-baselines3 building blocks of :class:`~mce_irl_ros.learning.sb3.generator.SB3Generator`
+and of the policy files (:mod:`mce_irl_ros.learning.sb3.policy`).
 
 * :class:`SquashedActorCriticPolicy`: SB3's ``ActorCriticPolicy`` with SAC's tanh-squashed
   Gaussian, so PPO and SAC act on the same ``[-1, 1]^k`` (mapped affinely onto the env's Box);

@@ -4,7 +4,7 @@
 a snapshot) or ``reward_mean``'s output -- as safetensors (nothing unpickled): a reward net,
 state-only, of this task and of this task's observation size.  :func:`serve` turns it into
 what the learner publishes: the model (the grid :class:`~mce_irl_ros.io.reward_model_types.RewardModel`
-on the point mass, a :class:`~mce_irl_ros.learning.net_reward.NetRewardModel` on a gymnasium
+on the point mass, a :class:`~mce_irl_ros.learning.adversarial.net_reward.NetRewardModel` on a gymnasium
 task) and the numpy ``reward_test`` every RewardEstimate is computed with.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mce_irl_ros.io.reward_model_types import stamped_reward_model_id
-from mce_irl_ros.learning.adversarial_run import reward_test_fn
-from mce_irl_ros.learning.net_reward import NetRewardModel, reward_model_from_net
+from mce_irl_ros.learning.adversarial.net_reward import NetRewardModel, reward_model_from_net
+from mce_irl_ros.learning.adversarial.run import reward_test_fn
 
 __all__ = ["ServedNet", "load_served_net", "Served", "serve"]
 

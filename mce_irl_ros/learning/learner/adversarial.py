@@ -1,7 +1,7 @@
 """The learner session's adversarial path (airl / gcl / gan_gcl; no rclpy): one learn or the
 mean of several seeds' runs with the learner's progress lines, its checkpoint checks at
 start-up, the net put in use, and its summary fields.  Functions of a
-:class:`~mce_irl_ros.learning.session.LearnerSession`.
+:class:`~mce_irl_ros.learning.learner.session.LearnerSession`.
 """
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from mce_irl_ros.learning.adversarial_config import seed_path, set_torch_threads
-from mce_irl_ros.learning.adversarial_data import gym_task_env_factory, point_mass_env_factory
-from mce_irl_ros.learning.adversarial_learn import learn_adversarial
-from mce_irl_ros.learning.adversarial_run import AdversarialRun, reward_test_fn
-from mce_irl_ros.learning.bag_dataset import BagRefused
-from mce_irl_ros.learning.ensembles import learn_adversarial_seeds
-from mce_irl_ros.learning.learner_config import SettingsError
+from mce_irl_ros.learning.adversarial.config import seed_path, set_torch_threads
+from mce_irl_ros.learning.adversarial.data import gym_task_env_factory, point_mass_env_factory
+from mce_irl_ros.learning.adversarial.ensembles import learn_adversarial_seeds
+from mce_irl_ros.learning.adversarial.learn import learn_adversarial
+from mce_irl_ros.learning.adversarial.run import AdversarialRun, reward_test_fn
+from mce_irl_ros.learning.learner.bag_dataset import BagRefused
+from mce_irl_ros.learning.learner.config import SettingsError
 
 __all__ = ["AdversarialState", "set_threads", "checkpoints", "check_checkpoint", "learn",
            "adopt", "summary"]
@@ -63,7 +63,7 @@ def check_checkpoint(session, path: str) -> None:
 def learn(session, arrays: dict, source: str):
     """One adversarial learn (or the mean of ``seeds``' runs) from transition ``arrays``:
     the result to put in use (its ``net_copy``: the published net)."""
-    from mce_irl_ros.learning.session import Stopped
+    from mce_irl_ros.learning.learner.session import Stopped
     from mce_irl_ros.tasks.grid import GridDiscretiser
 
     s, log, task = session.settings, session.log, session.task

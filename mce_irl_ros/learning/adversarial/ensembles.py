@@ -1,7 +1,7 @@
 """The mean of several seeds' adversarial runs (the learner's ``seeds``; no rclpy).
 
-:func:`learn_adversarial_seeds` runs one :func:`~mce_irl_ros.learning.adversarial_learn.learn_adversarial`
-per seed, one after another, each with its own files (:func:`~mce_irl_ros.learning.adversarial_config.seed_path`),
+:func:`learn_adversarial_seeds` runs one :func:`~mce_irl_ros.learning.adversarial.learn.learn_adversarial`
+per seed, one after another, each with its own files (:func:`~mce_irl_ros.learning.adversarial.config.seed_path`),
 and publishes the :class:`~mce_irl_ros.core.reward_nets.MeanRewardNet` of their final nets,
 each standardised on the demonstrations' states (what ``reward_mean`` writes from K runs).
 """
@@ -14,13 +14,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from mce_irl_ros.learning.adversarial_config import AdversarialConfig, check_seeds, seed_path
-from mce_irl_ros.learning.adversarial_learn import (
+from mce_irl_ros.learning.adversarial.config import AdversarialConfig, check_seeds, seed_path
+from mce_irl_ros.learning.adversarial.learn import (
     AdversarialLearnResult,
     learn_adversarial,
     log,
 )
-from mce_irl_ros.learning.net_reward import learned_model
+from mce_irl_ros.learning.adversarial.net_reward import learned_model
 
 __all__ = ["learn_adversarial_seeds"]
 

@@ -1,8 +1,8 @@
 """One adversarial run (AIRL / GCL / GAN-GCL): build, train, checkpoint (no rclpy).
 
 :class:`AdversarialRun` puts together the reward net and the algorithm of the registry's
-trainer (:mod:`mce_irl_ros.learning.adversarial_algorithms`), an
-:class:`~mce_irl_ros.learning.generators_sb3.SB3Generator` (stable-baselines3 PPO or SAC) on
+trainer (:mod:`mce_irl_ros.learning.adversarial.algorithms`), an
+:class:`~mce_irl_ros.learning.sb3.generator.SB3Generator` (stable-baselines3 PPO or SAC) on
 the task's gymnasium environment and the demonstrations.  ``train`` runs iterations with a
 progress callback and periodic checkpoints; :meth:`AdversarialRun.save_checkpoint` /
 :meth:`AdversarialRun.load_checkpoint` write / read one safetensors file (reward net,
@@ -19,8 +19,8 @@ import numpy as np
 
 from mce_irl_ros.io.files import atomic_path
 from mce_irl_ros.learning import registry
-from mce_irl_ros.learning.adversarial_config import AdversarialConfig, reward_columns
-from mce_irl_ros.learning.adversarial_data import demonstrations_fingerprint
+from mce_irl_ros.learning.adversarial.config import AdversarialConfig, reward_columns
+from mce_irl_ros.learning.adversarial.data import demonstrations_fingerprint
 
 __all__ = ["AdversarialRun", "CHECKPOINT_FORMAT", "reward_test_fn"]
 
@@ -35,7 +35,7 @@ class AdversarialRun:
         import torch
 
         from mce_irl_ros.core.reward_nets import MLPStateFn
-        from mce_irl_ros.learning.generators_sb3 import SB3Generator
+        from mce_irl_ros.learning.sb3.generator import SB3Generator
 
         try:
             spec = registry.get(algorithm, registry.ADVERSARIAL)
@@ -129,7 +129,7 @@ class AdversarialRun:
         """Everything needed to continue (safetensors; written atomically)."""
         from safetensors.torch import save_file
 
-        from mce_irl_ros.learning.generators_sb3 import optimizer_tensors
+        from mce_irl_ros.learning.sb3.generator import optimizer_tensors
 
         tensors = {f"net.{k}": v.detach().cpu().contiguous().clone()
                    for k, v in self.net.state_dict().items()}
@@ -176,7 +176,7 @@ class AdversarialRun:
         """Restore a :meth:`save_checkpoint` file into this run (same algorithm and config)."""
         from safetensors.torch import load_file
 
-        from mce_irl_ros.learning.generators_sb3 import load_optimizer_tensors
+        from mce_irl_ros.learning.sb3.generator import load_optimizer_tensors
 
         state = self.read_checkpoint_state(path)
         if state["algorithm"] != self.algorithm:
