@@ -42,7 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
+from mce_irl_ros.cli.launcher import kill_process_groups, node_executable, ros_args, ros_env
 from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,13 +80,7 @@ class _Procs:
         return fh.read()
 
     def close(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except OSError:
-                    pass
-                p.wait()
+        kill_process_groups(self.procs.values(), wait_s=None)
 
     def close_logs(self) -> None:
         for fh in self.logs.values():

@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mce_irl_ros.cli.launcher import node_executable, ros_args, ros_env
+from mce_irl_ros.cli.launcher import kill_process_groups, node_executable, ros_args, ros_env
 from mce_irl_ros.io.files import atomic_write_text, json_dumps
 
 REPO = Path(__file__).resolve().parents[1]
@@ -116,13 +116,7 @@ def main(argv=None) -> int:
             except subprocess.TimeoutExpired:
                 pass
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except OSError:
-                    pass
-                p.wait(10)
+        kill_process_groups(procs.values())
         for fh in logs.values():
             fh.close()
 

@@ -19,7 +19,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["ros_env", "NodeProcess", "ProcessGroup", "node_executable", "ros_args"]
+__all__ = ["ros_env", "NodeProcess", "ProcessGroup", "node_executable", "ros_args",
+           "kill_process_groups"]
 
 
 def ros_env(domain_id: int | None = None, log_dir: str | None = None,
@@ -132,6 +133,18 @@ class NodeProcess:
 
     def kill(self) -> None:
         self.stop(signal.SIGKILL, timeout=5.0)
+
+
+def kill_process_groups(popens, wait_s: float | None = 10.0) -> None:
+    """SIGKILL the process group of every ``subprocess.Popen`` still running (each started with
+    ``start_new_session=True``) and reap it (``wait_s`` per process; None = no limit)."""
+    for p in popens:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except OSError:
+                pass
+            p.wait(wait_s)
 
 
 class ProcessGroup:
