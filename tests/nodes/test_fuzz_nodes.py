@@ -1,7 +1,7 @@
 """Real node processes fed hypothesis-drawn batches of malformed messages (a few examples
 each): every node counts each message under its reason and drops it (summary line), logs a
 rate-limited line, never records / learns / answers it, and is still alive and answering
-afterwards. The strategies are the in-process ones (test_fuzz_validation.py); which batches
+afterwards. The strategies are the in-process ones (_fuzz_strategies.py); which batches
 are drawn is hypothesis' choice, the expected counts follow from them.
 """
 from __future__ import annotations
@@ -16,15 +16,7 @@ from hypothesis import strategies as st
 from mce_irl_ros.io import bag
 from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
-from tests.nodes._ros_helpers import (  # noqa: F401 - procs, ros_domain: fixtures
-    probe_round_trip,
-    procs,
-    ros_client,
-    ros_domain,
-    spin_until,
-    wait_exit,
-)
-from tests.nodes.test_fuzz_validation import (
+from tests.nodes._fuzz_strategies import (
     bad_action,
     bad_estimate,
     bad_event,
@@ -38,6 +30,14 @@ from tests.nodes.test_fuzz_validation import (
     valid_observation,
     valid_reward_model,
     valid_transition,
+)
+from tests.nodes._ros_helpers import (  # noqa: F401 - procs, ros_domain: fixtures
+    probe_round_trip,
+    procs,
+    ros_client,
+    ros_domain,
+    spin_until,
+    wait_exit,
 )
 
 BATCH = settings(max_examples=3, deadline=None, database=None,
