@@ -293,6 +293,13 @@ def run_imitation_side(job: dict, work: Path, jobs: int, log=print):
     return "; ".join(failed), sorted(runs, key=lambda r: r["seed"]), versions
 
 
+#: The settings every seals table in docs/benchmarks.md was measured with, for flags left unset
+#: (4 generator episodes and 4 discriminator steps per round, no replay buffer, PPO lr 3e-4).
+#: The learner's own gym defaults (learning.adversarial.config.TASK_DEFAULTS["gym"]: 8 steps,
+#: 500 replay episodes) are the best configuration these benchmarks found, not their protocol.
+SEALS_PROTOCOL = {"gen_episodes": 4, "disc_steps": 4, "replay_episodes": 0, "gen_lr": 3e-4}
+
+
 # ----------------------------------------------------------------------------- our side
 def ours_config(env_name: str, args, iterations: int, seed: int, reward_obs_indices=None):
     """Our AdversarialConfig for the bench's flags (one place: run_ours and node-check)."""
@@ -576,14 +583,14 @@ def main(argv=None) -> int:
             raise SystemExit(f"--report: {exc}") from exc
         return 0
     L = common.ENVS[args.env]["length"]
-    if args.gen_episodes is None:
-        args.gen_episodes = 16 if args.env == "point_mass" else 4   # 4: every seals table's setting
-    if args.disc_steps is None:
-        args.disc_steps = 16 if args.env == "point_mass" else 4
-    if args.replay_episodes is None:
-        args.replay_episodes = 1000 if args.env == "point_mass" else 0
-    if args.gen_lr is None:
-        args.gen_lr = 1e-3 if args.env == "point_mass" else 3e-4
+    # Unset flags: the point mass takes the learner's own defaults; a seals env the protocol
+    # every seals table was measured with (SEALS_PROTOCOL; the learner's gym defaults differ).
+    from mce_irl_ros.learning.adversarial.config import TASK_DEFAULTS
+
+    defaults = TASK_DEFAULTS["point_mass"] if args.env == "point_mass" else SEALS_PROTOCOL
+    for key in SEALS_PROTOCOL:
+        if getattr(args, key) is None:
+            setattr(args, key, defaults[key])
     if args.quick:
         args.seeds, args.airl_steps, args.retrain_steps = args.seeds[:1], 16_000, 16_000
     log = lambda m: print(m, flush=True)  # noqa: E731
