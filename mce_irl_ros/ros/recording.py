@@ -331,24 +331,24 @@ class Recording:
         guard, validator = self.guards[topic], self._validators(msgtype)
         is_event = msgtype == EVENT_TYPE
 
+        def refused(data: bytes) -> bool:
+            """Drop a message over ``max_message_bytes`` before it is decoded."""
+            if len(data) <= limit:
+                return False
+            drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
+            self.refused_pending = True
+            return True
+
         if validator is None:
             def unchecked(data: bytes) -> None:
-                if self.closed:
-                    return
-                if len(data) > limit:
-                    drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
-                    self.refused_pending = True
+                if self.closed or refused(data):
                     return
                 write(topic, data, now())
                 recorded[topic] += 1
             return unchecked
 
         def callback(data: bytes) -> None:
-            if self.closed:
-                return
-            if len(data) > limit:
-                drops.drop("too_large", f"{len(data)} bytes, over max_message_bytes={limit}")
-                self.refused_pending = True
+            if self.closed or refused(data):
                 return
             try:
                 msg = deser(data, cls)

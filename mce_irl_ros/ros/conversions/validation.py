@@ -71,6 +71,17 @@ def _buffer_view(values: Any) -> np.ndarray:
         raise TypeError(str(exc)) from None
 
 
+
+def _check_count(field: str, n: int, max_len, length, lengths) -> None:
+    """The element-count checks of :func:`as_vector` and its short-array fast path, in order."""
+    if max_len is not None and n > max_len:
+        raise ConversionError(field, "too_large", f"too large ({n} elements, at most {max_len})")
+    if length is not None and n != length:
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {length}")
+    if lengths is not None and n not in lengths:
+        exp = " or ".join(str(k) for k in lengths)
+        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {exp}")
+
 def as_vector(values: Any, field: str, *, length: int | None = None,
               lengths: Sequence[int] | None = None, max_len: int = MAX_ARRAY_LEN,
               max_abs: float | None = MAX_ABS_VALUE, low: float | None = None,
@@ -95,13 +106,7 @@ def as_vector(values: Any, field: str, *, length: int | None = None,
     if v.ndim != 1:
         raise ConversionError(field, "wrong_type", f"expected a 1-D array, got shape {v.shape}")
     n = v.shape[0]
-    if max_len is not None and n > max_len:
-        raise ConversionError(field, "too_large", f"too large ({n} elements, at most {max_len})")
-    if length is not None and n != length:
-        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {length}")
-    if lengths is not None and n not in lengths:
-        exp = " or ".join(str(k) for k in lengths)
-        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {exp}")
+    _check_count(field, n, max_len, length, lengths)
     if v.dtype != np.float64:
         v = v.astype(np.float64)
         copy = False
@@ -146,13 +151,7 @@ def _as_small_vector(values: array.array, field: str, length: int | None,
     """as_vector for a short array.array('d') (a message field): the same checks in the same
     order with python floats, ~5x faster than the numpy path for a handful of values."""
     n = len(values)
-    if max_len is not None and n > max_len:
-        raise ConversionError(field, "too_large", f"too large ({n} elements, at most {max_len})")
-    if length is not None and n != length:
-        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {length}")
-    if lengths is not None and n not in lengths:
-        exp = " or ".join(str(k) for k in lengths)
-        raise ConversionError(field, "wrong_length", f"wrong length {n}, expected {exp}")
+    _check_count(field, n, max_len, length, lengths)
     if not n:
         return np.empty(0)
     for i, x in enumerate(values):
