@@ -12,7 +12,8 @@ from typing import Any
 
 from rclpy.node import Node
 
-__all__ = ["PROFILE_PATH", "configure_dds", "check_profile", "wait_matched", "wait_acked"]
+__all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "configure_dds", "check_profile", "wait_matched",
+           "wait_acked"]
 
 
 #: The Fast DDS profile of the node processes, shipped as package data (it is static; nothing
@@ -26,9 +27,19 @@ __all__ = ["PROFILE_PATH", "configure_dds", "check_profile", "wait_matched", "wa
 #: goodbye) unmatch it after ~3 s, not 20 s: a lockstep simulator with
 #: ``pause_when_unmatched`` stops publishing to a dead recorder that much sooner (see
 #: docs/reliability.md).
+#:
+#: With it, :func:`configure_dds` sets ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that the profile's
+#: data reader history memory policy DYNAMIC is used (rmw_fastrtps otherwise forces
+#: PREALLOCATED_WITH_REALLOC, whose payload pool keeps every buffer it grew: after a flood of
+#: 8 MB samples the gigabytes stayed resident). That variable also hands the writers' publish
+#: mode, data sharing and the discovery endpoints' history memory to the XML; the profile sets
+#: each to what rmw_fastrtps sets by default (SYNCHRONOUS, OFF, PREALLOCATED_WITH_REALLOC).
 PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
 
 _MAX_PROFILE_BYTES = 1 << 20
+#: rmw_fastrtps' switch: "1" = take history memory policy, publish mode and data sharing from the
+#: XML profile instead of its built-in overrides.
+QOS_FROM_XML_VAR = "RMW_FASTRTPS_USE_QOS_FROM_XML"
 
 
 def check_profile(path: str | os.PathLike) -> str | None:
@@ -57,8 +68,13 @@ def check_profile(path: str | os.PathLike) -> str | None:
 
 def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
-    (:data:`PROFILE_PATH`, or ``profile``) unless the user set a profile file, another RMW is
-    selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. Call before ``rclpy.init``.
+    (:data:`PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
+    its reader history memory policy applies, unless the user set a profile file, another RMW
+    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. What the user set wins: with their own
+    profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``:
+    rmw_fastrtps's own overrides, the behaviour before) or ``RMW_FASTRTPS_PUBLICATION_MODE``
+    (which rmw_fastrtps ignores in XML mode) is kept and the variable is not set. Call before
+    ``rclpy.init``; child processes inherit both variables.
 
     Returns None when the profile is in use (or left alone on purpose), else the reason it
     cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
@@ -76,6 +92,8 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
                 "writer heartbeat, 20 s participant lease); reinstall mce_irl_ros or set "
                 "FASTRTPS_DEFAULT_PROFILES_FILE")
     os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    if QOS_FROM_XML_VAR not in os.environ and "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:
+        os.environ[QOS_FROM_XML_VAR] = "1"
     return None
 
 

@@ -1,6 +1,8 @@
 """ros/dds.py: the Fast DDS profile is the package's data file, never a file in a shared temp
 directory (issue #33 finding 1), it is left alone where it does not apply, and a profile that
-cannot be used is said in the node log."""
+cannot be used is said in the node log. The profile is used with RMW_FASTRTPS_USE_QOS_FROM_XML=1
+(data readers with DYNAMIC history memory, everything else as rmw_fastrtps sets it; issue #33
+flood), Fast DDS parses it without an error, and what the user set wins."""
 from __future__ import annotations
 
 import os
@@ -9,6 +11,7 @@ import sys
 import tempfile
 import textwrap
 import threading
+import xml.etree.ElementTree as ET
 
 import pytest
 
@@ -17,7 +20,9 @@ pytest.importorskip("rclpy")
 from mce_irl_ros.ros import dds  # noqa: E402
 
 _VARS = ("RMW_IMPLEMENTATION", "MCE_IRL_ROS_FASTDDS_PROFILE", "FASTRTPS_DEFAULT_PROFILES_FILE",
-         "FASTDDS_DEFAULT_PROFILES_FILE")
+         "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_FASTRTPS_USE_QOS_FROM_XML",
+         "RMW_FASTRTPS_PUBLICATION_MODE")
+_NS = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
 
 
 @pytest.fixture
@@ -49,7 +54,75 @@ def test_profile_is_package_data(env, tmp_path):
     assert "<leaseDuration><sec>3</sec>" in text
     assert dds.configure_dds() is None
     assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
     assert not list(tmp_path.iterdir())  # (d) nothing written, no .tmp left behind
+
+
+def _default(root, tag):
+    (el,) = [e for e in root.iter(_NS + tag) if e.get("is_default_profile") == "true"]
+    return el
+
+
+def test_profile_sets_what_rmw_fastrtps_would_except_reader_memory():
+    """In XML mode rmw_fastrtps leaves publish mode, history memory policy, data sharing and the
+    discovery endpoints' memory to the profile: each is what rmw sets, but the readers' memory."""
+    root = ET.parse(dds.PROFILE_PATH).getroot()
+    builtin = _default(root, "participant").find(f"{_NS}rtps/{_NS}builtin")
+    assert builtin.findtext(_NS + "readerHistoryMemoryPolicy") == "PREALLOCATED_WITH_REALLOC"
+    assert builtin.findtext(_NS + "writerHistoryMemoryPolicy") == "PREALLOCATED_WITH_REALLOC"
+    writer, reader = _default(root, "data_writer"), _default(root, "data_reader")
+    assert writer.findtext(f"{_NS}qos/{_NS}publishMode/{_NS}kind") == "SYNCHRONOUS"
+    assert writer.findtext(_NS + "historyMemoryPolicy") == "PREALLOCATED_WITH_REALLOC"
+    assert reader.findtext(_NS + "historyMemoryPolicy") == "DYNAMIC"
+    for el in (writer, reader):
+        assert el.findtext(f"{_NS}qos/{_NS}data_sharing/{_NS}kind") == "OFF"
+
+
+@pytest.mark.parametrize("var,value", [("RMW_FASTRTPS_USE_QOS_FROM_XML", "0"),
+                                       ("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")])
+def test_user_set_rmw_variables_win(env, var, value):
+    env.setenv(var, value)
+    assert dds.configure_dds() is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ[var] == value
+    if var != "RMW_FASTRTPS_USE_QOS_FROM_XML":
+        assert "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
+
+
+def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path):
+    """A node process with the package's settings: Fast DDS reports no XML error (one bad element
+    drops the whole file, heartbeat and lease included) and a message goes through a reader
+    and a service made with it."""
+    code = textwrap.dedent("""
+        import os, time
+        from mce_irl_ros.ros import dds
+        assert dds.configure_dds() is None
+        assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
+        import rclpy
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+        rclpy.init()
+        n = rclpy.create_node("dds_xml_probe")
+        got = []
+        n.create_subscription(String, "probe", lambda m: got.append(m), 10)
+        n.create_service(Trigger, "probe_srv", lambda rq, rs: rs)
+        cli = n.create_client(Trigger, "probe_srv")
+        pub = n.create_publisher(String, "probe", 10)
+        t = time.monotonic()
+        while not got and time.monotonic() - t < 20:
+            pub.publish(String(data="x" * 100000))
+            rclpy.spin_once(n, timeout_sec=0.05)
+        assert cli.wait_for_service(timeout_sec=20)
+        print("received", len(got))
+    """)
+    envv = {k: v for k, v in os.environ.items() if k not in _VARS}
+    envv.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
+    envv["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    p = subprocess.run([sys.executable, "-c", code], env=envv, capture_output=True, text=True,
+                       timeout=90)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    assert "XMLPARSER" not in out and "received" in out, out
 
 
 def test_symlink_at_old_temp_path_is_never_followed(env, tmp_path):
@@ -137,3 +210,4 @@ def test_profile_left_alone(env, tmp_path, var, value):
     env.setenv(var, value)
     assert dds.configure_dds() is None and not list(tmp_path.iterdir())
     assert os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") is None
+    assert os.environ.get("RMW_FASTRTPS_USE_QOS_FROM_XML") is None   # a user's profile: not XML mode
