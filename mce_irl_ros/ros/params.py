@@ -278,6 +278,8 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ParamError(f"{path}: not valid YAML: {exc}") from None
+    except RecursionError:   # PyYAML's composer recurses per level ([[[[...: the fuzzer's)
+        raise ParamError(f"{path}: not valid YAML: collections nested too deeply") from None
     if not isinstance(data, dict):
         raise ParamError(f"{path}: a params file is a mapping of node names")
     out: dict[str, dict[str, Any]] = {}

@@ -43,6 +43,27 @@ def _write(d: Path, data: bytes) -> None:
     (d / hashlib.sha1(data).hexdigest()[:16]).write_bytes(data)
 
 
+def compact_metadata(text: str) -> bytes:
+    """A real bag's metadata.yaml with the same fields, shorter (for the metadata target's
+    speed: PyYAML parses ~4 us per byte, the 3 KB originals take ~20 ms): the first topic keeps
+    its full QoS list, the second has it as a YAML string (older rosbag2 writers), the others
+    none; no type hashes or serialization_format."""
+    import yaml
+
+    doc = yaml.safe_load(text)
+    for i, t in enumerate(doc["rosbag2_bagfile_information"]["topics_with_message_count"]):
+        tm = t["topic_metadata"]
+        tm.pop("type_description_hash", None)
+        tm.pop("serialization_format", None)
+        qos = tm.pop("offered_qos_profiles", None) or [{}]
+        if i == 0:
+            tm["offered_qos_profiles"] = qos
+        elif i == 1:
+            short = [{k: v for k, v in qos[0].items() if k in ("history", "depth")}]
+            tm["offered_qos_profiles"] = yaml.safe_dump(short, default_flow_style=True).strip()
+    return yaml.safe_dump(doc, sort_keys=False).encode()
+
+
 def main() -> None:
     if CORPUS.exists():
         shutil.rmtree(CORPUS)
@@ -60,6 +81,7 @@ def main() -> None:
         for f in sorted(src.glob("*.mcap")):
             _write(CORPUS / "bag_reader", f.read_bytes())
         _write(CORPUS / "metadata", (src / "metadata.yaml").read_bytes())
+        _write(CORPUS / "metadata", compact_metadata((src / "metadata.yaml").read_text()))
         with bag.BagReader(src) as r:
             for raw in r.raw_messages():
                 name = raw.msgtype.rsplit("/", 1)[-1]

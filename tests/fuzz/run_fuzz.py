@@ -3,7 +3,12 @@
 starting from the committed seed corpus; new interesting inputs go to a scratch corpus
 (build/fuzz/<target>/corpus), crashes to build/fuzz/<target>/crash-*. Without atheris it
 falls back to hypothesis for the same time (property-based, NOT coverage-guided: said so in
-its output). Prints one JSON line per target: executions, seconds, crashes, engine.
+its output). Prints one JSON line per target: executions, exec/s, seconds, coverage, crashes,
+engine, date and load average.
+
+Environment: FUZZ_SECONDS (time per target), FUZZ_RUNS (stop a target after this many
+executions, whichever comes first; 0 = no limit), FUZZ_MAX_LEN (largest input; default the
+largest seed, except :data:`MAX_LEN`), FUZZ_OUT (scratch folder, default build/fuzz).
 
     .venv/bin/python -m tests.fuzz.run_fuzz [TARGET ...]      # all targets by default
     .venv/bin/python -m tests.fuzz.run_fuzz --one TARGET [libFuzzer args]   (internal)
@@ -20,7 +25,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-OUT = ROOT / "build" / "fuzz"
+OUT = Path(os.environ.get("FUZZ_OUT") or ROOT / "build" / "fuzz")
+#: largest input per target where the largest seed is not the right bound: metadata.yaml is
+#: parsed by pure-Python PyYAML (~4 us a byte); the 3 KB real seeds are cut to 2 KB, the
+#: compact real ones (make_corpus.compact_metadata, 1.5 KB) hold every field.
+MAX_LEN = {"metadata": 2048}
 
 
 def _one(name: str, args: list[str]) -> None:
@@ -52,12 +61,17 @@ def _atheris(name: str, seconds: int) -> dict:
     work = OUT / name
     shutil.rmtree(work, ignore_errors=True)
     (work / "corpus").mkdir(parents=True)
+    runs_limit = int(os.environ.get("FUZZ_RUNS", "0"))
+    max_len = int(os.environ.get("FUZZ_MAX_LEN", "0")) or MAX_LEN.get(name, 0)
     t0 = time.monotonic()
     p = subprocess.run(
         [sys.executable, "-m", "tests.fuzz.run_fuzz", "--one", name,
          f"-max_total_time={seconds}", "-timeout=20", "-rss_limit_mb=4096", "-print_final_stats=1",
+         *([f"-runs={runs_limit}"] if runs_limit else []),
+         *([f"-max_len={max_len}"] if max_len else []),
          f"-artifact_prefix={work}/", str(work / "corpus"), str(CORPUS / name)],
         cwd=ROOT, capture_output=True, text=True)
+    seconds_run = time.monotonic() - t0
     log = p.stdout + p.stderr
     (work / "log.txt").write_text(log)
     runs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", log) or \
@@ -65,10 +79,15 @@ def _atheris(name: str, seconds: int) -> dict:
     crashes = sorted(str(c) for c in work.glob("crash-*")) + \
         sorted(str(c) for c in work.glob("timeout-*")) + sorted(str(c) for c in work.glob("oom-*"))
     cov = re.findall(r"cov: (\d+)", log)
-    return {"target": name, "engine": "atheris (coverage-guided)", "executions":
-            int(runs[-1]) if runs else None, "seconds": round(time.monotonic() - t0, 1),
-            "coverage_edges": int(cov[-1]) if cov else None, "crashes": crashes,
-            "exit_code": p.returncode, "log": str(work / "log.txt")}
+    ft = re.findall(r"ft: (\d+)", log)
+    execs = int(runs[-1]) if runs else None
+    return {"target": name, "engine": "atheris (coverage-guided)", "executions": execs,
+            "exec_per_s": round(execs / seconds_run) if execs else None,
+            "seconds": round(seconds_run, 1), "coverage_edges": int(cov[-1]) if cov else None,
+            "features": int(ft[-1]) if ft else None, "corpus_units": len(list(
+                (work / "corpus").iterdir())), "max_len": max_len or None, "crashes": crashes,
+            "exit_code": p.returncode, "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+            "loadavg": [round(x, 2) for x in os.getloadavg()], "log": str(work / "log.txt")}
 
 
 def _hypothesis(name: str, seconds: int) -> dict:

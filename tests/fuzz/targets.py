@@ -16,14 +16,18 @@ tests/fuzz/regressions/).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import struct
 import tempfile
+from collections import OrderedDict
 from pathlib import Path
 
 CORPUS = Path(__file__).with_name("corpus")
 SEED_BAG = CORPUS / "seed_bag"   # a real bag written by io.bag.BagWriter (make_corpus.py)
+#: scratch files on a tmpfs where there is one (a write + open costs ~2 ms on the disk here)
+_SCRATCH = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
 
 
 def _documented():
@@ -37,7 +41,7 @@ class _Workdir:
     """One scratch bag directory per process, rewritten for every input."""
 
     def __init__(self):
-        self.root = Path(tempfile.mkdtemp(prefix="mce_fuzz_"))
+        self.root = Path(tempfile.mkdtemp(prefix="mce_fuzz_", dir=_SCRATCH))
         self.bag = self.root / "bag"
         shutil.copytree(SEED_BAG, self.bag)
         self.mcap = next(p for p in sorted(self.bag.iterdir()) if p.suffix == ".mcap")
@@ -64,6 +68,73 @@ def _work() -> _Workdir:
     return _WORK
 
 
+# ------------------------------------------------------------------ YAML memo
+# Parsing YAML is ~95% of a bag target's execution (pure-Python PyYAML, ~20 ms for the seed's
+# 3 KB metadata.yaml, and every open parses it again: info + two readers = 3 parses of the same
+# text). The parser is deterministic, so while a target runs the project's own parse functions
+# (io.bag.format.safe_yaml_load, yaml.safe_load for params files) are wrapped by a memo keyed
+# on the exact text: each distinct text is still parsed by the real parser once (its errors
+# included, re-raised as the same type and message), and every caller gets a fresh copy.
+# bag_reader's metadata.yaml never changes (parsed once per process); metadata and params
+# parse each fuzzed text once instead of three / two times.
+_MEMO: OrderedDict = OrderedDict()
+_MEMO_SIZE = 32
+
+
+def _fresh(v):
+    """A deep copy of a YAML value (dict / list / set nested; scalars are immutable)."""
+    t = type(v)
+    if t is dict:
+        return {k: _fresh(x) for k, x in v.items()}
+    if t is list:
+        return [_fresh(x) for x in v]
+    if t is set:
+        return set(v)
+    return v
+
+
+def _memo(fn, tag: str):
+    def wrapped(text, *args, **kw):
+        if args or kw or type(text) is not str:
+            return fn(text, *args, **kw)
+        key = (tag, text)
+        hit = _MEMO.get(key)
+        if hit is None:
+            try:
+                hit = (True, fn(text))
+            except Exception as exc:  # noqa: BLE001 - replayed to the next caller as is
+                hit = (False, exc)
+            _MEMO[key] = hit
+            if len(_MEMO) > _MEMO_SIZE:
+                _MEMO.popitem(last=False)
+        else:
+            _MEMO.move_to_end(key)
+        ok, v = hit
+        if not ok:
+            raise v.with_traceback(None)
+        return _fresh(v)
+    wrapped.__wrapped__ = fn
+    return wrapped
+
+
+@contextlib.contextmanager
+def _yaml_memo():
+    """Wrap the parse functions for the duration of one target call (not longer: the pytest
+    process of test_fuzz_short shares these modules with every other test)."""
+    import yaml
+
+    from mce_irl_ros.io.bag import format as fmt
+
+    saved = [(fmt, "safe_yaml_load", fmt.safe_yaml_load), (yaml, "safe_load", yaml.safe_load)]
+    fmt.safe_yaml_load = _memo(fmt.safe_yaml_load, "bag")
+    yaml.safe_load = _memo(yaml.safe_load, "safe_load")
+    try:
+        yield
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+
+
 def _read_bag(path: Path) -> None:
     from mce_irl_ros.io import bag
 
@@ -78,12 +149,14 @@ def _read_bag(path: Path) -> None:
 
 def bag_reader(data: bytes) -> None:
     w = _work()
-    _read_bag(w.write(data, w.meta_bytes))
+    with _yaml_memo():
+        _read_bag(w.write(data, w.meta_bytes))
 
 
 def metadata(data: bytes) -> None:
     w = _work()
-    _read_bag(w.write(w.mcap_bytes, data))
+    with _yaml_memo():
+        _read_bag(w.write(w.mcap_bytes, data))
 
 
 # ------------------------------------------------------------------ conversion
@@ -233,11 +306,13 @@ def params(data: bytes) -> None:
     w = _work()
     path = w.root / "params.yaml"
     path.write_bytes(data)
-    validate_params_file(path, specs)
-    try:
-        value = yaml.safe_load(data.decode("utf-8", "replace"))
-    except yaml.YAMLError:
-        return
+    with _yaml_memo():
+        validate_params_file(path, specs)
+        try:   # the text as load_params_file reads it (universal newlines): one parse for both
+            value = yaml.safe_load(data.decode("utf-8", "replace").replace("\r\n", "\n")
+                                   .replace("\r", "\n"))
+        except yaml.YAMLError:
+            return
     for spec in specs.values():
         for p in spec:
             try:
@@ -257,8 +332,9 @@ def allowed() -> tuple[type, ...]:
 
 #: Crashes found and not fixed yet, per target: the error type to tolerate in the long runs so
 #: the fuzzer goes on looking for others (their inputs belong in tests/fuzz/regressions/<target>/
-#: once fixed, where test_fuzz_short replays them). None open: the first one found, a non-UTF-8
-#: params file raising UnicodeDecodeError, is fixed (tests/fuzz/regressions/params/).
+#: once fixed, where test_fuzz_short replays them). None open: those found are fixed - a non-UTF-8
+#: params file raising UnicodeDecodeError, and YAML nested a few thousand levels deep raising
+#: RecursionError in metadata.yaml and in params files (tests/fuzz/regressions/<target>/).
 KNOWN: dict[str, tuple[type, ...]] = {}
 
 

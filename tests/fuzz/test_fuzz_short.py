@@ -15,8 +15,8 @@ from tests.fuzz.targets import CORPUS, TARGETS, run_one
 
 pytest.importorskip("mce_irl_interfaces.msg")
 REGRESSIONS = Path(__file__).with_name("regressions")
-#: examples per target (the bag targets write and read a bag per input: ~0.1 s each here)
-EXAMPLES = {"bag_reader": 25, "metadata": 25, "params": 60, "conversion": 200}
+#: examples per target (a bag input costs ~5 ms here, a metadata.yaml ~10-20 ms: PyYAML)
+EXAMPLES = {"bag_reader": 100, "metadata": 60, "params": 60, "conversion": 200}
 
 
 def _files(d: Path) -> list[Path]:

@@ -30,6 +30,7 @@ MAX_METADATA_BYTES = 1024 * 1024        # metadata.yaml larger than this is refu
 MAX_CUSTOM_VALUE_CHARS = 4096           # custom_data values: short scalars only
 MAX_CUSTOM_KEY_CHARS = 256
 MAX_QOS_FIELD_CHARS = 64 * 1024         # offered_qos_profiles string (metadata / channel)
+MAX_YAML_DEPTH = 64                     # nesting of YAML collections (rosbag2 uses ~6)
 _LIBRARY = "mce_irl_ros.io.bag"
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -200,7 +201,12 @@ def _write_metadata(bagdir: Path, doc: dict) -> None:
 
 class _NoAliasLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses anchors and aliases: a few hundred bytes of nested
-    aliases ("billion laughs") expand to gigabytes once a value is walked or str()-ed."""
+    aliases ("billion laughs") expand to gigabytes once a value is walked or str()-ed. It also
+    refuses collections nested deeper than :data:`MAX_YAML_DEPTH` (PyYAML's composer recurses
+    per level: ``[[[[...`` of a few thousand bytes raised RecursionError; found by the fuzzer,
+    tests/fuzz/regressions/metadata/)."""
+
+    _depth = 0
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         event = self.peek_event()
@@ -209,7 +215,15 @@ class _NoAliasLoader(yaml.SafeLoader):
             raise yaml.composer.ComposerError(
                 None, None, f"YAML {what} '{event.anchor}' refused (anchors and aliases are "
                 "not allowed)", event.start_mark)
-        return super().compose_node(parent, index)
+        if self._depth >= MAX_YAML_DEPTH:
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML nested deeper than {MAX_YAML_DEPTH} levels (refused)",
+                event.start_mark)
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 def safe_yaml_load(text: str) -> Any:
