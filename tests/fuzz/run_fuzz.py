@@ -64,16 +64,16 @@ def _atheris(name: str, seconds: int) -> dict:
     runs_limit = int(os.environ.get("FUZZ_RUNS", "0"))
     max_len = int(os.environ.get("FUZZ_MAX_LEN", "0")) or MAX_LEN.get(name, 0)
     t0 = time.monotonic()
-    p = subprocess.run(
-        [sys.executable, "-m", "tests.fuzz.run_fuzz", "--one", name,
-         f"-max_total_time={seconds}", "-timeout=20", "-rss_limit_mb=4096", "-print_final_stats=1",
-         *([f"-runs={runs_limit}"] if runs_limit else []),
-         *([f"-max_len={max_len}"] if max_len else []),
-         f"-artifact_prefix={work}/", str(work / "corpus"), str(CORPUS / name)],
-        cwd=ROOT, capture_output=True, text=True)
+    with open(work / "log.txt", "wb") as logf:   # written as it runs: tail -f to follow
+        p = subprocess.run(
+            [sys.executable, "-m", "tests.fuzz.run_fuzz", "--one", name,
+             f"-max_total_time={seconds}", "-timeout=20", "-rss_limit_mb=4096",
+             "-print_final_stats=1", *([f"-runs={runs_limit}"] if runs_limit else []),
+             *([f"-max_len={max_len}"] if max_len else []),
+             f"-artifact_prefix={work}/", str(work / "corpus"), str(CORPUS / name)],
+            cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT)
     seconds_run = time.monotonic() - t0
-    log = p.stdout + p.stderr
-    (work / "log.txt").write_text(log)
+    log = (work / "log.txt").read_text(errors="replace")
     runs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", log) or \
         re.findall(r"Done (\d+) runs", log)
     crashes = sorted(str(c) for c in work.glob("crash-*")) + \
@@ -81,8 +81,9 @@ def _atheris(name: str, seconds: int) -> dict:
     cov = re.findall(r"cov: (\d+)", log)
     ft = re.findall(r"ft: (\d+)", log)
     execs = int(runs[-1]) if runs else None
+    rate = re.findall(r"stat::average_exec_per_sec:\s*(\d+)", log)   # fuzzing time only
     return {"target": name, "engine": "atheris (coverage-guided)", "executions": execs,
-            "exec_per_s": round(execs / seconds_run) if execs else None,
+            "exec_per_s": int(rate[-1]) if rate else None,
             "seconds": round(seconds_run, 1), "coverage_edges": int(cov[-1]) if cov else None,
             "features": int(ft[-1]) if ft else None, "corpus_units": len(list(
                 (work / "corpus").iterdir())), "max_len": max_len or None, "crashes": crashes,
