@@ -21,6 +21,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -64,6 +65,8 @@ def _atheris(name: str, seconds: int) -> dict:
     runs_limit = int(os.environ.get("FUZZ_RUNS", "0"))
     max_len = int(os.environ.get("FUZZ_MAX_LEN", "0")) or MAX_LEN.get(name, 0)
     t0 = time.monotonic()
+    scratch = tempfile.mkdtemp(prefix="mce_fuzz_run_",
+                               dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
     with open(work / "log.txt", "wb") as logf:   # written as it runs: tail -f to follow
         p = subprocess.run(
             [sys.executable, "-m", "tests.fuzz.run_fuzz", "--one", name,
@@ -71,7 +74,9 @@ def _atheris(name: str, seconds: int) -> dict:
              "-print_final_stats=1", *([f"-runs={runs_limit}"] if runs_limit else []),
              *([f"-max_len={max_len}"] if max_len else []),
              f"-artifact_prefix={work}/", str(work / "corpus"), str(CORPUS / name)],
-            cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT)
+            cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT,
+            env={**os.environ, "MCE_FUZZ_SCRATCH": scratch})
+    shutil.rmtree(scratch, ignore_errors=True)
     seconds_run = time.monotonic() - t0
     log = (work / "log.txt").read_text(errors="replace")
     runs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", log) or \

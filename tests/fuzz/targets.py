@@ -16,6 +16,7 @@ tests/fuzz/regressions/).
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import shutil
@@ -26,8 +27,10 @@ from pathlib import Path
 
 CORPUS = Path(__file__).with_name("corpus")
 SEED_BAG = CORPUS / "seed_bag"   # a real bag written by io.bag.BagWriter (make_corpus.py)
-#: scratch files on a tmpfs where there is one (a write + open costs ~2 ms on the disk here)
-_SCRATCH = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
+#: scratch files on a tmpfs where there is one (a write + open costs ~2 ms on the disk here);
+#: run_fuzz names a folder it removes afterwards (libFuzzer's exit skips atexit handlers)
+_SCRATCH = os.environ.get("MCE_FUZZ_SCRATCH") or (
+    "/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
 
 
 def _documented():
@@ -42,6 +45,7 @@ class _Workdir:
 
     def __init__(self):
         self.root = Path(tempfile.mkdtemp(prefix="mce_fuzz_", dir=_SCRATCH))
+        atexit.register(shutil.rmtree, self.root, True)
         self.bag = self.root / "bag"
         shutil.copytree(SEED_BAG, self.bag)
         self.mcap = next(p for p in sorted(self.bag.iterdir()) if p.suffix == ".mcap")
