@@ -280,6 +280,10 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ParamError(f"{path}: not valid YAML: {exc}") from None
     except RecursionError:   # PyYAML's composer recurses per level ([[[[...: the fuzzer's)
         raise ParamError(f"{path}: not valid YAML: collections nested too deeply") from None
+    except (ValueError, OverflowError) as exc:   # PyYAML's constructors: 2001-02-30, !!int 1a,
+        # an integer of over 4300 digits
+        raise ParamError(f"{path}: not valid YAML: a value cannot be constructed "
+                         f"({str(exc)[:120]})") from None
     if not isinstance(data, dict):
         raise ParamError(f"{path}: a params file is a mapping of node names")
     out: dict[str, dict[str, Any]] = {}

@@ -227,10 +227,16 @@ class _NoAliasLoader(yaml.SafeLoader):
 
 
 def safe_yaml_load(text: str) -> Any:
-    """``yaml.safe_load`` without anchors / aliases (:class:`_NoAliasLoader`)."""
+    """``yaml.safe_load`` without anchors / aliases (:class:`_NoAliasLoader`). Every failure is
+    a ``yaml.YAMLError``: PyYAML's constructors raise ValueError / OverflowError for scalars
+    that look like a type but are not one (``2001-02-30``, ``!!int 1a``, an integer of over
+    4300 digits); those are re-raised as ``yaml.constructor.ConstructorError``."""
     loader = _NoAliasLoader(text)
     try:
         return loader.get_single_data()
+    except (ValueError, OverflowError) as exc:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"a value cannot be constructed ({str(exc)[:120]})", None) from None
     finally:
         loader.dispose()
 
