@@ -64,18 +64,38 @@ def compact_metadata(text: str) -> bytes:
     return yaml.safe_dump(doc, sort_keys=False).encode()
 
 
-def main() -> None:
-    if CORPUS.exists():
-        shutil.rmtree(CORPUS)
+def _write_bag(path: Path, **kw) -> None:
     msgs = _seed_messages()
     added: set[str] = set()
-    with bag.BagWriter(SEED_BAG, custom_data={"mce_irl_ros.task": "point_mass"}) as w:
+    with bag.BagWriter(path, custom_data={"mce_irl_ros.task": "point_mass"}, **kw) as w:
         for i, (topic, m) in enumerate(msgs):
             if topic not in added:
                 added.add(topic)
                 w.add_topic(topic, f"{type(m).__module__.split('.')[0]}/msg/{type(m).__name__}",
                             qos_for_topic(topic))
             w.write(topic, serializer_for(type(m))(m), 10 ** 9 + i)
+
+
+def variant_seeds() -> list[bytes]:
+    """The seed bag's messages written again with zstd and lz4 chunks and with 512-byte chunks
+    (many chunks): the .mcap files, for the decompression and multi-chunk paths."""
+    import tempfile
+
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, kw in enumerate([{"compression": "zstd"}, {"compression": "lz4"},
+                                {"chunk_size": 512}]):
+            _write_bag(Path(tmp) / f"b{i}", **kw)
+            out += [f.read_bytes() for f in sorted((Path(tmp) / f"b{i}").glob("*.mcap"))]
+    return out
+
+
+def main() -> None:
+    if CORPUS.exists():
+        shutil.rmtree(CORPUS)
+    _write_bag(SEED_BAG)
+    for data in variant_seeds():
+        _write(CORPUS / "bag_reader", data)
     classes = _classes()
     for src in (SEED_BAG, LEGACY):
         for f in sorted(src.glob("*.mcap")):
