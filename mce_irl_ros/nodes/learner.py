@@ -1,6 +1,7 @@
 """learner: learns a reward by IRL from bags and/or the live ``transition`` topic.
 
     transition (Transition) --> learner --> learned_reward (RewardEstimate, one per transition)
+    (live + source spec: its topics, e.g. joint_states + cmd_vel, via ros/live_source.py)
                                         --> reward_model   (RewardModel, TRANSIENT_LOCAL, depth 1)
                                         --> visualization/reward_grid, .../expert_visitation,
                                             .../policy_visitation (OccupancyGrid, latched; grid
@@ -29,6 +30,7 @@ from mce_irl_ros.learning.learner.bag_dataset import (
     BagRefused,
     check_bag,
     check_source,
+    is_spec_source,
 )
 from mce_irl_ros.learning.learner.config import (
     DEFAULT_OUTPUT_NAME,
@@ -64,8 +66,10 @@ PARAMS = ParamSpec("learner", [
           "io.sources, docs of bag_check) that reads any rosbag2 MCAP / SQLite3 or ROS 1 bag of "
           "standard message types (JointState, Twist, Odometry, ...). Dataset directories in "
           "'bags' are read as datasets either way. Checked at start-up (exit 2 naming the key)."),
-    Param("live", False, "Also learn from Transitions heard on the live 'transition' topic "
-          "(re-learning every relearn_every_episodes)."),
+    Param("live", False, "Also learn from live transitions (re-learning every "
+          "relearn_every_episodes): the 'transition' topic's, or with a 'source' spec the "
+          "transitions made by that spec of its topics' live messages (JointState, Twist, ...; "
+          "'transition' then gets estimates only)."),
     Param("reward_net", "", "Serve this saved reward net instead of learning: a net_output file "
           "(or snapshot) of an earlier airl / gcl / gan_gcl run of this task, or reward_mean's "
           "output (safetensors, nothing unpickled). Every well-formed Transition then gets its "
@@ -167,6 +171,7 @@ class Learner(NodeBase):
         self.transition_guard = g = SizeGuard(self.on_transition, m.Transition, transition_limit(
             self.state_dim, self.action_dim), deserialize_message, self.drops)
         self.create_subscription(m.Transition, "transition", g, QOS_DATA, raw=True)
+        self.source_live = self._source_topics(s) if s.live else None
         self.create_timer(1.0, g.idle)   # the heap trim after a refused flood
         self.create_timer(0.05, self.on_timer)
         if s.checkpoint and not s.neural:
@@ -193,16 +198,29 @@ class Learner(NodeBase):
                       f"task {self.task.name}: estimates on {self.estimate_pub.topic_name}{where}; "
                       "not learning")
 
+    def _source_topics(self, s):
+        """live with a source spec: its topics make the live transitions (ros/live_source)."""
+        if not is_spec_source(s.source):
+            return None
+        from mce_irl_ros.io.sources import load_spec
+        from mce_irl_ros.ros.live_source import LiveSourceTopics
+
+        self.source_guard = conv.SequenceGuard("source")
+        return LiveSourceTopics(self, load_spec(s.source), lambda tr: self.on_transition(tr, True),
+                                DropCounter(self, "source message"),
+                                first_episode_id=self.session.live.next_episode_id())
+
     def _decode(self, msg):   # a Transition of this learner's task
         return transition_from_msg(msg, state_dim=self.state_dim, n_actions=self.task.n_actions,
                                    action_dim=self.action_dim)
 
-    def on_transition(self, msg) -> None:
+    def on_transition(self, msg, from_source: bool = False) -> None:
         ss = self.session
         ss.transitions_heard += 1
         try:
             td = self._decode(msg)
-            self.guard.accept(td.episode_id, td.step, td.stamp_ns)
+            (self.source_guard if from_source else self.guard).accept(td.episode_id, td.step,
+                                                                      td.stamp_ns)
         except ConversionError as exc:
             self.drops.drop(exc.reason, str(exc))
             return
@@ -214,7 +232,7 @@ class Learner(NodeBase):
         self.estimate_pub.publish(reward_estimate_msg(td.episode_id, td.step, reward, model_id,
                                                       stamp_ns=td.stamp_ns))
         ss.estimates += 1
-        if ss.settings.live:
+        if ss.settings.live and (from_source or self.source_live is None):
             ss.take_live(td, a)
 
     def on_timer(self) -> None:
@@ -258,8 +276,11 @@ class Learner(NodeBase):
 
     def summary(self) -> dict:
         ss = self.session
-        return {"node": self.get_name(), "transitions_heard": ss.transitions_heard,
-                "estimates_published": ss.estimates, "dropped": self.drops.as_dict(), **ss.summary()}
+        out = {"node": self.get_name(), "transitions_heard": ss.transitions_heard,
+               "estimates_published": ss.estimates, "dropped": self.drops.as_dict(), **ss.summary()}
+        if self.source_live is not None:
+            out["source_live"] = self.source_live.summary()
+        return out
 
     def on_shutdown(self, reason: str) -> None:
         # wait for the worker: one inside MuJoCo / numpy at interpreter exit can crash (SIGSEGV)

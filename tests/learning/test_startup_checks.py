@@ -108,5 +108,5 @@ def test_the_source_parameter_is_checked_up_front(tmp_path):
         with pytest.raises(BagRefused) as e:
             check_source(src)
         assert str(e.value).startswith("parameter 'source': source spec") and "\n" not in str(e.value)
-    warnings = sc.check_startup(_settings(tmp_path, source=str(bad)), n_actions=9, horizon=50)
-    assert len(warnings) == 1 and "applies to the bags only" in warnings[0]
+    # live with a spec: the spec's topics make the live transitions (ros.live_source), no warning
+    assert sc.check_startup(_settings(tmp_path, source=str(bad)), n_actions=9, horizon=50) == []

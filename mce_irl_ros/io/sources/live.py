@@ -31,8 +31,10 @@ later (the report's episodes say it).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -60,7 +62,10 @@ def standard_typestore() -> Any:
 
 @dataclass(frozen=True)
 class LiveTransition:
-    """One transition: ``stamp_ns`` is its tick's time (as offline)."""
+    """One transition: ``stamp_ns`` is its tick's time (as offline). It also has a
+    Transition message's attributes (``header.stamp``, ``reward`` NaN, ``done`` /
+    ``truncated`` False), as the offline records do, so ``ros.conversions.transition_from_msg``
+    checks it unchanged."""
 
     stamp_ns: int
     episode_id: int
@@ -68,6 +73,14 @@ class LiveTransition:
     state: np.ndarray
     action: np.ndarray
     next_state: np.ndarray
+    reward = math.nan
+    done = truncated = False
+
+    @property
+    def header(self) -> SimpleNamespace:
+        t = int(self.stamp_ns)
+        return SimpleNamespace(stamp=SimpleNamespace(sec=t // 1_000_000_000,
+                                                     nanosec=t % 1_000_000_000), frame_id="")
 
 
 class _Episode:

@@ -154,6 +154,12 @@ class LiveStore:
                 self.complete += 1
         return key
 
+    def next_episode_id(self) -> int:
+        """An episode id above every live one held (0 when none): where a source spec's live
+        episodes start counting, so resumed episodes and new ones never share an id."""
+        ids = self.store.cols["episode_id"]
+        return int(max(ids)) + 1 if ids else 0
+
     def over_cap(self) -> bool:
         return bool(self.max_live) and len(self.store) > self.max_live
 

@@ -14,7 +14,9 @@ What the learner does (the node's parameters, docs/ros_interfaces.md)
 At start-up a background thread discretises the task (``T(s'|s,a)`` estimated by
 simulating the MJCF model), reads the Transitions recorded in ``bags`` and learns; with
 ``live:=true`` transitions heard on ``transition`` are collected too and the reward is
-re-learned every ``relearn_every_episodes`` complete episodes. After each learn the model is
+re-learned every ``relearn_every_episodes`` complete episodes (with a ``source`` spec the
+live transitions are those the spec makes of its topics' messages, ``ros.live_source``;
+``transition`` then only gets estimates). After each learn the model is
 published on ``reward_model`` and saved to ``output`` (safetensors). Every well-formed
 Transition heard gets a RewardEstimate on ``learned_reward`` (reward of the current model at
 the transition's state / action cell, header stamp copied; ``NaN`` with an empty
@@ -277,8 +279,11 @@ class LearnerSession:
                             src += " + the resumed live transitions"
                         self._learn(problem, concat_arrays(bag_arrays, job.get("live") or {}), src)
                     else:
+                        where = ("the source spec's topics" if str(s.values.get("source", "")
+                                                                    ).strip() not in
+                                 ("", "builtin:transition") else "'transition'")
                         self.log.info(f"waiting for {s.relearn_every} complete live "
-                                      f"episodes of {self.horizon} steps on 'transition'")
+                                      f"episodes of {self.horizon} steps on {where}")
                 else:
                     self._learn(problem, concat_arrays(bag_arrays, job["live"]), job["reason"])
             except Stopped:

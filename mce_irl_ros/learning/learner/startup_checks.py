@@ -151,8 +151,4 @@ def check_startup(settings: LearnerSettings, *, n_actions: int, horizon: int) ->
     it writes, then the problem's memory; returns the warnings to log."""
     check_output_paths(settings)
     check_problem_size(settings, n_actions=n_actions, horizon=horizon)
-    source = str(settings.values.get("source", "")).strip()
-    live = ("parameter 'source' applies to the bags only: live transitions still come from "
-            "the 'transition' topic (Transitions)"
-            if settings.live and source not in ("", "builtin:transition") else "")
-    return [w for w in (l2_warning(settings), live) if w]
+    return [w for w in (l2_warning(settings),) if w]
