@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,8 @@ from mce_irl_ros.io.bag.reader import BagReader
 
 __all__ = ["TRANSITION_TYPE", "EPISODE_EVENT_TYPE", "NoTransitionTopicError", "NoTransitionsError",
            "TransitionRecord", "BagReadReport", "TransitionColumns", "EpisodeEventColumns", "select_topics",
-           "iter_messages", "iter_transitions", "read_transitions", "read_episode_events"]
+           "iter_messages", "iter_transitions", "read_transitions", "read_episode_events",
+           "column_records"]
 
 #: The message type demonstrations are recorded as.
 TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
@@ -173,6 +175,32 @@ class TransitionColumns:
         """``{key: column}`` (default: state, action, next_state, episode_id, step)."""
         keys = keys or ("state", "action", "next_state", "episode_id", "step")
         return {k: getattr(self, k) for k in keys}
+
+
+def column_records(cols: TransitionColumns, *, bag: str | None = None,
+                   counts: dict[str, int] | None = None) -> Iterator[TransitionRecord]:
+    """The rows of ``cols`` as the records :func:`iter_transitions` yields for a bag: ``msg``
+    has the Transition's attributes (``header.stamp.sec`` / ``nanosec`` from ``stamp_ns``,
+    ``episode_id``, ``step``, ``state`` / ``action`` / ``next_state`` float64 arrays (copies
+    of the rows), ``reward``, ``done``, ``truncated``), so code that decodes bag records
+    (``ros.conversions.transition_from_msg``) takes columns from anywhere unchanged. ``bag``:
+    the records' bag (default ``cols.bags[cols.bag[i]]``); ``index`` counts per bag from 1,
+    continuing from ``counts`` (a dict updated in place, for columns that come in parts)."""
+    counts = {} if counts is None else counts
+    bags = cols.bags
+    for i in range(len(cols)):
+        src = bag if bag is not None else bags[int(cols.bag[i])]
+        k = counts[src] = counts.get(src, 0) + 1
+        stamp = int(cols.stamp_ns[i])
+        msg = SimpleNamespace(
+            header=SimpleNamespace(stamp=SimpleNamespace(sec=stamp // 1_000_000_000,
+                                                         nanosec=stamp % 1_000_000_000),
+                                   frame_id=""),
+            episode_id=int(cols.episode_id[i]), step=int(cols.step[i]),
+            state=cols.state[i].copy(), action=cols.action[i].copy(),
+            next_state=cols.next_state[i].copy(), reward=float(cols.reward[i]),
+            done=bool(cols.done[i]), truncated=bool(cols.truncated[i]))
+        yield TransitionRecord(src, str(cols.topic[i]), k, int(cols.log_time_ns[i]), msg)
 
 
 def read_transitions(bags: BagPaths, *, topic: str | None = None,

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Sequence
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
 from mce_irl_ros.io.bag import BagReadReport, TransitionColumns, TransitionRecord, read_transitions
+from mce_irl_ros.io.bag.transitions import column_records
 from mce_irl_ros.io.export.common import DatasetError, ExportReport
 from mce_irl_ros.io.export.imitation import is_imitation_dir, read_imitation, write_imitation
 from mce_irl_ros.io.export.lerobot import is_lerobot_dir, read_lerobot, write_lerobot
@@ -129,23 +129,10 @@ def _take(cols: TransitionColumns, keep: np.ndarray) -> TransitionColumns:
 def iter_dataset_records(path: str | os.PathLike, *, reports: list[BagReadReport] | None = None,
                          **options: Any) -> Iterator[TransitionRecord]:
     """A dataset directory's transitions as the records :func:`mce_irl_ros.io.bag.iter_transitions`
-    yields for a bag (``msg`` with the Transition's attributes: ``header.stamp.sec`` /
-    ``nanosec``, ``episode_id``, ``step``, ``state`` / ``action`` / ``next_state`` float64
-    arrays, ``reward``, ``done``, ``truncated``), so code that decodes bag records (the
-    learner's ``read_bags``) takes a dataset unchanged; ``reports`` gets the dataset's
-    BagReadReport once every record is out."""
+    yields for a bag (:func:`mce_irl_ros.io.bag.column_records`, the one place such records
+    are made), so code that decodes bag records (the learner's ``read_bags``) takes a dataset
+    unchanged; ``reports`` gets the dataset's BagReadReport once every record is out."""
     cols = read_dataset(path, **options)
-    src = os.fspath(path)
-    for i in range(len(cols)):
-        stamp = int(cols.stamp_ns[i])
-        msg = SimpleNamespace(
-            header=SimpleNamespace(stamp=SimpleNamespace(sec=stamp // 1_000_000_000,
-                                                         nanosec=stamp % 1_000_000_000),
-                                   frame_id=""),
-            episode_id=int(cols.episode_id[i]), step=int(cols.step[i]),
-            state=cols.state[i].copy(), action=cols.action[i].copy(),
-            next_state=cols.next_state[i].copy(), reward=float(cols.reward[i]),
-            done=bool(cols.done[i]), truncated=bool(cols.truncated[i]))
-        yield TransitionRecord(src, str(cols.topic[i]), i + 1, int(cols.log_time_ns[i]), msg)
+    yield from column_records(cols, bag=os.fspath(path))
     if reports is not None:
         reports.extend(cols.reports)

@@ -11,12 +11,15 @@ Modules: ``spec`` (the spec dataclasses and YAML loader, SpecError / SourceError
 (field paths checked against the bag's stored definitions, aliases, JointState by name),
 ``foreign`` (any rosbag2 MCAP / SQLite3 or ROS 1 bag through rosbags, read-only, streaming;
 :func:`foreign_bag_info`), ``timing`` (clocks, ticks, pairing), ``episodes`` (cutting by gap,
-marker, bag, windows), ``reader`` (:func:`read_source`), ``records`` (:func:`iter_source`: a source as the
-TransitionRecords the learner iterates), ``report`` (the report, its table and
-the skip policy), ``tabular`` (grid, action discretisation, T estimated from the data).
+marker, bag, windows), ``cdr_fields`` (the spec's fields read straight from the raw CDR
+bytes), ``reader`` (:class:`SourceStream`: the episodes as they are cut; :func:`read_source`,
+:func:`source_report`: the report alone, memory flat in the bags' length), ``records``
+(:func:`iter_source`: a source as the TransitionRecords the learner iterates, streamed),
+``report`` (the report, its table and the skip policy), ``tabular`` (grid, action
+discretisation, T estimated from the data).
 """
 from mce_irl_ros.io.sources.foreign import ForeignBag, foreign_bag_info, storage_of
-from mce_irl_ros.io.sources.reader import SourceResult, read_source
+from mce_irl_ros.io.sources.reader import SourceResult, SourceStream, read_source, source_report
 from mce_irl_ros.io.sources.records import is_builtin, iter_source
 from mce_irl_ros.io.sources.report import (
     BagSourceReport,
@@ -35,7 +38,8 @@ from mce_irl_ros.io.sources.spec import (
 )
 
 __all__ = [
-    "read_source", "iter_source", "is_builtin", "SourceResult", "SourceReport", "BagSourceReport", "TopicStats",
+    "read_source", "source_report", "SourceStream", "iter_source", "is_builtin", "SourceResult",
+    "SourceReport", "BagSourceReport", "TopicStats",
     "format_report", "load_spec", "spec_from_dict", "SourceSpec", "FieldEntry",
     "TRANSITION_SPEC", "SpecError", "SourceError", "ForeignBag", "foreign_bag_info",
     "storage_of",

@@ -6,11 +6,12 @@ carries them. A standard type whose definition the bag lacks (older SQLite3 bags
 is decoded with the ROS 2 Jazzy definition (a note says so); any other type without a
 definition is a :class:`~mce_irl_ros.io.sources.spec.SourceError` once a spec needs it.
 
-Reading streams (one message decoded at a time). Bags are only ever opened read-only
-(rosbags opens SQLite3 with ``immutable=1`` and ``SQLITE_OPEN_READONLY``, files ``rb``).
-A bag that fails part-way (a damaged chunk, a truncated file) stops there: what was read is
-kept and :attr:`ForeignBag.damage` says where it stopped (the reader reports it; nothing is
-guessed past it).
+Reading streams (one message at a time; :meth:`ForeignBag.raw_messages` gives the raw bytes,
+which the reader decodes only as far as the spec needs: :mod:`~mce_irl_ros.io.sources.
+cdr_fields`). Bags are only ever opened read-only (rosbags opens SQLite3 with ``immutable=1``
+and ``SQLITE_OPEN_READONLY``, files ``rb``). A bag that fails part-way (a damaged chunk, a
+truncated file) stops there: what was read is kept and :attr:`ForeignBag.damage` says where
+it stopped (the reader reports it; nothing is guessed past it).
 """
 from __future__ import annotations
 
@@ -125,10 +126,15 @@ class ForeignBag:
         if note not in self.notes:
             self.notes.append(note)
 
-    def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, str, int, Any]]:
-        """``(topic, msgtype, log_time_ns, decoded message)`` in log-time order. A failure
-        part-way stops the iteration and sets :attr:`damage` (kept, not raised); a message that
-        cannot be deserialised is skipped and counted in :attr:`undecodable`."""
+    @property
+    def is_ros2(self) -> bool:
+        """Whether the bag is rosbag2 (its raw messages are CDR), not ROS 1."""
+        return bool(self._reader.is2)
+
+    def raw_messages(self, topics: Sequence[str]) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, msgtype, log_time_ns, raw bytes)`` in log-time order, nothing decoded
+        (:meth:`decode` deserialises one). A failure part-way stops the iteration and sets
+        :attr:`damage` (kept, not raised)."""
         conns = [c for t in topics for c in self.topics[t].connections]
         it = self._reader.messages(connections=conns)
         while True:
@@ -141,12 +147,25 @@ class ForeignBag:
                                f"{type(exc).__name__}: {exc}")
                 return
             self.messages_read += 1
-            try:
-                msg = self._reader.deserialize(raw, conn.msgtype)
-            except Exception:
-                self.undecodable += 1      # one damaged message: skipped, counted
-                continue
-            yield conn.topic, conn.msgtype, int(t_ns), msg
+            yield conn.topic, conn.msgtype, t_ns, raw
+
+    def decode(self, raw: bytes, msgtype: str) -> Any | None:
+        """The message deserialised by rosbags; None (counted in :attr:`undecodable`) when it
+        cannot be."""
+        try:
+            return self._reader.deserialize(raw, msgtype)
+        except Exception:
+            self.undecodable += 1      # one damaged message: skipped, counted
+            return None
+
+    def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """``(topic, msgtype, log_time_ns, decoded message)`` in log-time order (see
+        :meth:`raw_messages`); a message that cannot be deserialised is skipped and counted in
+        :attr:`undecodable`."""
+        for topic, msgtype, t_ns, raw in self.raw_messages(topics):
+            msg = self.decode(raw, msgtype)
+            if msg is not None:
+                yield topic, msgtype, int(t_ns), msg
 
 
 def foreign_bag_info(path: str | os.PathLike) -> dict:

@@ -1,23 +1,33 @@
 """Reading a demonstration source: bags + spec -> :class:`~mce_irl_ros.io.bag.TransitionColumns`
 and a :class:`~mce_irl_ros.io.sources.report.SourceReport`.
 
-``read_source(spec, bags)`` is the one entry point; a ``kind: transition`` spec (the project's
+:class:`SourceStream` is the reading itself: iterating it gives the transitions episode by
+episode (each a small TransitionColumns) while it holds about one episode's samples, whatever
+the bag's length; its ``report`` is complete once it is exhausted. On it:
+``read_source(spec, bags)`` (all transitions as columns, grown in place, no copy of the whole),
+:func:`source_report` (the report alone: memory flat in the bag's length; ``bag_check``) and
+``records.iter_source`` (the learner's records). A ``kind: transition`` spec (the project's
 own bags, :data:`~mce_irl_ros.io.sources.spec.TRANSITION_SPEC`) is read by
-:func:`mce_irl_ros.io.bag.read_transitions`, every other spec through rosbags
-(:mod:`~mce_irl_ros.io.sources.foreign`). Rows come bag by bag, episode by episode; episode ids
-count from 0 over all bags; ``reward`` is NaN (unknown), ``done`` marks the last transition of
-an episode closed by an END / false marker, ``truncated`` that of every other episode;
-``stamp_ns`` and ``log_time_ns`` are the tick times; ``topic`` is the spec's name.
+:func:`mce_irl_ros.io.bag.read_transitions` (one part), every other spec through rosbags
+(:mod:`~mce_irl_ros.io.sources.foreign`), with the fields the spec needs taken from the raw
+CDR bytes (:mod:`~mce_irl_ros.io.sources.cdr_fields`; rosbags' deserialisation where that
+does not apply: ROS 1 bags, big-endian CDR, layouts it does not cover). Rows come bag by bag,
+episode by episode; episode ids count from 0 over all bags; ``reward`` is NaN (unknown),
+``done`` marks the last transition of an episode closed by an END / false marker,
+``truncated`` that of every other episode; ``stamp_ns`` and ``log_time_ns`` are the tick
+times; ``topic`` is the spec's name.
 """
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+import struct
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from mce_irl_ros.io.bag import BagReadReport, TransitionColumns, read_transitions
+from mce_irl_ros.io.sources.cdr_fields import CdrError, Unsupported, compile_topic
 from mce_irl_ros.io.sources.episodes import (
     GapCutter,
     MarkerCutter,
@@ -29,17 +39,21 @@ from mce_irl_ros.io.sources.fields import compile_entry, has_header, stamp_ns
 from mce_irl_ros.io.sources.foreign import ForeignBag
 from mce_irl_ros.io.sources.report import (
     BagSourceReport,
+    GridTally,
+    RangeTally,
     SourceReport,
     TopicStats,
-    dimension_ranges,
-    grid_bounds,
 )
 from mce_irl_ros.io.sources.spec import SourceSpec, load_spec
 from mce_irl_ros.io.sources.timing import Stream, make_ticks, pair
 
-__all__ = ["SourceResult", "read_source"]
+__all__ = ["SourceResult", "SourceStream", "read_source", "source_report"]
 
-_COLS = ("state", "action", "next_state", "episode_id", "step", "done", "truncated", "stamp_ns")
+#: The columns an episode part carries (besides reward / topic / log time, made from them).
+_COLS = (("state", 2, np.float64), ("action", 2, np.float64), ("next_state", 2, np.float64),
+         ("episode_id", 1, np.int64), ("step", 1, np.int64), ("done", 1, bool),
+         ("truncated", 1, bool), ("stamp_ns", 1, np.int64), ("bag", 1, np.int64))
+_BAD_CDR = (CdrError, struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError)
 
 
 @dataclass
@@ -54,40 +68,145 @@ def _paths(bags) -> list[str]:
     return [os.fspath(b) for b in bags]
 
 
+class SourceStream:
+    """The transitions of ``bags`` as ``spec`` makes them, episode by episode.
+
+    Iterate it (once) for one :class:`TransitionColumns` per episode (``bags`` = all the
+    paths, ``reports`` empty); ``bag_reports`` gets each bag's BagReadReport when the bag is
+    done, and ``report`` (the :class:`SourceReport`) is complete -- value ranges, grid,
+    episodes shorter than ``horizon`` -- once the iteration has ended. Raises SpecError,
+    SourceError or BagError as read_source does (before the first episode of the bag)."""
+
+    def __init__(self, spec: str | os.PathLike | Mapping | SourceSpec,
+                 bags: str | os.PathLike | Sequence[str | os.PathLike], *, horizon: int = 0):
+        self.spec = load_spec(spec)
+        self.paths = _paths(bags)
+        self.horizon = int(horizon)
+        self.report = SourceReport(spec=self.spec.name, kind=self.spec.kind)
+        self.bag_reports: list[BagReadReport] = []
+        self.done = False
+
+    def __iter__(self) -> Iterator[TransitionColumns]:
+        spec, report = self.spec, self.report
+        if spec.kind == "transition":
+            cols = read_transitions(self.paths, topic=spec.topic or None)
+            _transition_bag_reports(cols, report)
+            labels = ([f"state[{j}]" for j in range(cols.state.shape[1])],
+                      [f"action[{j}]" for j in range(cols.action.shape[1])])
+            tally = _Tally(spec, *labels)
+            tally.add(cols)
+            self.bag_reports.extend(cols.reports)
+            yield cols
+        else:
+            tally = _Tally(spec, spec.state_labels(), spec.action_labels())
+            next_id = [0]
+            for i, path in enumerate(self.paths):
+                for part in _bag_parts(spec, path, i, next_id, self.paths, report):
+                    tally.add(part)
+                    yield part
+                self.bag_reports.append(_bag_read_report(report.bags[-1]))
+        tally.finish(report, self.horizon)
+        self.done = True
+
+
+class _Tally:
+    """The report's totals over all parts: value ranges per dimension, the grid."""
+
+    def __init__(self, spec: SourceSpec, s_labels: list[str], a_labels: list[str]):
+        self.state, self.action = RangeTally(s_labels), RangeTally(a_labels)
+        tab = spec.tabular
+        self.grid = (GridTally(tab) if tab is not None and s_labels
+                     and max(tab.dims) < len(s_labels) else None)
+
+    def add(self, cols: TransitionColumns) -> None:
+        self.state.add(cols.state)
+        self.action.add(cols.action)
+        if self.grid is not None:
+            self.grid.add(cols.state, cols.next_state)
+
+    def finish(self, report: SourceReport, horizon: int) -> None:
+        report.state = self.state.result()
+        report.action = self.action.result()
+        report.horizon = int(horizon)
+        if horizon:
+            report.shorter_than_horizon = sum(1 for n in report.lengths() if n < horizon)
+        report.grid = self.grid.result() if self.grid is not None else None
+
+
 def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
                 bags: str | os.PathLike | Sequence[str | os.PathLike], *,
                 horizon: int = 0) -> SourceResult:
     """Transitions of ``bags`` made as ``spec`` says (a YAML path, ``"builtin:transition"``, a
     mapping or a SourceSpec), with the report. ``horizon`` > 0: the report counts episodes
     shorter than it. Raises SpecError (bad spec), SourceError (a topic / field / definition
-    the bag lacks) or BagError (a bag that cannot be opened)."""
-    spec = load_spec(spec)
-    paths = _paths(bags)
-    if spec.kind == "transition":
-        cols = read_transitions(paths, topic=spec.topic or None)
-        report = SourceReport(spec=spec.name, kind=spec.kind)
-        _transition_bag_reports(cols, report)
-    else:
-        report = SourceReport(spec=spec.name, kind=spec.kind)
-        acc: dict[str, list] = {k: [] for k in _COLS + ("bag",)}
-        next_id = 0
-        for i, path in enumerate(paths):
-            next_id = _read_bag(spec, path, i, next_id, acc, report)
-        cols = _columns(spec, acc, paths, report)
-    _summarise(spec, cols, report, horizon)
-    return SourceResult(cols, report)
+    the bag lacks) or BagError (a bag that cannot be opened).
+
+    The columns grow in place as the episodes come (``ndarray.resize``: the allocator moves
+    the pages of a large array instead of copying them), so what it holds beyond the result is
+    about one episode's samples."""
+    stream = SourceStream(spec, bags, horizon=horizon)
+    if stream.spec.kind == "transition":
+        (cols,) = list(stream)
+        return SourceResult(cols, stream.report)
+    grow = {k: _Grow(dtype, stream.spec.state_dim if k in ("state", "next_state") else
+                     stream.spec.action_dim if k == "action" else 0) for k, _, dtype in _COLS}
+    for part in stream:
+        for k, g in grow.items():
+            g.add(getattr(part, k))
+        del part
+    c = {k: g.done() for k, g in grow.items()}
+    n = c["step"].shape[0]
+    cols = TransitionColumns(
+        **c, reward=np.full(n, np.nan), log_time_ns=c["stamp_ns"].copy(),
+        topic=np.full(n, stream.spec.name, dtype=object), bags=stream.paths,
+        reports=stream.bag_reports)
+    return SourceResult(cols, stream.report)
+
+
+def source_report(spec: str | os.PathLike | Mapping | SourceSpec,
+                  bags: str | os.PathLike | Sequence[str | os.PathLike], *,
+                  horizon: int = 0) -> SourceReport:
+    """What read_source reports, without keeping the transitions: the episodes are counted
+    and dropped as they come, so its memory does not grow with the bags' length."""
+    stream = SourceStream(spec, bags, horizon=horizon)
+    for _ in stream:
+        pass
+    return stream.report
+
+
+class _Grow:
+    """A column that grows in place (capacity doubling through ``ndarray.resize``)."""
+
+    def __init__(self, dtype, width: int):
+        self.width = int(width)
+        self.tail = (self.width,) if width else ()
+        self.a = np.empty((256,) + self.tail, dtype=dtype)
+        self.n = 0
+
+    def add(self, x: np.ndarray) -> None:
+        k = x.shape[0]
+        if self.n + k > self.a.shape[0]:
+            self.a.resize((max(2 * self.a.shape[0], self.n + k),) + self.tail, refcheck=False)
+        self.a[self.n:self.n + k] = x
+        self.n += k
+
+    def done(self) -> np.ndarray:
+        self.a.resize((self.n,) + self.tail, refcheck=False)
+        return self.a
 
 
 # ----------------------------------------------------------------------------- one foreign bag
 class _BagCut:
     """Turns one bag's streams into episodes as the messages come: an episode is cut once
     every topic has a sample past its end (or the bag ends), then the buffers are trimmed, so
-    what is buffered is about one episode's samples, whatever the bag's length."""
+    what is buffered is about one episode's samples, whatever the bag's length. The episodes'
+    transitions wait in ``out`` (one TransitionColumns each) until the reader hands them on."""
 
     def __init__(self, spec: SourceSpec, streams: list[Stream], stats: list[TopicStats],
-                 rep: BagSourceReport, bag_index: int, next_id: int, acc: dict):
+                 rep: BagSourceReport, bag_index: int, next_id: int, paths: list[str]):
         self.spec, self.streams, self.stats, self.rep = spec, streams, stats, rep
-        self.bag_index, self.next_id, self.acc = bag_index, next_id, acc
+        self.bag_index, self.next_id, self.paths = bag_index, next_id, paths
+        self.out: list[TransitionColumns] = []
         ep = spec.episodes
         self.gap_ns = int(ep.gap_s * 1e9)
         self.tol = int(spec.timing.tolerance_s * 1e9)
@@ -102,8 +221,10 @@ class _BagCut:
         self.driver_samples += 1
         if self.prev is not None:
             d = t - self.prev
-            self.gaps += int(d > self.gap_ns)
-            self.largest = max(self.largest, d)
+            if d > self.gap_ns:
+                self.gaps += 1
+            if d > self.largest:
+                self.largest = d
         self.prev = t
 
     def ready(self, final: bool = False) -> None:
@@ -126,7 +247,7 @@ class _BagCut:
         return self.next_id
 
     def _cut(self, a: int, b: int, ending: str) -> None:
-        spec, acc, rep = self.spec, self.acc, self.rep
+        spec, rep = self.spec, self.rep
         arrays = [s.arrays() for s in self.streams]
         driver_t = arrays[0][0]
         dt = driver_t[(driver_t >= a) & (driver_t <= b)]
@@ -167,12 +288,14 @@ class _BagCut:
                         and j == len(pieces) - 1)
             truncated = np.zeros(n, dtype=bool)
             truncated[-1] = not done[-1]
-            for key, v in (("state", S[idx]), ("action", A[idx]), ("next_state", S[idx + 1]),
-                           ("episode_id", np.full(n, self.next_id, dtype=np.int64)),
-                           ("step", np.arange(n, dtype=np.int64)), ("done", done),
-                           ("truncated", truncated), ("stamp_ns", ticks[idx]),
-                           ("bag", np.full(n, self.bag_index, dtype=np.int64))):
-                acc[key].append(v)
+            stamp = ticks[idx]
+            self.out.append(TransitionColumns(
+                state=S[idx], action=A[idx], next_state=S[idx + 1],
+                episode_id=np.full(n, self.next_id, dtype=np.int64),
+                step=np.arange(n, dtype=np.int64), reward=np.full(n, np.nan), done=done,
+                truncated=truncated, stamp_ns=stamp, log_time_ns=stamp.copy(),
+                bag=np.full(n, self.bag_index, dtype=np.int64),
+                topic=np.full(n, spec.name, dtype=object), bags=self.paths, reports=[]))
             rep.episodes.append({"id": self.next_id, "steps": n,
                                  "start_s": float(ticks[first] / 1e9),
                                  "duration_s": float((ticks[first + n] - ticks[first]) / 1e9),
@@ -181,15 +304,49 @@ class _BagCut:
             self.next_id += 1
 
 
-def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: dict,
-              report: SourceReport) -> int:
+class _Topic:
+    """How one topic's messages become samples: a decoder of the raw CDR bytes for all the
+    spec entries on it (``fast``; None: rosbags deserialises, then the entries' extractors),
+    and where each entry's sample goes (``sinks``: entry index, header clock?, header clock
+    asked for?, its stream)."""
+
+    def __init__(self, fb: ForeignBag, msgtype: str, entries: list, getters: list,
+                 sinks: list[tuple]):
+        self.msgtype, self.getters, self.sinks = msgtype, getters, sinks
+        self.any_header = any(x[1] for x in sinks)
+        self.fast = None
+        if fb.is_ros2:
+            try:
+                self.fast = compile_topic(fb.typestore, msgtype, entries, self.any_header)
+            except Unsupported:
+                self.fast = None
+
+    def slow(self, fb: ForeignBag, raw: bytes) -> tuple[int, list] | None:
+        """``(header stamp or 0, values per entry)`` through rosbags' deserialisation; None
+        for a message that cannot be decoded (counted by ``fb``)."""
+        msg = fb.decode(raw, self.msgtype)
+        if msg is None:
+            return None
+        try:
+            t = stamp_ns(msg) if self.any_header else 0
+            rows = [g(msg) for g in self.getters]
+        except _BAD_CDR:
+            fb.undecodable += 1
+            return None
+        return t, [None if r is None else r.tolist() for r in rows]
+
+
+def _bag_parts(spec: SourceSpec, path: str, bag_index: int, next_id: list[int],
+               paths: list[str], report: SourceReport) -> Iterator[TransitionColumns]:
+    """One bag's episodes as they are cut (``next_id[0]``: the next episode id, updated);
+    the bag's BagSourceReport is appended to ``report`` first and complete at the end."""
     entries = list(spec.state) + list(spec.action)
     ep = spec.episodes
     marker = ep.marker_topic if ep.by == "marker" else ""
     with ForeignBag(path) as fb:
         rep = BagSourceReport(bag=path, storage=fb.storage)
         report.bags.append(rep)
-        streams, stats, on_topic = [], [], {}
+        streams, stats, by_topic = [], [], {}
         for k, e in enumerate(entries):
             msgtype = fb.msgtype(e.topic, e.key)
             get = compile_entry(fb.typestore, msgtype, e, path)
@@ -197,43 +354,72 @@ def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: di
             use_header = clock == "header" and has_header(fb.typestore, msgtype)
             streams.append(Stream(e.topic, e.width))
             stats.append(TopicStats(e.topic, msgtype, e.key))
-            on_topic.setdefault(e.topic, []).append((k, get, use_header, clock == "header"))
+            by_topic.setdefault(e.topic, (msgtype, []))[1].append(
+                (k, e, get, use_header, clock == "header"))
+        topics_of = {t: _Topic(fb, mt, [x[1] for x in xs], [x[2] for x in xs],
+                               [(x[0], x[3], x[4], streams[x[0]]) for x in xs])
+                     for t, (mt, xs) in by_topic.items()}
         marker_stats, m_header, markers = None, False, None
         if marker:
             mtype = fb.msgtype(marker, "episodes.marker_topic")
             m_header = spec.timing.clock == "header" and has_header(fb.typestore, mtype)
             marker_stats = TopicStats(marker, mtype, "marker")
             markers = MarkerCutter(marker_opens(mtype))
-        cut = _BagCut(spec, streams, stats, rep, bag_index, next_id, acc)
+        cut = _BagCut(spec, streams, stats, rep, bag_index, next_id[0], paths)
         gaps = None if marker else GapCutter(cut.gap_ns if ep.by == "gap" else None)
         driver = streams[0]
         topics = list(dict.fromkeys([e.topic for e in entries] + ([marker] if marker else [])))
-        for topic, msgtype, t_log, msg in fb.messages(topics):
+        for topic, msgtype, t_log, raw in fb.raw_messages(topics):
+            t_log = int(t_log)
             if topic == marker:
-                t = (stamp_ns(msg) if m_header else 0) or t_log
-                cut.pending += markers.feed(t, marker_kind(msgtype, msg))
-                marker_stats.messages += 1
-                marker_stats.samples += 1
-            for k, get, use_header, wants_header in on_topic.get(topic, ()):
-                t = stamp_ns(msg) if use_header else 0
-                if t == 0:
-                    t = t_log
-                    streams[k].stamp_fallback += int(wants_header)
-                before = driver.used
-                streams[k].add(t, get(msg))
-                if k == 0 and driver.used > before:
-                    cut.driver_sample(t)
-                    if markers is not None:
-                        markers.first_sample(t)
-                    else:
-                        cut.pending += gaps.feed(t)
+                msg = fb.decode(raw, msgtype)
+                if msg is not None:
+                    t = (stamp_ns(msg) if m_header else 0) or t_log
+                    cut.pending += markers.feed(t, marker_kind(msgtype, msg))
+                    marker_stats.messages += 1
+                    marker_stats.samples += 1
+            h = topics_of.get(topic)
+            if h is not None:
+                got = None
+                if h.fast is not None:
+                    try:
+                        got = h.fast(raw)
+                    except _BAD_CDR:
+                        got = None      # rosbags decides (and counts it if it cannot either)
+                if got is None:
+                    got = h.slow(fb, raw)
+                    if got is None:
+                        continue
+                stamp, rows = got
+                for (k, use_header, wants, s), row in zip(h.sinks, rows):
+                    t = stamp if use_header else 0
+                    if t == 0:
+                        t = t_log
+                        if wants:
+                            s.stamp_fallback += 1
+                    if k:
+                        s.add(t, row)
+                        continue
+                    before = s.used
+                    s.add(t, row)
+                    if s.used > before:
+                        cut.driver_sample(t)
+                        if markers is not None:
+                            markers.first_sample(t)
+                        else:
+                            cut.pending += gaps.feed(t)
             if cut.pending:
                 cut.ready()
+                if cut.out:
+                    yield from cut.out
+                    cut.out.clear()
         if markers is not None:
             cut.pending += markers.finish(cut.prev)
         else:
             cut.pending += gaps.finish()
-        next_id = cut.finish()
+        next_id[0] = cut.finish()
+        yield from cut.out
+        cut.out.clear()
         rep.damage = fb.damage
         rep.notes.extend(fb.notes)
         if fb.undecodable:
@@ -249,30 +435,13 @@ def _read_bag(spec: SourceSpec, path: str, bag_index: int, next_id: int, acc: di
                              f"values the spec asks for (joint names / fields)")
     if not driver.used:
         rep.notes.append(f"no usable sample on {spec.state[0].topic}: no episode")
-    return next_id
 
 
-def _columns(spec: SourceSpec, acc: dict, paths: list[str], report: SourceReport
-             ) -> TransitionColumns:
-    def cat(k, width, dtype):
-        if not acc[k]:
-            return np.zeros((0, width) if width else (0,), dtype=dtype)
-        return np.concatenate(acc[k]).astype(dtype)
-    ds, da = spec.state_dim, spec.action_dim
-    state = cat("state", ds, np.float64)
-    n = state.shape[0]
-    stamp = cat("stamp_ns", 0, np.int64)
-    bag_reports = [BagReadReport(b.bag, [t.topic for t in b.topics],
-                                 messages=sum(t.messages for t in b.topics), kept=b.transitions,
-                                 dropped=b.splits + b.short, notes=list(b.notes)
-                                 + ([b.damage] if b.damage else [])) for b in report.bags]
-    return TransitionColumns(
-        state=state, action=cat("action", da, np.float64),
-        next_state=cat("next_state", ds, np.float64),
-        episode_id=cat("episode_id", 0, np.int64), step=cat("step", 0, np.int64),
-        reward=np.full(n, np.nan), done=cat("done", 0, bool), truncated=cat("truncated", 0, bool),
-        stamp_ns=stamp, log_time_ns=stamp.copy(), bag=cat("bag", 0, np.int64),
-        topic=np.full(n, spec.name, dtype=object), bags=paths, reports=bag_reports)
+def _bag_read_report(b: BagSourceReport) -> BagReadReport:
+    return BagReadReport(b.bag, [t.topic for t in b.topics],
+                         messages=sum(t.messages for t in b.topics), kept=b.transitions,
+                         dropped=b.splits + b.short,
+                         notes=list(b.notes) + ([b.damage] if b.damage else []))
 
 
 # ----------------------------------------------------------------------------- the report
@@ -291,25 +460,3 @@ def _transition_bag_reports(cols: TransitionColumns, report: SourceReport) -> No
                                  "duration_s": float((t.max() - t.min()) / 1e9),
                                  "ending": "done" if cols.done[m].any() else "truncated"})
         report.bags.append(rep)
-
-
-def _summarise(spec: SourceSpec, cols: TransitionColumns, report: SourceReport,
-               horizon: int) -> None:
-    ds = cols.state.shape[1]
-    s_labels = spec.state_labels() if spec.kind != "transition" else [f"state[{j}]"
-                                                                      for j in range(ds)]
-    a_labels = spec.action_labels() if spec.kind != "transition" else [
-        f"action[{j}]" for j in range(cols.action.shape[1])]
-    report.state = dimension_ranges(cols.state, s_labels)
-    report.action = dimension_ranges(cols.action, a_labels)
-    report.horizon = int(horizon)
-    if horizon:
-        report.shorter_than_horizon = sum(1 for n in report.lengths() if n < horizon)
-    tab = spec.tabular
-    if tab is not None and ds and max(tab.dims) < ds:
-        low, high, given = grid_bounds(tab, cols)
-        pts = np.concatenate([cols.state[:, list(tab.dims)], cols.next_state[:, list(tab.dims)]])
-        out = int(np.any((pts < low) | (pts > high), axis=1).sum()) if pts.size else 0
-        report.grid = {"dims": list(tab.dims), "bins": list(tab.bins), "low": low.tolist(),
-                       "high": high.tolist(), "bounds": "given" if given else "from the data",
-                       "outside": out}

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["TopicStats", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report",
-           "grid_bounds"]
+           "grid_bounds", "RangeTally", "GridTally"]
 
 
 @dataclass
@@ -82,6 +82,99 @@ def dimension_ranges(values: np.ndarray, labels: list[str]) -> list[dict]:
                     "mean": float(fin.mean()) if fin.size else None,
                     "nonfinite": int(col.size - fin.size)})
     return out
+
+
+class RangeTally:
+    """:func:`dimension_ranges` of rows that come in parts (min / max / mean / non-finite count
+    per column), holding only the running sums."""
+
+    def __init__(self, labels: list[str]):
+        self.labels = list(labels)
+        w = len(self.labels)
+        self.n = np.zeros(w, dtype=np.int64)
+        self.nonfinite = np.zeros(w, dtype=np.int64)
+        self.sum = np.zeros(w)
+        self.min = np.full(w, np.inf)
+        self.max = np.full(w, -np.inf)
+
+    def add(self, values: np.ndarray) -> None:
+        w = len(self.labels)
+        if values.ndim != 2 or values.shape[0] == 0 or w == 0:
+            return
+        v = values[:, :w]
+        fin = np.isfinite(v)
+        self.n[:v.shape[1]] += fin.sum(axis=0)
+        self.nonfinite[:v.shape[1]] += (~fin).sum(axis=0)
+        z = np.where(fin, v, 0.0)
+        self.sum[:v.shape[1]] += z.sum(axis=0)
+        self.min[:v.shape[1]] = np.minimum(self.min[:v.shape[1]],
+                                           np.where(fin, v, np.inf).min(axis=0))
+        self.max[:v.shape[1]] = np.maximum(self.max[:v.shape[1]],
+                                           np.where(fin, v, -np.inf).max(axis=0))
+
+    def result(self) -> list[dict]:
+        out = []
+        for j, lab in enumerate(self.labels):
+            has = bool(self.n[j])
+            out.append({"dim": j, "label": lab, "min": float(self.min[j]) if has else None,
+                        "max": float(self.max[j]) if has else None,
+                        "mean": float(self.sum[j] / self.n[j]) if has else None,
+                        "nonfinite": int(self.nonfinite[j])})
+        return out
+
+
+class GridTally:
+    """States outside the spec's grid, for transitions that come in parts: with bounds given
+    each part is counted as it comes; with bounds from the data the data's range is kept
+    (:func:`grid_bounds`' rule) and the rows that can fall outside it (only rows with a
+    non-finite value in the grid's dimensions; every other row is inside its own range) are
+    kept to be counted at the end."""
+
+    def __init__(self, tab: Any):
+        self.tab, self.dims = tab, list(tab.dims)
+        self.given = tab.low is not None and tab.high is not None
+        if self.given:
+            self.low = np.asarray(tab.low, dtype=np.float64)
+            self.high = np.asarray(tab.high, dtype=np.float64)
+        else:
+            self.low = np.full(len(self.dims), np.inf)
+            self.high = np.full(len(self.dims), -np.inf)
+        self.outside = 0
+        self.odd: list[np.ndarray] = []
+        self.finite_rows = 0
+
+    def add(self, state: np.ndarray, next_state: np.ndarray) -> None:
+        if state.shape[0] == 0:
+            return
+        pts = np.concatenate([state[:, self.dims], next_state[:, self.dims]])
+        if self.given:
+            self.outside += int(np.any((pts < self.low) | (pts > self.high), axis=1).sum())
+            return
+        fin = np.all(np.isfinite(pts), axis=1)
+        good = pts[fin]
+        if good.shape[0]:
+            self.finite_rows += good.shape[0]
+            self.low = np.minimum(self.low, good.min(axis=0))
+            self.high = np.maximum(self.high, good.max(axis=0))
+        if not fin.all():
+            self.odd.append(pts[~fin])
+
+    def result(self) -> dict | None:
+        """The report's ``grid`` (None when the bounds come from data that has no finite
+        state)."""
+        tab = self.tab
+        if self.given:
+            low, high = self.low, self.high
+        else:
+            if not self.finite_rows:
+                return None
+            span = np.where(self.high > self.low, self.high - self.low, 1.0)
+            low, high = self.low - 1e-9 * span, self.high + 1e-9 * span
+            self.outside = sum(int(np.any((p < low) | (p > high), axis=1).sum())
+                               for p in self.odd)
+        return {"dims": list(tab.dims), "bins": list(tab.bins), "low": low.tolist(),
+                "high": high.tolist(), "bounds": "given" if self.given else "from the data",
+                "outside": self.outside}
 
 
 @dataclass

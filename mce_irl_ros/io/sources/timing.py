@@ -26,15 +26,19 @@ __all__ = ["Stream", "pair", "make_ticks"]
 
 
 class Stream:
-    """The samples of one topic: times (ns) and value rows in growable buffers that are trimmed
-    once an episode is done (:meth:`trim`), plus what was skipped."""
+    """The samples of one topic: times (ns) and value rows, trimmed once an episode is done
+    (:meth:`trim`), plus what was skipped. :meth:`add` appends to Python lists (a sample
+    costs two appends); :meth:`arrays` moves what was added since into growable numpy buffers
+    (amortised), so adding stays cheap and the arrays are the buffers' views."""
 
     def __init__(self, topic: str, width: int):
         self.topic, self.width = topic, int(width)
         self._t = np.empty(64, dtype=np.int64)
         self._v = np.empty((64, self.width), dtype=np.float64)
-        self.n = 0              # samples buffered now
-        self.peak = 0           # most samples ever buffered (memory high-water mark)
+        self._n = 0             # samples in the numpy buffers
+        self._pt: list[int] = []     # samples added since the last arrays() / trim()
+        self._pv: list[float] = []   # their values, row after row
+        self._peak = 0
         self.used = 0           # samples taken (all time)
         self.messages = 0
         self.backwards = 0
@@ -43,7 +47,19 @@ class Stream:
         self.nonfinite = 0      # samples with a NaN / inf value (kept; their ticks are dropped)
         self.last = -(2 ** 62)  # time of the newest sample
 
-    def add(self, t_ns: int, row: np.ndarray | None) -> None:
+    @property
+    def n(self) -> int:
+        """Samples buffered now."""
+        return self._n + len(self._pt)
+
+    @property
+    def peak(self) -> int:
+        """Most samples buffered at once (memory high-water mark, as of the last arrays())."""
+        return max(self._peak, self.n)
+
+    def add(self, t_ns: int, row) -> None:
+        """One message's sample: ``row`` = its values (a sequence of floats), None when the
+        message lacks them (counted as missing)."""
         self.messages += 1
         if row is None:
             self.missing += 1
@@ -52,30 +68,45 @@ class Stream:
             self.backwards += 1
             return
         self.last = t_ns
-        if not math.isfinite(float(row.sum())) and not np.all(np.isfinite(row)):
+        if not math.isfinite(sum(row)) and not all(map(math.isfinite, row)):
             self.nonfinite += 1
-        if self.n == self._t.shape[0]:
-            self._t = np.concatenate([self._t, np.empty_like(self._t)])
-            self._v = np.concatenate([self._v, np.empty_like(self._v)])
-        self._t[self.n] = t_ns
-        self._v[self.n] = row
-        self.n += 1
+        self._pt.append(t_ns)
+        self._pv.extend(row)
         self.used += 1
-        self.peak = max(self.peak, self.n)
+
+    def _flush(self) -> None:
+        k = len(self._pt)
+        if not k:
+            return
+        need = self._n + k
+        if need > self._t.shape[0]:
+            cap = max(need, 2 * self._t.shape[0])
+            t, v = np.empty(cap, dtype=np.int64), np.empty((cap, self.width), dtype=np.float64)
+            t[:self._n], v[:self._n] = self._t[:self._n], self._v[:self._n]
+            self._t, self._v = t, v
+        self._t[self._n:need] = self._pt
+        if self.width:
+            self._v[self._n:need] = np.asarray(self._pv, dtype=np.float64).reshape(k, self.width)
+        self._pt.clear()
+        self._pv.clear()
+        self._n = need
+        self._peak = max(self._peak, need)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The buffered ``(times, values)`` (views)."""
-        return self._t[:self.n], self._v[:self.n]
+        """The buffered ``(times, values)`` (views, valid until the next add / trim)."""
+        self._flush()
+        return self._t[:self._n], self._v[:self._n]
 
     def trim(self, before_ns: int) -> None:
         """Forget the samples older than the newest one at or before ``before_ns`` (that one
         is kept: a zero-order hold may still need it)."""
-        i = int(np.searchsorted(self._t[:self.n], before_ns, side="right")) - 1
+        self._flush()
+        i = int(np.searchsorted(self._t[:self._n], before_ns, side="right")) - 1
         if i > 0:
-            k = self.n - i
-            self._t[:k] = self._t[i:self.n]
-            self._v[:k] = self._v[i:self.n]
-            self.n = k
+            k = self._n - i
+            self._t[:k] = self._t[i:self._n]
+            self._v[:k] = self._v[i:self._n]
+            self._n = k
 
 
 def make_ticks(a_ns: int, b_ns: int, rate_hz: float, driver_times: np.ndarray) -> np.ndarray:
