@@ -33,14 +33,16 @@ IFACE_PKG = "mce_irl_interfaces"
 PY_DIR = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
 
 # The console scripts this package promises (setup.py entry_points): name -> (module, function).
+# The nodes enter through nodes/_entry.py (a quiet Ctrl-C during their imports), which runs
+# mce_irl_ros.nodes.<name>.main.
 CONSOLE_SCRIPTS = {
-    "simulator": ("mce_irl_ros.nodes.simulator", "main"),
-    "demonstrator": ("mce_irl_ros.nodes.demonstrator", "main"),
-    "recorder": ("mce_irl_ros.nodes.recorder", "main"),
-    "learner": ("mce_irl_ros.nodes.learner", "main"),
-    "executor": ("mce_irl_ros.nodes.executor", "main"),
-    "replay": ("mce_irl_ros.nodes.replay", "main"),
-    "foxglove_bridge": ("mce_irl_ros.nodes.foxglove_bridge", "main"),
+    "simulator": ("mce_irl_ros.nodes._entry", "simulator"),
+    "demonstrator": ("mce_irl_ros.nodes._entry", "demonstrator"),
+    "recorder": ("mce_irl_ros.nodes._entry", "recorder"),
+    "learner": ("mce_irl_ros.nodes._entry", "learner"),
+    "executor": ("mce_irl_ros.nodes._entry", "executor"),
+    "replay": ("mce_irl_ros.nodes._entry", "replay"),
+    "foxglove_bridge": ("mce_irl_ros.nodes._entry", "foxglove_bridge"),
     "bag_info": ("mce_irl_ros.cli.bag_tools", "info_main"),
     "bag_repair": ("mce_irl_ros.cli.bag_tools", "repair_main"),
     "bag_check": ("mce_irl_ros.cli.bag_check", "main"),
