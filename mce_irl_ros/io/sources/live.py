@@ -31,6 +31,7 @@ later (the report's episodes say it).
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -171,6 +172,10 @@ class LiveAssembler:
         self.w_log = -_INF              # latest receive time given
         self.w_marker = -_INF           # latest marker time
         self.final = False
+        self._dirty = False              # a driver sample came / an episode opened or closed
+        self._trim_at = 0
+        self._dtimes: list[int] = []     # driver sample times from number _dseq on
+        self._dseq = 0
         self.overflow = 0
         self.driver_samples = self.inside = self.gap_count = self.largest = 0
         self.prev: int | None = None
@@ -194,6 +199,8 @@ class LiveAssembler:
             if s.n > self.max_buffered:
                 self._overflow(s)
             if k == 0 and driver.used > before:
+                self._dirty = True
+                self._dtimes.append(t)
                 self._driver_sample(t)
         return self._process()
 
@@ -274,9 +281,11 @@ class LiveAssembler:
     def _open(self, a: int) -> None:
         d = self.streams[0]
         self.open = _Episode(int(a), d.used - d.n)
+        self._dirty = True
 
     def _close(self, iv: tuple[int, int, str] | None) -> None:
         ep, self.open = self.open, None
+        self._dirty = True
         if iv is None or iv[1] < iv[0]:
             return
         ep.b, ep.ending = int(iv[1]), iv[2]
@@ -295,10 +304,16 @@ class LiveAssembler:
         limit = min(w) - self.margin
         if self.markers is not None and not self.final:
             limit = min(limit, self._marker_watermark())
+        eps = self.closed + ([self.open] if self.open is not None else [])
+        if not (self._dirty or self.markers is not None or self.final or any(
+                (ep.k - ep.base < len(ep.ticks) and ep.ticks[ep.k - ep.base] < limit)
+                or (ep.b is not None and w[0] > ep.b) for ep in eps)):
+            return out           # no new driver sample, no tick newly final: nothing to do
+        self._dirty = False
         done = []
         # an open marker episode ends at a marker still to come: no earlier than w_marker
         upto = _INF if self.markers is None or self.final else self._marker_watermark()
-        for ep in self.closed + ([self.open] if self.open is not None else []):
+        for ep in eps:
             self._known_ticks(ep, upto if ep is self.open else _INF)
             self._pair(ep, limit, out)
             complete = ep.b is not None and w[0] > ep.b and ep.k == ep.base + len(ep.ticks)
@@ -307,7 +322,15 @@ class LiveAssembler:
                 done.append(ep)
         for ep in done:
             self.closed.remove(ep)
-        self._trim()
+        seen = min((ep.seq for ep in self.closed + ([self.open] if self.open else [])),
+                   default=self._dseq + len(self._dtimes))
+        if seen > self._dseq:        # recent driver times every episode has looked at
+            del self._dtimes[:seen - self._dseq]
+            self._dseq = seen
+        buffered = sum(st.n for st in self.streams)
+        if buffered >= self._trim_at:     # trimming costs a search per topic: now and then
+            self._trim()
+            self._trim_at = sum(st.n for st in self.streams) + 64 * len(self.streams)
         return out
 
     def _marker_watermark(self) -> float:
@@ -316,31 +339,33 @@ class LiveAssembler:
     def _known_ticks(self, ep: _Episode, upto: float) -> None:
         """Take the driver samples of ``ep`` not looked at yet (an open episode: those before
         ``upto``, surely its own); extend its known ticks."""
-        d = self.streams[0]
-        times, _ = d.arrays()
-        first_seq = d.used - d.n
+        if ep.seq >= self._dseq:     # the driver's recent samples (no buffer copy)
+            first_seq, new = self._dseq, self._dtimes
+        else:                        # older ones (an episode opened by a marker in the past)
+            d = self.streams[0]
+            first_seq, new = d.used - d.n, d.arrays()[0].tolist()
         i = max(ep.seq - first_seq, 0)
-        if i >= times.shape[0]:
+        if i >= len(new):
             return
-        new = times[i:]
-        lo = int(np.searchsorted(new, ep.a, side="left"))
+        new = new[i:]
+        lo = bisect.bisect_left(new, ep.a)
         if ep.b is not None:
-            hi = int(np.searchsorted(new, ep.b, side="right"))
+            hi = bisect.bisect_right(new, ep.b)
         elif upto < _INF:
-            hi = int(np.searchsorted(new, upto, side="left"))
+            hi = bisect.bisect_left(new, upto)
         else:
-            hi = new.shape[0]
+            hi = len(new)
         ep.seq = first_seq + i + max(hi, lo)
         if hi <= lo:
             return
         mine = new[lo:hi]
-        self.inside += int(mine.shape[0])
+        self.inside += len(mine)
         if ep.a0 is None:
-            ep.a0 = int(mine[0])
-        ep.d_last = int(mine[-1])
+            ep.a0 = mine[0]
+        ep.d_last = mine[-1]
         rate = self.spec.timing.rate_hz
         if rate <= 0:
-            ep.ticks.extend(int(t) for t in mine)
+            ep.ticks.extend(mine)
         else:   # (a new tick is at least a period, less rounding, after the newest one)
             period = 1e9 / rate
             if ep.last_tick is not None and ep.d_last < ep.last_tick + period * (1 - 1e-6) - 1:
