@@ -52,9 +52,15 @@ def assert_same(spec_, path, **kw):
                 y.topic, y.entry, y.messages, y.samples, y.missing, y.backwards,
                 y.stamp_fallback, y.nonfinite, y.unpaired_ticks), (x, y)
     for key in ("ticks", "transitions", "splits", "short", "window_remainder", "gaps",
-                "outside_episodes", "episodes"):
+                "outside_episodes"):
         assert getattr(rep, key) == getattr(b, key), key
+    assert _episodes(rep) == _episodes(b)
     return got, early
+
+
+def _episodes(report):     # dicts or the report's episode records: their fields
+    return [{k: e[k] for k in ("id", "steps", "start_s", "duration_s", "ending")}
+            for e in report.episodes]
 
 
 @pytest.fixture(scope="module")
