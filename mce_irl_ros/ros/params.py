@@ -56,6 +56,17 @@ _KIND_WORDS = {"bool": "a bool (true/false)", "int": "an integer", "float": "a n
                "str": "a string"}
 
 
+def _show(value: Any) -> str:
+    """``repr`` for an error message: at most 200 characters, and never failing (an int of
+    over 4300 decimal digits, e.g. ``0x`` and 3,600 hex digits in a params file, has none)."""
+    try:
+        text = repr(value)
+    except ValueError:
+        return (f"an integer of {value.bit_length()} bits" if isinstance(value, int)
+                else f"a {type(value).__name__} holding such an integer")
+    return text if len(text) <= 200 else text[:200] + "..."
+
+
 @dataclass(frozen=True)
 class Param:
     """One ROS parameter: its type is the type of ``default``.
@@ -109,39 +120,44 @@ class Param:
         kind = self.kind
         if kind == "bool":
             if not isinstance(value, bool):
-                raise ParamError(f"parameter {name!r} must be a bool (true/false), got {value!r}")
+                raise ParamError(f"parameter {name!r} must be a bool (true/false), "
+                                 f"got {_show(value)}")
         elif kind == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParamError(f"parameter {name!r} must be a number, got {value!r}")
-            value = float(value)
+                raise ParamError(f"parameter {name!r} must be a number, got {_show(value)}")
+            try:
+                value = float(value)
+            except OverflowError:   # an integer beyond a double (found while fuzzing)
+                raise ParamError(f"parameter {name!r} must be finite, got {_show(value)}") \
+                    from None
             if not math.isfinite(value):
-                raise ParamError(f"parameter {name!r} must be finite, got {value!r}")
+                raise ParamError(f"parameter {name!r} must be finite, got {_show(value)}")
         elif kind == "int":
             if isinstance(value, bool) or not isinstance(value, int):
-                raise ParamError(f"parameter {name!r} must be an integer, got {value!r}")
+                raise ParamError(f"parameter {name!r} must be an integer, got {_show(value)}")
         elif kind == "str":
             if not isinstance(value, str):
-                raise ParamError(f"parameter {name!r} must be a string, got {value!r}")
+                raise ParamError(f"parameter {name!r} must be a string, got {_show(value)}")
         else:
             if value is None or (isinstance(value, (bytes, bytearray)) and not value):
                 value = []
             if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
                 raise ParamError(f"parameter {name!r} must be {self.type_words()}, "
-                                 f"got {value!r}")
+                                 f"got {_show(value)}")
             value = list(value)
             if self.default:   # the element type of a non-empty default
                 value = [self._element(i, v) for i, v in enumerate(value)]
         if self.choices is not None and value not in self.choices:
             raise ParamError(f"parameter {name!r} must be one of "
-                             f"{', '.join(repr(c) for c in self.choices)}; got {value!r}")
+                             f"{', '.join(repr(c) for c in self.choices)}; got {_show(value)}")
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             lo, hi = self.minimum, self.maximum
             if lo is not None and (value < lo or (self.exclusive_minimum and value == lo)):
                 raise ParamError(f"parameter {name!r} must be "
                                  f"{'>' if self.exclusive_minimum else '>='} {lo:g}, "
-                                 f"got {value!r}")
+                                 f"got {_show(value)}")
             if hi is not None and value > hi:
-                raise ParamError(f"parameter {name!r} must be <= {hi:g}, got {value!r}")
+                raise ParamError(f"parameter {name!r} must be <= {hi:g}, got {_show(value)}")
         return value
 
     def _element(self, i: int, v: Any) -> Any:
@@ -151,8 +167,12 @@ class Param:
               "float": isinstance(v, (int, float)) and not isinstance(v, bool)}.get(kind, True)
         if not ok:
             raise ParamError(f"parameter {self.name!r} must be {self.type_words()}, got "
-                             f"{v!r} at index {i}")
-        return float(v) if kind == "float" else v
+                             f"{_show(v)} at index {i}")
+        try:
+            return float(v) if kind == "float" else v
+        except OverflowError:
+            raise ParamError(f"parameter {self.name!r} must be {self.type_words()}, got "
+                             f"{_show(v)} at index {i}") from None
 
     # ---- ROS descriptor
     def descriptor(self) -> Any:
@@ -265,6 +285,22 @@ class ParamSpec(Sequence):
 
 # --------------------------------------------------------------------------- params files
 
+def _over_64_bits(doc: Any) -> int:
+    """The bit length of the first integer of ``doc`` (keys included) outside int64 / uint64,
+    else 0 (``0x`` and 3,600 hex digits parse to one; found while fuzzing)."""
+    stack = [doc]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, dict):
+            stack.extend(v.keys())
+            stack.extend(v.values())
+        elif isinstance(v, (list, tuple, set, frozenset)):
+            stack.extend(v)
+        elif isinstance(v, int) and not isinstance(v, bool) and not -2 ** 63 <= v < 2 ** 64:
+            return v.bit_length()
+    return 0
+
+
 def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     """``{node_name: {param: value}}`` from a ROS 2 params file (``node: {ros__parameters:
     {...}}``, with ``/**`` or a namespace path allowed as the node key)."""
@@ -284,13 +320,17 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         # an integer of over 4300 digits
         raise ParamError(f"{path}: not valid YAML: a value cannot be constructed "
                          f"({str(exc)[:120]})") from None
+    bits = _over_64_bits(data)
+    if bits:   # ROS integer parameters are int64; such an int has no decimal text at all
+        raise ParamError(f"{path}: an integer of {bits} bits (ROS integers are 64-bit)")
     if not isinstance(data, dict):
         raise ParamError(f"{path}: a params file is a mapping of node names")
     out: dict[str, dict[str, Any]] = {}
     for key, body in data.items():
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or \
                 not isinstance(body["ros__parameters"], dict):
-            raise ParamError(f"{path}: {key!r} must hold exactly one 'ros__parameters' mapping")
+            raise ParamError(f"{path}: {_show(key)} must hold exactly one 'ros__parameters' "
+                             "mapping")
         out[str(key).rsplit("/", 1)[-1]] = dict(body["ros__parameters"])
     return out
 

@@ -233,12 +233,31 @@ def safe_yaml_load(text: str) -> Any:
     4300 digits); those are re-raised as ``yaml.constructor.ConstructorError``."""
     loader = _NoAliasLoader(text)
     try:
-        return loader.get_single_data()
+        doc = loader.get_single_data()
     except (ValueError, OverflowError) as exc:
         raise yaml.constructor.ConstructorError(
             None, None, f"a value cannot be constructed ({str(exc)[:120]})", None) from None
     finally:
         loader.dispose()
+    _check_ints(doc)
+    return doc
+
+
+def _check_ints(doc: Any) -> None:
+    """Refuse integers outside int64 / uint64 (every rosbag2 field is one): ``0x`` and 3,600
+    hex digits parse to an int that has no decimal text (Python's 4300-digit limit), so each
+    message or ``str()`` naming it raised ValueError (found while fuzzing)."""
+    stack = [doc]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, dict):
+            stack.extend(v.keys())
+            stack.extend(v.values())
+        elif isinstance(v, (list, tuple, set, frozenset)):
+            stack.extend(v)
+        elif isinstance(v, int) and not isinstance(v, bool) and not -2 ** 63 <= v < 2 ** 64:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"an integer of {v.bit_length()} bits, over 64 (refused)", None)
 
 
 def _check_custom_data(value: Any) -> list[str]:

@@ -78,7 +78,7 @@ def info(path: str | Path, *, verify: bool = False, count_episodes: bool = True,
         if r.metadata is not None:
             try:
                 meta_count = int(r.metadata.get("message_count"))
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):   # OverflowError: .inf
                 meta_count = None
         total = r.message_count
         if meta_count is not None and meta_count != total and r.metadata_problem is None:

@@ -146,7 +146,7 @@ def repair(path: str | Path, output: str | Path | None = None, *,
         if r.metadata is not None:
             try:
                 meta_before = int(r.metadata.get("message_count"))
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):   # OverflowError: .inf
                 pass
         for name in r.missing_files:
             reports.append(FileRepair(str(src / name), "missing",
