@@ -14,6 +14,8 @@ from mce_irl_ros.io.sources.live import LiveAssembler, standard_typestore
 from mce_irl_ros.io.sources.spec import FieldEntry, load_spec
 from tests.io.sources._bags import S, msb, spec, write_robot_bag
 
+JS_TYPE, TW_TYPE = "sensor_msgs/msg/JointState", "geometry_msgs/msg/Twist"
+
 
 def _rclpy(ts, msg, msgtype):
     from rclpy.serialization import deserialize_message
@@ -89,3 +91,75 @@ def test_installed_custom_definitions_join_the_typestore():
                               "/cmd_vel": "geometry_msgs/msg/Twist"}
     assert spec_types(load_spec(spec())) == {}      # no type given: taken from the graph
     assert QOS_SOURCE.depth == 1000
+
+
+class _StubNode:
+    """What LiveSourceTopics uses of a node: the graph, timers, raw subscriptions, a clock."""
+
+    def __init__(self, graph):
+        import logging
+        self.graph, self.subs, self.timers, self.exits, self.t = graph, {}, [], [], 0
+        self._log = logging.getLogger("stub")
+
+    def get_logger(self):
+        return self._log
+
+    def get_topic_names_and_types(self):
+        return list(self.graph.items())
+
+    def create_timer(self, period, cb):
+        self.timers.append(cb)
+
+    def create_subscription(self, cls, topic, cb, qos, raw=False):
+        assert raw
+        self.subs[topic] = (cls, cb)
+
+    def now_ns(self):
+        return self.t
+
+    def request_exit(self, code, reason):
+        self.exits.append((code, reason))
+
+
+class _Drops:
+    def __init__(self):
+        self.counts = {}
+
+    def drop(self, reason, detail):
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+
+
+def test_types_from_the_graph_raw_messages_and_the_size_guard(tmp_path):
+    from mce_irl_ros.ros.live_source import LiveSourceTopics
+
+    sp = load_spec(spec(timing={"clock": "log", "rate_hz": 10.0, "pairing": "hold",
+                                "tolerance_s": 0.06}))
+    node, got, drops = _StubNode({}), [], _Drops()
+    live = LiveSourceTopics(node, sp, got.append, drops, first_episode_id=7)
+    assert live.waiting == ["/joint_states", "/cmd_vel"] and not node.subs
+    node.graph = {"/joint_states": ["sensor_msgs/msg/JointState"]}
+    node.timers[0]()
+    assert live.waiting == ["/cmd_vel"] and not node.subs       # all types first
+    node.graph["/cmd_vel"] = ["geometry_msgs/msg/Twist"]
+    node.timers[0]()
+    assert set(node.subs) == {"/joint_states", "/cmd_vel"} and live.waiting == []
+    ts = standard_typestore()
+    for i in range(40):                     # 20 Hz both, one clock (log = the node's)
+        node.t = S + i * 50_000_000
+        js = msb.joint_state(ts, 0, ["b", "a"], [0.0, 0.01 * i], [0.0, 0.0])
+        node.subs["/joint_states"][1](bytes(ts.serialize_cdr(js, JS_TYPE)))
+        node.subs["/cmd_vel"][1](bytes(ts.serialize_cdr(msb.twist(ts, 0.5), TW_TYPE)))
+    node.t += S
+    node.timers[0]()                        # the clock moves on: the last ticks pair
+    assert len(got) == 19 and got[0].episode_id == 7 and [t.step for t in got] == list(range(19))
+    assert got[-1].next_state[0] == 0.01 * 38 and got[0].action[0] == 0.5
+    node.subs["/cmd_vel"][1](b"\0" * (2 * 1024 * 1024))   # refused before decoding
+    node.subs["/cmd_vel"][1](b"\1\2")                       # not a Twist
+    assert drops.counts == {"too_large": 1, "undecodable": 1}
+    assert live.summary()["transitions"] == 19 and live.summary()["types"]["/cmd_vel"] == TW_TYPE
+    # a field the graph's type lacks: exit 2 naming it
+    bad = LiveSourceTopics(node2 := _StubNode({"/joint_states": [JS_TYPE], "/cmd_vel": [JS_TYPE]}),
+                           sp, got.append, drops)
+    node2.timers[0]()
+    assert bad.assembler is None and node2.exits and node2.exits[0][0] == 2
+    assert "JointState has no field 'linear'" in node2.exits[0][1]
