@@ -2,9 +2,13 @@
 """Reading a foreign bag through a source spec (issue #32): messages per second read and
 paired by :func:`mce_irl_ros.io.sources.read_source` against rosbags' plain deserialisation
 loop over the same bag (goal: at most 1.5x its time), and the reader's peak memory for a bag
-and one ``--mem-factor`` (10) times longer (goal: at most 1.2x apart).
+and one ``--mem-factor`` (10) times longer (goal: at most 1.2x apart), for both ways of
+reading: ``source_report`` (the streaming consumer: every episode read, paired, counted in
+the report and dropped -- what bag_check does) and ``read_source`` (every transition kept as
+float64 columns: its output grows with the bag, so its peak is printed next to the output's
+own size).
 
-    .venv/bin/python -m bench.bench_sources                      # 1M messages; memory 1M vs 10M
+    .venv/bin/python -m bench.bench_sources --repeats 3          # 1M messages; memory 1M vs 10M
     .venv/bin/python -m bench.bench_sources --quick              # 100k; memory 100k vs 1M
     .venv/bin/python -m bench.bench_sources --messages 300000 --mem-base 100000 --repeats 3
 
@@ -17,9 +21,12 @@ serialised by rosbags once per type and the values then written into copies of t
 
 Each measurement runs in a fresh child process, so its time and peak RSS (VmHWM) are its own:
 ``rosbags`` = ``AnyReader`` over the bag, ``reader.deserialize(raw, msgtype)`` of every
-message (nothing kept); ``read_source`` = the spec reader, bag to TransitionColumns. Times
-are the best of ``--repeats``. Results go to bench/results/sources.json
-(sources_quick.json with --quick); nothing is asserted.
+message (nothing kept); ``read_source`` = the spec reader, bag to TransitionColumns;
+``source_report`` = the same reading, report only. The timed runs are interleaved (rosbags,
+read_source, source_report, rosbags, ...) so load changes hit all alike; times are medians of
+``--repeats``, wall clock and CPU (process) time, and the ratio is the median of the per-round
+ratios. The load average (os.getloadavg) before and after is recorded. Results go to
+bench/results/sources.json (sources_quick.json with --quick); nothing is asserted.
 """
 from __future__ import annotations
 
@@ -138,27 +145,48 @@ def _du(path: Path) -> int:
 def child_rosbags(path: str) -> dict:
     from rosbags.highlevel import AnyReader
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     n = 0
     with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
         for conn, _, raw in reader.messages(connections=reader.connections):
             reader.deserialize(raw, conn.msgtype)
             n += 1
-    return {"seconds": time.perf_counter() - t, "messages": n}
+    return {"seconds": time.perf_counter() - t, "cpu_seconds": time.process_time() - c,
+            "messages": n}
 
 
 def child_read_source(path: str) -> dict:
+    import numpy as np
+
     from mce_irl_ros.io.sources import read_source
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     res = read_source(SPEC, path)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, time.process_time() - c
     cols = res.columns
-    return {"seconds": dt, "transitions": len(cols),
-            "episodes": int(len(set(cols.episode_id.tolist()))),
+    arrays = [cols.state, cols.action, cols.next_state, cols.episode_id, cols.step, cols.reward,
+              cols.done, cols.truncated, cols.stamp_ns, cols.log_time_ns, cols.bag, cols.topic]
+    return {"seconds": dt, "cpu_seconds": dc, "transitions": len(cols),
+            "episodes": int(np.unique(cols.episode_id).shape[0]),
+            # the columns' own bytes (topic: one pointer per row to the same str)
+            "output_mib": sum(a.nbytes for a in arrays) / 2**20,
             # messages as the reader's reports count them (per spec entry: a topic read for two
             # entries counts twice)
             "report_messages": int(sum(getattr(b, "messages", 0) for b in cols.reports))}
+
+
+def child_source_report(path: str) -> dict:
+    from mce_irl_ros.io.sources import source_report
+
+    t, c = time.perf_counter(), time.process_time()
+    rep = source_report(SPEC, path)
+    return {"seconds": time.perf_counter() - t, "cpu_seconds": time.process_time() - c,
+            "transitions": rep.n_transitions, "episodes": rep.n_episodes,
+            "peak_buffered_samples": max(b.peak_buffered for b in rep.bags)}
+
+
+CHILDREN = {"rosbags": child_rosbags, "read_source": child_read_source,
+            "source_report": child_source_report}
 
 
 def _run_child(kind: str, path: Path) -> dict:
@@ -169,12 +197,19 @@ def _run_child(kind: str, path: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _measure(kind: str, path: Path, repeats: int) -> dict:
-    runs = [_run_child(kind, path) for _ in range(repeats)]
-    best = min(runs, key=lambda r: r["seconds"])
-    best["seconds_all"] = [r["seconds"] for r in runs]
-    best["peak_rss_mib"] = max(r["peak_rss_kib"] for r in runs) / 1024
-    return best
+def _median(xs: list[float]) -> float:
+    import statistics
+    return float(statistics.median(xs))
+
+
+def _summary(runs: list[dict]) -> dict:
+    out = dict(runs[0])
+    for key in ("seconds", "cpu_seconds"):
+        out[f"{key}_all"] = [r[key] for r in runs]
+        out[key] = _median(out[f"{key}_all"])
+    out["peak_rss_mib"] = max(r["peak_rss_kib"] for r in runs) / 1024
+    out.pop("peak_rss_kib", None)
+    return out
 
 
 def _check_bag(path: Path) -> None:
@@ -206,14 +241,16 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="100k messages, memory 100k vs 1M")
     ap.add_argument("--memory-only", action="store_true", help="skip the timed comparison")
     ap.add_argument("--no-baseline-memory", action="store_true",
-                    help="memory bags: read_source only (not the rosbags loop too)")
-    ap.add_argument("--workdir", default=None, help="where the bags go (default: a temp dir)")
+                    help="memory bags: the reader only (not the rosbags loop too)")
+    ap.add_argument("--workdir", default=None,
+                    help="where the bags go, kept and reused by later runs (default: a temp "
+                         "dir, removed)")
     ap.add_argument("--out", default=None, help="results JSON")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "BAG"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         kind, bag = args.child
-        res = {"rosbags": child_rosbags, "read_source": child_read_source}[kind](bag)
+        res = CHILDREN[kind](bag)
         res["peak_rss_kib"] = _vm_hwm_kib()
         print(json.dumps(res))
         return 0
@@ -232,20 +269,26 @@ def main(argv=None) -> int:
                                 "sources_commit": _git("log", "-1", "--format=%h %ci", "--",
                                                        "mce_irl_ros/io/sources"),
                                 "sources_dirty": bool(_git("status", "--porcelain", "--",
-                                                           "mce_irl_ros/io/sources"))},
+                                                           "mce_irl_ros/io/sources")),
+                                "head": _git("log", "-1", "--format=%h"),
+                                "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())},
                      "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                                  "platform": platform.platform()}}
     bags: dict[int, Path] = {}
 
     def bag_of(n: int) -> Path:
         if n not in bags:
-            p = work / f"bag_{n}"
-            if p.exists():
-                shutil.rmtree(p)
-            t = time.perf_counter()
-            info = write_bench_bag(p, n, args.episode_s)
-            _check_bag(p)
-            info["write_seconds"] = time.perf_counter() - t
+            p, meta = work / f"bag_{n}", work / f"bag_{n}.json"
+            if args.workdir and meta.exists() and p.exists():     # written by an earlier run
+                info = json.loads(meta.read_text())
+            else:
+                if p.exists():
+                    shutil.rmtree(p)
+                t = time.perf_counter()
+                info = write_bench_bag(p, n, args.episode_s)
+                _check_bag(p)
+                info["write_seconds"] = time.perf_counter() - t
+                meta.write_text(json.dumps(info))
             results.setdefault("bags", {})[str(n)] = info
             print(f"bag {p.name}: {info['messages']} messages, {info['episodes']} episodes, "
                   f"{info['bytes'] / 2**20:.1f} MiB, written in {info['write_seconds']:.1f} s",
@@ -253,60 +296,80 @@ def main(argv=None) -> int:
             bags[n] = p
         return bags[n]
 
+    results["load_average_before"] = list(os.getloadavg())
     try:
-        timed, rb, rs = None, {}, {}
         if not args.memory_only:
-            timed, rb, rs = _speed(args, bag_of, results)
+            _speed(args, bag_of, results)
         mem = {}
         for n_msgs in (base, base * args.mem_factor):
             p = bag_of(n_msgs)
-            r = rs if p == timed else _measure("read_source", p, 1)
-            b = rb if p == timed else ({} if args.no_baseline_memory
-                                       else _measure("rosbags", p, 1))
-            mem[str(n_msgs)] = {"read_source_peak_mib": r["peak_rss_mib"],
-                                "rosbags_peak_mib": b.get("peak_rss_mib"),
-                                "read_source_seconds": r["seconds"],
-                                "rosbags_seconds": b.get("seconds"),
-                                "transitions": r["transitions"]}
-            base_peak = f"{b['peak_rss_mib']:.0f} MiB" if b else "-"
-            print(f"memory, {n_msgs} messages: read_source peak {r['peak_rss_mib']:.0f} MiB "
-                  f"({r['seconds']:.1f} s), rosbags loop peak {base_peak}", flush=True)
-        lo, hi = mem[str(base)], mem[str(base * args.mem_factor)]
-        results["memory"] = {"runs": mem, "goal_ratio": 1.2,
-                             "read_source_ratio": hi["read_source_peak_mib"]
-                             / lo["read_source_peak_mib"],
-                             "rosbags_ratio": (hi["rosbags_peak_mib"] / lo["rosbags_peak_mib"]
-                                               if hi["rosbags_peak_mib"] and
-                                               lo["rosbags_peak_mib"] else None)}
-        rr = results["memory"]["rosbags_ratio"]
-        print(f"peak memory {args.mem_factor}x / 1x: read_source "
-              f"{results['memory']['read_source_ratio']:.2f} (goal <= 1.2), rosbags loop "
-              f"{'-' if rr is None else f'{rr:.2f}'}", flush=True)
+            kinds = ["source_report", "read_source"] + ([] if args.no_baseline_memory
+                                                        else ["rosbags"])
+            row = {}
+            for kind in kinds:
+                r = _run_child(kind, p)
+                r["peak_rss_mib"] = r.pop("peak_rss_kib") / 1024
+                row[kind] = r
+            mem[str(results["bags"][str(n_msgs)]["messages"])] = row
+            rs = row["read_source"]
+            print(f"memory, {results['bags'][str(n_msgs)]['messages']} messages: "
+                  f"source_report peak {row['source_report']['peak_rss_mib']:.0f} MiB, "
+                  f"read_source peak {rs['peak_rss_mib']:.0f} MiB (output "
+                  f"{rs['output_mib']:.1f} MiB, {rs['transitions']} transitions), rosbags "
+                  f"loop peak " + (f"{row['rosbags']['peak_rss_mib']:.0f} MiB"
+                                   if "rosbags" in row else "-"), flush=True)
+        lo, hi = (mem[k] for k in list(mem)[:2])
+        ratios = {k: hi[k]["peak_rss_mib"] / lo[k]["peak_rss_mib"] for k in lo}
+        results["memory"] = {"runs": mem, "goal_ratio": 1.2, "ratios": ratios,
+                             "read_source_overhead_mib": {
+                                 k: v["read_source"]["peak_rss_mib"]
+                                 - v["read_source"]["output_mib"] for k, v in mem.items()}}
+        print(f"peak memory {args.mem_factor}x / 1x: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in ratios.items()) + " (goal <= 1.2)",
+              flush=True)
     finally:
         if not args.workdir:
             shutil.rmtree(work, ignore_errors=True)
+    results["load_average_after"] = list(os.getloadavg())
     out = Path(args.out or REPO / "bench" / "results"
                / ("sources_quick.json" if args.quick else "sources.json"))
     atomic_write_text(out, json_dumps(results, indent=2))
+    print(f"load average before {results['load_average_before']}, after "
+          f"{results['load_average_after']}")
     print(f"results: {out}")
     return 0
 
 
-def _speed(args, bag_of, results: dict):
-    """The timed comparison on the --messages bag: (bag, rosbags run, read_source run)."""
+def _speed(args, bag_of, results: dict) -> None:
+    """The timed comparison on the --messages bag, runs interleaved round by round."""
     timed = bag_of(args.messages)
-    rb = _measure("rosbags", timed, args.repeats)
-    rs = _measure("read_source", timed, args.repeats)
+    kinds = ("rosbags", "read_source", "source_report")
+    runs: dict[str, list[dict]] = {k: [] for k in kinds}
+    for _ in range(args.repeats):
+        for k in kinds:
+            runs[k].append(_run_child(k, timed))
     n = results["bags"][str(args.messages)]["messages"]
-    results["speed"] = {"rosbags": rb, "read_source": rs,
-                        "rosbags_msgs_per_s": n / rb["seconds"],
-                        "read_source_msgs_per_s": n / rs["seconds"],
-                        "time_ratio": rs["seconds"] / rb["seconds"], "goal_ratio": 1.5}
-    print(f"rosbags deserialise: {rb['seconds']:.2f} s ({n / rb['seconds']:,.0f} msg/s), "
-          f"read_source: {rs['seconds']:.2f} s ({n / rs['seconds']:,.0f} msg/s, "
-          f"{rs['transitions']} transitions): ratio {rs['seconds'] / rb['seconds']:.2f} "
-          f"(goal <= 1.5)", flush=True)
-    return timed, rb, rs
+    speed: dict = {k: _summary(v) for k, v in runs.items()}
+    for k in kinds[1:]:
+        for key in ("seconds", "cpu_seconds"):
+            per_round = [a[key] / b[key] for a, b in zip(runs[k], runs["rosbags"])]
+            speed[k][f"ratio_{key}_all"] = per_round
+            speed[k][f"ratio_{key}"] = _median(per_round)
+    for k in kinds:
+        speed[k]["msgs_per_s"] = n / speed[k]["seconds"]
+        speed[k]["msgs_per_s_cpu"] = n / speed[k]["cpu_seconds"]
+    speed["goal_ratio"] = 1.5
+    speed["load_average_after"] = list(os.getloadavg())
+    results["speed"] = speed
+    rb = speed["rosbags"]
+    print(f"rosbags deserialise: {rb['seconds']:.2f} s wall, {rb['cpu_seconds']:.2f} s CPU "
+          f"({rb['msgs_per_s']:,.0f} msg/s)", flush=True)
+    for k in kinds[1:]:
+        r = speed[k]
+        print(f"{k}: {r['seconds']:.2f} s wall, {r['cpu_seconds']:.2f} s CPU "
+              f"({r['msgs_per_s']:,.0f} msg/s, {r['transitions']} transitions): ratio "
+              f"{r['ratio_seconds']:.2f} wall, {r['ratio_cpu_seconds']:.2f} CPU (goal <= 1.5)",
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from mce_irl_ros.io.sources.fields import compile_entry, has_header, stamp_ns
 from mce_irl_ros.io.sources.foreign import ForeignBag
 from mce_irl_ros.io.sources.report import (
     BagSourceReport,
+    EpisodeInfo,
     GridTally,
     RangeTally,
     SourceReport,
@@ -296,10 +297,9 @@ class _BagCut:
                 truncated=truncated, stamp_ns=stamp, log_time_ns=stamp.copy(),
                 bag=np.full(n, self.bag_index, dtype=np.int64),
                 topic=np.full(n, spec.name, dtype=object), bags=self.paths, reports=[]))
-            rep.episodes.append({"id": self.next_id, "steps": n,
-                                 "start_s": float(ticks[first] / 1e9),
-                                 "duration_s": float((ticks[first + n] - ticks[first]) / 1e9),
-                                 "ending": "done" if done[-1] else "truncated"})
+            rep.episodes.append(EpisodeInfo(self.next_id, n, float(ticks[first] / 1e9),
+                                            float((ticks[first + n] - ticks[first]) / 1e9),
+                                            "done" if done[-1] else "truncated"))
             rep.transitions += n
             self.next_id += 1
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TopicStats", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report",
+__all__ = ["TopicStats", "EpisodeInfo", "BagSourceReport", "SourceReport", "dimension_ranges", "format_report",
            "grid_bounds", "RangeTally", "GridTally"]
 
 
@@ -38,6 +38,21 @@ class TopicStats:
     unpaired_ticks: int = 0
 
 
+@dataclass(slots=True)
+class EpisodeInfo:
+    """One episode of a report (a slotted record: a report of a long bag holds thousands);
+    reads like the dict it is in the JSON (``e["steps"]``)."""
+
+    id: int
+    steps: int
+    start_s: float
+    duration_s: float
+    ending: str             # done | truncated
+
+    def __getitem__(self, key: str) -> Any:
+        return getattr(self, key)
+
+
 @dataclass
 class BagSourceReport:
     bag: str
@@ -45,7 +60,7 @@ class BagSourceReport:
     topics: list[TopicStats] = field(default_factory=list)
     ticks: int = 0
     transitions: int = 0
-    episodes: list[dict] = field(default_factory=list)   # id, steps, start_s, duration_s, ending
+    episodes: list = field(default_factory=list)   # EpisodeInfo (or dicts of its fields)
     gaps: dict = field(default_factory=dict)             # driver gaps: count > gap_s, largest_s
     splits: int = 0
     short: int = 0
