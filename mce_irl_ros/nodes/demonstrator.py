@@ -25,8 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from mce_irl_ros.learning import execution as ex
-from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.dds import wait_matched
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.qos import QOS_DATA
@@ -65,11 +63,21 @@ PARAMS = ParamSpec("demonstrator", [
 ])
 
 
+def _import_logic() -> None:
+    """The planning and the conversions (scipy through the task code), imported once the rclpy
+    node exists, so that it is discoverable first (issue #31). Its topics still come after the
+    expert: the simulator starts stepping when they are matched."""
+    global conv, ex
+    from mce_irl_ros.learning import execution as ex
+    from mce_irl_ros.ros import conversions as conv
+
+
 class Demonstrator(NodeBase):
     def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
         super().__init__("demonstrator", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
         p = self.declare_params(PARAMS)
+        _import_logic()
         self.task_name, self.policy_kind, self.greedy = p.task, p.policy, p.greedy
         self.sb3_policy, self.seed, self.match_timeout_s = p.sb3_policy, p.seed, p.match_timeout_s
         self.episode_length = p.episode_length

@@ -8,8 +8,8 @@ Graph (docs/ros_interfaces.md)::
 
 The reward comes from ``reward_model_file`` (a file written by the learner) or from the
 latched ``reward_model`` topic. On the model's grid the task (``task``: one with a position
-grid in the task registry) is discretised
-(``T(s'|s,a)`` estimated by simulating the MJCF model, as the learner does) and soft value
+grid in the task registry) is discretised (``T(s'|s,a)`` estimated by simulating the MJCF
+model, as the learner does; the logic is imported after the node exists) and soft value
 iteration gives the time-indexed policy pi_t(a|s). Each ``observation`` (lockstep contract)
 is answered with an ``action`` for the same episode and step: sampled from
 pi_t(.|cell(observation)), or its argmax with ``greedy``. Observations that arrive before a
@@ -32,8 +32,7 @@ configure + activate at start-up (refused: exit 2); false waits for ``ros2 lifec
 The true return of every episode the executor acted in is taken from its EpisodeEvent END
 (``episode_return``). After ``num_episodes`` such episodes the mean is logged, written to
 ``summary_file`` (JSON) if set, and the node exits if ``exit_when_done``. The logic that is
-not ROS wiring (planning, the answer cache, the return tally) is
-:mod:`mce_irl_ros.learning.execution`.
+not ROS wiring (planning, answer cache, return tally) is :mod:`mce_irl_ros.learning.execution`.
 
     executor --ros-args -p reward_model_file:=bags/expert/reward_model.safetensors \\
              -p num_episodes:=20 -p summary_file:=out/executor.json
@@ -45,10 +44,6 @@ from typing import Any
 
 import numpy as np
 
-from mce_irl_ros.io.reward_model import RewardModelFileError, load_reward_model
-from mce_irl_ros.learning import execution as ex
-from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros import visualization as viz
 from mce_irl_ros.ros.lifecycle import ManagedNode
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED
@@ -87,11 +82,20 @@ PARAMS = ParamSpec("executor", [
 ])
 
 
+def _import_logic() -> None:  # scipy through the task code: once the node exists (#31)
+    global RewardModelFileError, load_reward_model, ex, conv, viz
+    from mce_irl_ros.io.reward_model import RewardModelFileError, load_reward_model
+    from mce_irl_ros.learning import execution as ex
+    from mce_irl_ros.ros import conversions as conv
+    from mce_irl_ros.ros import visualization as viz
+
+
 class Executor(ManagedNode):
     def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
         super().__init__("executor", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
         self.prm = p = self.declare_params(PARAMS)
+        _import_logic()
         self.model_file, self.num_episodes = p.reward_model_file, p.num_episodes
         self.exit_when_done, self.summary_file = p.exit_when_done, p.summary_file
         self.greedy, self.seed, self.max_reward_elements = p.greedy, p.seed, p.max_reward_elements

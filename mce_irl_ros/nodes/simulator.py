@@ -21,20 +21,28 @@ from typing import Any
 
 import numpy as np
 
-from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.params import Param, ParamSpec
 from mce_irl_ros.ros.runtime import DropCounter, NodeBase, make_task, run
-from mce_irl_ros.ros.sim_io import SimulatorIO
-from mce_irl_ros.ros.sim_session import (
-    Episodes,
-    GraceTimer,
-    SimSession,
-    check_action,
-    parse_wait_spec,
-    unmet,
-)
 
 __all__ = ["PARAMS", "Simulator", "main"]
+
+
+def _import_logic() -> None:
+    """The simulator's logic (conversions, sim_io, sim_session: scipy through the task code),
+    imported once the rclpy node exists, so that it is discoverable first (issue #31); MuJoCo
+    comes later still, with the task, after the topics and the service exist."""
+    global conv, SimulatorIO, Episodes, GraceTimer, SimSession, check_action, parse_wait_spec
+    global unmet
+    from mce_irl_ros.ros import conversions as conv
+    from mce_irl_ros.ros.sim_io import SimulatorIO
+    from mce_irl_ros.ros.sim_session import (
+        Episodes,
+        GraceTimer,
+        SimSession,
+        check_action,
+        parse_wait_spec,
+        unmet,
+    )
 
 _HOUR = 3600.0
 PARAMS = ParamSpec("simulator", [
@@ -106,12 +114,7 @@ class Simulator(NodeBase):
                          parameter_overrides=parameter_overrides)
         prm = self.prm = self.declare_params(PARAMS)
         self.mode, self.action_timeout_s = prm.mode, prm.action_timeout_s
-        self.task = make_task(prm.task, prm.model_path, prm.episode_length)
-        self.action_dim = self.task.action_dim
-        # the action of a realtime step without a fresh one: 'stay' (index 0) or a zero vector
-        self._idle_action = ((0, np.array([0.0])) if self.task.n_actions else
-                             (np.zeros(self.action_dim), np.zeros(self.action_dim)))
-        self.control_rate = prm.control_rate or 1.0 / self.task.control_dt
+        _import_logic()
         self._wait_targets = parse_wait_spec(prm.wait_for_subscribers, self.mode,
                                              prm.wait_for_recorder)
         first_id = time.time_ns() // 1000 if prm.first_episode_id < 0 else prm.first_episode_id
@@ -122,16 +125,24 @@ class Simulator(NodeBase):
 
         from mce_irl_interfaces.srv import Reset
 
+        # the topics and the service first (no callback runs before the node is spun), then
+        # the task (MuJoCo)
         self.io = SimulatorIO(self, self._on_action, frame_id=prm.frame_id,
                               resend_buffer=prm.resend_buffer, resend_wait_s=prm.resend_wait_s)
         self.resend = self.io.resend
+        self.srv_reset = self.create_service(Reset, "simulator/reset", self._on_reset)
+        self.task = make_task(prm.task, prm.model_path, prm.episode_length)
+        self.action_dim = self.task.action_dim
+        # the action of a realtime step without a fresh one: 'stay' (index 0) or a zero vector
+        self._idle_action = ((0, np.array([0.0])) if self.task.n_actions else
+                             (np.zeros(self.action_dim), np.zeros(self.action_dim)))
+        self.control_rate = prm.control_rate or 1.0 / self.task.control_dt
         self.session = SimSession(
             self.task, self.io, Episodes(prm.seed, first_id), num_episodes=prm.num_episodes,
             evaluation=prm.evaluation, observation_first=prm.observation_first,
             ack_timeout_s=prm.ack_timeout_s, ack_every_episode=prm.ack_every_episode,
             on_done=self._on_done)
         self.ep, self.stats = self.session.ep, self.session.stats
-        self.srv_reset = self.create_service(Reset, "simulator/reset", self._on_reset)
         if self.mode == "realtime":
             self._step_timer = self.create_timer(
                 1.0 / (self.control_rate * prm.real_time_factor), self._on_realtime_tick)
