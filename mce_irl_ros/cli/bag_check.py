@@ -26,7 +26,7 @@ from mce_irl_ros.io.sources import (
     SpecError,
     foreign_bag_info,
     format_report,
-    read_source,
+    source_report,
 )
 
 __all__ = ["main", "problems", "format_topics"]
@@ -66,7 +66,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(json_dumps(infos if len(infos) > 1 else infos[0], indent=2) if args.json
                   else "\n".join(format_topics(i) for i in infos))
             return 0
-        rep = read_source(args.source, args.bags, horizon=args.horizon).report
+        # the report alone: episodes are counted and dropped as they are read (memory flat in
+        # the bags' length)
+        rep = source_report(args.source, args.bags, horizon=args.horizon)
     except (SpecError, BagError) as exc:
         print(f"bag_check: error: {exc}", file=sys.stderr)
         return 1
