@@ -46,7 +46,7 @@ def _one(name: str, args: list[str]) -> None:
     from tests.fuzz import targets
 
     if name == "params":
-        targets._specs()
+        targets._checkers()
     targets._work()
 
     def test_one(data: bytes) -> None:

@@ -12,7 +12,8 @@ tests/fuzz/regressions/).
   are not CDR of the type are out of scope: every subscriber drops them as 'undecodable') or
   drawn field values (lengths, floats incl. NaN/inf, stamps, ids, text) -> ``ConversionError``.
 * ``params``       - the bytes as a ROS 2 params file checked against every node's ParamSpec,
-  and each decoded YAML value checked by a parameter of each kind -> ``ros.params.ParamError``.
+  and the decoded YAML document and the values in its mappings checked by one parameter per
+  distinct way of checking (kind, element kind, choices, bounds) -> ``ros.params.ParamError``.
 """
 from __future__ import annotations
 
@@ -301,6 +302,37 @@ def _specs():
     return _SPECS
 
 
+def _checkers():
+    """One parameter of every node per distinct way a value is checked (kind, list element
+    kind, choices, bounds, exclusive minimum, dynamic typing): ~30 instead of every one."""
+    global _CHECKERS
+    if _CHECKERS is None:
+        seen = {}
+        for spec in _specs().values():
+            for p in spec:
+                elem = type(p.default[0]).__name__ if p.kind == "list" and p.default else ""
+                key = (p.kind, elem, p.choices is not None, p.minimum is not None,
+                       p.maximum is not None, p.exclusive_minimum, p.dynamic_typing)
+                seen.setdefault(key, p)
+        _CHECKERS = list(seen.values())
+    return _CHECKERS
+
+
+_CHECKERS = None
+
+
+def _values(doc, limit: int = 64) -> list:
+    """The document and the values nested in its mappings (node -> ros__parameters -> value),
+    breadth first, at most ``limit``."""
+    out, queue = [], [doc]
+    while queue and len(out) < limit:
+        v = queue.pop(0)
+        out.append(v)
+        if isinstance(v, dict):
+            queue.extend(v.values())
+    return out
+
+
 def params(data: bytes) -> None:
     import yaml
 
@@ -311,16 +343,19 @@ def params(data: bytes) -> None:
     path = w.root / "params.yaml"
     path.write_bytes(data)
     with _yaml_memo():
-        validate_params_file(path, specs)
+        try:
+            validate_params_file(path, specs)
+        except ParamError:
+            pass   # documented; the values are still checked below where the YAML parses
         try:   # the text as load_params_file reads it (universal newlines): one parse for both
             value = yaml.safe_load(data.decode("utf-8", "replace").replace("\r\n", "\n")
                                    .replace("\r", "\n"))
-        except yaml.YAMLError:
-            return
-    for spec in specs.values():
-        for p in spec:
+        except (yaml.YAMLError, ValueError, OverflowError, RecursionError):
+            return   # load_params_file turned it into a ParamError (checked above)
+    for v in _values(value):
+        for p in _checkers():
             try:
-                p.check(value)
+                p.check(v)
             except ParamError:
                 pass
 
