@@ -42,7 +42,7 @@ import numpy as np
 
 from mce_irl_ros.io.sources.episodes import GapCutter, MarkerCutter, marker_kind, marker_opens, runs
 from mce_irl_ros.io.sources.fields import compile_entry, has_header, stamp_ns
-from mce_irl_ros.io.sources.report import BagSourceReport, TopicStats
+from mce_irl_ros.io.sources.report import BagSourceReport, EpisodeInfo, TopicStats
 from mce_irl_ros.io.sources.spec import SourceError, SourceSpec, SpecError, load_spec
 from mce_irl_ros.io.sources.timing import Stream, make_ticks, pair
 
@@ -473,9 +473,8 @@ class LiveAssembler:
             eid, n, t0, t1 = ep.pieces.pop(f)
             done = (last and m == len(firsts) - 1 and ep.ending == "done"
                     and f + n == ep.k - 1)
-            self._rep.episodes.append({"id": eid, "steps": n, "start_s": float(t0 / 1e9),
-                                         "duration_s": float((t1 - t0) / 1e9),
-                                         "ending": "done" if done else "truncated"})
+            self._rep.episodes.append(EpisodeInfo(eid, n, float(t0 / 1e9), float((t1 - t0) / 1e9),
+                                                  "done" if done else "truncated"))
 
     def _complete(self, ep: _Episode) -> None:
         self._count(ep, ep.valid)
