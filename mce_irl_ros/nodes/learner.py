@@ -30,7 +30,6 @@ from mce_irl_ros.learning.learner.bag_dataset import (
     BagRefused,
     check_bag,
     check_source,
-    is_spec_source,
 )
 from mce_irl_ros.learning.learner.config import (
     DEFAULT_OUTPUT_NAME,
@@ -200,9 +199,10 @@ class Learner(NodeBase):
 
     def _source_topics(self, s):
         """live with a source spec: its topics make the live transitions (ros/live_source)."""
-        if not is_spec_source(s.source):
+        from mce_irl_ros.io.sources import is_builtin, load_spec
+
+        if is_builtin(s.source):     # '' / builtin:transition / a 'kind: transition' spec
             return None
-        from mce_irl_ros.io.sources import load_spec
         from mce_irl_ros.ros.live_source import LiveSourceTopics
 
         self.source_guard = conv.SequenceGuard("source")

@@ -26,7 +26,7 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mce_irl_ros.io.sources.live import LiveAssembler, standard_typestore
-from mce_irl_ros.io.sources.spec import SourceError, SourceSpec
+from mce_irl_ros.io.sources.spec import SourceError, SourceSpec, SpecError
 from mce_irl_ros.ros.qos import MAX_MESSAGE_BYTES, SizeGuard, import_message_type
 from mce_irl_ros.ros.runtime import ConfigError
 
@@ -144,7 +144,7 @@ class LiveSourceTopics:
         try:
             self.assembler = LiveAssembler(self.spec, self.types, typestore_for(self.types),
                                            first_episode_id=self.first_episode_id, name="live")
-        except SourceError as exc:
+        except (SourceError, SpecError) as exc:
             raise ConfigError(f"parameter 'source' (live): {exc}") from None
         for topic in self.spec.topics():
             cls = import_message_type(self.types[topic])
