@@ -15,6 +15,19 @@ idle + the configured limits, after within 10 % of idle. Nothing is asserted (a 
 the figures go to bench/results/flood.json (flood_quick.json with --count < 400).
 ``--recorder-params '{"qos_history": "keep_all", "max_message_bytes": 16777216}'`` measures
 the old recorder defaults.
+
+``--modes`` runs the same flood against differently configured nodes, interleaved, ``--repeats``
+times each (medians reported, with the load average before and after each run):
+
+* ``xml`` (the default since #33): the nodes' own ``configure_dds`` (package profile +
+  ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: data readers with DYNAMIC history memory);
+* ``rmw``: ``RMW_FASTRTPS_USE_QOS_FROM_XML=0``, rmw_fastrtps's own overrides (readers
+  PREALLOCATED_WITH_REALLOC: the behaviour before);
+* ``xml:<POLICY>``: the package profile with the readers' historyMemoryPolicy replaced by
+  POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory.
+
+The flooding publisher (this process) is an outside one: rmw_fastrtps and Fast DDS defaults
+(no profile, 3 s heartbeat) in every mode.
 """
 from __future__ import annotations
 
@@ -23,7 +36,10 @@ import array
 import json
 import os
 import random
+import re
+import shutil
 import signal
+import statistics
 import subprocess
 import tempfile
 import threading
@@ -47,17 +63,38 @@ def _status(pid: int, key: str) -> float:
     return float("nan")
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=400)
-    ap.add_argument("--floats", type=int, default=10 ** 6)
-    ap.add_argument("--after", type=float, default=60.0)
-    ap.add_argument("--pub-depth", type=int, default=400)
-    ap.add_argument("--recorder-params", default="{}")
-    args, _unknown = ap.parse_known_args(argv)
+_DDS_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE",
+             "RMW_FASTRTPS_USE_QOS_FROM_XML", "RMW_FASTRTPS_PUBLICATION_MODE",
+             "MCE_IRL_ROS_FASTDDS_PROFILE")
 
+
+def mode_env(mode: str, work: Path) -> dict[str, str]:
+    """The DDS variables the node processes get in ``mode`` (see the module docstring)."""
+    if mode == "xml":
+        return {}
+    if mode == "rmw":
+        return {"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}
+    m = re.fullmatch(r"xml:([A-Z_]+)", mode)
+    if not m:
+        raise SystemExit(f"unknown mode {mode!r} (xml, rmw, xml:<POLICY>)")
+    from mce_irl_ros.ros.dds import PROFILE_PATH
+    text = PROFILE_PATH.read_text(encoding="utf-8")
+    reader = text.index("<data_reader")
+    text = text[:reader] + re.sub(r"<historyMemoryPolicy>[A-Z_]+</historyMemoryPolicy>",
+                                  f"<historyMemoryPolicy>{m.group(1)}</historyMemoryPolicy>",
+                                  text[reader:], count=1)
+    alt = work / f"profile_{m.group(1)}.xml"
+    alt.write_text(text, encoding="utf-8")
+    return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(alt), "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}
+
+
+def run_once(args, mode: str) -> dict:
+    """One flood against a fresh recorder + learner configured as ``mode``."""
     work = Path(tempfile.mkdtemp(prefix="mce_irl_flood_"))
     env = ros_env(random.randint(150, 230), str(work / "log"))
+    for k in _DDS_VARS:
+        env.pop(k, None)
+    env.update(mode_env(mode, work))
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "ROS_LOG_DIR") if k in env})
     nodes = {"recorder": {"output": str(work / "bag"), "topics": ["transition"],
@@ -72,6 +109,7 @@ def main(argv=None) -> int:
     from mce_irl_ros.ros import conversions as conv
     from mce_irl_ros.ros.runtime import parse_summary
 
+    load_before = os.getloadavg()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     samples: list[tuple[float, dict]] = []
@@ -145,7 +183,9 @@ def main(argv=None) -> int:
         for fh in logs.values():
             fh.close()
         rclpy.try_shutdown(context=ctx)
-    summ = {n: parse_summary((work / f"{n}.log").read_text(), n) or {} for n in procs}
+    texts = {n: (work / f"{n}.log").read_text() for n in procs}
+    summ = {n: parse_summary(texts[n], n) or {} for n in procs}
+    shutil.rmtree(work, ignore_errors=True)
     from mce_irl_ros.ros.qos import MAX_MESSAGE_BYTES, transition_limit
     from mce_irl_ros.tasks import registry
     d = registry.default()
@@ -158,25 +198,82 @@ def main(argv=None) -> int:
         goal_peak = 1.5 * idle[n] + limits_mib[n]
         per[n] = {"idle_MiB": round(idle[n], 1), "peak_sampled_MiB": round(peak, 1),
                   "VmHWM_before_MiB": round(hwm0[n], 1), "VmHWM_MiB": round(hwm[n], 1),
-                  f"after_{args.after:g}s_MiB": round(after[n], 1),
+                  "after_MiB": round(after[n], 1),
                   "limit_MiB": round(limits_mib[n], 3),
                   "goal_peak_MiB": round(goal_peak, 1), "peak_ok": peak <= goal_peak,
                   "after_ok": after[n] <= 1.1 * idle[n],
-                  "dropped": summ[n].get("dropped"), "summary": summ[n]}
+                  "dropped": summ[n].get("dropped"),
+                  "dds_xml_errors": texts[n].count("XMLPARSER"), "summary": summ[n]}
+    return {"mode": mode, "node_env": {k: v for k, v in env.items() if k in _DDS_VARS},
+            "flood_publish_s": round(flood_s, 1),
+            "loadavg_before": [round(x, 2) for x in load_before],
+            "loadavg_after": [round(x, 2) for x in os.getloadavg()], "nodes": per}
+
+
+def _too_large(per_node: dict) -> int:
+    """How many flood messages reached the node's callback (all are dropped ``too_large``)."""
+    dropped = per_node.get("dropped") or {}
+    if all(isinstance(v, dict) for v in dropped.values()):   # the recorder: per topic
+        return sum(v.get("too_large", 0) for v in dropped.values())
+    return int(dropped.get("too_large", 0))
+
+
+def _median(runs: list[dict], node: str, key: str) -> float:
+    return round(statistics.median(r["nodes"][node][key] for r in runs), 1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=400)
+    ap.add_argument("--floats", type=int, default=10 ** 6)
+    ap.add_argument("--after", type=float, default=60.0)
+    ap.add_argument("--pub-depth", type=int, default=400)
+    ap.add_argument("--recorder-params", default="{}")
+    ap.add_argument("--modes", default="xml,rmw",
+                    help="comma-separated: xml (default nodes), rmw (RMW_FASTRTPS_USE_QOS_FROM_XML"
+                         "=0, the behaviour before), xml:<reader historyMemoryPolicy>")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--out", default="", help="results file (default bench/results/flood.json, "
+                                              "flood_quick.json with --count < 400)")
+    args, _unknown = ap.parse_known_args(argv)
+    modes = [m for m in args.modes.split(",") if m]
+    for k in _DDS_VARS:   # this process is the outside publisher: rmw / Fast DDS defaults
+        os.environ.pop(k, None)
+    runs: dict[str, list] = {m: [] for m in modes}
+    for rep in range(args.repeats):
+        for mode in modes:   # interleaved, so that load drifts hit every mode alike
+            r = run_once(args, mode)
+            runs[mode].append(r)
+            print(f"[{mode} #{rep + 1}] load {r['loadavg_before'][0]}: " + "; ".join(
+                f"{n} {v['idle_MiB']} / {v['peak_sampled_MiB']} / {v['after_MiB']} MiB"
+                for n, v in r["nodes"].items()), flush=True)
+    medians = {}
+    for mode, rs in runs.items():
+        medians[mode] = {}
+        for n in rs[0]["nodes"]:
+            idle, peak, after = (_median(rs, n, k) for k in
+                                 ("idle_MiB", "peak_sampled_MiB", "after_MiB"))
+            goal = round(1.5 * idle + rs[0]["nodes"][n]["limit_MiB"], 1)
+            medians[mode][n] = {"idle_MiB": idle, "peak_MiB": peak, "after_MiB": after,
+                                "goal_peak_MiB": goal, "peak_ok": peak <= goal,
+                                "after_ok": after <= 1.1 * idle,
+                                "reached_callback": [_too_large(r["nodes"][n]) for r in rs]}
     result = {"count": args.count, "floats": args.floats,
-              "message_MB": round(8 * args.floats / 1e6, 1), "flood_publish_s": round(flood_s, 1),
-              "after_s": args.after, "pub_depth": args.pub_depth,
-              "recorder_params": json.loads(args.recorder_params),
-              "machine": {"cores": os.cpu_count()}, "nodes": per}
-    out = REPO / "bench" / "results" / ("flood.json" if args.count >= 400 else "flood_quick.json")
+              "message_MB": round(8 * args.floats / 1e6, 1), "after_s": args.after,
+              "pub_depth": args.pub_depth, "recorder_params": json.loads(args.recorder_params),
+              "repeats": args.repeats, "machine": {"cores": os.cpu_count()},
+              "median": medians, "runs": runs}
+    out = Path(args.out) if args.out else REPO / "bench" / "results" / (
+        "flood.json" if args.count >= 400 else "flood_quick.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json_dumps(result, indent=2) + "\n")
-    for n, r in per.items():
-        print(f"{n}: idle {r['idle_MiB']} MiB, peak {r['peak_sampled_MiB']} MiB (VmHWM "
-              f"{r['VmHWM_MiB']}), after {args.after:g} s {r[f'after_{args.after:g}s_MiB']} MiB; "
-              f"goal peak <= {r['goal_peak_MiB']} ({'ok' if r['peak_ok'] else 'NOT met'}), "
-              f"after <= 1.1 x idle ({'ok' if r['after_ok'] else 'NOT met'}); "
-              f"dropped {r['dropped']}")
+    for mode, per in medians.items():
+        for n, r in per.items():
+            print(f"{mode:>22} {n}: idle {r['idle_MiB']} MiB, peak {r['peak_MiB']} MiB, after "
+                  f"{args.after:g} s {r['after_MiB']} MiB (medians of {len(runs[mode])}); goal peak "
+                  f"<= {r['goal_peak_MiB']} ({'ok' if r['peak_ok'] else 'NOT met'}), after <= 1.1 x "
+                  f"idle ({'ok' if r['after_ok'] else 'NOT met'}); reached the callback "
+                  f"{r['reached_callback']}")
     print(f"wrote {out}")
     return 0
 
