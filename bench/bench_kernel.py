@@ -213,7 +213,8 @@ def child_compile():
     return {"first_call_s": first, "second_call_s": time.perf_counter() - t0}
 
 
-def child_fit(S, max_iter):
+def child_fit(S, max_iter, method="lbfgs"):
+    """One MCE IRL fit; progress (iteration, grad norm, passes, seconds) on stderr."""
     from mce_irl_ros.core import mce_irl
     from mce_irl_ros.core.occupancy import occupancy_measures
     from mce_irl_ros.core.soft_vi import soft_value_iteration
@@ -222,12 +223,25 @@ def child_fit(S, max_iter):
     mdp = task.mdp
     expert = soft_value_iteration(mdp, task.reward, engine="numba", store="lazy")
     demo = occupancy_measures(mdp, expert.policy, engine="numba")
+    demo.per_time = None                      # the fit needs only the discounted visitation
     del expert
+    gc.collect()
     setup = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fit = mce_irl(mdp, task.features, demo, method="lbfgs", gap_tol=1e-6, max_iter=max_iter)
+    iters = []
+
+    def progress(it, theta, hist):
+        iters.append(time.perf_counter() - t0)
+        print(f"fit S={S} iter {it} grad_norm {hist['grad_norm'][-1]:.3e} passes "
+              f"{hist['planning_passes'][-1]} {iters[-1]:.1f} s rss {_status('VmRSS'):.0f} MB",
+              file=sys.stderr, flush=True)
+
+    fit = mce_irl(mdp, task.features, demo, method=method, gap_tol=1e-6, max_iter=max_iter,
+                  callback=progress)
     wall = time.perf_counter() - t0
-    return {"S": S, "setup_s": setup, "fit_s": wall, "iterations": fit.iterations,
+    return {"S": S, "method": method, "engine": fit.soft_vi.engine, "store":
+            "lazy" if fit.soft_vi.is_lazy else "dense", "setup_s": setup, "fit_s": wall,
+            "iterations": fit.iterations, "iteration_times_s": iters,
             "passes": fit.history["planning_passes"][-1], "converged": bool(fit.converged),
             "grad_norm": fit.history["grad_norm"][-1], "feature_gap": fit.feature_gap,
             "message": fit.message, "peak_rss_MB": _status("VmHWM")}

@@ -111,6 +111,19 @@ def test_threads_agree_with_one_thread(monkeypatch):
     assert kn._chunks(2000, 4) == 1 and kn._chunks(10**6, 4) == 4
 
 
+def test_vectorised_exp_against_libm():
+    from mce_irl_ros.core.kernels import _numba_impl as impl
+    x = np.concatenate([np.linspace(-708.0, 709.0, 20001), np.random.default_rng(9).uniform(-50, 5, 5000),
+                        [0.0, -0.0, 1e-300, -1e-300, 0.5 * np.log(2), -0.5 * np.log(2)]])
+    out = np.empty_like(x)
+    impl.exp_into(x, out)
+    ref = np.exp(x)
+    assert np.max(np.abs(out - ref) / ref) <= 5e-16
+    low = np.array([-708.5, -745.0, -1e300, -np.inf])
+    impl.exp_into(low, out[:4])
+    assert np.all(out[:4] == 0.0)
+
+
 @pytest.mark.parametrize("engine", ["numba", "numpy"])
 def test_float32_mode_error_vs_float64(engine):
     mdp64, r = kernel_mdp(S=500, horizon=40, seed=4, discount=1.0)

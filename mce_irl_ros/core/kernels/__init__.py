@@ -3,9 +3,10 @@
 One option selects the implementation everywhere: ``engine``
 
 * ``"numpy"``: the reference path (numpy + scipy's compiled CSR products), always available;
-* ``"numba"``: fused CSR kernels (:mod:`._numba_impl`): the backward step streams T
-  once, the forward step streams T once and recomputes the policy from ``V`` (no
-  ``(H, S, A)`` table); multi-threaded over blocks of states;
+* ``"numba"``: CSR kernels (:mod:`._numba_impl`): the backward step streams T once, the
+  forward step recomputes the policy from ``V`` (no ``(H, S, A)`` table) in a gather phase
+  and scatters in a second phase over the same rows (an (S*A,) float64 buffer between
+  them); a vectorised exp; multi-threaded over blocks of states;
 * ``"auto"`` (default): ``"numba"`` when the (H, S, A) policy / Q tables are not kept
   (``store="lazy"``, which ``store="auto"`` picks only when the dense tables would not fit in
   :data:`DENSE_MEMORY_FRACTION` of the available memory), numba imports, T is sparse and one
@@ -167,7 +168,7 @@ def check_memory(nbytes: int, what: str) -> None:
 class CSRKernel:
     """The CSR arrays of one MDP in the compute dtype, and the kernel calls on them."""
 
-    __slots__ = ("S", "A", "indptr", "indices", "data", "dtype", "_acc", "__weakref__")
+    __slots__ = ("S", "A", "indptr", "indices", "data", "dtype", "_acc", "_xbuf", "__weakref__")
 
     def __init__(self, mdp):
         self.S, self.A = mdp.n_states, mdp.n_actions
@@ -184,6 +185,7 @@ class CSRKernel:
         self.indices = np.ascontiguousarray(P.indices, dtype=idx)
         self.data = np.ascontiguousarray(P.data, dtype=self.dtype)
         self._acc = None
+        self._xbuf = None
 
     @property
     def nbytes(self) -> int:
@@ -218,18 +220,20 @@ class CSRKernel:
         impl = _impl()
         nch = _chunks(self.S, resolve_threads(threads))
         has_next = V_next is not None
+        if self._xbuf is None:            # (S*A,) float64 scratch of the two phases, kept
+            self._xbuf = np.empty(self.S * self.A, dtype=np.float64)
         args = (self.indptr, self.indices, self.data, r, float(gamma),
                 V_next if has_next else self._dummy(1), has_next,
                 V_t if V_t is not None else self._dummy(1), float(c),
                 pol if pol is not None else self._dummy(2), pol is not None, d_t)
         if nch == 1:
             d_next.fill(0.0)
-            impl.forward_chunk(0, self.S, *args, d_next, disc_sa, float(g))
+            impl.forward_chunk(0, self.S, *args, d_next, disc_sa, float(g), self._xbuf)
         else:
             if self._acc is None or self._acc.shape != (nch, self.S):
                 self._acc = np.zeros((nch, self.S), dtype=self.dtype)   # kept zero by the kernel
             _set_threads(nch)
-            impl.forward_par(*args, d_next, disc_sa, float(g), self._acc, nch)
+            impl.forward_par(*args, d_next, disc_sa, float(g), self._xbuf, self._acc, nch)
         return d_next
 
     def max_abs_diff(self, x, y, threads=None):
