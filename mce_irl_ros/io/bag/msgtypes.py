@@ -134,12 +134,37 @@ def type_description_hash(msg_type: str | type) -> str:
     return ""
 
 
+def is_interface_package(pkg: str) -> bool:
+    """Whether ``pkg`` is an installed package with a ``msg`` sub-package (a ROS interface
+    package), found WITHOUT importing it: importing ``<pkg>.msg`` runs ``<pkg>/__init__.py``
+    first, so a bag naming its schema ``this/msg/X`` printed the Zen of Python and
+    ``antigravity/msg/X`` opened a web browser (any installed package's import side effects,
+    chosen by the bag)."""
+    import importlib.util
+
+    if not pkg.isidentifier():
+        return False
+    mod = sys.modules.get(pkg)
+    try:
+        locations = (getattr(mod, "__path__", None) if mod is not None else
+                     getattr(importlib.util.find_spec(pkg), "submodule_search_locations", None))
+    except (ImportError, ValueError):
+        return False
+    return any((Path(d) / "msg" / "__init__.py").is_file() for d in locations or ())
+
+
 @cache
 def _import_message(msgtype: str) -> type:
-    """Import the class for ``pkg/msg/Type`` (validated name; no arbitrary module imports)."""
+    """Import the class for ``pkg/msg/Type`` (validated name, only from a ROS interface package:
+    :func:`is_interface_package`; no arbitrary module imports)."""
     m = _TYPE_RE.match(msgtype)
     if not m or m.group(2) != "msg":
         raise UnknownMessageTypeError(f"invalid message type name {msgtype!r}")
+    if not is_interface_package(m.group(1)):
+        raise UnknownMessageTypeError(
+            f"message type {msgtype!r} cannot be imported: {m.group(1)!r} is not an installed "
+            "ROS interface package (nothing imported); build/install its interface package into "
+            "the environment, or read raw messages with raw_messages()")
     try:
         try:
             from rosidl_runtime_py.utilities import get_message
