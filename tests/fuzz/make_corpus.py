@@ -90,6 +90,13 @@ def variant_seeds() -> list[bytes]:
     return out
 
 
+def compact_params(text: str) -> bytes:
+    """A config file without its comments (re-dumped): a fifth of the size, same values."""
+    import yaml
+
+    return yaml.safe_dump(yaml.safe_load(text), sort_keys=False).encode()
+
+
 def main() -> None:
     if CORPUS.exists():
         shutil.rmtree(CORPUS)
@@ -109,6 +116,7 @@ def main() -> None:
                     _write(CORPUS / "conversion", bytes([_TYPES.index(name), 1]) + raw.data)
     for f in sorted((ROOT / "config").glob("*.yaml")):
         _write(CORPUS / "params", f.read_bytes())
+        _write(CORPUS / "params", compact_params(f.read_text()))
     for t in _TYPES:   # a structured (field-values) seed per message type
         _write(CORPUS / "conversion", bytes([_TYPES.index(t), 0]) + bytes(range(64)))
 

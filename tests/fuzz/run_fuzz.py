@@ -27,10 +27,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = Path(os.environ.get("FUZZ_OUT") or ROOT / "build" / "fuzz")
-#: largest input per target where the largest seed is not the right bound: metadata.yaml is
-#: parsed by pure-Python PyYAML (~4 us a byte); the 3 KB real seeds are cut to 2 KB, the
-#: compact real ones (make_corpus.compact_metadata, 1.5 KB) hold every field.
-MAX_LEN = {"metadata": 2048}
+#: largest input per target where the largest seed is not the right bound: metadata.yaml and
+#: params files are parsed by pure-Python PyYAML (~4 us a byte); the 3-4 KB real seeds are cut,
+#: the compact real ones (make_corpus.compact_metadata / compact_params) hold every field.
+MAX_LEN = {"metadata": 2048, "params": 1024}
 
 
 def _one(name: str, args: list[str]) -> None:
