@@ -36,7 +36,7 @@ from mce_irl_ros.core.irl_result import IRLResult, new_history
 from mce_irl_ros.core.mce_irl_torch import train_reward_net
 from mce_irl_ros.core.mdp import TabularMDP
 from mce_irl_ros.core.occupancy import occupancy_measures, policy_transition_matrix
-from mce_irl_ros.core.soft_vi import soft_value_iteration
+from mce_irl_ros.core.soft_vi import LazyTable, soft_value_iteration
 
 __all__ = ["IRLResult", "mce_irl", "LinearIRLObjective"]
 
@@ -128,7 +128,11 @@ class LinearIRLObjective:
         return solve
 
     def hessp(self, theta, v):
-        """d mu_pi / d theta . v  (+ l2 v): forward-mode through soft VI and occupancy."""
+        """d mu_pi / d theta . v  (+ l2 v): forward-mode through soft VI and occupancy.
+
+        Finite horizon: memory (H, S) + O(S A) (no (H, S, A) array, also with lazy
+        tables); cost about two soft VI + occupancy passes per product.
+        """
         if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(v))):
             return np.zeros_like(v)
         _, _, res, occ = self._solve(theta)
@@ -139,20 +143,29 @@ class LinearIRLObjective:
         dr = np.broadcast_to(dr[:, None], (S, A)) if self.state_only else dr
         pi = res.policy
         if mdp.horizon is not None:
+            # Only dV (H, S) is kept: dQ_t = dr + gamma T dV_{t+1} is recomputed in the
+            # forward sweep, and a lazy policy (store="lazy") is evaluated per step, so no
+            # (H, S, A) array is built (same arithmetic as storing d advantage).
             H = mdp.horizon
-            dadv = np.empty((H, S, A))
-            dV_next = None
+            lazy = isinstance(pi, LazyTable)
+            buf = np.empty((S, A), dtype=pi.dtype) if lazy else None
+
+            def pi_at(t):
+                return pi.at(t, out=buf) if lazy else pi[t]
+
+            def dQ_at(t):
+                return dr if t == H - 1 else dr + gamma * mdp.expect_next(dVs[t + 1])
+
+            dVs = np.empty((H, S))
             for t in range(H - 1, -1, -1):
-                dQ = dr if dV_next is None else dr + gamma * mdp.expect_next(dV_next)
-                dV = np.einsum("sa,sa->s", pi[t], dQ)
-                dadv[t] = dQ - dV[:, None]
-                dV_next = dV
+                dVs[t] = np.einsum("sa,sa->s", pi_at(t), dQ_at(t))
             dd = np.zeros(S)
             dx_disc = np.zeros((S, A))
             g = 1.0
             for t in range(H):
-                dpi = pi[t] * dadv[t]
-                dx = dd[:, None] * pi[t] + occ.per_time[t][:, None] * dpi
+                pt = pi_at(t)
+                dpi = pt * (dQ_at(t) - dVs[t][:, None])
+                dx = dd[:, None] * pt + occ.per_time[t][:, None] * dpi
                 dx_disc += g * dx
                 dd = mdp.push_forward(dx)
                 g *= gamma
@@ -296,7 +309,11 @@ def mce_irl(
         or a discounted visitation array (S,) / (S, A).
     method: linear rewards only — ``"newton"`` (trust-region Newton with exact
         Hessian-vector products), ``"lbfgs"``, ``"gradient"`` (Algorithm 1) or
-        ``"adam"``.
+        ``"adam"``.  Every method works without (H, S, A) arrays when soft VI keeps lazy
+        tables (large S, see :func:`~mce_irl_ros.core.soft_vi.soft_value_iteration`);
+        there a Newton iteration costs several Hessian-vector products of about two
+        passes each, while ``"lbfgs"`` needs one pass per evaluation (gradient only), the
+        cheaper choice at large S (docs/benchmarks.md, "Core at scale").
     reward_net: a ``torch.nn.Module`` mapping ``features`` to rewards (S,) or
         (S, A); trained with Adam on the likelihood gradient of eq. 48.
     gap_tol: stop when the sup-norm feature gap |mu_E - mu_pi| <= gap_tol

@@ -235,3 +235,21 @@ def test_mce_irl_with_lazy_tables_and_kernel(monkeypatch):
     assert fit.converged == ref.converged and fit.iterations == ref.iterations
     assert fit.feature_gap <= 1e-6
     np.testing.assert_allclose(fit.theta, ref.theta, atol=1e-6)
+    assert fit.policy._full is None                         # hessp did not materialise pi
+
+
+def test_hessp_with_lazy_tables_matches_dense(monkeypatch):
+    from mce_irl_ros.core.demonstrations import expert_visitation
+    from mce_irl_ros.core.envs import random_mdp
+    from mce_irl_ros.core.mce_irl import LinearIRLObjective
+    task = random_mdp(n_states=40, n_actions=3, branching=4, horizon=9, discount=0.95, sparse=True,
+                      n_features=3, seed=7)
+    mdp = task.mdp
+    demo = expert_visitation(mdp, occupancy_measures(mdp, soft_value_iteration(mdp, task.reward).policy))
+    theta, v = np.array([0.3, -0.2, 0.5]), np.array([1.0, -2.0, 0.5])
+    dense = LinearIRLObjective(mdp, task.features, demo).hessp(theta, v)
+    monkeypatch.setattr(sv, "DENSE_AUTO_BYTES", 0)          # force lazy tables
+    obj = LinearIRLObjective(mdp, task.features, demo)
+    lazy = obj.hessp(theta, v)
+    assert obj.solution(theta)[2].is_lazy and obj.solution(theta)[2].policy._full is None
+    np.testing.assert_allclose(lazy, dense, rtol=1e-10, atol=1e-12)
