@@ -97,6 +97,8 @@ def test_live_store_window_counts_and_restore():
     a = again.arrays()
     both = concat_arrays(a, a)
     assert len(both["step"]) == 2 * n and both["episode_id"].max() > a["episode_id"].max()
+    # a source spec's live episodes count from above the resumed ones
+    assert again.next_episode_id() == 9 and LiveStore(horizon=3).next_episode_id() == 0
 
 
 def test_tabular_session_learns_from_a_bag_estimates_and_resumes(tmp_path):
