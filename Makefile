@@ -91,14 +91,20 @@ bench: venv
 	@mkdir -p $(ROS_LOG_DIR)
 	$(ROS_ENV) $(VPY) -m bench.run_all
 
-# Long fuzz run (tests/fuzz/run_fuzz.py): every target FUZZ_SECONDS (default 600) with atheris
-# (coverage-guided; installed here if missing), else hypothesis (property-based). Scratch corpus
-# and crashes in build/fuzz/<target>/; one JSON line per target (executions, crashes).
+# Long fuzz run (tests/fuzz/run_fuzz.py): every target FUZZ_SECONDS (default 600) or FUZZ_RUNS
+# executions (default 1M), whichever comes first, with atheris (coverage-guided; installed here
+# if missing), else hypothesis (property-based), at nice FUZZ_NICE. Scratch corpus and crashes
+# in build/fuzz/<target>/ (log.txt as it runs); one JSON line per target (executions, exec/s,
+# coverage, crashes, date, load average). FUZZ_TARGETS="bag_reader metadata" runs a few.
 FUZZ_SECONDS ?= 600
+FUZZ_RUNS ?= 1000000
+FUZZ_NICE ?= 10
+FUZZ_TARGETS ?=
 fuzz: venv
 	@$(VPY) -c "import atheris" 2>/dev/null || $(VPY) -m pip install -q atheris==3.0.0 || \
 	  echo "make fuzz: atheris does not install: hypothesis fallback (not coverage-guided)"
-	$(ROS_ENV) FUZZ_SECONDS=$(FUZZ_SECONDS) $(VPY) -m tests.fuzz.run_fuzz
+	$(ROS_ENV) FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) \
+	  nice -n $(FUZZ_NICE) $(VPY) -m tests.fuzz.run_fuzz $(FUZZ_TARGETS)
 
 # Stages the ROS packages into a temporary colcon workspace, builds them, checks the layout.
 # COLCON_WS=<dir> keeps the workspace there instead of a deleted temp dir.

@@ -103,6 +103,7 @@ def _hypothesis(name: str, seconds: int) -> dict:
     from tests.fuzz.targets import run_one
 
     n = [0]
+    runs_limit = int(os.environ.get("FUZZ_RUNS", "0")) or 10 ** 12
     t0 = time.monotonic()
     crashes: list[str] = []
 
@@ -111,7 +112,7 @@ def _hypothesis(name: str, seconds: int) -> dict:
     @given(st.binary(max_size=4096))
     def prop(data):
         n[0] += 1
-        if time.monotonic() - t0 > seconds:
+        if time.monotonic() - t0 > seconds or n[0] > runs_limit:
             raise _Stop
         run_one(name, data)
 
