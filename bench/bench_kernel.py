@@ -95,6 +95,23 @@ def bandwidth(nbytes=512 * 2**20):
     return 2 * a.nbytes / min(ts) / 1e9
 
 
+def gather_time(S, nnz, reps=3):
+    """Seconds of one random gather of ``nnz`` float64 from an (S,) vector (numpy take, int32
+    uniform indices like random_mdp's successors), best of ``reps``: a pass needs 3 H of them
+    (backward gather, forward gather, forward scatter) whatever the streamed bytes."""
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, S, size=nnz, dtype=np.int32)
+    v = rng.random(S)
+    out = np.empty(nnz)
+    ts = []
+    for _ in range(reps + 1):
+        t0 = time.perf_counter()
+        np.take(v, idx, out=out)
+        ts.append(time.perf_counter() - t0)
+    del idx, out
+    return min(ts[1:])
+
+
 def plain_scipy_pass(P, PT, r, d0):
     S = r.shape[0]
     V = np.empty((H, S))
@@ -144,15 +161,15 @@ def child_pass(S, variant, repeats):
             occ = occupancy_measures(mdp, res.policy, engine=kw["engine"], threads=kw.get("threads"))
             return res.V, occ.per_time[-1], occ.discounted_sa
     t0 = time.perf_counter()
-    V, dH, disc = run()                                   # warm-up (numba: cache load)
+    V, dH, disc = run()        # first pass (numba: cache load); at S >= 1M it is the timed pass
     out["first_s"] = time.perf_counter() - t0
     out["check"] = {"V0_mean": float(V[0].mean()), "dH_sum": float(dH.sum()),
                     "disc_sum": float(disc.sum())}
     np.save(os.environ["BENCH_KERNEL_OUT"], np.concatenate([V[0], dH]))
     del V, dH, disc
     gc.collect()
-    ts = []
-    for _ in range(repeats):
+    ts = [out["first_s"]] if S >= 1_000_000 else []
+    for _ in range(repeats - len(ts)):
         t0 = time.perf_counter()
         res = run()
         ts.append(time.perf_counter() - t0)
@@ -271,6 +288,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help="timed passes per variant (S < 1M)")
     ap.add_argument("--fit", type=int, nargs="*", default=None, help="sizes of the full MCE IRL fit")
     ap.add_argument("--fit-max-iter", type=int, default=200)
+    ap.add_argument("--repeats-1m", type=int, default=1, help="timed passes per variant at S >= 1M")
+    ap.add_argument("--no-f32", action="store_true", help="skip the float32 comparison")
+    ap.add_argument("--out", default=None, help="results file (default bench/results/kernel.json)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
     args, _ = ap.parse_known_args(argv)
@@ -298,7 +318,7 @@ def main(argv=None):
     rows = []
     tmp = tempfile.mkdtemp()
     for S in sizes:
-        reps = 1 if (args.quick or S >= 1_000_000) else args.repeats
+        reps = 1 if args.quick else (args.repeats_1m if S >= 1_000_000 else args.repeats)
         ref = None
         for variant in ("kernel1", "kernelN", "numpy", "plain"):
             if variant == "plain" and 2 * H * S * A * 8 > 0.5 * _avail():
@@ -319,7 +339,12 @@ def main(argv=None):
                 r["floor_bytes_GB"] = bytes_floor(S, r["nnz"]) / 1e9
             rows.append(r)
             print(json.dumps(r), flush=True)
-    f32_sizes = [S for S in sizes if S < 1_000_000][-1:]
+        nnz = S * A * K
+        gt = gather_time(S, nnz)
+        rows.append({"S": S, "variant": "gather", "gather_s": gt, "gather_floor_s": 3 * H * gt,
+                     "ns_per_gather": gt / nnz * 1e9})
+        print(json.dumps(rows[-1]), flush=True)
+    f32_sizes = [] if args.no_f32 else [S for S in sizes if S < 1_000_000][-1:]
     f32 = [dict({"S": S}, **_child("f32", S=S, repeats=1 if args.quick else args.repeats)) for S in f32_sizes]
     for f in f32:
         print(json.dumps(f), flush=True)
@@ -332,7 +357,7 @@ def main(argv=None):
              "RSS after build MB | max abs diff vs kernel 1T |", "|---|---|---|---|---|---|---|---|---|"]
     for S in sizes:
         plain = next((r for r in rows if r["S"] == S and r["variant"] == "plain" and "min_s" in r), None)
-        for r in (r for r in rows if r["S"] == S):
+        for r in (r for r in rows if r["S"] == S and r["variant"] != "gather"):
             name = names[r["variant"]] + (f" ({r.get('threads')})" if r["variant"] == "kernelN" else "")
             if "min_s" not in r:
                 lines.append(f"| {S:,} | {name} | {r.get('skipped') or r.get('error')} | | | | | | |")
@@ -346,6 +371,13 @@ def main(argv=None):
         if fr:
             lines.append(f"| {S:,} | floor ({fr['floor_bytes_GB']:.2f} GB at {bw:.1f} GB/s; the kernel moves "
                          f"{fr['kernel_bytes_GB']:.2f} GB) | {_fmt(fr['floor_s'])} | | 1.00 | | | | |")
+        gr = next((r for r in rows if r["S"] == S and r["variant"] == "gather"), None)
+        k1 = next((r for r in rows if r["S"] == S and r["variant"] == "kernel1" and "min_s" in r), None)
+        if gr:
+            lines.append(f"| {S:,} | random-gather floor (3 H numpy takes of nnz from (S,): "
+                         f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | "
+                         f"{_fmt(gr['gather_floor_s'] / fr['floor_s']) if fr else '-'} | "
+                         f"kernel 1T / this: {_fmt(k1['min_s'] / gr['gather_floor_s']) if k1 else '-'} | | | |")
     for f in f32:
         if "error" in f:
             lines += ["", f"float32 mode: {f['error']}"]
@@ -366,7 +398,8 @@ def main(argv=None):
             lines.append(f"| {f['S']:,} | {f['message'][:40]} | {f['iterations']} | {f['passes']} | "
                          f"{f['fit_s']:.0f} | {f['grad_norm']:.1e} | {f['converged']} | {f['peak_rss_MB']:.0f} |")
     print("\n".join(lines))
-    out = REPO / "bench" / "results" / ("kernel_quick.json" if args.quick else "kernel.json")
+    out = Path(args.out).resolve() if args.out else \
+        REPO / "bench" / "results" / ("kernel_quick.json" if args.quick else "kernel.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     from mce_irl_ros.io.files import atomic_write_text, json_dumps
     atomic_write_text(out, json_dumps({"info": info, "rows": rows, "float32": f32, "fits": fits,
