@@ -61,8 +61,7 @@ __all__ = [
     "rollout_policy", "new_reward_model_id", "stamped_reward_model_id", "GridPolicy",
 ]
 
-#: Feature maps for the linear reward (one-hot): r(s) or r(s, a).
-FEATURES = ("state", "state_action")
+FEATURES = registry.FEATURES   # the feature maps of the linear reward (one-hot)
 
 
 def check_algorithm(name: str) -> str:

@@ -28,9 +28,11 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Algorithm", "register", "get", "names", "lookup", "describe", "methods", "UnknownAlgorithm",
+__all__ = ["FEATURES", "Algorithm", "register", "get", "names", "lookup", "describe", "methods", "UnknownAlgorithm",
            "TABULAR", "ADVERSARIAL"]
 
+#: Feature maps of the tabular algorithms' linear reward (one-hot): r(s) or r(s, a).
+FEATURES = ("state", "state_action")
 TABULAR = "tabular"
 ADVERSARIAL = "adversarial"
 

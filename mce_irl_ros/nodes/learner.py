@@ -25,31 +25,28 @@ from dataclasses import replace
 
 from mce_irl_ros.learning import registry
 from mce_irl_ros.learning.adversarial.config import ADVERSARIAL_DEFAULTS, learner_defaults
-from mce_irl_ros.learning.learner.bag_dataset import (
-    TRANSITION_TYPE,
-    BagRefused,
-    check_bag,
-    check_source,
-)
 from mce_irl_ros.learning.learner.config import (
     DEFAULT_OUTPUT_NAME,
     LearnerSettings,
     SettingsError,
     algorithm_description,
 )
-from mce_irl_ros.learning.learner.session import LearnerSession
-from mce_irl_ros.learning.learner.startup_checks import check_startup
-from mce_irl_ros.learning.pipeline import FEATURES
-from mce_irl_ros.ros import conversions as conv
-from mce_irl_ros.ros import visualization as viz
-from mce_irl_ros.ros.conversions import ConversionError, reward_estimate_msg, transition_from_msg
 from mce_irl_ros.ros.learner_params import ADVERSARIAL_PARAMS, COUNT, COUNT0, POSITIVE, SEED
 from mce_irl_ros.ros.params import Param, ParamSpec
-from mce_irl_ros.ros.qos import QOS_DATA, QOS_LATCHED, TASK_KEY, SizeGuard, transition_limit
+from mce_irl_ros.ros.qos import (
+    QOS_DATA,
+    QOS_LATCHED,
+    TASK_KEY,
+    TOPIC_TYPES,
+    SizeGuard,
+    transition_limit,
+)
 from mce_irl_ros.ros.runtime import ConfigError, DropCounter, NodeBase, make_task, run
 from mce_irl_ros.tasks import registry as tasks
 
 _N1, _N0, _POS, _SEED = COUNT, COUNT0, POSITIVE, SEED
+TRANSITION_TYPE = TOPIC_TYPES["transition"]
+conv = None   # ros.conversions, imported once the node exists (discoverable first: issue #31)
 
 PARAMS = ParamSpec("learner", [
     Param("task", "point_mass", "The task the bags were recorded in, as the simulator's 'task': "
@@ -92,7 +89,7 @@ PARAMS = ParamSpec("learner", [
     Param("horizon", 0, "Demonstration horizon H in steps (0 = the task's episode length); "
           "episodes need steps 0..H-1.", **_N0),
     Param("features", "state", "Reward features (one-hot): 'state' for r(s) or 'state_action' "
-          "for r(s, a).", choices=FEATURES),
+          "for r(s, a).", choices=registry.FEATURES),
     Param("method", "", "Optimiser ('' = the algorithm's: " + ", ".join(
           f"{registry.get(n).default_method} for {n}" for n in registry.names("tabular")) + ").",
           choices=("", *registry.methods())),
@@ -130,6 +127,12 @@ class Learner(NodeBase):
     def __init__(self, *, context=None, cli_args=None, parameter_overrides=None):
         super().__init__("learner", context=context, cli_args=cli_args,
                          parameter_overrides=parameter_overrides)
+        global conv   # the logic (scipy, the task code) only now that the node is discoverable
+        from mce_irl_ros.learning.learner.bag_dataset import BagRefused, check_bag, check_source
+        from mce_irl_ros.learning.learner.session import LearnerSession
+        from mce_irl_ros.learning.learner.startup_checks import check_startup
+        from mce_irl_ros.ros import conversions as conv
+        from mce_irl_ros.ros import visualization as viz
         task = self.declare_params(ParamSpec("learner", [PARAMS.get("task")])).task
         gym = tasks.is_gym_task(task)
         values = {"task": task, **vars(self.declare_params(_for_task(gym)))}
@@ -211,7 +214,7 @@ class Learner(NodeBase):
                                 first_episode_id=self.session.live.next_episode_id())
 
     def _decode(self, msg):   # a Transition of this learner's task
-        return transition_from_msg(msg, state_dim=self.state_dim, n_actions=self.task.n_actions,
+        return conv.transition_from_msg(msg, state_dim=self.state_dim, n_actions=self.task.n_actions,
                                    action_dim=self.action_dim)
 
     def on_transition(self, msg, from_source: bool = False) -> None:
@@ -221,7 +224,7 @@ class Learner(NodeBase):
             td = self._decode(msg)
             (self.source_guard if from_source else self.guard).accept(td.episode_id, td.step,
                                                                       td.stamp_ns)
-        except ConversionError as exc:
+        except conv.ConversionError as exc:
             self.drops.drop(exc.reason, str(exc))
             return
         a = ss.action_index(td)
@@ -229,8 +232,8 @@ class Learner(NodeBase):
             self.drops.drop("out_of_range", f"transition.action {td.action.tolist()} unusable")
             return
         reward, model_id = ss.estimate(td, a)
-        self.estimate_pub.publish(reward_estimate_msg(td.episode_id, td.step, reward, model_id,
-                                                      stamp_ns=td.stamp_ns))
+        self.estimate_pub.publish(conv.reward_estimate_msg(td.episode_id, td.step, reward,
+                                                           model_id, stamp_ns=td.stamp_ns))
         ss.estimates += 1
         if ss.settings.live and (from_source or self.source_live is None):
             ss.take_live(td, a)

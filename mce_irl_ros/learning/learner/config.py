@@ -14,7 +14,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mce_irl_ros.learning import registry
 from mce_irl_ros.learning.adversarial.config import (
@@ -22,7 +22,9 @@ from mce_irl_ros.learning.adversarial.config import (
     check_seeds,
     check_snapshot_at,
 )
-from mce_irl_ros.learning.pipeline import TabularConfig
+
+if TYPE_CHECKING:
+    from mce_irl_ros.learning.pipeline import TabularConfig
 
 __all__ = ["SettingsError", "LearnerSettings", "DEFAULT_OUTPUT_NAME", "check_algorithm",
            "algorithm_description"]
@@ -115,7 +117,9 @@ class LearnerSettings:
             raise SettingsError(f"parameter 'grid_bins' must be two positive integers, got {bins!r}")
         s = cls(task, gym, algo, v, bins=tuple(int(b) for b in bins), output=v["output"],
                 net_output=v["net_output"], plot=v["plot"], policy_output=v["policy_output"])
-        if algo.tabular:
+        if algo.tabular:   # (the pipeline imports the core: not before the node exists)
+            from mce_irl_ros.learning.pipeline import TabularConfig
+
             s.tabular = TabularConfig(features=v["features"], method=v["method"] or None,
                                       max_iter=v["max_iter"], gap_tol=v["gap_tol"], l2=v["l2"])
         else:
