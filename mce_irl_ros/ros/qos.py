@@ -100,6 +100,13 @@ def import_message_type(msgtype: str) -> type:
     m = _TYPE_RE.match(str(msgtype).strip())
     if not m:
         raise ConfigError(f"invalid message type {msgtype!r} (expected pkg/msg/Type)")
+    # The name may come from a bag or the graph: importing <pkg>.msg runs <pkg>/__init__ first,
+    # so only a package that has a msg sub-package (found without importing it) is imported.
+    from mce_irl_ros.io.bag.msgtypes import is_interface_package
+
+    if not is_interface_package(m.group(1)):
+        raise ConfigError(f"message type {msgtype!r}: {m.group(1)!r} is not an installed ROS "
+                          "interface package (nothing imported)")
     try:
         cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(2))
     except (ImportError, AttributeError) as exc:
