@@ -106,7 +106,7 @@ def gather_time(S, nnz, reps=3):
     ts = []
     for _ in range(reps + 1):
         t0 = time.perf_counter()
-        np.take(v, idx, out=out)
+        np.take(v, idx, out=out, mode="clip")    # 'raise' with out= buffers (slow)
         ts.append(time.perf_counter() - t0)
     del idx, out
     return min(ts[1:])
@@ -160,23 +160,27 @@ def child_pass(S, variant, repeats):
             res = soft_value_iteration(mdp, r, **kw)
             occ = occupancy_measures(mdp, res.policy, engine=kw["engine"], threads=kw.get("threads"))
             return res.V, occ.per_time[-1], occ.discounted_sa
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     V, dH, disc = run()        # first pass (numba: cache load); at S >= 1M it is the timed pass
     out["first_s"] = time.perf_counter() - t0
+    out["first_cpu_s"] = time.process_time() - c0
     out["check"] = {"V0_mean": float(V[0].mean()), "dH_sum": float(dH.sum()),
                     "disc_sum": float(disc.sum())}
     np.save(os.environ["BENCH_KERNEL_OUT"], np.concatenate([V[0], dH]))
     del V, dH, disc
     gc.collect()
     ts = [out["first_s"]] if S >= 1_000_000 else []
+    cpu = [out["first_cpu_s"]] if S >= 1_000_000 else []
     for _ in range(repeats - len(ts)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run()
         ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)     # CPU seconds of the process (all threads)
         del res
         gc.collect()
     out.update(times_s=ts, min_s=min(ts), median_s=statistics.median(ts), threads=nthreads,
-               peak_rss_MB=_status("VmHWM"))
+               cpu_s=cpu, min_cpu_s=min(cpu), peak_rss_MB=_status("VmHWM"),
+               load_avg=os.getloadavg())
     return out
 
 
@@ -247,11 +251,14 @@ def child_fit(S, max_iter, method="lbfgs"):
     t0 = time.perf_counter()
     iters = []
 
+    c0 = time.process_time()
+    print(f"fit S={S} setup (build + expert pass) {setup:.1f} s", file=sys.stderr, flush=True)
+
     def progress(it, theta, hist):
         iters.append(time.perf_counter() - t0)
         print(f"fit S={S} iter {it} grad_norm {hist['grad_norm'][-1]:.3e} passes "
-              f"{hist['planning_passes'][-1]} {iters[-1]:.1f} s rss {_status('VmRSS'):.0f} MB",
-              file=sys.stderr, flush=True)
+              f"{hist['planning_passes'][-1]} {iters[-1]:.1f} s cpu {time.process_time() - c0:.1f} s "
+              f"rss {_status('VmRSS'):.0f} MB load {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
 
     fit = mce_irl(mdp, task.features, demo, method=method, gap_tol=1e-6, max_iter=max_iter,
                   callback=progress)
@@ -259,6 +266,7 @@ def child_fit(S, max_iter, method="lbfgs"):
     return {"S": S, "method": method, "engine": fit.soft_vi.engine, "store":
             "lazy" if fit.soft_vi.is_lazy else "dense", "setup_s": setup, "fit_s": wall,
             "iterations": fit.iterations, "iteration_times_s": iters,
+            "fit_cpu_s": time.process_time() - c0,
             "passes": fit.history["planning_passes"][-1], "converged": bool(fit.converged),
             "grad_norm": fit.history["grad_norm"][-1], "feature_gap": fit.feature_gap,
             "message": fit.message, "peak_rss_MB": _status("VmHWM")}
@@ -353,29 +361,29 @@ def main(argv=None):
         print(json.dumps(f), flush=True)
     info["load_avg_end"] = os.getloadavg()
     names = {"kernel1": "kernel 1T", "kernelN": "kernel allT", "numpy": "numpy path", "plain": "plain scipy"}
-    lines = ["| S | variant | min s | median s | min / floor | min / plain scipy | peak RSS MB | "
-             "RSS after build MB | max abs diff vs kernel 1T |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| S | variant | min s | median s | min CPU s | min / floor | min / plain scipy | peak RSS MB | "
+             "RSS after build MB | max abs diff vs kernel 1T |", "|---|---|---|---|---|---|---|---|---|---|"]
     for S in sizes:
         plain = next((r for r in rows if r["S"] == S and r["variant"] == "plain" and "min_s" in r), None)
         for r in (r for r in rows if r["S"] == S and r["variant"] != "gather"):
             name = names[r["variant"]] + (f" ({r.get('threads')})" if r["variant"] == "kernelN" else "")
             if "min_s" not in r:
-                lines.append(f"| {S:,} | {name} | {r.get('skipped') or r.get('error')} | | | | | | |")
+                lines.append(f"| {S:,} | {name} | {r.get('skipped') or r.get('error')} | | | | | | | |")
                 continue
             lines.append(
-                f"| {S:,} | {name} | {_fmt(r['min_s'])} | {_fmt(r['median_s'])} | "
+                f"| {S:,} | {name} | {_fmt(r['min_s'])} | {_fmt(r['median_s'])} | {_fmt(r.get('min_cpu_s'))} | "
                 f"{_fmt(r['min_s'] / r['floor_s'])} | "
                 f"{_fmt(r['min_s'] / plain['min_s']) if plain else '-'} | {r['peak_rss_MB']:.0f} | "
                 f"{r['rss_after_build_MB']:.0f} | {r['max_abs_diff_vs_kernel1']:.1e} |")
         fr = next((r for r in rows if r["S"] == S and "floor_s" in r), None)
         if fr:
             lines.append(f"| {S:,} | floor ({fr['floor_bytes_GB']:.2f} GB at {bw:.1f} GB/s; the kernel moves "
-                         f"{fr['kernel_bytes_GB']:.2f} GB) | {_fmt(fr['floor_s'])} | | 1.00 | | | | |")
+                         f"{fr['kernel_bytes_GB']:.2f} GB) | {_fmt(fr['floor_s'])} | | | 1.00 | | | | |")
         gr = next((r for r in rows if r["S"] == S and r["variant"] == "gather"), None)
         k1 = next((r for r in rows if r["S"] == S and r["variant"] == "kernel1" and "min_s" in r), None)
         if gr:
             lines.append(f"| {S:,} | random-gather floor (3 H numpy takes of nnz from (S,): "
-                         f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | "
+                         f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | | "
                          f"{_fmt(gr['gather_floor_s'] / fr['floor_s']) if fr else '-'} | "
                          f"kernel 1T / this: {_fmt(k1['min_s'] / gr['gather_floor_s']) if k1 else '-'} | | | |")
     for f in f32:
@@ -404,7 +412,7 @@ def main(argv=None):
     from mce_irl_ros.io.files import atomic_write_text, json_dumps
     atomic_write_text(out, json_dumps({"info": info, "rows": rows, "float32": f32, "fits": fits,
                                        "table": lines}))
-    print(f"results: {out.relative_to(REPO)}")
+    print(f"results: {out}")
     return 0
 
 
