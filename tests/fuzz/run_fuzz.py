@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -65,6 +66,7 @@ def _atheris(name: str, seconds: int) -> dict:
     runs_limit = int(os.environ.get("FUZZ_RUNS", "0"))
     max_len = int(os.environ.get("FUZZ_MAX_LEN", "0")) or MAX_LEN.get(name, 0)
     t0 = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     scratch = tempfile.mkdtemp(prefix="mce_fuzz_run_",
                                dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
     with open(work / "log.txt", "wb") as logf:   # written as it runs: tail -f to follow
@@ -78,6 +80,8 @@ def _atheris(name: str, seconds: int) -> dict:
             env={**os.environ, "MCE_FUZZ_SCRATCH": scratch})
     shutil.rmtree(scratch, ignore_errors=True)
     seconds_run = time.monotonic() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     log = (work / "log.txt").read_text(errors="replace")
     runs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", log) or \
         re.findall(r"Done (\d+) runs", log)
@@ -89,6 +93,10 @@ def _atheris(name: str, seconds: int) -> dict:
     rate = re.findall(r"stat::average_exec_per_sec:\s*(\d+)", log)   # fuzzing time only
     return {"target": name, "engine": "atheris (coverage-guided)", "executions": execs,
             "exec_per_s": int(rate[-1]) if rate else None,
+            # CPU seconds of the fuzzing process (start-up included): on a shared machine the
+            # executions per CPU second say more about the target than exec/s
+            "cpu_seconds": round(cpu, 1), "exec_per_cpu_s": round(execs / cpu) if execs and cpu
+            else None,
             "seconds": round(seconds_run, 1), "coverage_edges": int(cov[-1]) if cov else None,
             "features": int(ft[-1]) if ft else None, "corpus_units": len(list(
                 (work / "corpus").iterdir())), "max_len": max_len or None, "crashes": crashes,
