@@ -4,7 +4,7 @@ and a :class:`~mce_irl_ros.io.sources.report.SourceReport`.
 :class:`SourceStream` is the reading itself: iterating it gives the transitions episode by
 episode (each a small TransitionColumns) while it holds about one episode's samples, whatever
 the bag's length; its ``report`` is complete once it is exhausted. On it:
-``read_source(spec, bags)`` (all transitions as columns, grown in place, no copy of the whole),
+``read_source(spec, bags)`` (all transitions as columns, grown by blocks, joined once),
 :func:`source_report` (the report alone: memory flat in the bag's length; ``bag_check``) and
 ``records.iter_source`` (the learner's records). A ``kind: transition`` spec (the project's
 own bags, :data:`~mce_irl_ros.io.sources.spec.TRANSITION_SPEC`) is read by
@@ -142,9 +142,9 @@ def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
     shorter than it. Raises SpecError (bad spec), SourceError (a topic / field / definition
     the bag lacks) or BagError (a bag that cannot be opened).
 
-    The columns grow in place as the episodes come (``ndarray.resize``: the allocator moves
-    the pages of a large array instead of copying them), so what it holds beyond the result is
-    about one episode's samples."""
+    The columns grow by blocks as the episodes come and are joined once at the end, one
+    column at a time, so what it holds beyond the result is about one episode's samples plus,
+    while joining, one column's blocks (the widest: the states)."""
     stream = SourceStream(spec, bags, horizon=horizon)
     if stream.spec.kind == "transition":
         (cols,) = list(stream)
@@ -155,7 +155,7 @@ def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
         for k, g in grow.items():
             g.add(getattr(part, k))
         del part
-    c = {k: g.done() for k, g in grow.items()}
+    c = {k: grow.pop(k).done() for k in list(grow)}     # one column at a time: blocks freed
     n = c["step"].shape[0]
     cols = TransitionColumns(
         **c, reward=np.full(n, np.nan), log_time_ns=c["stamp_ns"].copy(),
@@ -176,24 +176,36 @@ def source_report(spec: str | os.PathLike | Mapping | SourceSpec,
 
 
 class _Grow:
-    """A column that grows in place (capacity doubling through ``ndarray.resize``)."""
+    """A column that grows by blocks of ``BLOCK`` rows (``np.empty``: a page is only touched
+    when a row is written to it), joined once at the end."""
+
+    BLOCK = 1 << 16
 
     def __init__(self, dtype, width: int):
-        self.width = int(width)
-        self.tail = (self.width,) if width else ()
-        self.a = np.empty((256,) + self.tail, dtype=dtype)
-        self.n = 0
+        self.dtype = dtype
+        self.tail = (int(width),) if width else ()
+        self.blocks: list[np.ndarray] = []
+        self.fill = self.BLOCK
 
     def add(self, x: np.ndarray) -> None:
-        k = x.shape[0]
-        if self.n + k > self.a.shape[0]:
-            self.a.resize((max(2 * self.a.shape[0], self.n + k),) + self.tail, refcheck=False)
-        self.a[self.n:self.n + k] = x
-        self.n += k
+        i, k = 0, x.shape[0]
+        while i < k:
+            if self.fill == self.BLOCK:
+                self.blocks.append(np.empty((self.BLOCK,) + self.tail, dtype=self.dtype))
+                self.fill = 0
+            take = min(self.BLOCK - self.fill, k - i)
+            self.blocks[-1][self.fill:self.fill + take] = x[i:i + take]
+            self.fill += take
+            i += take
 
     def done(self) -> np.ndarray:
-        self.a.resize((self.n,) + self.tail, refcheck=False)
-        return self.a
+        """The column (the blocks are released)."""
+        if not self.blocks:
+            return np.empty((0,) + self.tail, dtype=self.dtype)
+        self.blocks[-1] = self.blocks[-1][:self.fill]
+        out = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0].copy()
+        self.blocks.clear()
+        return out
 
 
 # ----------------------------------------------------------------------------- one foreign bag
