@@ -147,7 +147,8 @@ def import_times(repeats: int) -> dict[str, float]:
         ts = []
         for _ in range(repeats):
             t = time.monotonic()
-            subprocess.run([sys.executable, "-c", f"import mce_irl_ros.nodes.{name}"], check=True)
+            subprocess.run([sys.executable, "-c", f"import mce_irl_ros.nodes.{name}"], check=True,
+                           cwd=tempfile.gettempdir())   # the package of PYTHONPATH / the venv
             ts.append(time.monotonic() - t)
         out[name] = statistics.median(ts)
     t = time.monotonic()
@@ -180,13 +181,30 @@ def _loaded(pid: int) -> str:
     return " ".join(m for m, lib in _LIBS.items() if lib in maps)
 
 
+#: prints when the process's first rclpy Node exists (wall clock, CPU s): the moment the node can
+#: be discovered, without the observer's discovery delay (rclpy.node is imported first, which
+#: moves that import earlier but does not change the total)
+_CREATED = """import os, sys, time
+import rclpy.node as _n
+_init = _n.Node.__init__
+def _created(self, *a, **k):
+    _init(self, *a, **k)
+    if not getattr(_n, "_bench_seen", False):
+        _n._bench_seen = True
+        c = os.times()
+        sys.stderr.write(f"bench_node_created {time.time():.6f} {c.user + c.system:.3f}\\n")
+        sys.stderr.flush()
+_n.Node.__init__ = _created
+"""
+
+
 def _entry_code(tree: Path, name: str) -> str:
     """python -c code that starts node ``name`` as its console script does (the tree's entry)."""
     if (tree / "mce_irl_ros" / "nodes" / "_entry.py").exists():
         call = f"from mce_irl_ros.nodes._entry import {name} as main"
     else:
         call = f"from mce_irl_ros.nodes.{name} import main"
-    return f"import sys\n{call}\nsys.argv[0] = {name!r}\nsys.exit(main())"
+    return f"{_CREATED}{call}\nsys.argv[0] = {name!r}\nsys.exit(main())"
 
 
 def _replay_bag(path: Path) -> None:
@@ -222,7 +240,7 @@ def node_once(observer, tree: Path, name: str, work: Path, timeout_s: float) -> 
     seen: dict[str, float] = {}
     cpu: dict[str, float] = {}   # the node's CPU seconds at each event: less load-dependent
     err = open(work / f"{name}.log", "w+")
-    t0 = time.monotonic()
+    t0, wall0 = time.monotonic(), time.time()
     proc = subprocess.Popen(cmd, stdout=err, stderr=subprocess.STDOUT, env=env, cwd=work)
     try:
         while time.monotonic() - t0 < timeout_s and len(seen) < 2 and proc.poll() is None:
@@ -243,6 +261,11 @@ def node_once(observer, tree: Path, name: str, work: Path, timeout_s: float) -> 
     err.seek(0)
     text = err.read()
     err.close()
+    for ln in text.splitlines():
+        if ln.startswith("bench_node_created "):
+            _tag, wall, c = ln.split()
+            seen["created"], cpu["created"] = float(wall) - wall0, float(c)
+            break
     return {"t": seen, "cpu": cpu, "rc": rc, "modules": mods, "traceback": "Traceback" in text}
 
 
@@ -277,10 +300,12 @@ def main_nodes(observer, trees: dict[str, Path], repeats: int, timeout_s: float)
     labels = list(trees)
     print(f"\nseconds from the start of the node's process (median of {repeats}); "
           f"load now {os.getloadavg()[0]:.1f}")
-    print("wall s (CPU s of the node's process by then, less dependent on the load)")
-    head = " | ".join(f"{lab} name | {lab} ready" for lab in labels)
+    print("wall s (CPU s of the node's process by then, less dependent on the load); created: "
+          "its rclpy Node exists (reported by the process); name / ready: seen by this observer")
+    evs = ("created", "name", "ready")
+    head = " | ".join(f"{lab} {ev}" for lab in labels for ev in evs)
     print(f"| node | {head} | imported by then (last) |")
-    print("|---|" + "---|" * (2 * len(labels) + 1))
+    print("|---|" + "---|" * (len(evs) * len(labels) + 1))
     bad = 0
 
     def med(rs, key, ev):
@@ -291,7 +316,7 @@ def main_nodes(observer, trees: dict[str, Path], repeats: int, timeout_s: float)
         cells = []
         for lab in labels:
             rs = res[(name, lab)]
-            for ev in ("name", "ready"):
+            for ev in evs:
                 cells.append(f"{med(rs, 't', ev):.2f} ({med(rs, 'cpu', ev):.2f})")
             bad += sum(1 for r in rs if r["rc"] not in (0,) or r["traceback"])
         mods = "; ".join(f"{lab}: {res[(name, lab)][-1]['modules'] or '-'}" for lab in labels)
