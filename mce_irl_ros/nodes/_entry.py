@@ -8,13 +8,16 @@ run loop has installed its own handlers (:func:`mce_irl_ros.ros.runtime.run`, wh
 these when it is done) ends the process at once, quietly, with exit code 0 -- the run loop's
 code for a signal, so ``ros2 launch`` logs "finished cleanly" for it: nothing is open yet.
 
-Only the standard library is imported at the top of this module.
+The handlers are installed when this module is imported (the console script's first import
+after ``re`` / ``sys``), through the interpreter's built-in ``_signal`` (the ``signal`` module's
+enum set-up alone takes milliseconds). What is left is the interpreter's own start-up (``site``
+and the ``.pth`` files of the environment, ~0.1 s; longer under load): a SIGINT in that time still
+ends the process with the interpreter's KeyboardInterrupt, before any code of this package runs.
 """
 from __future__ import annotations
 
-import importlib
+import _signal  # built in, already loaded: the handlers go in before any other import
 import os
-import signal
 import sys
 
 __all__ = ["demonstrator", "executor", "foxglove_bridge", "learner", "recorder", "replay",
@@ -30,14 +33,23 @@ def _quiet_exit(signum, frame) -> None:
     os._exit(0)
 
 
+def _install() -> None:
+    for s in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(s, _quiet_exit)
+
+
+_install()
+
+
 def _enter(name: str) -> int:
-    """Install the quiet handlers, then import ``mce_irl_ros.nodes.<name>`` and run its main."""
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, _quiet_exit)
+    """Import ``mce_irl_ros.nodes.<name>`` (the quiet handlers in place) and run its main."""
+    _install()   # again: a caller may have changed them since this module was imported
     try:
+        import importlib
+
         module = importlib.import_module(f"mce_irl_ros.nodes.{name}")
     except KeyboardInterrupt:  # a SIGINT raised by a handler installed by an import
-        _quiet_exit(signal.SIGINT, None)
+        _quiet_exit(_signal.SIGINT, None)
     return module.main()
 
 
