@@ -103,13 +103,14 @@ def gather_time(S, nnz, reps=3):
     idx = rng.integers(0, S, size=nnz, dtype=np.int32)
     v = rng.random(S)
     out = np.empty(nnz)
-    ts = []
+    ts, cpu = [], []
     for _ in range(reps + 1):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         np.take(v, idx, out=out, mode="clip")    # 'raise' with out= buffers (slow)
         ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     del idx, out
-    return min(ts[1:])
+    return min(ts[1:]), min(cpu[1:])
 
 
 def plain_scipy_pass(P, PT, r, d0):
@@ -298,6 +299,8 @@ def main(argv=None):
     ap.add_argument("--fit-max-iter", type=int, default=200)
     ap.add_argument("--repeats-1m", type=int, default=1, help="timed passes per variant at S >= 1M")
     ap.add_argument("--no-f32", action="store_true", help="skip the float32 comparison")
+    ap.add_argument("--variants", nargs="+", default=["kernel1", "kernelN", "numpy", "plain"],
+                    choices=["kernel1", "kernelN", "numpy", "plain"])
     ap.add_argument("--out", default=None, help="results file (default bench/results/kernel.json)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
@@ -328,7 +331,7 @@ def main(argv=None):
     for S in sizes:
         reps = 1 if args.quick else (args.repeats_1m if S >= 1_000_000 else args.repeats)
         ref = None
-        for variant in ("kernel1", "kernelN", "numpy", "plain"):
+        for variant in args.variants:
             if variant == "plain" and 2 * H * S * A * 8 > 0.5 * _avail():
                 rows.append({"S": S, "variant": variant, "skipped": "its (H, S, A) policy table does not fit"})
                 continue
@@ -348,8 +351,9 @@ def main(argv=None):
             rows.append(r)
             print(json.dumps(r), flush=True)
         nnz = S * A * K
-        gt = gather_time(S, nnz)
+        gt, gcpu = gather_time(S, nnz)
         rows.append({"S": S, "variant": "gather", "gather_s": gt, "gather_floor_s": 3 * H * gt,
+                     "gather_cpu_s": gcpu, "gather_floor_cpu_s": 3 * H * gcpu,
                      "ns_per_gather": gt / nnz * 1e9})
         print(json.dumps(rows[-1]), flush=True)
     f32_sizes = [] if args.no_f32 else [S for S in sizes if S < 1_000_000][-1:]
@@ -383,7 +387,8 @@ def main(argv=None):
         k1 = next((r for r in rows if r["S"] == S and r["variant"] == "kernel1" and "min_s" in r), None)
         if gr:
             lines.append(f"| {S:,} | random-gather floor (3 H numpy takes of nnz from (S,): "
-                         f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | | "
+                         f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | "
+                         f"{_fmt(gr['gather_floor_cpu_s'])} | "
                          f"{_fmt(gr['gather_floor_s'] / fr['floor_s']) if fr else '-'} | "
                          f"kernel 1T / this: {_fmt(k1['min_s'] / gr['gather_floor_s']) if k1 else '-'} | | | |")
     for f in f32:
