@@ -22,9 +22,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-import scipy.optimize as so
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mce_irl_ros.core.demonstrations import (
     ExpertVisitation,
@@ -75,6 +73,9 @@ class LinearIRLObjective:
     def _solve(self, theta):
         if self._cache_theta is not None and np.array_equal(theta, self._cache_theta):
             return self._cache
+        # Free the previous point's V (H, S) and occupancy (H+1, S) before computing the new
+        # ones: keeping both doubled the fit's peak memory (4.5 GB at S = 1M, H = 100).
+        self._cache_theta = self._cache = None
         r = self.reward(theta)
         res = soft_value_iteration(self.mdp, r, backup=self.backup)
         occ = occupancy_measures(self.mdp, res.policy, initial=self.initial)
@@ -114,6 +115,8 @@ class LinearIRLObjective:
         S, gamma = mdp.n_states, mdp.discount
         P_pi = policy_transition_matrix(mdp, pi)
         if sp.issparse(P_pi):
+            import scipy.sparse.linalg as spla  # (lazily: importing the core stays light)
+
             lu = spla.splu((sp.identity(S, format="csc") - gamma * P_pi).tocsc())
 
             def solve(b, transpose):
@@ -226,6 +229,8 @@ def optimise_linear(objective: LinearIRLObjective, *, method="newton", theta0=No
         return theta, hist, True, 0, "initial theta already matches the expert's features"
 
     if method in ("newton", "lbfgs"):
+        import scipy.optimize as so  # (lazily: importing the core stays light)
+
         best = {"x": theta}
 
         def cb_wrap(intermediate_result):
