@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mce_irl_ros.core.kernels import check_memory, csr_kernel, resolve_engine
 from mce_irl_ros.core.mdp import TabularMDP
@@ -126,6 +125,8 @@ def occupancy_measures(
         raise ValueError(f"an infinite-horizon policy must be stationary with shape ({S}, {A}), got {policy.shape}")
     P_pi = policy_transition_matrix(mdp, policy)
     if sp.issparse(P_pi):
+        import scipy.sparse.linalg as spla  # (lazily: importing the core stays light)
+
         M = (sp.identity(S, format="csc") - gamma * P_pi.T.tocsc()).tocsc()
         if S <= 20_000:
             D = spla.spsolve(M, d0)

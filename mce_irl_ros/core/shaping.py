@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from mce_irl_ros.core.mdp import TabularMDP
 
@@ -256,6 +255,8 @@ def linked_components(mdp: TabularMDP, *, atol: float = 0.0) -> np.ndarray:
     src, dst = _successor_pairs(mdp, atol)
     # Bipartite graph: nodes 0..S-1 are sources, S..2S-1 successors.
     G = sp.coo_matrix((np.ones(len(src), dtype=np.int8), (src, dst + S)), shape=(2 * S, 2 * S)).tocsr()
+    from scipy.sparse.csgraph import connected_components  # (lazily: the core stays light)
+
     _, labels = connected_components(G, directed=False)
     _, out = np.unique(labels[S:], return_inverse=True)
     return out.astype(np.int64)
