@@ -166,10 +166,13 @@ def child_read_source(path: str) -> dict:
     cols = res.columns
     arrays = [cols.state, cols.action, cols.next_state, cols.episode_id, cols.step, cols.reward,
               cols.done, cols.truncated, cols.stamp_ns, cols.log_time_ns, cols.bag, cols.topic]
+    names = {id(x): x for x in cols.topic}          # the str objects the topic column holds
     return {"seconds": dt, "cpu_seconds": dc, "transitions": len(cols),
             "episodes": int(np.unique(cols.episode_id).shape[0]),
-            # the columns' own bytes (topic: one pointer per row to the same str)
-            "output_mib": sum(a.nbytes for a in arrays) / 2**20,
+            # the columns' own bytes, and the str objects of the topic column
+            "output_mib": (sum(a.nbytes for a in arrays)
+                           + sum(sys.getsizeof(x) for x in names.values())) / 2**20,
+            "topic_objects": len(names),
             # messages as the reader's reports count them (per spec entry: a topic read for two
             # entries counts twice)
             "report_messages": int(sum(getattr(b, "messages", 0) for b in cols.reports))}

@@ -30,7 +30,7 @@ from mce_irl_ros.io.bag.reader import BagReader
 __all__ = ["TRANSITION_TYPE", "EPISODE_EVENT_TYPE", "NoTransitionTopicError", "NoTransitionsError",
            "TransitionRecord", "BagReadReport", "TransitionColumns", "EpisodeEventColumns", "select_topics",
            "iter_messages", "iter_transitions", "read_transitions", "read_episode_events",
-           "column_records"]
+           "column_records", "topic_column"]
 
 #: The message type demonstrations are recorded as.
 TRANSITION_TYPE = "mce_irl_interfaces/msg/Transition"
@@ -175,6 +175,14 @@ class TransitionColumns:
         """``{key: column}`` (default: state, action, next_state, episode_id, step)."""
         keys = keys or ("state", "action", "next_state", "episode_id", "step")
         return {k: getattr(self, k) for k in keys}
+
+
+def topic_column(n: int, topic: str) -> np.ndarray:
+    """An ``(n,)`` object column of one topic name: every row the same str object
+    (``np.full(n, topic, dtype=object)`` makes a new str per row: ~70 bytes each)."""
+    out = np.empty(n, dtype=object)
+    out.fill(topic)
+    return out
 
 
 def column_records(cols: TransitionColumns, *, bag: str | None = None,

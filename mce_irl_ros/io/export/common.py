@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from mce_irl_ros.io.bag import BagReadReport, TransitionColumns
+from mce_irl_ros.io.bag.transitions import topic_column
 from mce_irl_ros.io.files import atomic_path, fsync_dir
 
 __all__ = ["DatasetError", "ExportReport", "arrow", "trajectories", "make_columns",
@@ -105,7 +106,7 @@ def make_columns(source: str, kind: str, *, state: np.ndarray, action: np.ndarra
         episode_id=col(episode_id, np.int64, 0), step=col(step, np.int64, 0),
         reward=col(reward, np.float64, np.nan), done=col(done, bool, False),
         truncated=col(truncated, bool, False), stamp_ns=stamp, log_time_ns=stamp.copy(),
-        bag=np.zeros(n, dtype=np.int64), topic=np.full(n, kind, dtype=object),
+        bag=np.zeros(n, dtype=np.int64), topic=topic_column(n, kind),
         bags=[source], reports=[report])
 
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mce_irl_ros.io.bag import BagReadReport, TransitionColumns, read_transitions
+from mce_irl_ros.io.bag.transitions import topic_column
 from mce_irl_ros.io.sources.cdr_fields import CdrError, Unsupported, compile_topic
 from mce_irl_ros.io.sources.episodes import (
     GapCutter,
@@ -159,7 +160,7 @@ def read_source(spec: str | os.PathLike | Mapping | SourceSpec,
     n = c["step"].shape[0]
     cols = TransitionColumns(
         **c, reward=np.full(n, np.nan), log_time_ns=c["stamp_ns"].copy(),
-        topic=np.full(n, stream.spec.name, dtype=object), bags=stream.paths,
+        topic=topic_column(n, stream.spec.name), bags=stream.paths,
         reports=stream.bag_reports)
     return SourceResult(cols, stream.report)
 
@@ -308,7 +309,7 @@ class _BagCut:
                 step=np.arange(n, dtype=np.int64), reward=np.full(n, np.nan), done=done,
                 truncated=truncated, stamp_ns=stamp, log_time_ns=stamp.copy(),
                 bag=np.full(n, self.bag_index, dtype=np.int64),
-                topic=np.full(n, spec.name, dtype=object), bags=self.paths, reports=[]))
+                topic=topic_column(n, spec.name), bags=self.paths, reports=[]))
             rep.episodes.append(EpisodeInfo(self.next_id, n, float(ticks[first] / 1e9),
                                             float((ticks[first + n] - ticks[first]) / 1e9),
                                             "done" if done[-1] else "truncated"))
