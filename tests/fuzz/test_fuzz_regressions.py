@@ -42,3 +42,18 @@ def test_bag_schema_name_imports_nothing(tmp_path, pkg):
         with pytest.raises(bag.UnknownMessageTypeError, match="not an installed ROS interface"):
             list(r.messages())
     assert pkg not in sys.modules
+
+
+def test_metadata_topic_type_differs_from_file():
+    """Found by the metadata target: a metadata.yaml calling /action an EpisodeEvent (a
+    duplicated ``type:`` key) made ``bag.info`` decode the file's Actions and read ``.event``
+    from them (AttributeError). The file's type is used now, and the difference is reported."""
+    from tests.fuzz import targets
+
+    w = targets._work()
+    data = (REGRESSIONS / "metadata" / "topic_type_differs_from_file").read_bytes()
+    bi = bag.info(w.write(w.mcap_bytes, data))
+    assert {t.name: t.type for t in bi.topics}["/action"] == "mce_irl_interfaces/msg/Action"
+    assert bi.episodes == 1 and bi.status == "incomplete"
+    assert any("topic /action is mce_irl_interfaces/msg/Action in this file, not "
+               "mce_irl_interfaces/msg/EpisodeEvent" in p for p in bi.problems)

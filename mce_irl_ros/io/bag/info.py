@@ -89,7 +89,9 @@ def info(path: str | Path, *, verify: bool = False, count_episodes: bool = True,
             try:
                 cls = _import_message(EPISODE_EVENT_TYPE)
                 ends_codes = {int(cls.END), int(cls.TRUNCATED)}
-                episodes = sum(1 for m in r.messages(ep_topics) if int(m.msg.event) in ends_codes)
+                episodes = sum(1 for m in r.messages(ep_topics)   # a topic's files may differ
+                               if m.msgtype == EPISODE_EVENT_TYPE
+                               and int(m.msg.event) in ends_codes)
             except BagError as exc:
                 problems.append(f"episodes not counted: {exc}")
         complete = r.complete and not problems

@@ -34,7 +34,7 @@ from mce_irl_ros.io.bag.format import (
     _load_metadata,
     _parse_qos_field,
 )
-from mce_irl_ros.io.bag.msgtypes import _import_message
+from mce_irl_ros.io.bag.msgtypes import _import_message, normalize_type
 from mce_irl_ros.io.bag.safe_open import NotRegularFileError, fingerprint
 from mce_irl_ros.io.bag.scan import _Chan, _ChunkRef, _FileScan
 
@@ -63,6 +63,15 @@ class TopicInfo:
     message_count: int
     qos: list = field(default_factory=list)
     type_description_hash: str = ""
+
+
+def _same_type(msgtype: str) -> str:
+    """``pkg/msg/Type`` for a metadata.yaml type (``pkg/Type`` allowed), as
+    ``_FileScan.channel_type`` spells the files' types."""
+    try:
+        return normalize_type(msgtype)
+    except ValueError:
+        return msgtype
 
 
 class BagReader:
@@ -230,6 +239,15 @@ class BagReader:
 
     def _topic_for(self, scan: _FileScan, cid: int, ch: _Chan) -> TopicInfo:
         t = self.topics.get(ch.topic)
+        ctype = scan.channel_type(cid)
+        if t is not None and ctype and _same_type(t.type) != ctype:
+            # metadata.yaml (or another file) says otherwise: the messages are decoded by
+            # their file's schema, so the topic's type is that one (found by the fuzzer: a
+            # metadata.yaml calling /action an EpisodeEvent made bag.info read Actions as
+            # EpisodeEvents: AttributeError)
+            self._note(f"{scan.path}: topic {ch.topic} is {ctype} in this file, not {t.type} "
+                       "(the file's type is used)")
+            t.type = ctype
         if t is None:
             qos: list = []
             try:
