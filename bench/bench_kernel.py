@@ -386,7 +386,7 @@ def main(argv=None):
         gr = next((r for r in rows if r["S"] == S and r["variant"] == "gather"), None)
         k1 = next((r for r in rows if r["S"] == S and r["variant"] == "kernel1" and "min_s" in r), None)
         if gr:
-            lines.append(f"| {S:,} | random-gather floor (3 H numpy takes of nnz from (S,): "
+            lines.append(f"| {S:,} | random-gather reference (3 H numpy takes of nnz from (S,): "
                          f"{gr['ns_per_gather']:.2f} ns each) | {_fmt(gr['gather_floor_s'])} | | "
                          f"{_fmt(gr['gather_floor_cpu_s'])} | "
                          f"{_fmt(gr['gather_floor_s'] / fr['floor_s']) if fr else '-'} | "

@@ -10,10 +10,12 @@ One option selects the implementation everywhere: ``engine``
 * ``"auto"`` (default): ``"numba"`` when the (H, S, A) policy / Q tables are not kept
   (``store="lazy"``, which ``store="auto"`` picks only when the dense tables would not fit in
   :data:`DENSE_MEMORY_FRACTION` of the available memory), numba imports, T is sparse and one
-  pass is big enough (``nnz * H >= AUTO_MIN_WORK``); else ``"numpy"``.  Measured on this
-  project's 2-core machine (docs/benchmarks.md, "Core at scale") the numpy path with dense
-  tables is faster where its tables fit, and the kernel is what makes S = 1M fit at all (no
-  (H, S, A) table), so "auto" spends memory on speed while memory allows.
+  pass is big enough (``nnz * H >= AUTO_MIN_WORK``); else ``"numpy"``.  So "auto" keeps the
+  dense tables (which callers may index freely) while memory allows, and the kernel is what
+  makes S = 1M fit at all (no (H, S, A) table).  Speed is no longer the reason: measured on
+  this project's 2-core machine (docs/benchmarks.md, "Core at scale", S = 100k, CPU seconds
+  per soft VI + occupancy pass) the kernel with lazy tables costs about 0.75x the numpy path
+  with dense tables (before the 2026-12-24 kernel changes it cost more).
 
 The process-wide default is :func:`set_defaults` (or the environment variables
 ``MCE_IRL_ENGINE`` / ``MCE_IRL_THREADS`` read at import).  numba is imported lazily, on
