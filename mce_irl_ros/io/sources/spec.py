@@ -49,6 +49,7 @@ from typing import Any
 import yaml
 
 from mce_irl_ros.io.bag import BagError
+from mce_irl_ros.io.bag.format import safe_yaml_load
 
 __all__ = ["SourceError", "SpecError", "FieldEntry", "Timing", "Episodes", "TabularSpec", "SourceSpec",
            "load_spec", "spec_from_dict", "TRANSITION_SPEC", "JOINT_FIELDS", "CLOCKS",
@@ -364,6 +365,14 @@ def spec_from_dict(d: Any, *, path: str = "") -> SourceSpec:
     return SourceSpec(**{**spec.__dict__, "tabular": tab})
 
 
+#: A spec file is read up to this size (a spec is a few hundred bytes; a larger file is not one).
+_MAX_SPEC_BYTES = 1 << 20
+
+
+def _short(exc: BaseException) -> str:
+    return str(exc)[:300] if not isinstance(exc, RecursionError) else "nested too deeply"
+
+
 def load_spec(source: str | os.PathLike | Mapping | SourceSpec) -> SourceSpec:
     """A spec from a YAML file path, ``"builtin:transition"`` (or ``"transition"``, or ``""``),
     an inline YAML / JSON mapping (``"{state: [...], action: [...]}"``), a mapping or a
@@ -377,17 +386,24 @@ def load_spec(source: str | os.PathLike | Mapping | SourceSpec) -> SourceSpec:
         return TRANSITION_SPEC
     if text.lstrip().startswith("{"):       # an inline mapping (a learner string parameter)
         try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise SpecError("source", f"inline spec is not valid YAML: {exc}") from None
+            data = safe_yaml_load(text)
+        except (yaml.YAMLError, RecursionError) as exc:
+            raise SpecError("source", f"inline spec is not valid YAML: {_short(exc)}") from None
         return spec_from_dict(data)
+    if os.path.exists(text) and not os.path.isfile(text):   # a FIFO would hang the open
+        raise SpecError("file", f"{text} is not a regular file")
     try:
         with open(text, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
+            raw = f.read(_MAX_SPEC_BYTES + 1)
+        if len(raw) > _MAX_SPEC_BYTES:
+            raise SpecError("file", f"{text} is over {_MAX_SPEC_BYTES} bytes: not a source spec")
+        data = safe_yaml_load(raw)
     except OSError as exc:
         raise SpecError("file", f"cannot read {text}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise SpecError("file", f"{text} is not valid YAML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SpecError("file", f"{text} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise SpecError("file", f"{text} is not valid YAML: {_short(exc)}") from None
     if data is None:
         raise SpecError("file", f"{text} is empty")
     return spec_from_dict(data, path=text)

@@ -67,6 +67,35 @@ def test_yaml_errors(tmp_path):
     assert load_spec(tmp_path / "ok.yaml").path == str(tmp_path / "ok.yaml")
 
 
+@pytest.mark.parametrize("text, match", [
+    ("{a: 2001-02-30}", "cannot be constructed"),          # PyYAML raised ValueError
+    ("{a: !!int 1a}", "cannot be constructed"),
+    ("{a: " + "[" * 3000 + "}", "nested deeper"),          # RecursionError
+    ("{a: &x [1], b: *x}", "anchor"),                      # aliases refused, as in metadata.yaml
+])
+def test_hostile_yaml_is_a_spec_error(text, match, tmp_path):
+    """Found by fuzzing (helper Z): each raised ValueError / RecursionError through load_spec."""
+    with pytest.raises(SpecError, match=match):
+        load_spec(text)
+    (tmp_path / "s.yaml").write_text(text)
+    with pytest.raises(SpecError, match=match):
+        load_spec(tmp_path / "s.yaml")
+
+
+def test_spec_file_not_utf8_fifo_or_huge(tmp_path):
+    import os
+
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe state: 1")
+    with pytest.raises(SpecError, match="not UTF-8"):
+        load_spec(tmp_path / "bin.yaml")
+    os.mkfifo(tmp_path / "fifo.yaml")                         # the open would block forever
+    with pytest.raises(SpecError, match="not a regular file"):
+        load_spec(tmp_path / "fifo.yaml")
+    (tmp_path / "big.yaml").write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(SpecError, match="not a source spec"):
+        load_spec(tmp_path / "big.yaml")
+
+
 def test_inline_spec_string():
     import json
     s = load_spec(json.dumps(ROBOT_SPEC))
