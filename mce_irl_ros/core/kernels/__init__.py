@@ -13,8 +13,8 @@ One option selects the implementation everywhere: ``engine``
   pass is big enough (``nnz * H >= AUTO_MIN_WORK``); else ``"numpy"``.  So "auto" keeps the
   dense tables (which callers may index freely) while memory allows, and the kernel is what
   makes S = 1M fit at all (no (H, S, A) table).  Speed is no longer the reason: measured on
-  this project's 2-core machine (docs/benchmarks.md, "Core at scale", S = 100k, CPU seconds
-  per soft VI + occupancy pass) the kernel with lazy tables costs about 0.75x the numpy path
+  this project's 2-core machine (docs/benchmarks.md, "Core at scale", S = 100k, CPU and wall
+  seconds per soft VI + occupancy pass) the kernel with lazy tables costs 0.75-0.9x the numpy path
   with dense tables (before the 2026-12-24 kernel changes it cost more).
 
 The process-wide default is :func:`set_defaults` (or the environment variables
