@@ -42,7 +42,10 @@ _install()
 
 
 def _enter(name: str) -> int:
-    """Import ``mce_irl_ros.nodes.<name>`` (the quiet handlers in place) and run its main."""
+    """Import ``mce_irl_ros.nodes.<name>`` (the quiet handlers in place) and run its main;
+    ``name`` is one of this module's own entries (``__all__``), never outside input."""
+    if name not in __all__:
+        raise ValueError(f"no node entry {name!r}")
     _install()   # again: a caller may have changed them since this module was imported
     try:
         import importlib

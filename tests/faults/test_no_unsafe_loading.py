@@ -32,7 +32,8 @@ BANNED_CALLS = {"eval", "exec", "compile", "__import__", "os.system", "os.popen"
 IMPORT_MODULE_ALLOWED = {("io/bag/msgtypes.py", "_import_message"),
                          ("ros/qos.py", "import_message_type"),
                          ("core/__init__.py", "__getattr__"), ("tasks/__init__.py", "__getattr__"),
-                         ("tasks/registry.py", "_load"), ("learning/registry.py", "_resolve")}
+                         ("tasks/registry.py", "_load"), ("learning/registry.py", "_resolve"),
+                         ("nodes/_entry.py", "_enter")}
 
 
 def _dotted(node: ast.AST, aliases: dict[str, str]) -> str:
