@@ -285,26 +285,12 @@ class ParamSpec(Sequence):
 
 # --------------------------------------------------------------------------- params files
 
-def _over_64_bits(doc: Any) -> int:
-    """The bit length of the first integer of ``doc`` (keys included) outside int64 / uint64,
-    else 0 (``0x`` and 3,600 hex digits parse to one; found while fuzzing)."""
-    stack = [doc]
-    while stack:
-        v = stack.pop()
-        if isinstance(v, dict):
-            stack.extend(v.keys())
-            stack.extend(v.values())
-        elif isinstance(v, (list, tuple, set, frozenset)):
-            stack.extend(v)
-        elif isinstance(v, int) and not isinstance(v, bool) and not -2 ** 63 <= v < 2 ** 64:
-            return v.bit_length()
-    return 0
-
-
 def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     """``{node_name: {param: value}}`` from a ROS 2 params file (``node: {ros__parameters:
     {...}}``, with ``/**`` or a namespace path allowed as the node key)."""
     import yaml
+
+    from mce_irl_ros.io.safe_yaml import int_over_64_bits
 
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -320,7 +306,7 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         # an integer of over 4300 digits
         raise ParamError(f"{path}: not valid YAML: a value cannot be constructed "
                          f"({str(exc)[:120]})") from None
-    bits = _over_64_bits(data)
+    bits = int_over_64_bits(data)
     if bits:   # ROS integer parameters are int64; such an int has no decimal text at all
         raise ParamError(f"{path}: an integer of {bits} bits (ROS integers are 64-bit)")
     if not isinstance(data, dict):

@@ -16,6 +16,7 @@ import yaml
 from mce_irl_ros.io.bag.errors import BagError, BagMetadataError
 from mce_irl_ros.io.bag.safe_open import read_regular
 from mce_irl_ros.io.files import atomic_write_text
+from mce_irl_ros.io.safe_yaml import MAX_YAML_DEPTH, safe_yaml_load  # noqa: F401 (re-exported)
 
 DEFAULT_MAX_MESSAGE_SIZE = 64 * 1024 * 1024
 DEFAULT_MAX_CHUNK_SIZE = 1024 * 1024 * 1024  # decompressed; guards against bombs / bad sizes
@@ -30,7 +31,6 @@ MAX_METADATA_BYTES = 1024 * 1024        # metadata.yaml larger than this is refu
 MAX_CUSTOM_VALUE_CHARS = 4096           # custom_data values: short scalars only
 MAX_CUSTOM_KEY_CHARS = 256
 MAX_QOS_FIELD_CHARS = 64 * 1024         # offered_qos_profiles string (metadata / channel)
-MAX_YAML_DEPTH = 64                     # nesting of YAML collections (rosbag2 uses ~6)
 _LIBRARY = "mce_irl_ros.io.bag"
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -197,67 +197,6 @@ def _write_metadata(bagdir: Path, doc: dict) -> None:
     """Atomic write: a reader (or a SIGKILL) never sees a half-written metadata.yaml."""
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, allow_unicode=True)
     atomic_write_text(bagdir / METADATA_FILE, text)
-
-
-class _NoAliasLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses anchors and aliases: a few hundred bytes of nested
-    aliases ("billion laughs") expand to gigabytes once a value is walked or str()-ed. It also
-    refuses collections nested deeper than :data:`MAX_YAML_DEPTH` (PyYAML's composer recurses
-    per level: ``[[[[...`` of a few thousand bytes raised RecursionError; found by the fuzzer,
-    tests/fuzz/regressions/metadata/)."""
-
-    _depth = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        event = self.peek_event()
-        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
-            what = "alias" if isinstance(event, yaml.AliasEvent) else "anchor"
-            raise yaml.composer.ComposerError(
-                None, None, f"YAML {what} '{event.anchor}' refused (anchors and aliases are "
-                "not allowed)", event.start_mark)
-        if self._depth >= MAX_YAML_DEPTH:
-            raise yaml.composer.ComposerError(
-                None, None, f"YAML nested deeper than {MAX_YAML_DEPTH} levels (refused)",
-                event.start_mark)
-        self._depth += 1
-        try:
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
-
-def safe_yaml_load(text: str) -> Any:
-    """``yaml.safe_load`` without anchors / aliases (:class:`_NoAliasLoader`). Every failure is
-    a ``yaml.YAMLError``: PyYAML's constructors raise ValueError / OverflowError for scalars
-    that look like a type but are not one (``2001-02-30``, ``!!int 1a``, an integer of over
-    4300 digits); those are re-raised as ``yaml.constructor.ConstructorError``."""
-    loader = _NoAliasLoader(text)
-    try:
-        doc = loader.get_single_data()
-    except (ValueError, OverflowError) as exc:
-        raise yaml.constructor.ConstructorError(
-            None, None, f"a value cannot be constructed ({str(exc)[:120]})", None) from None
-    finally:
-        loader.dispose()
-    _check_ints(doc)
-    return doc
-
-
-def _check_ints(doc: Any) -> None:
-    """Refuse integers outside int64 / uint64 (every rosbag2 field is one): ``0x`` and 3,600
-    hex digits parse to an int that has no decimal text (Python's 4300-digit limit), so each
-    message or ``str()`` naming it raised ValueError (found while fuzzing)."""
-    stack = [doc]
-    while stack:
-        v = stack.pop()
-        if isinstance(v, dict):
-            stack.extend(v.keys())
-            stack.extend(v.values())
-        elif isinstance(v, (list, tuple, set, frozenset)):
-            stack.extend(v)
-        elif isinstance(v, int) and not isinstance(v, bool) and not -2 ** 63 <= v < 2 ** 64:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"an integer of {v.bit_length()} bits, over 64 (refused)", None)
 
 
 def _check_custom_data(value: Any) -> list[str]:

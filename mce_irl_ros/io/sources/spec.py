@@ -49,7 +49,7 @@ from typing import Any
 import yaml
 
 from mce_irl_ros.io.bag import BagError
-from mce_irl_ros.io.bag.format import safe_yaml_load
+from mce_irl_ros.io.safe_yaml import safe_yaml_load
 
 __all__ = ["SourceError", "SpecError", "FieldEntry", "Timing", "Episodes", "TabularSpec", "SourceSpec",
            "load_spec", "spec_from_dict", "TRANSITION_SPEC", "JOINT_FIELDS", "CLOCKS",
