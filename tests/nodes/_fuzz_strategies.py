@@ -7,11 +7,19 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
 from mce_irl_ros.ros import conversions as conv
 
 msgs = pytest.importorskip("mce_irl_interfaces.msg")
+
+#: hypothesis settings of the in-process fuzz tests (validators; node callbacks)
+FAST = settings(max_examples=150, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+NODE = settings(max_examples=40, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                       HealthCheck.function_scoped_fixture])
 
 # --------------------------------------------------------------------------- strategies
 

@@ -18,11 +18,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mce_irl_ros.ros import conversions as conv
 from tests.nodes._fuzz_strategies import (  # noqa: E402
+    FAST,
     bad_action,
     bad_estimate,
     bad_event,
@@ -43,11 +44,6 @@ from tests.nodes._ros_helpers import ros_ctx, ros_domain  # noqa: F401
 
 msgs = pytest.importorskip("mce_irl_interfaces.msg")
 
-FAST = settings(max_examples=150, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-NODE = settings(max_examples=40, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                       HealthCheck.function_scoped_fixture])
 
 
 # --------------------------------------------------------------------------- validators
