@@ -42,6 +42,10 @@ REPO = Path(__file__).resolve().parents[1]
 NETNS_SH = REPO / "scripts" / "netns.sh"
 EPISODES = 6
 H = 20
+#: How long the simulator waits for the recorder to hear the demonstrator on /action before it
+#: starts anyway (its default, 3 s, is too short for discovery through a server on a loaded
+#: machine: CI once started after 3 s with the recorder not yet matched, and recorded 0 actions).
+MATCH_TIMEOUT_S = 60.0
 #: Contract topics recorded from namespace A (all published there).
 PUBLISHED_IN_A = ("/joint_states", "/observation", "/action", "/transition", "/episode_event",
                   "/evaluation/true_reward")
@@ -328,7 +332,8 @@ def test_record_and_learn_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
     # wait for the recorder AND the learner on 'transition' (2 subscribers across the link)
     sim = nodes.node(pair, pair.ns_a, "simulator", {
         "num_episodes": EPISODES, "episode_length": H, "seed": 11,
-        "wait_for_subscribers": ["action", "observation", "transition:2"]}, env)
+        "wait_for_subscribers": ["action", "observation", "transition:2"],
+        "wait_for_recorder": True, "match_timeout_s": MATCH_TIMEOUT_S}, env)
     try:
         assert _wait(sim, 120, nodes) == 0, nodes.outputs()
         assert _wait(rec, 30, nodes) == 0, nodes.outputs()
@@ -404,7 +409,8 @@ def test_discovery_server_across_namespaces(netns_pair, nodes, ros_domain, tmp_p
                                                         "samples_per_pair": 8}, env)
     sim = nodes.node(pair, pair.ns_a, "simulator", {"num_episodes": EPISODES,
                                                     "episode_length": H, "seed": 11,
-                                                    "wait_for_recorder": True}, env)
+                                                    "wait_for_recorder": True,
+                                                    "match_timeout_s": MATCH_TIMEOUT_S}, env)
     try:
         assert _wait(sim, 120, nodes) == 0, nodes.outputs()
         assert _wait(rec, 30, nodes) == 0, nodes.outputs()
