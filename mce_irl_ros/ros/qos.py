@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import importlib
-import re
 import time
 from collections.abc import Callable
 from typing import Any
@@ -92,28 +90,15 @@ def record_qos(name: str, history: str = "keep_last", depth: int = RECORD_DEPTH)
                       reliability=QOS_RECORD.reliability, durability=QOS_RECORD.durability)
 
 
-_TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$")
-
-
 def import_message_type(msgtype: str) -> type:
-    """Import the class of ``pkg/msg/Type`` (validated name, only ``<pkg>.msg`` modules)."""
-    m = _TYPE_RE.match(str(msgtype).strip())
-    if not m:
-        raise ConfigError(f"invalid message type {msgtype!r} (expected pkg/msg/Type)")
-    # The name may come from a bag or the graph: importing <pkg>.msg runs <pkg>/__init__ first,
-    # so only a package that has a msg sub-package (found without importing it) is imported.
-    from mce_irl_ros.io.bag.msgtypes import is_interface_package
+    """Import the class of ``pkg/msg/Type`` (:func:`mce_irl_ros.io.bag.msgtypes.import_message`:
+    a validated name, only interface packages); a refusal is a :class:`ConfigError`."""
+    from mce_irl_ros.io.bag.msgtypes import UnknownMessageTypeError, import_message
 
-    if not is_interface_package(m.group(1)):
-        raise ConfigError(f"message type {msgtype!r}: {m.group(1)!r} is not an installed ROS "
-                          "interface package (nothing imported)")
     try:
-        cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(2))
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"message type {msgtype!r} is not installed ({exc})") from None
-    if not hasattr(cls, "get_fields_and_field_types"):
-        raise ConfigError(f"{msgtype!r} is not a ROS message type")
-    return cls
+        return import_message(msgtype)
+    except UnknownMessageTypeError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # ---------------------------------------------------------------- bounded memory under floods

@@ -27,10 +27,9 @@ BANNED_CALLS = {"eval", "exec", "compile", "__import__", "os.system", "os.popen"
                 "torch.jit.load", "pandas.read_pickle", "yaml.unsafe_load", "yaml.full_load",
                 "yaml.unsafe_load_all", "yaml.full_load_all"}
 #: (file relative to the package, enclosing function) allowed to call importlib.import_module:
-#: the two ``<pkg>.msg`` imports of validated type names, and the lazy imports of the package's
+#: the one ``<pkg>.msg`` import of validated type names, and the lazy imports of the package's
 #: own modules (names from constant tables in the same file)
-IMPORT_MODULE_ALLOWED = {("io/bag/msgtypes.py", "_import_message"),
-                         ("ros/qos.py", "import_message_type"),
+IMPORT_MODULE_ALLOWED = {("io/bag/msgtypes.py", "import_message"),
                          ("core/__init__.py", "__getattr__"), ("tasks/__init__.py", "__getattr__"),
                          ("tasks/registry.py", "_load"), ("learning/registry.py", "_resolve"),
                          ("nodes/_entry.py", "_enter")}

@@ -153,31 +153,37 @@ def is_interface_package(pkg: str) -> bool:
     return any((Path(d) / "msg" / "__init__.py").is_file() for d in locations or ())
 
 
-@cache
-def _import_message(msgtype: str) -> type:
-    """Import the class for ``pkg/msg/Type`` (validated name, only from a ROS interface package:
-    :func:`is_interface_package`; no arbitrary module imports)."""
-    m = _TYPE_RE.match(msgtype)
-    if not m or m.group(2) != "msg":
-        raise UnknownMessageTypeError(f"invalid message type name {msgtype!r}")
+def import_message(msgtype: str, hint: str = "") -> type:
+    """Import the class for ``pkg/msg/Type`` (or ``pkg/Type``): a validated name, imported only
+    from a ROS interface package (:func:`is_interface_package`), so a name from a bag or the
+    graph runs no arbitrary module's import. Raises :class:`UnknownMessageTypeError` naming the
+    type; ``hint`` is appended to its message (what the caller can do instead)."""
+    import importlib
+
+    tail = f"; {hint}" if hint else ""
+    m = _TYPE_RE.match(str(msgtype).strip())
+    if not m or m.group(2) not in (None, "msg"):
+        raise UnknownMessageTypeError(f"invalid message type {msgtype!r} (expected "
+                                      f"pkg/msg/Type){tail}")
     if not is_interface_package(m.group(1)):
         raise UnknownMessageTypeError(
             f"message type {msgtype!r} cannot be imported: {m.group(1)!r} is not an installed "
-            "ROS interface package (nothing imported); build/install its interface package into "
-            "the environment, or read raw messages with raw_messages()")
+            f"ROS interface package (nothing imported){tail}")
     try:
-        try:
-            from rosidl_runtime_py.utilities import get_message
-        except ImportError:  # not shipped as a wheel here; same lookup, validated name
-            import importlib
+        cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(3))
+    except (ImportError, AttributeError) as exc:
+        raise UnknownMessageTypeError(f"message type {msgtype!r} is not installed "
+                                      f"({exc}){tail}") from None
+    if not hasattr(cls, "get_fields_and_field_types"):
+        raise UnknownMessageTypeError(f"{msgtype!r} is not a ROS message type{tail}")
+    return cls
 
-            cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(3))
-            if not hasattr(cls, "get_fields_and_field_types"):
-                raise AttributeError(f"{msgtype} is not a message class") from None
-            return cls
-        return get_message(msgtype)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise UnknownMessageTypeError(
-            f"message type {msgtype!r} cannot be imported ({exc}); build/install its interface "
-            f"package into the environment, or read raw messages with raw_messages()"
-        ) from None
+
+_BAG_HINT = ("build/install its interface package into the environment, or read raw messages "
+             "with raw_messages()")
+
+
+@cache
+def _import_message(msgtype: str) -> type:
+    """:func:`import_message` for the bag code (cached; the hint names ``raw_messages()``)."""
+    return import_message(msgtype, _BAG_HINT)
