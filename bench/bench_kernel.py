@@ -273,6 +273,123 @@ def child_fit(S, max_iter, method="lbfgs"):
             "message": fit.message, "peak_rss_MB": _status("VmHWM")}
 
 
+IVARIANTS = {
+    # name: (kwargs of soft_value_iteration / occupancy_measures, threads: 1 or "all")
+    "kernel1": dict(engine="numba", store="lazy", threads=1),
+    "kernelN": dict(engine="numba", store="lazy", threads=None),
+    "kernel1_dense": dict(engine="numba", store="dense", threads=1),
+    "numpy": dict(engine="numpy", store="dense"),
+    "auto": dict(),
+}
+
+
+def _load_impl(rev):
+    """The ``_numba_impl`` module of git revision ``rev`` (or the file ``rev`` if it ends in
+    ``.py``), imported from a copy in a temporary folder under a fixed module name (numba's
+    on-disk cache records the module name)."""
+    import hashlib
+    import importlib.util
+    if rev.endswith(".py"):
+        src = Path(rev).read_text()
+    else:
+        src = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:mce_irl_ros/core/kernels/_numba_impl.py"],
+                             capture_output=True, text=True, check=True).stdout
+    name = "bench_kernel_impl_" + hashlib.sha1(src.encode()).hexdigest()[:12]
+    d = Path(tempfile.gettempdir()) / name
+    d.mkdir(exist_ok=True)
+    f = d / f"{name}.py"
+    if not f.exists() or f.read_text() != src:
+        f.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, f)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def interleaved(S, variants, rounds, old_rev=None):
+    """All ``variants`` in this one process, in turn, ``rounds`` times (after one warm-up
+    pass each): wall and CPU seconds per pass, so that the load the other processes of a
+    shared machine put on it falls on every variant alike.  ``kernel1@REV``: the one-thread
+    kernel with the ``_numba_impl`` of git revision REV (``old_rev``)."""
+    from mce_irl_ros.core import kernels as kn
+    from mce_irl_ros.core.occupancy import occupancy_measures
+    from mce_irl_ros.core.soft_vi import soft_value_iteration
+    bw = bandwidth()
+    task = _build(S)
+    mdp, r = task.mdp, np.broadcast_to(task.reward[:, None], (S, A)).copy()
+    cur = kn._impl()
+    impls = {}
+    if old_rev:
+        impls[f"kernel1@{old_rev}"] = _load_impl(old_rev)
+    runs = {}
+    for v in variants:
+        if v == "plain":
+            P = mdp.transition_matrix
+            PT = P.T.tocsr()
+            runs[v] = (lambda P=P, PT=PT: plain_scipy_pass(P, PT, r, mdp.initial)), None
+            continue
+        base = v.split("@")[0]
+        kw = dict(IVARIANTS[base])
+        impl = impls.get(v, cur)
+
+        def run(kw=kw):
+            res = soft_value_iteration(mdp, r, **kw)
+            occ = occupancy_measures(mdp, res.policy, engine=kw.get("engine"), threads=kw.get("threads"))
+            return res.V, occ.per_time[-1], occ.discounted_sa
+        runs[v] = run, impl
+    times = {v: {"wall": [], "cpu": []} for v in variants}
+    ref, diffs = None, {}
+    loads = [os.getloadavg()]
+    for rnd in range(rounds + 1):            # round 0: warm-up (numba cache load, page faults)
+        for v in variants:
+            fn, impl = runs[v]
+            kn._IMPL = impl or cur
+            gc.collect()
+            try:
+                t0, c0 = time.perf_counter(), time.process_time()
+                out = fn()
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            finally:
+                kn._IMPL = cur
+            if rnd == 0:
+                arr = np.concatenate([out[0][0], out[1]])
+                ref = arr if ref is None else ref
+                diffs[v] = float(np.abs(arr - ref).max())
+            else:
+                times[v]["wall"].append(wall)
+                times[v]["cpu"].append(cpu)
+            del out
+            print(f"round {rnd} {v}: wall {wall:.2f} s cpu {cpu:.2f} s load {os.getloadavg()[0]:.1f}",
+                  file=sys.stderr, flush=True)
+        loads.append(os.getloadavg())
+    floor = bytes_floor(S, mdp.nnz) / (bw * 1e9)
+    rows = []
+    base = "plain" if "plain" in variants else variants[-1]
+    for v in variants:
+        w, c = times[v]["wall"], times[v]["cpu"]
+        rows.append({"variant": v, "wall_s": w, "cpu_s": c, "min_wall_s": min(w),
+                     "median_wall_s": statistics.median(w), "min_cpu_s": min(c),
+                     "median_cpu_s": statistics.median(c), "max_abs_diff_vs_first": diffs[v]})
+    b = next(x for x in rows if x["variant"] == base)
+    lines = [f"S = {S:,}, {rounds} rounds interleaved in one process; copy bandwidth {bw:.1f} GB/s, "
+             f"bytes floor {floor:.2f} s; load average {loads[0][0]:.1f} at the start, "
+             f"{max(x[0] for x in loads):.1f} max, {loads[-1][0]:.1f} at the end",
+             f"| variant | CPU s min | CPU s median | wall s min | wall s median | wall min / floor | "
+             f"CPU min / {base} | CPU median / {base} | wall min / {base} | wall median / {base} | "
+             f"max abs diff vs {variants[0]} |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in rows:
+        lines.append(
+            f"| {x['variant']} | {x['min_cpu_s']:.2f} | {x['median_cpu_s']:.2f} | {x['min_wall_s']:.2f} | "
+            f"{x['median_wall_s']:.2f} | {x['min_wall_s'] / floor:.1f} | "
+            f"{x['min_cpu_s'] / b['min_cpu_s']:.2f} | {x['median_cpu_s'] / b['median_cpu_s']:.2f} | "
+            f"{x['min_wall_s'] / b['min_wall_s']:.2f} | {x['median_wall_s'] / b['median_wall_s']:.2f} | "
+            f"{x['max_abs_diff_vs_first']:.1e} |")
+    return {"S": S, "rounds": rounds, "copy_GBps": bw, "floor_s": floor, "load_avg": loads,
+            "numba_threads": kn.resolve_threads(None), "rows": rows, "table": lines,
+            "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
+
+
 def _avail():
     from mce_irl_ros.core.kernels import available_memory
     return available_memory() or 8 * 2**30
@@ -302,6 +419,12 @@ def main(argv=None):
     ap.add_argument("--variants", nargs="+", default=["kernel1", "kernelN", "numpy", "plain"],
                     choices=["kernel1", "kernelN", "numpy", "plain"])
     ap.add_argument("--out", default=None, help="results file (default bench/results/kernel.json)")
+    ap.add_argument("--interleave", type=int, default=None, metavar="S",
+                    help="one process, S states: the --ivariants in turn, --rounds times")
+    ap.add_argument("--ivariants", nargs="+", default=["kernel1", "numpy", "plain"],
+                    help=f"for --interleave: {', '.join(IVARIANTS)}, plain, kernel1@REV (needs --old-rev)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--old-rev", default=None, help="git revision of the kernel1@REV variant")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
     args, _ = ap.parse_known_args(argv)
@@ -309,6 +432,16 @@ def main(argv=None):
         kw = json.loads(args.child_args)
         fn = {"pass": child_pass, "compile": child_compile, "fit": child_fit, "f32": child_f32}[args.child]
         print(json.dumps(fn(**kw)))
+        return 0
+    if args.interleave:
+        res = interleaved(args.interleave, args.ivariants, args.rounds, args.old_rev)
+        print("\n".join(res["table"]))
+        out = Path(args.out).resolve() if args.out else \
+            REPO / "bench" / "results" / f"kernel_interleaved_{args.interleave}.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        from mce_irl_ros.io.files import atomic_write_text, json_dumps
+        atomic_write_text(out, json_dumps(res))
+        print(f"results: {out}")
         return 0
     sizes = args.sizes or ([10_000, 50_000] if args.quick else [10_000, 100_000, 1_000_000])
     fit_sizes = args.fit if args.fit is not None else ([] if args.quick else [100_000])

@@ -94,6 +94,15 @@ def _exp(x):
     return p * scale if x >= -708.0 else 0.0
 
 
+@nb.njit(inline="always", **_SERIAL)
+def _row_dot(indptr, indices, data, row, v):
+    """``sum_k data[k] v[indices[k]]`` over CSR row ``row`` (uint64) of T: the random gather."""
+    acc = 0.0
+    for k in range(np.uint64(indptr[row]), np.uint64(indptr[row + _U1])):
+        acc += data[k] * v[np.uint64(indices[k])]
+    return acc
+
+
 @nb.njit(**_SERIAL)
 def exp_into(x, out):
     """``out = exp(x)`` elementwise with :func:`_exp` (for tests)."""
@@ -123,10 +132,7 @@ def backward_chunk(lo, hi, indptr, indices, data, r, gamma, Vn, has_next, c, Vou
             mm = -np.inf
             for a in range(A):
                 row = s * A + a
-                acc = 0.0
-                if has_next:
-                    for k in range(np.uint64(indptr[row]), np.uint64(indptr[row + _U1])):
-                        acc += data[k] * Vn[np.uint64(indices[k])]
+                acc = _row_dot(indptr, indices, data, row, Vn) if has_next else 0.0
                 qa = rf[row] + gamma * acc
                 q[i * A + a] = qa
                 if qa > mm:
@@ -193,10 +199,7 @@ def forward_chunk(lo, hi, indptr, indices, data, r, gamma, Vn, has_next, Vt, c, 
                 vt = Vt[s] + c
                 for a in range(A):
                     row = s * A + a
-                    acc = 0.0
-                    if has_next:
-                        for k in range(np.uint64(indptr[row]), np.uint64(indptr[row + _U1])):
-                            acc += data[k] * Vn[np.uint64(indices[k])]
+                    acc = _row_dot(indptr, indices, data, row, Vn) if has_next else 0.0
                     xbuf[row] = rf[row] + gamma * acc - vt
             for j in range(u0 * A, u1 * A):
                 xbuf[j] = _exp(xbuf[j])
