@@ -276,7 +276,10 @@ def child_fit(S, max_iter, method="lbfgs"):
 IVARIANTS = {
     # name: (kwargs of soft_value_iteration / occupancy_measures, threads: 1 or "all")
     "kernel1": dict(engine="numba", store="lazy", threads=1),
+    "kernel1_t32": dict(engine="numba", store="lazy", threads=1, policy_table="float32"),
+    "kernel1_t64": dict(engine="numba", store="lazy", threads=1, policy_table="float64"),
     "kernelN": dict(engine="numba", store="lazy", threads=None),
+    "kernelN_t32": dict(engine="numba", store="lazy", threads=None, policy_table="float32"),
     "kernel1_dense": dict(engine="numba", store="dense", threads=1),
     "numpy": dict(engine="numpy", store="dense"),
     "auto": dict(),
@@ -421,7 +424,7 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="results file (default bench/results/kernel.json)")
     ap.add_argument("--interleave", type=int, default=None, metavar="S",
                     help="one process, S states: the --ivariants in turn, --rounds times")
-    ap.add_argument("--ivariants", nargs="+", default=["kernel1", "numpy", "plain"],
+    ap.add_argument("--ivariants", nargs="+", default=["kernel1", "kernel1_t32", "plain"],
                     help=f"for --interleave: {', '.join(IVARIANTS)}, plain, kernel1@REV (needs --old-rev)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--old-rev", default=None, help="git revision of the kernel1@REV variant")

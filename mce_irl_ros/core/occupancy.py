@@ -105,7 +105,7 @@ def occupancy_measures(
         g = 1.0
         for t in range(H):
             sa = pts[t] if pts is not None else sa_buf
-            pol_t = policy.at(t, out=pol_buf) if lazy else policy[t]
+            pol_t = policy.forward_policy(t, pol_buf) if lazy else policy[t]
             np.multiply(pol_t, per_time[t][:, None], out=sa)
             if g == 1.0:
                 disc_sa += sa
@@ -145,8 +145,9 @@ def _forward_numba(mdp, policy, per_time, disc_sa, threads):
     kern = csr_kernel(mdp)
     H = per_time.shape[0] - 1
     gamma = mdp.discount
-    fused = isinstance(policy, LazyTable) and policy.kind == "policy" and policy._mdp is mdp \
-        and policy._full is None
+    table = policy.table if isinstance(policy, LazyTable) and policy._mdp is mdp else None
+    fused = table is None and isinstance(policy, LazyTable) and policy.kind == "policy" \
+        and policy._mdp is mdp and policy._full is None
     if fused:
         V, r = policy._V, np.ascontiguousarray(policy._r, dtype=mdp.dtype)
         c = np.log(mdp.n_actions) if policy._backup == "mellowmax" else 0.0
@@ -154,7 +155,10 @@ def _forward_numba(mdp, policy, per_time, disc_sa, threads):
         pol_buf = np.empty((mdp.n_states, mdp.n_actions), dtype=mdp.dtype)
     g = 1.0
     for t in range(H):
-        if fused:
+        if table is not None:             # the stored pi_t: the step only scatters
+            kern.forward_step(table[t], gamma, None, None, 0.0, per_time[t], per_time[t + 1], disc_sa, g,
+                              pol=table[t], threads=threads, norm_pol=table.dtype != mdp.dtype)
+        elif fused:
             kern.forward_step(r, gamma, V[t + 1] if t + 1 < H else None, V[t], c, per_time[t],
                               per_time[t + 1], disc_sa, g, threads=threads)
         else:

@@ -267,10 +267,29 @@ class LazyTable(np.lib.mixins.NDArrayOperatorsMixin):
     __array_priority__ = 20
 
     def __init__(self, mdp: TabularMDP, r: np.ndarray, V: np.ndarray, backup: str, kind: str,
-                 engine: str, threads: int | None):
+                 engine: str, threads: int | None, table: np.ndarray | None = None):
         self._mdp, self._r, self._V, self._backup = mdp, r, V, backup
         self._kind, self._engine, self._threads = kind, engine, threads
         self._full = None
+        # the stored (H, S, A) policy of ``policy_table="float32"/"float64"`` (policy kind only)
+        self._table = table if kind == "policy" else None
+        if self._table is not None and self._table.dtype == V.dtype:
+            self._full = self._table            # exact: it is the dense policy
+
+    @property
+    def table(self) -> np.ndarray | None:
+        """The stored (H, S, A) policy table (``policy_table=...``), or None."""
+        return self._table
+
+    def forward_policy(self, t: int, out: np.ndarray) -> np.ndarray:
+        """pi_t as the occupancy pass uses it: the stored table's slice (a table in a lower
+        precision than V with each row divided by its sum, so that no mass is lost), else
+        :meth:`at`."""
+        if self._table is None or self._table.dtype == self._V.dtype:
+            return self.at(t, out=out)
+        np.copyto(out, self._table[t])
+        out /= out.sum(axis=1, keepdims=True)
+        return out
 
     # array-like metadata without evaluation
     @property
@@ -441,6 +460,7 @@ def soft_value_iteration(
     store: str = "auto",
     engine: str | None = None,
     threads: int | None = None,
+    policy_table: str | None = None,
 ) -> SoftVIResult:
     """Soft (Boltzmann-rational) planning for ``reward`` on ``mdp``.
 
@@ -463,12 +483,21 @@ def soft_value_iteration(
     engine: ``"numpy"`` (reference), ``"numba"`` (compiled fused kernel) or
         ``"auto"``; ``None`` = the default of :func:`mce_irl_ros.core.kernels.set_defaults`.
     threads: numba threads (``None`` = all); ignored by the numpy engine.
+    policy_table: finite horizon, lazy store only: ``"float32"`` / ``"float64"`` keep
+        pi_t(a|s) for every t in an (H, S, A) array of that dtype (``H*S*A*4`` / ``*8``
+        bytes), written by the backward pass, so that the occupancy pass only scatters
+        (one random-access sweep over T per step instead of two) and float64 slices of the
+        lazy policy are read, not recomputed; ``"off"``: only V; ``None`` = the process
+        default (:func:`mce_irl_ros.core.kernels.set_defaults`, initially ``"off"``).  A
+        float32 table's rows are renormalised in float64 by the occupancy pass; indexing the
+        lazy policy still recomputes exact float64 slices.
     """
     if backup not in BACKUPS:
         raise ValueError(f"backup must be one of {BACKUPS}, got {backup!r}")
     if store not in STORES:
         raise ValueError(f"store must be one of {STORES}, got {store!r}")
     kernels = _kernels()
+    kernels.resolve_policy_table(policy_table, False)       # validates the choice
     r = mdp.expected_reward(reward)
     S, A = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
@@ -488,12 +517,16 @@ def soft_value_iteration(
     work = np.empty(S, dtype=mdp.dtype)         # (S,) scratch: gamma * V
     if mdp.horizon is not None:
         H = mdp.horizon
-        kernels.check_memory(H * S * item + (0 if lazy else table_bytes) + 3 * S * A * item,
-                             f"soft value iteration (S={S}, A={A}, H={H}, store={'lazy' if lazy else 'dense'})")
+        tdt = kernels.resolve_policy_table(policy_table, lazy)
+        pt_bytes = 0 if tdt is None else H * S * A * tdt.itemsize
+        kernels.check_memory(H * S * item + (0 if lazy else table_bytes) + pt_bytes + 3 * S * A * item,
+                             f"soft value iteration (S={S}, A={A}, H={H}, store={'lazy' if lazy else 'dense'}"
+                             f"{'' if tdt is None else f', policy_table={tdt.name}'})")
         V = np.empty((H, S), dtype=mdp.dtype)
+        ptable = None if tdt is None else np.empty((H, S, A), dtype=tdt)
         if eng == "numba":
             kern = kernels.csr_kernel(mdp)
-            policy = None if lazy else np.empty((H, S, A), dtype=mdp.dtype)
+            policy = ptable if lazy else np.empty((H, S, A), dtype=mdp.dtype)
             Q = np.empty((H, S, A), dtype=mdp.dtype) if (store_q and not lazy) else None
             for t in range(H - 1, -1, -1):
                 kern.backward_step(r, gamma, V[t + 1] if t < H - 1 else None, c, V[t],
@@ -512,8 +545,10 @@ def soft_value_iteration(
                 else:
                     ops.backup_into(V[t + 1], gamma, r, q, work)
                 _backup_into(q, pscratch if lazy else policy[t], V[t], backup, m)
+                if ptable is not None:
+                    np.copyto(ptable[t], pscratch, casting="same_kind")
         if lazy:
-            policy = LazyTable(mdp, r, V, backup, "policy", eng, threads)
+            policy = LazyTable(mdp, r, V, backup, "policy", eng, threads, table=ptable)
             Q = LazyTable(mdp, r, V, backup, "q", eng, threads) if store_q else None
         return SoftVIResult(V=V, Q=Q, policy=policy, backup=backup, converged=True, iterations=H,
                             engine=eng)

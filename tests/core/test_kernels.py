@@ -81,6 +81,39 @@ def test_lazy_tables_match_dense_and_fused_occupancy(engine, backup):
     assert np.abs(np.tensordot(g, o_sa.per_time_sa, 1) - o_ref.discounted_sa).max() <= 1e-10
 
 
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("table", ["float64", "float32"])
+def test_policy_table_matches_reference(engine, table):
+    """policy_table: pi_t kept for every t; the occupancy pass only scatters (issue #34)."""
+    mdp, r = kernel_mdp(seed=8, horizon=20, discount=0.95)
+    ref = soft_value_iteration(mdp, r, backup="mellowmax", engine="numpy", store="dense")
+    res = soft_value_iteration(mdp, r, backup="mellowmax", engine=engine, store="lazy", policy_table=table)
+    assert res.is_lazy and res.policy.table.dtype == np.dtype(table) and res.policy.table.shape == (20, 300, 4)
+    assert np.abs(res.V - ref.V).max() <= 1e-10
+    tol = 1e-10 if table == "float64" else 1e-5            # the float32 bound of this file
+    assert np.abs(res.policy.table - ref.policy).max() <= tol
+    assert np.abs(res.policy[3] - ref.policy[3]).max() <= 1e-12   # indexing: exact float64
+    occ = occupancy_measures(mdp, res.policy, engine=engine)
+    o_ref = occupancy_measures(mdp, ref.policy, engine="numpy")
+    assert np.abs(occ.per_time - o_ref.per_time).max() <= tol
+    assert np.abs(occ.discounted_sa - o_ref.discounted_sa).max() <= tol
+    np.testing.assert_allclose(occ.per_time.sum(axis=1), 1.0, atol=1e-12)   # float32 rows renormalised
+    if table == "float64":
+        assert res.policy._full is res.policy.table              # the table is the dense policy
+    else:
+        assert res.policy._full is None
+    assert soft_value_iteration(mdp, r, engine=engine, store="dense", policy_table=table).policy.dtype \
+        == np.float64                                            # dense: the policy is the table
+    old = kn.set_defaults(policy_table=table)
+    try:
+        assert soft_value_iteration(mdp, r, engine=engine, store="lazy").policy.table.dtype == np.dtype(table)
+    finally:
+        kn.set_defaults(policy_table=old["policy_table"])
+    assert soft_value_iteration(mdp, r, engine=engine, store="lazy").policy.table is None
+    with pytest.raises(ValueError, match="policy_table must be one of"):
+        soft_value_iteration(mdp, r, policy_table="float16")
+
+
 @pytest.mark.parametrize("backup", ["logsumexp", "mellowmax"])
 def test_infinite_horizon_kernel_matches_reference(backup):
     mdp, r = kernel_mdp(horizon=None, discount=0.9, seed=2)
@@ -106,6 +139,13 @@ def test_threads_agree_with_one_thread(monkeypatch):
     on = occupancy_measures(mdp, many.policy, engine="numba", threads=n)
     assert np.abs(o1.per_time - on.per_time).max() <= 1e-12
     assert np.abs(o1.discounted_sa - on.discounted_sa).max() <= 1e-12
+    # (float64: the dense path's compiled signatures, no compile of its own on a cold cache)
+    t1 = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=1, policy_table="float64")
+    tn = soft_value_iteration(mdp, r, engine="numba", store="lazy", threads=n, policy_table="float64")
+    assert np.array_equal(t1.policy.table, tn.policy.table)
+    ot1 = occupancy_measures(mdp, t1.policy, engine="numba", threads=1)
+    otn = occupancy_measures(mdp, tn.policy, engine="numba", threads=n)
+    assert np.abs(ot1.per_time - otn.per_time).max() <= 1e-12
     assert kn._chunks(2000, 4) == 4 and kn._chunks(100, 4) == 1
     monkeypatch.undo()
     assert kn._chunks(2000, 4) == 1 and kn._chunks(10**6, 4) == 4
@@ -190,6 +230,11 @@ def test_refuses_a_problem_that_does_not_fit(monkeypatch):
     monkeypatch.setattr(kn, "available_memory", lambda: 10_000)
     with pytest.raises(MemoryError, match=r"soft value iteration .* needs .* GiB but only"):
         soft_value_iteration(mdp, r, engine="numba")
+    # 100 states, A = 4, H = 10: V + scratch 17.6 kB fit in 30 kB, with a float64 policy table (+32 kB) not
+    monkeypatch.setattr(kn, "available_memory", lambda: 30_000)
+    soft_value_iteration(mdp, r, engine="numba", store="lazy")
+    with pytest.raises(MemoryError, match=r"policy_table=float64\) needs"):
+        soft_value_iteration(mdp, r, engine="numba", store="lazy", policy_table="float64")
     monkeypatch.undo()
     res = soft_value_iteration(mdp, r, store="lazy")
     monkeypatch.setattr(kn, "available_memory", lambda: 10_000)

@@ -36,28 +36,37 @@ import weakref
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["ENGINES", "numba_available", "resolve_engine", "resolve_threads", "set_defaults",
-           "get_defaults", "CSRKernel", "csr_kernel", "check_memory", "available_memory",
-           "dense_tables_fit", "DENSE_MEMORY_FRACTION"]
+__all__ = ["ENGINES", "POLICY_TABLES", "numba_available", "resolve_engine", "resolve_threads",
+           "resolve_policy_table", "set_defaults", "get_defaults", "CSRKernel", "csr_kernel",
+           "check_memory", "available_memory", "dense_tables_fit", "DENSE_MEMORY_FRACTION"]
 
 ENGINES = ("auto", "numba", "numpy")
+#: ``policy_table`` choices of a lazy finite-horizon pass: keep pi_t(a|s) for every t ("float32" /
+#: "float64": an (H, S, A) array of that dtype) so that the forward pass only scatters.
+POLICY_TABLES = ("off", "float32", "float64")
 AUTO_MIN_WORK = 2_000_000
 #: ``store="auto"`` keeps dense (H, S, A) tables while they fit in this share of the available
 #: memory (:func:`available_memory`); above it only V is kept (lazy tables, the kernel).
 DENSE_MEMORY_FRACTION = 0.25
 _DEFAULTS = {"engine": os.environ.get("MCE_IRL_ENGINE", "auto") or "auto",
-             "threads": int(os.environ["MCE_IRL_THREADS"]) if os.environ.get("MCE_IRL_THREADS") else None}
+             "threads": int(os.environ["MCE_IRL_THREADS"]) if os.environ.get("MCE_IRL_THREADS") else None,
+             "policy_table": os.environ.get("MCE_IRL_POLICY_TABLE", "off") or "off"}
 _IMPL = None
 _IMPL_ERR: Exception | None = None
 
 
-def set_defaults(*, engine: str | None = None, threads: int | None | str = "keep") -> dict:
-    """Set the process-wide default ``engine`` and/or ``threads``; returns the previous ones."""
+def set_defaults(*, engine: str | None = None, threads: int | None | str = "keep",
+                 policy_table: str | None = None) -> dict:
+    """Set the process-wide default ``engine``, ``threads`` and/or ``policy_table``; returns
+    the previous ones."""
     old = dict(_DEFAULTS)
     if engine is not None:
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         _DEFAULTS["engine"] = engine
+    if policy_table is not None:
+        _check_policy_table(policy_table)
+        _DEFAULTS["policy_table"] = policy_table
     if threads != "keep":
         _DEFAULTS["threads"] = None if threads is None else int(threads)
     return old
@@ -111,6 +120,24 @@ def resolve_engine(engine: str | None, mdp, work: float, *, lazy: bool = True) -
             _impl() is not None:
         return "numba"
     return "numpy"
+
+
+def _check_policy_table(choice):
+    if choice not in POLICY_TABLES:
+        raise ValueError(f"policy_table must be one of {POLICY_TABLES} or None, got {choice!r}")
+
+
+def resolve_policy_table(choice: str | None, lazy: bool) -> np.dtype | None:
+    """The dtype of the (H, S, A) policy table a finite-horizon pass keeps, or None.
+
+    ``choice``: ``None`` = the process default (:func:`set_defaults`, environment variable
+    ``MCE_IRL_POLICY_TABLE``, initially ``"off"``), ``"off"``, ``"float32"`` or ``"float64"``.
+    Only a lazy pass keeps one (a dense pass keeps the policy itself)."""
+    choice = _DEFAULTS["policy_table"] if choice is None else choice
+    _check_policy_table(choice)
+    if not lazy or choice == "off":
+        return None
+    return np.dtype(choice)
 
 
 def resolve_threads(threads: int | None) -> int:
@@ -213,11 +240,13 @@ class CSRKernel:
             impl.backward_par(*args, nch)
         return V_out
 
-    def forward_step(self, r, gamma, V_next, V_t, c, d_t, d_next, disc_sa, g, pol=None, threads=None):
+    def forward_step(self, r, gamma, V_next, V_t, c, d_t, d_next, disc_sa, g, pol=None, threads=None,
+                     norm_pol=False):
         """``d_next = sum_{s,a} d_t(s) pi_t(a|s) T(.|s,a)``; ``disc_sa += g d_t pi_t``.
 
-        ``pol`` (S, A) given: use it; else pi_t = exp(Q_t - V_t - c) recomputed from
-        ``V_next`` (``None`` at the last step: Q = r) and ``V_t``.
+        ``pol`` (S, A) given (any float dtype, e.g. a slice of a float32 policy table): use
+        it, each row divided by its sum when ``norm_pol``; else pi_t = exp(Q_t - V_t - c)
+        recomputed from ``V_next`` (``None`` at the last step: Q = r) and ``V_t``.
         """
         impl = _impl()
         nch = _chunks(self.S, resolve_threads(threads))
@@ -227,7 +256,7 @@ class CSRKernel:
         args = (self.indptr, self.indices, self.data, r, float(gamma),
                 V_next if has_next else self._dummy(1), has_next,
                 V_t if V_t is not None else self._dummy(1), float(c),
-                pol if pol is not None else self._dummy(2), pol is not None, d_t)
+                pol if pol is not None else self._dummy(2), pol is not None, bool(norm_pol), d_t)
         if nch == 1:
             d_next.fill(0.0)
             impl.forward_chunk(0, self.S, *args, d_next, disc_sa, float(g), self._xbuf)

@@ -16,13 +16,16 @@ Backward step (t < H-1: ``has_next``; t = H-1: ``Q_t = r``):
     Q_t(s, a) = r(s, a) + gamma * sum_k T_k V_{t+1}(j_k)
     V_t(s)    = m + log sum_a exp(Q_t(s, a) - m) - c        (m = max_a Q_t, c = log A for mellowmax)
 
-Forward step (the policy recomputed from V, no (H, S, A) table): phase 1 gathers
+Forward step (the policy recomputed from V when no (H, S, A) table is stored): phase 1 gathers
 ``V_{t+1}`` through T for the chunk's rows and writes ``x = d_t(s) pi_t(a|s)``, with
 ``pi_t(a|s) = exp(Q_t(s, a) - V_t(s) - c)``, into a ``(S*A,)`` buffer; phase 2 scatters
 ``x`` through the same rows into d_{t+1}.  Measured (docs/benchmarks.md, "Core at scale"):
 gathering and scattering in the same loop keeps two random-access (S,) vectors in cache
 at once (V_{t+1} and d_{t+1}: 1.6 MB at S = 100k against a 1 MiB L2, 16 MB at 1M against
-a 16 MiB L3), which cost more than reading the chunk's rows of T a second time.
+a 16 MiB L3), which cost more than reading the chunk's rows of T a second time.  With a
+stored policy table (``use_pol``: the ``(S, A)`` slice ``pi_t``, float32 or float64, written
+by the backward step) phase 1 only multiplies, so the step makes one random-access sweep
+(the scatter) instead of two.
 
 ``exp`` is :func:`_exp` below, a Cody-Waite range reduction + degree-13 polynomial +
 exponent-bit scaling (max relative error 2.2e-16 against libm), written so that LLVM
@@ -178,31 +181,44 @@ def _chunk_step(S, nchunks):
 
 @nb.njit(**_SERIAL)
 def forward_chunk(lo, hi, indptr, indices, data, r, gamma, Vn, has_next, Vt, c, pol, use_pol,
-                  d_t, dst, disc_sa, g, xbuf):
+                  norm_pol, d_t, dst, disc_sa, g, xbuf):
     """States ``lo:hi`` of one forward step, scattered into ``dst`` (S,) (accumulated).
 
-    ``xbuf`` (S*A,) float64 scratch: rows ``lo*A:hi*A`` are written then read.
+    ``use_pol``: pi_t is ``pol`` (S, A) (a stored table, any float dtype; ``norm_pol``:
+    divide each row by its float64 sum, so that a float32 table moves no mass); then
+    only phase 2 reads T.  ``xbuf`` (S*A,) float64 scratch: rows ``lo*A:hi*A`` are
+    written then read.
     """
     A = np.uint64(r.shape[1])
     rf = r.reshape(-1)
     dsa = disc_sa.reshape(-1)
+    pf = pol.reshape(-1)
     # phase 1: x(s, a) = d_t(s) pi_t(a|s) for the chunk's rows (gathers V_{t+1} only)
     for b0 in range(lo, hi, BS):
         u0 = np.uint64(b0)
         u1 = np.uint64(min(hi, b0 + BS))
         if use_pol:
-            pf = pol.reshape(-1)
-            for j in range(u0 * A, u1 * A):
-                xbuf[j] = pf[j]
-        else:
             for s in range(u0, u1):
-                vt = Vt[s] + c
+                ds = d_t[s]
+                if norm_pol:
+                    z = 0.0
+                    for a in range(A):
+                        z += pf[s * A + a]
+                    ds = ds / z
                 for a in range(A):
                     row = s * A + a
-                    acc = _row_dot(indptr, indices, data, row, Vn) if has_next else 0.0
-                    xbuf[row] = rf[row] + gamma * acc - vt
-            for j in range(u0 * A, u1 * A):
-                xbuf[j] = _exp(xbuf[j])
+                    x = ds * pf[row]
+                    xbuf[row] = x
+                    dsa[row] += g * x
+            continue
+        for s in range(u0, u1):
+            vt = Vt[s] + c
+            for a in range(A):
+                row = s * A + a
+                acc = _row_dot(indptr, indices, data, row, Vn) if has_next else 0.0
+                xbuf[row] = rf[row] + gamma * acc - vt
+        for j in range(u0 * A, u1 * A):
+            xbuf[j] = _exp(xbuf[j])
         for s in range(u0, u1):
             ds = d_t[s]
             for a in range(A):
@@ -222,7 +238,7 @@ def forward_chunk(lo, hi, indptr, indices, data, r, gamma, Vn, has_next, Vt, c, 
 
 
 @nb.njit(**_PARALLEL)
-def forward_par(indptr, indices, data, r, gamma, Vn, has_next, Vt, c, pol, use_pol,
+def forward_par(indptr, indices, data, r, gamma, Vn, has_next, Vt, c, pol, use_pol, norm_pol,
                 d_t, d_next, disc_sa, g, xbuf, acc, nchunks):
     """Chunk ``ch`` scatters into ``acc[ch]`` (all zero on entry, left zero on exit)."""
     S = r.shape[0]
@@ -230,7 +246,7 @@ def forward_par(indptr, indices, data, r, gamma, Vn, has_next, Vt, c, pol, use_p
     for ch in prange(nchunks):
         lo = min(S, ch * step)
         forward_chunk(lo, min(S, lo + step), indptr, indices, data, r, gamma, Vn, has_next, Vt, c,
-                      pol, use_pol, d_t, acc[ch], disc_sa, g, xbuf)
+                      pol, use_pol, norm_pol, d_t, acc[ch], disc_sa, g, xbuf)
     for ch in prange(nchunks):
         lo = min(S, ch * step)
         hi = min(S, lo + step)
