@@ -52,6 +52,12 @@ from mce_irl_ros.ros.model_files import check_model_file
 from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
 from mce_irl_ros.ros.teardown import TeardownWatchdog, flush_and_exit, teardown
 
+#: Nodes whose constructor has not returned to :func:`run` yet. A subclass that refuses its
+#: configuration raises out of ``__init__`` with its rclpy node (DDS participant, rosout
+#: publisher) already built; ``run`` destroys it before the context shuts down (left alive,
+#: it once hung ``rclpy.try_shutdown`` in ``logging_fini``).
+_building: list[NodeBase] = []
+
 __all__ = ["ConfigError", "NodeBase", "DropCounter", "run", "make_executor", "make_task",
            "SUMMARY_PREFIX", "parse_summary", "ros_cli_args"]
 
@@ -90,6 +96,7 @@ class NodeBase(Node):
 
     def __init__(self, node_name: str, **kwargs: Any):
         super().__init__(node_name, **kwargs)
+        _building.append(self)   # until run() has the node: destroyed if its __init__ raises
         self.exit_future = Future()
         self.exit_code = 0
         self.exit_reason = ""
@@ -336,9 +343,11 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
         sigs.restore()
         return 2
     node: NodeBase | None = None
+    half_built: list[NodeBase] = []
     executor = None
     reason = "exit requested"
     code = 0
+    del _building[:]
     try:
         try:
             node = factory(ctx, argv)
@@ -347,6 +356,9 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
             print(f"{prog}: error: {msg}", file=sys.stderr)
             code = 2
             return code
+        finally:
+            half_built = [n for n in _building if n is not node]
+            del _building[:]
         if dds_problem:
             node.get_logger().warning(dds_problem)
         if sigs.signum is not None:
@@ -388,13 +400,21 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
             except Exception:
                 print(f"{prog}: error during shutdown:\n{traceback.format_exc()}",
                       file=sys.stderr)
+        # A console script refused at start-up (exit 2) has nothing of its own open and
+        # leaves at once: destroying its DDS participant is what can hang (Fast DDS 2.14's
+        # open deadlock between PDP::check_remote_participant_liveliness and
+        # ResourceEvent::unregister_timer when a peer leaves meanwhile, Fast-DDS issue 6502;
+        # seen with many nodes refused together: a 30 s backstop exit with rc 1).
+        if console and code == 2 and node is None:
+            sigs.restore()
+            flush_and_exit(code)
         # The node's own work is closed now (bags, summary line); what follows is rclpy and
         # DDS teardown, bounded by a watchdog (a hang there once kept a finished recorder
         # alive past its test's 30 s).  As a console script (``console``) the process then
         # leaves through os._exit with the node's code, skipping interpreter finalization
         # (the garbage collection of the DDS participant); in-process callers just return.
         with TeardownWatchdog(prog, code_of=lambda: code, backstop=console) as wd:
-            teardown(node, executor, ctx, wd)
+            teardown(node, executor, ctx, wd, half_built=half_built)
         sigs.restore()
         if console:
             flush_and_exit(code)

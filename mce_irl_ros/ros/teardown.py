@@ -8,7 +8,7 @@ import os
 import sys
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -73,9 +73,12 @@ class TeardownWatchdog:
             self.exit_fn(code)
 
 
-def teardown(node: Any, executor: Any, ctx: Any, wd: TeardownWatchdog) -> None:
-    """Destroy the node, the executor and the context, each step named in ``wd.stage``."""
-    steps = []
+def teardown(node: Any, executor: Any, ctx: Any, wd: TeardownWatchdog, *,
+             half_built: Sequence[Any] = ()) -> None:
+    """Destroy the node, the executor and the context, each step named in ``wd.stage``.
+    ``half_built``: nodes whose constructor raised (a refused configuration); destroyed first,
+    so that no node of ``ctx`` is left alive when it shuts down."""
+    steps = [("half_built.destroy_node", n.destroy_node) for n in half_built]
     if node is not None:
         if executor is not None:
             steps.append(("executor.remove_node", lambda: executor.remove_node(node)))

@@ -23,7 +23,7 @@ from mce_irl_ros.ros import conversions as conv
 from mce_irl_ros.ros.model_files import MAX_MODEL_BYTES, check_model_file
 from mce_irl_ros.ros.qos import TASK_KEY
 from mce_irl_ros.ros.runtime import ConfigError
-from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
+from tests.nodes._ros_helpers import ALONE, procs, ros_domain, wait_exit  # noqa: F401
 
 PACKAGED = Path(__file__).resolve().parents[2] / "mce_irl_ros" / "tasks" / "assets" / \
     "point_mass.xml"
@@ -177,7 +177,8 @@ def test_startup_refusals_exit_2_with_one_line(procs, tmp_path):
     }
     for k, (params, words) in _bag_cases(tmp_path).items():
         cases[f"bag_{k}"] = ("learner", params, words)
-    started = {k: (procs.start(node, params, name=k), words)
+    alone = dict(procs.env, **ALONE)   # no peers: see ALONE
+    started = {k: (procs.start(node, params, name=k, env=alone), words)
                for k, (node, params, words) in cases.items()}   # all at once: start-up is slow
     for k, (p, words) in started.items():
         rc = wait_exit(p, 60)

@@ -156,6 +156,13 @@ class Proc:
         return f"<{self.name} rc={self.popen.poll()}>"
 
 
+#: Environment of a node process that must meet no other participant: start-up refusal tests
+#: start a dozen nodes at once, and a Fast DDS 2.14 participant can deadlock (PDP mutex vs.
+#: its timer thread, Fast-DDS issue 6502, open) when peers leave while it checks their
+#: liveliness; seen as ~1 hung refusal in 15 runs of these tests.
+ALONE = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
+
+
 class Procs:
     """Node processes of one test; ``close()`` (in a finally / fixture) kills them all."""
 

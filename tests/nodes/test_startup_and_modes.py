@@ -8,7 +8,7 @@ import pytest
 
 from mce_irl_ros.io import bag
 from mce_irl_ros.ros.qos import QOS_DATA
-from tests.nodes._ros_helpers import procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
+from tests.nodes._ros_helpers import ALONE, procs, ros_client, ros_domain, spin_until, wait_exit  # noqa: F401
 
 
 def _error_lines(text):
@@ -58,7 +58,8 @@ def test_startup_errors_exit_2_with_one_line(procs, tmp_path):
         "replay_missing": ("replay", {"bag": str(tmp_path / "missing")}, ["bag not found"]),
         "replay_none": ("replay", {}, ["no bag given"]),
     }
-    started = {k: (procs.start(node, params, name=k), words)
+    alone = dict(procs.env, **ALONE)   # no peers: see ALONE
+    started = {k: (procs.start(node, params, name=k, env=alone), words)
                for k, (node, params, words) in cases.items()}  # all at once: start-up is slow
     for k, (p, words) in started.items():
         rc = wait_exit(p, 30)
