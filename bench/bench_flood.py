@@ -24,7 +24,15 @@ times each (medians reported, with the load average before and after each run):
 * ``rmw``: ``RMW_FASTRTPS_USE_QOS_FROM_XML=0``, rmw_fastrtps's own overrides (readers
   PREALLOCATED_WITH_REALLOC: the behaviour before);
 * ``xml:<POLICY>``: the package profile with the readers' historyMemoryPolicy replaced by
-  POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory.
+  POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory;
+* ``xml:max_samples=<N>``: the package profile with the data topics' reader sample limit
+  (resourceLimitsQos max_samples / max_samples_per_instance, 8 in the package profile) set to N;
+  ``N = 0`` removes it (Fast DDS's defaults: the ROS depth alone bounds the history, the
+  profile before).
+
+After ``--after`` seconds the flooding publisher is destroyed and, ``--gone`` seconds later, the
+RSS is read again (``gone_MiB``): with the reader sample limit the flood is still being sent
+then (the writer holds what the readers refused), and it ends only when the writer does.
 
 The flooding publisher (this process) is an outside one: rmw_fastrtps and Fast DDS defaults
 (no profile, 3 s heartbeat) in every mode.
@@ -74,16 +82,24 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         return {}
     if mode == "rmw":
         return {"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}
-    m = re.fullmatch(r"xml:([A-Z_]+)", mode)
-    if not m:
-        raise SystemExit(f"unknown mode {mode!r} (xml, rmw, xml:<POLICY>)")
     from mce_irl_ros.ros.dds import PROFILE_PATH
     text = PROFILE_PATH.read_text(encoding="utf-8")
     reader = text.index("<data_reader")
-    text = text[:reader] + re.sub(r"<historyMemoryPolicy>[A-Z_]+</historyMemoryPolicy>",
-                                  f"<historyMemoryPolicy>{m.group(1)}</historyMemoryPolicy>",
-                                  text[reader:], count=1)
-    alt = work / f"profile_{m.group(1)}.xml"
+    head, tail = text[:reader], text[reader:]
+    m = re.fullmatch(r"xml:([A-Z_]+)", mode)
+    n = re.fullmatch(r"xml:max_samples=(\d+)", mode)
+    if m:
+        tail = re.sub(r"<historyMemoryPolicy>[A-Z_]+</historyMemoryPolicy>",
+                      f"<historyMemoryPolicy>{m.group(1)}</historyMemoryPolicy>", tail, count=1)
+    elif n and int(n.group(1)) == 0:
+        tail = re.sub(r"\s*<topic>.*?</topic>", "", tail, flags=re.S)
+    elif n:
+        for tag in ("max_samples", "max_samples_per_instance", "allocated_samples"):
+            tail = re.sub(rf"<{tag}>\d+</{tag}>", f"<{tag}>{n.group(1)}</{tag}>", tail)
+    else:
+        raise SystemExit(f"unknown mode {mode!r} (xml, rmw, xml:<POLICY>, xml:max_samples=<N>)")
+    text = head + tail
+    alt = work / f"profile_{re.sub(r'[^A-Za-z0-9_]', '_', mode[4:])}.xml"
     alt.write_text(text, encoding="utf-8")
     return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(alt), "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}
 
@@ -167,6 +183,11 @@ def run_once(args, mode: str) -> dict:
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.1)
         after = {n: _status(p.pid, "VmRSS") for n, p in procs.items()}
+        node.destroy_publisher(pub)   # the flood ends when its writer does
+        t_end = time.monotonic() + args.gone
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        gone = {n: _status(p.pid, "VmRSS") for n, p in procs.items()}
         hwm = {n: _status(p.pid, "VmHWM") for n, p in procs.items()}
         stop.set()
         th.join(2)
@@ -198,7 +219,7 @@ def run_once(args, mode: str) -> dict:
         goal_peak = 1.5 * idle[n] + limits_mib[n]
         per[n] = {"idle_MiB": round(idle[n], 1), "peak_sampled_MiB": round(peak, 1),
                   "VmHWM_before_MiB": round(hwm0[n], 1), "VmHWM_MiB": round(hwm[n], 1),
-                  "after_MiB": round(after[n], 1),
+                  "after_MiB": round(after[n], 1), "gone_MiB": round(gone[n], 1),
                   "limit_MiB": round(limits_mib[n], 3),
                   "goal_peak_MiB": round(goal_peak, 1), "peak_ok": peak <= goal_peak,
                   "after_ok": after[n] <= 1.1 * idle[n],
@@ -228,10 +249,12 @@ def main(argv=None) -> int:
     ap.add_argument("--floats", type=int, default=10 ** 6)
     ap.add_argument("--after", type=float, default=60.0)
     ap.add_argument("--pub-depth", type=int, default=400)
+    ap.add_argument("--gone", type=float, default=10.0,
+                    help="seconds after the flooding publisher is destroyed (gone_MiB)")
     ap.add_argument("--recorder-params", default="{}")
     ap.add_argument("--modes", default="xml,rmw",
                     help="comma-separated: xml (default nodes), rmw (RMW_FASTRTPS_USE_QOS_FROM_XML"
-                         "=0, the behaviour before), xml:<reader historyMemoryPolicy>")
+                         "=0), xml:<reader historyMemoryPolicy>, xml:max_samples=<N> (0: none)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--out", default="", help="results file (default bench/results/flood.json, "
                                               "flood_quick.json with --count < 400)")
@@ -245,22 +268,24 @@ def main(argv=None) -> int:
             r = run_once(args, mode)
             runs[mode].append(r)
             print(f"[{mode} #{rep + 1}] load {r['loadavg_before'][0]}: " + "; ".join(
-                f"{n} {v['idle_MiB']} / {v['peak_sampled_MiB']} / {v['after_MiB']} MiB"
+                f"{n} {v['idle_MiB']} / {v['peak_sampled_MiB']} / {v['after_MiB']} / "
+                f"{v['gone_MiB']} MiB, {_too_large(v)} too_large"
                 for n, v in r["nodes"].items()), flush=True)
     medians = {}
     for mode, rs in runs.items():
         medians[mode] = {}
         for n in rs[0]["nodes"]:
-            idle, peak, after = (_median(rs, n, k) for k in
-                                 ("idle_MiB", "peak_sampled_MiB", "after_MiB"))
+            idle, peak, after, gone = (_median(rs, n, k) for k in
+                                       ("idle_MiB", "peak_sampled_MiB", "after_MiB", "gone_MiB"))
             goal = round(1.5 * idle + rs[0]["nodes"][n]["limit_MiB"], 1)
             medians[mode][n] = {"idle_MiB": idle, "peak_MiB": peak, "after_MiB": after,
+                                "gone_MiB": gone, "gone_ok": gone <= 1.1 * idle,
                                 "goal_peak_MiB": goal, "peak_ok": peak <= goal,
                                 "after_ok": after <= 1.1 * idle,
                                 "reached_callback": [_too_large(r["nodes"][n]) for r in rs]}
     result = {"count": args.count, "floats": args.floats,
               "message_MB": round(8 * args.floats / 1e6, 1), "after_s": args.after,
-              "pub_depth": args.pub_depth, "recorder_params": json.loads(args.recorder_params),
+              "pub_depth": args.pub_depth, "gone_s": args.gone, "recorder_params": json.loads(args.recorder_params),
               "repeats": args.repeats, "machine": {"cores": os.cpu_count()},
               "median": medians, "runs": runs}
     out = Path(args.out) if args.out else REPO / "bench" / "results" / (
@@ -272,7 +297,9 @@ def main(argv=None) -> int:
             print(f"{mode:>22} {n}: idle {r['idle_MiB']} MiB, peak {r['peak_MiB']} MiB, after "
                   f"{args.after:g} s {r['after_MiB']} MiB (medians of {len(runs[mode])}); goal peak "
                   f"<= {r['goal_peak_MiB']} ({'ok' if r['peak_ok'] else 'NOT met'}), after <= 1.1 x "
-                  f"idle ({'ok' if r['after_ok'] else 'NOT met'}); reached the callback "
+                  f"idle ({'ok' if r['after_ok'] else 'NOT met'}); {args.gone:g} s after the "
+                  f"publisher is gone {r['gone_MiB']} MiB ({'ok' if r['gone_ok'] else 'NOT met'});"
+                  f" reached the callback "
                   f"{r['reached_callback']}")
     print(f"wrote {out}")
     return 0

@@ -12,8 +12,9 @@ from typing import Any
 
 from rclpy.node import Node
 
-__all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "configure_dds", "check_profile", "wait_matched",
-           "wait_acked"]
+__all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TOPICS",
+           "configure_dds",
+           "check_profile", "wait_matched", "wait_acked"]
 
 
 #: The Fast DDS profile of the node processes, shipped as package data (it is static; nothing
@@ -34,7 +35,27 @@ __all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "configure_dds", "check_profile",
 #: 8 MB samples the gigabytes stayed resident). That variable also hands the writers' publish
 #: mode, data sharing and the discovery endpoints' history memory to the XML; the profile sets
 #: each to what rmw_fastrtps sets by default (SYNCHRONOUS, OFF, PREALLOCATED_WITH_REALLOC).
+#:
+#: The profile also limits the readers of the contract's data topics (:data:`LIMITED_TOPICS`:
+#: rmw_fastrtps gives a reader the profile named after its ROS topic) to
+#: :data:`READER_MAX_SAMPLES` samples held at once (resourceLimitsQos; received and not yet
+#: taken, or being reassembled from fragments, + 1 extra), whatever the ROS depth: what a flood
+#: of large samples leaves waiting in a node is ~9 x the sample size (rclpy hands a sample to
+#: Python only after Fast DDS stored it whole, and Fast DDS has no per-reader byte limit). A
+#: sample that arrives while the reader is full is neither stored nor acknowledged, so a reliable
+#: writer sends it again: nothing is overwritten in the reader, the writer's own history
+#: (KEEP_LAST 1000 for these topics) is the buffer. Fast DDS's intra-process delivery is off:
+#: with the limit it lost refused samples for good (docs/reliability.md "Bounded memory under
+#: floods").
 PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
+#: max_samples (and max_samples_per_instance) of the readers of :data:`LIMITED_TOPICS`.
+READER_MAX_SAMPLES = 8
+#: The topics whose readers get the sample limit (absolute names: a namespaced node's readers
+#: get the default reader profile, without it): the simulator's data topics but
+#: ``joint_states`` (a standard topic that source specs read BEST_EFFORT, where a full reader
+#: would lose samples instead of having them sent again).
+LIMITED_TOPICS = ("/transition", "/observation", "/action", "/episode_event",
+                  "/evaluation/true_reward")
 
 _MAX_PROFILE_BYTES = 1 << 20
 #: rmw_fastrtps' switch: "1" = take history memory policy, publish mode and data sharing from the

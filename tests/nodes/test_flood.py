@@ -1,12 +1,13 @@
 """A flood of oversized Transitions (docs/reliability.md "Bounded memory"): the recorder and
 the live learner refuse every one on its raw size before decoding (``too_large``), record /
-answer the valid ones around it, and exit cleanly. Memory is measured by bench/bench_flood.py,
-not here."""
+answer the valid ones around it, and exit cleanly (a reader holds 8 samples at most: the writer
+sends the rest as it takes them). Memory is measured by bench/bench_flood.py, not here."""
 from __future__ import annotations
 
 import signal
 
 from mce_irl_ros.ros import conversions as conv
+from mce_irl_ros.ros.dds import wait_acked
 from mce_irl_ros.ros.qos import QOS_DATA
 from tests.nodes._ros_helpers import (  # noqa: F401 - procs, ros_domain: fixtures
     probe_round_trip,
@@ -53,6 +54,9 @@ def test_flood_of_oversized_transitions_is_refused(procs, tmp_path):
         pub.publish(_transition(200, 0, 5000))
         assert spin_until(ex, lambda: any(e.episode_id == 200 for e in est), 30, [rec, ln]), \
             procs.outputs()
+        # readers hold 8 samples at most (the package's Fast DDS profile): a slower reader gets
+        # the rest of the flood as it takes them; every sample acknowledged = every one stored
+        assert not wait_acked(node, {"transition": pub}, 60), procs.outputs()
         spin_until(ex, lambda: False, 0.5)
         for p in (rec, ln):
             p.send(signal.SIGINT)

@@ -1,8 +1,9 @@
 """ros/dds.py: the Fast DDS profile is the package's data file, never a file in a shared temp
 directory (issue #33 finding 1), it is left alone where it does not apply, and a profile that
 cannot be used is said in the node log. The profile is used with RMW_FASTRTPS_USE_QOS_FROM_XML=1
-(data readers with DYNAMIC history memory, everything else as rmw_fastrtps sets it; issue #33
-flood), Fast DDS parses it without an error, and what the user set wins."""
+(data readers with DYNAMIC history memory and a sample limit, everything else as rmw_fastrtps
+sets it; issue #33 flood), Fast DDS parses it without an error, a burst over the readers' limit
+arrives whole, and what the user set wins."""
 from __future__ import annotations
 
 import os
@@ -78,6 +79,29 @@ def test_profile_sets_what_rmw_fastrtps_would_except_reader_memory():
         assert el.findtext(f"{_NS}qos/{_NS}data_sharing/{_NS}kind") == "OFF"
 
 
+def test_profile_bounds_what_waits_in_a_reader():
+    """The readers of the contract's data topics (profiles named after the topic) hold at most
+    READER_MAX_SAMPLES samples (+ 1 extra) whatever the ROS depth (issue #33 flood), consistently
+    (max_samples = max_instances x per instance), with the default reader's settings otherwise;
+    other readers keep Fast DDS's limits; the intra-process shortcut is off (with the limit it
+    lost refused samples for good)."""
+    root = ET.parse(dds.PROFILE_PATH).getroot()
+    default = _default(root, "data_reader")
+    assert default.find(_NS + "topic") is None
+    named = {e.get("profile_name"): e for e in root.iter(_NS + "data_reader")
+             if e.get("is_default_profile") != "true"}
+    assert sorted(named) == sorted(dds.LIMITED_TOPICS)
+    for el in named.values():
+        rl = el.find(f"{_NS}topic/{_NS}resourceLimitsQos")
+        val = {e.tag[len(_NS):]: int(e.text) for e in rl}
+        assert val == {"max_samples": dds.READER_MAX_SAMPLES, "max_instances": 1,
+                       "max_samples_per_instance": dds.READER_MAX_SAMPLES,
+                       "allocated_samples": dds.READER_MAX_SAMPLES, "extra_samples": 1}
+        assert el.findtext(_NS + "historyMemoryPolicy") == "DYNAMIC"
+        assert el.findtext(f"{_NS}qos/{_NS}data_sharing/{_NS}kind") == "OFF"
+    assert root.findtext(f"{_NS}library_settings/{_NS}intraprocess_delivery") == "OFF"
+
+
 @pytest.mark.parametrize("var,value", [("RMW_FASTRTPS_USE_QOS_FROM_XML", "0"),
                                        ("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")])
 def test_user_set_rmw_variables_win(env, var, value):
@@ -114,6 +138,22 @@ def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path):
             rclpy.spin_once(n, timeout_sec=0.05)
         assert cli.wait_for_service(timeout_sec=20)
         print("received", len(got))
+        # a burst of 8 x the sample limit on a limited topic, published before the reader takes
+        # any: the refused ones are sent again by the reliable writer, none is lost
+        from mce_irl_interfaces.msg import Transition
+        burst = []
+        topic = dds.LIMITED_TOPICS[0]
+        n.create_subscription(Transition, topic, lambda m: burst.append(m.step), 1000)
+        bpub = n.create_publisher(Transition, topic, 1000)
+        while bpub.get_subscription_count() < 1 and time.monotonic() - t < 40:
+            rclpy.spin_once(n, timeout_sec=0.05)
+        total = 8 * dds.READER_MAX_SAMPLES
+        for k in range(total):
+            bpub.publish(Transition(step=k, episode_id=987654321))
+        t = time.monotonic()
+        while len(burst) < total and time.monotonic() - t < 20:
+            rclpy.spin_once(n, timeout_sec=0.05)
+        print("burst", burst == list(range(total)), len(burst))
     """)
     envv = {k: v for k, v in os.environ.items() if k not in _VARS}
     envv.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
@@ -123,6 +163,7 @@ def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path):
     out = p.stdout + p.stderr
     assert p.returncode == 0, out
     assert "XMLPARSER" not in out and "received" in out, out
+    assert "burst True" in out, out
 
 
 def test_symlink_at_old_temp_path_is_never_followed(env, tmp_path):
