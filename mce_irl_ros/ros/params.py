@@ -290,7 +290,7 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     {...}}``, with ``/**`` or a namespace path allowed as the node key)."""
     import yaml
 
-    from mce_irl_ros.io.safe_yaml import int_over_64_bits
+    from mce_irl_ros.io.safe_yaml import CONSTRUCT_ERRORS, construct_error_text, int_over_64_bits
 
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -302,10 +302,10 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ParamError(f"{path}: not valid YAML: {exc}") from None
     except RecursionError:   # PyYAML's composer recurses per level ([[[[...: the fuzzer's)
         raise ParamError(f"{path}: not valid YAML: collections nested too deeply") from None
-    except (ValueError, OverflowError) as exc:   # PyYAML's constructors: 2001-02-30, !!int 1a,
-        # an integer of over 4300 digits
+    except CONSTRUCT_ERRORS as exc:   # PyYAML's constructors: 2001-02-30, !!int 1a, !!int
+        # alone (IndexError: found by the params fuzz target), an integer of over 4300 digits
         raise ParamError(f"{path}: not valid YAML: a value cannot be constructed "
-                         f"({str(exc)[:120]})") from None
+                         f"({construct_error_text(exc)})") from None
     bits = int_over_64_bits(data)
     if bits:   # ROS integer parameters are int64; such an int has no decimal text at all
         raise ParamError(f"{path}: an integer of {bits} bits (ROS integers are 64-bit)")

@@ -336,6 +336,7 @@ def _values(doc, limit: int = 64) -> list:
 def params(data: bytes) -> None:
     import yaml
 
+    from mce_irl_ros.io.safe_yaml import CONSTRUCT_ERRORS
     from mce_irl_ros.ros.params import ParamError, validate_params_file
 
     specs = _specs()
@@ -350,7 +351,7 @@ def params(data: bytes) -> None:
         try:   # the text as load_params_file reads it (universal newlines): one parse for both
             value = yaml.safe_load(data.decode("utf-8", "replace").replace("\r\n", "\n")
                                    .replace("\r", "\n"))
-        except (yaml.YAMLError, ValueError, OverflowError, RecursionError):
+        except (yaml.YAMLError, RecursionError, *CONSTRUCT_ERRORS):
             return   # load_params_file turned it into a ParamError (checked above)
     for v in _values(value):
         for p in _checkers():
