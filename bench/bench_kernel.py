@@ -310,15 +310,17 @@ def _load_impl(rev):
     return mod
 
 
-def interleaved(S, variants, rounds, old_rev=None):
+def interleaved(S, variants, rounds, old_rev=None, warmup=True):
     """All ``variants`` in this one process, in turn, ``rounds`` times (after one warm-up
     pass each): wall and CPU seconds per pass, so that the load the other processes of a
     shared machine put on it falls on every variant alike.  ``kernel1@REV``: the one-thread
-    kernel with the ``_numba_impl`` of git revision REV (``old_rev``)."""
+    kernel with the ``_numba_impl`` of git revision REV (``old_rev``).  ``warmup=False``: the
+    first round is timed too (for S = 1M, where a pass takes minutes).  ``hwm_MB``: the
+    process's peak RSS after each variant's first pass (VmHWM; monotone, so only the first
+    variant's is its own)."""
     from mce_irl_ros.core import kernels as kn
     from mce_irl_ros.core.occupancy import occupancy_measures
     from mce_irl_ros.core.soft_vi import soft_value_iteration
-    bw = bandwidth()
     task = _build(S)
     mdp, r = task.mdp, np.broadcast_to(task.reward[:, None], (S, A)).copy()
     cur = kn._impl()
@@ -342,9 +344,10 @@ def interleaved(S, variants, rounds, old_rev=None):
             return res.V, occ.per_time[-1], occ.discounted_sa
         runs[v] = run, impl
     times = {v: {"wall": [], "cpu": []} for v in variants}
-    ref, diffs = None, {}
+    ref, diffs, hwm = None, {}, {}
     loads = [os.getloadavg()]
-    for rnd in range(rounds + 1):            # round 0: warm-up (numba cache load, page faults)
+    first = 0 if warmup else 1
+    for rnd in range(first, rounds + 1):     # round 0: warm-up (numba cache load, page faults)
         for v in variants:
             fn, impl = runs[v]
             kn._IMPL = impl or cur
@@ -355,17 +358,19 @@ def interleaved(S, variants, rounds, old_rev=None):
                 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             finally:
                 kn._IMPL = cur
-            if rnd == 0:
+            if rnd == first:
                 arr = np.concatenate([out[0][0], out[1]])
                 ref = arr if ref is None else ref
                 diffs[v] = float(np.abs(arr - ref).max())
-            else:
+                hwm[v] = _status("VmHWM")
+            if rnd > 0:
                 times[v]["wall"].append(wall)
                 times[v]["cpu"].append(cpu)
             del out
             print(f"round {rnd} {v}: wall {wall:.2f} s cpu {cpu:.2f} s load {os.getloadavg()[0]:.1f}",
                   file=sys.stderr, flush=True)
         loads.append(os.getloadavg())
+    bw = bandwidth()                 # after the passes: its 1 GiB of buffers is not in their VmHWM
     floor = bytes_floor(S, mdp.nnz) / (bw * 1e9)
     rows = []
     base = "plain" if "plain" in variants else variants[-1]
@@ -373,21 +378,23 @@ def interleaved(S, variants, rounds, old_rev=None):
         w, c = times[v]["wall"], times[v]["cpu"]
         rows.append({"variant": v, "wall_s": w, "cpu_s": c, "min_wall_s": min(w),
                      "median_wall_s": statistics.median(w), "min_cpu_s": min(c),
-                     "median_cpu_s": statistics.median(c), "max_abs_diff_vs_first": diffs[v]})
+                     "median_cpu_s": statistics.median(c), "max_abs_diff_vs_first": diffs[v],
+                     "hwm_MB": hwm[v]})
     b = next(x for x in rows if x["variant"] == base)
     lines = [f"S = {S:,}, {rounds} rounds interleaved in one process; copy bandwidth {bw:.1f} GB/s, "
              f"bytes floor {floor:.2f} s; load average {loads[0][0]:.1f} at the start, "
              f"{max(x[0] for x in loads):.1f} max, {loads[-1][0]:.1f} at the end",
              f"| variant | CPU s min | CPU s median | wall s min | wall s median | wall min / floor | "
              f"CPU min / {base} | CPU median / {base} | wall min / {base} | wall median / {base} | "
-             f"max abs diff vs {variants[0]} |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"max abs diff vs {variants[0]} | peak RSS after it MB |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in rows:
         lines.append(
             f"| {x['variant']} | {x['min_cpu_s']:.2f} | {x['median_cpu_s']:.2f} | {x['min_wall_s']:.2f} | "
             f"{x['median_wall_s']:.2f} | {x['min_wall_s'] / floor:.1f} | "
             f"{x['min_cpu_s'] / b['min_cpu_s']:.2f} | {x['median_cpu_s'] / b['median_cpu_s']:.2f} | "
             f"{x['min_wall_s'] / b['min_wall_s']:.2f} | {x['median_wall_s'] / b['median_wall_s']:.2f} | "
-            f"{x['max_abs_diff_vs_first']:.1e} |")
+            f"{x['max_abs_diff_vs_first']:.1e} | {x['hwm_MB']:.0f} |")
     return {"S": S, "rounds": rounds, "copy_GBps": bw, "floor_s": floor, "load_avg": loads,
             "numba_threads": kn.resolve_threads(None), "rows": rows, "table": lines,
             "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
@@ -428,6 +435,7 @@ def main(argv=None):
                     help=f"for --interleave: {', '.join(IVARIANTS)}, plain, kernel1@REV (needs --old-rev)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--old-rev", default=None, help="git revision of the kernel1@REV variant")
+    ap.add_argument("--no-warmup", action="store_true", help="for --interleave: time the first round too")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
     args, _ = ap.parse_known_args(argv)
@@ -437,7 +445,7 @@ def main(argv=None):
         print(json.dumps(fn(**kw)))
         return 0
     if args.interleave:
-        res = interleaved(args.interleave, args.ivariants, args.rounds, args.old_rev)
+        res = interleaved(args.interleave, args.ivariants, args.rounds, args.old_rev, not args.no_warmup)
         print("\n".join(res["table"]))
         out = Path(args.out).resolve() if args.out else \
             REPO / "bench" / "results" / f"kernel_interleaved_{args.interleave}.json"

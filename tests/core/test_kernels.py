@@ -244,12 +244,25 @@ def test_refuses_a_problem_that_does_not_fit(monkeypatch):
         occupancy_measures(mdp, res.policy)
 
 
-def test_auto_engine_and_store():
+def test_auto_engine_and_store(monkeypatch):
     mdp, r = kernel_mdp(S=50, horizon=5)
     res = soft_value_iteration(mdp, r)
     assert res.engine == "numpy" and isinstance(res.policy, np.ndarray)   # small: reference, dense
     assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK) == "numba"            # from V alone
-    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK, lazy=False) == "numpy"  # dense tables fit
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK, lazy=False) == "numpy"  # dense, small
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_MIN_WORK - 1) == "numpy"
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_DENSE_MIN_WORK - 1, lazy=False) == "numpy"
+    assert kn.resolve_engine("auto", mdp, kn.AUTO_DENSE_MIN_WORK, lazy=False) == "numba"  # dense, big
+    dmdp = TabularMDP(mdp.transition_matrix.toarray().reshape(50, 4, 50), mdp.initial, horizon=5)
+    assert kn.resolve_engine("auto", dmdp, 1e18) == "numpy"                     # dense T: BLAS
+    monkeypatch.setattr(kn, "AUTO_DENSE_MIN_WORK", 0)     # a "big" dense pass: the kernel, dense tables
+    big = soft_value_iteration(mdp, r)
+    assert big.engine == "numba" and isinstance(big.policy, np.ndarray)
+    assert np.abs(big.V - res.V).max() <= 1e-10 and np.abs(big.policy - res.policy).max() <= 1e-10
+    o_big, o_ref = occupancy_measures(mdp, big.policy), occupancy_measures(mdp, res.policy, engine="numpy")
+    assert np.abs(o_big.per_time - o_ref.per_time).max() <= 1e-10
+    assert soft_value_iteration(mdp, r, store="lazy").policy.table is None   # auto: no policy_table
+    monkeypatch.undo()
     assert kn.dense_tables_fit(1e6) and not kn.dense_tables_fit(1e18)
     old = kn.set_defaults(engine="numba")
     try:

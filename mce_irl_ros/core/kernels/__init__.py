@@ -3,19 +3,30 @@
 One option selects the implementation everywhere: ``engine``
 
 * ``"numpy"``: the reference path (numpy + scipy's compiled CSR products), always available;
-* ``"numba"``: CSR kernels (:mod:`._numba_impl`): the backward step streams T once, the
-  forward step recomputes the policy from ``V`` (no ``(H, S, A)`` table) in a gather phase
-  and scatters in a second phase over the same rows (an (S*A,) float64 buffer between
-  them); a vectorised exp; multi-threaded over blocks of states;
-* ``"auto"`` (default): ``"numba"`` when the (H, S, A) policy / Q tables are not kept
-  (``store="lazy"``, which ``store="auto"`` picks only when the dense tables would not fit in
-  :data:`DENSE_MEMORY_FRACTION` of the available memory), numba imports, T is sparse and one
-  pass is big enough (``nnz * H >= AUTO_MIN_WORK``); else ``"numpy"``.  So "auto" keeps the
-  dense tables (which callers may index freely) while memory allows, and the kernel is what
-  makes S = 1M fit at all (no (H, S, A) table).  Speed is no longer the reason: measured on
-  this project's 2-core machine (docs/benchmarks.md, "Core at scale", S = 100k, CPU and wall
-  seconds per soft VI + occupancy pass) the kernel with lazy tables costs 0.75-0.9x the numpy path
-  with dense tables (before the 2026-12-24 kernel changes it cost more).
+* ``"numba"``: CSR kernels (:mod:`._numba_impl`): the backward step streams T once; the
+  forward step either recomputes the policy from ``V`` (no ``(H, S, A)`` table) in a gather
+  phase and scatters in a second phase over the same rows (an (S*A,) float64 buffer between
+  them), or, with a stored policy (a dense one, or the ``policy_table`` of a lazy pass), only
+  scatters; a vectorised exp; multi-threaded over blocks of states;
+* ``"auto"`` (default): ``"numpy"`` unless T is sparse, numba imports and one pass is big
+  enough, and then ``"numba"``: for a lazy pass (``store="lazy"``, which ``store="auto"``
+  picks only when the dense (H, S, A) policy and Q would not fit in
+  :data:`DENSE_MEMORY_FRACTION` of the available memory) from ``nnz * H >= AUTO_MIN_WORK``,
+  for a dense pass from ``nnz * H >= AUTO_DENSE_MIN_WORK`` (the kernel then writes the dense
+  policy in the backward step and the forward step only scatters).  Measured on this
+  project's 2-core machine (docs/benchmarks.md, "Core at scale", CPU seconds per soft VI +
+  occupancy pass, interleaved in one process, A = 8, 8 successors, H = 100): at S = 100k the
+  kernel with the dense policy costs 0.64-0.72x the numpy path with the same tables and the
+  lazy kernel (three random sweeps of T per step) 0.71-0.77x; at S = 30k and 10k the numpy
+  path is the cheaper (0.94x, 0.89x the dense kernel: V fits in L2), so below
+  ``AUTO_DENSE_MIN_WORK`` (S ~ 62k at that shape) a dense pass stays on numpy (which also
+  keeps small problems free of the numba import and compile).
+  ``policy_table`` (a stored pi_t for a lazy pass) is never chosen by "auto": where the dense
+  float64 policy fits the memory budget ``store="auto"`` keeps it (and the kernel uses it as
+  its table); where it does not, a float32 table would change results by ~1e-7 relative
+  (the float64 default is 1e-10 from the reference) and at S = 1M (3.2 GB) breaks the 4 GB
+  budget of issue #34, so it is opt-in (``policy_table="float32"`` or
+  ``set_defaults(policy_table=...)``).
 
 The process-wide default is :func:`set_defaults` (or the environment variables
 ``MCE_IRL_ENGINE`` / ``MCE_IRL_THREADS`` read at import).  numba is imported lazily, on
@@ -45,6 +56,11 @@ ENGINES = ("auto", "numba", "numpy")
 #: "float64": an (H, S, A) array of that dtype) so that the forward pass only scatters.
 POLICY_TABLES = ("off", "float32", "float64")
 AUTO_MIN_WORK = 2_000_000
+#: ``engine="auto"`` runs a dense pass (stored (H, S, A) policy) with the kernel from this
+#: ``nnz * H`` (S ~ 62k with A = 8, 8 successors, H = 100); smaller ones with numpy.  Measured
+#: (CPU s per pass, interleaved): S = 30k numpy 0.94x the kernel, S = 100k the kernel 0.64-0.72x
+#: numpy; the crossover in between was not measured.
+AUTO_DENSE_MIN_WORK = 400_000_000
 #: ``store="auto"`` keeps dense (H, S, A) tables while they fit in this share of the available
 #: memory (:func:`available_memory`); above it only V is kept (lazy tables, the kernel).
 DENSE_MEMORY_FRACTION = 0.25
@@ -105,8 +121,8 @@ def dense_tables_fit(nbytes: float) -> bool:
 
 def resolve_engine(engine: str | None, mdp, work: float, *, lazy: bool = True) -> str:
     """``"numba"`` or ``"numpy"`` for ``engine`` on ``mdp``; ``work`` = nnz * steps; ``lazy``:
-    whether the pass works from V alone (no stored (H, S, A) policy), the case "auto" gives
-    the kernel."""
+    whether the pass works from V alone (no stored (H, S, A) policy).  "auto": the kernel
+    for a sparse T from ``work >= AUTO_MIN_WORK`` (lazy) / ``AUTO_DENSE_MIN_WORK`` (dense)."""
     engine = _DEFAULTS["engine"] if engine is None else engine
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -116,8 +132,8 @@ def resolve_engine(engine: str | None, mdp, work: float, *, lazy: bool = True) -
         if _impl() is None:
             raise ImportError(f"engine='numba' needs numba: {_IMPL_ERR}")
         return "numba"
-    if lazy and mdp.is_sparse and work >= AUTO_MIN_WORK and numba_available() and \
-            _impl() is not None:
+    if mdp.is_sparse and work >= (AUTO_MIN_WORK if lazy else AUTO_DENSE_MIN_WORK) and \
+            numba_available() and _impl() is not None:
         return "numba"
     return "numpy"
 
