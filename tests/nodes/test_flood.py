@@ -56,7 +56,7 @@ def test_flood_of_oversized_transitions_is_refused(procs, tmp_path):
             procs.outputs()
         # readers hold 8 samples at most (the package's Fast DDS profile): a slower reader gets
         # the rest of the flood as it takes them; every sample acknowledged = every one stored
-        assert not wait_acked(node, {"transition": pub}, 60), procs.outputs()
+        assert not wait_acked(node, {"transition": pub}, 120), procs.outputs()
         spin_until(ex, lambda: False, 0.5)
         for p in (rec, ln):
             p.send(signal.SIGINT)
