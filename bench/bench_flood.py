@@ -92,7 +92,9 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         tail = re.sub(r"<historyMemoryPolicy>[A-Z_]+</historyMemoryPolicy>",
                       f"<historyMemoryPolicy>{m.group(1)}</historyMemoryPolicy>", tail, count=1)
     elif n and int(n.group(1)) == 0:
-        tail = re.sub(r"\s*<topic>.*?</topic>", "", tail, flags=re.S)
+        from bench.bench_reader_limit import without_reader_limits
+
+        tail = without_reader_limits(tail)[0]
     elif n:
         for tag in ("max_samples", "max_samples_per_instance", "allocated_samples"):
             tail = re.sub(rf"<{tag}>\d+</{tag}>", f"<{tag}>{n.group(1)}</{tag}>", tail)

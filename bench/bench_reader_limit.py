@@ -72,8 +72,8 @@ def rss_mib() -> float:
 
 def without_reader_limits(text: str) -> tuple[str, int]:
     """``text`` (a Fast DDS profile) with the ``<topic>`` blocks (resourceLimitsQos) of its
-    ``<data_reader>`` profiles removed, and how many were removed. (bench_flood's
-    ``xml:max_samples=0`` mode does the same to the package profile only.)"""
+    ``<data_reader>`` profiles removed, and how many were removed (also bench_flood's
+    ``xml:max_samples=0`` mode)."""
     removed = 0
 
     def strip(reader: re.Match) -> str:
