@@ -9,7 +9,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["tests", "tests.*", "bench", "bench.*"]),
-    package_data={"mce_irl_ros.tasks": ["assets/*.xml"], "mce_irl_ros.ros": ["fastdds_profile.xml"]},
+    package_data={"mce_irl_ros.tasks": ["assets/*.xml"],
+                  "mce_irl_ros.ros": ["fastdds_profile.xml", "fastdds_profile_bounded.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -25,10 +25,11 @@ times each (medians reported, with the load average before and after each run):
   PREALLOCATED_WITH_REALLOC: the behaviour before);
 * ``xml:<POLICY>``: the package profile with the readers' historyMemoryPolicy replaced by
   POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory;
-* ``xml:max_samples=<N>``: the package profile with the data topics' reader sample limit
-  (resourceLimitsQos max_samples / max_samples_per_instance, 8 in the package profile) set to N;
-  ``N = 0`` removes it (Fast DDS's defaults: the ROS depth alone bounds the history, the
-  profile before).
+* ``bounded``: the opt-in bounded profile (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``: the data
+  topics' readers hold at most 8 samples);
+* ``xml:max_samples=<N>``: the bounded profile with that reader sample limit (resourceLimitsQos
+  max_samples / max_samples_per_instance, 8) set to N; ``N = 0`` removes it (the ROS depth alone
+  bounds the history, as in the default profile).
 
 After ``--after`` seconds the flooding publisher is destroyed and, ``--gone`` seconds later, the
 RSS is read again (``gone_MiB``): with the reader sample limit the flood is still being sent
@@ -82,12 +83,14 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         return {}
     if mode == "rmw":
         return {"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}
-    from mce_irl_ros.ros.dds import PROFILE_PATH
-    text = PROFILE_PATH.read_text(encoding="utf-8")
+    if mode == "bounded":
+        return {"MCE_IRL_ROS_FASTDDS_PROFILE": "bounded"}
+    from mce_irl_ros.ros.dds import BOUNDED_PROFILE_PATH, PROFILE_PATH
+    n = re.fullmatch(r"xml:max_samples=(\d+)", mode)
+    text = (BOUNDED_PROFILE_PATH if n else PROFILE_PATH).read_text(encoding="utf-8")
     reader = text.index("<data_reader")
     head, tail = text[:reader], text[reader:]
     m = re.fullmatch(r"xml:([A-Z_]+)", mode)
-    n = re.fullmatch(r"xml:max_samples=(\d+)", mode)
     if m:
         tail = re.sub(r"<historyMemoryPolicy>[A-Z_]+</historyMemoryPolicy>",
                       f"<historyMemoryPolicy>{m.group(1)}</historyMemoryPolicy>", tail, count=1)
@@ -99,7 +102,8 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         for tag in ("max_samples", "max_samples_per_instance", "allocated_samples"):
             tail = re.sub(rf"<{tag}>\d+</{tag}>", f"<{tag}>{n.group(1)}</{tag}>", tail)
     else:
-        raise SystemExit(f"unknown mode {mode!r} (xml, rmw, xml:<POLICY>, xml:max_samples=<N>)")
+        raise SystemExit(f"unknown mode {mode!r} (xml, bounded, rmw, xml:<POLICY>, "
+                         "xml:max_samples=<N>)")
     text = head + tail
     alt = work / f"profile_{re.sub(r'[^A-Za-z0-9_]', '_', mode[4:])}.xml"
     alt.write_text(text, encoding="utf-8")

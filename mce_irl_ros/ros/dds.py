@@ -12,7 +12,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-__all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TOPICS",
+__all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TOPICS",
            "configure_dds",
            "check_profile", "wait_matched", "wait_acked"]
 
@@ -36,7 +36,8 @@ __all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TO
 #: mode, data sharing and the discovery endpoints' history memory to the XML; the profile sets
 #: each to what rmw_fastrtps sets by default (SYNCHRONOUS, OFF, PREALLOCATED_WITH_REALLOC).
 #:
-#: The profile also limits the readers of the contract's data topics (:data:`LIMITED_TOPICS`:
+#: The opt-in variant :data:`BOUNDED_PROFILE_PATH` (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``) also
+#: limits the readers of the contract's data topics (:data:`LIMITED_TOPICS`:
 #: rmw_fastrtps gives a reader the profile named after its ROS topic) to
 #: :data:`READER_MAX_SAMPLES` samples held at once (resourceLimitsQos; received and not yet
 #: taken, or being reassembled from fragments, + 1 extra), whatever the ROS depth: what a flood
@@ -46,8 +47,12 @@ __all__ = ["PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TO
 #: writer sends it again: nothing is overwritten in the reader, the writer's own history
 #: (KEEP_LAST 1000 for these topics) is the buffer. Fast DDS's intra-process delivery is off:
 #: with the limit it lost refused samples for good (docs/reliability.md "Bounded memory under
-#: floods").
+#: floods"). It is not the default: a refused sample then waits in the writer, and with it a
+#: recorder killed and restarted mid-run lost the last 204 of 2530 transitions (its resend /
+#: restart test), which the default profile never does.
 PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
+#: The bounded variant of :data:`PROFILE_PATH` (opt-in: ``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``).
+BOUNDED_PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile_bounded.xml")
 #: max_samples (and max_samples_per_instance) of the readers of :data:`LIMITED_TOPICS`.
 READER_MAX_SAMPLES = 8
 #: The topics whose readers get the sample limit (absolute names: a namespaced node's readers
@@ -91,7 +96,8 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
     (:data:`PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
     its reader history memory policy applies, unless the user set a profile file, another RMW
-    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0``. What the user set wins: with their own
+    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=bounded``: :data:`BOUNDED_PROFILE_PATH`).
+    What the user set wins: with their own
     profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``:
     rmw_fastrtps's own overrides, the behaviour before) or ``RMW_FASTRTPS_PUBLICATION_MODE``
     (which rmw_fastrtps ignores in XML mode) is kept and the variable is not set. Call before
@@ -101,12 +107,14 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
     Nothing is written, and no predictable path in a shared directory is touched."""
     rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    if not rmw.startswith("rmw_fastrtps") or os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") == "0":
+    choice = os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE", "")
+    if not rmw.startswith("rmw_fastrtps") or choice == "0":
         return None
     if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
             os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None
-    path = os.fspath(PROFILE_PATH if profile is None else profile)
+    default = BOUNDED_PROFILE_PATH if choice == "bounded" else PROFILE_PATH
+    path = os.fspath(default if profile is None else profile)
     problem = check_profile(path)
     if problem is not None:
         return (f"Fast DDS profile not used ({problem}): running on Fast DDS defaults (3 s "

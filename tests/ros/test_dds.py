@@ -84,8 +84,13 @@ def test_profile_bounds_what_waits_in_a_reader():
     READER_MAX_SAMPLES samples (+ 1 extra) whatever the ROS depth (issue #33 flood), consistently
     (max_samples = max_instances x per instance), with the default reader's settings otherwise;
     other readers keep Fast DDS's limits; the intra-process shortcut is off (with the limit it
-    lost refused samples for good)."""
-    root = ET.parse(dds.PROFILE_PATH).getroot()
+    lost refused samples for good). Only in the opt-in bounded profile: the default profile has
+    no named reader profiles (with the limit a restarted recorder lost transitions)."""
+    plain = ET.parse(dds.PROFILE_PATH).getroot()
+    assert [e for e in plain.iter(_NS + "data_reader")
+            if e.get("is_default_profile") != "true"] == []
+    assert plain.find(_NS + "library_settings") is None
+    root = ET.parse(dds.BOUNDED_PROFILE_PATH).getroot()
     default = _default(root, "data_reader")
     assert default.find(_NS + "topic") is None
     named = {e.get("profile_name"): e for e in root.iter(_NS + "data_reader")
@@ -113,15 +118,19 @@ def test_user_set_rmw_variables_win(env, var, value):
         assert "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
 
 
-def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path):
-    """A node process with the package's settings: Fast DDS reports no XML error (one bad element
-    drops the whole file, heartbeat and lease included) and a message goes through a reader
-    and a service made with it."""
+@pytest.mark.parametrize("choice", ["", "bounded"])
+def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path, choice):
+    """A node process with the package's settings (the default profile, and the opt-in bounded
+    one): Fast DDS reports no XML error (one bad element drops the whole file, heartbeat and
+    lease included) and a message goes through a reader and a service made with it."""
     code = textwrap.dedent("""
         import os, time
         from mce_irl_ros.ros import dds
         assert dds.configure_dds() is None
         assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
+        want = dds.BOUNDED_PROFILE_PATH if os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") \
+            else dds.PROFILE_PATH
+        assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(want)
         import rclpy
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
@@ -158,6 +167,8 @@ def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path):
     envv = {k: v for k, v in os.environ.items() if k not in _VARS}
     envv.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
     envv["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if choice:
+        envv["MCE_IRL_ROS_FASTDDS_PROFILE"] = choice
     p = subprocess.run([sys.executable, "-c", code], env=envv, capture_output=True, text=True,
                        timeout=90)
     out = p.stdout + p.stderr
