@@ -1,14 +1,15 @@
 #!/usr/bin/env python
 """Reader limit: what the Fast DDS reader sample limit costs a subscriber of a data topic.
 
-    .venv/bin/python -m bench.bench_reader_limit --profile mce_irl_ros/ros/fastdds_profile.xml \\
+    .venv/bin/python -m bench.bench_reader_limit --profile mce_irl_ros/ros/fastdds_profile_bounded.xml \\
         --small 800 --sleep 0.01 --duration 25          # a burst of small Transitions, slow reader
     .venv/bin/python -m bench.bench_reader_limit --profile <profile> --small 0 --big 100 \\
         --floats 60000 --duration 30                    # a burst of fragmented 480 KB Transitions
     ... --no-limit                                      # the same, the profile without the limit
 
-The package profile (``mce_irl_ros/ros/fastdds_profile.xml``) gives the readers of the contract's
-data topics (``mce_irl_ros.ros.dds.LIMITED_TOPICS``, ``/transition`` among them) a
+The opt-in bounded profile (``mce_irl_ros/ros/fastdds_profile_bounded.xml``,
+``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``; the default profile has no such limit) gives the
+readers of the contract's data topics (``mce_irl_ros.ros.dds.LIMITED_TOPICS``, ``/transition`` among them) a
 ``resourceLimitsQos`` of ``READER_MAX_SAMPLES`` (8) samples held at once, whatever the ROS depth: a
 sample that arrives while 8 wait is neither stored nor acknowledged, and the reliable writer sends
 it again later. This bench measures what that does to a burst.
