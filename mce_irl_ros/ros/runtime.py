@@ -52,11 +52,11 @@ from mce_irl_ros.ros.model_files import check_model_file
 from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
 from mce_irl_ros.ros.teardown import TeardownWatchdog, flush_and_exit, teardown
 
-#: Nodes whose constructor has not returned to :func:`run` yet. A subclass that refuses its
-#: configuration raises out of ``__init__`` with its rclpy node (DDS participant, rosout
-#: publisher) already built; ``run`` destroys it before the context shuts down (left alive,
-#: it once hung ``rclpy.try_shutdown`` in ``logging_fini``).
-_building: list[NodeBase] = []
+#: While :func:`run`'s factory builds the node (else None): the NodeBase instances constructed.
+#: A subclass that refuses its configuration raises out of ``__init__`` with its rclpy node (DDS
+#: participant, rosout publisher) already built; ``run`` destroys it before the context shuts
+#: down. Nodes built outside ``run`` (in-process callers, tests) are not recorded (nor kept).
+_building: list[NodeBase] | None = None
 
 __all__ = ["ConfigError", "NodeBase", "DropCounter", "run", "make_executor", "make_task",
            "SUMMARY_PREFIX", "parse_summary", "ros_cli_args"]
@@ -96,7 +96,8 @@ class NodeBase(Node):
 
     def __init__(self, node_name: str, **kwargs: Any):
         super().__init__(node_name, **kwargs)
-        _building.append(self)   # until run() has the node: destroyed if its __init__ raises
+        if _building is not None:   # run() is building it: destroyed if its __init__ raises
+            _building.append(self)
         self.exit_future = Future()
         self.exit_code = 0
         self.exit_reason = ""
@@ -327,6 +328,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
     SIGINT/SIGTERM arrives. Returns the process exit code (see the module docstring).
     ``console`` (default: ``args is None``, a console script's ``main()``): the process is
     ours to end, so it leaves through ``os._exit`` after the teardown."""
+    global _building
     console = args is None if console is None else bool(console)
     dds_problem = configure_dds()  # the reason the package's Fast DDS profile is not used
     argv = list(sys.argv if args is None else args)
@@ -347,7 +349,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
     executor = None
     reason = "exit requested"
     code = 0
-    del _building[:]
+    _building = []
     try:
         try:
             node = factory(ctx, argv)
@@ -358,7 +360,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
             return code
         finally:
             half_built = [n for n in _building if n is not node]
-            del _building[:]
+            _building = None
         if dds_problem:
             node.get_logger().warning(dds_problem)
         if sigs.signum is not None:
