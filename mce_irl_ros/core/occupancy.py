@@ -145,9 +145,9 @@ def _forward_numba(mdp, policy, per_time, disc_sa, threads):
     kern = csr_kernel(mdp)
     H = per_time.shape[0] - 1
     gamma = mdp.discount
-    table = policy.table if isinstance(policy, LazyTable) and policy._mdp is mdp else None
-    fused = table is None and isinstance(policy, LazyTable) and policy.kind == "policy" \
-        and policy._mdp is mdp and policy._full is None
+    ours = isinstance(policy, LazyTable) and policy._mdp is mdp
+    table = policy.table if ours else None
+    fused = ours and table is None and policy.kind == "policy" and policy._full is None
     if fused:
         V, r = policy._V, np.ascontiguousarray(policy._r, dtype=mdp.dtype)
         c = np.log(mdp.n_actions) if policy._backup == "mellowmax" else 0.0
