@@ -12,9 +12,8 @@ from typing import Any
 
 from rclpy.node import Node
 
-__all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES", "LIMITED_TOPICS",
-           "configure_dds",
-           "check_profile", "wait_matched", "wait_acked"]
+__all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES",
+           "LIMITED_TOPICS", "configure_dds", "check_profile", "wait_matched", "wait_acked"]
 
 
 #: The Fast DDS profile of the node processes, shipped as package data (it is static; nothing
@@ -97,10 +96,10 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     (:data:`PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
     its reader history memory policy applies, unless the user set a profile file, another RMW
     is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=bounded``: :data:`BOUNDED_PROFILE_PATH`).
-    What the user set wins: with their own
-    profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``:
-    rmw_fastrtps's own overrides, the behaviour before) or ``RMW_FASTRTPS_PUBLICATION_MODE``
-    (which rmw_fastrtps ignores in XML mode) is kept and the variable is not set. Call before
+    What the user set wins: with their own profile file nothing is changed; a user-set
+    ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour
+    before) or ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is
+    kept and the variable is not set. Call before
     ``rclpy.init``; child processes inherit both variables.
 
     Returns None when the profile is in use (or left alone on purpose), else the reason it
