@@ -5,6 +5,8 @@ numpy/scipy path and a plain scipy CSR reference, with the memory-bandwidth floo
     .venv/bin/python bench/bench_kernel.py                 # S = 10k, 100k, 1M (1M once), fit at 100k
     .venv/bin/python bench/bench_kernel.py --quick         # S = 10k, 50k, one repeat, no fit
     .venv/bin/python bench/bench_kernel.py --sizes 100000 --repeats 5 --fit 100000 1000000
+    .venv/bin/python bench/bench_kernel.py --interleave 100000 --ivariants kernel1 kernelN plain
+    .venv/bin/python bench/bench_kernel.py --scaling       # copy + random gathers, 1..all threads
 
 Problem: ``random_mdp`` with A = 8, 8 successors per (s, a), H = 100, gamma = 1, a
 Gaussian state reward.  One *pass* = one finite-horizon soft value iteration plus one
@@ -111,6 +113,49 @@ def gather_time(S, nnz, reps=3):
         cpu.append(time.process_time() - c0)
     del idx, out
     return min(ts[1:]), min(cpu[1:])
+
+
+def thread_scaling(S=1_000_000, nbytes=512 * 2**20, reps=7):
+    """Where the memory system saturates with threads: a streaming copy (``nbytes``, read +
+    write counted) and a random gather (max(8 S, 2**25) float64 from an (S,) vector, uniform
+    int32 indices: the kernel's access pattern) with numba ``prange`` at 1..all threads, best of
+    ``reps``. Returns rows of (threads, copy GB/s, gather ns per element)."""
+    import numba
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=False)
+    def copy(a, b):
+        for i in prange(a.size):
+            b[i] = a[i]
+
+    @njit(parallel=True, cache=False)
+    def gather(v, idx, out):
+        for i in prange(idx.size):
+            out[i] = v[idx[i]]
+
+    a = np.ones(nbytes // 8)
+    b = np.empty_like(a)
+    rng = np.random.default_rng(0)
+    v = rng.random(S)
+    idx = rng.integers(0, S, size=max(8 * S, 2**25), dtype=np.int32)
+    out = np.empty(idx.size)
+    rows = []
+    for n in range(1, numba.config.NUMBA_NUM_THREADS + 1):
+        numba.set_num_threads(n)
+        copy(a, b)
+        gather(v, idx, out)
+        tc, tg = [], []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            copy(a, b)
+            tc.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            gather(v, idx, out)
+            tg.append(time.perf_counter() - t0)
+        rows.append({"threads": n, "copy_GBps": 2 * a.nbytes / min(tc) / 1e9,
+                     "gather_ns": min(tg) / idx.size * 1e9, "S": S})
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return rows
 
 
 def plain_scipy_pass(P, PT, r, d0):
@@ -282,6 +327,7 @@ IVARIANTS = {
     "kernelN_t32": dict(engine="numba", store="lazy", threads=None, policy_table="float32"),
     "kernel1_dense": dict(engine="numba", store="dense", threads=1),
     "numpy": dict(engine="numpy", store="dense"),
+    "numpy_lazy": dict(engine="numpy", store="lazy"),   # where (H, S, A) tables do not fit
     "auto": dict(),
 }
 
@@ -436,6 +482,9 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--old-rev", default=None, help="git revision of the kernel1@REV variant")
     ap.add_argument("--no-warmup", action="store_true", help="for --interleave: time the first round too")
+    ap.add_argument("--scaling", type=int, nargs="*", default=None, metavar="S",
+                    help="only the memory system at 1..all threads: copy bandwidth and random "
+                         "gathers from an (S,) vector (default S = 100k and 1M)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--child-args", default="{}", help=argparse.SUPPRESS)
     args, _ = ap.parse_known_args(argv)
@@ -443,6 +492,23 @@ def main(argv=None):
         kw = json.loads(args.child_args)
         fn = {"pass": child_pass, "compile": child_compile, "fit": child_fit, "f32": child_f32}[args.child]
         print(json.dumps(fn(**kw)))
+        return 0
+    if args.scaling is not None:
+        print("| S of the gathered vector | threads | copy GB/s | x 1 thread | random gather ns per "
+              "element | x 1 thread |\n|---|---|---|---|---|---|")
+        rows = []
+        for S in args.scaling or [100_000, 1_000_000]:
+            res = thread_scaling(S)
+            rows += res
+            for r in res:
+                print(f"| {S:,} | {r['threads']} | {r['copy_GBps']:.1f} | "
+                      f"{r['copy_GBps'] / res[0]['copy_GBps']:.2f} | {r['gather_ns']:.2f} | "
+                      f"{res[0]['gather_ns'] / r['gather_ns']:.2f} |", flush=True)
+        out = Path(args.out).resolve() if args.out else REPO / "bench" / "results" / "kernel_scaling.json"
+        from mce_irl_ros.io.files import atomic_write_text, json_dumps
+        atomic_write_text(out, json_dumps({"rows": rows, "load_avg": os.getloadavg(),
+                                           "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}))
+        print(f"results: {out}")
         return 0
     if args.interleave:
         res = interleaved(args.interleave, args.ivariants, args.rounds, args.old_rev, not args.no_warmup)

@@ -318,7 +318,7 @@ def mce_irl(
         tables (large S, see :func:`~mce_irl_ros.core.soft_vi.soft_value_iteration`);
         there a Newton iteration costs several Hessian-vector products of about two
         passes each, while ``"lbfgs"`` needs one pass per evaluation (gradient only), the
-        cheaper choice at large S (docs/benchmarks.md, "Core at scale").
+        cheaper choice at large S (docs/benchmarks.md, "Core at scale", table 4).
     reward_net: a ``torch.nn.Module`` mapping ``features`` to rewards (S,) or
         (S, A); trained with Adam on the likelihood gradient of eq. 48.
     gap_tol: stop when the sup-norm feature gap |mu_E - mu_pi| <= gap_tol

@@ -14,13 +14,14 @@ One option selects the implementation everywhere: ``engine``
   :data:`DENSE_MEMORY_FRACTION` of the available memory) from ``nnz * H >= AUTO_MIN_WORK``,
   for a dense pass from ``nnz * H >= AUTO_DENSE_MIN_WORK`` (the kernel then writes the dense
   policy in the backward step and the forward step only scatters).  Measured on this
-  project's 2-core machine (docs/benchmarks.md, "Core at scale", CPU seconds per soft VI +
-  occupancy pass, interleaved in one process, A = 8, 8 successors, H = 100): at S = 100k the
-  kernel with the dense policy costs 0.64-0.72x the numpy path with the same tables and the
-  lazy kernel (three random sweeps of T per step) 0.71-0.77x; at S = 30k and 10k the numpy
-  path is the cheaper (0.94x, 0.89x the dense kernel: V fits in L2), so below
-  ``AUTO_DENSE_MIN_WORK`` (S ~ 62k at that shape) a dense pass stays on numpy (which also
-  keeps small problems free of the numba import and compile).
+  project's 2-core machine (docs/archive/benchmarks-log-2026.md, "Core at scale (issue #34):
+  the rounds of 2026-12-24", CPU seconds per soft VI + occupancy pass, interleaved in one
+  process, A = 8, 8 successors, H = 100): at S = 100k the kernel with the dense policy costs
+  0.64-0.72x the numpy path with the same tables and the lazy kernel (three random sweeps of
+  T per step) 0.71-0.77x; at S = 30k and 10k the numpy path is the cheaper (0.94x, 0.89x the
+  dense kernel: V fits in L2), so below ``AUTO_DENSE_MIN_WORK`` (S ~ 62k at that shape) a
+  dense pass stays on numpy (which also keeps small problems free of the numba import and
+  compile).
   ``policy_table`` (a stored pi_t for a lazy pass) is never chosen by "auto": where the dense
   float64 policy fits the memory budget ``store="auto"`` keeps it (and the kernel uses it as
   its table); where it does not, a float32 table would change results by ~1e-7 relative

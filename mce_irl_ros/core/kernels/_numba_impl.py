@@ -19,7 +19,8 @@ Backward step (t < H-1: ``has_next``; t = H-1: ``Q_t = r``):
 Forward step (the policy recomputed from V when no (H, S, A) table is stored): phase 1 gathers
 ``V_{t+1}`` through T for the chunk's rows and writes ``x = d_t(s) pi_t(a|s)``, with
 ``pi_t(a|s) = exp(Q_t(s, a) - V_t(s) - c)``, into a ``(S*A,)`` buffer; phase 2 scatters
-``x`` through the same rows into d_{t+1}.  Measured (docs/benchmarks.md, "Core at scale"):
+``x`` through the same rows into d_{t+1}.  Measured (docs/archive/benchmarks-log-2026.md,
+"Core at scale (issue #34): the rounds of 2026-12-24"):
 gathering and scattering in the same loop keeps two random-access (S,) vectors in cache
 at once (V_{t+1} and d_{t+1}: 1.6 MB at S = 100k against a 1 MiB L2, 16 MB at 1M against
 a 16 MiB L3), which cost more than reading the chunk's rows of T a second time.  With a
