@@ -276,13 +276,15 @@ class Simulator(NodeBase):
     def on_shutdown(self, reason: str) -> None:
         s = self.session
         self.io.answer_pending(self.prm.ack_timeout_s)
-        if self.ep.running and s.started and not s.finished:
-            try:  # tell listeners the running episode was cut, and let them have it
-                s.end_episode(conv.EVENT_TRUNCATED, self.now_ns())
-                if self.prm.ack_timeout_s > 0:
-                    self.io.wait_acked(min(self.prm.ack_timeout_s, 1.0), warn=False)
-            except Exception:  # noqa: BLE001 - the context may be gone already
-                pass
+        try:
+            if self.ep.running and s.started and not s.finished:
+                s.end_episode(conv.EVENT_TRUNCATED, self.now_ns())  # tell listeners it was cut
+            # let every matched subscriber have what was published: a reader that refuses
+            # samples while it is full (the bounded profile) leaves them in our writers
+            if self.prm.ack_timeout_s > 0:
+                self.io.wait_acked(self.prm.ack_timeout_s)
+        except Exception:  # noqa: BLE001 - the context may be gone already
+            pass
         if self.stats.run_t1 is None:
             self.stats.run_t1 = time.monotonic()
         self.log_summary()
