@@ -19,14 +19,15 @@ the old recorder defaults.
 ``--modes`` runs the same flood against differently configured nodes, interleaved, ``--repeats``
 times each (medians reported, with the load average before and after each run):
 
-* ``xml`` (the default since #33): the nodes' own ``configure_dds`` (package profile +
-  ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: data readers with DYNAMIC history memory);
+* ``xml``: the nodes' own ``configure_dds`` (the default package profile, the bounded one since
+  2026-12-24, + ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: data readers with DYNAMIC history memory);
 * ``rmw``: ``RMW_FASTRTPS_USE_QOS_FROM_XML=0``, rmw_fastrtps's own overrides (readers
   PREALLOCATED_WITH_REALLOC: the behaviour before);
 * ``xml:<POLICY>``: the package profile with the readers' historyMemoryPolicy replaced by
   POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory;
-* ``bounded``: the opt-in bounded profile (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``: the data
-  topics' readers hold at most 8 samples);
+* ``bounded``: the bounded profile named (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``, the default:
+  the data topics' readers hold at most 8 samples);
+* ``unbounded``: the profile without that limit (``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded``);
 * ``xml:max_samples=<N>``: the bounded profile with that reader sample limit (resourceLimitsQos
   max_samples / max_samples_per_instance, 8) set to N; ``N = 0`` removes it (the ROS depth alone
   bounds the history, as in the default profile).
@@ -83,8 +84,8 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         return {}
     if mode == "rmw":
         return {"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}
-    if mode == "bounded":
-        return {"MCE_IRL_ROS_FASTDDS_PROFILE": "bounded"}
+    if mode in ("bounded", "unbounded"):
+        return {"MCE_IRL_ROS_FASTDDS_PROFILE": mode}
     from mce_irl_ros.ros.dds import BOUNDED_PROFILE_PATH, PROFILE_PATH
     n = re.fullmatch(r"xml:max_samples=(\d+)", mode)
     text = (BOUNDED_PROFILE_PATH if n else PROFILE_PATH).read_text(encoding="utf-8")
@@ -102,7 +103,7 @@ def mode_env(mode: str, work: Path) -> dict[str, str]:
         for tag in ("max_samples", "max_samples_per_instance", "allocated_samples"):
             tail = re.sub(rf"<{tag}>\d+</{tag}>", f"<{tag}>{n.group(1)}</{tag}>", tail)
     else:
-        raise SystemExit(f"unknown mode {mode!r} (xml, bounded, rmw, xml:<POLICY>, "
+        raise SystemExit(f"unknown mode {mode!r} (xml, bounded, unbounded, rmw, xml:<POLICY>, "
                          "xml:max_samples=<N>)")
     text = head + tail
     alt = work / f"profile_{re.sub(r'[^A-Za-z0-9_]', '_', mode[4:])}.xml"

@@ -7,8 +7,8 @@
         --floats 60000 --duration 30                    # a burst of fragmented 480 KB Transitions
     ... --no-limit                                      # the same, the profile without the limit
 
-The opt-in bounded profile (``mce_irl_ros/ros/fastdds_profile_bounded.xml``,
-``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``; the default profile has no such limit) gives the
+The bounded profile (``mce_irl_ros/ros/fastdds_profile_bounded.xml``, the default;
+``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded`` selects the one without the limit) gives the
 readers of the contract's data topics (``mce_irl_ros.ros.dds.LIMITED_TOPICS``, ``/transition`` among them) a
 ``resourceLimitsQos`` of ``READER_MAX_SAMPLES`` (8) samples held at once, whatever the ROS depth: a
 sample that arrives while 8 wait is neither stored nor acknowledged, and the reliable writer sends

@@ -227,14 +227,38 @@ def resend_ab(repeats: int, episodes: int, logdir: str) -> list:
     return pairs
 
 
-def resend_rows(pairs: list) -> str:
+def profile_ab(repeats: int, episodes: int, logdir: str) -> list:
+    """simulator -> recorder (+ demonstrator) with the bounded Fast DDS profile (the default:
+    the data topics' readers hold at most 8 samples) and the unbounded one, interleaved (the
+    order alternates per pair)."""
+    saved = {k: os.environ.get(k) for k in ("MCE_IRL_ROS_FASTDDS_PROFILE",
+                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
+                                            "RMW_FASTRTPS_USE_QOS_FROM_XML")}
+    pairs = []
+    try:
+        for k in saved:        # each node process chooses its profile itself (configure_dds)
+            os.environ.pop(k, None)
+        for i in range(repeats):
+            pair = {}
+            for mode in (("bounded", "unbounded") if i % 2 == 0 else ("unbounded", "bounded")):
+                os.environ["MCE_IRL_ROS_FASTDDS_PROFILE"] = mode
+                pair[mode] = _run_nodes("events", episodes, logdir, True)
+            pairs.append({"off": pair["unbounded"], "on": pair["bounded"]})
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    return pairs
+
+
+def resend_rows(pairs: list, what: str = "resend buffer A/B", off_name: str = "off",
+                on_name: str = "on") -> str:
     off = [p["off"].get("steps_per_s") or float("nan") for p in pairs]
     on = [p["on"].get("steps_per_s") or float("nan") for p in pairs]
     ratios = [b / a for a, b in zip(off, on) if a and a == a and b == b]
     lossless = all(p[k].get("lossless") for p in pairs for k in ("off", "on"))
-    return (f"resend buffer A/B (simulator -> recorder + demonstrator, {len(pairs)} interleaved "
-            f"pairs): off {statistics.median(off):,.0f} steps/s, on "
-            f"{statistics.median(on):,.0f} steps/s, on/off median of paired ratios "
+    return (f"{what} (simulator -> recorder + demonstrator, {len(pairs)} interleaved "
+            f"pairs): {off_name} {statistics.median(off):,.0f} steps/s, {on_name} "
+            f"{statistics.median(on):,.0f} steps/s, {on_name}/{off_name} median of paired ratios "
             f"{statistics.median(ratios) if ratios else float('nan'):.3f} "
             f"(per pair {[round(r, 3) for r in ratios]}); "
             + ("recorded == published in every run" if lossless else "LOSS in some run"))
@@ -256,6 +280,8 @@ def main(argv=None) -> int:
     ap.add_argument("--busy-us", type=float, default=0.0, help=argparse.SUPPRESS)
     ap.add_argument("--resend-only", action="store_true",
                     help="only the A/B of the simulator's resend buffer (off vs default)")
+    ap.add_argument("--profile-only", action="store_true",
+                    help="only the A/B of the Fast DDS profile (unbounded vs bounded, the default)")
     args = ap.parse_args(argv)
     if args.role:
         _pingpong_role(args.role, args.kind, args.n, args.out, args.busy_us * 1e-6)
@@ -269,6 +295,11 @@ def main(argv=None) -> int:
     results: dict = {"machine": {"cores": os.cpu_count(), "node": platform.node()}}
     if args.resend_only:
         print(resend_rows(resend_ab(repeats, episodes, logdir)))
+        shutil.rmtree(logdir, ignore_errors=True)
+        return 0
+    if args.profile_only:
+        print(resend_rows(profile_ab(repeats, episodes, logdir), "Fast DDS profile A/B",
+                          "unbounded", "bounded"))
         shutil.rmtree(logdir, ignore_errors=True)
         return 0
     phys = bench_physics(0.5 if args.quick else 1.5)

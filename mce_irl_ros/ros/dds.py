@@ -1,5 +1,6 @@
 """DDS-level settings and waits: the Fast DDS profile the node processes use
-(:func:`configure_dds`, the package data file ``fastdds_profile.xml``), and waiting for
+(:func:`configure_dds`, the package data file ``fastdds_profile_bounded.xml``; the same without
+the reader sample limit in ``fastdds_profile.xml``), and waiting for
 publishers to match (:func:`wait_matched`) or for subscribers to acknowledge
 (:func:`wait_acked`)."""
 from __future__ import annotations
@@ -16,8 +17,10 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
            "LIMITED_TOPICS", "configure_dds", "check_profile", "wait_matched", "wait_acked"]
 
 
-#: The Fast DDS profile of the node processes, shipped as package data (it is static; nothing
-#: is written at run time, and nothing is read from a shared temp directory). It gives writers
+#: The Fast DDS profile of the node processes without the reader sample limit (the default,
+#: :data:`BOUNDED_PROFILE_PATH`, is this file plus that limit), shipped as package data (both
+#: are static; nothing is written at run time, and nothing is read from a shared temp
+#: directory). It gives writers
 #: a 50 ms heartbeat instead of the default 3 s: a reliable writer learns that a reader has
 #: everything (and a reader that matched the writer a moment after the writer matched it asks
 #: for what it missed) only on a heartbeat: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a
@@ -35,8 +38,8 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
 #: mode, data sharing and the discovery endpoints' history memory to the XML; the profile sets
 #: each to what rmw_fastrtps sets by default (SYNCHRONOUS, OFF, PREALLOCATED_WITH_REALLOC).
 #:
-#: The opt-in variant :data:`BOUNDED_PROFILE_PATH` (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``) also
-#: limits the readers of the contract's data topics (:data:`LIMITED_TOPICS`:
+#: The default, :data:`BOUNDED_PROFILE_PATH`, is this profile plus a sample limit on the
+#: readers of the contract's data topics (:data:`LIMITED_TOPICS`:
 #: rmw_fastrtps gives a reader the profile named after its ROS topic) to
 #: :data:`READER_MAX_SAMPLES` samples held at once (resourceLimitsQos; received and not yet
 #: taken, or being reassembled from fragments, + 1 extra), whatever the ROS depth: what a flood
@@ -46,11 +49,13 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
 #: writer sends it again: nothing is overwritten in the reader, the writer's own history
 #: (KEEP_LAST 1000 for these topics) is the buffer. Fast DDS's intra-process delivery is off:
 #: with the limit it lost refused samples for good (docs/reliability.md "Bounded memory under
-#: floods"). It is not the default: a refused sample then waits in the writer, and with it a
-#: recorder killed and restarted mid-run lost the last 204 of 2530 transitions (its resend /
-#: restart test), which the default profile never does.
+#: floods"). A refused sample waits in the writer, so a writer must wait for the
+#: acknowledgements before it exits (the simulator does, ``ack_timeout_s``): before it did, a
+#: simulator stopped while the recorder was behind lost that backlog (tests/faults/
+#: test_shutdown_drain.py). ``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded`` selects
+#: :data:`PROFILE_PATH` (no sample limit) instead.
 PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
-#: The bounded variant of :data:`PROFILE_PATH` (opt-in: ``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``).
+#: The default profile: :data:`PROFILE_PATH` with the reader sample limit of the data topics.
 BOUNDED_PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile_bounded.xml")
 #: max_samples (and max_samples_per_instance) of the readers of :data:`LIMITED_TOPICS`.
 READER_MAX_SAMPLES = 8
@@ -93,9 +98,10 @@ def check_profile(path: str | os.PathLike) -> str | None:
 
 def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
-    (:data:`PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
+    (:data:`BOUNDED_PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
     its reader history memory policy applies, unless the user set a profile file, another RMW
-    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=bounded``: :data:`BOUNDED_PROFILE_PATH`).
+    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=unbounded``: :data:`PROFILE_PATH`, the
+    profile without the reader sample limit).
     What the user set wins: with their own profile file nothing is changed; a user-set
     ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour
     before) or ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is
@@ -112,7 +118,7 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
             os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None
-    default = BOUNDED_PROFILE_PATH if choice == "bounded" else PROFILE_PATH
+    default = PROFILE_PATH if choice == "unbounded" else BOUNDED_PROFILE_PATH
     path = os.fspath(default if profile is None else profile)
     problem = check_profile(path)
     if problem is not None:

@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- mce_irl_ros package data (mce_irl_ros/ros/fastdds_profile_bounded.xml): the opt-in variant of
-     fastdds_profile.xml with a sample limit on the data topics' readers, used by mce_irl_ros.ros.dds.configure_dds
-     when MCE_IRL_ROS_FASTDDS_PROFILE=bounded. NOT the default: with it a recorder killed and restarted lost the
-     last 204 of 2530 transitions (tests/faults/test_restart_record.py), see docs/reliability.md. configure_dds
+<!-- mce_irl_ros package data (mce_irl_ros/ros/fastdds_profile_bounded.xml): the DEFAULT profile of the node
+     processes, fastdds_profile.xml with a sample limit on the data topics' readers, used by
+     mce_irl_ros.ros.dds.configure_dds unless MCE_IRL_ROS_FASTDDS_PROFILE=unbounded (fastdds_profile.xml) or =0 (none).
+     A refused sample waits in its writer: a writer must wait for the acknowledgements before it exits (the
+     simulator's ack_timeout_s; tests/faults/test_shutdown_drain.py), see docs/reliability.md. configure_dds
      sets FASTRTPS_DEFAULT_PROFILES_FILE to this file and RMW_FASTRTPS_USE_QOS_FROM_XML=1 (unless the user
      set either, or RMW_FASTRTPS_PUBLICATION_MODE; see docs/reliability.md "Bounded memory under floods").
 

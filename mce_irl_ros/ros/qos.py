@@ -26,7 +26,7 @@ QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The recorder's default subscription depth (KEEP_LAST): the publishers' own bound (QOS_DATA),
 #: so a reader that keeps up loses nothing, and depth x max_message_bytes bounds what waits. On
-#: the contract's data topics (``dds.LIMITED_TOPICS``) the opt-in bounded Fast DDS profile holds
+#: the contract's data topics (``dds.LIMITED_TOPICS``) the (default) bounded Fast DDS profile holds
 #: at most ``dds.READER_MAX_SAMPLES`` samples first (the rest are sent again by a reliable writer).
 RECORD_DEPTH = 1000
 #: The recorder's default max_message_bytes: the largest contract message of the tasks is far

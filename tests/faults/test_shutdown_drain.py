@@ -1,6 +1,6 @@
 """A simulator stopped with SIGINT lets a slow subscriber have everything it published.
 
-With the opt-in bounded Fast DDS profile (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``) a data
+With the bounded Fast DDS profile (the default; named here, whatever this process chose) a data
 reader holds at most 8 samples; what it refuses waits in the simulator's writer, which resends
 it as the reader takes its samples. So at SIGINT a slow subscriber's backlog is in the
 simulator's process, and it is lost unless the simulator waits for the acknowledgements before
@@ -24,7 +24,8 @@ SIM = {"mode": "realtime", "control_rate": 200.0, "num_episodes": 0, "episode_le
 
 
 def test_sigint_waits_for_a_slow_reader(procs, ros_domain, tmp_path):
-    # this process chose a profile at import (tests/nodes/_ros_helpers): name the bounded one
+    # this process chose a profile at import (tests/nodes/_ros_helpers): name the bounded one,
+    # so the test holds under MCE_IRL_ROS_FASTDDS_PROFILE=unbounded too
     env = dict(ros_domain, FASTRTPS_DEFAULT_PROFILES_FILE=str(dds.BOUNDED_PROFILE_PATH),
                RMW_FASTRTPS_USE_QOS_FROM_XML="1")
     log = open(tmp_path / "reader.log", "w+")

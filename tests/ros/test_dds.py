@@ -49,12 +49,13 @@ def _configure_in_thread(timeout_s: float = 5.0):
 
 
 def test_profile_is_package_data(env, tmp_path):
-    assert dds.PROFILE_PATH.is_file() and dds.PROFILE_PATH.parent.name == "ros"
-    text = dds.PROFILE_PATH.read_text(encoding="utf-8")
-    assert "<heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec>" in text
-    assert "<leaseDuration><sec>3</sec>" in text
+    for path in (dds.PROFILE_PATH, dds.BOUNDED_PROFILE_PATH):
+        assert path.is_file() and path.parent.name == "ros"
+        text = path.read_text(encoding="utf-8")
+        assert "<heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec>" in text
+        assert "<leaseDuration><sec>3</sec>" in text
     assert dds.configure_dds() is None
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
     assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
     assert not list(tmp_path.iterdir())  # (d) nothing written, no .tmp left behind
 
@@ -64,10 +65,11 @@ def _default(root, tag):
     return el
 
 
-def test_profile_sets_what_rmw_fastrtps_would_except_reader_memory():
+@pytest.mark.parametrize("which", ["PROFILE_PATH", "BOUNDED_PROFILE_PATH"])
+def test_profile_sets_what_rmw_fastrtps_would_except_reader_memory(which):
     """In XML mode rmw_fastrtps leaves publish mode, history memory policy, data sharing and the
     discovery endpoints' memory to the profile: each is what rmw sets, but the readers' memory."""
-    root = ET.parse(dds.PROFILE_PATH).getroot()
+    root = ET.parse(getattr(dds, which)).getroot()
     builtin = _default(root, "participant").find(f"{_NS}rtps/{_NS}builtin")
     assert builtin.findtext(_NS + "readerHistoryMemoryPolicy") == "PREALLOCATED_WITH_REALLOC"
     assert builtin.findtext(_NS + "writerHistoryMemoryPolicy") == "PREALLOCATED_WITH_REALLOC"
@@ -84,8 +86,8 @@ def test_profile_bounds_what_waits_in_a_reader():
     READER_MAX_SAMPLES samples (+ 1 extra) whatever the ROS depth (issue #33 flood), consistently
     (max_samples = max_instances x per instance), with the default reader's settings otherwise;
     other readers keep Fast DDS's limits; the intra-process shortcut is off (with the limit it
-    lost refused samples for good). Only in the opt-in bounded profile: the default profile has
-    no named reader profiles (with the limit a restarted recorder lost transitions)."""
+    lost refused samples for good). In the bounded profile (the default); the unbounded one
+    (``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded``) has no named reader profiles."""
     plain = ET.parse(dds.PROFILE_PATH).getroot()
     assert [e for e in plain.iter(_NS + "data_reader")
             if e.get("is_default_profile") != "true"] == []
@@ -112,24 +114,24 @@ def test_profile_bounds_what_waits_in_a_reader():
 def test_user_set_rmw_variables_win(env, var, value):
     env.setenv(var, value)
     assert dds.configure_dds() is None
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
     assert os.environ[var] == value
     if var != "RMW_FASTRTPS_USE_QOS_FROM_XML":
         assert "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
 
 
-@pytest.mark.parametrize("choice", ["", "bounded"])
+@pytest.mark.parametrize("choice", ["", "unbounded"])
 def test_fast_dds_parses_the_profile_in_xml_mode(tmp_path, choice):
-    """A node process with the package's settings (the default profile, and the opt-in bounded
-    one): Fast DDS reports no XML error (one bad element drops the whole file, heartbeat and
+    """A node process with the package's settings (the default bounded profile, and the
+    unbounded one): Fast DDS reports no XML error (one bad element drops the whole file, heartbeat and
     lease included) and a message goes through a reader and a service made with it."""
     code = textwrap.dedent("""
         import os, time
         from mce_irl_ros.ros import dds
         assert dds.configure_dds() is None
         assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
-        want = dds.BOUNDED_PROFILE_PATH if os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") \
-            else dds.PROFILE_PATH
+        want = dds.PROFILE_PATH if os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE") \
+            else dds.BOUNDED_PROFILE_PATH
         assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(want)
         import rclpy
         from std_msgs.msg import String
@@ -185,7 +187,7 @@ def test_symlink_at_old_temp_path_is_never_followed(env, tmp_path):
     assert dds.configure_dds() is None
     assert victim.read_text() == "precious"
     assert os.path.islink(_old_path(tmp_path))           # not replaced either
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
 
 
 def test_foreign_file_at_old_temp_path_is_not_used(env, tmp_path):
@@ -198,7 +200,7 @@ def test_foreign_file_at_old_temp_path_is_not_used(env, tmp_path):
         os.chown(planted, 65534, 65534)
     before = os.stat(planted)
     assert dds.configure_dds() is None
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
     after = os.stat(planted)
     assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
 
@@ -207,7 +209,7 @@ def test_fifo_at_old_temp_path_does_not_hang(env, tmp_path):
     # (c) open() of a FIFO blocks until a writer comes: it used to hang every node
     os.mkfifo(_old_path(tmp_path))
     assert _configure_in_thread() is None
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
 
 
 @pytest.mark.parametrize("kind", ["missing", "fifo", "directory", "not_xml"])
@@ -220,7 +222,7 @@ def test_unusable_profile_gives_the_reason(env, tmp_path, kind):
         bad.mkdir()
     elif kind == "not_xml":
         bad.write_text("hello")
-    env.setattr(dds, "PROFILE_PATH", bad)
+    env.setattr(dds, "BOUNDED_PROFILE_PATH", bad)
     out: dict = {}
     th = threading.Thread(target=lambda: out.setdefault("r", dds.configure_dds()), daemon=True)
     th.start()
@@ -236,7 +238,7 @@ def test_missing_profile_is_in_the_node_log(tmp_path):
     code = textwrap.dedent(f"""
         from pathlib import Path
         from mce_irl_ros.ros import dds
-        dds.PROFILE_PATH = Path({str(tmp_path / 'gone.xml')!r})
+        dds.BOUNDED_PROFILE_PATH = Path({str(tmp_path / 'gone.xml')!r})
         import mce_irl_ros.ros.runtime as rt
         rt.configure_dds = dds.configure_dds
         class N(rt.NodeBase):
