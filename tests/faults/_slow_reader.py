@@ -1,8 +1,8 @@
 """A deliberately slow ``transition`` subscriber for test_shutdown_drain (run as
 ``python -m tests.faults._slow_reader DELAY_S``): the package's DDS profile as selected by the
 environment (``MCE_IRL_ROS_FASTDDS_PROFILE``), a raw KEEP_LAST 1000 RELIABLE subscription that
-sleeps ``DELAY_S`` per message. Prints ``READY`` once subscribed and, on SIGINT / SIGTERM,
-``RECEIVED <n>``."""
+sleeps ``DELAY_S`` per message. Prints ``READY`` once subscribed, ``COUNT <n>`` whenever the
+count of messages taken changed and, on SIGINT / SIGTERM, ``RECEIVED <n>``."""
 from __future__ import annotations
 
 import signal
@@ -21,11 +21,12 @@ def main() -> int:
     import rclpy
     from mce_irl_interfaces.msg import Transition
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
 
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
-    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("slow_reader")
     got = [0]
 
@@ -37,8 +38,12 @@ def main() -> int:
                      reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(Transition, "transition", take, qos, raw=True)
     print("READY", flush=True)
+    shown = 0
     while not stop:
         rclpy.spin_once(node, timeout_sec=0.05)
+        if got[0] != shown:
+            shown = got[0]
+            print(f"COUNT {shown}", flush=True)
     print(f"RECEIVED {got[0]}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

@@ -23,6 +23,12 @@ SIM = {"mode": "realtime", "control_rate": 200.0, "num_episodes": 0, "episode_le
        "seed": 1, "ack_timeout_s": 15.0}
 
 
+def _count(log) -> int:
+    """The reader's last ``COUNT`` line (0 before the first)."""
+    counts = re.findall(r"^COUNT (\d+)$", log.read_text(), flags=re.M)
+    return int(counts[-1]) if counts else 0
+
+
 def test_sigint_waits_for_a_slow_reader(procs, ros_domain, tmp_path):
     # this process chose a profile at import (tests/nodes/_ros_helpers): name the bounded one,
     # so the test holds under MCE_IRL_ROS_FASTDDS_PROFILE=unbounded too
@@ -45,7 +51,11 @@ def test_sigint_waits_for_a_slow_reader(procs, ros_domain, tmp_path):
         assert wait_exit(sim, 40) == 0, procs.outputs()
         waited = time.monotonic() - t0
         published = sim.summary()["transitions_published"]
-        time.sleep(1.0)            # the reader takes the <= 8 samples it holds
+        # the reader still takes the <= 8 samples it holds; what the simulator's writer had not
+        # delivered when it exited never comes
+        deadline = time.monotonic() + 10
+        while _count(tmp_path / "reader.log") < published and time.monotonic() < deadline:
+            time.sleep(0.05)
         reader.send_signal(signal.SIGINT)
         reader.wait(20)
         out = (tmp_path / "reader.log").read_text()
