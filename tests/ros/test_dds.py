@@ -109,6 +109,24 @@ def test_profile_bounds_what_waits_in_a_reader():
     assert root.findtext(f"{_NS}library_settings/{_NS}intraprocess_delivery") == "OFF"
 
 
+def _shared_part(path) -> list[bytes]:
+    """The profile's elements other than the reader sample limit's (the named data_reader
+    profiles and library_settings), whitespace dropped: what both package profiles must share."""
+    root = ET.parse(path).getroot()
+    for el in root.iter():
+        el.text = (el.text or "").strip() or None
+        el.tail = None
+    return [ET.tostring(el) for el in root             # root: <profiles>
+            if el.tag != _NS + "library_settings"
+            and not (el.tag == _NS + "data_reader" and el.get("is_default_profile") != "true")]
+
+
+def test_the_two_profiles_differ_only_in_the_reader_limit():
+    """fastdds_profile_bounded.xml is fastdds_profile.xml plus the limit: a change to one's
+    participant, writer or default reader settings must be made in the other too."""
+    assert _shared_part(dds.BOUNDED_PROFILE_PATH) == _shared_part(dds.PROFILE_PATH)
+
+
 @pytest.mark.parametrize("var,value", [("RMW_FASTRTPS_USE_QOS_FROM_XML", "0"),
                                        ("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")])
 def test_user_set_rmw_variables_win(env, var, value):
