@@ -30,7 +30,7 @@ times each (medians reported, with the load average before and after each run):
 * ``unbounded``: the profile without that limit (``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded``);
 * ``xml:max_samples=<N>``: the bounded profile with that reader sample limit (resourceLimitsQos
   max_samples / max_samples_per_instance, 8) set to N; ``N = 0`` removes it (the ROS depth alone
-  bounds the history, as in the default profile).
+  bounds the history, as in the unbounded profile).
 
 After ``--after`` seconds the flooding publisher is destroyed and, ``--gone`` seconds later, the
 RSS is read again (``gone_MiB``): with the reader sample limit the flood is still being sent

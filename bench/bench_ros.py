@@ -246,11 +246,14 @@ def profile_ab(repeats: int, episodes: int, logdir: str) -> list:
             pairs.append({"off": pair["unbounded"], "on": pair["bounded"]})
     finally:
         for k, v in saved.items():
-            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return pairs
 
 
-def resend_rows(pairs: list, what: str = "resend buffer A/B", off_name: str = "off",
+def ab_rows(pairs: list, what: str = "resend buffer A/B", off_name: str = "off",
                 on_name: str = "on") -> str:
     off = [p["off"].get("steps_per_s") or float("nan") for p in pairs]
     on = [p["on"].get("steps_per_s") or float("nan") for p in pairs]
@@ -294,11 +297,11 @@ def main(argv=None) -> int:
           f"{platform.python_version()}, {repeats} repeats (median), episodes of 50 steps")
     results: dict = {"machine": {"cores": os.cpu_count(), "node": platform.node()}}
     if args.resend_only:
-        print(resend_rows(resend_ab(repeats, episodes, logdir)))
+        print(ab_rows(resend_ab(repeats, episodes, logdir)))
         shutil.rmtree(logdir, ignore_errors=True)
         return 0
     if args.profile_only:
-        print(resend_rows(profile_ab(repeats, episodes, logdir), "Fast DDS profile A/B",
+        print(ab_rows(profile_ab(repeats, episodes, logdir), "Fast DDS profile A/B",
                           "unbounded", "bounded"))
         shutil.rmtree(logdir, ignore_errors=True)
         return 0
@@ -356,7 +359,7 @@ def main(argv=None) -> int:
     for a, b, c in rows:
         print(f"{a:<{w0}}  {b:>{w1}}  {c}")
     print()
-    print(resend_rows(results["resend_ab"]))
+    print(ab_rows(results["resend_ab"]))
     for key in ("events", "events+obs_first", "single"):
         errs = [x["error"] for k in ("pingpong", "lockstep", "record") for x in results[key][k]
                 if "error" in x]

@@ -18,18 +18,16 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
 
 
 #: The Fast DDS profile of the node processes without the reader sample limit (the default,
-#: :data:`BOUNDED_PROFILE_PATH`, is this file plus that limit), shipped as package data (both
-#: are static; nothing is written at run time, and nothing is read from a shared temp
-#: directory). It gives writers
-#: a 50 ms heartbeat instead of the default 3 s: a reliable writer learns that a reader has
-#: everything (and a reader that matched the writer a moment after the writer matched it asks
-#: for what it missed) only on a heartbeat: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a
-#: recorder that was matched late by a second got the first samples only after seconds, or
-#: never if the simulator had exited. Participants announce themselves every 0.5 s with a 3 s
-#: lease (Fast DDS defaults: 3 s / 20 s), so the peers of a killed process (kill -9: no
-#: goodbye) unmatch it after ~3 s, not 20 s: a lockstep simulator with
-#: ``pause_when_unmatched`` stops publishing to a dead recorder that much sooner (see
-#: docs/reliability.md).
+#: :data:`BOUNDED_PROFILE_PATH`, is this file plus that limit), shipped as package data (both are
+#: static; nothing is written at run time, and nothing is read from a shared temp directory). It
+#: gives writers a 50 ms heartbeat instead of the default 3 s: a reliable writer learns that a
+#: reader has everything (and a reader that matched the writer a moment after the writer matched it
+#: asks for what it missed) only on a heartbeat: with 3 s, ``wait_for_all_acked`` took ~2.5 s and a
+#: recorder that was matched late by a second got the first samples only after seconds, or never if
+#: the simulator had exited. Participants announce themselves every 0.5 s with a 3 s lease (Fast
+#: DDS defaults: 3 s / 20 s), so the peers of a killed process (kill -9: no goodbye) unmatch it
+#: after ~3 s, not 20 s: a lockstep simulator with ``pause_when_unmatched`` stops publishing to a
+#: dead recorder that much sooner (see docs/reliability.md).
 #:
 #: With it, :func:`configure_dds` sets ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that the profile's
 #: data reader history memory policy DYNAMIC is used (rmw_fastrtps otherwise forces
@@ -98,15 +96,14 @@ def check_profile(path: str | os.PathLike) -> str | None:
 
 def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
-    (:data:`BOUNDED_PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` so that
-    its reader history memory policy applies, unless the user set a profile file, another RMW
-    is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=unbounded``: :data:`PROFILE_PATH`, the
-    profile without the reader sample limit).
-    What the user set wins: with their own profile file nothing is changed; a user-set
-    ``RMW_FASTRTPS_USE_QOS_FROM_XML`` (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour
-    before) or ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is
-    kept and the variable is not set. Call before
-    ``rclpy.init``; child processes inherit both variables.
+    (:data:`BOUNDED_PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``
+    so that its reader history memory policy applies, unless the user set a profile file,
+    another RMW is selected, or ``MCE_IRL_ROS_FASTDDS_PROFILE=0`` (``=unbounded``:
+    :data:`PROFILE_PATH`, the profile without the reader sample limit). What the user set wins:
+    with their own profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML``
+    (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour before) or
+    ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is kept and the
+    variable is not set. Call before ``rclpy.init``; child processes inherit both variables.
 
     Returns None when the profile is in use (or left alone on purpose), else the reason it
     cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
