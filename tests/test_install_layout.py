@@ -48,6 +48,7 @@ CONSOLE_SCRIPTS = {
     "bag_check": ("mce_irl_ros.cli.bag_check", "main"),
     "export_demos": ("mce_irl_ros.cli.export_demos", "main"),
     "reward_mean": ("mce_irl_ros.cli.reward_mean", "main"),
+    "dds_profile": ("mce_irl_ros.cli.dds_profile", "main"),
     "mce_demo": ("mce_irl_ros.cli.demo", "main"),
 }
 

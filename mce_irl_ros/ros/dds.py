@@ -5,16 +5,21 @@ publishers to match (:func:`wait_matched`) or for subscribers to acknowledge
 (:func:`wait_acked`)."""
 from __future__ import annotations
 
+import functools
 import os
+import re
 import stat
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
 
 __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES",
-           "LIMITED_TOPICS", "configure_dds", "check_profile", "wait_matched", "wait_acked"]
+           "LIMITED_TOPICS", "configure_dds", "check_profile", "namespaced_topics",
+           "bounded_profile_xml", "limited_readers", "unlimited_data_readers", "wait_matched",
+           "wait_acked"]
 
 
 #: The Fast DDS profile of the node processes without the reader sample limit (the default,
@@ -58,7 +63,8 @@ BOUNDED_PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile_bound
 #: max_samples (and max_samples_per_instance) of the readers of :data:`LIMITED_TOPICS`.
 READER_MAX_SAMPLES = 8
 #: The topics whose readers get the sample limit (absolute names: a namespaced node's readers
-#: get the default reader profile, without it): the simulator's data topics but
+#: get the default reader profile, without it, unless the profile in use names them too:
+#: :func:`bounded_profile_xml`, the ``dds_profile`` command): the simulator's data topics but
 #: ``joint_states`` (a standard topic that source specs read BEST_EFFORT, where a full reader
 #: would lose samples instead of having them sent again).
 LIMITED_TOPICS = ("/transition", "/observation", "/action", "/episode_event",
@@ -103,7 +109,9 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     with their own profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML``
     (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour before) or
     ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is kept and the
-    variable is not set. Call before ``rclpy.init``; child processes inherit both variables.
+    variable is not set. Any other value of ``MCE_IRL_ROS_FASTDDS_PROFILE`` is the path of a
+    profile file to use the same way (e.g. one :func:`bounded_profile_xml` wrote for a
+    namespace). Call before ``rclpy.init``; child processes inherit both variables.
 
     Returns None when the profile is in use (or left alone on purpose), else the reason it
     cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
@@ -115,7 +123,10 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
             os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None
-    default = PROFILE_PATH if choice == "unbounded" else BOUNDED_PROFILE_PATH
+    if choice in ("", "bounded", "unbounded"):
+        default = PROFILE_PATH if choice == "unbounded" else BOUNDED_PROFILE_PATH
+    else:   # a file of the user's, e.g. written by ``dds_profile --namespace /robot1``
+        default = Path(choice).expanduser()
     path = os.fspath(default if profile is None else profile)
     problem = check_profile(path)
     if problem is not None:
@@ -126,6 +137,82 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     if QOS_FROM_XML_VAR not in os.environ and "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:
         os.environ[QOS_FROM_XML_VAR] = "1"
     return None
+
+
+_READER_RE = re.compile(r'(?s)\n  <data_reader profile_name="/transition">.*?</data_reader>\n')
+
+
+def namespaced_topics(namespace: str) -> tuple[str, ...]:
+    """:data:`LIMITED_TOPICS` as a node in ``namespace`` (e.g. ``/robot1``) names them."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return tuple(ns + t for t in LIMITED_TOPICS)
+
+
+def bounded_profile_xml(topics: Sequence[str]) -> str:
+    """The text of the default profile (:data:`BOUNDED_PROFILE_PATH`) with the reader sample
+    limit on ``topics`` too: absolute ROS topic names, e.g. :func:`namespaced_topics` of a
+    namespace, or where a remapping put a data topic. rmw_fastrtps matches a reader's profile
+    by its exact topic name, so a node in ``/robot1`` needs ``/robot1/transition`` named.
+    Raises ValueError naming a topic that is not a valid absolute ROS topic name."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    text = BOUNDED_PROFILE_PATH.read_text(encoding="utf-8")
+    block = _READER_RE.search(text)
+    if block is None:   # pragma: no cover - the package file is tested
+        raise RuntimeError(f"{BOUNDED_PROFILE_PATH}: no /transition reader profile to copy")
+    added: list[str] = []
+    for topic in topics:
+        try:
+            validate_full_topic_name(topic)
+        except InvalidTopicNameException as exc:
+            first = str(exc).splitlines()[0]
+            raise ValueError(f"not an absolute ROS topic name: {topic!r} ({first})") from None
+        if topic not in LIMITED_TOPICS and topic not in added:
+            added.append(topic)
+    extra = "".join(block.group(0).replace('"/transition"', f'"{t}"', 1) for t in added)
+    end = text.rindex("</profiles>")
+    return text[:end].rstrip("\n") + "\n" + extra.lstrip("\n") + text[end:]
+
+
+@functools.lru_cache(maxsize=8)
+def limited_readers(path: str) -> frozenset[str]:
+    """The topics that the profile file ``path`` gives a reader sample limit (named
+    data_reader profiles with a ``max_samples``); empty if it cannot be read or parsed. Read
+    once per process and path (Fast DDS, too, reads its profile file once)."""
+    import xml.etree.ElementTree as ET
+
+    if check_profile(path) is not None:
+        return frozenset()
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return frozenset()
+    ns = root.tag[:root.tag.index("}") + 1] if root.tag.startswith("{") else ""
+    return frozenset(el.get("profile_name", "") for el in root.iter(ns + "data_reader")
+                     if el.get("is_default_profile") != "true"
+                     and el.find(f"{ns}topic/{ns}resourceLimitsQos/{ns}max_samples") is not None)
+
+
+def unlimited_data_readers(topic_names: Sequence[str]) -> list[str]:
+    """Of a node's subscription topics, the data topics (named like one of
+    :data:`LIMITED_TOPICS`, in any namespace) whose readers get no sample limit from the
+    bounded profile in use (``FASTRTPS_DEFAULT_PROFILES_FILE`` is the package's
+    :data:`BOUNDED_PROFILE_PATH` or the file ``MCE_IRL_ROS_FASTDDS_PROFILE`` names, as
+    :func:`configure_dds` sets it here or in a parent process): a namespaced node with the
+    package profile. Empty with no profile, the unbounded one, or a profile file of the user's
+    set directly (theirs to decide)."""
+    active = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")
+    choice = os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE", "")
+    mine = {os.fspath(BOUNDED_PROFILE_PATH)} if choice in ("", "bounded") else set()
+    if choice not in ("", "0", "bounded", "unbounded"):
+        mine.add(os.fspath(Path(choice).expanduser()))
+    if not active or active not in mine:
+        return []
+    limited = limited_readers(active)
+    bases = {t.rsplit("/", 1)[1] for t in LIMITED_TOPICS}
+    return sorted({t for t in topic_names
+                   if t.rsplit("/", 1)[-1] in bases and t not in limited})
 
 
 def wait_matched(node: Node, publisher: Any, timeout_s: float) -> bool:

@@ -47,7 +47,7 @@ from rclpy.task import Future
 
 from mce_irl_ros.io.files import json_dumps
 from mce_irl_ros.ros import diagnostics as diag
-from mce_irl_ros.ros.dds import configure_dds
+from mce_irl_ros.ros.dds import configure_dds, unlimited_data_readers
 from mce_irl_ros.ros.model_files import check_model_file
 from mce_irl_ros.ros.params import ConfigError, Param, ParamError, ParamSpec
 from mce_irl_ros.ros.teardown import TeardownWatchdog, flush_and_exit, teardown
@@ -191,6 +191,37 @@ class NodeBase(Node):
     def publish_diagnostics(self) -> None:
         self._diag_pub.publish(diag.to_message([self.diagnostic_status()],
                                                self.get_clock().now().to_msg()))
+
+    def create_subscription(self, *args: Any, **kwargs: Any) -> Any:
+        """rclpy's, plus a warning when the subscription reads a data topic that the bounded
+        Fast DDS profile in use gives no sample limit: a namespaced node with the package
+        profile (:func:`mce_irl_ros.ros.dds.unlimited_data_readers`). Those made while
+        :func:`run` builds the node are said in one line once it is built, later ones (a
+        lifecycle node's configure) as they are made."""
+        sub = super().create_subscription(*args, **kwargs)
+        st = self.__dict__.setdefault("_unlimited", {"said": set(), "pending": [], "built": False})
+        topic = sub.topic_name   # (rclpy may subscribe in Node.__init__: hence setdefault)
+        if topic not in st["said"] and unlimited_data_readers([topic]):
+            st["said"].add(topic)
+            st["pending"].append(topic)
+            if st["built"]:
+                self.say_unlimited_readers()
+        return sub
+
+    def say_unlimited_readers(self) -> None:
+        """Log the data topics found by :meth:`create_subscription` so far (one warning), and
+        say later ones as they are made."""
+        st = self.__dict__.setdefault("_unlimited", {"said": set(), "pending": [], "built": False})
+        st["built"] = True
+        if not st["pending"]:
+            return
+        topics, st["pending"] = st["pending"], []
+        self.get_logger().warning(
+            f"no reader sample limit on {', '.join(topics)}: the Fast DDS profile in use names "
+            "the data topics absolutely, so a flood of large messages can fill this node's "
+            "memory up to the topics' depth. Write a profile that names them with 'dds_profile "
+            f"--namespace {self.get_namespace()} -o FILE' and start the nodes with "
+            "MCE_IRL_ROS_FASTDDS_PROFILE=FILE (docs/reliability.md)")
 
     def _start_diagnostics(self, period_s: float) -> None:
         self._diag_period = period_s
@@ -363,6 +394,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
             _building = None
         if dds_problem:
             node.get_logger().warning(dds_problem)
+        node.say_unlimited_readers()
         if sigs.signum is not None:
             reason = f"signal {signal.Signals(sigs.signum).name} during start-up"
             return 0

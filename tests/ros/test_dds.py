@@ -283,3 +283,129 @@ def test_profile_left_alone(env, tmp_path, var, value):
     assert dds.configure_dds() is None and not list(tmp_path.iterdir())
     assert os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") is None
     assert os.environ.get("RMW_FASTRTPS_USE_QOS_FROM_XML") is None   # a user's profile: not XML mode
+
+
+# ------------------------------------------------------------------ namespaced data topics
+def test_bounded_profile_xml_names_the_namespaced_topics():
+    """bounded_profile_xml: the package's bounded profile plus the same reader limit on the
+    given absolute names (a namespace's data topics), everything else unchanged."""
+    ns = dds.namespaced_topics("/robot1")
+    assert ns == tuple("/robot1" + t for t in dds.LIMITED_TOPICS)
+    assert dds.namespaced_topics("/") == dds.LIMITED_TOPICS
+    text = dds.bounded_profile_xml([*ns, "/remapped/transition", ns[0]])   # a repeat: once
+    root = ET.fromstring(text)
+    named = [e.get("profile_name") for e in root.iter(_NS + "data_reader")
+             if e.get("is_default_profile") != "true"]
+    assert named == [*dds.LIMITED_TOPICS, *ns, "/remapped/transition"]
+    for el in root.iter():           # whitespace dropped, as in _shared_part
+        el.text = (el.text or "").strip() or None
+        el.tail = None
+    blocks = {ET.tostring(e).replace(e.get("profile_name").encode(), b"T")
+              for e in root.iter(_NS + "data_reader") if e.get("is_default_profile") != "true"}
+    assert len(blocks) == 1          # every named reader has the /transition reader's settings
+    shared = [ET.tostring(el) for el in root if el.tag != _NS + "library_settings"
+              and not (el.tag == _NS + "data_reader" and el.get("is_default_profile") != "true")]
+    assert shared == _shared_part(dds.PROFILE_PATH)
+    assert text.startswith(dds.BOUNDED_PROFILE_PATH.read_text(encoding="utf-8")[:200])
+    assert dds.bounded_profile_xml([]) == dds.BOUNDED_PROFILE_PATH.read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("bad", ["robot1/transition", "/a b/transition", "/x\"/><y",
+                                 "/trailing/", ""])
+def test_bounded_profile_xml_refuses_what_is_not_a_topic_name(bad):
+    with pytest.raises(ValueError, match="not an absolute ROS topic name"):
+        dds.bounded_profile_xml(["/ok", bad])
+
+
+def test_unlimited_data_readers_follows_the_profile_in_use(env, tmp_path):
+    """The data topics (by their last name, in any namespace) that the bounded profile in use
+    does not limit; nothing when no bounded profile of ours is in use."""
+    topics = ["/transition", "/robot1/transition", "/robot1/evaluation/true_reward",
+              "/robot1/joint_states", "/robot1/recorder/resend"]
+    assert dds.configure_dds() is None
+    assert dds.unlimited_data_readers(topics) == ["/robot1/evaluation/true_reward",
+                                                  "/robot1/transition"]
+    mine = tmp_path / "mine.xml"
+    mine.write_text(dds.bounded_profile_xml(dds.namespaced_topics("/robot1")), encoding="utf-8")
+    for k in _VARS:
+        env.delenv(k, raising=False)
+    env.setenv("MCE_IRL_ROS_FASTDDS_PROFILE", str(mine))
+    assert dds.configure_dds() is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(mine)
+    assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
+    assert dds.unlimited_data_readers(topics) == []
+    assert dds.limited_readers(str(mine)) >= set(dds.namespaced_topics("/robot1"))
+    for choice in ("unbounded", "0"):   # no limit asked for: nothing to say
+        for k in _VARS:
+            env.delenv(k, raising=False)
+        env.setenv("MCE_IRL_ROS_FASTDDS_PROFILE", choice)
+        dds.configure_dds()
+        assert dds.unlimited_data_readers(topics) == []
+
+
+def test_profile_path_in_the_variable_is_checked(env, tmp_path):
+    env.setenv("MCE_IRL_ROS_FASTDDS_PROFILE", str(tmp_path / "typo.xml"))
+    why = dds.configure_dds()
+    assert why and "typo.xml" in why and "Fast DDS defaults" in why
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
+
+
+_LIMIT_PROBE = textwrap.dedent("""
+    import sys, time
+    from mce_irl_ros.ros import dds
+    assert dds.configure_dds() is None
+    import rclpy
+    from rclpy.duration import Duration
+    from mce_irl_interfaces.msg import Transition
+    from mce_irl_ros.ros.runtime import NodeBase
+    rclpy.init()
+    n = NodeBase("limit_probe", namespace=sys.argv[1])
+    got = []
+    n.create_subscription(Transition, "transition", lambda m: got.append(m.step), 1000)
+    n.say_unlimited_readers()
+    pub = n.create_publisher(Transition, "transition", 1000)
+    t = time.monotonic()
+    while pub.get_subscription_count() < 1 and time.monotonic() - t < 30:
+        time.sleep(0.02)
+    total = 8 * dds.READER_MAX_SAMPLES
+    for k in range(total):
+        pub.publish(Transition(step=k, episode_id=1))
+    # nothing taken yet: a limited reader holds READER_MAX_SAMPLES and refuses the rest, so the
+    # writer cannot have every sample acknowledged; an unlimited one stores all at once
+    print("topic", pub.topic_name, "all_acked_untaken", pub.wait_for_all_acked(Duration(seconds=2)))
+    t = time.monotonic()
+    while len(got) < total and time.monotonic() - t < 30:
+        rclpy.spin_once(n, timeout_sec=0.05)
+    print("in_order", got == list(range(total)), len(got))
+""")
+
+
+@pytest.mark.parametrize("profile,namespace,limited", [
+    ("package", "/", True),          # the contract's topics: limited
+    ("package", "/robot1", False),   # the gap: a namespaced node's readers are not (and it says so)
+    ("generated", "/robot1", True),  # dds_profile's file for the namespace closes it
+])
+def test_reader_limit_holds_in_dds(tmp_path, profile, namespace, limited):
+    """What the profile does in Fast DDS: a burst of 8 x the limit to a reader that takes
+    nothing: with the limit not all can be acknowledged (the rest waits in the writer), without
+    it all are; either way every sample arrives, in order, once the node takes them."""
+    envv = {k: v for k, v in os.environ.items() if k not in _VARS}
+    envv.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
+    envv["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if profile == "generated":
+        mine = tmp_path / "robot1_dds.xml"
+        mine.write_text(dds.bounded_profile_xml(dds.namespaced_topics(namespace)),
+                        encoding="utf-8")
+        envv["MCE_IRL_ROS_FASTDDS_PROFILE"] = str(mine)
+    p = subprocess.run([sys.executable, "-c", _LIMIT_PROBE, namespace], env=envv,
+                       capture_output=True, text=True, timeout=120)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    topic = namespace.rstrip("/") + "/transition"
+    assert f"topic {topic} all_acked_untaken {not limited}" in out, out
+    assert f"in_order True {8 * dds.READER_MAX_SAMPLES}" in out, out
+    assert "XMLPARSER" not in out, out
+    warned = f"no reader sample limit on {topic}:" in out
+    assert warned == (not limited), out
+    if warned:
+        assert f"dds_profile --namespace {namespace} -o FILE" in out, out
