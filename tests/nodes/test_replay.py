@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import signal
-import time
 
 import numpy as np
 
@@ -43,8 +42,11 @@ def test_replay_rate_and_topic_filter(procs, tmp_path):
     times = _write_bag(path)
     with ros_client() as (node, ex):
         got, chatter = [], []
+        # timed by the DDS source timestamp (when replay published), not by when this loaded
+        # test process got to run the callback
         node.create_subscription(Transition, "/transition",
-                                 lambda m: got.append((time.monotonic(), m)), QOS_DATA)
+                                 lambda m, info: got.append((info["source_timestamp"] / 1e9, m)),
+                                 QOS_DATA)
         node.create_subscription(String, "/chatter", chatter.append, QOS_DATA)
         rp = procs.start("replay", args=[str(path), "--rate", "2", "--topics", "/transition"])
         assert spin_until(ex, lambda: len(got) >= N_TR, 30, [rp]), procs.outputs()
@@ -58,7 +60,7 @@ def test_replay_rate_and_topic_filter(procs, tmp_path):
     want = (times - times[0]) / 1e9 / 2.0          # rate 2: 0.68 s
     span = rx[-1] - rx[0]
     gaps = np.round(np.diff(rx), 4).tolist()
-    # roughly preserved: the span within 35 % (this machine is shared and loaded) ...
+    # roughly preserved: the span within 35 % (replay's own timing on a shared machine) ...
     assert abs(span - want[-1]) < 0.35 * want[-1], (span, want[-1], gaps, rp.summary())
     # ... and the 200 ms pause (100 ms at rate 2) between messages 19 and 20 is the longest gap
     assert gaps[19] > 0.05 and gaps[19] == max(gaps), (gaps, rp.summary())
