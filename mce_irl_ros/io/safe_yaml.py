@@ -6,8 +6,10 @@ Two paths, one result. Where PyYAML has libyaml (``yaml.CSafeLoader`` exists), t
 scanned and parsed by libyaml (C) and composed by the same refusing composer as the pure-Python
 loader (:class:`_Refusals`), then constructed by the same ``SafeConstructor`` / ``Resolver``
 code. Whatever that path does not accept (a refusal, a syntax error, a value that cannot be
-constructed, an integer over 64 bits, anything) is handed to the pure-Python loader, which
-decides it: every error raised is the pure loader's, same type and message. libyaml reads a few
+constructed, anything) is handed to the pure-Python loader, which decides it: every error
+raised is the pure loader's, same type and message. An integer over 64 bits in a value the C
+path constructed is refused there with the pure loader's error (the two construct the same
+value: compared in tests/io/test_safe_yaml.py). libyaml reads a few
 corner cases of the syntax differently from PyYAML's scanner (tabs, lone CR / NEL / LS line
 breaks, a BOM inside the text, a block-scalar header followed by ``#``, an empty ``!`` tag, ``?``
 inside a plain scalar; found by comparing the two on random and mutated texts); texts with
@@ -135,11 +137,15 @@ def _load_pure(text: str) -> Any:
         raise yaml.constructor.ConstructorError(
             None, None, f"a value cannot be constructed ({construct_error_text(exc)})",
             None) from None
+    _refuse_big_ints(doc)
+    return doc
+
+
+def _refuse_big_ints(doc: Any) -> None:
     bits = int_over_64_bits(doc)
     if bits:
         raise yaml.constructor.ConstructorError(
             None, None, f"an integer of {bits} bits, over 64 (refused)", None)
-    return doc
 
 
 def safe_yaml_load(text: str) -> Any:
@@ -147,15 +153,16 @@ def safe_yaml_load(text: str) -> Any:
     levels, integers within 64 bits. Every failure is a ``yaml.YAMLError``: PyYAML's
     constructors raise :data:`CONSTRUCT_ERRORS` for scalars that look like a type but are not
     one (``2001-02-30``, ``!!int 1a``, ``!!int`` alone, an integer of over 4300 digits); those
-    are re-raised as ``yaml.constructor.ConstructorError``. With libyaml the text is parsed in C first; whatever
-    that path does not accept is decided by the pure-Python loader, so values and errors are
-    the same with and without libyaml (module docstring)."""
+    are re-raised as ``yaml.constructor.ConstructorError``. With libyaml the text is parsed in C
+    first; whatever that path does not accept is decided by the pure-Python loader, so values
+    and errors are the same with and without libyaml (module docstring). An integer over 64 bits
+    in a value the C path constructed is refused there, with the pure path's error."""
     if HAVE_LIBYAML and type(text) is str and not _PURE_ONLY.search(text):
         try:
             doc = _load(_CNoAliasLoader, text)
         except Exception:  # noqa: BLE001 - not accepted by the C path: the pure path decides
             pass
-        else:
-            if not int_over_64_bits(doc):
-                return doc
+        else:   # the value the pure path constructs too: its refusal, without a second parse
+            _refuse_big_ints(doc)
+            return doc
     return _load_pure(text)

@@ -102,3 +102,19 @@ def test_without_libyaml_same_results(monkeypatch):
     want = [_result(sy.safe_yaml_load, t) for t in texts]
     monkeypatch.setattr(sy, "HAVE_LIBYAML", False)
     assert [_result(sy.safe_yaml_load, t) for t in texts] == want
+
+
+@pytest.mark.skipif(not sy.HAVE_LIBYAML, reason="PyYAML without libyaml: pure path only")
+def test_big_integers_are_refused_by_the_c_path_with_the_pure_paths_error(monkeypatch):
+    """An integer over 64 bits in a text libyaml reads: the same ConstructorError as the pure
+    path's, without parsing the text a second time in pure Python."""
+    texts = ["a: 18446744073709551616", "a: -9223372036854775809", "{k: [1, 0x" + "f" * 40 + "]}",
+             "? 99999999999999999999\n: v"]
+    want = [_result(sy._load_pure, t) for t in texts]
+    assert all(w[0] is yaml.constructor.ConstructorError and "over 64" in w[1] for w in want)
+
+    def no_pure(text):
+        raise AssertionError("pure path used")
+
+    monkeypatch.setattr(sy, "_load_pure", no_pure)
+    assert [_result(sy.safe_yaml_load, t) for t in texts] == want
