@@ -259,12 +259,27 @@ def ab_rows(pairs: list, what: str = "resend buffer A/B", off_name: str = "off",
     on = [p["on"].get("steps_per_s") or float("nan") for p in pairs]
     ratios = [b / a for a, b in zip(off, on) if a and a == a and b == b]
     lossless = all(p[k].get("lossless") for p in pairs for k in ("off", "on"))
+    lo, hi = median_interval(ratios)
     return (f"{what} (simulator -> recorder + demonstrator, {len(pairs)} interleaved "
             f"pairs): {off_name} {statistics.median(off):,.0f} steps/s, {on_name} "
             f"{statistics.median(on):,.0f} steps/s, {on_name}/{off_name} median of paired ratios "
             f"{statistics.median(ratios) if ratios else float('nan'):.3f} "
-            f"(per pair {[round(r, 3) for r in ratios]}); "
+            f"(95 % bootstrap interval {lo:.3f}-{hi:.3f}; {sum(r < 1 for r in ratios)} of "
+            f"{len(ratios)} below 1; per pair {[round(r, 3) for r in ratios]}); "
             + ("recorded == published in every run" if lossless else "LOSS in some run"))
+
+
+def median_interval(values: list, level: float = 0.95, resamples: int = 4000,
+                    seed: int = 0) -> tuple[float, float]:
+    """A percentile-bootstrap interval of the median of ``values`` (nan, nan if fewer than 2):
+    how far the median of this many noisy pairs can be trusted."""
+    if len(values) < 2:
+        return float("nan"), float("nan")
+    rng = random.Random(seed)
+    meds = sorted(statistics.median(rng.choices(values, k=len(values)))
+                  for _ in range(resamples))
+    cut = (1.0 - level) / 2.0
+    return meds[int(cut * resamples)], meds[min(int((1.0 - cut) * resamples), resamples - 1)]
 
 
 def _median(rows: list, key: str) -> float:
