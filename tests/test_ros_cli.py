@@ -7,7 +7,8 @@ docs/ros_interfaces.md), ``ros2 topic echo --once`` of the learned reward, ``ros
 describe`` (descriptions and ranges from the node's ``PARAMS`` spec), ``ros2 param set`` of a
 run-time parameter (it takes effect) and of a read-only or out-of-range value (refused with the
 reason), ``ros2 service call`` of each service the nodes serve, ``ros2 interface show`` of each
-message and service of mce_irl_interfaces.
+message and service of mce_irl_interfaces, ``ros2 lifecycle nodes / list / get / set`` of the
+executor (issue #33).
 
 Without the CLI the tests skip with the reason ``make venv`` left in <venv>/.ros2_tools_status;
 under CI (``MCE_IRL_ROS_REQUIRE_ROS_CLI=1``, set by .ci/run) they fail instead. One learner (live,
@@ -64,7 +65,7 @@ def cli_missing() -> str | None:
         return f"{ROS2} not installed" + (f": {said}" if said.startswith("missing") else
                                           " (run make venv)")
     for mod in ("ros2cli", "ros2pkg", "ros2node", "ros2param", "ros2topic", "ros2service",
-                "ros2interface", "ros2run", "ros2launch", "launch_ros"):
+                "ros2interface", "ros2run", "ros2launch", "ros2lifecycle", "launch_ros"):
         if importlib.util.find_spec(mod) is None:
             return f"python package {mod} not installed in {VENV} ({said or 'run make venv'})"
     if not (VENV / "share" / "ament_index" / "resource_index" / "packages" / PKG).exists():
@@ -279,6 +280,68 @@ def test_pkg_prefix_executables_launch_and_run(env):
     shown = ok(launch)
     assert "'episodes':" in shown and "'output':" in shown, shown
     assert "usage: bag_info" in ok(run)
+
+
+def _lifecycle(env, *args, want: str, timeout: float = 40) -> str:
+    """``ros2 lifecycle <args> --no-daemon``, repeated with a longer look at the graph until
+    ``want`` is in its output (the CLI says "Node not found" until discovery has seen the
+    node) or ``timeout``; that output."""
+    deadline, spin = time.monotonic() + timeout, 1.0
+    while True:
+        r = ros2(env, "lifecycle", *args, "--no-daemon", "--spin-time", str(spin))
+        out = r.stdout + r.stderr
+        if want in out or time.monotonic() > deadline:
+            return out
+        spin = min(2 * spin, 8.0)
+
+
+def test_lifecycle_set_and_get_of_the_executor(env, tmp_path):
+    """issue #33: the executor is a managed node that ``ros2 lifecycle`` drives: unconfigured
+    at start with autostart:=false, configure loads the model (inactive), activate, deactivate,
+    shutdown ends the process; a bad model leaves it unconfigured and the node says why."""
+    import numpy as np
+
+    from mce_irl_ros.io.reward_model import save_reward_model
+    from mce_irl_ros.learning import pipeline as pl
+
+    model = pl.RewardModel(np.linspace(-1, 1, 16), (-1.0, -1.0), (1.0, 1.0), (4, 4), 9, 1.0, 10,
+                           "point_mass_risky", "test", "cli-lifecycle-model")
+    good = save_reward_model(model, tmp_path / "m.safetensors")
+    procs = Procs(env, tmp_path)
+    try:
+        ex = Proc("executor", [str(ROS2), "run", PKG, "executor", "--ros-args", "-p",
+                               f"reward_model_file:={good}", "-p", "autostart:=false", "-p",
+                               "samples_per_pair:=2"], env, tmp_path / "executor.log")
+        procs.procs.append(ex)
+        assert "unconfigured [1]" in _lifecycle(env, "get", "/executor", want="unconfigured"), \
+            ex.output
+        assert "/executor" in ok(ros2(env, "lifecycle", "nodes", "--no-daemon", "--spin-time",
+                                      "2"))
+        listed = _lifecycle(env, "list", "/executor", want="configure")
+        assert "configure [1]" in listed and "shutdown [5]" in listed, listed
+        for transition, state in (("configure", "inactive [2]"), ("activate", "active [3]"),
+                                  ("deactivate", "inactive [2]"), ("activate", "active [3]")):
+            said = _lifecycle(env, "set", "/executor", transition, want="Transitioning")
+            assert "Transitioning successful" in said, (transition, said, ex.output)
+            assert state in _lifecycle(env, "get", "/executor", want="["), (transition, ex.output)
+        said = _lifecycle(env, "set", "/executor", "shutdown", want="Transitioning")
+        assert "Transitioning successful" in said, (said, ex.output)
+        assert ex.wait(20) == 0, ex.output
+        assert "cli-lifecycle-model" in ex.output and "lifecycle shutdown" in ex.output, ex.output
+
+        bad = Proc("executor", [str(ROS2), "run", PKG, "executor", "--ros-args", "-p",
+                                f"reward_model_file:={tmp_path / 'missing.safetensors'}",
+                                "-p", "autostart:=false"], env, tmp_path / "executor_bad.log")
+        procs.procs.append(bad)
+        _lifecycle(env, "get", "/executor", want="unconfigured")
+        said = _lifecycle(env, "set", "/executor", "configure", want="Transitioning")
+        assert "Transitioning failed" in said, (said, bad.output)
+        assert "unconfigured [1]" in _lifecycle(env, "get", "/executor", want="["), bad.output
+        assert bad.wait_output(r"missing\.safetensors", 10), bad.output
+        os.killpg(bad.popen.pid, signal.SIGINT)   # Ctrl-C: ros2 run and its child, one group
+        assert bad.wait(20) == 0, bad.output
+    finally:
+        procs.close()
 
 
 # `ros2 interface show` of each type, in one process: the `ros2` script's own entry point
