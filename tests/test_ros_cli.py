@@ -286,7 +286,7 @@ def _lifecycle(env, *args, want: str, timeout: float = 40) -> str:
     """``ros2 lifecycle <args> --no-daemon``, repeated with a longer look at the graph until
     ``want`` is in its output (the CLI says "Node not found" until discovery has seen the
     node) or ``timeout``; that output."""
-    deadline, spin = time.monotonic() + timeout, 1.0
+    deadline, spin = time.monotonic() + timeout, 0.5
     while True:
         r = ros2(env, "lifecycle", *args, "--no-daemon", "--spin-time", str(spin))
         out = r.stdout + r.stderr
@@ -308,15 +308,22 @@ def test_lifecycle_set_and_get_of_the_executor(env, tmp_path):
                            "point_mass_risky", "test", "cli-lifecycle-model")
     good = save_reward_model(model, tmp_path / "m.safetensors")
     procs = Procs(env, tmp_path)
+
+    def executor(name: str, model_file: Path) -> Proc:
+        p = Proc(name, [str(ROS2), "run", PKG, "executor", "--ros-args", "-r",
+                        f"__node:={name}", "-p", f"reward_model_file:={model_file}", "-p",
+                        "autostart:=false", "-p", "samples_per_pair:=2"],
+                 env, tmp_path / f"{name}.log")
+        procs.procs.append(p)
+        return p
+
     try:
-        ex = Proc("executor", [str(ROS2), "run", PKG, "executor", "--ros-args", "-p",
-                               f"reward_model_file:={good}", "-p", "autostart:=false", "-p",
-                               "samples_per_pair:=2"], env, tmp_path / "executor.log")
-        procs.procs.append(ex)
+        ex = executor("executor", good)
+        bad = executor("executor_bad", tmp_path / "missing.safetensors")
         assert "unconfigured [1]" in _lifecycle(env, "get", "/executor", want="unconfigured"), \
             ex.output
-        assert "/executor" in ok(ros2(env, "lifecycle", "nodes", "--no-daemon", "--spin-time",
-                                      "2"))
+        assert {"/executor", "/executor_bad"} <= set(
+            _lifecycle(env, "nodes", want="/executor_bad").split()), procs.outputs()
         listed = _lifecycle(env, "list", "/executor", want="configure")
         assert "configure [1]" in listed and "shutdown [5]" in listed, listed
         for transition, state in (("configure", "inactive [2]"), ("activate", "active [3]"),
@@ -329,14 +336,9 @@ def test_lifecycle_set_and_get_of_the_executor(env, tmp_path):
         assert ex.wait(20) == 0, ex.output
         assert "cli-lifecycle-model" in ex.output and "lifecycle shutdown" in ex.output, ex.output
 
-        bad = Proc("executor", [str(ROS2), "run", PKG, "executor", "--ros-args", "-p",
-                                f"reward_model_file:={tmp_path / 'missing.safetensors'}",
-                                "-p", "autostart:=false"], env, tmp_path / "executor_bad.log")
-        procs.procs.append(bad)
-        _lifecycle(env, "get", "/executor", want="unconfigured")
-        said = _lifecycle(env, "set", "/executor", "configure", want="Transitioning")
+        said = _lifecycle(env, "set", "/executor_bad", "configure", want="Transitioning")
         assert "Transitioning failed" in said, (said, bad.output)
-        assert "unconfigured [1]" in _lifecycle(env, "get", "/executor", want="["), bad.output
+        assert "unconfigured [1]" in _lifecycle(env, "get", "/executor_bad", want="["), bad.output
         assert bad.wait_output(r"missing\.safetensors", 10), bad.output
         os.killpg(bad.popen.pid, signal.SIGINT)   # Ctrl-C: ros2 run and its child, one group
         assert bad.wait(20) == 0, bad.output
