@@ -19,14 +19,15 @@ the old recorder defaults.
 ``--modes`` runs the same flood against differently configured nodes, interleaved, ``--repeats``
 times each (medians reported, with the load average before and after each run):
 
-* ``xml``: the nodes' own ``configure_dds`` (the default package profile, the bounded one since
-  2026-12-24, + ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: data readers with DYNAMIC history memory);
+* ``xml``: the nodes' own ``configure_dds`` (the default package profile: the bounded one for
+  the learner, the unbounded one for the recorder, + ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: data
+  readers with DYNAMIC history memory);
 * ``rmw``: ``RMW_FASTRTPS_USE_QOS_FROM_XML=0``, rmw_fastrtps's own overrides (readers
   PREALLOCATED_WITH_REALLOC: the behaviour before);
 * ``xml:<POLICY>``: the package profile with the readers' historyMemoryPolicy replaced by
   POLICY (e.g. ``xml:DYNAMIC_REUSABLE``), written to the run's private temp directory;
-* ``bounded``: the bounded profile named (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``, the default:
-  the data topics' readers hold at most 8 samples);
+* ``bounded``: the bounded profile named (``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``, the
+  default of every node but the recorder: the data topics' readers hold at most 8 samples);
 * ``unbounded``: the profile without that limit (``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded``);
 * ``xml:max_samples=<N>``: the bounded profile with that reader sample limit (resourceLimitsQos
   max_samples / max_samples_per_instance, 8) set to N; ``N = 0`` removes it (the ROS depth alone

@@ -227,10 +227,12 @@ def resend_ab(repeats: int, episodes: int, logdir: str) -> list:
     return pairs
 
 
-def profile_ab(repeats: int, episodes: int, logdir: str) -> list:
-    """simulator -> recorder (+ demonstrator) with the bounded Fast DDS profile (the default:
-    the data topics' readers hold at most 8 samples) and the unbounded one, interleaved (the
-    order alternates per pair)."""
+def profile_ab(repeats: int, episodes: int, logdir: str,
+               arms: tuple[str, str] = ("unbounded", "bounded")) -> list:
+    """simulator -> recorder (+ demonstrator) with two Fast DDS profile choices, interleaved
+    (the order alternates per pair): ``MCE_IRL_ROS_FASTDDS_PROFILE`` = each arm for every node,
+    ``default`` = unset (each node's own default: the recorder unbounded, the others bounded).
+    The first arm is "off", the second "on" in :func:`ab_rows`."""
     saved = {k: os.environ.get(k) for k in ("MCE_IRL_ROS_FASTDDS_PROFILE",
                                             "FASTRTPS_DEFAULT_PROFILES_FILE",
                                             "RMW_FASTRTPS_USE_QOS_FROM_XML")}
@@ -240,10 +242,13 @@ def profile_ab(repeats: int, episodes: int, logdir: str) -> list:
             os.environ.pop(k, None)
         for i in range(repeats):
             pair = {}
-            for mode in (("bounded", "unbounded") if i % 2 == 0 else ("unbounded", "bounded")):
-                os.environ["MCE_IRL_ROS_FASTDDS_PROFILE"] = mode
+            for mode in (arms[::-1] if i % 2 == 0 else arms):
+                if mode == "default":
+                    os.environ.pop("MCE_IRL_ROS_FASTDDS_PROFILE", None)
+                else:
+                    os.environ["MCE_IRL_ROS_FASTDDS_PROFILE"] = mode
                 pair[mode] = _run_nodes("events", episodes, logdir, True)
-            pairs.append({"off": pair["unbounded"], "on": pair["bounded"]})
+            pairs.append({"off": pair[arms[0]], "on": pair[arms[1]]})
     finally:
         for k, v in saved.items():
             if v is None:
@@ -299,7 +304,10 @@ def main(argv=None) -> int:
     ap.add_argument("--resend-only", action="store_true",
                     help="only the A/B of the simulator's resend buffer (off vs default)")
     ap.add_argument("--profile-only", action="store_true",
-                    help="only the A/B of the Fast DDS profile (unbounded vs bounded, the default)")
+                    help="only the A/B of the Fast DDS profile (--profile-arms)")
+    ap.add_argument("--profile-arms", default="unbounded,bounded", metavar="A,B",
+                    help="the two MCE_IRL_ROS_FASTDDS_PROFILE values of --profile-only for "
+                         "every node ('default': unset, each node's own); B/A is reported")
     args = ap.parse_args(argv)
     if args.role:
         _pingpong_role(args.role, args.kind, args.n, args.out, args.busy_us * 1e-6)
@@ -316,8 +324,10 @@ def main(argv=None) -> int:
         shutil.rmtree(logdir, ignore_errors=True)
         return 0
     if args.profile_only:
-        print(ab_rows(profile_ab(repeats, episodes, logdir), "Fast DDS profile A/B",
-                          "unbounded", "bounded"))
+        arms = tuple(args.profile_arms.split(","))
+        if len(arms) != 2 or not all(a in ("default", "bounded", "unbounded") for a in arms):
+            ap.error(f"--profile-arms: two of default, bounded, unbounded; got {args.profile_arms!r}")
+        print(ab_rows(profile_ab(repeats, episodes, logdir, arms), "Fast DDS profile A/B", *arms))
         shutil.rmtree(logdir, ignore_errors=True)
         return 0
     phys = bench_physics(0.5 if args.quick else 1.5)

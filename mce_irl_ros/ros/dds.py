@@ -17,13 +17,14 @@ from typing import Any
 from rclpy.node import Node
 
 __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES",
-           "LIMITED_TOPICS", "configure_dds", "check_profile", "namespaced_topics",
-           "bounded_profile_xml", "limited_readers", "unlimited_data_readers", "wait_matched",
-           "wait_acked"]
+           "LIMITED_TOPICS", "UNBOUNDED_BY_DEFAULT", "configure_dds", "check_profile",
+           "namespaced_topics", "bounded_profile_xml", "limited_readers",
+           "unlimited_data_readers", "wait_matched", "wait_acked"]
 
 
-#: The Fast DDS profile of the node processes without the reader sample limit (the default,
-#: :data:`BOUNDED_PROFILE_PATH`, is this file plus that limit), shipped as package data (both are
+#: The Fast DDS profile of the node processes without the reader sample limit (the recorder's
+#: default, :data:`UNBOUNDED_BY_DEFAULT`; the other nodes' default, :data:`BOUNDED_PROFILE_PATH`,
+#: is this file plus that limit), shipped as package data (both are
 #: static; nothing is written at run time, and nothing is read from a shared temp directory). It
 #: gives writers a 50 ms heartbeat instead of the default 3 s: a reliable writer learns that a
 #: reader has everything (and a reader that matched the writer a moment after the writer matched it
@@ -41,7 +42,8 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
 #: mode, data sharing and the discovery endpoints' history memory to the XML; the profile sets
 #: each to what rmw_fastrtps sets by default (SYNCHRONOUS, OFF, PREALLOCATED_WITH_REALLOC).
 #:
-#: The default, :data:`BOUNDED_PROFILE_PATH`, is this profile plus a sample limit on the
+#: The default of every node but the recorder, :data:`BOUNDED_PROFILE_PATH`, is this profile
+#: plus a sample limit on the
 #: readers of the contract's data topics (:data:`LIMITED_TOPICS`:
 #: rmw_fastrtps gives a reader the profile named after its ROS topic) to
 #: :data:`READER_MAX_SAMPLES` samples held at once (resourceLimitsQos; received and not yet
@@ -55,10 +57,12 @@ __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_M
 #: floods"). A refused sample waits in the writer, so a writer must wait for the
 #: acknowledgements before it exits (the simulator does, ``ack_timeout_s``): before it did, a
 #: simulator stopped while the recorder was behind lost that backlog (tests/faults/
-#: test_shutdown_drain.py). ``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded`` selects
-#: :data:`PROFILE_PATH` (no sample limit) instead.
+#: test_shutdown_drain.py); a writer killed -9 cannot, hence the recorder's default
+#: (:data:`UNBOUNDED_BY_DEFAULT`). ``MCE_IRL_ROS_FASTDDS_PROFILE=unbounded`` selects
+#: :data:`PROFILE_PATH` (no sample limit) for every node, ``=bounded`` the limit for every node.
 PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile.xml")
-#: The default profile: :data:`PROFILE_PATH` with the reader sample limit of the data topics.
+#: The default profile of every node but the recorder: :data:`PROFILE_PATH` with the reader
+#: sample limit of the data topics.
 BOUNDED_PROFILE_PATH = Path(__file__).resolve().with_name("fastdds_profile_bounded.xml")
 #: max_samples (and max_samples_per_instance) of the readers of :data:`LIMITED_TOPICS`.
 READER_MAX_SAMPLES = 8
@@ -100,7 +104,19 @@ def check_profile(path: str | os.PathLike) -> str | None:
     return None
 
 
-def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
+#: Nodes whose default is the profile WITHOUT the reader sample limit (:data:`PROFILE_PATH`):
+#: the recorder, whose job is to lose nothing. With the limit, what a lagging reader has not
+#: accepted waits in its writer, and a writer killed -9 (a simulator, a controller) takes it
+#: along: in tests/faults/test_restart_record.py at load 5-6, 3 of 11 runs with every node
+#: bounded lost 2-7 of a killed demonstrator's actions from the bag (0 of 6 with the recorder
+#: unbounded); a CI run lost a killed simulator's last episode. The recorder's reader takes
+#: everything up to the ROS depth instead, so a flood of large messages can hold up to depth
+#: x their size in it (freed once taken: DYNAMIC memory). ``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``
+#: bounds it too (docs/reliability.md "Bounded memory under floods").
+UNBOUNDED_BY_DEFAULT = ("recorder",)
+
+
+def configure_dds(profile: str | os.PathLike | None = None, *, node: str = "") -> str | None:
     """Point Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``) at the package's profile
     (:data:`BOUNDED_PROFILE_PATH`, or ``profile``) and set ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``
     so that its reader history memory policy applies, unless the user set a profile file,
@@ -109,9 +125,14 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     with their own profile file nothing is changed; a user-set ``RMW_FASTRTPS_USE_QOS_FROM_XML``
     (e.g. ``0``: rmw_fastrtps's own overrides, the behaviour before) or
     ``RMW_FASTRTPS_PUBLICATION_MODE`` (which rmw_fastrtps ignores in XML mode) is kept and the
-    variable is not set. Any other value of ``MCE_IRL_ROS_FASTDDS_PROFILE`` is the path of a
-    profile file to use the same way (e.g. one :func:`bounded_profile_xml` wrote for a
-    namespace). Call before ``rclpy.init``; child processes inherit both variables.
+    variable is not set. ``node`` (the node process's name, as :func:`runtime.run` passes it):
+    the nodes of :data:`UNBOUNDED_BY_DEFAULT` (the recorder) get :data:`PROFILE_PATH` unless
+    ``MCE_IRL_ROS_FASTDDS_PROFILE=bounded``. Any other value of ``MCE_IRL_ROS_FASTDDS_PROFILE``
+    is the path of a profile file to use the same way (e.g. one :func:`bounded_profile_xml`
+    wrote for a namespace). Call before ``rclpy.init``; child processes inherit both variables.
+    ``FASTRTPS_DEFAULT_PROFILES_FILE`` naming one of the package's two profiles is what a parent
+    process's ``configure_dds`` set, not the user's choice: it is decided again here (a recorder
+    started by a process that configured itself as a bounded node still gets its own default).
 
     Returns None when the profile is in use (or left alone on purpose), else the reason it
     cannot be used (the node then runs on Fast DDS's defaults: the caller logs the reason).
@@ -120,11 +141,13 @@ def configure_dds(profile: str | os.PathLike | None = None) -> str | None:
     choice = os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE", "")
     if not rmw.startswith("rmw_fastrtps") or choice == "0":
         return None
-    if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
-            os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        return None
+    inherited = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")
+    if (inherited and inherited not in (os.fspath(PROFILE_PATH), os.fspath(BOUNDED_PROFILE_PATH))) \
+            or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return None   # the user's own profile file
     if choice in ("", "bounded", "unbounded"):
-        default = PROFILE_PATH if choice == "unbounded" else BOUNDED_PROFILE_PATH
+        unbounded = choice == "unbounded" or (not choice and node in UNBOUNDED_BY_DEFAULT)
+        default = PROFILE_PATH if unbounded else BOUNDED_PROFILE_PATH
     else:   # a file of the user's, e.g. written by ``dds_profile --namespace /robot1``
         default = Path(choice).expanduser()
     path = os.fspath(default if profile is None else profile)

@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- mce_irl_ros package data (mce_irl_ros/ros/fastdds_profile.xml): the node processes' profile WITHOUT the reader
-     sample limit of fastdds_profile_bounded.xml (the default), used by mce_irl_ros.ros.dds.configure_dds when
-     MCE_IRL_ROS_FASTDDS_PROFILE=unbounded, which sets FASTRTPS_DEFAULT_PROFILES_FILE to this file and RMW_FASTRTPS_USE_QOS_FROM_XML=1 (unless the user
+     sample limit of fastdds_profile_bounded.xml (the other nodes' default), used by mce_irl_ros.ros.dds.configure_dds
+     for the recorder (dds.UNBOUNDED_BY_DEFAULT) and for every node when MCE_IRL_ROS_FASTDDS_PROFILE=unbounded, which sets FASTRTPS_DEFAULT_PROFILES_FILE to this file and RMW_FASTRTPS_USE_QOS_FROM_XML=1 (unless the user
      set either, or RMW_FASTRTPS_PUBLICATION_MODE; see docs/reliability.md "Bounded memory under floods").
 
      With RMW_FASTRTPS_USE_QOS_FROM_XML=1, rmw_fastrtps (Jazzy, 8.4) stops overriding four things and takes them

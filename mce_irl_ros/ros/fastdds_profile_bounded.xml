@@ -1,9 +1,11 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- mce_irl_ros package data (mce_irl_ros/ros/fastdds_profile_bounded.xml): the DEFAULT profile of the node
-     processes, fastdds_profile.xml with a sample limit on the data topics' readers, used by
-     mce_irl_ros.ros.dds.configure_dds unless MCE_IRL_ROS_FASTDDS_PROFILE=unbounded (fastdds_profile.xml) or =0 (none).
+<!-- mce_irl_ros package data (mce_irl_ros/ros/fastdds_profile_bounded.xml): the DEFAULT profile of every node
+     process but the recorder's (dds.UNBOUNDED_BY_DEFAULT), fastdds_profile.xml with a sample limit on the data
+     topics' readers, used by mce_irl_ros.ros.dds.configure_dds unless MCE_IRL_ROS_FASTDDS_PROFILE=unbounded
+     (fastdds_profile.xml) or =0 (none); =bounded gives it to the recorder too.
      A refused sample waits in its writer: a writer must wait for the acknowledgements before it exits (the
-     simulator's ack_timeout_s; tests/faults/test_shutdown_drain.py), see docs/reliability.md. configure_dds
+     simulator's ack_timeout_s; tests/faults/test_shutdown_drain.py), and a writer killed -9 loses it (hence the
+     recorder's default), see docs/reliability.md. configure_dds
      sets FASTRTPS_DEFAULT_PROFILES_FILE to this file and RMW_FASTRTPS_USE_QOS_FROM_XML=1 (unless the user
      set either, or RMW_FASTRTPS_PUBLICATION_MODE; see docs/reliability.md "Bounded memory under floods").
 

@@ -361,7 +361,7 @@ def run(factory: Callable[[Context, list[str]], NodeBase], args: Sequence[str] |
     ours to end, so it leaves through ``os._exit`` after the teardown."""
     global _building
     console = args is None if console is None else bool(console)
-    dds_problem = configure_dds()  # the reason the package's Fast DDS profile is not used
+    dds_problem = configure_dds(node=prog)  # why the package's Fast DDS profile is not used
     argv = list(sys.argv if args is None else args)
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = [prog] + argv

@@ -16,7 +16,6 @@ import subprocess
 import sys
 import time
 
-from mce_irl_ros.ros import dds
 from tests.nodes._ros_helpers import procs, ros_domain, wait_exit  # noqa: F401
 
 SIM = {"mode": "realtime", "control_rate": 200.0, "num_episodes": 0, "episode_length": 100000,
@@ -30,10 +29,9 @@ def _count(log) -> int:
 
 
 def test_sigint_waits_for_a_slow_reader(procs, ros_domain, tmp_path):
-    # this process chose a profile at import (tests/nodes/_ros_helpers): name the bounded one,
-    # so the test holds under MCE_IRL_ROS_FASTDDS_PROFILE=unbounded too
-    env = dict(ros_domain, FASTRTPS_DEFAULT_PROFILES_FILE=str(dds.BOUNDED_PROFILE_PATH),
-               RMW_FASTRTPS_USE_QOS_FROM_XML="1")
+    # the bounded profile for both processes (each decides again what a parent's configure_dds
+    # chose: ros/dds), so the test holds under MCE_IRL_ROS_FASTDDS_PROFILE=unbounded too
+    env = dict(ros_domain, MCE_IRL_ROS_FASTDDS_PROFILE="bounded")
     log = open(tmp_path / "reader.log", "w+")
     reader = subprocess.Popen([sys.executable, "-m", "tests.faults._slow_reader", "0.01"],
                               env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

@@ -409,3 +409,26 @@ def test_reader_limit_holds_in_dds(tmp_path, profile, namespace, limited):
     assert warned == (not limited), out
     if warned:
         assert f"dds_profile --namespace {namespace} -o FILE" in out, out
+
+
+def test_the_recorder_defaults_to_the_unbounded_profile(env):
+    """The recorder loses nothing when a writer is killed while it lags: its readers take
+    everything (dds.UNBOUNDED_BY_DEFAULT); every other node is bounded; the variable decides
+    for all. A package profile inherited from a parent's configure_dds is decided again."""
+    assert dds.configure_dds(node="recorder") is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    assert os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1"
+    assert dds.unlimited_data_readers(["/robot1/transition"]) == []   # unbounded: nothing to say
+    assert dds.configure_dds(node="learner") is None     # inherited from the "parent" above
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
+    assert dds.configure_dds(node="recorder") is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    env.setenv("MCE_IRL_ROS_FASTDDS_PROFILE", "bounded")
+    assert dds.configure_dds(node="recorder") is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.BOUNDED_PROFILE_PATH)
+    env.setenv("MCE_IRL_ROS_FASTDDS_PROFILE", "unbounded")
+    assert dds.configure_dds(node="simulator") is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(dds.PROFILE_PATH)
+    env.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/elsewhere/mine.xml")   # the user's: kept
+    assert dds.configure_dds(node="recorder") is None
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/elsewhere/mine.xml"
