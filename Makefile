@@ -80,7 +80,7 @@ test: venv lint
 	@# Remove the zombies (only those no live process holds) before the run.
 	@$(VPY) $(VENV)/tools/fastdds/fastdds.py shm clean 2>/dev/null | tail -n 2 || true
 	@echo "==> pytest (ROS_DOMAIN_ID=$(ROS_DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)"
-	$(ROS_ENV) $(VPY) -m pytest -q tests $(PYTEST_ARGS)
+	$(ROS_ENV) $(VPY) -m pytest -q --durations=15 tests $(PYTEST_ARGS)
 
 demo: venv
 	@test -f mce_irl_ros/cli/demo.py || { echo "make demo: mce_irl_ros/cli/demo.py does not exist yet" >&2; exit 1; }

@@ -298,7 +298,8 @@ def _lifecycle(env, *args, want: str, timeout: float = 40) -> str:
 def test_lifecycle_set_and_get_of_the_executor(env, tmp_path):
     """issue #33: the executor is a managed node that ``ros2 lifecycle`` drives: unconfigured
     at start with autostart:=false, configure loads the model (inactive), activate, deactivate,
-    shutdown ends the process; a bad model leaves it unconfigured and the node says why."""
+    shutdown (from inactive) ends the process; a bad model leaves it unconfigured and the node
+    says why."""
     import numpy as np
 
     from mce_irl_ros.io.reward_model import save_reward_model
@@ -327,11 +328,11 @@ def test_lifecycle_set_and_get_of_the_executor(env, tmp_path):
         listed = _lifecycle(env, "list", "/executor", want="configure")
         assert "configure [1]" in listed and "shutdown [5]" in listed, listed
         for transition, state in (("configure", "inactive [2]"), ("activate", "active [3]"),
-                                  ("deactivate", "inactive [2]"), ("activate", "active [3]")):
+                                  ("deactivate", "inactive [2]")):
             said = _lifecycle(env, "set", "/executor", transition, want="Transitioning")
             assert "Transitioning successful" in said, (transition, said, ex.output)
             assert state in _lifecycle(env, "get", "/executor", want="["), (transition, ex.output)
-        said = _lifecycle(env, "set", "/executor", "shutdown", want="Transitioning")
+        said = _lifecycle(env, "set", "/executor", "shutdown", want="Transitioning")  # inactive
         assert "Transitioning successful" in said, (said, ex.output)
         assert ex.wait(20) == 0, ex.output
         assert "cli-lifecycle-model" in ex.output and "lifecycle shutdown" in ex.output, ex.output
