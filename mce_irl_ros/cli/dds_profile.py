@@ -25,7 +25,12 @@ import sys
 from collections.abc import Sequence
 
 from mce_irl_ros.io.files import atomic_write_text
-from mce_irl_ros.ros.dds import LIMITED_TOPICS, bounded_profile_xml, namespaced_topics
+from mce_irl_ros.ros.dds import (
+    LIMITED_TOPICS,
+    bounded_profile_xml,
+    check_topic_name,
+    namespaced_topics,
+)
 
 __all__ = ["main"]
 
@@ -49,12 +54,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"dds_profile: error: --namespace {ns!r}: not absolute (start it with '/')",
                   file=sys.stderr)
             return 2
+        names = namespaced_topics(ns)
         try:
-            bounded_profile_xml(namespaced_topics(ns))
+            for t in names:
+                check_topic_name(t)
         except ValueError as exc:
             print(f"dds_profile: error: --namespace {ns!r}: {exc}", file=sys.stderr)
             return 2
-        topics.extend(namespaced_topics(ns))
+        topics.extend(names)
     topics.extend(a.topic)
     try:
         text = bounded_profile_xml(topics)

@@ -18,7 +18,7 @@ from rclpy.node import Node
 
 __all__ = ["PROFILE_PATH", "BOUNDED_PROFILE_PATH", "QOS_FROM_XML_VAR", "READER_MAX_SAMPLES",
            "LIMITED_TOPICS", "UNBOUNDED_BY_DEFAULT", "configure_dds", "check_profile",
-           "namespaced_topics", "bounded_profile_xml", "limited_readers",
+           "namespaced_topics", "check_topic_name", "bounded_profile_xml", "limited_readers",
            "unlimited_data_readers", "wait_matched", "wait_acked"]
 
 
@@ -145,11 +145,10 @@ def configure_dds(profile: str | os.PathLike | None = None, *, node: str = "") -
     if (inherited and inherited not in (os.fspath(PROFILE_PATH), os.fspath(BOUNDED_PROFILE_PATH))) \
             or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return None   # the user's own profile file
-    if choice in ("", "bounded", "unbounded"):
+    default = _user_profile(choice)
+    if default is None:
         unbounded = choice == "unbounded" or (not choice and node in UNBOUNDED_BY_DEFAULT)
         default = PROFILE_PATH if unbounded else BOUNDED_PROFILE_PATH
-    else:   # a file of the user's, e.g. written by ``dds_profile --namespace /robot1``
-        default = Path(choice).expanduser()
     path = os.fspath(default if profile is None else profile)
     problem = check_profile(path)
     if problem is not None:
@@ -160,6 +159,24 @@ def configure_dds(profile: str | os.PathLike | None = None, *, node: str = "") -
     if QOS_FROM_XML_VAR not in os.environ and "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:
         os.environ[QOS_FROM_XML_VAR] = "1"
     return None
+
+
+def _user_profile(choice: str) -> Path | None:
+    """The profile file ``MCE_IRL_ROS_FASTDDS_PROFILE=<path>`` names (e.g. one written by
+    ``dds_profile --namespace /robot1``); None for ``""``, ``0``, ``bounded``, ``unbounded``."""
+    return None if choice in ("", "0", "bounded", "unbounded") else Path(choice).expanduser()
+
+
+def check_topic_name(topic: str) -> None:
+    """Raise ValueError naming ``topic`` unless it is a valid absolute ROS topic name."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    try:
+        validate_full_topic_name(topic)
+    except InvalidTopicNameException as exc:
+        first = str(exc).splitlines()[0]
+        raise ValueError(f"not an absolute ROS topic name: {topic!r} ({first})") from None
 
 
 _READER_RE = re.compile(r'(?s)\n  <data_reader profile_name="/transition">.*?</data_reader>\n')
@@ -176,21 +193,16 @@ def bounded_profile_xml(topics: Sequence[str]) -> str:
     limit on ``topics`` too: absolute ROS topic names, e.g. :func:`namespaced_topics` of a
     namespace, or where a remapping put a data topic. rmw_fastrtps matches a reader's profile
     by its exact topic name, so a node in ``/robot1`` needs ``/robot1/transition`` named.
-    Raises ValueError naming a topic that is not a valid absolute ROS topic name."""
-    from rclpy.exceptions import InvalidTopicNameException
-    from rclpy.validate_full_topic_name import validate_full_topic_name
-
+    Raises ValueError naming a topic that is not a valid absolute ROS topic name
+    (:func:`check_topic_name`)."""
+    for topic in topics:
+        check_topic_name(topic)
     text = BOUNDED_PROFILE_PATH.read_text(encoding="utf-8")
     block = _READER_RE.search(text)
     if block is None:   # pragma: no cover - the package file is tested
         raise RuntimeError(f"{BOUNDED_PROFILE_PATH}: no /transition reader profile to copy")
     added: list[str] = []
     for topic in topics:
-        try:
-            validate_full_topic_name(topic)
-        except InvalidTopicNameException as exc:
-            first = str(exc).splitlines()[0]
-            raise ValueError(f"not an absolute ROS topic name: {topic!r} ({first})") from None
         if topic not in LIMITED_TOPICS and topic not in added:
             added.append(topic)
     extra = "".join(block.group(0).replace('"/transition"', f'"{t}"', 1) for t in added)
@@ -227,10 +239,10 @@ def unlimited_data_readers(topic_names: Sequence[str]) -> list[str]:
     set directly (theirs to decide)."""
     active = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")
     choice = os.environ.get("MCE_IRL_ROS_FASTDDS_PROFILE", "")
-    mine = {os.fspath(BOUNDED_PROFILE_PATH)} if choice in ("", "bounded") else set()
-    if choice not in ("", "0", "bounded", "unbounded"):
-        mine.add(os.fspath(Path(choice).expanduser()))
-    if not active or active not in mine:
+    user = _user_profile(choice)
+    mine = os.fspath(user) if user is not None else \
+        os.fspath(BOUNDED_PROFILE_PATH) if choice in ("", "bounded") else None
+    if not active or active != mine:
         return []
     limited = limited_readers(active)
     bases = {t.rsplit("/", 1)[1] for t in LIMITED_TOPICS}

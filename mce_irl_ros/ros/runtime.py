@@ -199,8 +199,8 @@ class NodeBase(Node):
         :func:`run` builds the node are said in one line once it is built, later ones (a
         lifecycle node's configure) as they are made."""
         sub = super().create_subscription(*args, **kwargs)
-        st = self.__dict__.setdefault("_unlimited", {"said": set(), "pending": [], "built": False})
-        topic = sub.topic_name   # (rclpy may subscribe in Node.__init__: hence setdefault)
+        st = self._unlimited_state()
+        topic = sub.topic_name
         if topic not in st["said"] and unlimited_data_readers([topic]):
             st["said"].add(topic)
             st["pending"].append(topic)
@@ -211,7 +211,7 @@ class NodeBase(Node):
     def say_unlimited_readers(self) -> None:
         """Log the data topics found by :meth:`create_subscription` so far (one warning), and
         say later ones as they are made."""
-        st = self.__dict__.setdefault("_unlimited", {"said": set(), "pending": [], "built": False})
+        st = self._unlimited_state()
         st["built"] = True
         if not st["pending"]:
             return
@@ -222,6 +222,12 @@ class NodeBase(Node):
             "memory up to the topics' depth. Write a profile that names them with 'dds_profile "
             f"--namespace {self.get_namespace()} -o FILE' and start the nodes with "
             "MCE_IRL_ROS_FASTDDS_PROFILE=FILE (docs/reliability.md)")
+
+    def _unlimited_state(self) -> dict:
+        """What :meth:`create_subscription` found and said; made on first use (rclpy may
+        subscribe inside ``Node.__init__``, before ours runs)."""
+        return self.__dict__.setdefault("_unlimited",
+                                        {"said": set(), "pending": [], "built": False})
 
     def _start_diagnostics(self, period_s: float) -> None:
         self._diag_period = period_s
